@@ -1,0 +1,41 @@
+"""sysid_deep: deep dynamical models from image pixels, beside classical system identification.
+
+Implements Wahlström, Schön and Deisenroth, "Learning deep dynamical models from image
+pixels": a deep auto-encoder to low-dimensional features and a NARX predictor in
+feature space, trained jointly by prediction-error minimisation, with N4SID and naive
+baselines behind one ``identify`` / ``predict`` / ``compare`` API.
+"""
+
+__version__ = "0.1.0"
+
+from .api import CompareResult, compare, identify, predict, simulate
+from .baselines import NaivePredictor
+from .data import IdData
+from .exceptions import (
+    ConvergenceWarning,
+    DataError,
+    ModelFormatError,
+    NotFittedError,
+    TrainingError,
+)
+from .metrics import fit_percent, log_mse, nrmse_fit
+from .preprocessing import PixelPCA
+
+__all__ = [
+    "IdData",
+    "identify",
+    "predict",
+    "simulate",
+    "compare",
+    "CompareResult",
+    "NaivePredictor",
+    "PixelPCA",
+    "fit_percent",
+    "nrmse_fit",
+    "log_mse",
+    "DataError",
+    "ModelFormatError",
+    "NotFittedError",
+    "TrainingError",
+    "ConvergenceWarning",
+]

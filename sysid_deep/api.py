@@ -1,0 +1,211 @@
+"""The front door: ``identify``, ``predict``, ``simulate``, ``compare``.
+
+``identify`` dispatches on a ``method`` string (as ``scipy.optimize.minimize`` does)
+to an estimator class; every estimator shares the interface of
+:class:`sysid_deep.base.DynamicModel`, so ``predict`` and ``compare`` treat all of
+them alike.
+"""
+
+import importlib
+import inspect
+
+import numpy as np
+
+from .base import DynamicModel, check_horizon
+from .data import IdData
+from .exceptions import DataError
+from .metrics import fit_percent, nrmse_fit
+
+__all__ = ["identify", "predict", "simulate", "compare", "CompareResult", "METHODS"]
+
+#: method name -> "module:Class" (imported lazily so the baselines load without CasADi work)
+METHODS = {
+    "joint": "sysid_deep.deep:DeepDynamicalModel",
+    "separate": "sysid_deep.deep:DeepDynamicalModel",
+    "n4sid": "sysid_deep.baselines.n4sid:N4SID",
+    "naive": "sysid_deep.baselines.naive:NaivePredictor",
+}
+
+_DEFAULT = object()
+
+
+def _estimator_class(method):
+    if not isinstance(method, str) or method not in METHODS:
+        raise ValueError(f"method must be one of {sorted(METHODS)}, got {method!r}")
+    module, _, name = METHODS[method].partition(":")
+    return getattr(importlib.import_module(module), name)
+
+
+def make_estimator(method="joint", order=_DEFAULT, **options):
+    """An unfitted estimator for ``method`` with the given settings (see :func:`identify`)."""
+    cls = _estimator_class(method)
+    accepted = set(inspect.signature(cls.__init__).parameters) - {"self"}
+    if method in ("joint", "separate"):
+        if "training" in options:
+            raise TypeError(f"training is set by method={method!r}; do not pass it as well")
+        options["training"] = method
+    if order is not _DEFAULT:
+        if "order" not in accepted:
+            raise TypeError(f"method={method!r} takes no order (it has no model order)")
+        options["order"] = order
+    unknown = sorted(set(options) - accepted)
+    if unknown:
+        raise TypeError(
+            f"unknown option(s) {', '.join(unknown)} for method={method!r}; "
+            f"valid options are: {', '.join(sorted(accepted)) or 'none'}"
+        )
+    return cls(**options)
+
+
+def identify(data, method="joint", order=_DEFAULT, *, validation_data=None, **options):
+    """Identify a dynamical model from data.
+
+    Parameters
+    ----------
+    data : IdData
+        Training data (frames or signals, with inputs).
+    method : {"joint", "separate", "n4sid", "naive"}, default "joint"
+        ``"joint"``: the paper's deep dynamical model, auto-encoder and NARX trained
+        together on V_R + V_P; ``"separate"``: auto-encoder on V_R, then NARX on V_P;
+        ``"n4sid"``: linear subspace identification; ``"naive"``: previous frame.
+    order : int, optional
+        NARX order ``n`` for the deep models (default 2); state dimension for
+        ``"n4sid"`` (default None: chosen from the singular values). Not accepted by
+        ``"naive"``.
+    validation_data : IdData, optional
+        For early stopping and for choosing among restarts; never fitted on.
+    **options
+        Settings of the estimator class (see its docstring), e.g. ``latent_dim``,
+        ``solver``, ``max_iter``, ``random_state``, ``verbose``.
+
+    Returns
+    -------
+    DynamicModel
+        The fitted model.
+    """
+    est = make_estimator(method, order, **options)
+    return est.fit(data, validation_data=validation_data)
+
+
+def _check_model(model, name="model"):
+    if not isinstance(model, DynamicModel):
+        raise TypeError(f"{name} must be a fitted sysid_deep model (from identify), got {type(model).__name__}")
+    return model
+
+
+def predict(model, data, horizon=1):
+    """``horizon``-step-ahead predictions of ``data`` (see :meth:`DynamicModel.predict`)."""
+    return _check_model(model).predict(data, horizon)
+
+
+def simulate(model, u, initial=None):
+    """Free-run simulation (see :meth:`DynamicModel.simulate`)."""
+    return _check_model(model).simulate(u, initial)
+
+
+def model_label(model):
+    """Short name of a model for tables and legends (its method)."""
+    return getattr(model, "method_name", type(model).__name__)
+
+
+class CompareResult:
+    """FIT of several models at several horizons, scored on the same time steps.
+
+    Attributes
+    ----------
+    horizons : ndarray of int
+    fit : dict of str -> ndarray
+        The paper's FIT_p in percent, one value per horizon, for every model.
+    nrmse : dict of str -> ndarray or None
+        MATLAB's per-output NRMSE fit, shape ``(len(horizons), ny)``; None for frames.
+    t0 : int
+        First scored time index (the latest at which every model is defined).
+    n_scored : int
+        Number of scored time steps.
+    """
+
+    def __init__(self, horizons, fit, nrmse, t0, n_scored):
+        self.horizons = np.asarray(horizons, dtype=int)
+        self.fit = fit
+        self.nrmse = nrmse
+        self.t0 = t0
+        self.n_scored = n_scored
+
+    @property
+    def names(self):
+        return list(self.fit)
+
+    def to_dict(self):
+        """Plain JSON-able dict of every number."""
+        return {
+            "horizons": self.horizons.tolist(),
+            "fit_percent": {k: np.asarray(v).tolist() for k, v in self.fit.items()},
+            "nrmse_fit": None if self.nrmse is None else {k: np.asarray(v).tolist() for k, v in self.nrmse.items()},
+            "t0": self.t0,
+            "n_scored": self.n_scored,
+        }
+
+    def __str__(self):
+        width = max(8, *(len(n) for n in self.fit))
+        head = "FIT_p (%)".ljust(width) + "".join(f"{'p=' + str(p):>8}" for p in self.horizons)
+        rows = [head, "-" * len(head)]
+        for name, vals in self.fit.items():
+            rows.append(name.ljust(width) + "".join(f"{v:8.2f}" for v in vals))
+        rows.append(f"scored on t = {self.t0}..{self.t0 + self.n_scored - 1} ({self.n_scored} steps)")
+        return "\n".join(rows)
+
+    def __repr__(self):
+        return f"CompareResult(models={self.names}, horizons={self.horizons.tolist()})"
+
+
+def compare(data, *models, horizons=range(9), names=None):
+    """Compare models by their k-step-ahead predictions (MATLAB's ``compare``).
+
+    Parameters
+    ----------
+    data : IdData
+        Validation data, compatible with every model.
+    *models : DynamicModel
+        Fitted models.
+    horizons : iterable of int, default ``range(9)``
+        Prediction horizons ``p``.
+    names : sequence of str, optional
+        Labels (default: each model's method, numbered when repeated).
+
+    Returns
+    -------
+    CompareResult
+        Every model and horizon is scored on the same time indices
+        ``t0 .. N-1``, ``t0`` the latest first-defined index among them.
+    """
+    if not isinstance(data, IdData):
+        raise TypeError(f"data must be a sysid_deep.IdData, got {type(data).__name__}")
+    if not models:
+        raise TypeError("compare needs at least one model")
+    for i, m in enumerate(models):
+        _check_model(m, f"models[{i}]")
+    hz = [check_horizon(p, "horizons") for p in horizons]
+    if not hz:
+        raise DataError("horizons must hold at least one horizon")
+    if names is None:
+        labels = [model_label(m) for m in models]
+        names = [
+            f"{lab}#{labels[:i].count(lab) + 1}" if labels.count(lab) > 1 else lab
+            for i, lab in enumerate(labels)
+        ]
+    elif len(names) != len(models) or len(set(names)) != len(names):
+        raise DataError(f"names must be {len(models)} distinct labels, got {names!r}")
+    t0 = max(m.first_defined(p) for m in models for p in hz)
+    if t0 >= data.N:
+        raise DataError(
+            f"data has N={data.N} samples, too short to score horizons up to {max(hz)} "
+            f"(the models are first defined at t={t0})"
+        )
+    fit, nrmse = {}, (None if data.is_image else {})
+    Y = data.Y[t0:]
+    for name, m in zip(names, models):
+        preds = [m.predict(data, p).reshape(data.N, -1)[t0:] for p in hz]
+        fit[name] = np.array([fit_percent(Y, P) for P in preds])
+        if nrmse is not None:
+            nrmse[name] = np.array([nrmse_fit(Y, P) for P in preds])
+    return CompareResult(hz, fit, nrmse, t0, data.N - t0)

@@ -1,0 +1,216 @@
+"""The interface shared by every model: fit, predict (k steps ahead), simulate.
+
+A model sees outputs through an *output map*: for image data (or any data with more
+outputs than ``pca_components``) the outputs are reduced by :class:`PixelPCA`, fitted
+on the training data only; otherwise the outputs are used as they are. Subclasses
+implement three methods on those *features* (PCA scores or raw outputs):
+
+``_fit_features(X, U, X_val, U_val)``
+    learn from time-first arrays ``X`` ``(N, nx)`` and ``U`` ``(N, nu)`` or None;
+``_predict_features(X, U, horizon)``
+    return ``(N, nx)`` predictions of ``X[t]`` from ``X[:t - horizon + 1]`` and
+    ``U[:t]``, NaN in rows where the prediction is not defined;
+``_simulate_features(X0, U0, U, M)``
+    free run of ``M`` steps over the future inputs ``U`` (None without inputs) from
+    the initial samples ``X0``, ``U0`` (None when no history is given).
+
+and the two ints ``n_initial_`` (samples of history needed before a prediction) and
+``first_defined(horizon)``. The base class does validation, the output map, shapes
+and the conversion back to pixels, once for all models.
+"""
+
+import numbers
+
+import numpy as np
+from sklearn.base import BaseEstimator
+from sklearn.utils.validation import check_is_fitted
+
+from .data import IdData, as_float_array
+from .exceptions import DataError
+from .preprocessing import PixelPCA
+
+__all__ = ["DynamicModel", "check_horizon"]
+
+
+def check_horizon(horizon, name="horizon"):
+    """Validate a prediction horizon: an int ``>= 0`` (``numpy.inf`` for simulation)."""
+    if isinstance(horizon, bool) or not isinstance(horizon, numbers.Integral):
+        raise TypeError(f"{name} must be a non-negative int, got {horizon!r}")
+    if horizon < 0:
+        raise DataError(f"{name} must be >= 0, got {horizon}")
+    return int(horizon)
+
+
+class DynamicModel(BaseEstimator):
+    """Base class of the identified models (scikit-learn estimator conventions).
+
+    Settings are stored as given in ``__init__`` and validated in :meth:`fit`;
+    learned attributes end in ``_``.
+    """
+
+    #: class attribute; None means "never reduce the outputs"
+    pca_components = None
+
+    # -- what subclasses provide ------------------------------------------------------
+    def _fit_features(self, X, U, X_val, U_val):  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def _predict_features(self, X, U, horizon):  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def _simulate_features(self, X0, U0, U, M):  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def first_defined(self, horizon):
+        """First time index at which the ``horizon``-step prediction is defined."""
+        check_is_fitted(self)
+        return horizon + max(self.n_initial_ - 1, 0) if horizon > 0 else 0
+
+    # -- the shared mechanism ---------------------------------------------------------
+    def fit(self, data, validation_data=None):
+        """Identify the model from training data.
+
+        Parameters
+        ----------
+        data : IdData
+            Training data.
+        validation_data : IdData, optional
+            Used by models that stop early or choose among restarts; never for fitting.
+
+        Returns
+        -------
+        self
+        """
+        data = _check_iddata(data, "data")
+        self.n_outputs_ = data.ny
+        self.n_inputs_ = data.nu
+        self.frame_shape_ = data.frame_shape
+        self.output_shape_ = tuple(data.y.shape[1:])
+        self.Ts_ = data.Ts
+        self.y_names_ = data.y_names
+        self.u_names_ = data.u_names
+        if validation_data is not None:
+            validation_data = self._check_compatible(validation_data, "validation_data")
+        n_pca = self.pca_components
+        if n_pca is not None and data.ny > n_pca:
+            self.pca_ = PixelPCA(n_pca).fit(data.Y)
+        else:
+            self.pca_ = None
+        X = self._to_features(data)
+        Xv = Uv = None
+        if validation_data is not None:
+            Xv, Uv = self._to_features(validation_data), validation_data.u
+        self._fit_features(X, data.u, Xv, Uv)
+        return self
+
+    def predict(self, data, horizon=1):
+        """Predictions ``horizon`` steps ahead, with the future inputs known.
+
+        Parameters
+        ----------
+        data : IdData
+            Measured outputs and inputs; compatible with the training data.
+        horizon : int, default 1
+            ``p`` in ``yhat[t] = yhat(t | t - p)``: the prediction of ``y[t]`` from the
+            outputs up to ``t - p`` and the inputs up to ``t - 1``. ``0`` gives the
+            model's filtered (reconstructed) outputs.
+
+        Returns
+        -------
+        ndarray, shape ``data.y.shape``
+            Rows ``t < first_defined(horizon)`` are NaN.
+        """
+        check_is_fitted(self)
+        horizon = check_horizon(horizon)
+        data = self._check_compatible(data, "data")
+        need = self.first_defined(horizon) + 1
+        if data.N < need:
+            raise DataError(
+                f"data has N={data.N} samples, too short for horizon={horizon}: this model "
+                f"needs at least {need} (history of {self.n_initial_} plus the horizon)"
+            )
+        Xhat = self._predict_features(self._to_features(data), data.u, horizon)
+        return self._from_features(Xhat).reshape(data.y.shape)
+
+    def simulate(self, u, initial=None):
+        """Free-run simulation over future inputs.
+
+        Parameters
+        ----------
+        u : array_like, shape (M, nu), or None for a model without inputs
+            Inputs at the M simulated time steps.
+        initial : IdData, optional
+            Measured samples just before the simulation (at least ``n_initial_``); the
+            model's state is taken from them. Required by models with ``n_initial_ > 0``.
+
+        Returns
+        -------
+        IdData
+            The simulated outputs (frames for image models) with the inputs ``u``.
+        """
+        check_is_fitted(self)
+        if initial is None:
+            if self.n_initial_ > 0:
+                raise DataError(
+                    f"initial must be an IdData with at least {self.n_initial_} samples: "
+                    "this model starts from measured history"
+                )
+            X0 = U0 = None
+        else:
+            initial = self._check_compatible(initial, "initial")
+            if initial.N < self.n_initial_:
+                raise DataError(
+                    f"initial has N={initial.N} samples, this model needs at least {self.n_initial_}"
+                )
+            X0, U0 = self._to_features(initial), initial.u
+        if self.n_inputs_:
+            U = as_float_array(u, "u", ndim=(1, 2))
+            if U.ndim == 1:
+                U = U[:, None]
+            if U.shape[1] != self.n_inputs_:
+                raise DataError(f"u must have {self.n_inputs_} columns (nu of the training data), got {U.shape[1]}")
+            M = U.shape[0]
+        else:
+            if u is None:
+                raise TypeError("u must be None or an int number of steps for a model without inputs")
+            if isinstance(u, numbers.Integral):
+                M, U = int(u), None
+            else:
+                raise DataError(
+                    "this model was fitted without inputs: pass u as the number of steps to simulate"
+                )
+        if M < 1:
+            raise DataError(f"u must hold at least one time step, got {M}")
+        Xs = self._simulate_features(X0, U0, U, M)
+        Y = self._from_features(Xs).reshape((M,) + self.output_shape_)
+        return IdData(Y, U, self.Ts_, y_names=self.y_names_, u_names=self.u_names_ or None)
+
+    # -- helpers ------------------------------------------------------------------------
+    def _to_features(self, data):
+        return self.pca_.transform(data.Y) if self.pca_ is not None else np.array(data.Y)
+
+    def _from_features(self, X):
+        return self.pca_.inverse_transform(X) if self.pca_ is not None else np.asarray(X, dtype=float)
+
+    def _check_compatible(self, data, name):
+        data = _check_iddata(data, name)
+        if data.ny != self.n_outputs_ or data.frame_shape != self.frame_shape_:
+            what = f"frames {self.frame_shape_}" if self.frame_shape_ else f"{self.n_outputs_} outputs"
+            got = f"frames {data.frame_shape}" if data.frame_shape else f"{data.ny} outputs"
+            raise DataError(f"{name} must have {what} like the training data, got {got}")
+        if data.nu != self.n_inputs_:
+            if self.n_inputs_ and not data.nu:
+                raise DataError(f"{name} has no inputs, but the model was fitted with nu={self.n_inputs_}")
+            if data.nu and not self.n_inputs_:
+                raise DataError(f"{name} has inputs (nu={data.nu}), but the model was fitted without inputs")
+            raise DataError(f"{name} must have nu={self.n_inputs_} inputs like the training data, got {data.nu}")
+        return data
+
+
+def _check_iddata(data, name):
+    if not isinstance(data, IdData):
+        raise TypeError(
+            f"{name} must be a sysid_deep.IdData, got {type(data).__name__}; "
+            "wrap arrays with IdData(y, u, Ts)"
+        )
+    return data

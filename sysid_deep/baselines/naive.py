@@ -1,0 +1,36 @@
+"""The naive predictor of the paper: the prediction p steps ahead is the frame p steps back."""
+
+import numpy as np
+from sklearn.utils.validation import check_is_fitted
+
+from ..base import DynamicModel
+
+__all__ = ["NaivePredictor"]
+
+
+class NaivePredictor(DynamicModel):
+    """Constant prediction ``yhat(t | t - p) = y(t - p)`` (the paper's "const. pred.").
+
+    It learns nothing; ``fit`` only records the data's shapes so the model checks
+    later data like any other. Its FIT_0 is 100 % by construction.
+    """
+
+    method_name = "naive"
+
+    def __init__(self):
+        pass
+
+    def _fit_features(self, X, U, X_val, U_val):
+        self.n_initial_ = 1
+
+    def first_defined(self, horizon):
+        check_is_fitted(self)
+        return horizon
+
+    def _predict_features(self, X, U, horizon):
+        out = np.full_like(X, np.nan)
+        out[horizon:] = X[: X.shape[0] - horizon]
+        return out
+
+    def _simulate_features(self, X0, U0, U, M):
+        return np.repeat(X0[-1:], M, axis=0)

@@ -1,0 +1,281 @@
+"""Identification data: outputs (signals or image frames), inputs and sample time.
+
+:class:`IdData` plays the role of MATLAB's ``iddata``: it is what every function of
+the package takes and returns. Arrays are *time first*: ``y`` is ``(N, ny)`` for
+signals or ``(N, H, W)`` for a stack of gray frames, ``u`` is ``(N, nu)``.
+"""
+
+import json
+import numbers
+import os
+
+import numpy as np
+
+from .exceptions import DataError
+
+__all__ = ["IdData", "as_float_array"]
+
+
+def as_float_array(x, name, ndim=None, allow_none=False):
+    """Return a float64 copy of ``x``, checked to be finite and of the given rank.
+
+    Parameters
+    ----------
+    x : array_like or None
+        The values to check.
+    name : str
+        Argument name used in error messages.
+    ndim : int or tuple of int, optional
+        Accepted numbers of dimensions.
+    allow_none : bool, default False
+        Return None for None instead of raising.
+
+    Returns
+    -------
+    ndarray or None
+        A new array: the caller's data is never aliased, so nothing the user gave is
+        mutated by later in-place work.
+    """
+    if x is None:
+        if allow_none:
+            return None
+        raise TypeError(f"{name} must be an array, got None")
+    if isinstance(x, (str, bytes, dict)):
+        raise TypeError(f"{name} must be a numeric array, got {type(x).__name__}")
+    try:
+        arr = np.array(x, dtype=np.float64, copy=True)
+    except (TypeError, ValueError) as exc:
+        raise TypeError(f"{name} must be a numeric array: {exc}") from None
+    if ndim is not None:
+        allowed = (ndim,) if isinstance(ndim, int) else tuple(ndim)
+        if arr.ndim not in allowed:
+            raise DataError(
+                f"{name} must have {' or '.join(map(str, allowed))} dimensions, "
+                f"got shape {arr.shape}"
+            )
+    if arr.size and not np.all(np.isfinite(arr)):
+        bad = int(np.size(arr) - np.count_nonzero(np.isfinite(arr)))
+        raise DataError(f"{name} contains {bad} NaN or inf values; all values must be finite")
+    return arr
+
+
+def _check_names(names, n, default_prefix, argname):
+    if names is None:
+        return tuple(f"{default_prefix}{i + 1}" for i in range(n))
+    if isinstance(names, str):
+        names = (names,)
+    names = tuple(str(s) for s in names)
+    if len(names) != n:
+        raise DataError(f"{argname} must name {n} signals, got {len(names)} names")
+    return names
+
+
+class IdData:
+    """Sampled input-output data of a dynamical system.
+
+    Parameters
+    ----------
+    y : array_like, shape (N, ny) or (N, H, W) or (N,)
+        Outputs, time first. A 3-D array is a stack of ``N`` frames of ``H x W``
+        pixels; the frame shape is kept so predictions can be shown as images. A 1-D
+        array is one output channel.
+    u : array_like, shape (N, nu) or (N,), optional
+        Inputs applied at the same sampling instants; None for a system without
+        inputs (a time series).
+    Ts : float, default 1.0
+        Sample time in seconds (MATLAB's ``Ts``, python-control's ``dt``).
+    y_names, u_names : sequence of str, optional
+        Signal names (default ``y1, y2, ...`` and ``u1, ...``). For frames, ``y_names``
+        is not used for individual pixels.
+    name : str, optional
+        A label for the data set.
+
+    Attributes
+    ----------
+    y : ndarray
+        Outputs in the shape given (read-only copy).
+    u : ndarray or None
+        Inputs of shape ``(N, nu)`` (read-only copy).
+    frame_shape : tuple of int or None
+        ``(H, W)`` for image data.
+
+    Notes
+    -----
+    The arrays are copied and made read-only, so neither the caller's arrays nor the
+    data object can be changed behind the other's back.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> d = IdData(np.zeros((10, 2)), np.ones((10, 1)), Ts=0.1)
+    >>> d.N, d.ny, d.nu
+    (10, 2, 1)
+    >>> train, val = d.split(0.6)
+    >>> train.N, val.N
+    (6, 4)
+    """
+
+    def __init__(self, y, u=None, Ts=1.0, *, y_names=None, u_names=None, name=None):
+        y = as_float_array(y, "y", ndim=(1, 2, 3))
+        if y.ndim == 1:
+            y = y[:, None]
+        if y.shape[0] == 0:
+            raise DataError("y must hold at least one sample, got 0")
+        if y.ndim == 3 and min(y.shape[1:]) == 0:
+            raise DataError(f"y frames must be non-empty, got frame shape {y.shape[1:]}")
+        if y.ndim == 2 and y.shape[1] == 0:
+            raise DataError("y must have at least one output channel, got shape (N, 0)")
+        u = as_float_array(u, "u", ndim=(1, 2), allow_none=True)
+        if u is not None:
+            if u.ndim == 1:
+                u = u[:, None]
+            if u.shape[1] == 0:
+                u = None
+            elif u.shape[0] != y.shape[0]:
+                raise DataError(
+                    f"u must have as many samples as y: y has N={y.shape[0]}, "
+                    f"u has {u.shape[0]} (arrays are time first, (N, nu))"
+                )
+        if isinstance(Ts, bool) or not isinstance(Ts, numbers.Real):
+            raise TypeError(f"Ts must be a positive real number, got {type(Ts).__name__}")
+        Ts = float(Ts)
+        if not np.isfinite(Ts) or Ts <= 0:
+            raise DataError(f"Ts must be a positive finite sample time, got {Ts}")
+        y.flags.writeable = False
+        if u is not None:
+            u.flags.writeable = False
+        self.y = y
+        self.u = u
+        self.Ts = Ts
+        self.frame_shape = tuple(y.shape[1:]) if y.ndim == 3 else None
+        self.y_names = None if self.frame_shape else _check_names(y_names, y.shape[1], "y", "y_names")
+        self.u_names = _check_names(u_names, self.nu, "u", "u_names") if u is not None else ()
+        self.name = name
+
+    # -- sizes -------------------------------------------------------------------------
+    @property
+    def N(self):
+        """Number of samples."""
+        return self.y.shape[0]
+
+    def __len__(self):
+        return self.N
+
+    @property
+    def ny(self):
+        """Number of output channels (pixels for frames)."""
+        return int(np.prod(self.y.shape[1:]))
+
+    @property
+    def nu(self):
+        """Number of inputs (0 for a time series)."""
+        return 0 if self.u is None else self.u.shape[1]
+
+    @property
+    def is_image(self):
+        """True when the outputs are frames."""
+        return self.frame_shape is not None
+
+    @property
+    def Y(self):
+        """Outputs as a 2-D ``(N, ny)`` view, frames flattened row-major."""
+        return self.y.reshape(self.N, self.ny)
+
+    @property
+    def frames(self):
+        """Outputs as ``(N, H, W)`` frames; raises for non-image data."""
+        if self.frame_shape is None:
+            raise AttributeError("this IdData holds signals, not frames (frame_shape is None)")
+        return self.y
+
+    @property
+    def time(self):
+        """Sampling instants ``0, Ts, 2 Ts, ...``."""
+        return np.arange(self.N) * self.Ts
+
+    # -- construction from this one ----------------------------------------------------
+    def with_outputs(self, Y, *, u="keep"):
+        """A new IdData with other outputs and the same inputs, Ts and names.
+
+        ``Y`` may be flat ``(N, ny)``; it is reshaped to the frame shape of ``self``.
+        """
+        Y = np.asarray(Y, dtype=float)
+        shape = (Y.shape[0],) + (self.frame_shape or (self.ny,))
+        uu = self.u if isinstance(u, str) and u == "keep" else u
+        return IdData(
+            Y.reshape(shape), uu, self.Ts, y_names=self.y_names,
+            u_names=self.u_names or None, name=self.name,
+        )
+
+    def __getitem__(self, index):
+        """Time slicing: ``data[10:50]`` keeps every signal between those samples."""
+        if not isinstance(index, slice):
+            raise TypeError(f"IdData index must be a slice of time, got {type(index).__name__}")
+        y = self.y[index]
+        if y.shape[0] == 0:
+            raise DataError(f"time slice {index} of data with N={self.N} is empty")
+        return IdData(
+            y, None if self.u is None else self.u[index], self.Ts * (index.step or 1),
+            y_names=self.y_names, u_names=self.u_names or None, name=self.name,
+        )
+
+    def split(self, fraction=0.5):
+        """Split in time into training and validation parts.
+
+        Parameters
+        ----------
+        fraction : float in (0, 1) or int
+            Fraction of the samples (or, as an int, number of samples) for the first part.
+
+        Returns
+        -------
+        train, validation : IdData
+        """
+        if isinstance(fraction, numbers.Integral) and not isinstance(fraction, bool):
+            n = int(fraction)
+        elif isinstance(fraction, numbers.Real) and 0 < fraction < 1:
+            n = int(round(fraction * self.N))
+        else:
+            raise DataError(f"fraction must be in (0, 1) or an int sample count, got {fraction!r}")
+        if not 0 < n < self.N:
+            raise DataError(f"split point must leave samples on both sides, got {n} of N={self.N}")
+        return self[:n], self[n:]
+
+    # -- I/O -------------------------------------------------------------------------
+    def save(self, path):
+        """Write to a ``.npz`` file (arrays plus JSON metadata, no pickle)."""
+        meta = {
+            "format": "sysid_deep.IdData", "version": 1, "Ts": self.Ts,
+            "y_names": self.y_names, "u_names": list(self.u_names), "name": self.name,
+        }
+        arrays = {"y": self.y, "meta": np.array(json.dumps(meta))}
+        if self.u is not None:
+            arrays["u"] = self.u
+        path = os.fspath(path)
+        tmp = path + ".tmp.npz"
+        np.savez(tmp, **arrays)
+        os.replace(tmp, path)
+        return path
+
+    @classmethod
+    def load(cls, path):
+        """Read data written by :meth:`save`, or any ``.npz`` with arrays ``y`` (and ``u``)."""
+        try:
+            with np.load(os.fspath(path), allow_pickle=False) as f:
+                files = set(f.files)
+                if "y" not in files:
+                    raise DataError(f"{path} holds no array 'y' (found {sorted(files)})")
+                meta = json.loads(str(f["meta"])) if "meta" in files else {}
+                y, u = f["y"], (f["u"] if "u" in files else None)
+        except (OSError, ValueError, EOFError) as exc:
+            if isinstance(exc, DataError):
+                raise
+            raise DataError(f"cannot read data file {path}: {exc}") from None
+        return cls(
+            y, u, meta.get("Ts", 1.0), y_names=meta.get("y_names"),
+            u_names=meta.get("u_names") or None, name=meta.get("name"),
+        )
+
+    def __repr__(self):
+        out = f"frames {self.frame_shape}" if self.frame_shape else f"ny={self.ny}"
+        return f"IdData(N={self.N}, {out}, nu={self.nu}, Ts={self.Ts:g})"
