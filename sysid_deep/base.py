@@ -50,6 +50,9 @@ class DynamicModel(BaseEstimator):
 
     #: class attribute; None means "never reduce the outputs"
     pca_components = None
+    #: models whose costs are in pixel space get the PCA truncation residual of every
+    #: training (and validation) frame as ``residual=``, ``residual_val=`` keywords
+    _fit_uses_residual = False
 
     # -- what subclasses provide ------------------------------------------------------
     def _fit_features(self, X, U, X_val, U_val):  # pragma: no cover - abstract
@@ -100,7 +103,11 @@ class DynamicModel(BaseEstimator):
         Xv = Uv = None
         if validation_data is not None:
             Xv, Uv = self._to_features(validation_data), validation_data.u
-        self._fit_features(X, data.u, Xv, Uv)
+        extra = {}
+        if self._fit_uses_residual:
+            extra["residual"] = self._residual(data)
+            extra["residual_val"] = None if validation_data is None else self._residual(validation_data)
+        self._fit_features(X, data.u, Xv, Uv, **extra)
         return self
 
     def predict(self, data, horizon=1):
@@ -188,6 +195,9 @@ class DynamicModel(BaseEstimator):
     # -- helpers ------------------------------------------------------------------------
     def _to_features(self, data):
         return self.pca_.transform(data.Y) if self.pca_ is not None else np.array(data.Y)
+
+    def _residual(self, data):
+        return self.pca_.residual(data.Y) if self.pca_ is not None else np.zeros(data.N)
 
     def _from_features(self, X):
         return self.pca_.inverse_transform(X) if self.pca_ is not None else np.asarray(X, dtype=float)

@@ -1,0 +1,352 @@
+"""The deep dynamical model: auto-encoder features and a NARX predictor, trained by PEM.
+
+:class:`DeepDynamicalModel` is the paper's model. Frames are reduced by PCA (fitted
+on the training data), an encoder ``g^-1`` maps the scores to features ``z_t``, a
+NARX network ``l`` predicts ``z_t`` from the ``n`` past features and inputs, and a
+decoder ``g`` maps features back. ``training="joint"`` minimises ``V_R + V_P`` over
+all parameters; ``training="separate"`` minimises ``V_R`` over the auto-encoder and
+then ``V_P`` over the NARX with the auto-encoder fixed.
+"""
+
+import numbers
+
+import casadi as ca
+import numpy as np
+from sklearn.utils.validation import check_is_fitted
+
+from ._mxeval import numpy_or_casadi
+from .base import DynamicModel
+from .exceptions import DataError
+from .networks import AutoencoderNARX
+from .objectives import CostGraph
+from .optimizers import SOLVERS, Problem, minimize
+from .predictor import regressor, rollout
+from .pretraining import init_narx, pretrain_autoencoder
+
+__all__ = ["DeepDynamicalModel"]
+
+TRAININGS = ("joint", "separate")
+
+
+def _check_int(value, name, low=1):
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < low:
+        raise ValueError(f"{name} must be an int >= {low}, got {value!r}")
+    return int(value)
+
+
+def _check_widths(value, name):
+    if isinstance(value, numbers.Integral):
+        value = (value,)
+    try:
+        widths = tuple(value)
+    except TypeError:
+        raise TypeError(f"{name} must be a sequence of layer widths, got {value!r}") from None
+    for w in widths:
+        _check_int(w, f"{name} entries")
+    return widths
+
+
+class DeepDynamicalModel(DynamicModel):
+    """Deep dynamical model from image pixels (Wahlström, Schön and Deisenroth).
+
+    Parameters
+    ----------
+    order : int, default 2
+        NARX order ``n``: the predictor sees ``z_{t-1}, u_{t-1}, ..., z_{t-n}, u_{t-n}``.
+    latent_dim : int, default 2
+        Feature dimension (2 in both of the paper's experiments).
+    hidden : sequence of int, default (25, 12, 6)
+        Hidden widths of the encoder; the decoder mirrors them. The paper's pendulum
+        uses 50-25-12-6-2 (this default), its tile 50-25-12-8-2.
+    narx_hidden : sequence of int, default (4,)
+        Hidden widths of the NARX network (paper: 6-4-2 for the pendulum, 8-5-2 for the
+        tile, the first number being ``order * (latent_dim + nu)``).
+    pca_components : int or None, default 50
+        Outputs with more channels than this (frames) are reduced by PCA fitted on the
+        training data; None uses the outputs as they are.
+    training : {"joint", "separate"}, default "joint"
+        The paper's joint (``V_R + V_P``) or separate (``V_R``, then ``V_P``) training.
+    solver : {"bfgs", "ipopt"}, default "bfgs"
+        Limited-memory BFGS on the exact CasADi gradient, or IPOPT.
+    max_iter : int, default 3000
+        Iteration limit of each training stage.
+    tol : float, default 1e-10
+        Convergence tolerance handed to the solver.
+    loss_horizon : int, default 1
+        ``k > 1`` trains on the 1..k-step prediction errors of the rolled-out NARX
+        (beyond the paper; its Discussion tried it). 1 is the paper's ``V_P``.
+    n_restarts : int, default 1
+        Trainings from different NARX initialisations; the best is kept, judged on
+        ``validation_data`` when given (never on test data), else on the training cost.
+    early_stopping : bool, default True
+        With validation data, stop when the validation cost has not improved for
+        ``patience`` iterations. The best point on validation data is returned
+        whenever validation data is given.
+    patience : int, default 500
+    hessian : {"limited-memory", "exact"}, default "limited-memory"
+        IPOPT's Hessian (exact is for small networks only).
+    random_state : int, numpy Generator or None
+        Seeds the NARX initialisation of every restart; the PCA pre-training is
+        deterministic.
+    verbose : int, default 1
+        0 silent; 1 progress lines (iteration, cost, V_P, V_R, validation FIT_1);
+        2 also the solver's own output.
+
+    Attributes
+    ----------
+    params_ : ndarray
+        The flat parameter vector (layout in ``net_.layout``).
+    net_ : AutoencoderNARX
+        The architecture.
+    pca_ : PixelPCA or None
+    u_mean_, u_scale_ : ndarray
+        Input normalisation applied before the networks.
+    training_result_ : TrainingResult
+        Of the kept restart (its last stage); ``stage_results_`` holds every stage.
+    restart_scores_ : ndarray
+        The score of every restart (validation or training cost).
+    V_P_, V_R_ : float
+        The paper's costs on the training data.
+    n_initial_ : int
+        Samples of history needed before a prediction (``order``).
+
+    Examples
+    --------
+    >>> from sysid_deep.experiments import pendulum               # doctest: +SKIP
+    >>> train, val = pendulum(seed=0), pendulum(seed=1)           # doctest: +SKIP
+    >>> model = DeepDynamicalModel(random_state=0).fit(train, validation_data=val)  # doctest: +SKIP
+    >>> yhat = model.predict(val, horizon=8)                      # doctest: +SKIP
+    """
+
+    _fit_uses_residual = True
+
+    def __init__(self, order=2, latent_dim=2, hidden=(25, 12, 6), narx_hidden=(4,), pca_components=50,
+                 training="joint", solver="bfgs", max_iter=3000, tol=1e-10, loss_horizon=1,
+                 n_restarts=1, early_stopping=True, patience=500, hessian="limited-memory",
+                 random_state=None, verbose=1):
+        self.order = order
+        self.latent_dim = latent_dim
+        self.hidden = hidden
+        self.narx_hidden = narx_hidden
+        self.pca_components = pca_components
+        self.training = training
+        self.solver = solver
+        self.max_iter = max_iter
+        self.tol = tol
+        self.loss_horizon = loss_horizon
+        self.n_restarts = n_restarts
+        self.early_stopping = early_stopping
+        self.patience = patience
+        self.hessian = hessian
+        self.random_state = random_state
+        self.verbose = verbose
+
+    @property
+    def method_name(self):
+        return self.training
+
+    # -- fitting --------------------------------------------------------------------
+    def _validate_params(self):
+        _check_int(self.order, "order")
+        _check_int(self.latent_dim, "latent_dim")
+        _check_int(self.max_iter, "max_iter", low=0)
+        _check_int(self.loss_horizon, "loss_horizon")
+        _check_int(self.n_restarts, "n_restarts")
+        _check_int(self.patience, "patience")
+        if self.pca_components is not None:
+            _check_int(self.pca_components, "pca_components")
+        if self.training not in TRAININGS:
+            raise ValueError(f"training must be one of {TRAININGS}, got {self.training!r}")
+        if self.solver not in SOLVERS:
+            raise ValueError(f"solver must be one of {SOLVERS}, got {self.solver!r}")
+        if self.hessian not in ("limited-memory", "exact"):
+            raise ValueError(f"hessian must be 'limited-memory' or 'exact', got {self.hessian!r}")
+        if not (isinstance(self.tol, numbers.Real) and self.tol > 0):
+            raise ValueError(f"tol must be a positive number, got {self.tol!r}")
+        return _check_widths(self.hidden, "hidden"), _check_widths(self.narx_hidden, "narx_hidden")
+
+    def _fit_features(self, X, U, X_val, U_val, residual, residual_val):
+        hidden, narx_hidden = self._validate_params()
+        n, N = int(self.order), X.shape[0]
+        need = n + int(self.loss_horizon) + 1
+        if N < need:
+            raise DataError(
+                f"data has N={N} samples, too short for order={n} and loss_horizon={self.loss_horizon}: "
+                f"need at least {need}"
+            )
+        if X_val is not None and X_val.shape[0] < need:
+            raise DataError(f"validation_data has N={X_val.shape[0]} samples, need at least {need}")
+        if U is not None:
+            scale = U.std(axis=0)
+            if np.any(scale == 0):
+                raise DataError(
+                    f"u column(s) {np.flatnonzero(scale == 0).tolist()} are constant: a constant input "
+                    "carries no information for identification; drop it"
+                )
+            self.u_mean_, self.u_scale_ = U.mean(axis=0), scale
+        else:
+            self.u_mean_, self.u_scale_ = np.zeros(0), np.ones(0)
+        self.n_initial_ = n
+        self.net_ = net = AutoencoderNARX(X.shape[1], self.latent_dim, hidden, narx_hidden, n, self.n_inputs_)
+        Us, Us_val = self._scale_u(U), self._scale_u(U_val)
+        ae_blocks = pretrain_autoencoder(net, X)
+        Z0 = net.encoder(net.layout.unpack(net.layout.pack(ae_blocks)), X.T)
+
+        seeds = np.random.default_rng(self.random_state).integers(0, 2**32 - 1, size=int(self.n_restarts))
+        best = None
+        scores = []
+        for r, seed in enumerate(seeds):
+            rng = np.random.default_rng(int(seed))
+            w0 = net.layout.pack({**ae_blocks, **init_narx(net, Z0, None if Us is None else Us.T, rng)})
+            label = f"{self.training}" + (f" {r + 1}/{len(seeds)}" if len(seeds) > 1 else "")
+            w, stages = self._train(w0, X, Us, residual, X_val, Us_val, residual_val, label)
+            if X_val is not None:
+                score = self._graph(X_val, Us_val, residual_val, "joint" if self.training == "joint" else "prediction").cost
+                score = float(numpy_or_casadi(score)(w)[0].ravel()[0])
+            else:
+                score = float(stages[-1].fun)
+            scores.append(score)
+            if best is None or score < best[0]:
+                best = (score, w, stages)
+        _, self.params_, self.stage_results_ = best
+        self.training_result_ = self.stage_results_[-1]
+        self.restart_scores_ = np.array(scores)
+        terms = CostGraph(net, X, Us, residual, self.n_outputs_, "joint").terms
+        vp, vr = numpy_or_casadi(terms)(self.params_)
+        self.V_P_, self.V_R_ = float(vp.ravel()[0]), float(vr.ravel()[0])
+
+    def _graph(self, X, U, r, kind, w_fixed=None, free=None):
+        return CostGraph(self.net_, X, U, r, self.n_outputs_, kind,
+                         self.loss_horizon if kind != "reconstruction" else 1, w_fixed, free)
+
+    def _train(self, w0, X, U, r, X_val, U_val, r_val, label):
+        """Run the training stages from ``w0``; returns the parameters and stage results."""
+        lay = self.net_.layout
+        if self.training == "joint":
+            stages = [("joint", None)]
+        else:
+            stages = [("reconstruction", np.concatenate([lay.indices("enc."), lay.indices("dec.")])),
+                      ("prediction", lay.indices("narx."))]
+        w = np.array(w0)
+        results = []
+        for kind, free in stages:
+            if kind == "prediction":
+                # the NARX output layer is refitted to the trained features, as at the start
+                net = self.net_
+                Z = net.encoder(lay.unpack(w), X.T)
+                narx = init_narx(net, Z, None if U is None else U.T, np.random.default_rng(0))
+                last = net.narx.n_layers - 1
+                w = lay.pack({**lay.unpack(w), f"narx.W{last}": narx[f"narx.W{last}"],
+                              f"narx.b{last}": narx[f"narx.b{last}"]})
+            g = self._graph(X, U, r, kind, w, free)
+            validation = None
+            if X_val is not None:
+                gv = self._graph(X_val, U_val, r_val, kind, w, free)
+                vcost, vterms = numpy_or_casadi(gv.cost), numpy_or_casadi(gv.terms)
+
+                def validation(x, vcost=vcost, vterms=vterms):
+                    return float(vcost(x)[0].ravel()[0]), float(vterms(x)[0].ravel()[0])
+
+            problem = Problem(g.cost, g.cost_grad, g.terms, validation)
+            res = minimize(
+                problem, w[g.free], self.solver, max_iter=int(self.max_iter), tol=float(self.tol),
+                verbose=self.verbose, patience=int(self.patience) if (self.early_stopping and X_val is not None) else None,
+                hessian=self.hessian, label=f"{label}:{kind}" if len(stages) > 1 else label,
+            )
+            w = g.full(res.x)
+            results.append(res)
+            if res.interrupted:
+                break
+        return w, results
+
+    def _scale_u(self, U):
+        return None if U is None else (U - self.u_mean_) / self.u_scale_
+
+    # -- prediction -----------------------------------------------------------------
+    def _blocks(self):
+        return self.net_.layout.unpack(self.params_)
+
+    def _predict_features(self, X, U, horizon):
+        P, net = self._blocks(), self.net_
+        Z = net.encoder(P, X.T)
+        if horizon == 0:
+            return net.decoder(P, Z).T
+        Us = self._scale_u(U)
+        zp = rollout(lambda Phi: net.narx(P, Phi), Z, None if Us is None else Us.T, net.order, horizon)[-1]
+        out = np.full_like(X, np.nan)
+        out[net.order - 1 + horizon:] = net.decoder(P, zp).T
+        return out
+
+    def _simulate_features(self, X0, U0, U, M):
+        P, net, n = self._blocks(), self.net_, self.net_.order
+        Z = list(net.encoder(P, X0[-n:].T).T)
+        Uall = None if U is None else self._scale_u(np.vstack([U0[-n:], U]))
+        out = []
+        for s in range(M):
+            z_lags = [Z[-1 - k][:, None] for k in range(n)]
+            # u at times t-1 .. t-n for the step to t = n + s (rows of Uall are times 0..)
+            u_lags = None if Uall is None else [Uall[n + s - 1 - k][:, None] for k in range(n)]
+            z = net.narx(P, regressor(z_lags, u_lags))[:, 0]
+            Z.append(z)
+            out.append(z)
+        return net.decoder(P, np.array(out).T).T
+
+    def encode(self, data):
+        """Features ``z_t = g^-1(y_t)`` of every sample, shape ``(N, latent_dim)``."""
+        check_is_fitted(self)
+        data = self._check_compatible(data, "data")
+        return self.net_.encoder(self._blocks(), self._to_features(data).T).T
+
+    def decode(self, Z):
+        """Outputs (frames) ``g(z)`` for features ``Z`` of shape ``(K, latent_dim)``."""
+        check_is_fitted(self)
+        Z = np.asarray(Z, dtype=float)
+        if Z.ndim != 2 or Z.shape[1] != self.net_.latent_dim:
+            raise DataError(f"Z must have shape (K, {self.net_.latent_dim}), got {Z.shape}")
+        X = self.net_.decoder(self._blocks(), Z.T).T
+        return self._from_features(X).reshape((Z.shape[0],) + self.output_shape_)
+
+    # -- CasADi functions for users -------------------------------------------------
+    def casadi_functions(self):
+        """The trained networks as named ``casadi.Function`` objects (MX, one sample).
+
+        Returns
+        -------
+        dict
+            ``"encoder"``: ``y`` (flattened outputs, ``(ny, 1)``) -> ``z``;
+            ``"decoder"``: ``z`` -> ``y``;
+            ``"predictor"``: ``(z_lags, u_lags)`` -> ``z_next``, with ``z_lags`` the
+            stacked ``[z_{t-1}; ...; z_{t-n}]`` and ``u_lags`` ``[u_{t-1}; ...; u_{t-n}]``
+            in physical units (the input scaling is inside);
+            ``"one_step"``: ``(y_lags, u_lags)`` -> ``y_hat(t | t-1)``.
+
+        The PCA projection is part of the encoder and decoder, so a user can embed them
+        in an MPC or an estimator as they are.
+        """
+        check_is_fitted(self)
+        net, P = self.net_, {k: ca.DM(v) for k, v in self._blocks().items()}
+        n, m, nu, ny = net.order, net.latent_dim, self.n_inputs_, self.n_outputs_
+        y = ca.MX.sym("y", ny)
+        if self.pca_ is not None:
+            V, mu = ca.DM(self.pca_.components_), ca.DM(self.pca_.mean_)
+            to_x, from_x = (lambda v: ca.mtimes(V, v - mu)), (lambda x: ca.mtimes(V.T, x) + mu)
+        else:
+            to_x, from_x = (lambda v: v), (lambda x: x)
+        enc = ca.Function("encoder", [y], [net.encoder(P, to_x(y))], ["y"], ["z"])
+        z = ca.MX.sym("z", m)
+        dec = ca.Function("decoder", [z], [from_x(net.decoder(P, z))], ["z"], ["y"])
+        zl, ul = ca.MX.sym("z_lags", n * m), ca.MX.sym("u_lags", n * nu)
+        z_lags = [zl[k * m : (k + 1) * m] for k in range(n)]
+        u_lags = None
+        if nu:
+            mean, scale = ca.DM(self.u_mean_), ca.DM(self.u_scale_)
+            u_lags = [(ul[k * nu : (k + 1) * nu] - mean) / scale for k in range(n)]
+        pred = ca.Function("predictor", [zl, ul], [net.narx(P, regressor(z_lags, u_lags))],
+                           ["z_lags", "u_lags"], ["z_next"])
+        yl = ca.MX.sym("y_lags", n * ny)
+        zs = ca.vertcat(*[enc(yl[k * ny : (k + 1) * ny]) for k in range(n)])
+        one = ca.Function("one_step", [yl, ul], [dec(pred(zs, ul))], ["y_lags", "u_lags"], ["y_next"])
+        return {"encoder": enc, "decoder": dec, "predictor": pred, "one_step": one}
+
+    def __sklearn_is_fitted__(self):
+        return hasattr(self, "params_")

@@ -1,0 +1,171 @@
+"""Multilayer perceptrons as CasADi graphs, and the one flat parameter vector.
+
+Every network of the deep dynamical model (encoder ``g^-1``, decoder ``g``, NARX
+predictor ``l``) is an :class:`MLP` acting on a *batch matrix* whose columns are time
+steps, so one matrix product per layer serves the whole record. All parameters live
+in one flat vector whose layout (:class:`Layout`) is the only place that knows where
+each weight sits; CasADi graphs and numpy code slice it the same way (column-major,
+as CasADi stores matrices).
+"""
+
+import casadi as ca
+import numpy as np
+
+__all__ = ["Layout", "MLP", "ACTIVATIONS"]
+
+#: activation name -> (CasADi function, numpy function)
+ACTIVATIONS = {
+    "tanh": (ca.tanh, np.tanh),
+    "linear": (lambda x: x, lambda x: x),
+}
+
+
+class Layout:
+    """Named blocks of a flat parameter vector.
+
+    Parameters
+    ----------
+    blocks : list of (str, (rows, cols))
+        Block names and matrix shapes, in storage order.
+
+    Examples
+    --------
+    >>> lay = Layout([("W", (2, 3)), ("b", (2, 1))])
+    >>> lay.size
+    8
+    >>> w = lay.pack({"W": np.arange(6.0).reshape(2, 3), "b": np.ones((2, 1))})
+    >>> lay.unpack(w)["W"].tolist()
+    [[0.0, 1.0, 2.0], [3.0, 4.0, 5.0]]
+    """
+
+    def __init__(self, blocks):
+        self.blocks = [(str(n), (int(r), int(c))) for n, (r, c) in blocks]
+        names = [n for n, _ in self.blocks]
+        if len(set(names)) != len(names):
+            raise ValueError(f"parameter block names must be unique, got {names}")
+        self.offsets = {}
+        pos = 0
+        for name, (r, c) in self.blocks:
+            self.offsets[name] = (pos, pos + r * c, (r, c))
+            pos += r * c
+        self.size = pos
+
+    def __add__(self, other):
+        return Layout(self.blocks + other.blocks)
+
+    def indices(self, prefix):
+        """Positions in the flat vector of every block whose name starts with ``prefix``."""
+        idx = [np.arange(a, b) for n, (a, b, _) in self.offsets.items() if n.startswith(prefix)]
+        return np.concatenate(idx) if idx else np.zeros(0, dtype=int)
+
+    def unpack(self, w):
+        """Blocks of ``w`` (a CasADi MX/SX vector or a numpy array) as matrices."""
+        out = {}
+        for name, (a, b, (r, c)) in self.offsets.items():
+            if isinstance(w, np.ndarray):
+                out[name] = w[a:b].reshape((r, c), order="F")
+            else:
+                out[name] = ca.reshape(w[a:b], r, c)
+        return out
+
+    def pack(self, values):
+        """Flat numpy vector from a dict of block values (missing blocks are zero)."""
+        w = np.zeros(self.size)
+        for name, (a, b, (r, c)) in self.offsets.items():
+            if name in values:
+                w[a:b] = np.asarray(values[name], dtype=float).reshape((r, c)).ravel(order="F")
+        return w
+
+
+class MLP:
+    """A fully connected network ``h_{k+1} = sigma_k(W_k h_k + b_k)``.
+
+    Parameters
+    ----------
+    sizes : sequence of int
+        Layer widths, input first (``[50, 25, 12, 6, 2]`` is the paper's encoder).
+    activations : sequence of str
+        One activation per layer (``len(sizes) - 1``), keys of :data:`ACTIVATIONS`.
+    name : str
+        Prefix of the parameter block names (``"enc"`` gives ``enc.W0``, ``enc.b0``...).
+    """
+
+    def __init__(self, sizes, activations, name):
+        self.sizes = [int(s) for s in sizes]
+        self.activations = list(activations)
+        if len(self.activations) != len(self.sizes) - 1:
+            raise ValueError(
+                f"{name}: need {len(self.sizes) - 1} activations for sizes {self.sizes}, "
+                f"got {len(self.activations)}"
+            )
+        for a in self.activations:
+            if a not in ACTIVATIONS:
+                raise ValueError(f"activation must be one of {sorted(ACTIVATIONS)}, got {a!r}")
+        self.name = name
+        self.layout = Layout(
+            [
+                blk
+                for k, (din, dout) in enumerate(zip(self.sizes[:-1], self.sizes[1:]))
+                for blk in ((f"{name}.W{k}", (dout, din)), (f"{name}.b{k}", (dout, 1)))
+            ]
+        )
+
+    @property
+    def n_layers(self):
+        return len(self.sizes) - 1
+
+    def __call__(self, params, H):
+        """The network applied to the columns of ``H`` (CasADi or numpy).
+
+        ``params`` is the dict of blocks from :meth:`Layout.unpack` (it may hold other
+        networks' blocks too).
+        """
+        symbolic = not isinstance(H, np.ndarray)
+        for k in range(self.n_layers):
+            W, b = params[f"{self.name}.W{k}"], params[f"{self.name}.b{k}"]
+            act = ACTIVATIONS[self.activations[k]][0 if symbolic else 1]
+            if symbolic:
+                H = act(ca.mtimes(W, H) + ca.repmat(b, 1, H.shape[1]))
+            else:
+                H = act(W @ H + b)
+        return H
+
+
+class AutoencoderNARX:
+    """The architecture of the deep dynamical model: encoder, decoder and NARX.
+
+    Parameters
+    ----------
+    n_in : int
+        Dimension of the data the encoder sees (PCA scores, 50 in the paper).
+    latent_dim : int
+        Feature dimension ``m`` (2 in the paper).
+    hidden : sequence of int
+        Hidden widths of the encoder; the decoder mirrors them (paper: 25, 12, 6).
+    narx_hidden : sequence of int
+        Hidden widths of the NARX network ``l`` (paper: 4 for the pendulum, 5 for the tile).
+    order : int
+        NARX order ``n``: ``l`` sees ``z_{t-1}, u_{t-1}, ..., z_{t-n}, u_{t-n}``.
+    nu : int
+        Number of inputs (0 for none).
+
+    Notes
+    -----
+    Hidden layers and the feature layer use ``tanh`` (the paper's squashing function;
+    on the feature layer it keeps ``z`` in ``[-1, 1]``, the paper's feature box). The
+    decoder's output layer and the NARX output layer are linear, since PCA scores and
+    the predicted features' pre-images are not bounded.
+    """
+
+    def __init__(self, n_in, latent_dim, hidden, narx_hidden, order, nu):
+        self.n_in, self.latent_dim, self.order, self.nu = int(n_in), int(latent_dim), int(order), int(nu)
+        enc_sizes = [self.n_in, *hidden, self.latent_dim]
+        self.encoder = MLP(enc_sizes, ["tanh"] * (len(enc_sizes) - 1), "enc")
+        self.decoder = MLP(enc_sizes[::-1], ["tanh"] * (len(enc_sizes) - 2) + ["linear"], "dec")
+        narx_sizes = [self.order * (self.latent_dim + self.nu), *narx_hidden, self.latent_dim]
+        self.narx = MLP(narx_sizes, ["tanh"] * (len(narx_sizes) - 2) + ["linear"], "narx")
+        self.layout = self.encoder.layout + self.decoder.layout + self.narx.layout
+
+    @property
+    def n_params(self):
+        return self.layout.size

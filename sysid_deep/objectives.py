@@ -1,0 +1,129 @@
+"""The paper's costs V_P and V_R as CasADi graphs over the flat parameter vector.
+
+Errors are measured in pixel space, exactly as the paper writes them,
+
+    V_R = log( 1/(2 N M) sum_t ||y_t - g(g^-1(y_t))||^2 ),
+    V_P = log( 1/(2 N M) sum_t ||y_t - g(l(z_{t-1}, u_{t-1}, ..., z_{t-n}, u_{t-n}))||^2 ),
+
+but computed on PCA scores: with an orthonormal basis the pixel error of a frame is
+its score error plus the frame's constant truncation residual ``r_t``
+(:mod:`sysid_deep.preprocessing`), so the graph adds ``sum_t r_t`` and works on 50
+numbers per frame instead of 2601. The reported numbers are therefore the paper's,
+not an approximation of them, and the gradients are unchanged by the constant.
+
+The optional multi-step term (``loss_horizon = k > 1``, beyond the paper) replaces
+the one-step sum by the sum over ``j = 1..k`` of the ``j``-step prediction errors of
+the rolled-out NARX, normalised by the number of terms.
+"""
+
+import casadi as ca
+import numpy as np
+
+from .predictor import rollout
+
+__all__ = ["CostGraph", "KINDS"]
+
+#: training stage -> which cost it minimises
+KINDS = ("joint", "reconstruction", "prediction")
+
+
+class CostGraph:
+    """V_P, V_R and a training cost on one record, as functions of the free parameters.
+
+    Parameters
+    ----------
+    net : AutoencoderNARX
+    X : ndarray, shape (N, d)
+        Encoder inputs (PCA scores), time first.
+    U : ndarray, shape (N, nu) or None
+        Inputs (already scaled as the model scales them).
+    residual : ndarray, shape (N,)
+        Truncation residual ``r_t`` of each frame (zeros when no PCA is used).
+    n_pixels : int
+        ``M``, the dimension of the data space the paper's costs are normalised by.
+    kind : {"joint", "reconstruction", "prediction"}
+        ``V_R + V_P``, ``V_R`` alone, or ``V_P`` alone.
+    loss_horizon : int, default 1
+        ``k`` of the multi-step prediction term (1 is the paper's V_P).
+    w_fixed : ndarray, optional
+        Values of the parameters that are not free (separate training's second stage
+        keeps the auto-encoder at these values).
+    free : ndarray of int, optional
+        Positions of the free parameters (default: all).
+
+    Attributes
+    ----------
+    cost : casadi.Function
+        ``cost(x) -> J`` over the free parameters ``x``.
+    terms : casadi.Function
+        ``terms(x) -> (V_P, V_R)`` (V_P is the one-step cost whatever ``loss_horizon``).
+    """
+
+    def __init__(self, net, X, U, residual, n_pixels, kind="joint", loss_horizon=1, w_fixed=None, free=None):
+        if kind not in KINDS:
+            raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
+        n = net.order
+        N = X.shape[0]
+        if N <= n + loss_horizon - 1:
+            raise ValueError(f"a record of N={N} is too short for order={n} and loss_horizon={loss_horizon}")
+        free = np.arange(net.n_params) if free is None else np.asarray(free, dtype=int)
+        self.free = free
+        self.w_fixed = np.zeros(net.n_params) if w_fixed is None else np.array(w_fixed, dtype=float)
+        x = ca.MX.sym("x", len(free))
+        P = net.layout.unpack(_assemble(self.w_fixed, free, x))
+
+        Xc = ca.DM(np.ascontiguousarray(X.T))
+        Uc = None if U is None else ca.DM(np.ascontiguousarray(U.T))
+        r = np.asarray(residual, dtype=float)
+        Z = net.encoder(P, Xc)
+        V_R = ca.log((ca.sumsqr(Xc - net.decoder(P, Z)) + r.sum()) / (2.0 * N * n_pixels))
+
+        horizon = max(int(loss_horizon), 1)
+        preds = rollout(lambda Phi: net.narx(P, Phi), Z, Uc, n, horizon)
+        # one decoder call for every horizon: one product per layer instead of k
+        dec = net.decoder(P, ca.horzcat(*preds))
+        sse, count, col = [], [], 0
+        for j, zj in enumerate(preds, start=1):
+            K = zj.shape[1]
+            sse.append(ca.sumsqr(Xc[:, n - 1 + j :] - dec[:, col : col + K]) + r[n - 1 + j :].sum())
+            count.append(K)
+            col += K
+        V_P = ca.log(sse[0] / (2.0 * count[0] * n_pixels))
+        V_Pk = V_P if horizon == 1 else ca.log(sum(sse) / (2.0 * sum(count) * n_pixels))
+        J = {"joint": V_R + V_Pk, "reconstruction": V_R, "prediction": V_Pk}[kind]
+        self.cost = ca.Function("cost", [x], [J], ["x"], ["J"])
+        self.terms = ca.Function("terms", [x], [V_P, V_R], ["x"], ["V_P", "V_R"])
+        self.cost_grad = ca.Function("cost_grad", [x], [J, ca.gradient(J, x)], ["x"], ["J", "grad"])
+
+    def full(self, x):
+        """The full parameter vector for free parameters ``x``."""
+        w = self.w_fixed.copy()
+        w[self.free] = np.asarray(x, dtype=float).ravel()
+        return w
+
+
+def _assemble(w_fixed, free, x):
+    """Flat MX vector equal to ``w_fixed`` with ``x`` in the positions ``free``.
+
+    Built from contiguous runs with one ``vertcat``, so the graph holds plain slices
+    of ``x`` and constants (no scatter node).
+    """
+    n = len(w_fixed)
+    if len(free) == n and np.array_equal(free, np.arange(n)):
+        return x
+    mask = np.zeros(n, dtype=bool)
+    mask[free] = True
+    if not np.all(np.diff(free) > 0):
+        raise ValueError("free parameter positions must be increasing")
+    pieces, pos, k = [], 0, 0
+    while pos < n:
+        end = pos
+        while end < n and mask[end] == mask[pos]:
+            end += 1
+        if mask[pos]:
+            pieces.append(x[k : k + end - pos])
+            k += end - pos
+        else:
+            pieces.append(ca.DM(w_fixed[pos:end]))
+        pos = end
+    return ca.vertcat(*pieces)

@@ -1,0 +1,383 @@
+"""Prediction-error minimisation: one front door, ``minimize(problem, solver=...)``.
+
+``solver="bfgs"``
+    limited-memory BFGS (scipy's L-BFGS-B) driven by the exact gradient of the CasADi
+    graph, evaluated through :mod:`sysid_deep._mxeval` (the graph's own instruction
+    list run with numpy/BLAS), since training needs thousands of evaluations;
+``solver="ipopt"``
+    CasADi ``nlpsol`` with IPOPT. With ``hessian="limited-memory"`` (default) IPOPT
+    gets the same fast objective and gradient through a ``casadi.Callback``; with
+    ``hessian="exact"`` it works on the MX graph itself (small networks only).
+
+Both return a :class:`TrainingResult` (scipy's ``OptimizeResult`` fields plus the
+history), keep the best parameters seen on validation data when a monitor is given,
+stop early when validation stops improving, and return the best point so far on
+Ctrl-C with a warning instead of losing the run.
+"""
+
+import time
+import warnings
+
+import casadi as ca
+import numpy as np
+from scipy.optimize import OptimizeResult
+from scipy.optimize import minimize as _scipy_minimize
+
+from ._mxeval import numpy_or_casadi
+from .exceptions import ConvergenceWarning, TrainingError
+
+__all__ = ["minimize", "TrainingResult", "Problem", "SOLVERS"]
+
+SOLVERS = ("bfgs", "ipopt")
+
+
+class TrainingResult(OptimizeResult):
+    """Result of a training run.
+
+    Attributes
+    ----------
+    x : ndarray
+        The returned free parameters (the best on validation data when a validation
+        monitor was used, else the last iterate).
+    fun : float
+        Training cost at ``x``.
+    success : bool
+    status : int or str
+        Solver status (scipy's code for bfgs, IPOPT's return status for ipopt).
+    message : str
+    nit, nfev : int
+        Iterations and cost evaluations.
+    history : dict of lists
+        ``iteration``, ``cost``, ``V_P``, ``V_R``, ``validation`` (cost) and
+        ``validation_fit1`` (NaN when not monitored), every ``record_every`` iterations.
+    wall_time : float
+        Seconds spent.
+    solver : str
+    stopped_early, interrupted, recovered : bool
+    """
+
+
+class Problem:
+    """A smooth cost over free parameters, built from a CasADi graph.
+
+    Parameters
+    ----------
+    cost : casadi.Function
+        ``x -> J`` (the graph; IPOPT's exact-Hessian path uses it directly).
+    cost_grad : casadi.Function
+        ``x -> (J, dJ/dx)`` of the same graph.
+    terms : casadi.Function, optional
+        ``x -> (V_P, V_R)`` for the progress display and history.
+    validation : callable, optional
+        ``x -> (cost, V_P)`` on validation data: the cost (lower is better) enables
+        keeping the best point and early stopping; ``V_P`` gives the validation
+        one-step fit, ``FIT_1 = 100 (1 - sqrt(2 exp(V_P)))``.
+    """
+
+    def __init__(self, cost, cost_grad, terms=None, validation=None):
+        self.cost = cost
+        self.n = cost.size1_in(0)
+        self._fg = numpy_or_casadi(cost_grad)
+        self._terms = None if terms is None else numpy_or_casadi(terms)
+        self.validation = validation
+        self.nfev = 0
+
+    def fun_grad(self, x):
+        self.nfev += 1
+        J, g = self._fg(x)
+        return float(J.ravel()[0]), g.ravel()
+
+    def terms(self, x):
+        if self._terms is None:
+            return np.nan, np.nan
+        vp, vr = self._terms(x)
+        return float(vp.ravel()[0]), float(vr.ravel()[0])
+
+
+class _Monitor:
+    """Bookkeeping shared by both solvers: history, progress, best point, early stop."""
+
+    def __init__(self, problem, x0, verbose, record_every, patience, label):
+        self.p = problem
+        self.verbose = int(verbose)
+        self.every = max(int(record_every), 1)
+        self.patience = patience
+        self.label = label
+        self.history = {k: [] for k in ("iteration", "cost", "V_P", "V_R", "validation", "validation_fit1")}
+        self.best_x = np.array(x0, dtype=float)
+        self.best_val = np.inf
+        self.best_it = 0
+        self.last_finite = self.best_x.copy()
+        self.nit = 0
+        self.stop = False
+
+    def __call__(self, x, cost):
+        self.nit += 1
+        it = self.nit
+        if np.isfinite(cost):
+            self.last_finite = np.array(x, dtype=float)
+        if it % self.every and not self._is_first(it):
+            return
+        vp, vr = self.p.terms(x)
+        val = fit1 = np.nan
+        if self.p.validation is not None:
+            val, vp_val = self.p.validation(x)
+            fit1 = 100.0 * (1.0 - np.sqrt(2.0 * np.exp(vp_val)))
+            if val < self.best_val:
+                self.best_val, self.best_x, self.best_it = val, np.array(x, dtype=float), it
+            elif self.patience is not None and it - self.best_it >= self.patience:
+                self.stop = True
+        for k, v in zip(self.history, (it, cost, vp, vr, val, fit1)):
+            self.history[k].append(float(v))
+        if self.verbose and (it % (self.every * 10) == 0 or self._is_first(it)):
+            extra = "" if np.isnan(val) else f"  val cost {val: .4f}  val FIT_1 {fit1:.2f}%"
+            print(f"[{self.label}] iter {it:6d}  cost {cost: .5f}  V_P {vp: .4f}  V_R {vr: .4f}{extra}", flush=True)
+
+    @staticmethod
+    def _is_first(it):
+        return it == 1
+
+
+def minimize(problem, x0, solver="bfgs", *, max_iter=3000, tol=1e-10, verbose=1,
+             record_every=10, patience=None, hessian="limited-memory", memory=20, label="train"):
+    """Minimise ``problem`` from ``x0``.
+
+    Parameters
+    ----------
+    problem : Problem
+    x0 : ndarray
+        Initial free parameters.
+    solver : {"bfgs", "ipopt"}
+    max_iter : int
+        Iteration limit.
+    tol : float
+        Convergence tolerance (relative cost decrease for bfgs, IPOPT's ``tol``).
+    verbose : int
+        0 silent, 1 a progress line every ``10 * record_every`` iterations, 2 also the
+        solver's own output.
+    record_every : int
+        History (and validation) period in iterations.
+    patience : int, optional
+        Stop when validation has not improved for this many iterations.
+    hessian : {"limited-memory", "exact"}
+        IPOPT's Hessian.
+    memory : int
+        Number of correction pairs of the limited-memory Hessian.
+    label : str
+        Shown in progress lines.
+
+    Returns
+    -------
+    TrainingResult
+    """
+    if solver not in SOLVERS:
+        raise ValueError(f"solver must be one of {SOLVERS}, got {solver!r}")
+    if hessian not in ("limited-memory", "exact"):
+        raise ValueError(f"hessian must be 'limited-memory' or 'exact', got {hessian!r}")
+    if isinstance(max_iter, bool) or not isinstance(max_iter, (int, np.integer)) or max_iter < 0:
+        raise ValueError(f"max_iter must be a non-negative int, got {max_iter!r}")
+    x0 = np.array(x0, dtype=float)
+    f0, _ = problem.fun_grad(x0)
+    if not np.isfinite(f0):
+        raise TrainingError(f"the training cost is {f0} at the initial parameters; check the data scale")
+    mon = _Monitor(problem, x0, verbose, record_every, patience, label)
+    t0 = time.perf_counter()
+    run = _run_bfgs if solver == "bfgs" else _run_ipopt
+    interrupted = False
+    try:
+        x, success, status, message = run(problem, x0, mon, max_iter, tol, verbose, hessian, memory)
+    except KeyboardInterrupt:
+        interrupted = True
+        x, success, status, message = mon.last_finite, False, "interrupted", "interrupted by the user (Ctrl-C)"
+        msg = f"training interrupted at iteration {mon.nit}: returning the best parameters so far"
+        warnings.warn(ConvergenceWarning(msg, status), stacklevel=2)
+    wall = time.perf_counter() - t0
+    recovered = False
+    f, _ = problem.fun_grad(x)
+    if not np.isfinite(f):
+        # step back to the last point with a finite cost instead of returning garbage
+        x, recovered = mon.last_finite, True
+        f, _ = problem.fun_grad(x)
+        message = f"{message}; the cost became non-finite, stepped back to the last finite iterate"
+        warnings.warn(ConvergenceWarning(message, status), stacklevel=2)
+    if f > f0 + 1e-9 * max(1.0, abs(f0)):
+        raise TrainingError(f"training diverged: cost rose from {f0:.6g} to {f:.6g} ({solver}, status {status})")
+    stopped_early = mon.stop
+    if problem.validation is not None and mon.best_val < np.inf:
+        vx = problem.validation(x)[0]
+        if mon.best_val < vx:
+            x = mon.best_x
+            f, _ = problem.fun_grad(x)
+    if not success and not interrupted and not stopped_early and not recovered:
+        msg = f"{solver} did not converge: {message} (status {status}) after {mon.nit} iterations"
+        warnings.warn(ConvergenceWarning(msg, status), stacklevel=2)
+    if verbose:
+        print(f"[{label}] {solver}: {message} — cost {f:.5f} after {mon.nit} iterations, {wall:.2f} s", flush=True)
+    return TrainingResult(
+        x=x, fun=f, success=bool(success or stopped_early), status=status, message=message,
+        nit=mon.nit, nfev=problem.nfev, history=mon.history, wall_time=wall, solver=solver,
+        stopped_early=stopped_early, interrupted=interrupted, recovered=recovered,
+    )
+
+
+class _Stop(Exception):
+    pass
+
+
+def _run_bfgs(problem, x0, mon, max_iter, tol, verbose, hessian, memory):
+    last = {"f": np.nan}
+
+    def fg(x):
+        f, g = problem.fun_grad(x)
+        last["f"] = f
+        if not np.isfinite(f):
+            raise _Stop("non-finite cost")
+        return f, g
+
+    def callback(intermediate_result):
+        mon(intermediate_result.x, float(intermediate_result.fun))
+        if mon.stop:
+            raise StopIteration
+
+    if max_iter == 0:
+        return x0, True, 0, "max_iter=0: no iterations"
+    try:
+        res = _scipy_minimize(
+            fg, x0, jac=True, method="L-BFGS-B", callback=callback,
+            options={"maxiter": int(max_iter), "maxfun": 4 * int(max_iter), "ftol": tol, "gtol": 1e-12,
+                     "maxcor": int(memory)},
+        )
+    except _Stop:
+        return mon.last_finite, False, "nonfinite", "the cost became non-finite"
+    if mon.stop:
+        return res.x, True, res.status, "stopped early: validation cost stopped improving"
+    return res.x, bool(res.success), int(res.status), str(res.message)
+
+
+class _FastCost(ca.Callback):
+    """The cost as a CasADi Callback whose value and gradient come from the numpy path.
+
+    IPOPT with a limited-memory Hessian needs only ``f`` and ``grad f``; this gives it
+    the same graph's values at the speed of the bfgs path.
+    """
+
+    def __init__(self, problem, mon):
+        ca.Callback.__init__(self)
+        self.problem, self.mon = problem, mon
+        self._jac = None
+        self.construct("fast_cost", {"enable_fd": False})
+
+    def get_n_in(self):
+        return 1
+
+    def get_n_out(self):
+        return 1
+
+    def get_sparsity_in(self, i):
+        return ca.Sparsity.dense(self.problem.n, 1)
+
+    def get_sparsity_out(self, i):
+        return ca.Sparsity.dense(1, 1)
+
+    def eval(self, arg):
+        f, _ = self.problem.fun_grad(np.asarray(arg[0]).ravel())
+        return [f]
+
+    def has_jacobian(self):
+        return True
+
+    def get_jacobian(self, name, inames, onames, opts):
+        self._jac = _FastGrad(self.problem, name, opts)
+        return self._jac
+
+
+class _FastGrad(ca.Callback):
+    def __init__(self, problem, name, opts):
+        ca.Callback.__init__(self)
+        self.problem = problem
+        self.construct(name, opts)
+
+    def get_n_in(self):
+        return 2
+
+    def get_n_out(self):
+        return 1
+
+    def get_sparsity_in(self, i):
+        return ca.Sparsity.dense(self.problem.n, 1) if i == 0 else ca.Sparsity.dense(1, 1)
+
+    def get_sparsity_out(self, i):
+        return ca.Sparsity.dense(1, self.problem.n)
+
+    def eval(self, arg):
+        _, g = self.problem.fun_grad(np.asarray(arg[0]).ravel())
+        return [g[None, :]]
+
+
+class _IterationCallback(ca.Callback):
+    """IPOPT iteration hook: history, progress, early stopping and Ctrl-C."""
+
+    def __init__(self, n, mon):
+        ca.Callback.__init__(self)
+        self.n, self.mon = n, mon
+        self.interrupted = False
+        self.construct("iteration", {})
+
+    def get_n_in(self):
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self):
+        return 1
+
+    def get_name_in(self, i):
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i):
+        return "ret"
+
+    def get_sparsity_in(self, i):
+        name = ca.nlpsol_out(i)
+        if name in ("x", "lam_x"):
+            return ca.Sparsity.dense(self.n, 1)
+        if name == "f":
+            return ca.Sparsity.dense(1, 1)
+        return ca.Sparsity(0, 0)
+
+    def eval(self, arg):
+        try:
+            self.mon(np.asarray(arg[0]).ravel(), float(arg[ca.nlpsol_out().index("f")]))
+        except KeyboardInterrupt:
+            self.interrupted = True
+            return [1]
+        return [1 if self.mon.stop else 0]
+
+
+def _run_ipopt(problem, x0, mon, max_iter, tol, verbose, hessian, memory):
+    x = ca.MX.sym("x", problem.n)
+    if hessian == "exact":
+        f = problem.cost(x)
+    else:
+        fast = _FastCost(problem, mon)
+        f = fast(x)
+    itcb = _IterationCallback(problem.n, mon)
+    opts = {
+        "ipopt.max_iter": int(max_iter),
+        "ipopt.tol": float(tol),
+        "ipopt.print_level": 5 if verbose >= 2 else 0,
+        "print_time": verbose >= 2,
+        "ipopt.sb": "yes",
+        "iteration_callback": itcb,
+        "ipopt.hessian_approximation": hessian,
+        "ipopt.limited_memory_max_history": int(memory),
+    }
+    solver = ca.nlpsol("train", "ipopt", {"x": x, "f": f}, opts)
+    sol = solver(x0=x0)
+    if itcb.interrupted:
+        raise KeyboardInterrupt
+    stats = solver.stats()
+    status = stats.get("return_status", "unknown")
+    xs = np.asarray(sol["x"]).ravel()
+    if mon.stop:
+        return xs, True, status, "stopped early: validation cost stopped improving"
+    ok = bool(stats.get("success", False)) or status in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+    return xs, ok, status, f"IPOPT: {status}"

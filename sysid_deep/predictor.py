@@ -1,0 +1,67 @@
+"""NARX regressors and p-step rollouts in feature space (the paper's eq. multi_step_prediction).
+
+The same code builds CasADi graphs (training objectives) and runs on numpy arrays
+(prediction), so what is trained is exactly what predicts.
+"""
+
+import casadi as ca
+import numpy as np
+
+__all__ = ["rollout", "regressor"]
+
+
+def _vcat(blocks):
+    return np.vstack(blocks) if isinstance(blocks[0], np.ndarray) else ca.vertcat(*blocks)
+
+
+def regressor(z_lags, u_lags):
+    """Stack ``[z_{t-1}; u_{t-1}; ...; z_{t-n}; u_{t-n}]`` (the paper's order), column-wise.
+
+    ``z_lags[k]`` and ``u_lags[k]`` hold lag ``k + 1`` for every column; ``u_lags`` is
+    None for a system without inputs.
+    """
+    if u_lags is None:
+        return _vcat(list(z_lags))
+    return _vcat([b for pair in zip(z_lags, u_lags) for b in pair])
+
+
+def rollout(step, Z, U, order, horizon):
+    """Iterate the one-step predictor from every origin of a record.
+
+    Parameters
+    ----------
+    step : callable
+        ``step(Phi) -> Zhat``: the NARX network applied to the columns of a regressor
+        matrix ``(order * (m + nu), K)``.
+    Z : (m, N) array or CasADi matrix
+        Features ``z_t = g^-1(y_t)`` of the record, time along columns.
+    U : (nu, N) array or CasADi matrix, or None
+        Inputs ``u_t``.
+    order : int
+        NARX order ``n``.
+    horizon : int
+        Number of steps ``p >= 1``.
+
+    Returns
+    -------
+    list of (m, K_j) matrices, j = 1..p
+        ``out[j-1][:, i]`` is ``zhat(t | t - j)`` for ``t = order - 1 + j + i``: the
+        prediction made at origin ``o = order - 1 + i`` from the measured features
+        ``z_o ... z_{o-n+1}`` and the known inputs up to ``t - 1``. ``K_j = N - order - j + 1``,
+        so column ``i`` of every horizon shares its origin and ``out[j-1]`` targets
+        ``Z[:, order - 1 + j:]``.
+    """
+    n = order
+    N = Z.shape[1]
+    K = N - n
+    # lag k + 1 of the step taken at origin o is time o - k
+    z_lags = [Z[:, n - 1 - k : n - 1 - k + K] for k in range(n)]
+    out = []
+    for j in range(1, horizon + 1):
+        K = N - n - j + 1
+        z_lags = [z[:, :K] for z in z_lags]
+        u_lags = None if U is None else [U[:, n + j - 2 - k : n + j - 2 - k + K] for k in range(n)]
+        zhat = step(regressor(z_lags, u_lags))
+        out.append(zhat)
+        z_lags = [zhat] + z_lags[:-1]
+    return out

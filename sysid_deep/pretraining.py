@@ -1,0 +1,107 @@
+"""Initialisation by layer-wise PCA pre-training (the paper's Initialization section).
+
+The auto-encoder is unfolded into pairs (encoder layer ``k``, mirrored decoder layer)
+and each pair is solved by PCA, the projections of one pair being the data of the
+next. With linear activations one pair *is* PCA (Bourlard and Kamp, 1988); with
+``tanh`` we keep that solution in the activation's near-linear range:
+
+- encoder layer ``k``: ``a = s V^T (h - mean)``, ``V`` the top principal directions
+  of the layer's input ``h``, and ``s`` scales the largest projection of the
+  training data to 1, so ``tanh(a)`` stays close to ``a``;
+- decoder layer: the least-squares affine map from ``tanh(a)`` back to the pair's
+  target: the PCA scores for the output layer (linear), and the encoder's
+  pre-activation of the level above for a hidden layer (whose ``tanh`` then gives
+  back that level's activation). For linear activations this is PCA's own inverse.
+
+The NARX network starts with random hidden weights (from ``random_state``) and an
+output layer fitted by least squares to the pre-trained features, a one-step
+predictor that is already sensible before the prediction-error training.
+"""
+
+import numpy as np
+
+from .predictor import regressor
+
+__all__ = ["pretrain_autoencoder", "init_narx", "pca_directions"]
+
+
+def pca_directions(H, k):
+    """Mean and top-``k`` principal directions (columns) of the rows of ``H``."""
+    mean = H.mean(axis=0)
+    _, _, Vt = np.linalg.svd(H - mean, full_matrices=False)
+    V = Vt[:k].T
+    if V.shape[1] < k:  # fewer samples than the layer width: pad with orthonormal filler
+        Q, _ = np.linalg.qr(np.hstack([V, np.eye(H.shape[1])[:, : k - V.shape[1]]]))
+        V = np.hstack([V, Q[:, V.shape[1] : k]])
+    # fix the sign so that the result does not depend on the LAPACK build
+    signs = np.sign(V[np.argmax(np.abs(V), axis=0), np.arange(V.shape[1])])
+    return mean, V * np.where(signs == 0, 1.0, signs)
+
+
+def _lstsq_affine(H, T):
+    """``W, b`` minimising ``||H W^T + b - T||`` (rows are samples)."""
+    A = np.hstack([H, np.ones((H.shape[0], 1))])
+    coef, *_ = np.linalg.lstsq(A, T, rcond=None)
+    return coef[:-1].T, coef[-1][:, None]
+
+
+def pretrain_autoencoder(net, X):
+    """Layer-wise PCA initialisation of the encoder and decoder blocks.
+
+    Parameters
+    ----------
+    net : AutoencoderNARX
+    X : ndarray, shape (N, d)
+        Training encoder inputs (PCA scores), time first.
+
+    Returns
+    -------
+    dict
+        Parameter blocks ``enc.W*``, ``enc.b*``, ``dec.W*``, ``dec.b*``.
+    """
+    blocks = {}
+    L = net.encoder.n_layers
+    H, target = np.asarray(X, dtype=float), np.asarray(X, dtype=float)
+    for k in range(L):
+        width = net.encoder.sizes[k + 1]
+        mean, V = pca_directions(H, width)
+        proj = (H - mean) @ V
+        s = 1.0 / max(np.max(np.abs(proj)), 1e-12)
+        A = s * proj
+        blocks[f"enc.W{k}"] = s * V.T
+        blocks[f"enc.b{k}"] = (-s * V.T @ mean)[:, None]
+        Hn = np.tanh(A)
+        W, b = _lstsq_affine(Hn, target)
+        j = L - 1 - k  # the mirrored decoder layer maps level k+1 back to level k
+        blocks[f"dec.W{j}"], blocks[f"dec.b{j}"] = W, b
+        H, target = Hn, A
+    return blocks
+
+
+def init_narx(net, Z, U, rng):
+    """NARX blocks: random hidden layers, least-squares output layer on features ``Z``.
+
+    Parameters
+    ----------
+    net : AutoencoderNARX
+    Z : ndarray, shape (m, N)
+        Pre-trained features of the training record (time along columns).
+    U : ndarray, shape (nu, N) or None
+    rng : numpy.random.Generator
+    """
+    n = net.order
+    N = Z.shape[1]
+    z_lags = [Z[:, n - 1 - k : N - 1 - k] for k in range(n)]
+    u_lags = None if U is None else [U[:, n - 1 - k : N - 1 - k] for k in range(n)]
+    H = regressor(z_lags, u_lags)
+    blocks = {}
+    sizes = net.narx.sizes
+    for k in range(net.narx.n_layers - 1):
+        # Glorot-style scale keeps tanh out of saturation for inputs of unit size
+        W = rng.standard_normal((sizes[k + 1], sizes[k])) * np.sqrt(1.0 / sizes[k])
+        blocks[f"narx.W{k}"], blocks[f"narx.b{k}"] = W, np.zeros((sizes[k + 1], 1))
+        H = np.tanh(W @ H)
+    W, b = _lstsq_affine(H.T, Z[:, n:].T)
+    last = net.narx.n_layers - 1
+    blocks[f"narx.W{last}"], blocks[f"narx.b{last}"] = W, b
+    return blocks
