@@ -11,6 +11,8 @@ __version__ = "0.1.0"
 from .api import CompareResult, compare, identify, predict, simulate
 from .baselines import NaivePredictor
 from .data import IdData
+from .deep import DeepDynamicalModel
+from .io import load
 from .exceptions import (
     ConvergenceWarning,
     DataError,
@@ -28,6 +30,8 @@ __all__ = [
     "simulate",
     "compare",
     "CompareResult",
+    "load",
+    "DeepDynamicalModel",
     "NaivePredictor",
     "PixelPCA",
     "fit_percent",

@@ -192,6 +192,62 @@ class DynamicModel(BaseEstimator):
         Y = self._from_features(Xs).reshape((M,) + self.output_shape_)
         return IdData(Y, U, self.Ts_, y_names=self.y_names_, u_names=self.u_names_ or None)
 
+    # -- persistence --------------------------------------------------------------------
+    def save(self, path):
+        """Write the fitted model to ``path`` (``.npz``, no pickle); see :func:`sysid_deep.load`."""
+        from .io import save
+
+        return save(self, path)
+
+    #: fitted attributes rebuilt by ``_set_state`` instead of being stored
+    _state_rebuilt = ()
+
+    def _get_state(self):
+        """Fitted attributes as ``(arrays, json_attrs)``.
+
+        Arrays are stored exactly (bit for bit); PCA and ``control.StateSpace``
+        attributes are stored as their matrices; other values must be JSON-able.
+        """
+        import control
+
+        arrays, attrs, kinds = {}, {}, {}
+        for name, value in vars(self).items():
+            if not name.endswith("_") or name.startswith("_") or name in self._state_rebuilt:
+                continue
+            if isinstance(value, np.ndarray):
+                arrays[name], kinds[name] = value, "array"
+            elif isinstance(value, PixelPCA):
+                arrays[name + ".mean"], arrays[name + ".components"] = value.mean_, value.components_
+                arrays[name + ".evr"] = value.explained_variance_ratio_
+                kinds[name] = "pca"
+            elif isinstance(value, control.StateSpace):
+                for m in "ABCD":
+                    arrays[f"{name}.{m}"] = np.asarray(getattr(value, m))
+                attrs[name], kinds[name] = value.dt, "ss"
+            else:
+                attrs[name], kinds[name] = value, "json"
+        attrs["__kinds__"] = kinds
+        return arrays, attrs
+
+    def _set_state(self, arrays, attrs):
+        """Inverse of :meth:`_get_state`."""
+        import control
+
+        kinds = attrs.pop("__kinds__")
+        for name, kind in kinds.items():
+            if kind == "array":
+                value = arrays[name]
+            elif kind == "pca":
+                value = PixelPCA.from_arrays(arrays[name + ".mean"], arrays[name + ".components"])
+                value.explained_variance_ratio_ = arrays[name + ".evr"]
+            elif kind == "ss":
+                value = control.StateSpace(*(arrays[f"{name}.{m}"] for m in "ABCD"), attrs[name])
+            elif kind == "json":
+                value = attrs[name]
+            else:
+                raise ValueError(f"unknown stored attribute kind {kind!r}")
+            setattr(self, name, value)
+
     # -- helpers ------------------------------------------------------------------------
     def _to_features(self, data):
         return self.pca_.transform(data.Y) if self.pca_ is not None else np.array(data.Y)

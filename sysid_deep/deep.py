@@ -19,7 +19,7 @@ from .base import DynamicModel
 from .exceptions import DataError
 from .networks import AutoencoderNARX
 from .objectives import CostGraph
-from .optimizers import SOLVERS, Problem, minimize
+from .optimizers import SOLVERS, Problem, TrainingResult, minimize
 from .predictor import regressor, rollout
 from .pretraining import init_narx, pretrain_autoencoder
 
@@ -350,3 +350,28 @@ class DeepDynamicalModel(DynamicModel):
 
     def __sklearn_is_fitted__(self):
         return hasattr(self, "params_")
+
+    # -- persistence ------------------------------------------------------------------
+    _state_rebuilt = ("net_", "training_result_", "stage_results_")
+
+    def _get_state(self):
+        arrays, attrs = super()._get_state()
+        # the optimiser's history is kept; its iterate is params_ itself
+        attrs["stage_results_"] = [
+            {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in r.items() if k != "x"}
+            for r in self.stage_results_
+        ]
+        return arrays, attrs
+
+    def _set_state(self, arrays, attrs):
+        stages = attrs.pop("stage_results_")
+        super()._set_state(arrays, attrs)
+        hidden, narx_hidden = self._validate_params()
+        self.net_ = AutoencoderNARX(
+            self.pca_.n_components if self.pca_ is not None else self.n_outputs_,
+            self.latent_dim, hidden, narx_hidden, self.order, self.n_inputs_,
+        )
+        if self.net_.n_params != self.params_.size:
+            raise ValueError(f"params_ has {self.params_.size} entries, the architecture needs {self.net_.n_params}")
+        self.stage_results_ = [TrainingResult(**r) for r in stages]
+        self.training_result_ = self.stage_results_[-1]

@@ -1,0 +1,150 @@
+"""Saving and loading fitted models: arrays in ``.npz`` plus JSON metadata, no pickle.
+
+Loading never executes code from the file: the class is looked up in the fixed table
+:data:`sysid_deep.api.METHODS`, settings and fitted scalars come from JSON, arrays are
+read with ``allow_pickle=False``. Files are versioned; a file from another format
+version, a truncated or corrupt file, or a file that is not a model raises
+:class:`~sysid_deep.exceptions.ModelFormatError`. Writing is atomic: the file is
+written under a temporary name in the target folder and renamed, so an interrupted
+save never leaves a half-written file under the final name.
+"""
+
+import json
+import os
+import tempfile
+import zipfile
+
+import numpy as np
+from sklearn.utils.validation import check_is_fitted
+
+from .exceptions import ModelFormatError
+
+__all__ = ["save", "load", "FORMAT", "FORMAT_VERSION"]
+
+FORMAT = "sysid_deep.model"
+FORMAT_VERSION = 1
+
+
+def _to_json(v):
+    """JSON form of settings and fitted scalars, keeping tuples distinguishable."""
+    if isinstance(v, tuple):
+        return {"__tuple__": [_to_json(x) for x in v]}
+    if isinstance(v, list):
+        return [_to_json(x) for x in v]
+    if isinstance(v, dict):
+        return {"__dict__": [[_to_json(k), _to_json(x)] for k, x in v.items()]}
+    if isinstance(v, np.generic):
+        return v.item()
+    if v is None or isinstance(v, (bool, int, float, str)):
+        return v
+    raise TypeError(f"cannot store a {type(v).__name__} in model metadata")
+
+
+def _from_json(v):
+    if isinstance(v, dict):
+        if "__tuple__" in v:
+            return tuple(_from_json(x) for x in v["__tuple__"])
+        if "__dict__" in v:
+            return {_from_json(k): _from_json(x) for k, x in v["__dict__"]}
+        raise ModelFormatError(f"unexpected object in model metadata: {sorted(v)}")
+    if isinstance(v, list):
+        return [_from_json(x) for x in v]
+    return v
+
+
+def _class_key(model):
+    from .api import METHODS
+
+    target = f"{type(model).__module__}:{type(model).__name__}"
+    if target not in METHODS.values():
+        raise TypeError(f"model must be one of the package's estimators, got {type(model).__name__}")
+    return target
+
+
+def save(model, path):
+    """Write a fitted model to ``path`` (``.npz``).
+
+    Parameters
+    ----------
+    model : DynamicModel
+        A fitted model.
+    path : str or os.PathLike
+
+    Returns
+    -------
+    str
+        The path written.
+    """
+    check_is_fitted(model)
+    arrays, attrs = model._get_state()
+    params = model.get_params(deep=False)
+    if "random_state" in params and not isinstance(params["random_state"], (int, type(None))):
+        params["random_state"] = None  # a Generator is not storable; the fitted arrays are
+    meta = {
+        "format": FORMAT,
+        "version": FORMAT_VERSION,
+        "class": _class_key(model),
+        "params": _to_json(params),
+        "attrs": _to_json(attrs),
+    }
+    path = os.fspath(path)
+    folder = os.path.dirname(os.path.abspath(path))
+    fd, tmp = tempfile.mkstemp(prefix=".sysid_deep-", suffix=".npz", dir=folder)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            np.savez(fh, __meta__=np.array(json.dumps(meta)), **{f"a:{k}": v for k, v in arrays.items()})
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def load(path):
+    """Read a model written by :func:`save` (or ``model.save``).
+
+    Raises
+    ------
+    ModelFormatError
+        Not a model file, another format version, or a truncated or corrupt file.
+    FileNotFoundError
+        No such file.
+    """
+    from .api import METHODS
+
+    path = os.fspath(path)
+    if not os.path.exists(path):
+        raise FileNotFoundError(f"no model file at {path!r}")
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            if "__meta__" not in f.files:
+                raise ModelFormatError(f"{path} is not a sysid_deep model file (no metadata)")
+            meta = json.loads(str(f["__meta__"]))
+            arrays = {k[2:]: f[k] for k in f.files if k.startswith("a:")}
+    except ModelFormatError:
+        raise
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, json.JSONDecodeError, KeyError) as exc:
+        raise ModelFormatError(f"{path} is not a readable sysid_deep model file: {exc}") from None
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
+        raise ModelFormatError(f"{path} is not a sysid_deep model file (format {meta.get('format')!r})")
+    if meta.get("version") != FORMAT_VERSION:
+        raise ModelFormatError(
+            f"{path} was written in model format version {meta.get('version')!r}; this version of "
+            f"sysid_deep reads version {FORMAT_VERSION}"
+        )
+    key = meta.get("class")
+    if key not in METHODS.values():
+        raise ModelFormatError(f"{path} names an unknown model class {key!r}")
+    import importlib
+
+    module, _, name = key.partition(":")
+    cls = getattr(importlib.import_module(module), name)
+    model = cls(**_from_json(meta["params"]))
+    try:
+        model._set_state(arrays, _from_json(meta["attrs"]))
+    except (KeyError, ValueError, TypeError) as exc:
+        raise ModelFormatError(f"{path} holds an incomplete {name}: {exc}") from None
+    return model
