@@ -1,0 +1,181 @@
+"""The deep dynamical model: graphs, gradients, pre-training, prediction, persistence."""
+
+import casadi as ca
+import numpy as np
+import pytest
+
+import sysid_deep as sd
+from sysid_deep.networks import AutoencoderNARX, Layout
+from sysid_deep.objectives import CostGraph
+from sysid_deep.predictor import rollout
+from sysid_deep.pretraining import pretrain_autoencoder
+
+
+@pytest.fixture(scope="module")
+def tiny():
+    rng = np.random.default_rng(3)
+    N, d, nu = 30, 5, 1
+    X = rng.standard_normal((N, d))
+    U = rng.standard_normal((N, nu))
+    r = rng.random(N)
+    net = AutoencoderNARX(d, 2, (4, 3), (3,), 2, nu)
+    w = 0.5 * rng.standard_normal(net.n_params)
+    return net, X, U, r, w
+
+
+def test_layout_roundtrip():
+    lay = Layout([("a", (2, 3)), ("b", (3, 1)), ("c", (1, 1))])
+    rng = np.random.default_rng(0)
+    vals = {"a": rng.random((2, 3)), "b": rng.random((3, 1)), "c": rng.random((1, 1))}
+    w = lay.pack(vals)
+    back = lay.unpack(w)
+    assert all(np.array_equal(back[k], vals[k]) for k in vals)
+    # CasADi slicing of the same vector gives the same matrices (column-major layout)
+    sym = lay.unpack(ca.DM(w))
+    assert np.array_equal(np.array(sym["a"]), vals["a"])
+    assert np.array_equal(lay.indices("b"), [6, 7, 8])
+
+
+@pytest.mark.parametrize("kind,horizon", [("joint", 1), ("reconstruction", 1), ("prediction", 1), ("joint", 3)])
+def test_gradient_matches_central_differences(tiny, kind, horizon):
+    net, X, U, r, w = tiny
+    g = CostGraph(net, X, U, r, n_pixels=40, kind=kind, loss_horizon=horizon)
+    J, grad = (np.array(v).ravel() for v in g.cost_grad(w))
+    h = 1e-6
+    E = np.eye(w.size)
+    fd = np.array([(float(g.cost(w + h * e)) - float(g.cost(w - h * e))) / (2 * h) for e in E])
+    # central differences are exact to O(h^2) ~ 1e-12 up to rounding ~ eps/h ~ 1e-10
+    assert np.linalg.norm(grad - fd) / np.linalg.norm(fd) < 1e-6
+
+
+def test_costs_equal_pixel_space_definition(tiny):
+    """V_P, V_R on scores plus residual equal the paper's pixel-space formulas."""
+    net, X, U, r, w = tiny
+    rng = np.random.default_rng(1)
+    M = 40
+    # build pixels from an orthonormal basis V (M x d) plus an orthogonal residual part
+    Q, _ = np.linalg.qr(rng.standard_normal((M, M)))
+    V, W = Q[:, : X.shape[1]], Q[:, X.shape[1] :]
+    res = rng.standard_normal((X.shape[0], M - X.shape[1]))
+    Y = X @ V.T + res @ W.T
+    g = CostGraph(net, X, U, np.sum(res**2, axis=1), n_pixels=M, kind="joint")
+    vp, vr = (float(v) for v in g.terms(w))
+    P = net.layout.unpack(w)
+    Z = net.encoder(P, X.T)
+    Yrec = net.decoder(P, Z).T @ V.T
+    Us = U.T
+    zp = rollout(lambda Phi: net.narx(P, Phi), Z, Us, 2, 1)[0]
+    Ypred = net.decoder(P, zp).T @ V.T
+    assert vr == pytest.approx(sd.log_mse(Y, Yrec), rel=1e-12)
+    assert vp == pytest.approx(sd.log_mse(Y[2:], Ypred), rel=1e-12)
+
+
+def test_rollout_matches_explicit_loop(tiny):
+    net, X, U, r, w = tiny
+    P = net.layout.unpack(w)
+    Z = net.encoder(P, X.T)
+    n, p = 2, 4
+    preds = rollout(lambda Phi: net.narx(P, Phi), Z, U.T, n, p)
+    # explicit: from origin o, iterate z_{t} = l(z_{t-1}, u_{t-1}, z_{t-2}, u_{t-2})
+    for o in (n - 1, 10, Z.shape[1] - 1 - p):
+        hist = {o - k: Z[:, o - k] for k in range(n)}
+        for j in range(1, p + 1):
+            t = o + j
+            phi = np.concatenate([np.r_[hist[t - 1 - k], U[t - 1 - k]] for k in range(n)])
+            hist[t] = net.narx(P, phi[:, None])[:, 0]
+            i = o - (n - 1)
+            assert np.allclose(preds[j - 1][:, i], hist[t], rtol=0, atol=1e-14)
+
+
+def test_pretraining_close_to_pca(bar_data):
+    train, _ = bar_data
+    X = sd.PixelPCA(10).fit(train.Y).transform(train.Y)
+    for hidden, tol in [((), 0.005), ((6, 4), 0.05)]:
+        net = AutoencoderNARX(10, 2, hidden, (3,), 2, 1)
+        P = pretrain_autoencoder(net, X)
+        rec = net.decoder(P, net.encoder(P, X.T)).T
+        pca2 = sd.PixelPCA(2).fit(X)
+        e_pca = np.mean((X - pca2.inverse_transform(pca2.transform(X))) ** 2)
+        e_ae = np.mean((X - rec) ** 2)
+        # a single tanh pair is PCA up to the curvature of tanh on [-1, 1]
+        assert e_pca <= e_ae * (1 + 1e-9) and e_ae <= e_pca * (1 + tol)
+
+
+def test_prediction_shapes_and_definition(small_deep, bar_data):
+    _, val = bar_data
+    m = small_deep
+    for p in (0, 1, 5):
+        yhat = m.predict(val, p)
+        assert yhat.shape == val.y.shape
+        first = m.first_defined(p)
+        assert first == (0 if p == 0 else p + m.order - 1)
+        assert np.all(np.isnan(yhat[:first])) and np.all(np.isfinite(yhat[first:]))
+
+
+def test_simulation_equals_long_prediction(small_deep, bar_data):
+    """Free run from history equals the p-step prediction from the same origin."""
+    _, val = bar_data
+    m = small_deep
+    n, M, o = m.order, 6, 20  # origin o: history val[o-n+1 .. o]
+    sim = m.simulate(val.u[o + 1 : o + 1 + M], initial=val[o - n + 1 : o + 1])
+    for p in range(1, M + 1):
+        assert np.allclose(sim.y[p - 1], m.predict(val, p)[o + p], rtol=0, atol=1e-12)
+
+
+def test_casadi_functions_match_predictions(small_deep, bar_data):
+    _, val = bar_data
+    f = small_deep.casadi_functions()
+    t = 30
+    yl = np.concatenate([val.Y[t - 1], val.Y[t - 2]])
+    ul = np.array([val.u[t - 1, 0], val.u[t - 2, 0]])
+    y1 = np.array(f["one_step"](yl, ul)).ravel()
+    assert np.allclose(y1, small_deep.predict(val, 1)[t].ravel(), atol=1e-12)
+    z = np.array(f["encoder"](val.Y[t])).ravel()
+    assert np.allclose(z, small_deep.encode(val)[t], atol=1e-13)
+    assert np.allclose(np.array(f["decoder"](z)).ravel(), small_deep.decode(z[None])[0].ravel(), atol=1e-12)
+
+
+def test_save_load_bit_identical(small_deep, bar_data, tmp_path):
+    _, val = bar_data
+    path = small_deep.save(tmp_path / "m.npz")
+    m2 = sd.load(path)
+    assert m2.get_params() == small_deep.get_params()
+    for p in (0, 1, 4):
+        assert np.array_equal(m2.predict(val, p), small_deep.predict(val, p), equal_nan=True)
+    assert m2.training_result_.nit == small_deep.training_result_.nit
+    assert m2.V_P_ == small_deep.V_P_
+
+
+def test_determinism(bar_data):
+    train, _ = bar_data
+    kw = dict(pca_components=6, hidden=(4,), max_iter=15, verbose=0)
+    with pytest.warns(sd.ConvergenceWarning):
+        a = sd.DeepDynamicalModel(random_state=5, **kw).fit(train)
+    with pytest.warns(sd.ConvergenceWarning):
+        b = sd.DeepDynamicalModel(random_state=5, **kw).fit(train)
+    with pytest.warns(sd.ConvergenceWarning):
+        c = sd.DeepDynamicalModel(random_state=6, **kw).fit(train)
+    assert np.array_equal(a.params_, b.params_)
+    assert np.array_equal(a.predict(train, 3), b.predict(train, 3), equal_nan=True)
+    assert not np.array_equal(a.params_, c.params_)
+
+
+def test_separate_keeps_autoencoder_fixed_in_stage_two(bar_data):
+    train, _ = bar_data
+    m = sd.DeepDynamicalModel(training="separate", pca_components=6, hidden=(4,), max_iter=20, verbose=0,
+                              random_state=0)
+    with pytest.warns(sd.ConvergenceWarning):
+        m.fit(train)
+    assert len(m.stage_results_) == 2
+    lay = m.net_.layout
+    ae = np.concatenate([lay.indices("enc."), lay.indices("dec.")])
+    # the reconstruction stage's result is the auto-encoder that was kept
+    assert np.array_equal(m.stage_results_[0].x, m.params_[ae])
+    assert m.stage_results_[1].x.size == lay.indices("narx.").size
+
+
+def test_training_decreases_cost_and_records_history(small_deep):
+    h = small_deep.training_result_.history
+    assert h["cost"][-1] < h["cost"][0]
+    assert np.all(np.isfinite(h["validation_fit1"]))
+    assert small_deep.training_result_.solver == "bfgs"
