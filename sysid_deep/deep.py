@@ -348,6 +348,66 @@ class DeepDynamicalModel(DynamicModel):
         one = ca.Function("one_step", [yl, ul], [dec(pred(zs, ul))], ["y_lags", "u_lags"], ["y_next"])
         return {"encoder": enc, "decoder": dec, "predictor": pred, "one_step": one}
 
+    def linearize(self, z0, u0=None, output="features"):
+        """Linearise the NARX predictor around an operating point into a state-space model.
+
+        The state is the stacked past features and inputs,
+        ``xi_t = [z_t; ...; z_{t-n+1}; u_{t-1}; ...; u_{t-n+1}]``, the input ``u_t``,
+        and the model is the first-order expansion (from the CasADi Jacobians of the
+        trained ``predictor`` Function) in deviations from the operating point.
+
+        Parameters
+        ----------
+        z0 : array_like, shape (latent_dim,) or (order, latent_dim)
+            Operating point of the features: one value for every lag, or the lags
+            ``z_t, ..., z_{t-n+1}`` (most recent first).
+        u0 : array_like, shape (nu,) or (order, nu), optional
+            Operating point of the inputs (default: the training mean), as ``z0``.
+        output : {"features", "outputs"}
+            ``y = z_t`` in feature space, or the outputs (pixels) through the decoder's
+            Jacobian at ``z_t``.
+
+        Returns
+        -------
+        control.StateSpace
+            Discrete time, ``dt`` the training data's sample time.
+        """
+        import control
+
+        check_is_fitted(self)
+        if output not in ("features", "outputs"):
+            raise ValueError(f"output must be 'features' or 'outputs', got {output!r}")
+        n, m, nu = self.net_.order, self.net_.latent_dim, self.n_inputs_
+        z0 = np.asarray(z0, dtype=float)
+        z_lags = np.tile(z0, (n, 1)) if z0.shape == (m,) else z0
+        if z_lags.shape != (n, m):
+            raise DataError(f"z0 must have shape ({m},) or ({n}, {m}), got {z0.shape}")
+        u0 = self.u_mean_ if u0 is None else np.asarray(u0, dtype=float)
+        u_lags = np.tile(u0, (n, 1)) if u0.shape == (nu,) else u0
+        if u_lags.shape != (n, nu):
+            raise DataError(f"u0 must have shape ({nu},) or ({n}, {nu}), got {u0.shape}")
+        f = self.casadi_functions()
+        zl, ul = ca.MX.sym("zl", n * m), ca.MX.sym("ul", n * nu)
+        out = f["predictor"](zl, ul)
+        jac = ca.Function("predictor_jacobian", [zl, ul], [ca.jacobian(out, zl), ca.jacobian(out, ul)])
+        Jz, Ju = (np.array(v) for v in jac(z_lags.ravel(), u_lags.ravel()))
+        nx = n * m + (n - 1) * nu
+        A, B = np.zeros((nx, nx)), np.zeros((nx, nu))
+        A[:m, : n * m] = Jz
+        A[:m, n * m :] = Ju[:, nu:]
+        A[m : n * m, : (n - 1) * m] = np.eye((n - 1) * m)  # z lags shift down
+        B[:m] = Ju[:, :nu]
+        if n > 1 and nu:
+            B[n * m : n * m + nu] = np.eye(nu)  # u_t becomes the newest stored input
+            A[n * m + nu :, n * m : n * m + (n - 2) * nu] = np.eye((n - 2) * nu)
+        C = np.zeros((m, nx))
+        C[:, :m] = np.eye(m)
+        if output == "outputs":
+            z = ca.MX.sym("z", m)
+            Jd = np.array(ca.Function("decoder_jacobian", [z], [ca.jacobian(f["decoder"](z), z)])(z_lags[0]))
+            C = Jd @ C
+        return control.StateSpace(A, B, C, np.zeros((C.shape[0], nu)), self.Ts_)
+
     def __sklearn_is_fitted__(self):
         return hasattr(self, "params_")
 

@@ -179,3 +179,28 @@ def test_training_decreases_cost_and_records_history(small_deep):
     assert h["cost"][-1] < h["cost"][0]
     assert np.all(np.isfinite(h["validation_fit1"]))
     assert small_deep.training_result_.solver == "bfgs"
+
+
+def test_linearize_matches_nonlinear_step(small_deep):
+    m = small_deep
+    n, k, nu = m.order, m.latent_dim, m.n_inputs_
+    rng = np.random.default_rng(0)
+    z_lags, u_lags = 0.3 * rng.standard_normal((n, k)), rng.standard_normal((n, nu))
+    ss = m.linearize(z_lags, u_lags)
+    assert ss.dt == m.Ts_ and ss.A.shape == (n * k + (n - 1) * nu,) * 2
+    pred = m.casadi_functions()["predictor"]
+
+    def step(zl, ul):
+        return np.array(pred(zl.ravel(), ul.ravel())).ravel()
+
+    eps = 1e-6
+    dz, du = eps * rng.standard_normal((n, k)), eps * rng.standard_normal((n, nu))
+    # state deviation: [z_t..z_{t-n+1}; u_{t-1}..u_{t-n+1}], input deviation u_t
+    dxi = np.concatenate([dz.ravel(), du[1:].ravel()])
+    lin = (ss.A @ dxi + ss.B @ du[0])[:k]
+    true = step(z_lags + dz, u_lags + du) - step(z_lags, u_lags)
+    assert np.linalg.norm(lin - true) <= 1e-4 * np.linalg.norm(true)
+    # the shift structure: the next state's second block is the current z_t
+    assert np.allclose((ss.A @ dxi)[k : 2 * k], dz[0])
+    with pytest.raises(sd.DataError, match="z0 must have shape"):
+        m.linearize(np.zeros(k + 1))
