@@ -1,0 +1,1286 @@
+"""Execute a CasADi MX Function's instruction list with numpy/BLAS.
+
+CasADi's virtual machine evaluates dense matrix products without BLAS and
+elementwise transcendental functions one scalar at a time, which dominates
+the cost of loss/gradient evaluations of neural-network models defined as MX
+graphs.  :class:`NumpyFunction` walks the algorithm of an ``MXFunction``
+(``f.n_instructions()``, ``f.instruction_id(k)``, ...) once, translates every
+instruction into a numpy statement and compiles the result into a single
+straight-line Python function, so a call costs one numpy/BLAS operation per
+instruction and no per-instruction interpreter dispatch.
+
+Value representation
+--------------------
+Every work value is held as a dense, 2-D ``float64`` numpy array with the
+full shape of its MX node.  Entries outside the node's sparsity pattern
+(structural zeros) are kept at exactly ``0.0``; this invariant is what makes
+dense numpy operations agree with CasADi's sparse ones.  Operations whose
+dense evaluation could create a nonzero at a structural zero (e.g. ``0/0``,
+a sparse ``mtimes`` whose product pattern exceeds the accumulator's pattern,
+``project``) re-apply the pattern explicitly.
+
+Nonzero indices (``GETNONZEROS``, ``ADDNONZEROS``, ``SETNONZEROS``, input and
+output segments) refer to the column-major ordering of a pattern's nonzeros;
+they are translated at construction to (row, column) positions in the dense
+arrays, and to plain basic slices whenever they describe a rectangular
+(strided) block, so that the common cases run as views or slice assignments.
+
+Aliasing
+--------
+CasADi reuses work slots, and many numpy translations (transpose, reshape,
+slicing) return views.  The compiler therefore tracks, for every value, which
+underlying buffers it may share memory with, and only writes in place into
+buffers that the evaluator allocated itself during the call and that no live
+value (including returned outputs) still refers to.  Input arrays and
+constants are never written.
+
+Functions that are not ``MXFunction`` (e.g. ``SXFunction``) and graphs with
+unsupported operations are served by :class:`CasadiFunction`, a thin wrapper
+with the same numpy-in/numpy-out interface; :func:`numpy_or_casadi` picks
+the right one.
+"""
+
+from __future__ import annotations
+
+import math
+
+import casadi as ca
+import numpy as np
+
+__all__ = [
+    "CasadiFunction",
+    "NumpyFunction",
+    "UnsupportedOperation",
+    "numpy_or_casadi",
+    "supports",
+]
+
+_OP_NAMES: dict[int, str] = {}
+for _name in sorted(dir(ca)):
+    if _name.startswith("OP_"):
+        _OP_NAMES.setdefault(getattr(ca, _name), _name)
+del _name
+
+_NEVER = -1
+_FOREVER = 1 << 62
+
+# Elementwise operations.  Each entry gives the numpy callable and whether it
+# is a ufunc that accepts ``out=`` (needed for in-place evaluation).  CasADi
+# guarantees that a unary op with f(0) != 0 is applied to a densified
+# argument, and that matrix-matrix binary ops see operands with the result's
+# sparsity; the structural-zero invariant is re-checked numerically at
+# construction (see ``_needs_mask``) rather than trusted.
+_UNARY_UFUNCS = {
+    ca.OP_NEG: "negative",
+    ca.OP_EXP: "exp",
+    ca.OP_LOG: "log",
+    ca.OP_SQRT: "sqrt",
+    ca.OP_SQ: "square",
+    ca.OP_SIN: "sin",
+    ca.OP_COS: "cos",
+    ca.OP_TAN: "tan",
+    ca.OP_ASIN: "arcsin",
+    ca.OP_ACOS: "arccos",
+    ca.OP_ATAN: "arctan",
+    ca.OP_FLOOR: "floor",
+    ca.OP_CEIL: "ceil",
+    ca.OP_FABS: "absolute",
+    ca.OP_SIGN: "sign",
+    ca.OP_SINH: "sinh",
+    ca.OP_COSH: "cosh",
+    ca.OP_TANH: "tanh",
+    ca.OP_ASINH: "arcsinh",
+    ca.OP_ACOSH: "arccosh",
+    ca.OP_ATANH: "arctanh",
+    ca.OP_INV: "reciprocal",
+    ca.OP_LOG1P: "log1p",
+    ca.OP_EXPM1: "expm1",
+}
+_BINARY_UFUNCS = {
+    ca.OP_ADD: "add",
+    ca.OP_SUB: "subtract",
+    ca.OP_MUL: "multiply",
+    ca.OP_DIV: "divide",
+    ca.OP_POW: "power",
+    ca.OP_CONSTPOW: "power",
+    ca.OP_FMIN: "fmin",
+    ca.OP_FMAX: "fmax",
+    ca.OP_ATAN2: "arctan2",
+    ca.OP_FMOD: "fmod",
+    ca.OP_COPYSIGN: "copysign",
+    ca.OP_HYPOT: "hypot",
+}
+# Logical results are returned as bool arrays by numpy: cast to float64.
+_BINARY_LOGICAL = {
+    ca.OP_LT: "less",
+    ca.OP_LE: "less_equal",
+    ca.OP_EQ: "equal",
+    ca.OP_NE: "not_equal",
+    ca.OP_AND: "logical_and",
+    ca.OP_OR: "logical_or",
+}
+# Ops that return (a view of) their first argument unchanged.
+_PASSTHROUGH = {ca.OP_ASSIGN, ca.OP_MONITOR, ca.OP_PRINTME, ca.OP_ASSERTION, ca.OP_LIFT}
+
+_erf_obj = np.frompyfunc(math.erf, 1, 1)
+_remainder_obj = np.frompyfunc(math.remainder, 2, 1)
+
+
+def _erf(x):
+    # numpy has no erf; math.erf is the C library's, i.e. what CasADi uses.
+    return _erf_obj(x).astype(np.float64)
+
+
+def _remainder(x, y):
+    # C remainder (round-half-even quotient) differs from np.remainder.
+    return _remainder_obj(x, y).astype(np.float64)
+
+
+def _dot(a, b):
+    """Inner product of two equally shaped 2-D arrays, as a (1, 1) array."""
+    # np.vdot flattens in C order; transposing two F-ordered operands lets it
+    # run without copies on the common column-major layouts.
+    if a.flags.f_contiguous and b.flags.f_contiguous:
+        return np.array([[np.vdot(a.T, b.T)]])
+    return np.array([[np.vdot(a, b)]])
+
+
+def _bilin(A, x, y):
+    return _dot(x, A @ y)
+
+
+def _repsum(x, r, c, n):
+    """Sum of ``n`` horizontal blocks of width ``c`` of the (r, n*c) array x."""
+    if x.flags.f_contiguous:
+        return x.reshape((r, c, n), order="F").sum(axis=2)
+    return x.reshape((r, n, c)).sum(axis=1)
+
+
+def _logsumexp(x):
+    m = x.max() if x.size else 0.0
+    if not np.isfinite(m):
+        return np.array([[np.log(np.exp(x).sum())]])
+    return np.array([[m + np.log(np.exp(x - m).sum())]])
+
+
+def _scalar(v):
+    return np.array([[v]], dtype=np.float64)
+
+
+def _convert_input(arg, shape, zero_mask, index):
+    """Bring a user argument to a float64 array of ``shape``.
+
+    Accepts scalars (broadcast, like CasADi), 1-D arrays of length
+    ``numel`` (interpreted column-major, like CasADi's vec), transposed
+    vectors and 2-D arrays of the exact shape.  Structural zeros of sparse
+    inputs are cleared on a copy, never on the caller's array.
+    """
+    a = np.asarray(arg, dtype=np.float64)
+    if a.shape != shape:
+        n, m = shape
+        if a.size == 1:
+            a = np.full(shape, a.reshape(()).item())
+        elif a.size == n * m and (a.ndim == 1 or (a.ndim == 2 and 1 in a.shape and 1 in shape)):
+            a = a.reshape(shape, order="F")
+        else:
+            raise ValueError(
+                f"input {index}: expected shape {shape} (or a scalar / vector of "
+                f"{n * m} elements), got array of shape {a.shape}"
+            )
+    if zero_mask is not None:
+        a = np.where(zero_mask, 0.0, a)
+    return a
+
+
+class UnsupportedOperation(NotImplementedError):
+    """An MX instruction (or function class) the numpy evaluator cannot run.
+
+    Attributes
+    ----------
+    op_name : str or None
+        The CasADi ``OP_*`` name of the offending instruction, or ``None``
+        when the function itself is not an ``MXFunction``.
+    """
+
+    def __init__(self, op_name, message=None):
+        self.op_name = op_name
+        super().__init__(message or f"operation {op_name} is not supported by NumpyFunction")
+
+
+class _Value:
+    """Compile-time description of one work value (SSA)."""
+
+    __slots__ = ("vid", "var", "sp", "shape", "roots", "zero", "last_read", "lazy_n")
+
+    def __init__(self, vid, var):
+        self.vid = vid
+        self.var = var
+        self.sp = None
+        self.shape = None
+        self.roots = frozenset()
+        self.zero = False
+        self.last_read = _NEVER
+        # A horizontally repeated column held compactly as its (n, 1) column;
+        # lazy_n is the repeat count, 0 once materialised.
+        self.lazy_n = 0
+
+
+def _positions(sp):
+    """(rows, cols) int arrays of the nonzeros of ``sp`` in nonzero order."""
+    n, m = sp.shape
+    if sp.is_dense():
+        return np.tile(np.arange(n, dtype=np.intp), m), np.repeat(np.arange(m, dtype=np.intp), n)
+    r, c = sp.get_triplet()
+    return np.asarray(r, dtype=np.intp), np.asarray(c, dtype=np.intp)
+
+
+def _zero_mask(sp):
+    """Boolean array that is True at the structural zeros of ``sp``."""
+    mask = np.ones(sp.shape, dtype=bool)
+    r, c = _positions(sp)
+    mask[r, c] = False
+    return mask
+
+
+def _pattern(sp):
+    """Boolean array that is True at the nonzeros of ``sp``."""
+    return ~_zero_mask(sp)
+
+
+def _arith(idx):
+    """Step of the arithmetic progression ``idx`` (positive), else None."""
+    if len(idx) == 1:
+        return 1
+    d = np.diff(idx)
+    step = int(d[0])
+    if step <= 0 or not np.all(d == step):
+        return None
+    return step
+
+
+def _fmt_slice(start, count, step, dim):
+    if start == 0 and count == dim and step == 1:
+        return ":"
+    stop = start + (count - 1) * step + 1
+    return f"{start}:{stop}" if step == 1 else f"{start}:{stop}:{step}"
+
+
+def _block(R, C, src_shape):
+    """Describe positions (R, C) as a rectangular strided block, if they are.
+
+    The positions must enumerate the block in column-major order.  Returns
+    ``(row_slice_text, col_slice_text, bp, bq, whole)`` or None.
+    """
+    K = len(R)
+    if K == 0:
+        return None
+    other = np.nonzero(C != C[0])[0]
+    bp = int(other[0]) if len(other) else K
+    if K % bp:
+        return None
+    bq = K // bp
+    Rm = R.reshape(bq, bp)
+    Cm = C.reshape(bq, bp)
+    if not (np.all(Rm == Rm[0]) and np.all(Cm == Cm[:, :1])):
+        return None
+    rows, cols = Rm[0], Cm[:, 0]
+    sr, sc = _arith(rows), _arith(cols)
+    if sr is None or sc is None:
+        return None
+    rs = _fmt_slice(int(rows[0]), bp, sr, src_shape[0])
+    cs = _fmt_slice(int(cols[0]), bq, sc, src_shape[1])
+    return rs, cs, bp, bq, (rs == ":" and cs == ":")
+
+
+class _Compiler:
+    """Translate the algorithm of an MXFunction into Python source."""
+
+    def __init__(self, f, check, max_dense):
+        self.f = f
+        self.check = check
+        self.max_dense = max_dense
+        self.lines = []
+        self.env = {"np": np, "_ndarray": np.ndarray, "_f64": np.float64}
+        self.values = []
+        self.n_roots = 0
+        self.external = set()
+        self.root_members = {}
+        self._const_cache = {}
+        self.used_ops = set()
+
+    # -- bookkeeping -------------------------------------------------------
+    def emit(self, line):
+        self.lines.append("    " + line)
+
+    def const(self, obj, prefix="_c"):
+        """Bind ``obj`` to a fresh global name of the generated code."""
+        name = f"{prefix}{len(self.env)}"
+        self.env[name] = obj
+        return name
+
+    def ufunc(self, name):
+        key = "_u_" + name
+        self.env[key] = getattr(np, name)
+        return key
+
+    def new_root(self, external=False):
+        r = self.n_roots
+        self.n_roots += 1
+        if external:
+            self.external.add(r)
+        self.root_members[r] = []
+        return r
+
+    def set_roots(self, v, roots):
+        v.roots = frozenset(roots)
+        for r in v.roots:
+            self.root_members[r].append(v.vid)
+
+    def fresh(self, v):
+        self.set_roots(v, [self.new_root()])
+
+    def alias(self, v, *srcs):
+        roots = set()
+        for s in srcs:
+            roots |= s.roots
+        self.set_roots(v, roots)
+
+    def can_inplace(self, k, v, shape):
+        """True if value ``v`` may be overwritten by instruction ``k``."""
+        if v.lazy_n or v.shape != shape or not v.roots or (v.roots & self.external):
+            return False
+        for r in v.roots:
+            for w in self.root_members[r]:
+                if self.values[w].last_read > k:
+                    return False
+        return True
+
+    def set_sparsity(self, v, sp):
+        v.sp = sp
+        v.shape = (sp.size1(), sp.size2())
+        if not sp.is_dense() and v.shape[0] * v.shape[1] > self.max_dense:
+            raise UnsupportedOperation(
+                None,
+                f"sparse node of shape {v.shape} is too large for the dense "
+                f"representation (max_dense={self.max_dense})",
+            )
+
+    def mask_line(self, var, sp):
+        if not sp.is_dense():
+            self.emit(f"{var}[{self.const(_zero_mask(sp), '_z')}] = 0.0")
+
+    # -- main --------------------------------------------------------------
+    def compile(self):
+        f = self.f
+        n = f.n_instructions()
+        recs = []
+        slot_val = {}
+        for k in range(n):
+            op = f.instruction_id(k)
+            ins = list(f.instruction_input(k))
+            outs = list(f.instruction_output(k))
+            if op == ca.OP_INPUT:
+                in_v = []
+            else:
+                in_v = [self.values[slot_val[s]] if s >= 0 else None for s in ins]
+            for v in in_v:
+                if v is not None:
+                    v.last_read = max(v.last_read, _FOREVER if op == ca.OP_OUTPUT else k)
+            out_v = []
+            if op != ca.OP_OUTPUT:
+                for s in outs:
+                    if s < 0:
+                        out_v.append(None)
+                        continue
+                    v = _Value(len(self.values), f"w{s}")
+                    self.values.append(v)
+                    slot_val[s] = v.vid
+                    out_v.append(v)
+            recs.append((k, op, ins, outs, in_v, out_v))
+
+        n_in, n_out = f.n_in(), f.n_out()
+        self.in_shapes = [(f.size1_in(i), f.size2_in(i)) for i in range(n_in)]
+        self.out_shapes = [(f.size1_out(i), f.size2_out(i)) for i in range(n_out)]
+        self.in_masks = [
+            None if f.sparsity_in(i).is_dense() else _zero_mask(f.sparsity_in(i))
+            for i in range(n_in)
+        ]
+        self.input_roots = [self.new_root(external=True) for _ in range(n_in)]
+        out_segments = {}
+        for k, op, ins, outs, in_v, out_v in recs:
+            if op == ca.OP_OUTPUT:
+                out_segments.setdefault(outs[0], []).append(f.instruction_MX(k).info())
+        # Outputs written by a single OUTPUT instruction can be returned
+        # directly; segmented (or missing) ones are assembled in a new array.
+        self.direct_out = set()
+        for i in range(n_out):
+            segs = out_segments.get(i, [])
+            if len(segs) == 1 and segs[0]["offset"] == 0:
+                self.direct_out.add(i)
+        self.out_claimed = set()
+
+        args = ", ".join(f"a{i}" for i in range(n_in))
+        self.lines.append(f"def _run({args}):")
+        for i in range(n_in):
+            shape = self.in_shapes[i]
+            self.env["_conv"] = _convert_input
+            if self.in_masks[i] is None:
+                # Fast path: a float64 array of the right shape is used as is.
+                self.emit(
+                    f"if a{i}.__class__ is not _ndarray or a{i}.shape != {shape} "
+                    f"or a{i}.dtype != _f64: a{i} = _conv(a{i}, {shape}, None, {i})"
+                )
+            else:
+                mask = self.const(self.in_masks[i], "_im")
+                self.emit(f"a{i} = _conv(a{i}, {shape}, {mask}, {i})")
+        for i in range(n_out):
+            if i not in self.direct_out:
+                self.emit(f"o{i} = np.zeros({self.out_shapes[i]})")
+
+        for rec in recs:
+            k, op = rec[0], rec[1]
+            self.used_ops.add(op)
+            name = _OP_NAMES.get(op, str(op))
+            self.materialize(op, rec[4])
+            if op in _UNARY_UFUNCS:
+                self._unary(k, op, rec[4], rec[5])
+            elif op in _BINARY_UFUNCS:
+                self._binary(k, op, rec[4], rec[5], _BINARY_UFUNCS[op])
+            elif op in _BINARY_LOGICAL:
+                self._logical(k, op, rec[4], rec[5])
+            else:
+                # Dedicated handlers are the methods named op_<casadi op name>.
+                handler = getattr(self, "op_" + name[3:].lower(), None)
+                if handler is None:
+                    raise UnsupportedOperation(name)
+                handler(*rec)
+            if self.check:
+                for v in rec[5]:
+                    if v is not None:
+                        zm = None if v.sp.is_dense() else self.const(_zero_mask(v.sp), "_z")
+                        shape = (v.shape[0], 1) if v.lazy_n else v.shape
+                        self.emit(f"_check({v.var}, {shape}, {zm}, {k}, {name!r})")
+        self.env["_check"] = _check_value
+        self.emit("return (" + "".join(f"o{i}, " for i in range(n_out)) + ")")
+        source = "\n".join(self.lines) + "\n"
+        code = compile(source, f"<NumpyFunction {f.name()}>", "exec")
+        exec(code, self.env)
+        return self.env["_run"], source
+
+    # -- generic helpers -----------------------------------------------------
+    def materialize(self, op, in_v):
+        """Expand lazily repeated columns unless ``op`` can broadcast them.
+
+        A bias ``repmat(b, 1, N)`` feeding an elementwise binary op with a
+        full-size other operand is evaluated by numpy broadcasting, which
+        saves allocating and filling the repeated matrix.
+        """
+        if op in _BINARY_UFUNCS or op in _BINARY_LOGICAL:
+            x, y = in_v
+            if x.lazy_n and not y.lazy_n and y.shape == x.shape:
+                return
+            if y.lazy_n and not x.lazy_n and x.shape == y.shape:
+                return
+        for v in in_v:
+            if v is not None and v.lazy_n:
+                self.emit(f"{v.var} = np.tile({v.var}, (1, {v.lazy_n}))")
+                v.lazy_n = 0
+                self.fresh(v)
+
+    def node(self, k):
+        return self.f.instruction_MX(k)
+
+    def out1(self, k, out_v):
+        """The single output value of instruction k, with its sparsity set."""
+        v = out_v[0]
+        self.set_sparsity(v, self.node(k).sparsity())
+        return v
+
+    def gather(self, k, target, src, sR, sC, dst_sp):
+        """Emit ``target = dense(dst_sp) whose nonzeros are src[sR, sC]``.
+
+        ``sR`` may contain -1 for nonzeros that are zero (CasADi's nz=-1).
+        """
+        p, q = target.shape
+        valid = sR >= 0
+        if len(sR) == 0:
+            self.emit(f"{target.var} = np.zeros({(p, q)})")
+            self.fresh(target)
+            return
+        if dst_sp.is_dense() and valid.all():
+            blk = _block(sR, sC, src.shape)
+            if blk is not None:
+                rs, cs, bp, bq, whole = blk
+                expr = src.var if whole else f"{src.var}[{rs}, {cs}]"
+                if (bp, bq) != (p, q):
+                    expr += f".reshape({(p, q)}, order='F')"
+                self.emit(f"{target.var} = {expr}")
+                self.alias(target, src)
+                return
+            R2 = self.const(sR.reshape((p, q), order="F"), "_r")
+            C2 = self.const(sC.reshape((p, q), order="F"), "_k")
+            self.emit(f"{target.var} = {src.var}[{R2}, {C2}]")
+            self.fresh(target)
+            return
+        dR, dC = _positions(dst_sp)
+        tmp = "_t"
+        self.emit(f"{tmp} = np.zeros({(p, q)})")
+        if valid.any():
+            a = self.const(dR[valid], "_r")
+            b = self.const(dC[valid], "_k")
+            c = self.const(sR[valid], "_r")
+            d = self.const(sC[valid], "_k")
+            self.emit(f"{tmp}[{a}, {b}] = {src.var}[{c}, {d}]")
+        self.emit(f"{target.var} = {tmp}")
+        self.fresh(target)
+
+    def scatter(self, out_var, out_shape, tR, tC, y, yR, yC, add):
+        """Emit ``out[tR, tC] (+)= y[yR, yC]`` on an array the caller owns.
+
+        tR/tC may contain -1 (skipped entries).
+        """
+        valid = tR >= 0
+        if not valid.any():
+            return
+        opr = "+=" if add else "="
+        if valid.all() and y.sp.is_dense() and len(yR) == y.shape[0] * y.shape[1]:
+            blk = _block(tR, tC, out_shape)
+            if blk is not None:
+                rs, cs, bp, bq, whole = blk
+                rhs = y.var if (bp, bq) == y.shape else f"{y.var}.reshape({(bp, bq)}, order='F')"
+                lhs = f"{out_var}[...]" if whole else f"{out_var}[{rs}, {cs}]"
+                self.emit(f"{lhs} {opr} {rhs}")
+                return
+        tR, tC, yR, yC = tR[valid], tC[valid], yR[valid], yC[valid]
+        flat = tR * out_shape[1] + tC
+        if add:
+            dup = len(np.unique(flat)) != len(flat)
+        else:
+            # Assignment with repeated targets: CasADi's loop keeps the last.
+            _, first_rev = np.unique(flat[::-1], return_index=True)
+            keep = np.sort(len(flat) - 1 - first_rev)
+            tR, tC, yR, yC = tR[keep], tC[keep], yR[keep], yC[keep]
+            dup = False
+        a, b = self.const(tR, "_r"), self.const(tC, "_k")
+        c, d = self.const(yR, "_r"), self.const(yC, "_k")
+        if dup:
+            self.emit(f"np.add.at({out_var}, ({a}, {b}), {y.var}[{c}, {d}])")
+        else:
+            self.emit(f"{out_var}[{a}, {b}] {opr} {y.var}[{c}, {d}]")
+
+    # -- I/O -----------------------------------------------------------------
+    def op_input(self, k, op, ins, outs, in_v, out_v):
+        i = ins[0]
+        v = self.out1(k, out_v)
+        info = self.node(k).info()
+        offset = info["offset"]
+        full_sp = self.f.sparsity_in(i)
+        if offset == 0 and v.sp == full_sp:
+            self.emit(f"{v.var} = a{i}")
+            self.set_roots(v, [self.input_roots[i]])
+            return
+        src = _Value(-1, f"a{i}")
+        src.sp, src.shape = full_sp, (full_sp.size1(), full_sp.size2())
+        src.roots = frozenset([self.input_roots[i]])
+        R, C = _positions(full_sp)
+        nnz = v.sp.nnz()
+        self.gather(k, v, src, R[offset : offset + nnz], C[offset : offset + nnz], v.sp)
+
+    def op_output(self, k, op, ins, outs, in_v, out_v):
+        i = outs[0]
+        v = in_v[0]
+        info = self.node(k).info()
+        sp_out = self.f.sparsity_out(i)
+        if i in self.direct_out and (
+            v.sp == sp_out or (v.sp.is_dense() and sp_out.is_dense() and v.sp.nnz() == sp_out.nnz())
+        ):
+            # Outputs must be exclusively owned by the caller: copy anything
+            # that could be an input, a constant, or another output.
+            shared = v.roots & (self.external | self.out_claimed)
+            expr = v.var
+            if v.shape != self.out_shapes[i]:
+                expr += f".reshape({self.out_shapes[i]}, order='F')"
+            if shared or not v.roots:
+                self.emit(f"o{i} = np.array({expr})")
+            else:
+                self.emit(f"o{i} = {expr}")
+                self.out_claimed |= v.roots
+            return
+        if i in self.direct_out:
+            # Same nonzeros in a different pattern: scatter into a new array.
+            self.direct_out.discard(i)
+            self.emit(f"o{i} = np.zeros({self.out_shapes[i]})")
+        R, C = _positions(sp_out)
+        nnz = v.sp.nnz()
+        off = info["offset"]
+        yR, yC = _positions(v.sp)
+        self.scatter(f"o{i}", self.out_shapes[i], R[off : off + nnz], C[off : off + nnz], v, yR, yC, add=False)
+
+    def op_const(self, k, op, ins, outs, in_v, out_v):
+        v = self.out1(k, out_v)
+        val = np.array(ca.evalf(self.node(k)).full(), dtype=np.float64).reshape(v.shape)
+        val.setflags(write=False)
+        v.zero = not np.any(val)
+        self.emit(f"{v.var} = {self.const(val)}")
+        self.set_roots(v, [self.new_root(external=True)])
+
+    # -- elementwise -----------------------------------------------------------
+    def _needs_mask(self, fn, nargs, v, in_v):
+        if v.sp.is_dense():
+            return False
+        if any(a.shape != v.shape or a.lazy_n for a in in_v):
+            # Broadcast scalars may be inf/nan, giving nonzero at structural zeros.
+            return True
+        with np.errstate(all="ignore"):
+            z = fn(*([np.zeros((1, 1))] * nargs))
+        return not (np.asarray(z) == 0).all()
+
+    def _unary(self, k, op, in_v, out_v):
+        v = self.out1(k, out_v)
+        x = in_v[0]
+        name = _UNARY_UFUNCS[op]
+        u = self.ufunc(name)
+        if self.can_inplace(k, x, v.shape):
+            self.emit(f"{v.var} = {u}({x.var}, out={x.var})")
+            self.alias(v, x)
+        else:
+            self.emit(f"{v.var} = {u}({x.var})")
+            self.fresh(v)
+        if self._needs_mask(getattr(np, name), 1, v, [x]):
+            self.mask_line(v.var, v.sp)
+
+    def _binary(self, k, op, in_v, out_v, ufunc_name):
+        v = self.out1(k, out_v)
+        x, y = in_v
+        u = self.ufunc(ufunc_name)
+        target = None
+        for cand in (x, y):
+            if self.can_inplace(k, cand, v.shape):
+                target = cand
+                break
+        if target is not None:
+            self.emit(f"{v.var} = {u}({x.var}, {y.var}, out={target.var})")
+            self.alias(v, target)
+        else:
+            self.emit(f"{v.var} = {u}({x.var}, {y.var})")
+            self.fresh(v)
+        if self._needs_mask(getattr(np, ufunc_name), 2, v, [x, y]):
+            self.mask_line(v.var, v.sp)
+
+    def _logical(self, k, op, in_v, out_v):
+        v = self.out1(k, out_v)
+        x, y = in_v
+        name = _BINARY_LOGICAL[op]
+        self.emit(f"{v.var} = {self.ufunc(name)}({x.var}, {y.var}).astype(_f64)")
+        self.fresh(v)
+        if self._needs_mask(getattr(np, name), 2, v, [x, y]):
+            self.mask_line(v.var, v.sp)
+
+    def op_twice(self, k, op, ins, outs, in_v, out_v):
+        v = self.out1(k, out_v)
+        x = in_v[0]
+        u = self.ufunc("add")
+        if self.can_inplace(k, x, v.shape):
+            self.emit(f"{v.var} = {u}({x.var}, {x.var}, out={x.var})")
+            self.alias(v, x)
+        else:
+            self.emit(f"{v.var} = {u}({x.var}, {x.var})")
+            self.fresh(v)
+
+    def op_not(self, k, op, ins, outs, in_v, out_v):
+        v = self.out1(k, out_v)
+        self.emit(f"{v.var} = ({in_v[0].var} == 0.0).astype(_f64)")
+        self.fresh(v)
+        self.mask_line(v.var, v.sp)
+
+    def op_erf(self, k, op, ins, outs, in_v, out_v):
+        v = self.out1(k, out_v)
+        self.env["_erf"] = _erf
+        self.emit(f"{v.var} = _erf({in_v[0].var})")
+        self.fresh(v)
+
+    def op_remainder(self, k, op, ins, outs, in_v, out_v):
+        v = self.out1(k, out_v)
+        self.env["_remainder"] = _remainder
+        self.emit(f"{v.var} = _remainder({in_v[0].var}, {in_v[1].var})")
+        self.fresh(v)
+        self.mask_line(v.var, v.sp)
+
+    def op_if_else_zero(self, k, op, ins, outs, in_v, out_v):
+        v = self.out1(k, out_v)
+        c, x = in_v
+        # A false condition yields exactly 0, so structural zeros stay zero.
+        self.emit(f"{v.var} = np.where({c.var} != 0.0, {x.var}, 0.0)")
+        self.fresh(v)
+
+    def passthrough(self, k, op, ins, outs, in_v, out_v):
+        v = self.out1(k, out_v)
+        self.emit(f"{v.var} = {in_v[0].var}")
+        self.alias(v, in_v[0])
+
+    op_assign = op_monitor = op_printme = op_lift = passthrough
+
+    def op_assertion(self, k, op, ins, outs, in_v, out_v):
+        x, cond = in_v
+        # Same test as CasADi's Assertion::eval: the condition must be 1.
+        err = self.const(f"assertion failed in '{self.f.name()}' (instruction {k})", "_msg")
+        self.env["_AssertionFailed"] = RuntimeError
+        self.emit(f"if {cond.var}[0, 0] != 1.0: raise _AssertionFailed({err})")
+        self.passthrough(k, op, ins, outs, in_v, out_v)
+
+    # -- linear algebra ------------------------------------------------------
+    def op_mtimes(self, k, op, ins, outs, in_v, out_v):
+        v = self.out1(k, out_v)
+        z, x, y = in_v
+        prod = f"{x.var} @ {y.var}"
+        if z.zero:
+            self.emit(f"{v.var} = {prod}")
+            self.fresh(v)
+        elif self.can_inplace(k, z, v.shape):
+            self.emit(f"{v.var} = {self.ufunc('add')}({z.var}, {prod}, out={z.var})")
+            self.alias(v, z)
+        else:
+            self.emit(f"{v.var} = {z.var} + {prod}")
+            self.fresh(v)
+        if not v.sp.is_dense():
+            # casadi_mtimes only accumulates into the nonzeros of z.
+            reach = (_pattern(x.sp).astype(np.int64) @ _pattern(y.sp).astype(np.int64)) > 0
+            if np.any(reach & ~_pattern(v.sp)):
+                self.mask_line(v.var, v.sp)
+
+    def op_dot(self, k, op, ins, outs, in_v, out_v):
+        v = self.out1(k, out_v)
+        self.env["_dot"] = _dot
+        self.emit(f"{v.var} = _dot({in_v[0].var}, {in_v[1].var})")
+        self.fresh(v)
+
+    def op_bilin(self, k, op, ins, outs, in_v, out_v):
+        v = self.out1(k, out_v)
+        self.env["_bilin"] = _bilin
+        A, x, y = in_v
+        self.emit(f"{v.var} = _bilin({A.var}, {x.var}, {y.var})")
+        self.fresh(v)
+
+    def op_rank1(self, k, op, ins, outs, in_v, out_v):
+        v = self.out1(k, out_v)
+        A, alpha, x, y = in_v
+        upd = f"{alpha.var} * ({x.var} @ {y.var}.T)"
+        if self.can_inplace(k, A, v.shape):
+            self.emit(f"{v.var} = {self.ufunc('add')}({A.var}, {upd}, out={A.var})")
+            self.alias(v, A)
+        else:
+            self.emit(f"{v.var} = {A.var} + {upd}")
+            self.fresh(v)
+        # casadi_rank1 only updates the nonzeros of A.
+        self.mask_line(v.var, v.sp)
+
+    def op_transpose(self, k, op, ins, outs, in_v, out_v):
+        v = self.out1(k, out_v)
+        self.emit(f"{v.var} = {in_v[0].var}.T")
+        self.alias(v, in_v[0])
+
+    def op_reshape(self, k, op, ins, outs, in_v, out_v):
+        v = self.out1(k, out_v)
+        x = in_v[0]
+        if x.shape == v.shape:
+            self.emit(f"{v.var} = {x.var}")
+        else:
+            self.emit(f"{v.var} = {x.var}.reshape({v.shape}, order='F')")
+        self.alias(v, x)
+
+    def op_solve(self, k, op, ins, outs, in_v, out_v):
+        v = self.out1(k, out_v)
+        b, A = in_v
+        tr = self.node(k).info().get("tr", False)
+        self.emit(f"{v.var} = np.linalg.solve({A.var}{'.T' if tr else ''}, {b.var})")
+        self.fresh(v)
+        self.mask_line(v.var, v.sp)
+
+    def op_inverse(self, k, op, ins, outs, in_v, out_v):
+        v = self.out1(k, out_v)
+        self.emit(f"{v.var} = np.linalg.inv({in_v[0].var})")
+        self.fresh(v)
+        self.mask_line(v.var, v.sp)
+
+    def op_determinant(self, k, op, ins, outs, in_v, out_v):
+        v = self.out1(k, out_v)
+        self.env["_scalar"] = _scalar
+        self.emit(f"{v.var} = _scalar(np.linalg.det({in_v[0].var}))")
+        self.fresh(v)
+
+    def op_kron(self, k, op, ins, outs, in_v, out_v):
+        v = self.out1(k, out_v)
+        self.emit(f"{v.var} = np.kron({in_v[0].var}, {in_v[1].var})")
+        self.fresh(v)
+
+    def _reduction(self, k, out_v, expr):
+        v = self.out1(k, out_v)
+        self.env["_scalar"] = _scalar
+        self.emit(f"{v.var} = _scalar({expr})")
+        self.fresh(v)
+
+    def op_norm2(self, k, op, ins, outs, in_v, out_v):
+        x = in_v[0]
+        if 1 not in x.shape:
+            # CasADi itself cannot evaluate the spectral norm of an MX matrix.
+            raise UnsupportedOperation("OP_NORM2", "OP_NORM2 of a non-vector is not supported")
+        self.env["_dot"] = _dot
+        self._reduction(k, out_v, f"np.sqrt(_dot({x.var}, {x.var})[0, 0])")
+
+    def op_normf(self, k, op, ins, outs, in_v, out_v):
+        x = in_v[0]
+        self.env["_dot"] = _dot
+        self._reduction(k, out_v, f"np.sqrt(_dot({x.var}, {x.var})[0, 0])")
+
+    def op_norm1(self, k, op, ins, outs, in_v, out_v):
+        self._reduction(k, out_v, f"np.abs({in_v[0].var}).sum()")
+
+    def op_norminf(self, k, op, ins, outs, in_v, out_v):
+        x = in_v[0]
+        expr = f"np.abs({x.var}).max()" if x.shape[0] * x.shape[1] else "0.0"
+        self._reduction(k, out_v, expr)
+
+    def op_mmin(self, k, op, ins, outs, in_v, out_v):
+        x = in_v[0]
+        if x.sp.nnz() == 0:
+            self._reduction(k, out_v, "0.0" if x.shape[0] * x.shape[1] else "np.inf")
+        else:
+            self._reduction(k, out_v, f"{x.var}.min()")
+
+    def op_mmax(self, k, op, ins, outs, in_v, out_v):
+        x = in_v[0]
+        if x.sp.nnz() == 0:
+            self._reduction(k, out_v, "0.0" if x.shape[0] * x.shape[1] else "-np.inf")
+        else:
+            self._reduction(k, out_v, f"{x.var}.max()")
+
+    def op_logsumexp(self, k, op, ins, outs, in_v, out_v):
+        x = in_v[0]
+        if not x.sp.is_dense():
+            raise UnsupportedOperation("OP_LOGSUMEXP", "OP_LOGSUMEXP of a sparse argument is not supported")
+        v = self.out1(k, out_v)
+        self.env["_logsumexp"] = _logsumexp
+        self.emit(f"{v.var} = _logsumexp({x.var})")
+        self.fresh(v)
+
+    # -- repmat / concatenation / splitting -------------------------------------
+    def op_horzrepmat(self, k, op, ins, outs, in_v, out_v):
+        v = self.out1(k, out_v)
+        x = in_v[0]
+        n = v.shape[1] // x.shape[1] if x.shape[1] else 0
+        if n == 1:
+            self.emit(f"{v.var} = {x.var}")
+            self.alias(v, x)
+            return
+        if x.shape[1] == 1 and x.sp.is_dense():
+            self.emit(f"{v.var} = {x.var}")
+            v.lazy_n = n
+            self.alias(v, x)
+            return
+        self.emit(f"{v.var} = np.tile({x.var}, (1, {n}))")
+        self.fresh(v)
+
+    def op_horzrepsum(self, k, op, ins, outs, in_v, out_v):
+        v = self.out1(k, out_v)
+        x = in_v[0]
+        r, c = v.shape
+        n = x.shape[1] // c if c else 0
+        if n == 1:
+            self.emit(f"{v.var} = {x.var}")
+            self.alias(v, x)
+            return
+        if c == 0 or n == 0:
+            self.emit(f"{v.var} = np.zeros({v.shape})")
+        elif c == 1:
+            self.emit(f"{v.var} = {x.var}.sum(axis=1, keepdims=True)")
+        else:
+            self.env["_repsum"] = _repsum
+            self.emit(f"{v.var} = _repsum({x.var}, {r}, {c}, {n})")
+        self.fresh(v)
+
+    def op_horzcat(self, k, op, ins, outs, in_v, out_v):
+        v = self.out1(k, out_v)
+        parts = ", ".join(x.var for x in in_v if x.shape[1] > 0)
+        if not parts:
+            self.emit(f"{v.var} = np.zeros({v.shape})")
+        else:
+            self.emit(f"{v.var} = np.concatenate(({parts},), axis=1)")
+        self.fresh(v)
+
+    def op_vertcat(self, k, op, ins, outs, in_v, out_v):
+        v = self.out1(k, out_v)
+        parts = ", ".join(x.var for x in in_v if x.shape[0] > 0)
+        if not parts:
+            self.emit(f"{v.var} = np.zeros({v.shape})")
+        else:
+            self.emit(f"{v.var} = np.concatenate(({parts},), axis=0)")
+        self.fresh(v)
+
+    def op_diagcat(self, k, op, ins, outs, in_v, out_v):
+        v = self.out1(k, out_v)
+        self.emit(f"_t = np.zeros({v.shape})")
+        r = c = 0
+        for x in in_v:
+            p, q = x.shape
+            if p and q:
+                self.emit(f"_t[{r}:{r + p}, {c}:{c + q}] = {x.var}")
+            r += p
+            c += q
+        self.emit(f"{v.var} = _t")
+        self.fresh(v)
+
+    def _split(self, k, in_v, out_v, rows, cols):
+        x = in_v[0]
+        out_fn = self.node(k).info()["output"]
+        r = c = 0
+        for i, v in enumerate(out_v):
+            sp = out_fn.sparsity_out(i)
+            p, q = sp.size1(), sp.size2()
+            if v is not None:
+                self.set_sparsity(v, sp)
+                rs = f"{r}:{r + p}" if rows else ":"
+                cs = f"{c}:{c + q}" if cols else ":"
+                self.emit(f"{v.var} = {x.var}[{rs}, {cs}]")
+                self.alias(v, x)
+            r += p if rows else 0
+            c += q if cols else 0
+
+    def op_horzsplit(self, k, op, ins, outs, in_v, out_v):
+        self._split(k, in_v, out_v, rows=False, cols=True)
+
+    def op_vertsplit(self, k, op, ins, outs, in_v, out_v):
+        self._split(k, in_v, out_v, rows=True, cols=False)
+
+    def op_diagsplit(self, k, op, ins, outs, in_v, out_v):
+        self._split(k, in_v, out_v, rows=True, cols=True)
+
+    # -- nonzero access --------------------------------------------------------
+    def _nz(self, info):
+        if "nz" in info:
+            return np.asarray(info["nz"], dtype=np.intp)
+        if "slice" in info:
+            s = info["slice"]
+            return np.arange(s["start"], s["stop"], s["step"], dtype=np.intp)
+        if "inner" in info and "outer" in info:
+            i, o = info["inner"], info["outer"]
+            inner = np.arange(i["start"], i["stop"], i["step"], dtype=np.intp)
+            outer = np.arange(o["start"], o["stop"], o["step"], dtype=np.intp)
+            return (outer[:, None] + inner[None, :]).ravel()
+        raise UnsupportedOperation(None, f"unrecognised nonzero index description {sorted(info)}")
+
+    @staticmethod
+    def _lookup(R, C, nz):
+        """Positions of nonzeros ``nz`` (entries -1 stay -1)."""
+        ok = nz >= 0
+        nzc = np.where(ok, nz, 0)
+        return np.where(ok, R[nzc], -1), np.where(ok, C[nzc], -1)
+
+    def op_getnonzeros(self, k, op, ins, outs, in_v, out_v):
+        v = self.out1(k, out_v)
+        x = in_v[0]
+        nz = self._nz(self.node(k).info())
+        if len(nz) != v.sp.nnz():
+            raise UnsupportedOperation("OP_GETNONZEROS", "nonzero count mismatch")
+        R, C = _positions(x.sp)
+        sR, sC = self._lookup(R, C, nz)
+        self.gather(k, v, x, sR, sC, v.sp)
+
+    def _setnz(self, k, in_v, out_v, add):
+        v = self.out1(k, out_v)
+        x, y = in_v
+        nz = self._nz(self.node(k).info())
+        if len(nz) != y.sp.nnz():
+            raise UnsupportedOperation("OP_SETNONZEROS", "nonzero count mismatch")
+        R, C = _positions(x.sp)
+        tR, tC = self._lookup(R, C, nz)
+        yR, yC = _positions(y.sp)
+        # Whole-array overwrite/accumulate of a known zero: just reshape y.
+        if (
+            x.zero
+            and y.sp.is_dense()
+            and x.sp.is_dense()
+            and len(nz) == v.shape[0] * v.shape[1]
+            and np.array_equal(nz, np.arange(len(nz)))
+        ):
+            expr = y.var if y.shape == v.shape else f"{y.var}.reshape({v.shape}, order='F')"
+            self.emit(f"{v.var} = {expr}")
+            self.alias(v, y)
+            return
+        if x.zero:
+            self.emit(f"_t = np.zeros({v.shape})")
+            self.fresh(v)
+        elif self.can_inplace(k, x, v.shape):
+            self.emit(f"_t = {x.var}")
+            self.alias(v, x)
+        else:
+            self.emit(f"_t = {x.var}.copy()")
+            self.fresh(v)
+        self.scatter("_t", v.shape, tR, tC, y, yR, yC, add)
+        self.emit(f"{v.var} = _t")
+
+    def op_addnonzeros(self, k, op, ins, outs, in_v, out_v):
+        self._setnz(k, in_v, out_v, add=True)
+
+    def op_setnonzeros(self, k, op, ins, outs, in_v, out_v):
+        self._setnz(k, in_v, out_v, add=False)
+
+    def op_project(self, k, op, ins, outs, in_v, out_v):
+        v = self.out1(k, out_v)
+        x = in_v[0]
+        if not np.any(_pattern(x.sp) & ~_pattern(v.sp)):
+            self.emit(f"{v.var} = {x.var}")
+            self.alias(v, x)
+            return
+        m = self.const(_zero_mask(v.sp), "_z")
+        self.emit(f"{v.var} = np.where({m}, 0.0, {x.var})")
+        self.fresh(v)
+
+    def op_sparsity_cast(self, k, op, ins, outs, in_v, out_v):
+        v = self.out1(k, out_v)
+        x = in_v[0]
+        R, C = _positions(x.sp)
+        self.gather(k, v, x, R, C, v.sp)
+
+    # -- function calls ----------------------------------------------------------
+    def op_call(self, k, op, ins, outs, in_v, out_v):
+        fn = self.node(k).which_function()
+        callee = _callable_for(fn, self.check, self.max_dense)
+        name = self.const(callee, "_fn")
+        args = []
+        for i, x in enumerate(in_v):
+            if x is None:
+                args.append(f"np.zeros({(fn.size1_in(i), fn.size2_in(i))})")
+            else:
+                args.append(x.var)
+        targets = []
+        for i, v in enumerate(out_v):
+            if v is None:
+                targets.append("_")
+            else:
+                self.set_sparsity(v, fn.sparsity_out(i))
+                targets.append(v.var)
+                self.fresh(v)
+        self.emit(f"{', '.join(targets)}, = {name}({', '.join(args)})")
+
+
+def _check_value(a, shape, zero_mask, k, name):
+    """Debug check of the value invariants after instruction ``k``."""
+    if not isinstance(a, np.ndarray) or a.dtype != np.float64 or a.shape != shape:
+        raise AssertionError(
+            f"instruction {k} ({name}): got {type(a).__name__} "
+            f"{getattr(a, 'dtype', '')} {getattr(a, 'shape', '')}, expected float64 {shape}"
+        )
+    if zero_mask is not None and np.any(a[zero_mask] != 0):
+        raise AssertionError(f"instruction {k} ({name}): nonzero value at a structural zero")
+
+
+class _MapCall:
+    """Serial evaluation of a casadi ``Map`` with an inner numpy callable."""
+
+    def __init__(self, inner, n, in_cols, out_shapes):
+        self.inner = inner
+        self.n = n
+        self.in_cols = in_cols
+        self.out_shapes = out_shapes
+
+    def __call__(self, *args):
+        results = []
+        for j in range(self.n):
+            sub = [a[:, j * c : (j + 1) * c] for a, c in zip(args, self.in_cols)]
+            results.append(self.inner(*sub))
+        outs = []
+        for i, shape in enumerate(self.out_shapes):
+            if self.n == 0:
+                outs.append(np.zeros(shape))
+            else:
+                outs.append(np.concatenate([r[i] for r in results], axis=1))
+        return tuple(outs)
+
+
+def _callable_for(fn, check, max_dense):
+    """Numpy-in/numpy-out callable for a function called inside a graph."""
+    cls = fn.class_name()
+    if cls == "MXFunction":
+        try:
+            return NumpyFunction(fn, check=check, max_dense=max_dense)
+        except UnsupportedOperation:
+            return CasadiFunction(fn)
+    if cls in ("Map", "OmpMap", "ThreadMap"):
+        info = fn.info()
+        inner_fn, n = info["f"], int(info["n"])
+        inner = _callable_for(inner_fn, check, max_dense)
+        in_cols = [inner_fn.size2_in(i) for i in range(inner_fn.n_in())]
+        out_shapes = [(fn.size1_out(i), fn.size2_out(i)) for i in range(fn.n_out())]
+        return _MapCall(inner, n, in_cols, out_shapes)
+    return CasadiFunction(fn)
+
+
+class NumpyFunction:
+    """Evaluate a ``casadi.Function`` (MX) with numpy by executing its instruction list.
+
+    The instruction list is translated once, at construction, into a
+    straight-line Python function; calls then execute one numpy/BLAS
+    operation per CasADi instruction.
+
+    Parameters
+    ----------
+    f : casadi.Function
+        An ``MXFunction``.
+    check : bool, optional
+        Insert a shape/dtype/structural-zero check after every instruction
+        (slow; for testing).
+    max_dense : int, optional
+        Largest number of elements of a *sparse* node that is accepted in
+        the dense representation; larger graphs raise
+        :class:`UnsupportedOperation` so callers fall back to CasADi.
+
+    Raises
+    ------
+    UnsupportedOperation
+        If ``f`` is not an ``MXFunction`` or contains an instruction that is
+        not supported; the message and ``op_name`` attribute name the
+        CasADi ``OP_*`` code.
+
+    Attributes
+    ----------
+    name : str
+        Name of the wrapped function.
+    n_in, n_out : int
+        Number of inputs and outputs.
+    shapes_in, shapes_out : list of tuple of int
+        Shapes of the inputs and outputs.
+    source : str
+        The generated Python source (for inspection).
+    ops : set of str
+        ``OP_*`` names of the instructions used by ``f``.
+
+    Notes
+    -----
+    Inputs may be scalars (broadcast), 1-D arrays with ``numel`` elements
+    (column-major, as CasADi), or 2-D arrays of the input's shape; they are
+    never modified.  Outputs are returned as a tuple of dense 2-D float64
+    arrays of the outputs' shapes, freshly allocated on every call (never
+    views of inputs, constants, or of each other).
+    """
+
+    def __init__(self, f, *, check=False, max_dense=1 << 24):
+        if not isinstance(f, ca.Function):
+            raise TypeError(f"expected a casadi.Function, got {type(f).__name__}")
+        if f.class_name() != "MXFunction":
+            raise UnsupportedOperation(
+                None, f"NumpyFunction needs an MXFunction, got {f.class_name()} '{f.name()}'"
+            )
+        comp = _Compiler(f, check, max_dense)
+        self._run, self.source = comp.compile()
+        self.function = f
+        self.name = f.name()
+        self.n_in = f.n_in()
+        self.n_out = f.n_out()
+        self.shapes_in = comp.in_shapes
+        self.shapes_out = comp.out_shapes
+        self.ops = {_OP_NAMES.get(op, str(op)) for op in comp.used_ops}
+
+    @classmethod
+    def supports(cls, f):
+        """Return True if ``f`` can be evaluated by :class:`NumpyFunction`.
+
+        Parameters
+        ----------
+        f : casadi.Function
+
+        Returns
+        -------
+        bool
+        """
+        try:
+            cls(f)
+        except UnsupportedOperation:
+            return False
+        return True
+
+    def __call__(self, *args):
+        """Evaluate the function.
+
+        Parameters
+        ----------
+        *args : array_like
+            One argument per input.
+
+        Returns
+        -------
+        tuple of numpy.ndarray
+            Dense float64 arrays of shape ``shapes_out[i]``.
+        """
+        if len(args) != self.n_in:
+            raise TypeError(f"{self.name}: expected {self.n_in} arguments, got {len(args)}")
+        # CasADi propagates inf/nan silently; so do we.
+        with np.errstate(all="ignore"):
+            return self._run(*args)
+
+    def __repr__(self):
+        return f"NumpyFunction({self.name!r}, n_in={self.n_in}, n_out={self.n_out})"
+
+
+def supports(f):
+    """Return True if ``f`` can be evaluated by :class:`NumpyFunction`."""
+    return NumpyFunction.supports(f)
+
+
+class CasadiFunction:
+    """Call a ``casadi.Function`` with the numpy interface of :class:`NumpyFunction`.
+
+    Used as the fallback for functions :class:`NumpyFunction` cannot run
+    (SX functions, unsupported operations).  Arguments are converted to
+    ``casadi.DM`` and outputs back to dense numpy arrays on every call.
+
+    Parameters
+    ----------
+    f : casadi.Function
+    """
+
+    def __init__(self, f):
+        self.function = f
+        self.name = f.name()
+        self.n_in = f.n_in()
+        self.n_out = f.n_out()
+        self.shapes_in = [(f.size1_in(i), f.size2_in(i)) for i in range(self.n_in)]
+        self.shapes_out = [(f.size1_out(i), f.size2_out(i)) for i in range(self.n_out)]
+        self._sp_in = [f.sparsity_in(i) for i in range(self.n_in)]
+        self._masks = [None if sp.is_dense() else _zero_mask(sp) for sp in self._sp_in]
+
+    def __call__(self, *args):
+        """Evaluate the function; same conventions as :meth:`NumpyFunction.__call__`."""
+        if len(args) != self.n_in:
+            raise TypeError(f"{self.name}: expected {self.n_in} arguments, got {len(args)}")
+        dms = []
+        for i, a in enumerate(args):
+            arr = _convert_input(a, self.shapes_in[i], self._masks[i], i)
+            dm = ca.DM(arr)
+            if not self._sp_in[i].is_dense():
+                dm = ca.project(dm, self._sp_in[i])
+            dms.append(dm)
+        res = self.function.call(dms)
+        return tuple(np.array(r.full(), dtype=np.float64).reshape(s) for r, s in zip(res, self.shapes_out))
+
+    def __repr__(self):
+        return f"CasadiFunction({self.name!r}, n_in={self.n_in}, n_out={self.n_out})"
+
+
+def numpy_or_casadi(f, **kwargs):
+    """Return a :class:`NumpyFunction` for ``f`` if supported, else a :class:`CasadiFunction`.
+
+    Parameters
+    ----------
+    f : casadi.Function
+    **kwargs
+        Passed to :class:`NumpyFunction`.
+
+    Returns
+    -------
+    NumpyFunction or CasadiFunction
+        Both take numpy arrays and return a tuple of dense 2-D float64 arrays.
+    """
+    try:
+        return NumpyFunction(f, **kwargs)
+    except UnsupportedOperation:
+        return CasadiFunction(f)
