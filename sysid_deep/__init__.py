@@ -8,7 +8,7 @@ baselines behind one ``identify`` / ``predict`` / ``compare`` API.
 
 __version__ = "0.1.0"
 
-from .api import CompareResult, compare, identify, predict, simulate
+from .api import CompareResult, compare, costs, identify, predict, simulate
 from .baselines import NaivePredictor
 from .data import IdData
 from .deep import DeepDynamicalModel
@@ -29,6 +29,7 @@ __all__ = [
     "predict",
     "simulate",
     "compare",
+    "costs",
     "CompareResult",
     "load",
     "DeepDynamicalModel",

@@ -14,9 +14,9 @@ import numpy as np
 from .base import DynamicModel, check_horizon
 from .data import IdData
 from .exceptions import DataError
-from .metrics import fit_percent, nrmse_fit
+from .metrics import fit_percent, log_mse, nrmse_fit
 
-__all__ = ["identify", "predict", "simulate", "compare", "CompareResult", "METHODS"]
+__all__ = ["identify", "predict", "simulate", "compare", "costs", "CompareResult", "METHODS"]
 
 #: method name -> "module:Class" (imported lazily so the baselines load without CasADi work)
 METHODS = {
@@ -101,6 +101,27 @@ def predict(model, data, horizon=1):
 def simulate(model, u, initial=None):
     """Free-run simulation (see :meth:`DynamicModel.simulate`)."""
     return _check_model(model).simulate(u, initial)
+
+
+def costs(model, data):
+    """The paper's V_P (one-step prediction) and V_R (reconstruction) of a model on data.
+
+    Computed from the model's predictions in data (pixel) space, so they are
+    comparable across models; for the deep models on their training data they equal
+    the training costs. V_R of the naive predictor is ``-inf`` (it reconstructs exactly).
+
+    Returns
+    -------
+    dict
+        ``{"V_P": float, "V_R": float}``
+    """
+    _check_model(model)
+    t1 = model.first_defined(1)
+    p1 = model.predict(data, 1)
+    p0 = model.predict(data, 0)
+    with np.errstate(divide="ignore"):
+        return {"V_P": log_mse(data.Y[t1:], p1.reshape(data.N, -1)[t1:]),
+                "V_R": log_mse(data.Y, p0.reshape(data.N, -1))}
 
 
 def model_label(model):

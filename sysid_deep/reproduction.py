@@ -1,0 +1,248 @@
+"""Reproduce the paper's experiments: simulate, identify every method, score, write files.
+
+``run("pendulum")`` is the paper's Exp. 1 and ``run("tile")`` its Exp. 2. For each
+seed ``s`` three independent records are simulated: training (seed ``s``),
+validation (``s + 1000``: early stopping and the choice among restarts) and test
+(``s + 2000``: every reported number). The paper reports its curves on "validation
+data", a record not used for fitting; our test record plays that role, and keeping a
+third record means that choosing restarts on validation data never touches the
+numbers reported.
+
+Output, in ``out/<experiment>/``: ``metrics.json`` (every setting, seed, cost, FIT_p
+and wall time, with the medians and ranges over seeds and the paper's numbers
+beside them) and, when matplotlib is installed, the figures ``fit_vs_horizon.png``,
+``latent.png``, ``latent_zoom.png`` and ``frames.png``.
+"""
+
+import json
+import os
+import platform
+import time
+import warnings
+from importlib import resources
+
+import numpy as np
+
+from . import experiments
+from .api import compare, costs, identify
+from .exceptions import ConvergenceWarning
+
+__all__ = ["run", "published_results", "EXPERIMENTS"]
+
+#: the paper's settings of each experiment (its Results section)
+EXPERIMENTS = {
+    "pendulum": {
+        "simulator": "pendulum", "n_frames": 400, "paper_key": "exp1_pendulum",
+        "model": {"order": 2, "latent_dim": 2, "hidden": (25, 12, 6), "narx_hidden": (4,), "pca_components": 50},
+    },
+    "tile": {
+        "simulator": "moving_tile", "n_frames": 601, "paper_key": "exp2_tile",
+        "model": {"order": 2, "latent_dim": 2, "hidden": (25, 12, 8), "narx_hidden": (5,), "pca_components": 50},
+    },
+}
+
+#: our method name -> the paper's curve name
+PAPER_NAMES = {"joint": "joint", "separate": "separate", "naive": "naive_previous_frame", "n4sid": "linear_subspace_id"}
+
+HORIZONS = list(range(9))
+
+
+def published_results():
+    """The paper's Table 1 and plotted curves (shipped with the package)."""
+    text = resources.files("sysid_deep").joinpath("resources/published_results.json").read_text()
+    return json.loads(text)
+
+
+def _settings(experiment, quick, n_restarts, max_iter):
+    cfg = EXPERIMENTS[experiment]
+    training = {"max_iter": 3000, "n_restarts": 3, "patience": 500}
+    n_frames = cfg["n_frames"]
+    if quick:
+        # CI smoke run: a few frames and iterations; the numbers are not the paper's
+        training = {"max_iter": 60, "n_restarts": 1, "patience": 500}
+        n_frames = 80
+    if n_restarts is not None:
+        training["n_restarts"] = int(n_restarts)
+    if max_iter is not None:
+        training["max_iter"] = int(max_iter)
+    return cfg, n_frames, training
+
+
+def _summary(values):
+    a = np.asarray(values, dtype=float)
+    return {"median": np.median(a, axis=0).tolist(), "min": a.min(axis=0).tolist(), "max": a.max(axis=0).tolist()}
+
+
+def run(experiment="pendulum", *, seeds=5, quick=False, out="results", n_restarts=None, max_iter=None,
+        figures=True, verbose=1):
+    """Run one of the paper's experiments end to end.
+
+    Parameters
+    ----------
+    experiment : {"pendulum", "tile"}
+    seeds : int or sequence of int, default 5
+        Number of seeds (``0 .. seeds-1``) or the seeds themselves.
+    quick : bool, default False
+        A small smoke run (80 frames, 60 iterations, one seed unless given) for CI.
+    out : str or os.PathLike, default "results"
+        Output folder; files go to ``out/<experiment>/``.
+    n_restarts, max_iter : int, optional
+        Override the training settings of the deep models.
+    figures : bool, default True
+        Also draw the figures (needs matplotlib).
+    verbose : int, default 1
+        0 silent, 1 one line per model and seed, 2 also the training progress.
+
+    Returns
+    -------
+    dict
+        The content of ``metrics.json``.
+    """
+    if experiment not in EXPERIMENTS:
+        raise ValueError(f"experiment must be one of {sorted(EXPERIMENTS)}, got {experiment!r}")
+    if isinstance(seeds, (int, np.integer)):
+        if seeds < 1:
+            raise ValueError(f"seeds must be >= 1, got {seeds}")
+        seeds = list(range(1 if quick and seeds == 5 else int(seeds)))
+    seeds = [int(s) for s in seeds]
+    cfg, n_frames, training = _settings(experiment, quick, n_restarts, max_iter)
+    simulate = getattr(experiments, cfg["simulator"])
+    folder = os.path.join(os.fspath(out), experiment)
+    os.makedirs(folder, exist_ok=True)
+    paper = published_results()[cfg["paper_key"]]
+
+    methods = ("joint", "separate", "n4sid", "naive")
+    per_seed = []
+    kept = None
+    progress = _progress(len(seeds) * len(methods), verbose)
+    for seed in seeds:
+        train = simulate(n_frames=n_frames, seed=seed)
+        val = simulate(n_frames=n_frames, seed=seed + 1000)
+        test = simulate(n_frames=n_frames, seed=seed + 2000)
+        models, times = {}, {}
+        for method in methods:
+            t0 = time.perf_counter()
+            opts = {}
+            if method in ("joint", "separate"):
+                opts = {**cfg["model"], **training, "random_state": seed, "verbose": max(verbose - 1, 0)}
+            elif method == "n4sid":
+                opts = {"pca_components": cfg["model"]["pca_components"]}
+            with warnings.catch_warnings():
+                # hitting max_iter is expected in a fixed-budget reproduction; it is recorded
+                warnings.simplefilter("ignore", ConvergenceWarning)
+                models[method] = identify(train, method, validation_data=val if method in ("joint", "separate") else None, **opts)
+            times[method] = time.perf_counter() - t0
+            progress(f"seed {seed}: {method} identified in {times[method]:.1f} s")
+        cmp = compare(test, *models.values(), horizons=HORIZONS, names=list(models))
+        record = {
+            "seed": seed, "fit_percent": {k: v.tolist() for k, v in cmp.fit.items()},
+            "wall_time_s": times, "scored_t0": cmp.t0, "n_scored": cmp.n_scored,
+            "costs": {},
+        }
+        for name in ("joint", "separate", "n4sid"):
+            m = models[name]
+            record["costs"][name] = {"train": costs(m, train), "test": costs(m, test)}
+            if hasattr(m, "training_result_"):
+                record["costs"][name]["iterations"] = int(sum(r.nit for r in m.stage_results_))
+                record["costs"][name]["restart_scores"] = m.restart_scores_.tolist()
+        per_seed.append(record)
+        if kept is None:
+            kept = (seed, models, train, val, test)
+
+    fits = {m: _summary([r["fit_percent"][m] for r in per_seed]) for m in methods}
+    table = {
+        m: {f"{c}_{part}": _summary([r["costs"][m][part][c] for r in per_seed])
+            for part in ("train", "test") for c in ("V_P", "V_R")}
+        for m in ("joint", "separate", "n4sid")
+    }
+    metrics = {
+        "experiment": experiment,
+        "quick": bool(quick),
+        "seeds": seeds,
+        "horizons": HORIZONS,
+        "settings": {
+            "n_frames": n_frames, "model": _jsonable(cfg["model"]), "training": training,
+            "records": "train seed s, validation seed s+1000 (early stopping, restarts), test seed s+2000 (scores)",
+            "python": platform.python_version(),
+        },
+        "fit_percent": fits,
+        "table1": table,
+        "wall_time_s": _summary([[r["wall_time_s"][m] for m in methods] for r in per_seed]) | {"methods": list(methods)},
+        "per_seed": per_seed,
+        "paper": paper,
+    }
+    with open(os.path.join(folder, "metrics.json"), "w") as fh:
+        json.dump(metrics, fh, indent=1)
+    if figures:
+        metrics["figures"] = _figures(folder, metrics, kept, paper)
+        with open(os.path.join(folder, "metrics.json"), "w") as fh:
+            json.dump(metrics, fh, indent=1)
+    return metrics
+
+
+def _jsonable(d):
+    return {k: (list(v) if isinstance(v, tuple) else v) for k, v in d.items()}
+
+
+def _progress(total, verbose):
+    """A tqdm bar when available and verbose, else plain lines (or nothing)."""
+    if not verbose:
+        return lambda msg: None
+    try:
+        from tqdm.auto import tqdm
+    except ImportError:  # pragma: no cover - tqdm is an optional extra
+        return lambda msg: print(msg, flush=True)
+    bar = tqdm(total=total, unit="model")
+
+    def step(msg):
+        bar.set_postfix_str(msg)
+        bar.update(1)
+        if bar.n >= total:
+            bar.close()
+
+    return step
+
+
+def _figures(folder, metrics, kept, paper):
+    """Draw the paper's figures for the first seed; returns the files written."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        from . import plot
+    except ImportError:
+        warnings.warn("matplotlib is not installed: no figures (pip install sysid_deep[plot])", stacklevel=3)
+        return []
+    import matplotlib.pyplot as plt
+
+    seed, models, train, val, test = kept
+    published = {ours: paper["fit_percent_by_horizon_p0_to_p8"][theirs]
+                 for ours, theirs in PAPER_NAMES.items() if theirs in paper["fit_percent_by_horizon_p0_to_p8"]}
+    files = []
+
+    def save(fig, name):
+        path = os.path.join(folder, name)
+        fig.savefig(path, dpi=110, bbox_inches="tight")
+        plt.close(fig)
+        files.append(name)
+
+    save(plot.fit_vs_horizon(metrics["fit_percent"], horizons=metrics["horizons"], published=published,
+                             title=f"{metrics['experiment']}: FIT_p on test data (median and range over seeds)"),
+         "fit_vs_horizon.png")
+    deep = {k: models[k] for k in ("joint", "separate")}
+    fig, axes = plt.subplots(1, 2, figsize=(12, 6))
+    for ax, (name, m) in zip(axes, deep.items()):
+        plot.latent(m, train, validation=val, ax=ax)
+        ax.set_title(f"{name} training (seed {seed})")
+    save(fig, "latent.png")
+    fig, axes = plt.subplots(1, 2, figsize=(12, 6))
+    for ax, (name, m) in zip(axes, deep.items()):
+        Z = m.encode(train)
+        c, h = Z.mean(axis=0), 0.25 * (Z.max(axis=0) - Z.min(axis=0))
+        plot.latent(m, train, validation=val, lim=((c[0] - h[0], c[0] + h[0]), (c[1] - h[1], c[1] + h[1])), ax=ax)
+        ax.set_title(f"{name}: zoom around the feature centre")
+    save(fig, "latent_zoom.png")
+    n = test.N
+    for i, t in enumerate((n // 3, (2 * n) // 3)):
+        save(plot.frames(test, deep, t), f"frames_{i + 1}.png")
+    return files
