@@ -1,0 +1,478 @@
+"""The ``sysid-deep`` command: simulate, identify, compare, show and reproduce.
+
+Examples
+--------
+.. code-block:: console
+
+    $ sysid-deep simulate pendulum -o train.npz --seed 0
+    $ sysid-deep simulate pendulum -o val.npz --seed 1 --video val.gif
+    $ sysid-deep identify train.npz --method joint --order 2 -o joint.npz --validation val.npz
+    $ sysid-deep identify train.npz --method naive -o naive.npz
+    $ sysid-deep compare val.npz joint.npz naive.npz --horizons 0-8 --plot fit.png
+    $ sysid-deep show joint.npz val.npz -o joint.png --t 10
+    $ sysid-deep reproduce pendulum --quick
+
+Errors in the input (a missing file, an unknown method, data that do not fit the
+model) are reported as one line ``sysid-deep: error: <message>`` with exit status 2.
+"""
+
+import argparse
+import importlib
+import importlib.util
+import os
+import sys
+import warnings
+
+__all__ = ["main", "parse_horizons"]
+
+PROG = "sysid-deep"
+EXIT_ERROR = 2
+_VIDEO_FFMPEG = (".mp4", ".avi", ".mov", ".mkv", ".webm")
+_FILE_BACKENDS = ("agg", "pdf", "ps", "svg", "pgf", "cairo", "template")
+
+# Exceptions that mean "bad input" rather than a bug: reported in one line, no
+# traceback. The package's own errors subclass these (DataError and
+# ModelFormatError are ValueErrors, TrainingError a FloatingPointError).
+_USER_ERRORS = (ValueError, TypeError, OSError, ImportError, FloatingPointError)
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with its usage errors in the same one-line form as every other error."""
+
+    def error(self, message):
+        _print_error(f"{message} (see '{self.prog} --help')")
+        raise SystemExit(EXIT_ERROR)
+
+
+def _print_error(message):
+    # one line whatever the exception text holds, so scripts can grep it
+    print(f"{PROG}: error: {' '.join(str(message).split())}", file=sys.stderr, flush=True)
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None):
+    print(f"{PROG}: warning: {' '.join(str(message).split())}", file=sys.stderr, flush=True)
+
+
+def parse_horizons(text):
+    """Parse a horizon list: ``"0-8"``, ``"1,2,5"`` or a mix such as ``"0-3,8"``.
+
+    Returns
+    -------
+    list of int
+        In the order given, without repeats.
+
+    Raises
+    ------
+    argparse.ArgumentTypeError
+        For anything else (negative numbers, empty parts, reversed ranges).
+    """
+    out = []
+    parts = str(text).replace(" ", "").split(",")
+    for part in parts:
+        lo, sep, hi = part.partition("-")
+        try:
+            if not lo.isdigit() or (sep and not hi.isdigit()):
+                raise ValueError
+            a = int(lo)
+            b = int(hi) if sep else a
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"invalid horizons {text!r}: use a range such as 0-8 or a list such as 1,2,5 "
+                "(non-negative integers)"
+            ) from None
+        if b < a:
+            raise argparse.ArgumentTypeError(f"invalid horizons {text!r}: range {part} runs backwards")
+        out.extend(p for p in range(a, b + 1) if p not in out)
+    return out
+
+
+def _positive_int(text):
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return value
+
+
+def _nonnegative_int(text):
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}")
+    return value
+
+
+# -- helpers ---------------------------------------------------------------------------
+
+def _load_data(path):
+    from .data import IdData
+
+    if not os.path.isfile(path):
+        raise FileNotFoundError(f"no such data file: {path}")
+    return IdData.load(path)
+
+
+def _load_model(path):
+    from .io import load
+
+    if not os.path.isfile(path):
+        raise FileNotFoundError(f"no such model file: {path}")
+    return load(path)
+
+
+def _pyplot(interactive=False):
+    try:
+        import matplotlib
+    except ImportError:
+        raise ImportError("plotting needs matplotlib: pip install sysid_deep[plot]") from None
+    if not interactive:
+        # files only: no display needed (and none on a server or in CI)
+        matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _simulator(name):
+    try:
+        experiments = importlib.import_module("sysid_deep.experiments")
+    except ImportError as exc:
+        raise ImportError(f"the simulators (sysid_deep.experiments) are not available: {exc}") from None
+    return {"pendulum": experiments.pendulum, "tile": experiments.moving_tile}[name]
+
+
+def _write_video(frames, path, Ts):
+    import numpy as np
+
+    ext = os.path.splitext(path)[1].lower()
+    try:
+        import imageio.v3 as iio
+    except ImportError:
+        raise ImportError("writing a video needs imageio: pip install sysid_deep[video]") from None
+    fps = float(np.clip(1.0 / Ts, 2.0, 50.0))
+    # 51 x 51 frames are a thumbnail at 1:1; nearest-neighbour upscaling keeps the pixels crisp
+    k = max(1, 256 // max(frames.shape[1:]))
+    img = np.kron(np.clip(frames, 0.0, 1.0), np.ones((1, k, k)))
+    img = np.round(255 * img).astype(np.uint8)
+    if ext == ".gif":
+        iio.imwrite(path, img, duration=1000.0 / fps, loop=0)
+    else:
+        # codecs want even sizes
+        img = img[:, : img.shape[1] // 2 * 2, : img.shape[2] // 2 * 2]
+        iio.imwrite(path, img, fps=fps)
+
+
+def _check_video_path(path):
+    ext = os.path.splitext(path)[1].lower()
+    if ext == ".gif":
+        need = ("imageio", "PIL")
+        hint = "pip install sysid_deep[video]"
+    elif ext in _VIDEO_FFMPEG:
+        if importlib.util.find_spec("imageio") is None:
+            raise ImportError("writing a video needs imageio: pip install sysid_deep[video]")
+        if importlib.util.find_spec("imageio_ffmpeg") is None and importlib.util.find_spec("av") is None:
+            raise ImportError(
+                f"writing {ext} needs an FFMPEG backend: pip install imageio[ffmpeg] (or write a .gif)"
+            )
+        return
+    else:
+        raise ValueError(f"--video must end in .gif or one of {', '.join(_VIDEO_FFMPEG)}, got {path!r}")
+    missing = [m for m in need if importlib.util.find_spec(m) is None]
+    if missing:
+        raise ImportError(f"writing a GIF needs {' and '.join(missing)}: {hint}")
+
+
+def _accepts(method, name):
+    import inspect
+
+    from .api import METHODS
+
+    module, _, cls = METHODS[method].partition(":")
+    return name in inspect.signature(getattr(importlib.import_module(module), cls).__init__).parameters
+
+
+def _table(fits, horizons, title):
+    """Rows of a FIT table: ``fits`` is ``{name: values}``."""
+    width = max(12, *(len(n) for n in fits))
+    head = title.ljust(width) + "".join(f"{'p=' + str(p):>8}" for p in horizons)
+    rows = [head, "-" * len(head)]
+    for name, vals in fits.items():
+        rows.append(name.ljust(width) + "".join(f"{float(v):8.2f}" for v in vals))
+    return rows
+
+
+# -- commands --------------------------------------------------------------------------
+
+def _cmd_reproduce(args):
+    try:
+        reproduction = importlib.import_module("sysid_deep.reproduction")
+    except ImportError as exc:
+        raise ImportError(f"sysid_deep.reproduction is not available: {exc}") from None
+    kwargs = {"quick": args.quick, "out": args.out, "verbose": 0 if args.quiet else 1}
+    if args.seeds is not None:
+        kwargs["seeds"] = args.seeds
+    if args.max_iter is not None:
+        kwargs["max_iter"] = args.max_iter
+    metrics = reproduction.run(args.experiment, **kwargs)
+
+    print("\n".join(_summary(metrics)))
+    folder = os.path.join(args.out, args.experiment)
+    lines = [f"results written to {folder}{os.sep}"]
+    if os.path.isdir(folder):
+        lines += [f"  {name}" for name in sorted(os.listdir(folder))]
+    print("\n".join(lines))
+    return 0
+
+
+def _summary(metrics):
+    """Lines of the FIT table of a ``reproduction.run`` result, with the paper's values."""
+    fits = metrics.get("fit_percent") or {}
+    if not fits:
+        return ["(no FIT values in the result)"]
+    horizons = list(metrics.get("horizons") or range(len(next(iter(fits.values()))["median"])))
+    seeds = metrics.get("seeds")
+    n_seeds = len(seeds) if isinstance(seeds, (list, tuple)) else seeds
+    title = "FIT_p (%) on test data" + (f", median over {n_seeds} seed{'s' if n_seeds != 1 else ''}" if n_seeds else "")
+    lines = [title] + _table({name: v["median"] for name, v in fits.items()}, horizons, "method")
+    if n_seeds and n_seeds > 1:
+        lines.append("min..max over seeds")
+        for name, v in fits.items():
+            lines.append(f"  {name}: " + ", ".join(
+                f"p={p} {lo:.1f}..{hi:.1f}" for p, lo, hi in zip(horizons, v["min"], v["max"])))
+    paper = (metrics.get("paper") or {}).get("fit_percent_by_horizon_p0_to_p8") or {}
+    if paper and all(p < min(len(v) for v in paper.values()) for p in horizons):
+        from .plot import PAPER_TO_METHOD
+
+        rows = {f"{PAPER_TO_METHOD.get(k, k)} (paper)": [v[p] for p in horizons] for k, v in paper.items()}
+        lines += _table(rows, horizons, "method")[2:]
+    return lines
+
+
+def _cmd_simulate(args):
+    if args.video:
+        _check_video_path(args.video)
+    kwargs = {}
+    if args.frames is not None:
+        kwargs["n_frames"] = args.frames
+    if args.seed is not None:
+        kwargs["seed"] = args.seed
+    data = _simulator(args.experiment)(**kwargs)
+    path = data.save(args.output)
+    print(f"wrote {path}: {data!r}")
+    if args.video:
+        _write_video(data.frames, args.video, data.Ts)
+        print(f"wrote {args.video}")
+    return 0
+
+
+def _cmd_identify(args):
+    from .api import identify
+
+    data = _load_data(args.data)
+    val = _load_data(args.validation) if args.validation else None
+    options = {}
+    for flag, name in (("order", "order"), ("max_iter", "max_iter"), ("seed", "random_state"),
+                       ("latent_dim", "latent_dim")):
+        value = getattr(args, flag)
+        if value is None:
+            continue  # not given: the method's own default
+        if not _accepts(args.method, name):
+            raise ValueError(f"--{flag.replace('_', '-')} does not apply to --method {args.method}")
+        options[name] = value
+    if _accepts(args.method, "verbose"):
+        options["verbose"] = 0 if args.quiet else 1
+    model = identify(data, args.method, validation_data=val, **options)
+    path = model.save(args.output)
+    facts = []
+    if hasattr(model, "V_P_"):
+        facts.append(f"training V_P {model.V_P_:.3f}, V_R {model.V_R_:.3f}")
+    if hasattr(model, "order_"):
+        facts.append(f"order {model.order_}")
+    if val is not None:
+        from .api import compare
+
+        facts.append(f"validation FIT_1 {compare(val, model, horizons=[1]).fit[_label(model)][0]:.2f}%")
+    print(f"{args.method} model saved to {path}" + (f" ({'; '.join(facts)})" if facts else ""))
+    return 0
+
+
+def _label(model):
+    from .api import model_label
+
+    return model_label(model)
+
+
+def _cmd_compare(args):
+    from .api import compare
+
+    data = _load_data(args.data)
+    models = [_load_model(p) for p in args.models]
+    names = None
+    if args.names is not None:
+        names = [s.strip() for s in args.names.split(",")]
+    res = compare(data, *models, horizons=args.horizons, names=names)
+    print(res)
+    if args.json:
+        import json
+
+        with open(args.json, "w") as fh:
+            json.dump(res.to_dict(), fh, indent=1)
+        print(f"wrote {args.json}")
+    if args.plot:
+        from . import plot
+
+        plt = _pyplot()
+        fig = plot.fit_vs_horizon(res, published=args.published,
+                                  title=f"FIT_p on {os.path.basename(args.data)}")
+        fig.savefig(args.plot, dpi=120)
+        plt.close(fig)
+        print(f"wrote {args.plot}")
+    return 0
+
+
+def _cmd_show(args):
+    from . import plot
+
+    model = _load_model(args.model)
+    data = _load_data(args.data)
+    plt = _pyplot(interactive=args.output is None)
+    if args.output is None and plt.get_backend().lower() in _FILE_BACKENDS:
+        raise ValueError(f"no display to show the figure on (matplotlib backend {plt.get_backend()!r}); "
+                         "write it to a file with -o out.png")
+    name = _label(model)
+    if data.is_image:
+        H, W = data.frame_shape
+        deep = hasattr(model, "decode") and getattr(model, "latent_dim", None) == 2
+        width = 10.0
+        # two rows of nine frames plus the margins frames() leaves for titles
+        strip_h = 0.7 + 2 * (width - 0.45) / 9 * H / W
+        if deep:
+            fig = plt.figure(figsize=(width, strip_h + 5.6))
+            top, bottom = fig.subfigures(2, 1, height_ratios=[strip_h, 5.6])
+        else:
+            fig = top = plt.figure(figsize=(width, strip_h))
+        plot.frames(data, {name: model}, args.t, fig=top)
+        if deep:
+            ax = bottom.subplots()
+            plot.latent(model, data, ax=ax, labels=(os.path.basename(args.data), None),
+                        title=f"feature space of {os.path.basename(args.model)}")
+    else:
+        fig = plot.compare(data, model, horizon=1)
+    if args.output is None:
+        plt.show()
+    else:
+        fig.savefig(args.output, dpi=110)
+        plt.close(fig)
+        print(f"wrote {args.output}")
+    return 0
+
+
+# -- the parser ------------------------------------------------------------------------
+
+def _build_parser():
+    from . import __version__
+
+    parser = _Parser(
+        prog=PROG,
+        description="System identification from image pixels (Wahlström, Schön and Deisenroth): "
+                    "deep dynamical models beside N4SID and the naive predictor.",
+    )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+
+    p = sub.add_parser("reproduce", help="run one of the paper's experiments end to end",
+                       description="Simulate, identify every method for several seeds, score on test data, "
+                                   "and write metrics.json and figures to OUT/EXPERIMENT/.")
+    p.add_argument("experiment", choices=["pendulum", "tile"])
+    p.add_argument("--quick", action="store_true", help="a small smoke run (few frames and iterations)")
+    p.add_argument("--seeds", type=_positive_int, metavar="N", help="number of seeds (default: 5, 1 with --quick)")
+    p.add_argument("--max-iter", type=_nonnegative_int, metavar="N", help="override the training iterations")
+    p.add_argument("--out", default="results", metavar="DIR", help="output folder (default: results)")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress output")
+    p.set_defaults(func=_cmd_reproduce)
+
+    p = sub.add_parser("simulate", help="simulate an experiment's frames and inputs to a .npz file",
+                       description="Simulate the pendulum or the moving tile and save the IdData (.npz).")
+    p.add_argument("experiment", choices=["pendulum", "tile"])
+    p.add_argument("-o", "--output", required=True, metavar="DATA.npz")
+    p.add_argument("--frames", type=_positive_int, metavar="N", help="number of frames (default: the paper's)")
+    p.add_argument("--seed", type=_nonnegative_int, metavar="S", help="random seed of the input (default 0)")
+    p.add_argument("--video", metavar="OUT.gif|OUT.mp4", help="also write the frames as a video (needs imageio)")
+    p.set_defaults(func=_cmd_simulate)
+
+    from .api import METHODS
+
+    p = sub.add_parser("identify", help="identify a model from data and save it",
+                       description="Identify a model (sysid_deep.identify) and save it as .npz.")
+    p.add_argument("data", metavar="DATA.npz")
+    p.add_argument("--method", default="joint", choices=sorted(METHODS), help="default: joint")
+    p.add_argument("--order", type=_positive_int, help="NARX order (deep models, default 2) or state dimension (n4sid)")
+    p.add_argument("-o", "--output", required=True, metavar="MODEL.npz")
+    p.add_argument("--validation", metavar="VAL.npz", help="validation data (early stopping, restarts)")
+    p.add_argument("--max-iter", type=_nonnegative_int, metavar="N", help="training iterations per stage (deep models)")
+    p.add_argument("--seed", type=_nonnegative_int, metavar="S", help="random_state (deep models)")
+    p.add_argument("--latent-dim", type=_positive_int, metavar="M", help="feature dimension (deep models, default 2)")
+    p.add_argument("-q", "--quiet", action="store_true", help="no training progress")
+    p.set_defaults(func=_cmd_identify)
+
+    p = sub.add_parser("compare", help="FIT_p of models on data (MATLAB's compare)",
+                       description="Print the paper's FIT_p of every model at every horizon, scored on the "
+                                   "same time steps; optionally plot it.")
+    p.add_argument("data", metavar="DATA.npz")
+    p.add_argument("models", nargs="+", metavar="MODEL.npz")
+    p.add_argument("--horizons", type=parse_horizons, default=list(range(9)),
+                   help="e.g. 0-8 (default) or 1,2,5")
+    p.add_argument("--names", help="comma-separated labels of the models (default: their methods)")
+    p.add_argument("--plot", metavar="FIT.png", help="write the FIT-against-horizon figure")
+    p.add_argument("--published", choices=["pendulum", "tile"], help="add the paper's curves to the plot")
+    p.add_argument("--json", metavar="FIT.json", help="write the numbers as JSON")
+    p.set_defaults(func=_cmd_compare)
+
+    p = sub.add_parser("show", help="predicted frames (and the feature space) of a model",
+                       description="Draw the true and predicted frames t..t+8 and, for a deep model with "
+                                   "2 features, its decoded feature space; signal data get MATLAB's compare plot.")
+    p.add_argument("model", metavar="MODEL.npz")
+    p.add_argument("data", metavar="DATA.npz")
+    p.add_argument("-o", "--output", metavar="OUT.png", help="write to a file (default: open a window)")
+    p.add_argument("--t", type=_nonnegative_int, default=10, help="time of the last frame used (default 10)")
+    p.set_defaults(func=_cmd_show)
+    return parser
+
+
+def main(argv=None):
+    """Run the ``sysid-deep`` command line.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        Arguments without the program name (default ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        Exit status: 0 on success, 2 on an error in the input (reported in one line
+        on stderr), 130 when interrupted.
+    """
+    parser = _build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help, --version, or a usage error already reported
+        return exc.code if isinstance(exc.code, int) else EXIT_ERROR
+    with warnings.catch_warnings():
+        warnings.showwarning = _show_warning
+        try:
+            return args.func(args)
+        except _USER_ERRORS as exc:
+            _print_error(str(exc) or type(exc).__name__)
+            return EXIT_ERROR
+        except KeyboardInterrupt:
+            print(f"{PROG}: interrupted", file=sys.stderr)
+            return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,277 @@
+"""The ``sysid-deep`` command: every subcommand in a subprocess, errors as one line.
+
+Each subprocess pays the package import (about 1.5 s), so the commands run once each
+in a subprocess and the many small error cases run through ``main(argv)`` in-process.
+"""
+
+import argparse
+import importlib.util
+import json
+import os
+import subprocess
+import sys
+import types
+from pathlib import Path
+
+import matplotlib
+import numpy as np
+import pytest
+from conftest import rotating_bar
+
+import sysid_deep as sd
+from sysid_deep import cli
+
+matplotlib.use("Agg")  # in-process `show` without -o must not open a window on a desktop
+
+ROOT = Path(__file__).resolve().parents[1]
+HAS_EXPERIMENTS = importlib.util.find_spec("sysid_deep.experiments") is not None
+HAS_REPRODUCTION = importlib.util.find_spec("sysid_deep.reproduction") is not None and HAS_EXPERIMENTS
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+def run(*args, cwd):
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", MPLBACKEND="Agg")
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(ROOT), env.get("PYTHONPATH")]))
+    return subprocess.run([sys.executable, "-m", "sysid_deep.cli", *map(str, args)], cwd=cwd, env=env,
+                          capture_output=True, text=True, timeout=300)
+
+
+def assert_one_line_error(stderr, *words):
+    assert "Traceback" not in stderr
+    lines = stderr.strip().splitlines()
+    assert len(lines) == 1, stderr
+    assert lines[0].startswith("sysid-deep: error: "), stderr
+    for w in words:
+        assert w in lines[0]
+
+
+def assert_user_error(proc, *words):
+    assert proc.returncode == 2, (proc.stdout, proc.stderr)
+    assert_one_line_error(proc.stderr, *words)
+
+
+def main_err(capsys, *argv):
+    """Run ``main`` in-process; expect a user error and return its message line."""
+    code = cli.main([str(a) for a in argv])
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert_one_line_error(err)
+    return err.strip()
+
+
+@pytest.fixture(scope="module")
+def work(tmp_path_factory):
+    d = tmp_path_factory.mktemp("cli")
+    rotating_bar(100, seed=0).save(d / "train.npz")
+    rotating_bar(60, seed=1).save(d / "val.npz")
+    return d
+
+
+@pytest.fixture(scope="module")
+def identified(work):
+    joint = run("identify", "train.npz", "--method", "joint", "--order", "2", "-o", "joint.npz",
+                "--validation", "val.npz", "--max-iter", "20", "--seed", "0", "--latent-dim", "2", cwd=work)
+    naive = run("identify", "train.npz", "--method", "naive", "-o", "naive.npz", "-q", cwd=work)
+    return {"joint": joint, "naive": naive}
+
+
+# -- identify --------------------------------------------------------------------------
+
+def test_identify_writes_models(work, identified):
+    proc = identified["joint"]
+    assert proc.returncode == 0, proc.stderr
+    assert "joint model saved to joint.npz" in proc.stdout and "validation FIT_1" in proc.stdout
+    assert "[joint] iter" in proc.stdout  # progress without -q
+    # hitting --max-iter is reported as a one-line warning, not a traceback
+    assert "Traceback" not in proc.stderr
+    assert all(line.startswith("sysid-deep: warning: ") for line in proc.stderr.splitlines())
+    model = sd.load(work / "joint.npz")
+    assert isinstance(model, sd.DeepDynamicalModel)
+    assert (model.training, model.order, model.max_iter, model.random_state, model.latent_dim) == ("joint", 2, 20, 0, 2)
+    assert model.training_result_.nit <= 20
+
+    proc = identified["naive"]
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "naive model saved to naive.npz"
+    assert isinstance(sd.load(work / "naive.npz"), sd.NaivePredictor)
+
+
+def test_identify_in_process_options(work, capsys):
+    pytest.importorskip("sysid_deep.baselines.n4sid")
+    assert cli.main(["identify", str(work / "train.npz"), "--method", "n4sid", "--order", "3",
+                     "-o", str(work / "n4sid.npz")]) == 0
+    assert "order 3" in capsys.readouterr().out
+    assert sd.load(work / "n4sid.npz").order_ == 3
+    assert "--max-iter does not apply to --method naive" in main_err(
+        capsys, "identify", work / "train.npz", "--method", "naive", "--max-iter", "3", "-o", work / "x.npz")
+    assert "--latent-dim does not apply to --method n4sid" in main_err(
+        capsys, "identify", work / "train.npz", "--method", "n4sid", "--latent-dim", "3", "-o", work / "x.npz")
+    assert "--order" in main_err(capsys, "identify", work / "train.npz", "--order", "0", "-o", work / "x.npz")
+    assert not (work / "x.npz").exists()
+
+
+# -- compare ---------------------------------------------------------------------------
+
+def test_compare_table_plot_and_json(work, identified):
+    assert identified["joint"].returncode == identified["naive"].returncode == 0
+    proc = run("compare", "val.npz", "joint.npz", "naive.npz", "--horizons", "0-4",
+               "--plot", "fit.png", "--json", "fit.json", "--published", "pendulum", cwd=work)
+    assert proc.returncode == 0, proc.stderr
+    val = sd.IdData.load(work / "val.npz")
+    expected = sd.compare(val, sd.load(work / "joint.npz"), sd.load(work / "naive.npz"), horizons=range(5))
+    assert str(expected) in proc.stdout
+    assert (work / "fit.png").read_bytes()[:8] == PNG
+    got = json.loads((work / "fit.json").read_text())
+    assert got["horizons"] == [0, 1, 2, 3, 4]
+    np.testing.assert_allclose(got["fit_percent"]["joint"], expected.fit["joint"])
+    assert got["fit_percent"]["naive"][0] == 100.0
+
+
+def test_compare_in_process_horizon_list_and_names(work, identified, capsys):
+    assert cli.main(["compare", str(work / "val.npz"), str(work / "naive.npz"), str(work / "naive.npz"),
+                     "--horizons", "1,2,5", "--names", "a,b"]) == 0
+    out = capsys.readouterr().out
+    head = out.splitlines()[0].split()
+    assert head[-3:] == ["p=1", "p=2", "p=5"]
+    assert out.splitlines()[2].startswith("a ") and out.splitlines()[3].startswith("b ")
+
+
+@pytest.mark.parametrize("text, expected", [("0-8", list(range(9))), ("1,2,5", [1, 2, 5]),
+                                            ("0-2,5", [0, 1, 2, 5]), ("3", [3]), ("2, 2,1", [2, 1])])
+def test_parse_horizons(text, expected):
+    assert cli.parse_horizons(text) == expected
+
+
+@pytest.mark.parametrize("text", ["", "a", "-1", "1-", "4-2", "1,,2", "1.5"])
+def test_parse_horizons_rejects(text):
+    with pytest.raises(argparse.ArgumentTypeError, match="horizons"):
+        cli.parse_horizons(text)
+
+
+# -- show ------------------------------------------------------------------------------
+
+def test_show_deep_model(work, identified):
+    assert identified["joint"].returncode == 0
+    proc = run("show", "joint.npz", "val.npz", "-o", "show.png", "--t", "5", cwd=work)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "wrote show.png"
+    assert (work / "show.png").read_bytes()[:8] == PNG
+
+
+def test_show_in_process(work, identified, capsys):
+    assert cli.main(["show", str(work / "naive.npz"), str(work / "val.npz"), "-o", str(work / "naive.png")]) == 0
+    assert (work / "naive.png").read_bytes()[:8] == PNG
+    capsys.readouterr()
+    assert "past the end" in main_err(capsys, "show", work / "naive.npz", work / "val.npz", "--t", "59",
+                                      "-o", work / "late.png")
+    # signal data get MATLAB's compare plot
+    rng = np.random.default_rng(0)
+    u = rng.standard_normal(80)
+    sig = sd.IdData(np.convolve(u, [0.0, 1.0, 0.5])[:80], u)
+    sig.save(work / "sig.npz")
+    assert cli.main(["identify", str(work / "sig.npz"), "--method", "naive", "-o", str(work / "sig_model.npz")]) == 0
+    assert cli.main(["show", str(work / "sig_model.npz"), str(work / "sig.npz"), "-o", str(work / "sig.png")]) == 0
+    assert (work / "sig.png").read_bytes()[:8] == PNG
+    # without -o and without a display: a clear request for a file, not a silent no-op
+    assert "-o out.png" in main_err(capsys, "show", work / "sig_model.npz", work / "sig.npz")
+    # a model of frames on signal data is refused by the model's own check
+    assert "frames" in main_err(capsys, "show", work / "naive.npz", work / "sig.npz", "-o", work / "x.png")
+
+
+# -- simulate --------------------------------------------------------------------------
+
+@pytest.mark.skipif(not HAS_EXPERIMENTS, reason="sysid_deep.experiments (the simulators) is not there yet")
+def test_simulate(tmp_path):
+    proc = run("simulate", "pendulum", "-o", "sim.npz", "--frames", "60", "--seed", "3", "--video", "sim.gif",
+               cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    data = sd.IdData.load(tmp_path / "sim.npz")
+    assert data.N == 60 and data.is_image and data.nu >= 1
+    assert "wrote sim.npz" in proc.stdout and "wrote sim.gif" in proc.stdout
+    import imageio.v3 as iio
+
+    assert iio.improps(tmp_path / "sim.gif").shape[0] == 60
+
+
+@pytest.mark.skipif(not HAS_EXPERIMENTS, reason="sysid_deep.experiments (the simulators) is not there yet")
+def test_simulate_tile_in_process(tmp_path, capsys):
+    assert cli.main(["simulate", "tile", "-o", str(tmp_path / "tile.npz"), "--frames", "30"]) == 0
+    data = sd.IdData.load(tmp_path / "tile.npz")
+    assert data.N == 30 and data.nu == 2
+
+
+def test_simulate_video_checks_come_first(tmp_path, capsys):
+    # checked before any simulating, so a wrong name costs nothing
+    assert ".gif" in main_err(capsys, "simulate", "pendulum", "-o", tmp_path / "d.npz", "--video", tmp_path / "d.avi.txt")
+    if importlib.util.find_spec("imageio_ffmpeg") is None and importlib.util.find_spec("av") is None:
+        assert "imageio[ffmpeg]" in main_err(capsys, "simulate", "pendulum", "-o", tmp_path / "d.npz",
+                                             "--video", tmp_path / "d.mp4")
+    assert not (tmp_path / "d.npz").exists()
+
+
+# -- reproduce -------------------------------------------------------------------------
+
+@pytest.mark.skipif(not HAS_REPRODUCTION, reason="sysid_deep.reproduction or sysid_deep.experiments is not there yet")
+def test_reproduce_quick(tmp_path):
+    proc = run("reproduce", "pendulum", "--quick", "--seeds", "1", "--max-iter", "5", "--out", "res", "-q",
+               cwd=tmp_path)
+    if proc.returncode == 2 and "too few samples" in proc.stderr:
+        # reported: --quick simulates 80 frames, too few for N4SID on 50 PCA outputs
+        assert_one_line_error(proc.stderr)
+        pytest.xfail("reproduction --quick: N4SID with pca_components=50 cannot fit 80 frames")
+    assert proc.returncode == 0, proc.stderr
+    metrics = json.loads((tmp_path / "res" / "pendulum" / "metrics.json").read_text())
+    for name in metrics["fit_percent"]:
+        assert name in proc.stdout
+    assert "p=8" in proc.stdout and f"results written to res{os.sep}pendulum" in proc.stdout
+    assert "metrics.json" in proc.stdout
+
+
+def test_reproduce_calls_run_and_prints_summary(tmp_path, monkeypatch, capsys):
+    calls = []
+
+    def fake_run(experiment, **kwargs):
+        calls.append((experiment, kwargs))
+        folder = Path(kwargs["out"]) / experiment
+        folder.mkdir(parents=True)
+        (folder / "metrics.json").write_text("{}")
+        return {"seeds": [0, 1, 2], "horizons": [0, 1],
+                "fit_percent": {"joint": {"median": [94.25, 93.5], "min": [93.0, 92.0], "max": [95.0, 94.0]},
+                                "naive": {"median": [100.0, 87.125], "min": [100.0, 86.0], "max": [100.0, 88.0]}},
+                "paper": {"fit_percent_by_horizon_p0_to_p8": {"joint": [94.1555, 94.0422]}}}
+
+    monkeypatch.setitem(sys.modules, "sysid_deep.reproduction", types.SimpleNamespace(run=fake_run))
+    assert cli.main(["reproduce", "tile", "--seeds", "3", "--out", str(tmp_path), "-q"]) == 0
+    assert calls == [("tile", {"quick": False, "out": str(tmp_path), "verbose": 0, "seeds": 3})]
+    out = capsys.readouterr().out
+    assert "median over 3 seeds" in out
+    assert "joint" in out and "94.25" in out and "87.12" in out
+    assert "joint (paper)" in out and "94.16" in out
+    assert "metrics.json" in out
+    cli.main(["reproduce", "pendulum", "--quick", "--out", str(tmp_path / "q")])
+    assert calls[-1] == ("pendulum", {"quick": True, "out": str(tmp_path / "q"), "verbose": 1})
+
+
+# -- errors ------------------------------------------------------------------------------
+
+def test_missing_file_unknown_method_bad_horizons(work):
+    assert_user_error(run("identify", "missing.npz", "-o", "m.npz", cwd=work), "no such data file", "missing.npz")
+    assert_user_error(run("identify", "train.npz", "--method", "lstm", "-o", "m.npz", cwd=work),
+                      "--method", "lstm", "joint")
+    assert_user_error(run("compare", "val.npz", "naive.npz", "--horizons", "8-0", cwd=work), "horizons", "8-0")
+
+
+def test_errors_in_process(work, identified, capsys, tmp_path):
+    assert "no such model file" in main_err(capsys, "compare", work / "val.npz", tmp_path / "nothing.npz")
+    (tmp_path / "junk.npz").write_bytes(b"not a zip file")
+    assert "junk.npz" in main_err(capsys, "compare", work / "val.npz", tmp_path / "junk.npz")
+    assert "required" in main_err(capsys)
+    assert "invalid choice" in main_err(capsys, "simulate", "cartpole", "-o", tmp_path / "x.npz")
+    assert "too short" in main_err(capsys, "compare", work / "val.npz", work / "naive.npz", "--horizons", "0-99")
+
+
+def test_help_and_version(capsys):
+    assert cli.main(["--help"]) == 0
+    assert "reproduce" in capsys.readouterr().out
+    assert cli.main(["--version"]) == 0
+    assert sd.__version__ in capsys.readouterr().out
