@@ -17,7 +17,6 @@ matplotlib is imported only when a function is called, so the rest of the packag
 works without it (``pip install sysid_deep[plot]``).
 """
 
-import json
 import numbers
 import re
 from collections.abc import Mapping
@@ -36,15 +35,8 @@ _STYLE = {
     "n4sid": {"color": "k", "marker": "*"},
 }
 
-#: published-result key -> method name of our models
-PAPER_TO_METHOD = {
-    "joint": "joint",
-    "separate": "separate",
-    "naive_previous_frame": "naive",
-    "linear_subspace_id": "n4sid",
-}
-
-_EXPERIMENTS = {"pendulum": "exp1_pendulum", "tile": "exp2_tile"}
+from .reproduction import PAPER_TO_METHOD
+from .reproduction import published_results as _published
 
 
 def _pyplot():
@@ -93,12 +85,7 @@ def published_results(experiment):
         Keyed by the paper's curve names (``"joint"``, ``"separate"``,
         ``"naive_previous_frame"``, ``"linear_subspace_id"``); see :data:`PAPER_TO_METHOD`.
     """
-    from importlib import resources
-
-    if experiment not in _EXPERIMENTS:
-        raise ValueError(f"experiment must be one of {sorted(_EXPERIMENTS)}, got {experiment!r}")
-    text = resources.files("sysid_deep").joinpath("resources", "published_results.json").read_text()
-    return dict(json.loads(text)[_EXPERIMENTS[experiment]]["fit_percent_by_horizon_p0_to_p8"])
+    return dict(_published(experiment)["fit_percent_by_horizon_p0_to_p8"])
 
 
 def _vector(values, what):

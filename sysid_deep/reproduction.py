@@ -41,16 +41,27 @@ EXPERIMENTS = {
     },
 }
 
-#: our method name -> the paper's curve name
-PAPER_NAMES = {"joint": "joint", "separate": "separate", "naive": "naive_previous_frame", "n4sid": "linear_subspace_id"}
+#: the paper's curve name -> our method name
+PAPER_TO_METHOD = {"joint": "joint", "separate": "separate", "naive_previous_frame": "naive", "linear_subspace_id": "n4sid"}
 
 HORIZONS = list(range(9))
 
 
-def published_results():
-    """The paper's Table 1 and plotted curves (shipped with the package)."""
-    text = resources.files("sysid_deep").joinpath("resources/published_results.json").read_text()
-    return json.loads(text)
+def published_results(experiment=None):
+    """The paper's Table 1 and plotted curves (shipped with the package).
+
+    Parameters
+    ----------
+    experiment : {"pendulum", "tile"}, optional
+        One experiment's numbers; all of them (the whole file) when None.
+    """
+    text = resources.files("sysid_deep").joinpath("resources", "published_results.json").read_text()
+    allres = json.loads(text)
+    if experiment is None:
+        return allres
+    if experiment not in EXPERIMENTS:
+        raise ValueError(f"experiment must be one of {sorted(EXPERIMENTS)}, got {experiment!r}")
+    return allres[EXPERIMENTS[experiment]["paper_key"]]
 
 
 def _settings(experiment, quick, n_restarts, max_iter):
@@ -109,7 +120,7 @@ def run(experiment="pendulum", *, seeds=5, quick=False, out="results", n_restart
     simulate = getattr(experiments, cfg["simulator"])
     folder = os.path.join(os.fspath(out), experiment)
     os.makedirs(folder, exist_ok=True)
-    paper = published_results()[cfg["paper_key"]]
+    paper = published_results(experiment)
 
     methods = ("joint", "separate", "n4sid", "naive")
     per_seed = []
@@ -125,8 +136,6 @@ def run(experiment="pendulum", *, seeds=5, quick=False, out="results", n_restart
             opts = {}
             if method in ("joint", "separate"):
                 opts = {**cfg["model"], **training, "random_state": seed, "verbose": max(verbose - 1, 0)}
-            elif method == "n4sid":
-                opts = {"pca_components": cfg["model"]["pca_components"]}
             with warnings.catch_warnings():
                 # hitting max_iter is expected in a fixed-budget reproduction; it is recorded
                 warnings.simplefilter("ignore", ConvergenceWarning)
@@ -216,8 +225,7 @@ def _figures(folder, metrics, kept, paper):
     import matplotlib.pyplot as plt
 
     seed, models, train, val, test = kept
-    published = {ours: paper["fit_percent_by_horizon_p0_to_p8"][theirs]
-                 for ours, theirs in PAPER_NAMES.items() if theirs in paper["fit_percent_by_horizon_p0_to_p8"]}
+    published = {PAPER_TO_METHOD[k]: v for k, v in paper["fit_percent_by_horizon_p0_to_p8"].items()}
     files = []
 
     def save(fig, name):
