@@ -442,3 +442,21 @@ def test_pendulum_n4sid_beats_naive_for_horizons_3_and_more():
     assert np.all(fit[3:] > base[3:]), (fit, base)
     # and it is a linear model of an image: FIT_0 below 100, in the paper's range
     assert 90 < fit[0] < 95
+
+
+def test_many_outputs_fast_path_matches_full_svd(monkeypatch):
+    """Above _FULL_SVD_ROWS projection rows the SVD vectors come from the Gram's
+    eigenvectors and the oblique projection from normal equations: same model."""
+    import sysid_deep.baselines.n4sid as n4
+
+    rng = np.random.default_rng(7)
+    G = random_system(7, 4, 1, 1)
+    G = control.ss(G.A, G.B, rng.standard_normal((40, 4)), np.zeros((40, 1)), dt=True)
+    u, y = simulate_system(G, 1500, 7, noise=0.02)
+    data = sd.IdData(y, u)
+    fast = N4SID(order=4, block_rows=4, pca_components=None).fit(data)
+    assert 4 * 40 > n4._FULL_SVD_ROWS
+    monkeypatch.setattr(n4, "_FULL_SVD_ROWS", 10**9)
+    full = N4SID(order=4, block_rows=4, pca_components=None).fit(data)
+    assert h2_distance(fast.ss_, full.ss_) < 1e-9 * h2_distance(full.ss_, 0 * full.ss_)
+    assert h2_distance(fast.ss_, G) < 1e-2 * h2_distance(G, 0 * G)

@@ -49,6 +49,9 @@ _PE_RCOND = 1e-10
 # Total default block rows summed over the outputs (about 20 for one output, 10 for
 # two, the minimum of 2 for many): enough rows that (s - 1) * ny exceeds usual orders.
 _DEFAULT_ROW_BUDGET = 20
+# Above this many rows (block_rows * ny) of the projection the SVD's singular vectors
+# and the rank-revealing least squares dominate the run time; cheaper forms are used.
+_FULL_SVD_ROWS = 120
 
 
 class N4SID(DynamicModel):
@@ -277,7 +280,7 @@ class N4SID(DynamicModel):
         if nu:
             _check_excitation(L, s, nu, U)
         weighting = self.weighting.upper()
-        sv, Uw, W1, Vt = _weighted_svd(L, s, nu, ny, weighting)
+        sv, Uw, W1, Vt, WOW = _weighted_svd(L, s, nu, ny, weighting)
         rank = int(np.count_nonzero(sv > _RANK_RTOL * sv[0]))
         n = _select_order(sv, n_max) if self.order is None else int(self.order)
         if n > rank:
@@ -289,7 +292,7 @@ class N4SID(DynamicModel):
         # Gamma in the orthonormal basis of the singular vectors (no sqrt(sigma)
         # scaling, as SLICOT): the B, D least squares weights the state rows of its
         # residual, so the basis matters there, and this one keeps it well conditioned.
-        gam = Uw[:, :n].copy()
+        gam = Uw[:, :n].copy() if Uw is not None else _leading_vectors(WOW, n)
         if W1 is not None:
             gam = W1 @ gam
         C = gam[:ny].copy()
@@ -534,19 +537,22 @@ def _gram_cholesky(Z, s, nu, j):
     Gb[kk, kk + dd] = blocks[kk, dd]
     low = dd > 0
     Gb[kk[low] + dd[low], kk[low]] = np.swapaxes(blocks[kk[low], dd[low]], -1, -2)
-    G = Gb.transpose(0, 2, 1, 3).reshape(K * p, K * p)
-    order = _column_order(s, nu, p - nu)
-    G = G[np.ix_(order, order)] / j
+    # [U_{0|2s-1}; Y_{0|2s-1}] order by slicing channels out of the lag blocks
+    parts = (slice(0, nu), slice(nu, p))
+    G = np.block([[Gb[:, :, a, c].transpose(0, 2, 1, 3).reshape(K * (a.stop - a.start), -1)
+                   for c in parts] for a in parts]) if nu else Gb.transpose(0, 2, 1, 3).reshape(K * p, K * p)
+    G /= j
     diag = np.diag(G).copy()
     # An identically zero channel (a zero row of H) makes the Gram singular without
     # making the problem ill-posed: factorise the rest and give it a zero row of L.
     live = diag > 0
-    try:
-        R = sla.cholesky(G[np.ix_(live, live)], lower=False, check_finite=False)
-    except np.linalg.LinAlgError:
+    Gl = G if live.all() else G[np.ix_(live, live)]
+    # potrf on the (symmetric) transpose works in place in Fortran order: no copies.
+    R, info = sla.lapack.dpotrf(Gl.T, lower=0, clean=1, overwrite_a=1)
+    if info != 0 or not np.all(np.diag(R) ** 2 > 1e-8 * diag[live]):
         return None
-    if not np.all(np.diag(R) ** 2 > 1e-8 * diag[live]):
-        return None
+    if live.all():
+        return R.T
     L = np.zeros_like(G)
     L[np.ix_(live, live)] = R.T
     return L
@@ -608,7 +614,7 @@ def _weighted_svd(L, s, nu, ny, weighting):
     Rfp = _perp_uf(Rf, Vt, b)
     Rpp = _perp_uf(Rp, Vt, b)
     # Oblique projection Y_f /_{U_f} W_p = (Y_f Pi_perp)(W_p Pi_perp)^+ W_p.
-    coef = _lstsq(Rpp.T, Rfp.T).T
+    coef = _solve_rows(Rpp, Rfp)
     W1 = None
     if weighting == "N4SID":
         WOW = coef @ Rp
@@ -622,8 +628,43 @@ def _weighted_svd(L, s, nu, ny, weighting):
             G[np.diag_indices_from(G)] += 1e-12 * np.trace(G) / G.shape[0] + np.finfo(float).tiny
             W1 = np.linalg.cholesky(G)
             WOW = sla.solve_triangular(W1, WOW, lower=True)
-    Uw, sv, _ = np.linalg.svd(WOW, full_matrices=False)
-    return sv, Uw, W1, Vt
+    if WOW.shape[0] <= _FULL_SVD_ROWS:
+        Uw, sv, _ = np.linalg.svd(WOW, full_matrices=False)
+    else:
+        # Many outputs (PCA scores): a full SVD would spend most of its time on the
+        # singular vectors nobody uses. The values alone are cheap; the n leading left
+        # vectors come later from the Gram of the projection (see _leading_vectors).
+        Uw, sv = None, np.linalg.svd(WOW, compute_uv=False)
+    return sv, Uw, W1, Vt, WOW
+
+
+def _leading_vectors(WOW, n):
+    """The ``n`` leading left singular vectors of a wide matrix, from its Gram's eigenvectors.
+
+    Their error is about ``eps * (sigma_1 / sigma_n)^2`` instead of
+    ``eps * sigma_1 / sigma_n``, immaterial on noisy data with a clear order; only
+    used above ``_FULL_SVD_ROWS`` rows, never on the small exact-recovery problems.
+    """
+    k = WOW.shape[0]
+    w, V = sla.eigh(WOW @ WOW.T, subset_by_index=[k - n, k - 1], check_finite=False)
+    return V[:, ::-1]
+
+
+def _solve_rows(Rpp, Rfp):
+    """``X`` minimising ``||X Rpp - Rfp||`` (rows in the Q basis)."""
+    k = Rpp.shape[0]
+    if k > _FULL_SVD_ROWS:
+        # Normal equations by Cholesky: several times faster than a rank-revealing
+        # least squares at this size, and accurate while Rpp is well conditioned
+        # (noisy, persistently exciting data); otherwise fall back.
+        G = Rpp @ Rpp.T
+        try:
+            c = sla.cho_factor(G, lower=True, check_finite=False)
+            if np.min(np.abs(np.diag(c[0]))) ** 2 > 1e-10 * np.max(np.diag(G)):
+                return sla.cho_solve(c, Rpp @ Rfp.T, check_finite=False).T
+        except np.linalg.LinAlgError:
+            pass
+    return _lstsq(Rpp.T, Rfp.T).T
 
 
 def _select_order(sv, n_max):
