@@ -159,6 +159,10 @@ def main(argv=None):
     bench_case("drss, 1% output noise", G, u, y, 4, 10, args.repeats, args.slow_repeats)
     G, u, y = make_case(4, 50, 1, 2000, 0.01, seed=2, dense_c=True)
     bench_case("50 outputs (PCA-like), 1% output noise", G, u, y, 4, 5, args.repeats, args.slow_repeats)
+    # the size of the paper's pendulum with this package's default 10 PCA components
+    G, u, y = make_case(4, 10, 1, 400, 0.01, seed=3, dense_c=True)
+    bench_case("pendulum-sized: 10 outputs, N=400, 1% output noise", G, u, y, 4, 5,
+               args.repeats, args.slow_repeats)
 
 
 if __name__ == "__main__":
