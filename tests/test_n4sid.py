@@ -82,7 +82,7 @@ CASES = [  # (seed, order, outputs, inputs): orders 2..6, one or two inputs and 
 def test_noise_free_recovery_and_order(seed, n, ny, nu):
     G = random_system(seed, n, ny, nu)
     u, y = simulate_system(G, 1000, seed)
-    model = N4SID().fit(sd.IdData(y, u))
+    model = N4SID(feedthrough=True).fit(sd.IdData(y, u))
     assert model.order_ == n
     assert eig_distance(G.A, model.A_) < 1e-8
     assert freq_error(G, model.ss_) < 1e-8
@@ -93,7 +93,7 @@ def test_noise_free_recovery_and_order(seed, n, ny, nu):
 def test_noise_free_recovery_other_weightings(weighting):
     G = random_system(3, 4, 2, 2)
     u, y = simulate_system(G, 1000, 3)
-    model = N4SID(weighting=weighting).fit(sd.IdData(y, u))
+    model = N4SID(weighting=weighting, feedthrough=True).fit(sd.IdData(y, u))
     assert model.order_ == 4
     assert freq_error(G, model.ss_) < 1e-8
 
@@ -139,7 +139,7 @@ def test_h2_distance_to_slicot_with_output_noise(seed, n, ny, nu, weighting, tol
     s = 10
     ref = slicot_n4sid(u, y, s, n, meth="M")
     G_ref = control.ss(ref["A"], ref["B"], ref["C"], ref["D"], dt=True)
-    model = N4SID(order=n, block_rows=s, weighting=weighting).fit(sd.IdData(y, u))
+    model = N4SID(order=n, block_rows=s, weighting=weighting, feedthrough=True).fit(sd.IdData(y, u))
     rel = h2_distance(model.ss_, G_ref) / h2_distance(G_ref, 0 * G_ref)
     assert rel < tol
     if weighting == "MOESP":
@@ -243,7 +243,7 @@ def test_one_step_residuals_are_the_innovations(known_model):
 
 def test_identified_model_predicts_noisy_data_well():
     mats, u, y = _innovation_data(N=2000, seed=1)
-    model = N4SID().fit(sd.IdData(y, u))
+    model = N4SID(feedthrough=True).fit(sd.IdData(y, u))
     assert model.order_ == 3
     r = y - model.predict(sd.IdData(y, u), 1)
     t0 = model.first_defined(1)

@@ -95,9 +95,11 @@ class N4SID(DynamicModel):
         the stabilising least squares of Chui & Maciejowski (the shifted observability
         matrix padded with a zero block row), which guarantees ``|eig(A)| <= 1``, and
         warn. With False an unstable ``A`` is kept, with a warning.
-    feedthrough : bool, default True
-        Estimate the direct term ``D``; with False ``D = 0`` and the prediction of
-        ``y_t`` uses the inputs up to ``t - 1`` only.
+    feedthrough : bool, default False
+        Estimate the direct term ``D``. The default ``D = 0`` (MATLAB's ``n4sid``
+        default too) suits sampled physical systems: a camera frame at ``t`` is taken
+        before the input held from ``t`` acts, so the prediction of ``y_t`` uses the
+        inputs up to ``t - 1`` only, as every other model of the package does.
     factorization : {"auto", "qr"}, default "auto"
         How the triangular factor of the block Hankel matrix is computed. "qr": the
         QR factorisation of the transposed Hankel matrix (LAPACK ``geqrf``), always
@@ -199,7 +201,7 @@ class N4SID(DynamicModel):
     method_name = "n4sid"
 
     def __init__(self, order=None, block_rows=None, weighting="N4SID", pca_components=10,
-                 stable=True, feedthrough=True, factorization="auto"):
+                 stable=True, feedthrough=False, factorization="auto"):
         self.order = order
         self.block_rows = block_rows
         self.weighting = weighting
