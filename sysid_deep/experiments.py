@@ -153,8 +153,8 @@ def render_pendulum(angles, size=51, length=19.0, width=1.4):
     return out.reshape(theta.size, size, size)
 
 
-def pendulum(n_frames=400, size=51, seed=0, *, Ts=0.1, inertia=1.0, damping=1.0, torque_std=1.65,
-             torque_hold=0.5, length=19.0, width=1.4, return_state=False):
+def pendulum(n_frames=400, size=51, seed=0, *, Ts=0.1, inertia=1.0, damping=1.0, torque_std=0.9,
+             torque_hold=0.5, torque_mean=0.6, length=19.0, width=1.4, return_state=False):
     """The paper's Exp. 1: a 1-link arm in the horizontal plane, torque input, seen from above.
 
     Physics (continuous time, no gravity torque in the horizontal plane)::
@@ -173,13 +173,17 @@ def pendulum(n_frames=400, size=51, seed=0, *, Ts=0.1, inertia=1.0, damping=1.0,
 
     Excitation: a random multilevel torque. At every sample the torque switches with
     probability ``Ts / torque_hold`` (mean hold ``torque_hold = 0.5`` s) to a fresh level
-    drawn from ``N(0, torque_std^2)``, ``torque_std = 1.65`` N m, and otherwise keeps its
-    level. The rate, a low-pass of the torque, has a standard deviation of about
-    0.9 rad/s (0.09 rad per sample) and keeps its sign for a couple of seconds at a
-    time, so the arm rotates fully around, in both directions, instead of swinging
-    about one angle: a 400-frame record covers about 1.8 turns of angle range (median
-    over seeds) and almost every record (all of the default seeds 0, 1000, 2000) visits
-    every angle. The arm starts at rest at an angle drawn uniformly from ``[-pi, pi)``.
+    drawn from ``N(d * torque_mean, torque_std^2)``, ``torque_mean = 0.6`` N m,
+    ``torque_std = 0.9`` N m, and otherwise keeps its level; the drift direction
+    ``d = +-1`` is drawn once per record. The rate, a low-pass of the torque, wanders
+    around 0.6 rad/s (0.06 rad per sample) and reverses now and then, so the arm
+    rotates fully around rather than swinging about one angle, and it covers the
+    circle *evenly*: a 400-frame record spans about 3.7 turns (median over seeds) and
+    the least visited sixteenth of the circle still holds about 12 frames (7 in the
+    worst of 40 seeds). Without the drift (``torque_mean = 0``) the angle random-walks
+    and some records visit parts of the circle only a handful of times, which a model
+    learnt from pixels cannot generalise over. The arm starts at rest at an angle drawn
+    uniformly from ``[-pi, pi)``.
 
     Rendering: see :func:`render_pendulum` (a 19-pixel bar, 1.4 pixels thick, from the
     centre of the 51 x 51 frame).
@@ -198,8 +202,10 @@ def pendulum(n_frames=400, size=51, seed=0, *, Ts=0.1, inertia=1.0, damping=1.0,
         Sample time in seconds.
     inertia, damping : float
         ``J`` (kg m^2) and ``b`` (N m s/rad).
-    torque_std : float, default 1.65
+    torque_std : float, default 0.9
         Standard deviation of the torque levels, N m.
+    torque_mean : float, default 0.6
+        Mean magnitude of the torque levels, N m (its sign is drawn once per record).
     torque_hold : float, default 0.5
         Mean time a torque level is held, seconds.
     length, width : float, default 19.0 and 1.4
@@ -230,6 +236,7 @@ def pendulum(n_frames=400, size=51, seed=0, *, Ts=0.1, inertia=1.0, damping=1.0,
     size = _int(size, "size", 3)
     torque_std = _positive(torque_std, "torque_std", allow_zero=True)
     torque_hold = _positive(torque_hold, "torque_hold")
+    torque_mean = _positive(torque_mean, "torque_mean", allow_zero=True)
     length = _positive(length, "length")
     width = _positive(width, "width")
     if length + 0.5 * (width + 1.0) > (size - 1) / 2.0 + 0.5:
@@ -241,13 +248,14 @@ def pendulum(n_frames=400, size=51, seed=0, *, Ts=0.1, inertia=1.0, damping=1.0,
     rng = np.random.default_rng(seed)
 
     theta0 = rng.uniform(-np.pi, np.pi)
+    direction = 1.0 if rng.uniform() < 0.5 else -1.0
     # one pair of normal draws per sample, in time order, so a shorter record is the
     # beginning of a longer one with the same seed; a switch happens when the first
     # draw falls below the normal quantile of the switching probability
     z = rng.standard_normal((N, 2))
     switch = z[:, 0] < ndtri(min(1.0, Ts / torque_hold))
     switch[0] = True
-    levels = torque_std * z[:, 1]
+    levels = direction * torque_mean + torque_std * z[:, 1]
     tau = levels[np.cumsum(switch) - 1]
 
     state = np.empty((N, 2))

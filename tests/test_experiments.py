@@ -143,7 +143,9 @@ def test_pendulum_torque_is_piecewise_constant(pend):
     changes = np.count_nonzero(np.diff(tau))
     # mean hold 0.5 s = 5 samples: about 80 switches in 400 samples
     assert 50 <= changes <= 110
-    assert tau.std() == pytest.approx(1.65, rel=0.3)
+    # levels N(+-0.6, 0.9^2): one direction of drift per record
+    assert tau.std() == pytest.approx(0.9, rel=0.3)
+    assert abs(tau.mean()) == pytest.approx(0.6, abs=0.3)
 
 
 def test_tile_state_satisfies_integrator(tile):
