@@ -26,6 +26,7 @@ from .pretraining import init_narx, pretrain_autoencoder
 __all__ = ["DeepDynamicalModel"]
 
 TRAININGS = ("joint", "separate")
+PRETRAININGS = ("pca", "slow")
 
 
 def _check_int(value, name, low=1):
@@ -72,9 +73,12 @@ class DeepDynamicalModel(DynamicModel):
         Iteration limit of each training stage.
     tol : float, default 1e-10
         Convergence tolerance handed to the solver.
-    loss_horizon : int, default 1
+    loss_horizon : int, default 4
         ``k > 1`` trains on the 1..k-step prediction errors of the rolled-out NARX
-        (beyond the paper; its Discussion tried it). 1 is the paper's ``V_P``.
+        (beyond the paper; its Discussion tried it); 1 is the paper's ``V_P``. The
+        default 4 is measured (docs/reproduction.md): with one-step errors alone the
+        NARX's errors along directions the decoder ignores are free, and they make
+        the rolled-out predictions drift (pendulum FIT_8 about 86 % against 91 %).
     n_restarts : int, default 1
         Trainings from different NARX initialisations; the best is kept, judged on
         ``validation_data`` when given (never on test data), else on the training cost.
@@ -85,6 +89,16 @@ class DeepDynamicalModel(DynamicModel):
     patience : int, default 500
     hessian : {"limited-memory", "exact"}, default "limited-memory"
         IPOPT's Hessian (exact is for small networks only).
+    pretraining : {"slow", "pca"}, default "slow"
+        ``"pca"`` is the paper's layer-wise PCA initialisation. ``"slow"`` is the same
+        except for the feature layer, whose directions are the slowest features (slow
+        feature analysis) of its input rather than the principal ones: the paper's
+        Discussion notes that PCA pre-training ignores the dynamics; for a rotating
+        arm the top principal directions mix angular harmonics into a folded curve,
+        the slowest ones give a closed loop ordered by the angle.
+    narx_linear : bool, default False
+        Add a linear term to the NARX network (``l(phi) = MLP(phi) + L phi``, the
+        structure of MATLAB's nonlinear ARX models).
     random_state : int, numpy Generator or None
         Seeds the NARX initialisation of every restart; the PCA pre-training is
         deterministic.
@@ -121,9 +135,9 @@ class DeepDynamicalModel(DynamicModel):
     _fit_uses_residual = True
 
     def __init__(self, order=2, latent_dim=2, hidden=(25, 12, 6), narx_hidden=(4,), pca_components=50,
-                 training="joint", solver="bfgs", max_iter=3000, tol=1e-10, loss_horizon=1,
+                 training="joint", solver="bfgs", max_iter=3000, tol=1e-10, loss_horizon=4,
                  n_restarts=1, early_stopping=True, patience=500, hessian="limited-memory",
-                 random_state=None, verbose=1):
+                 pretraining="slow", narx_linear=False, random_state=None, verbose=1):
         self.order = order
         self.latent_dim = latent_dim
         self.hidden = hidden
@@ -138,6 +152,8 @@ class DeepDynamicalModel(DynamicModel):
         self.early_stopping = early_stopping
         self.patience = patience
         self.hessian = hessian
+        self.pretraining = pretraining
+        self.narx_linear = narx_linear
         self.random_state = random_state
         self.verbose = verbose
 
@@ -159,6 +175,8 @@ class DeepDynamicalModel(DynamicModel):
             raise ValueError(f"training must be one of {TRAININGS}, got {self.training!r}")
         if self.solver not in SOLVERS:
             raise ValueError(f"solver must be one of {SOLVERS}, got {self.solver!r}")
+        if self.pretraining not in PRETRAININGS:
+            raise ValueError(f"pretraining must be one of {PRETRAININGS}, got {self.pretraining!r}")
         if self.hessian not in ("limited-memory", "exact"):
             raise ValueError(f"hessian must be 'limited-memory' or 'exact', got {self.hessian!r}")
         if not (isinstance(self.tol, numbers.Real) and self.tol > 0):
@@ -187,9 +205,10 @@ class DeepDynamicalModel(DynamicModel):
         else:
             self.u_mean_, self.u_scale_ = np.zeros(0), np.ones(0)
         self.n_initial_ = n
-        self.net_ = net = AutoencoderNARX(X.shape[1], self.latent_dim, hidden, narx_hidden, n, self.n_inputs_)
+        self.net_ = net = AutoencoderNARX(X.shape[1], self.latent_dim, hidden, narx_hidden, n, self.n_inputs_,
+                                          bool(self.narx_linear))
         Us, Us_val = self._scale_u(U), self._scale_u(U_val)
-        ae_blocks = pretrain_autoencoder(net, X)
+        ae_blocks = pretrain_autoencoder(net, X, slow=self.pretraining == "slow")
         Z0 = net.encoder(net.layout.unpack(net.layout.pack(ae_blocks)), X.T)
 
         seeds = np.random.default_rng(self.random_state).integers(0, 2**32 - 1, size=int(self.n_restarts))
@@ -236,8 +255,8 @@ class DeepDynamicalModel(DynamicModel):
                 Z = net.encoder(lay.unpack(w), X.T)
                 narx = init_narx(net, Z, None if U is None else U.T, np.random.default_rng(0))
                 last = net.narx.n_layers - 1
-                w = lay.pack({**lay.unpack(w), f"narx.W{last}": narx[f"narx.W{last}"],
-                              f"narx.b{last}": narx[f"narx.b{last}"]})
+                refit = [f"narx.W{last}", f"narx.b{last}"] + (["narx.L"] if net.narx_linear else [])
+                w = lay.pack({**lay.unpack(w), **{k: narx[k] for k in refit}})
             g = self._graph(X, U, r, kind, w, free)
             validation = None
             if X_val is not None:
@@ -272,7 +291,7 @@ class DeepDynamicalModel(DynamicModel):
         if horizon == 0:
             return net.decoder(P, Z).T
         Us = self._scale_u(U)
-        zp = rollout(lambda Phi: net.narx(P, Phi), Z, None if Us is None else Us.T, net.order, horizon)[-1]
+        zp = rollout(lambda Phi: net.step(P, Phi), Z, None if Us is None else Us.T, net.order, horizon)[-1]
         out = np.full_like(X, np.nan)
         out[net.order - 1 + horizon:] = net.decoder(P, zp).T
         return out
@@ -286,7 +305,7 @@ class DeepDynamicalModel(DynamicModel):
             z_lags = [Z[-1 - k][:, None] for k in range(n)]
             # u at times t-1 .. t-n for the step to t = n + s (rows of Uall are times 0..)
             u_lags = None if Uall is None else [Uall[n + s - 1 - k][:, None] for k in range(n)]
-            z = net.narx(P, regressor(z_lags, u_lags))[:, 0]
+            z = net.step(P, regressor(z_lags, u_lags))[:, 0]
             Z.append(z)
             out.append(z)
         return net.decoder(P, np.array(out).T).T
@@ -341,7 +360,7 @@ class DeepDynamicalModel(DynamicModel):
         if nu:
             mean, scale = ca.DM(self.u_mean_), ca.DM(self.u_scale_)
             u_lags = [(ul[k * nu : (k + 1) * nu] - mean) / scale for k in range(n)]
-        pred = ca.Function("predictor", [zl, ul], [net.narx(P, regressor(z_lags, u_lags))],
+        pred = ca.Function("predictor", [zl, ul], [net.step(P, regressor(z_lags, u_lags))],
                            ["z_lags", "u_lags"], ["z_next"])
         yl = ca.MX.sym("y_lags", n * ny)
         zs = ca.vertcat(*[enc(yl[k * ny : (k + 1) * ny]) for k in range(n)])
@@ -429,7 +448,7 @@ class DeepDynamicalModel(DynamicModel):
         hidden, narx_hidden = self._validate_params()
         self.net_ = AutoencoderNARX(
             self.pca_.n_components if self.pca_ is not None else self.n_outputs_,
-            self.latent_dim, hidden, narx_hidden, self.order, self.n_inputs_,
+            self.latent_dim, hidden, narx_hidden, self.order, self.n_inputs_, bool(self.narx_linear),
         )
         if self.net_.n_params != self.params_.size:
             raise ValueError(f"params_ has {self.params_.size} entries, the architecture needs {self.net_.n_params}")

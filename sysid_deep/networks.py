@@ -148,6 +148,8 @@ class AutoencoderNARX:
         NARX order ``n``: ``l`` sees ``z_{t-1}, u_{t-1}, ..., z_{t-n}, u_{t-n}``.
     nu : int
         Number of inputs (0 for none).
+    narx_linear : bool, default False
+        Add a linear term to the NARX network (see :meth:`step`).
 
     Notes
     -----
@@ -157,14 +159,29 @@ class AutoencoderNARX:
     the predicted features' pre-images are not bounded.
     """
 
-    def __init__(self, n_in, latent_dim, hidden, narx_hidden, order, nu):
+    def __init__(self, n_in, latent_dim, hidden, narx_hidden, order, nu, narx_linear=False):
         self.n_in, self.latent_dim, self.order, self.nu = int(n_in), int(latent_dim), int(order), int(nu)
         enc_sizes = [self.n_in, *hidden, self.latent_dim]
         self.encoder = MLP(enc_sizes, ["tanh"] * (len(enc_sizes) - 1), "enc")
         self.decoder = MLP(enc_sizes[::-1], ["tanh"] * (len(enc_sizes) - 2) + ["linear"], "dec")
         narx_sizes = [self.order * (self.latent_dim + self.nu), *narx_hidden, self.latent_dim]
         self.narx = MLP(narx_sizes, ["tanh"] * (len(narx_sizes) - 2) + ["linear"], "narx")
+        self.narx_linear = bool(narx_linear)
         self.layout = self.encoder.layout + self.decoder.layout + self.narx.layout
+        if self.narx_linear:
+            self.layout = self.layout + Layout([("narx.L", (self.latent_dim, narx_sizes[0]))])
+
+    def step(self, params, Phi):
+        """The one-step predictor ``l`` on the columns of a regressor matrix ``Phi``.
+
+        With ``narx_linear`` it is ``MLP(Phi) + L Phi``, the linear-plus-nonlinear
+        structure of MATLAB's nonlinear ARX models; otherwise the paper's MLP alone.
+        """
+        out = self.narx(params, Phi)
+        if not self.narx_linear:
+            return out
+        L = params["narx.L"]
+        return out + (L @ Phi if isinstance(Phi, np.ndarray) else ca.mtimes(L, Phi))
 
     @property
     def n_params(self):

@@ -79,7 +79,7 @@ class CostGraph:
         V_R = ca.log((ca.sumsqr(Xc - net.decoder(P, Z)) + r.sum()) / (2.0 * N * n_pixels))
 
         horizon = max(int(loss_horizon), 1)
-        preds = rollout(lambda Phi: net.narx(P, Phi), Z, Uc, n, horizon)
+        preds = rollout(lambda Phi: net.step(P, Phi), Z, Uc, n, horizon)
         # one decoder call for every horizon: one product per layer instead of k
         dec = net.decoder(P, ca.horzcat(*preds))
         sse, count, col = [], [], 0

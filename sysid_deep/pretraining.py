@@ -38,6 +38,26 @@ def pca_directions(H, k):
     return mean, V * np.where(signs == 0, 1.0, signs)
 
 
+def slow_directions(H, k):
+    """Mean and the ``k`` slowest directions of the time series in the rows of ``H``.
+
+    Slow feature analysis: in whitened coordinates, the directions whose first
+    differences have the least variance. Returns ``(mean, V)`` with ``V`` of shape
+    ``(d, k)`` such that ``(H - mean) @ V`` has unit-variance, uncorrelated columns,
+    slowest first.
+    """
+    mean = H.mean(axis=0)
+    Hc = H - mean
+    lam, E = np.linalg.eigh(Hc.T @ Hc / Hc.shape[0])
+    keep = lam > 1e-10 * lam.max()
+    W = E[:, keep] / np.sqrt(lam[keep])
+    D = np.diff(Hc @ W, axis=0)
+    _, Q = np.linalg.eigh(D.T @ D / D.shape[0])
+    V = W @ Q[:, :k]
+    signs = np.sign(V[np.argmax(np.abs(V), axis=0), np.arange(V.shape[1])])
+    return mean, V * np.where(signs == 0, 1.0, signs)
+
+
 def _lstsq_affine(H, T):
     """``W, b`` minimising ``||H W^T + b - T||`` (rows are samples)."""
     A = np.hstack([H, np.ones((H.shape[0], 1))])
@@ -45,7 +65,7 @@ def _lstsq_affine(H, T):
     return coef[:-1].T, coef[-1][:, None]
 
 
-def pretrain_autoencoder(net, X):
+def pretrain_autoencoder(net, X, slow=False):
     """Layer-wise PCA initialisation of the encoder and decoder blocks.
 
     Parameters
@@ -64,7 +84,8 @@ def pretrain_autoencoder(net, X):
     H, target = np.asarray(X, dtype=float), np.asarray(X, dtype=float)
     for k in range(L):
         width = net.encoder.sizes[k + 1]
-        mean, V = pca_directions(H, width)
+        last = k == L - 1
+        mean, V = slow_directions(H, width) if (slow and last) else pca_directions(H, width)
         proj = (H - mean) @ V
         s = 1.0 / max(np.max(np.abs(proj)), 1e-12)
         A = s * proj
@@ -93,7 +114,7 @@ def init_narx(net, Z, U, rng):
     N = Z.shape[1]
     z_lags = [Z[:, n - 1 - k : N - 1 - k] for k in range(n)]
     u_lags = None if U is None else [U[:, n - 1 - k : N - 1 - k] for k in range(n)]
-    H = regressor(z_lags, u_lags)
+    H = Phi = regressor(z_lags, u_lags)
     blocks = {}
     sizes = net.narx.sizes
     for k in range(net.narx.n_layers - 1):
@@ -101,7 +122,13 @@ def init_narx(net, Z, U, rng):
         W = rng.standard_normal((sizes[k + 1], sizes[k])) * np.sqrt(1.0 / sizes[k])
         blocks[f"narx.W{k}"], blocks[f"narx.b{k}"] = W, np.zeros((sizes[k + 1], 1))
         H = np.tanh(W @ H)
-    W, b = _lstsq_affine(H.T, Z[:, n:].T)
     last = net.narx.n_layers - 1
-    blocks[f"narx.W{last}"], blocks[f"narx.b{last}"] = W, b
+    if net.narx_linear:
+        # output layer and linear term together: one least-squares problem
+        W, b = _lstsq_affine(np.vstack([H, Phi]).T, Z[:, n:].T)
+        blocks[f"narx.W{last}"], blocks["narx.L"] = W[:, : H.shape[0]], W[:, H.shape[0]:]
+    else:
+        W, b = _lstsq_affine(H.T, Z[:, n:].T)
+        blocks[f"narx.W{last}"] = W
+    blocks[f"narx.b{last}"] = b
     return blocks

@@ -204,3 +204,29 @@ def test_linearize_matches_nonlinear_step(small_deep):
     assert np.allclose((ss.A @ dxi)[k : 2 * k], dz[0])
     with pytest.raises(sd.DataError, match="z0 must have shape"):
         m.linearize(np.zeros(k + 1))
+
+
+def test_slow_directions_recover_the_slow_source():
+    from sysid_deep.pretraining import slow_directions
+
+    t = np.arange(2000)
+    rng = np.random.default_rng(0)
+    S = np.column_stack([np.sin(0.01 * t), np.sin(0.7 * t), rng.standard_normal(t.size)])
+    H = S @ rng.standard_normal((3, 3))  # mixed: PCA alone cannot unmix
+    mean, V = slow_directions(H, 1)
+    y = (H - mean) @ V[:, 0]
+    # the slowest feature is the slow sine up to sign and scale, unit variance
+    assert abs(np.corrcoef(y, S[:, 0])[0, 1]) > 0.999
+    assert np.var(y) == pytest.approx(1.0, rel=1e-9)
+
+
+def test_linear_narx_gradient_and_init(tiny):
+    net0, X, U, r, _ = tiny
+    net = AutoencoderNARX(X.shape[1], 2, (4, 3), (3,), 2, U.shape[1], narx_linear=True)
+    assert net.n_params == net0.n_params + 2 * 6
+    w = 0.3 * np.random.default_rng(2).standard_normal(net.n_params)
+    g = CostGraph(net, X, U, r, n_pixels=40, kind="joint", loss_horizon=2)
+    _, grad = (np.array(v).ravel() for v in g.cost_grad(w))
+    h = 1e-6
+    fd = np.array([(float(g.cost(w + h * e)) - float(g.cost(w - h * e))) / (2 * h) for e in np.eye(w.size)])
+    assert np.linalg.norm(grad - fd) / np.linalg.norm(fd) < 1e-6
