@@ -46,6 +46,19 @@ PAPER_TO_METHOD = {"joint": "joint", "separate": "separate", "naive_previous_fra
 
 HORIZONS = list(range(9))
 
+#: the methods of a reproduction: label -> (identify method, options beyond the experiment's)
+#: "joint" and "separate" use the package's defaults (slow-feature pre-training, 4-step
+#: loss); the "_paper" variants are the paper's exact recipe (PCA pre-training, one-step V_P)
+VARIANTS = {
+    "joint": ("joint", {}),
+    "separate": ("separate", {}),
+    "joint_paper": ("joint", {"pretraining": "pca", "loss_horizon": 1}),
+    "separate_paper": ("separate", {"pretraining": "pca", "loss_horizon": 1}),
+    "n4sid": ("n4sid", {}),
+    "naive": ("naive", {}),
+}
+DEEP = ("joint", "separate", "joint_paper", "separate_paper")
+
 
 def published_results(experiment=None):
     """The paper's Table 1 and plotted curves (shipped with the package).
@@ -66,7 +79,7 @@ def published_results(experiment=None):
 
 def _settings(experiment, quick, n_restarts, max_iter):
     cfg = EXPERIMENTS[experiment]
-    training = {"max_iter": 3000, "n_restarts": 3, "patience": 500}
+    training = {"max_iter": 3000, "n_restarts": 2, "patience": 500}
     n_frames = cfg["n_frames"]
     if quick:
         # CI smoke run: a few frames and iterations; the numbers are not the paper's
@@ -122,7 +135,7 @@ def run(experiment="pendulum", *, seeds=5, quick=False, out="results", n_restart
     os.makedirs(folder, exist_ok=True)
     paper = published_results(experiment)
 
-    methods = ("joint", "separate", "n4sid", "naive")
+    methods = tuple(VARIANTS)
     per_seed = []
     kept = None
     progress = _progress(len(seeds) * len(methods), verbose)
@@ -131,24 +144,26 @@ def run(experiment="pendulum", *, seeds=5, quick=False, out="results", n_restart
         val = simulate(n_frames=n_frames, seed=seed + 1000)
         test = simulate(n_frames=n_frames, seed=seed + 2000)
         models, times = {}, {}
-        for method in methods:
+        for label, (method, extra) in VARIANTS.items():
             t0 = time.perf_counter()
-            opts = {}
-            if method in ("joint", "separate"):
-                opts = {**cfg["model"], **training, "random_state": seed, "verbose": max(verbose - 1, 0)}
+            opts, fit_kw = dict(extra), {}
+            if label in DEEP:
+                opts.update({**cfg["model"], **training, "random_state": seed, "verbose": max(verbose - 1, 0)})
+                opts.update(extra)
+                fit_kw = {"validation_data": val}
             with warnings.catch_warnings():
                 # hitting max_iter is expected in a fixed-budget reproduction; it is recorded
                 warnings.simplefilter("ignore", ConvergenceWarning)
-                models[method] = identify(train, method, validation_data=val if method in ("joint", "separate") else None, **opts)
-            times[method] = time.perf_counter() - t0
-            progress(f"seed {seed}: {method} identified in {times[method]:.1f} s")
+                models[label] = identify(train, method, **fit_kw, **opts)
+            times[label] = time.perf_counter() - t0
+            progress(f"seed {seed}: {label} identified in {times[label]:.1f} s")
         cmp = compare(test, *models.values(), horizons=HORIZONS, names=list(models))
         record = {
             "seed": seed, "fit_percent": {k: v.tolist() for k, v in cmp.fit.items()},
             "wall_time_s": times, "scored_t0": cmp.t0, "n_scored": cmp.n_scored,
             "costs": {},
         }
-        for name in ("joint", "separate", "n4sid"):
+        for name in DEEP + ("n4sid",):
             m = models[name]
             record["costs"][name] = {"train": costs(m, train), "test": costs(m, test)}
             if hasattr(m, "training_result_"):
@@ -162,7 +177,7 @@ def run(experiment="pendulum", *, seeds=5, quick=False, out="results", n_restart
     table = {
         m: {f"{c}_{part}": _summary([r["costs"][m][part][c] for r in per_seed])
             for part in ("train", "test") for c in ("V_P", "V_R")}
-        for m in ("joint", "separate", "n4sid")
+        for m in DEEP + ("n4sid",)
     }
     metrics = {
         "experiment": experiment,
@@ -171,6 +186,7 @@ def run(experiment="pendulum", *, seeds=5, quick=False, out="results", n_restart
         "horizons": HORIZONS,
         "settings": {
             "n_frames": n_frames, "model": _jsonable(cfg["model"]), "training": training,
+            "variants": {k: {"method": m, **o} for k, (m, o) in VARIANTS.items()},
             "records": "train seed s, validation seed s+1000 (early stopping, restarts), test seed s+2000 (scores)",
             "python": platform.python_version(),
         },
@@ -237,13 +253,13 @@ def _figures(folder, metrics, kept, paper):
     save(plot.fit_vs_horizon(metrics["fit_percent"], horizons=metrics["horizons"], published=published,
                              title=f"{metrics['experiment']}: FIT_p on test data (median and range over seeds)"),
          "fit_vs_horizon.png")
-    deep = {k: models[k] for k in ("joint", "separate")}
-    fig, axes = plt.subplots(1, 2, figsize=(12, 6))
+    deep = {k: models[k] for k in ("joint", "separate", "joint_paper")}
+    fig, axes = plt.subplots(1, 3, figsize=(18, 6))
     for ax, (name, m) in zip(axes, deep.items()):
         plot.latent(m, train, validation=val, ax=ax)
         ax.set_title(f"{name} training (seed {seed})")
     save(fig, "latent.png")
-    fig, axes = plt.subplots(1, 2, figsize=(12, 6))
+    fig, axes = plt.subplots(1, 3, figsize=(18, 6))
     for ax, (name, m) in zip(axes, deep.items()):
         Z = m.encode(train)
         c, h = Z.mean(axis=0), 0.25 * (Z.max(axis=0) - Z.min(axis=0))
