@@ -116,12 +116,14 @@ def costs(model, data):
         ``{"V_P": float, "V_R": float}``
     """
     _check_model(model)
-    t1 = model.first_defined(1)
+    # each cost over the rows where its prediction is defined (N4SID's filtered
+    # outputs start after the samples that estimate its initial state)
+    t0, t1 = model.first_defined(0), model.first_defined(1)
     p1 = model.predict(data, 1)
     p0 = model.predict(data, 0)
     with np.errstate(divide="ignore"):
         return {"V_P": log_mse(data.Y[t1:], p1.reshape(data.N, -1)[t1:]),
-                "V_R": log_mse(data.Y, p0.reshape(data.N, -1))}
+                "V_R": log_mse(data.Y[t0:], p0.reshape(data.N, -1)[t0:])}
 
 
 def model_label(model):
@@ -205,6 +207,8 @@ def compare(data, *models, horizons=range(9), names=None):
         raise TypeError("compare needs at least one model")
     for i, m in enumerate(models):
         _check_model(m, f"models[{i}]")
+    if isinstance(horizons, (str, bytes)) or not hasattr(horizons, "__iter__"):
+        raise TypeError(f"horizons must be an iterable of non-negative ints such as range(9), got {horizons!r}")
     hz = [check_horizon(p, "horizons") for p in horizons]
     if not hz:
         raise DataError("horizons must hold at least one horizon")
@@ -214,7 +218,7 @@ def compare(data, *models, horizons=range(9), names=None):
             f"{lab}#{labels[:i].count(lab) + 1}" if labels.count(lab) > 1 else lab
             for i, lab in enumerate(labels)
         ]
-    elif len(names) != len(models) or len(set(names)) != len(names):
+    elif isinstance(names, str) or len(names) != len(models) or len(set(names)) != len(names):
         raise DataError(f"names must be {len(models)} distinct labels, got {names!r}")
     t0 = max(m.first_defined(p) for m in models for p in hz)
     if t0 >= data.N:

@@ -50,6 +50,8 @@ class DynamicModel(BaseEstimator):
 
     #: class attribute; None means "never reduce the outputs"
     pca_components = None
+    #: models that learn dynamics refuse outputs that never change (nothing to identify)
+    _requires_varying_outputs = True
     #: models whose costs are in pixel space get the PCA truncation residual of every
     #: training (and validation) frame as ``residual=``, ``residual_val=`` keywords
     _fit_uses_residual = False
@@ -67,6 +69,7 @@ class DynamicModel(BaseEstimator):
     def first_defined(self, horizon):
         """First time index at which the ``horizon``-step prediction is defined."""
         check_is_fitted(self)
+        horizon = check_horizon(horizon)
         return horizon + max(self.n_initial_ - 1, 0) if horizon > 0 else 0
 
     # -- the shared mechanism ---------------------------------------------------------
@@ -85,6 +88,9 @@ class DynamicModel(BaseEstimator):
         self
         """
         data = _check_iddata(data, "data")
+        if self._requires_varying_outputs and not np.any(np.ptp(data.Y, axis=0)):
+            what = "identically zero" if not np.any(data.Y) else "constant over time (every sample is the same)"
+            raise DataError(f"the outputs y of data are {what}: there is nothing to identify")
         self.n_outputs_ = data.ny
         self.n_inputs_ = data.nu
         self.frame_shape_ = data.frame_shape
@@ -178,8 +184,8 @@ class DynamicModel(BaseEstimator):
                 raise DataError(f"u must have {self.n_inputs_} columns (nu of the training data), got {U.shape[1]}")
             M = U.shape[0]
         else:
-            if u is None:
-                raise TypeError("u must be None or an int number of steps for a model without inputs")
+            if u is None or isinstance(u, bool):
+                raise TypeError(f"u must be an int number of steps for a model without inputs, got {u!r}")
             if isinstance(u, numbers.Integral):
                 M, U = int(u), None
             else:

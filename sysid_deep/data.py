@@ -43,9 +43,14 @@ def as_float_array(x, name, ndim=None, allow_none=False):
     if isinstance(x, (str, bytes, dict)):
         raise TypeError(f"{name} must be a numeric array, got {type(x).__name__}")
     try:
-        arr = np.array(x, dtype=np.float64, copy=True)
+        raw = np.asarray(x)
+        # complex values would lose their imaginary part, strings and dates would be
+        # parsed or reinterpreted: refuse them rather than convert silently
+        if raw.dtype.kind in "cUSMmV":
+            raise TypeError(f"dtype {raw.dtype}")
+        arr = np.array(raw, dtype=np.float64, copy=True)
     except (TypeError, ValueError) as exc:
-        raise TypeError(f"{name} must be a numeric array: {exc}") from None
+        raise TypeError(f"{name} must be a numeric array of real values: {exc}") from None
     if ndim is not None:
         allowed = (ndim,) if isinstance(ndim, int) else tuple(ndim)
         if arr.ndim not in allowed:
@@ -199,7 +204,11 @@ class IdData:
 
         ``Y`` may be flat ``(N, ny)``; it is reshaped to the frame shape of ``self``.
         """
-        Y = np.asarray(Y, dtype=float)
+        Y = as_float_array(Y, "Y", ndim=(1, 2, 3))
+        if int(np.prod(Y.shape[1:])) != self.ny:
+            raise DataError(
+                f"Y must have {self.ny} outputs per sample like this data, got shape {Y.shape}"
+            )
         shape = (Y.shape[0],) + (self.frame_shape or (self.ny,))
         uu = self.u if isinstance(u, str) and u == "keep" else u
         return IdData(
@@ -211,6 +220,9 @@ class IdData:
         """Time slicing: ``data[10:50]`` keeps every signal between those samples."""
         if not isinstance(index, slice):
             raise TypeError(f"IdData index must be a slice of time, got {type(index).__name__}")
+        step = index.step
+        if step is not None and (isinstance(step, bool) or not isinstance(step, numbers.Integral) or step < 1):
+            raise DataError(f"IdData slice step must be a positive int (time runs forward), got {step!r}")
         y = self.y[index]
         if y.shape[0] == 0:
             raise DataError(f"time slice {index} of data with N={self.N} is empty")
@@ -253,8 +265,14 @@ class IdData:
             arrays["u"] = self.u
         path = os.fspath(path)
         tmp = path + ".tmp.npz"
-        np.savez(tmp, **arrays)
-        os.replace(tmp, path)
+        try:
+            np.savez(tmp, **arrays)
+            os.replace(tmp, path)
+        except BaseException:
+            # an interrupted save leaves neither a partial file nor the temporary one
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+            raise
         return path
 
     @classmethod

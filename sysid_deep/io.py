@@ -61,6 +61,12 @@ def _class_key(model):
     return target
 
 
+def _check_path(path):
+    if isinstance(path, bool) or not isinstance(path, (str, bytes, os.PathLike)):
+        raise TypeError(f"path must be a str or os.PathLike file name, got {type(path).__name__}")
+    return os.fsdecode(os.fspath(path))
+
+
 def save(model, path):
     """Write a fitted model to ``path`` (``.npz``).
 
@@ -76,6 +82,10 @@ def save(model, path):
         The path written.
     """
     check_is_fitted(model)
+    path = _check_path(path)
+    folder = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(folder):
+        raise FileNotFoundError(f"cannot save the model to {path!r}: the folder {folder!r} does not exist")
     arrays, attrs = model._get_state()
     params = model.get_params(deep=False)
     if "random_state" in params and not isinstance(params["random_state"], (int, type(None))):
@@ -87,8 +97,6 @@ def save(model, path):
         "params": _to_json(params),
         "attrs": _to_json(attrs),
     }
-    path = os.fspath(path)
-    folder = os.path.dirname(os.path.abspath(path))
     fd, tmp = tempfile.mkstemp(prefix=".sysid_deep-", suffix=".npz", dir=folder)
     try:
         with os.fdopen(fd, "wb") as fh:
@@ -115,9 +123,13 @@ def load(path):
     """
     from .api import METHODS
 
-    path = os.fspath(path)
+    path = _check_path(path)
     if not os.path.exists(path):
         raise FileNotFoundError(f"no model file at {path!r}")
+    if os.path.isdir(path):
+        raise ModelFormatError(f"{path} is a folder, not a sysid_deep model file")
+    if not zipfile.is_zipfile(path):
+        raise ModelFormatError(f"{path} is not a sysid_deep model file (not an .npz archive, or truncated)")
     try:
         with np.load(path, allow_pickle=False) as f:
             if "__meta__" not in f.files:
@@ -129,7 +141,8 @@ def load(path):
     except (OSError, ValueError, EOFError, zipfile.BadZipFile, json.JSONDecodeError, KeyError) as exc:
         raise ModelFormatError(f"{path} is not a readable sysid_deep model file: {exc}") from None
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
-        raise ModelFormatError(f"{path} is not a sysid_deep model file (format {meta.get('format')!r})")
+        fmt = meta.get("format") if isinstance(meta, dict) else None
+        raise ModelFormatError(f"{path} is not a sysid_deep model file (format {fmt!r})")
     if meta.get("version") != FORMAT_VERSION:
         raise ModelFormatError(
             f"{path} was written in model format version {meta.get('version')!r}; this version of "
@@ -142,9 +155,15 @@ def load(path):
 
     module, _, name = key.partition(":")
     cls = getattr(importlib.import_module(module), name)
-    model = cls(**_from_json(meta["params"]))
+    try:
+        params = _from_json(meta["params"])
+        if not isinstance(params, dict):
+            raise TypeError(f"settings must be a mapping, got {type(params).__name__}")
+        model = cls(**params)
+    except (KeyError, TypeError) as exc:
+        raise ModelFormatError(f"{path} holds unusable {name} settings: {exc}") from None
     try:
         model._set_state(arrays, _from_json(meta["attrs"]))
-    except (KeyError, ValueError, TypeError) as exc:
+    except (KeyError, ValueError, TypeError, AttributeError) as exc:
         raise ModelFormatError(f"{path} holds an incomplete {name}: {exc}") from None
     return model

@@ -32,7 +32,7 @@ from numpy.lib.stride_tricks import sliding_window_view
 from scipy.signal import lfilter
 from sklearn.utils.validation import check_is_fitted
 
-from ..base import DynamicModel
+from ..base import DynamicModel, check_horizon
 from ..exceptions import DataError
 
 __all__ = ["N4SID", "WEIGHTINGS"]
@@ -261,7 +261,7 @@ class N4SID(DynamicModel):
     def first_defined(self, horizon):
         """First time index of a defined ``horizon``-step prediction: ``init_samples_ - 1 + horizon``."""
         check_is_fitted(self)
-        return self.init_samples_ - 1 + horizon
+        return self.init_samples_ - 1 + check_horizon(horizon)
 
     # -- identification ----------------------------------------------------------------
     def _fit_features(self, X, U, X_val, U_val):
@@ -278,11 +278,26 @@ class N4SID(DynamicModel):
                 f"invariance determines at most (block_rows - 1) * ny = {n_max} states; "
                 f"increase block_rows (to at least {math.ceil(self.order / ny) + 1})"
             )
+        big = max(float(np.max(np.abs(Y))), float(np.max(np.abs(U))) if nu else 0.0)
+        with np.errstate(over="ignore"):
+            overflow = not np.isfinite(big * big * N * (nu + ny) * 2 * s)
+        if overflow:
+            # the covariances (sums of squares) would overflow and leave Q, S, R infinite
+            raise DataError(
+                f"the data are too large in magnitude for their covariances (largest |y| or |u| "
+                f"is {big:.3g}): rescale y and u to moderate magnitudes before identification"
+            )
         L, self.factorization_ = _hankel_lq(U, Y, s, self.factorization)
         if nu:
             _check_excitation(L, s, nu, U)
         weighting = self.weighting.upper()
         sv, Uw, W1, Vt, WOW = _weighted_svd(L, s, nu, ny, weighting)
+        if not (np.all(np.isfinite(sv)) and sv[0] > 0):
+            raise DataError(
+                "the weighted projection of the future outputs is zero or not finite: the data "
+                "carry no dynamics that a linear model can identify (outputs too small, "
+                f"largest |y| = {np.max(np.abs(Y)):.3g}, or unrelated to the past); rescale y"
+            )
         rank = int(np.count_nonzero(sv > _RANK_RTOL * sv[0]))
         n = _select_order(sv, n_max) if self.order is None else int(self.order)
         if n > rank:

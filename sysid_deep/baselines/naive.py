@@ -3,7 +3,7 @@
 import numpy as np
 from sklearn.utils.validation import check_is_fitted
 
-from ..base import DynamicModel
+from ..base import DynamicModel, check_horizon
 
 __all__ = ["NaivePredictor"]
 
@@ -16,6 +16,8 @@ class NaivePredictor(DynamicModel):
     """
 
     method_name = "naive"
+    # constant frames are predicted exactly; there is nothing to refuse
+    _requires_varying_outputs = False
 
     def __init__(self):
         pass
@@ -25,7 +27,7 @@ class NaivePredictor(DynamicModel):
 
     def first_defined(self, horizon):
         check_is_fitted(self)
-        return horizon
+        return check_horizon(horizon)
 
     def _predict_features(self, X, U, horizon):
         out = np.full_like(X, np.nan)
