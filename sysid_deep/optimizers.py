@@ -110,6 +110,7 @@ class _Monitor:
         self.last_finite = self.best_x.copy()
         self.nit = 0
         self.stop = False
+        self.interrupted = False
 
     def __call__(self, x, cost):
         self.nit += 1
@@ -192,11 +193,13 @@ def minimize(problem, x0, solver="bfgs", *, max_iter=3000, tol=1e-10, verbose=1,
         msg = f"training interrupted at iteration {mon.nit}: returning the best parameters so far"
         warnings.warn(ConvergenceWarning(msg, status), stacklevel=2)
     wall = time.perf_counter() - t0
-    recovered = False
+    # bfgs stops at the first non-finite trial cost and returns the last finite iterate
+    recovered = status == "nonfinite"
+    warned = False
     f, _ = problem.fun_grad(x)
     if not np.isfinite(f):
         # step back to the last point with a finite cost instead of returning garbage
-        x, recovered = mon.last_finite, True
+        x, recovered, warned = mon.last_finite, True, True
         f, _ = problem.fun_grad(x)
         message = f"{message}; the cost became non-finite, stepped back to the last finite iterate"
         warnings.warn(ConvergenceWarning(message, status), stacklevel=2)
@@ -208,7 +211,7 @@ def minimize(problem, x0, solver="bfgs", *, max_iter=3000, tol=1e-10, verbose=1,
         if mon.best_val < vx:
             x = mon.best_x
             f, _ = problem.fun_grad(x)
-    if not success and not interrupted and not stopped_early and not recovered:
+    if not success and not interrupted and not stopped_early and not warned:
         msg = f"{solver} did not converge: {message} (status {status}) after {mon.nit} iterations"
         warnings.warn(ConvergenceWarning(msg, status), stacklevel=2)
     if verbose:
@@ -248,7 +251,8 @@ def _run_bfgs(problem, x0, mon, max_iter, tol, verbose, hessian, memory):
                      "maxcor": int(memory)},
         )
     except _Stop:
-        return mon.last_finite, False, "nonfinite", "the cost became non-finite"
+        return (mon.last_finite, False, "nonfinite",
+                f"the cost became non-finite ({last['f']}); stepped back to the last finite iterate")
     if mon.stop:
         return res.x, True, res.status, "stopped early: validation cost stopped improving"
     return res.x, bool(res.success), int(res.status), str(res.message)
@@ -280,21 +284,27 @@ class _FastCost(ca.Callback):
         return ca.Sparsity.dense(1, 1)
 
     def eval(self, arg):
-        f, _ = self.problem.fun_grad(np.asarray(arg[0]).ravel())
+        try:
+            f, _ = self.problem.fun_grad(np.asarray(arg[0]).ravel())
+        except KeyboardInterrupt:
+            # CasADi turns exceptions in callbacks into a solver failure; remember the
+            # Ctrl-C so the run is reported as interrupted, not as failed
+            self.mon.interrupted = True
+            raise
         return [f]
 
     def has_jacobian(self):
         return True
 
     def get_jacobian(self, name, inames, onames, opts):
-        self._jac = _FastGrad(self.problem, name, opts)
+        self._jac = _FastGrad(self.problem, name, opts, self.mon)
         return self._jac
 
 
 class _FastGrad(ca.Callback):
-    def __init__(self, problem, name, opts):
+    def __init__(self, problem, name, opts, mon):
         ca.Callback.__init__(self)
-        self.problem = problem
+        self.problem, self.mon = problem, mon
         self.construct(name, opts)
 
     def get_n_in(self):
@@ -310,7 +320,11 @@ class _FastGrad(ca.Callback):
         return ca.Sparsity.dense(1, self.problem.n)
 
     def eval(self, arg):
-        _, g = self.problem.fun_grad(np.asarray(arg[0]).ravel())
+        try:
+            _, g = self.problem.fun_grad(np.asarray(arg[0]).ravel())
+        except KeyboardInterrupt:
+            self.mon.interrupted = True
+            raise
         return [g[None, :]]
 
 
@@ -365,6 +379,8 @@ def _run_ipopt(problem, x0, mon, max_iter, tol, verbose, hessian, memory):
         "ipopt.tol": float(tol),
         "ipopt.print_level": 5 if verbose >= 2 else 0,
         "print_time": verbose >= 2,
+        # IPOPT backtracks from NaN trial points itself; CasADi's note on each is noise
+        "show_eval_warnings": verbose >= 2,
         "ipopt.sb": "yes",
         "iteration_callback": itcb,
         "ipopt.hessian_approximation": hessian,
@@ -372,7 +388,7 @@ def _run_ipopt(problem, x0, mon, max_iter, tol, verbose, hessian, memory):
     }
     solver = ca.nlpsol("train", "ipopt", {"x": x, "f": f}, opts)
     sol = solver(x0=x0)
-    if itcb.interrupted:
+    if itcb.interrupted or mon.interrupted:
         raise KeyboardInterrupt
     stats = solver.stats()
     status = stats.get("return_status", "unknown")

@@ -1,0 +1,415 @@
+"""Faults: non-finite costs, solver failures, Ctrl-C, divergence, damaged or interrupted
+files, numerically hard data for N4SID, and reproducibility."""
+
+import json
+import os
+import warnings
+import zipfile
+
+import casadi as ca
+import numpy as np
+import pytest
+
+import sysid_deep as sd
+import sysid_deep.io as sdio
+import sysid_deep.optimizers as opt
+from sysid_deep import ConvergenceWarning, DataError, ModelFormatError, TrainingError
+from sysid_deep.baselines.n4sid import N4SID
+from sysid_deep.optimizers import Problem, minimize
+
+TINY_DEEP = dict(pca_components=4, hidden=(3,), narx_hidden=(3,), max_iter=3, verbose=0)
+
+
+# -- hand-made problems ---------------------------------------------------------------------
+def _problem(expr_of_x, n=2, cls=Problem, **kw):
+    x = ca.MX.sym("x", n)
+    J = expr_of_x(x)
+    return cls(ca.Function("cost", [x], [J]), ca.Function("cost_grad", [x], [J, ca.gradient(J, x)]), **kw)
+
+
+def nan_beyond_4(x):
+    """Smooth for x0 < 4, NaN beyond (sqrt of a negative): the unconstrained minimiser of
+    the quadratic part is at x0 = 5, so the optimiser walks into the NaN region."""
+    return (x[0] - 5) ** 2 + (x[1] + 1) ** 2 + ca.sqrt(4 - x[0])
+
+
+def rosenbrock(x):
+    return (x[0] - 1) ** 2 + 10 * (x[1] - x[0] ** 2) ** 2
+
+
+def _interrupt_after(k):
+    """A Problem class whose cost raises KeyboardInterrupt once, on its k-th evaluation."""
+
+    class Interrupted(Problem):
+        calls = 0
+
+        def fun_grad(self, x):
+            type(self).calls += 1
+            if type(self).calls == k:
+                raise KeyboardInterrupt
+            return super().fun_grad(x)
+
+    return Interrupted
+
+
+# -- non-finite costs -----------------------------------------------------------------------
+def test_bfgs_steps_back_from_a_nan_cost_and_says_so():
+    p = _problem(nan_beyond_4)
+    f0 = p.fun_grad(np.zeros(2))[0]
+    with pytest.warns(ConvergenceWarning, match=r"non-finite .*stepped back to the last finite iterate") as rec:
+        res = minimize(p, np.zeros(2), verbose=0)
+    assert rec[0].message.status == res.status == "nonfinite"
+    assert res.recovered and not res.success
+    assert np.all(np.isfinite(res.x)) and np.isfinite(res.fun) and res.fun < f0
+    assert res.x[0] < 4  # a point where the cost is defined
+    assert res.fun == p.fun_grad(res.x)[0]
+
+
+def test_ipopt_backtracks_from_a_nan_cost_without_garbage(capfd):
+    p = _problem(nan_beyond_4)
+    f0 = p.fun_grad(np.zeros(2))[0]
+    with warnings.catch_warnings(record=True) as rec:
+        warnings.simplefilter("always")
+        res = minimize(p, np.zeros(2), solver="ipopt", verbose=0)
+    assert np.all(np.isfinite(res.x)) and np.isfinite(res.fun) and res.fun < f0 and res.x[0] <= 4
+    # a failure is reported with the solver's status, never silently
+    if not res.success:
+        w = [r.message for r in rec if isinstance(r.message, ConvergenceWarning)]
+        assert w and w[0].status == res.status
+    # CasADi's per-evaluation NaN notes are not printed at verbose=0
+    assert "NaN detected" not in capfd.readouterr().err
+
+
+def test_non_finite_returned_point_is_stepped_back(monkeypatch):
+    """If a solver hands back a point whose cost is not finite, minimize returns the last
+    iterate with a finite cost instead, flags it and warns."""
+    p = _problem(nan_beyond_4)
+
+    def bad_run(problem, x0, mon, *args):
+        mon(np.array([1.0, 0.0]), problem.fun_grad(np.array([1.0, 0.0]))[0])  # one finite iterate
+        return np.array([10.0, 0.0]), True, 0, "converged"
+
+    monkeypatch.setattr(opt, "_run_bfgs", bad_run)
+    with pytest.warns(ConvergenceWarning, match="stepped back to the last finite iterate"):
+        res = minimize(p, np.zeros(2), verbose=0)
+    assert res.recovered and np.array_equal(res.x, [1.0, 0.0]) and np.isfinite(res.fun)
+
+
+def test_non_finite_initial_cost_is_a_clear_error():
+    p = _problem(lambda x: ca.log(x[0]) + x[1] ** 2)
+    with pytest.raises(TrainingError, match=r"training cost is -inf at the initial parameters"):
+        minimize(p, np.zeros(2), verbose=0)
+    assert issubclass(TrainingError, FloatingPointError)
+
+
+def test_diverging_run_is_detected():
+    """A cost that ends above where it started (here it drifts upwards with every
+    evaluation, as a cost would whose data change under it) is a TrainingError."""
+
+    class Drifting(Problem):
+        def fun_grad(self, x):
+            J, g = super().fun_grad(x)
+            return J + 10.0 * self.nfev, g
+
+    p = _problem(rosenbrock, cls=Drifting)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        with pytest.raises(TrainingError, match=r"training diverged: cost rose from .* \(bfgs, status"):
+            minimize(p, np.zeros(2), max_iter=20, verbose=0)
+
+
+# -- solver failures ------------------------------------------------------------------------
+def test_ipopt_iteration_limit_is_a_warning_with_the_status():
+    p = _problem(rosenbrock)
+    with pytest.warns(ConvergenceWarning, match="Maximum_Iterations_Exceeded") as rec:
+        res = minimize(p, np.zeros(2), solver="ipopt", max_iter=2, verbose=0)
+    assert rec[0].message.status == res.status == "Maximum_Iterations_Exceeded"
+    assert not res.success and np.all(np.isfinite(res.x)) and res.fun <= p.fun_grad(np.zeros(2))[0]
+
+
+def test_deep_model_with_ipopt_failure_warns_and_is_usable(bar_small):
+    train, val = bar_small
+    m = sd.DeepDynamicalModel(solver="ipopt", random_state=0, **{**TINY_DEEP, "max_iter": 2})
+    with pytest.warns(ConvergenceWarning) as rec:
+        m.fit(train)
+    assert any(getattr(r.message, "status", None) == "Maximum_Iterations_Exceeded" for r in rec)
+    assert np.all(np.isfinite(m.predict(val, 1)[m.first_defined(1):]))
+
+
+# -- Ctrl-C -----------------------------------------------------------------------------------
+@pytest.mark.parametrize("solver", ["bfgs", "ipopt"])
+def test_ctrl_c_in_the_cost_returns_the_best_so_far(solver):
+    p = _problem(rosenbrock, cls=_interrupt_after(8))
+    f0 = _problem(rosenbrock).fun_grad(np.zeros(2))[0]
+    with pytest.warns(ConvergenceWarning, match=r"training interrupted at iteration \d+: returning the best") as rec:
+        res = minimize(p, np.zeros(2), solver=solver, verbose=0)
+    assert rec[0].message.status == res.status == "interrupted"
+    assert res.interrupted and not res.success
+    assert np.all(np.isfinite(res.x)) and res.fun <= f0
+
+
+@pytest.mark.parametrize("solver", ["bfgs", "ipopt"])
+def test_ctrl_c_in_validation_returns_the_best_so_far(solver):
+    calls = {"n": 0}
+
+    def validation(x):
+        calls["n"] += 1
+        if calls["n"] == 4:
+            raise KeyboardInterrupt
+        return float(np.sum((x - 1) ** 2)), -3.0
+
+    p = _problem(rosenbrock, validation=validation)
+    with pytest.warns(ConvergenceWarning, match="interrupted"):
+        res = minimize(p, np.zeros(2), solver=solver, verbose=0, record_every=1)
+    assert res.interrupted and res.nit == 4
+    assert len(res.history["validation"]) == 3  # the recorded iterations before Ctrl-C
+
+
+def test_ctrl_c_during_deep_training_keeps_a_usable_model(bar_small, monkeypatch):
+    train, val = bar_small
+    monkeypatch.setattr(sd.deep, "Problem", _interrupt_after(5))
+    m = sd.DeepDynamicalModel(random_state=0, **{**TINY_DEEP, "max_iter": 50})
+    with pytest.warns(ConvergenceWarning, match="interrupted"):
+        m.fit(train)
+    assert m.training_result_.interrupted
+    assert np.all(np.isfinite(m.params_))
+    yhat = m.predict(val, 2)
+    assert np.all(np.isfinite(yhat[m.first_defined(2):]))
+
+
+# -- save and load ------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def bar_small():
+    from conftest import rotating_bar
+
+    return rotating_bar(60, size=7, seed=0), rotating_bar(40, size=7, seed=1)
+
+
+@pytest.fixture(scope="module")
+def models(bar_small):
+    train, _ = bar_small
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return {
+            "naive": sd.identify(train, "naive"),
+            "n4sid": sd.identify(train, "n4sid", pca_components=4, order=3),
+            "joint": sd.identify(train, "joint", random_state=0, **TINY_DEEP),
+        }
+
+
+def _fitted(model):
+    return {k: v for k, v in vars(model).items() if k.endswith("_") and not k.startswith("_")}
+
+
+@pytest.mark.parametrize("kind", ["naive", "n4sid", "joint"])
+def test_round_trip_is_bit_exact(models, bar_small, tmp_path, kind):
+    m = models[kind]
+    _, val = bar_small
+    m2 = sd.load(m.save(tmp_path / f"{kind}.npz"))
+    assert type(m2) is type(m) and m2.get_params() == m.get_params()
+    a, b = _fitted(m), _fitted(m2)
+    assert set(a) <= set(b)
+    for k, v in a.items():
+        if isinstance(v, np.ndarray):
+            assert v.dtype == b[k].dtype and np.array_equal(v, b[k], equal_nan=True), k
+        elif isinstance(v, sd.PixelPCA):
+            assert np.array_equal(v.mean_, b[k].mean_) and np.array_equal(v.components_, b[k].components_)
+        elif isinstance(v, (int, float, str, tuple, type(None))):
+            assert v == b[k], k
+    for p in (0, 1, 3):
+        assert np.array_equal(m.predict(val, p), m2.predict(val, p), equal_nan=True)
+
+
+def test_load_never_unpickles(models, tmp_path, monkeypatch):
+    path = models["n4sid"].save(tmp_path / "m.npz")
+    seen = []
+    real = np.load
+
+    def spy(*args, **kwargs):
+        seen.append(kwargs.get("allow_pickle"))
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(sdio.np, "load", spy)
+    sd.load(path)
+    sd.IdData.load(sd.IdData(np.zeros((3, 1))).save(tmp_path / "d.npz"))
+    assert seen == [False, False]
+    # an object (pickled) array inside an otherwise valid file is refused
+    with np.load(path) as f:
+        arrays = {k: f[k] for k in f.files}
+    arrays["a:A_"] = np.array([{"evil": 1}], dtype=object)
+    np.savez(tmp_path / "pickled.npz", **arrays)
+    monkeypatch.undo()
+    with pytest.raises(ModelFormatError, match="Object arrays cannot be loaded when allow_pickle=False"):
+        sd.load(tmp_path / "pickled.npz")
+
+
+def _rewrite(path, out, meta=None, drop=()):
+    with np.load(path) as f:
+        arrays = {k: f[k] for k in f.files if k not in drop}
+    if meta is not None:
+        arrays["__meta__"] = np.array(json.dumps(meta))
+    np.savez(out, **arrays)
+    return out
+
+
+def test_damaged_files_give_clear_errors(models, tmp_path):
+    path = models["joint"].save(tmp_path / "m.npz")
+    raw = open(path, "rb").read()
+    with np.load(path) as f:
+        meta = json.loads(str(f["__meta__"]))
+    cases = {}
+    (tmp_path / "half.npz").write_bytes(raw[: len(raw) // 2])
+    cases["half.npz"] = r"not an .npz archive, or truncated"
+    (tmp_path / "empty.npz").write_bytes(b"")
+    cases["empty.npz"] = r"not an .npz archive, or truncated"
+    corrupt = bytearray(raw)
+    with zipfile.ZipFile(path) as z:  # flip bytes inside the first stored member's data
+        info = z.infolist()[0]
+    start = info.header_offset + 30 + len(info.filename) + 20
+    corrupt[start:start + 16] = bytes(b ^ 0xFF for b in corrupt[start:start + 16])
+    (tmp_path / "corrupt.npz").write_bytes(bytes(corrupt))
+    cases["corrupt.npz"] = r"is not a readable sysid_deep model file: .*(CRC|Bad|Error|invalid|decode)"
+    _rewrite(path, tmp_path / "v2.npz", {**meta, "version": 2})
+    cases["v2.npz"] = r"written in model format version 2; this version of sysid_deep reads version 1"
+    _rewrite(path, tmp_path / "other.npz", {**meta, "format": "someone.else"})
+    cases["other.npz"] = r"is not a sysid_deep model file \(format 'someone.else'\)"
+    _rewrite(path, tmp_path / "class.npz", {**meta, "class": "os:system"})
+    cases["class.npz"] = r"names an unknown model class 'os:system'"
+    _rewrite(path, tmp_path / "nometa.npz", drop=("__meta__",))
+    cases["nometa.npz"] = r"is not a sysid_deep model file \(no metadata\)"
+    _rewrite(path, tmp_path / "noparams.npz", drop=("a:params_",))
+    cases["noparams.npz"] = r"holds an incomplete DeepDynamicalModel: 'params_'"
+    _rewrite(path, tmp_path / "settings.npz", {**meta, "params": {"__dict__": [["hiddn", 3]]}})
+    cases["settings.npz"] = r"holds unusable DeepDynamicalModel settings"
+    np.savez(tmp_path / "short.npz", __meta__=np.array(json.dumps(meta)),
+             **{"a:params_": np.zeros(3)})
+    cases["short.npz"] = r"holds an incomplete DeepDynamicalModel"
+    for name, pattern in cases.items():
+        with pytest.raises(ModelFormatError, match=pattern):
+            sd.load(tmp_path / name)
+    with pytest.raises(FileNotFoundError, match="no model file"):
+        sd.load(tmp_path / "absent.npz")
+    assert issubclass(ModelFormatError, ValueError)
+
+
+class _Interrupted(Exception):
+    pass
+
+
+def _failing_savez(real):
+    """np.savez that writes part of the archive, then fails (a full disk, a killed process)."""
+
+    def savez(file, *args, **kwargs):
+        if hasattr(file, "write"):
+            file.write(b"PK\x03\x04 partial archive")
+        else:
+            with open(file if str(file).endswith(".npz") else f"{file}.npz", "wb") as fh:
+                fh.write(b"PK\x03\x04 partial archive")
+        raise _Interrupted("disk full")
+
+    return savez
+
+
+@pytest.mark.parametrize("what", ["model", "data"])
+def test_interrupted_save_leaves_the_previous_file_intact(models, bar_small, tmp_path, monkeypatch, what):
+    obj = models["n4sid"] if what == "model" else bar_small[0]
+    target = tmp_path / "out.npz"
+    obj.save(target)
+    before = target.read_bytes()
+    monkeypatch.setattr(np, "savez", _failing_savez(np.savez))
+    with pytest.raises(_Interrupted):
+        obj.save(target)
+    monkeypatch.undo()
+    assert target.read_bytes() == before
+    assert os.listdir(tmp_path) == ["out.npz"]  # no temporary file left behind
+    fresh = tmp_path / "fresh.npz"
+    monkeypatch.setattr(np, "savez", _failing_savez(np.savez))
+    with pytest.raises(_Interrupted):
+        obj.save(fresh)
+    monkeypatch.undo()
+    assert not fresh.exists() and os.listdir(tmp_path) == ["out.npz"]
+    (sd.load if what == "model" else sd.IdData.load)(target)
+
+
+# -- numerical robustness of N4SID --------------------------------------------------------------
+def _noise_system(N=300, nu=1, seed=0):
+    rng = np.random.default_rng(seed)
+    u = rng.standard_normal((N, nu))
+    x = np.zeros(2)
+    y = np.empty((N, 1))
+    for t in range(N):
+        y[t] = x[0]
+        x = np.array([[0.9, 0.3], [0.0, 0.5]]) @ x + np.r_[0.0, u[t].sum()]
+    return y + 0.05 * rng.standard_normal(y.shape), u
+
+
+def test_n4sid_nearly_collinear_inputs_are_refused():
+    y, u = _noise_system(nu=1)
+    u2 = np.column_stack([u[:, 0], 3.0 * u[:, 0] + 1e-13 * np.random.default_rng(1).standard_normal(len(u))])
+    with pytest.raises(DataError, match="collinear|not persistently exciting"):
+        N4SID().fit(sd.IdData(y, u2))
+
+
+def test_n4sid_constant_input_with_explicit_block_rows():
+    y, u = _noise_system(nu=1)
+    with pytest.raises(DataError, match="input u2 is constant"):
+        N4SID(block_rows=5).fit(sd.IdData(y, np.column_stack([u, np.full(len(u), -2.0)])))
+
+
+def test_n4sid_too_few_samples_for_explicit_block_rows():
+    y, u = _noise_system(N=40)
+    with pytest.raises(DataError, match=r"block_rows=15 needs more than .* got N=40; use block_rows <= \d+"):
+        N4SID(block_rows=15).fit(sd.IdData(y, u))
+
+
+def test_n4sid_order_larger_than_the_data_support():
+    y, u = _noise_system(N=300)
+    with pytest.raises(ValueError, match=r"order=8 is too large for block_rows=3 with ny=1"):
+        N4SID(order=8, block_rows=3).fit(sd.IdData(y, u))
+    with pytest.raises(DataError, match=r"too few samples.*order=40"):
+        N4SID(order=40).fit(sd.IdData(y, u))
+
+
+def test_n4sid_vanishing_data_is_refused():
+    y, u = _noise_system()
+    with pytest.raises(DataError, match=r"weighted projection .* is zero or not finite"):
+        N4SID(order=1).fit(sd.IdData(1e-300 * y, u))
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_n4sid_never_returns_a_silently_unstable_model(seed):
+    """Pure noise, no dynamics at all: whatever order the rule picks, the model is stable
+    or the user is told."""
+    rng = np.random.default_rng(seed)
+    data = sd.IdData(rng.standard_normal((120, 2)), rng.standard_normal((120, 1)))
+    for stable in (True, False):
+        with warnings.catch_warnings(record=True) as rec:
+            warnings.simplefilter("always")
+            m = N4SID(stable=stable).fit(data)
+        rho = np.max(np.abs(np.linalg.eigvals(m.A_)))
+        assert rho <= 1.0 + 1e-12 or any("unstable" in str(r.message) for r in rec)
+        assert np.all(np.isfinite(m.A_)) and np.all(np.isfinite(m.K_))
+
+
+# -- reproducibility -----------------------------------------------------------------------------
+def test_n4sid_is_deterministic(bar_small):
+    train, val = bar_small
+    a = sd.identify(train, "n4sid", pca_components=4)
+    b = sd.identify(train, "n4sid", pca_components=4)
+    for k in ("A_", "B_", "C_", "D_", "K_", "singular_values_"):
+        assert np.array_equal(getattr(a, k), getattr(b, k)), k
+    assert np.array_equal(a.predict(val, 3), b.predict(val, 3), equal_nan=True)
+
+
+def test_identify_twice_through_the_front_door_is_bit_identical(bar_small):
+    train, val = bar_small
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        runs = [sd.identify(train, "joint", random_state=s, validation_data=val, **TINY_DEEP) for s in (3, 3, 4)]
+    a, b, c = runs
+    assert np.array_equal(a.params_, b.params_)
+    for p in (0, 1, 4):
+        assert np.array_equal(sd.predict(a, val, p), sd.predict(b, val, p), equal_nan=True)
+    assert np.array_equal(sd.simulate(a, val.u[5:15], initial=val[:5]).y,
+                          sd.simulate(b, val.u[5:15], initial=val[:5]).y)
+    assert not np.array_equal(a.params_, c.params_)
