@@ -8,12 +8,13 @@ signals or ``(N, H, W)`` for a stack of gray frames, ``u`` is ``(N, nu)``.
 import json
 import numbers
 import os
+import tempfile
 
 import numpy as np
 
 from .exceptions import DataError
 
-__all__ = ["IdData", "as_float_array"]
+__all__ = ["IdData", "as_float_array", "write_npz_atomic"]
 
 
 def as_float_array(x, name, ndim=None, allow_none=False):
@@ -62,6 +63,29 @@ def as_float_array(x, name, ndim=None, allow_none=False):
         bad = int(np.size(arr) - np.count_nonzero(np.isfinite(arr)))
         raise DataError(f"{name} contains {bad} NaN or inf values; all values must be finite")
     return arr
+
+
+def write_npz_atomic(path, arrays):
+    """Write ``arrays`` to the ``.npz`` file ``path`` atomically; returns the path.
+
+    The file is written under a temporary name in the target folder, synced and
+    renamed, so an interrupted save never leaves a half-written file under the final
+    name (and an existing file there stays intact).
+    """
+    path = os.fspath(path)
+    folder = os.path.dirname(os.path.abspath(path))
+    fd, tmp = tempfile.mkstemp(prefix=".sysid_deep-", suffix=".npz", dir=folder)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            np.savez(fh, **arrays)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
 
 
 def _check_names(names, n, default_prefix, argname):
@@ -263,17 +287,7 @@ class IdData:
         arrays = {"y": self.y, "meta": np.array(json.dumps(meta))}
         if self.u is not None:
             arrays["u"] = self.u
-        path = os.fspath(path)
-        tmp = path + ".tmp.npz"
-        try:
-            np.savez(tmp, **arrays)
-            os.replace(tmp, path)
-        except BaseException:
-            # an interrupted save leaves neither a partial file nor the temporary one
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
-        return path
+        return write_npz_atomic(path, arrays)
 
     @classmethod
     def load(cls, path):

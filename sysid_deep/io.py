@@ -11,12 +11,12 @@ save never leaves a half-written file under the final name.
 
 import json
 import os
-import tempfile
 import zipfile
 
 import numpy as np
 from sklearn.utils.validation import check_is_fitted
 
+from .data import write_npz_atomic
 from .exceptions import ModelFormatError
 
 __all__ = ["save", "load", "FORMAT", "FORMAT_VERSION"]
@@ -97,18 +97,8 @@ def save(model, path):
         "params": _to_json(params),
         "attrs": _to_json(attrs),
     }
-    fd, tmp = tempfile.mkstemp(prefix=".sysid_deep-", suffix=".npz", dir=folder)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            np.savez(fh, __meta__=np.array(json.dumps(meta)), **{f"a:{k}": v for k, v in arrays.items()})
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+    arrays = {f"a:{k}": v for k, v in arrays.items()}
+    return write_npz_atomic(path, {"__meta__": np.array(json.dumps(meta)), **arrays})
 
 
 def load(path):
