@@ -66,6 +66,9 @@ def nrmse_fit(y, yhat):
     y, yhat = _pair(y, yhat)
     num = np.linalg.norm(y - yhat, axis=0)
     den = np.linalg.norm(y - y.mean(axis=0), axis=0)
+    # a constant channel's mean is not always exactly its value in floating point; a
+    # rounding-sized normalisation would turn "-inf" into an arbitrary huge number
+    den[np.ptp(y, axis=0) == 0] = 0.0
     with np.errstate(divide="ignore", invalid="ignore"):
         fit = 100.0 * (1.0 - num / den)
     fit[(den == 0) & (num == 0)] = 100.0
