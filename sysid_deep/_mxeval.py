@@ -122,6 +122,18 @@ _BINARY_LOGICAL = {
 # Ops that return (a view of) their first argument unchanged.
 _PASSTHROUGH = {ca.OP_ASSIGN, ca.OP_MONITOR, ca.OP_PRINTME, ca.OP_ASSERTION, ca.OP_LIFT}
 
+try:  # scipy is a dependency of sysid_deep; the evaluator works without it
+    from scipy.linalg.blas import dger as _dger
+except ImportError:  # pragma: no cover
+    _dger = None
+
+# Smallest (width x batch) for which the BLAS bias update beats broadcasting.
+_GER_MIN = 256
+# Smallest batch for which row sums run as a BLAS matrix-vector product.
+_GEMV_MIN = 64
+# Smallest array whose scalar multiples are deferred (see _Compiler._scale_chain).
+_SCALE_MIN = 1024
+
 _erf_obj = np.frompyfunc(math.erf, 1, 1)
 _remainder_obj = np.frompyfunc(math.remainder, 2, 1)
 
@@ -210,7 +222,10 @@ class UnsupportedOperation(NotImplementedError):
 class _Value:
     """Compile-time description of one work value (SSA)."""
 
-    __slots__ = ("vid", "var", "sp", "shape", "roots", "zero", "last_read", "lazy_n")
+    __slots__ = (
+        "vid", "var", "sp", "shape", "roots", "zero", "last_read", "lazy_n", "uniform",
+        "scale", "scale_general", "const",
+    )
 
     def __init__(self, vid, var):
         self.vid = vid
@@ -223,6 +238,16 @@ class _Value:
         # A horizontally repeated column held compactly as its (n, 1) column;
         # lazy_n is the repeat count, 0 once materialised.
         self.lazy_n = 0
+        # For a dense constant whose entries are all equal: the name of that
+        # value as a float64 scalar, so elementwise ops can use it unbroadcast.
+        self.uniform = None
+        # A scalar multiple of another array, not yet multiplied out: the value
+        # is ``scale * var``, ``scale`` naming a run-time float.  scale_general
+        # is False while the factor is a product of exact ones (2, -1).
+        self.scale = None
+        self.scale_general = False
+        # The numpy array of a constant (OP_CONST) value, else None.
+        self.const = None
 
 
 def _positions(sp):
@@ -441,18 +466,23 @@ class _Compiler:
             k, op = rec[0], rec[1]
             self.used_ops.add(op)
             name = _OP_NAMES.get(op, str(op))
-            self.materialize(op, rec[4])
-            if op in _UNARY_UFUNCS:
+            if self._scale_chain(k, op, rec[4], rec[5]):
+                pass
+            elif op in _UNARY_UFUNCS:
+                self.materialize(k, op, rec[4])
                 self._unary(k, op, rec[4], rec[5])
             elif op in _BINARY_UFUNCS:
+                self.materialize(k, op, rec[4])
                 self._binary(k, op, rec[4], rec[5], _BINARY_UFUNCS[op])
             elif op in _BINARY_LOGICAL:
+                self.materialize(k, op, rec[4])
                 self._logical(k, op, rec[4], rec[5])
             else:
                 # Dedicated handlers are the methods named op_<casadi op name>.
                 handler = getattr(self, "op_" + name[3:].lower(), None)
                 if handler is None:
                     raise UnsupportedOperation(name)
+                self.materialize(k, op, rec[4])
                 handler(*rec)
             if self.check:
                 for v in rec[5]:
@@ -468,13 +498,18 @@ class _Compiler:
         return self.env["_run"], source
 
     # -- generic helpers -----------------------------------------------------
-    def materialize(self, op, in_v):
-        """Expand lazily repeated columns unless ``op`` can broadcast them.
+    def materialize(self, k, op, in_v):
+        """Expand lazy values before instruction ``k`` reads them.
 
-        A bias ``repmat(b, 1, N)`` feeding an elementwise binary op with a
-        full-size other operand is evaluated by numpy broadcasting, which
-        saves allocating and filling the repeated matrix.
+        Pending scalar multiples are multiplied out (in place when nothing
+        else still needs the unscaled array).  Lazily repeated columns are
+        expanded unless ``op`` can broadcast them: a bias ``repmat(b, 1, N)``
+        feeding an elementwise binary op with a full-size other operand is
+        evaluated without allocating and filling the repeated matrix.
         """
+        for v in in_v:
+            if v is not None and v.scale is not None:
+                self._apply_scale(k, v)
         if op in _BINARY_UFUNCS or op in _BINARY_LOGICAL:
             x, y = in_v
             if x.lazy_n and not y.lazy_n and y.shape == x.shape:
@@ -486,6 +521,67 @@ class _Compiler:
                 self.emit(f"{v.var} = np.tile({v.var}, (1, {v.lazy_n}))")
                 v.lazy_n = 0
                 self.fresh(v)
+
+    def _apply_scale(self, k, v):
+        """Multiply out the pending scale of ``v`` before instruction ``k``."""
+        u = self.ufunc("multiply")
+        others = [
+            w for r in v.roots for w in self.root_members[r] if w != v.vid
+        ]
+        if v.roots and not (v.roots & self.external) and all(self.values[w].last_read < k for w in others):
+            self.emit(f"{v.var} = {u}({v.var}, {v.scale}, out={v.var})")
+        else:
+            self.emit(f"{v.var} = {u}({v.var}, {v.scale})")
+            self.fresh(v)
+        v.scale = None
+        v.scale_general = False
+
+    def _scale_chain(self, k, op, in_v, out_v):
+        """Defer ``s * X``, ``X + X`` and ``-X`` of a large array ``X``.
+
+        The gradient of ``sumsqr(E)`` arrives as ``-(2 * (s * E))`` (three
+        passes over ``E``); keeping the scalar factor aside until ``E`` is
+        read by anything else does it in one.  Only one factor that is not
+        exact (2 or -1) is folded, so the result is bitwise what the chain
+        of operations gives (barring overflow of the folded factor).
+        """
+        if op == ca.OP_MUL:
+            x, y = in_v
+            if x.shape == (1, 1) and y.shape != (1, 1):
+                s, X = x, y
+            elif y.shape == (1, 1) and x.shape != (1, 1):
+                s, X = y, x
+            else:
+                return False
+            if s.lazy_n or X.lazy_n or not s.sp.is_dense() or not X.sp.is_dense():
+                return False
+            if X.scale_general or X.shape[0] * X.shape[1] < _SCALE_MIN:
+                return False
+            factor = s.uniform if s.uniform is not None else f"{s.var}[0, 0]"
+            general = True
+        elif op == ca.OP_TWICE or (op == ca.OP_ADD and in_v[0] is in_v[1]):
+            X = in_v[0]
+            if X.scale is None:
+                return False
+            factor, general = "2.0", False
+        elif op == ca.OP_NEG:
+            X = in_v[0]
+            if X.scale is None:
+                return False
+            factor, general = "-1.0", False
+        else:
+            return False
+        v = self.out1(k, out_v)
+        if v.shape != X.shape or not v.sp.is_dense():
+            return False
+        name = f"_sc{v.vid}"
+        self.emit(f"{name} = {factor}" if X.scale is None else f"{name} = {factor} * {X.scale}")
+        if v.var != X.var:
+            self.emit(f"{v.var} = {X.var}")
+        self.alias(v, X)
+        v.scale = name
+        v.scale_general = general or X.scale_general
+        return True
 
     def node(self, k):
         return self.f.instruction_MX(k)
@@ -621,6 +717,9 @@ class _Compiler:
         val = np.array(ca.evalf(self.node(k)).full(), dtype=np.float64).reshape(v.shape)
         val.setflags(write=False)
         v.zero = not np.any(val)
+        if val.size and v.sp.is_dense() and np.all(val == val.flat[0]):
+            v.uniform = self.const(np.float64(val.flat[0]), "_s")
+        v.const = val
         self.emit(f"{v.var} = {self.const(val)}")
         self.set_roots(v, [self.new_root(external=True)])
 
@@ -652,20 +751,81 @@ class _Compiler:
     def _binary(self, k, op, in_v, out_v, ufunc_name):
         v = self.out1(k, out_v)
         x, y = in_v
+        if self._bias_ger(k, op, v, x, y):
+            return
         u = self.ufunc(ufunc_name)
+        xs, ys = self._operand(x, y, v), self._operand(y, x, v)
         target = None
         for cand in (x, y):
             if self.can_inplace(k, cand, v.shape):
                 target = cand
                 break
         if target is not None:
-            self.emit(f"{v.var} = {u}({x.var}, {y.var}, out={target.var})")
+            self.emit(f"{v.var} = {u}({xs}, {ys}, out={target.var})")
             self.alias(v, target)
         else:
-            self.emit(f"{v.var} = {u}({x.var}, {y.var})")
+            self.emit(f"{v.var} = {u}({xs}, {ys})")
             self.fresh(v)
         if self._needs_mask(getattr(np, ufunc_name), 2, v, [x, y]):
             self.mask_line(v.var, v.sp)
+
+    def _operand(self, x, other, v):
+        """How ``x`` is spelt as an operand of an elementwise op with ``other``.
+
+        A constant with all entries equal is passed as a scalar when ``other``
+        alone has the result's shape: the same values, without streaming a
+        constant matrix (e.g. the ones of ``1 - tanh(x)^2``) through memory.
+        """
+        if (
+            x.uniform is not None
+            and other.uniform is None
+            and not other.lazy_n
+            and other.shape == v.shape
+            and other.sp.is_dense()
+        ):
+            return x.uniform
+        return x.var
+
+    def _bias_ger(self, k, op, v, x, y):
+        """``A + repmat(b, 1, N)`` (or ``A - ...``) as a BLAS rank-1 update.
+
+        numpy's broadcasting loop over a repeated column is about three times
+        slower than a contiguous add for the (width, batch) activations of a
+        network; ``dger`` adds ``alpha * ones(N) b^T`` to ``A^T`` in place at
+        memory speed, with the same rounding (``a + 1.0 * b``).
+        """
+        if _dger is None or op not in (ca.OP_ADD, ca.OP_SUB) or not v.sp.is_dense():
+            return False
+        if y.lazy_n and not x.lazy_n:
+            big, col, alpha = x, y, 1.0
+        elif x.lazy_n and not y.lazy_n and op == ca.OP_ADD:
+            big, col, alpha = y, x, 1.0
+        else:
+            return False
+        if op == ca.OP_SUB:
+            alpha = -1.0
+        r, n = v.shape
+        if big.shape != v.shape or not big.sp.is_dense() or r * n < _GER_MIN or n < 2:
+            return False
+        self.env["_dger"] = _dger
+        ones = self._ones(n)
+        if self.can_inplace(k, big, v.shape):
+            self.emit(f"{v.var} = _dger({alpha}, {ones}, {col.var}[:, 0], a={big.var}.T, overwrite_a=1).T")
+            self.alias(v, big)
+        else:
+            self.emit(f"_t = np.array({big.var}, order='C')")
+            self.emit(f"{v.var} = _dger({alpha}, {ones}, {col.var}[:, 0], a=_t.T, overwrite_a=1).T")
+            self.fresh(v)
+        return True
+
+    def _ones(self, n, col=False):
+        """Name of a read-only constant vector of ``n`` ones (``(n, 1)`` if ``col``)."""
+        key = ("ones", n, col)
+        if key not in self._const_cache:
+            val = np.ones((n, 1) if col else n)
+            val.setflags(write=False)
+            self._const_cache[key] = self.const(val, "_one")
+        return self._const_cache[key]
 
     def _logical(self, k, op, in_v, out_v):
         v = self.out1(k, out_v)
@@ -776,8 +936,19 @@ class _Compiler:
 
     def op_transpose(self, k, op, ins, outs, in_v, out_v):
         v = self.out1(k, out_v)
-        self.emit(f"{v.var} = {in_v[0].var}.T")
-        self.alias(v, in_v[0])
+        x = in_v[0]
+        if x.const is not None and x.shape[0] > 1 and x.shape[1] > 1:
+            # A transposed constant (the data in a weight gradient X^T) is
+            # stored contiguous once: BLAS multiplies by it faster than by a
+            # transposed view (~30% for a 400 x 50 operand).
+            val = np.ascontiguousarray(x.const.T)
+            val.setflags(write=False)
+            v.const = val
+            self.emit(f"{v.var} = {self.const(val)}")
+            self.set_roots(v, [self.new_root(external=True)])
+            return
+        self.emit(f"{v.var} = {x.var}.T")
+        self.alias(v, x)
 
     def op_reshape(self, k, op, ins, outs, in_v, out_v):
         v = self.out1(k, out_v)
@@ -891,6 +1062,9 @@ class _Compiler:
             return
         if c == 0 or n == 0:
             self.emit(f"{v.var} = np.zeros({v.shape})")
+        elif c == 1 and n >= _GEMV_MIN:
+            # row sums (bias gradients) as one gemv: about twice numpy's reduction
+            self.emit(f"{v.var} = {x.var} @ {self._ones(n, col=True)}")
         elif c == 1:
             self.emit(f"{v.var} = {x.var}.sum(axis=1, keepdims=True)")
         else:
