@@ -140,7 +140,7 @@ class DynamicModel(BaseEstimator):
         if data.N < need:
             raise DataError(
                 f"data has N={data.N} samples, too short for horizon={horizon}: this model "
-                f"needs at least {need} (history of {self.n_initial_} plus the horizon)"
+                f"needs at least {need} (its {horizon}-step predictions start at t={need - 1})"
             )
         Xhat = self._predict_features(self._to_features(data), data.u, horizon)
         return self._from_features(Xhat).reshape(data.y.shape)
