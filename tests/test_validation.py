@@ -106,6 +106,11 @@ CASES = [
     ("with_outputs NaN", lambda c: c.sig.with_outputs(_nan_at((200, 2), (0, 0))), DataError, r"Y contains 1 NaN"),
     ("IdData.load not data", lambda c: sd.IdData.load(c.tmp / "garbage.npz"), DataError, r"cannot read data file"),
     ("IdData.load model file", lambda c: sd.IdData.load(c.model_file), DataError, r"holds no array 'y'"),
+    ("IdData.load missing file", lambda c: sd.IdData.load(c.tmp / "none.npz"), FileNotFoundError, r"no data file at .*none.npz"),
+    ("IdData.load path None", lambda c: sd.IdData.load(None), TypeError, r"path must be a str or os.PathLike file name, got NoneType"),
+    ("IdData.save missing folder", lambda c: c.sig.save(c.tmp / "no" / "d.npz"), FileNotFoundError,
+     r"cannot save to .*d.npz'?: the folder .* does not exist"),
+    ("IdData.save path int", lambda c: c.sig.save(7), TypeError, r"path must be a str or os.PathLike file name, got int"),
     # -- identify: method, options, record ----------------------------------------------
     ("identify unknown method", lambda c: sd.identify(c.sig, "arx"), ValueError,
      r"method must be one of \['joint', 'n4sid', 'naive', 'separate'\], got 'arx'"),
