@@ -21,7 +21,7 @@ Every function returns an :class:`~sysid_deep.data.IdData` of gray frames in [0,
    within [0, 255], which are taken as 8-bit values. ``value_range=(lo, hi)``
    overrides the rule: ``(y - lo) / (hi - lo)``, clipped to [0, 1].
 
-The sample convention is the package's (see :doc:`/conventions`): frame ``y[t]`` is
+The sample convention is the package's: frame ``y[t]`` is
 taken at ``t Ts`` and ``u[t]`` is the input held over ``[t Ts, (t + 1) Ts)``, so
 ``u[t]`` first shows in ``y[t + 1]``.
 
@@ -408,7 +408,7 @@ def from_image_folder(path, u=None, *, Ts, size=(51, 51), pattern="*.png", crop=
     size : int or (int, int) or None, default (51, 51)
         Frame size ``(H, W)`` after resizing (the paper's 51 x 51); None keeps the
         files' size, which must then be the same for every file.
-    pattern : str, default "*.png"
+    pattern : str, default ``"*.png"``
         Glob pattern of the frame files inside ``path`` (e.g. ``"*.jpg"``, ``"img_*.tif"``).
     crop, value_range, u_names, name
         As in :func:`from_frames`; ``name`` defaults to the folder's name.
