@@ -179,6 +179,15 @@ class DeepDynamicalModel(DynamicModel):
             raise ValueError(f"pretraining must be one of {PRETRAININGS}, got {self.pretraining!r}")
         if self.hessian not in ("limited-memory", "exact"):
             raise ValueError(f"hessian must be 'limited-memory' or 'exact', got {self.hessian!r}")
+        if not (self.random_state is None or isinstance(self.random_state, np.random.Generator)
+                or (isinstance(self.random_state, numbers.Integral) and not isinstance(self.random_state, bool)
+                    and self.random_state >= 0)):
+            raise TypeError(f"random_state must be None, a non-negative int or a numpy Generator, got {self.random_state!r}")
+        _check_int(self.verbose, "verbose", low=0)
+        if not isinstance(self.early_stopping, (bool, np.bool_)):
+            raise TypeError(f"early_stopping must be True or False, got {self.early_stopping!r}")
+        if not isinstance(self.narx_linear, (bool, np.bool_)):
+            raise TypeError(f"narx_linear must be True or False, got {self.narx_linear!r}")
         if not (isinstance(self.tol, numbers.Real) and self.tol > 0):
             raise ValueError(f"tol must be a positive number, got {self.tol!r}")
         return _check_widths(self.hidden, "hidden"), _check_widths(self.narx_hidden, "narx_hidden")
@@ -227,6 +236,8 @@ class DeepDynamicalModel(DynamicModel):
             scores.append(score)
             if best is None or score < best[0]:
                 best = (score, w, stages)
+            if stages[-1].interrupted:
+                break  # Ctrl-C ends the whole fit, keeping the best restart so far
         _, self.params_, self.stage_results_ = best
         self.training_result_ = self.stage_results_[-1]
         self.restart_scores_ = np.array(scores)

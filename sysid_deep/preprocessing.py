@@ -14,7 +14,8 @@ scores and still report the paper's pixel-space costs exactly.
 import numpy as np
 from sklearn.decomposition import PCA
 
-from .exceptions import DataError
+from .data import as_float_array
+from .exceptions import DataError, NotFittedError
 
 __all__ = ["PixelPCA"]
 
@@ -41,9 +42,9 @@ class PixelPCA:
 
     def fit(self, Y):
         """Fit on training outputs ``Y`` of shape ``(N, M)``."""
-        Y = np.asarray(Y, dtype=float)
+        Y = as_float_array(Y, "Y", ndim=2)
         n = self.n_components
-        if not isinstance(n, (int, np.integer)) or n < 1:
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
             raise DataError(f"pca_components must be a positive int, got {n!r}")
         if n > min(Y.shape):
             raise DataError(
@@ -66,12 +67,18 @@ class PixelPCA:
         obj.explained_variance_ratio_ = np.full(obj.n_components, np.nan)
         return obj
 
+    def _check_fitted(self):
+        if not hasattr(self, "components_"):
+            raise NotFittedError("this PixelPCA is not fitted yet; call fit(Y) first")
+
     def transform(self, Y):
         """Scores ``(N, n_components)`` of outputs ``Y`` ``(N, M)``."""
+        self._check_fitted()
         return (np.asarray(Y, dtype=float) - self.mean_) @ self.components_.T
 
     def inverse_transform(self, X):
         """Outputs ``(N, M)`` from scores ``X`` ``(N, n_components)``; NaN rows stay NaN."""
+        self._check_fitted()
         return np.asarray(X, dtype=float) @ self.components_ + self.mean_
 
     def residual(self, Y):

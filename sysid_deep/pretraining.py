@@ -29,10 +29,16 @@ def pca_directions(H, k):
     """Mean and top-``k`` principal directions (columns) of the rows of ``H``."""
     mean = H.mean(axis=0)
     _, _, Vt = np.linalg.svd(H - mean, full_matrices=False)
-    V = Vt[:k].T
-    if V.shape[1] < k:  # fewer samples than the layer width: pad with orthonormal filler
-        Q, _ = np.linalg.qr(np.hstack([V, np.eye(H.shape[1])[:, : k - V.shape[1]]]))
-        V = np.hstack([V, Q[:, V.shape[1] : k]])
+    d = H.shape[1]
+    V = Vt[: min(k, d)].T
+    if V.shape[1] < min(k, d):  # fewer samples than the layer width: orthonormal filler
+        Q, _ = np.linalg.qr(np.hstack([V, np.eye(d)[:, : min(k, d) - V.shape[1]]]))
+        V = np.hstack([V, Q[:, V.shape[1] : min(k, d)]])
+    if k > d:
+        # a layer wider than its input: the extra units see normalised sums of pairs of
+        # directions, so no unit starts dead (zero in, zero out) and none is a copy
+        extra = [V[:, j % d] + V[:, (j + 1) % d] for j in range(k - d)]
+        V = np.hstack([V, np.array(extra).T / np.sqrt(2.0)])
     # fix the sign so that the result does not depend on the LAPACK build
     signs = np.sign(V[np.argmax(np.abs(V), axis=0), np.arange(V.shape[1])])
     return mean, V * np.where(signs == 0, 1.0, signs)

@@ -1,0 +1,83 @@
+"""The deep-model acceptance criteria on the paper's experiments (slow: full trainings).
+
+Run with ``python -m pytest -m slow tests/test_acceptance.py``. Every model is trained
+on one record (seed s), early-stopped on a second (s + 1000) and scored on a third
+(s + 2000), as in :mod:`sysid_deep.reproduction`.
+"""
+
+import warnings
+
+import numpy as np
+import pytest
+
+import sysid_deep as sd
+from sysid_deep.experiments import moving_tile, pendulum
+
+pytestmark = pytest.mark.slow
+
+H = range(1, 9)
+
+
+def _fit(train, val, method, **kw):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", sd.ConvergenceWarning)
+        return sd.identify(train, method, validation_data=val if method in ("joint", "separate") else None,
+                           verbose=0, **kw)
+
+
+@pytest.fixture(scope="module")
+def pendulum_seed0():
+    train, val, test = pendulum(seed=0), pendulum(seed=1000), pendulum(seed=2000)
+    models = {m: _fit(train, val, m, **({"random_state": 0} if m in ("joint", "separate") else {}))
+              for m in ("joint", "separate", "n4sid", "naive")}
+    return train, test, models, sd.compare(test, *models.values(), horizons=H, names=list(models))
+
+
+def test_joint_beats_every_baseline_at_every_horizon(pendulum_seed0):
+    _, _, _, cmp = pendulum_seed0
+    for other in ("separate", "n4sid", "naive"):
+        assert np.all(cmp.fit["joint"] > cmp.fit[other]), (other, cmp.fit["joint"], cmp.fit[other])
+    # the paper's joint curve loses 2.7 points from p=1 to p=8: ours is at least as flat
+    assert cmp.fit["joint"][0] - cmp.fit["joint"][-1] <= 3.0
+
+
+def test_joint_predicts_better_than_separate_in_v_p(pendulum_seed0):
+    train, test, models, _ = pendulum_seed0
+    for data in (train, test):
+        assert sd.costs(models["joint"], data)["V_P"] < sd.costs(models["separate"], data)["V_P"]
+
+
+def test_paper_recipe_has_table_1_shape():
+    """PCA pre-training and one-step V_P (the paper's recipe): V_P better, V_R equal."""
+    train, val = pendulum(seed=0), pendulum(seed=1000)
+    kw = {"random_state": 0, "pretraining": "pca", "loss_horizon": 1}
+    joint, sep = _fit(train, val, "joint", **kw), _fit(train, val, "separate", **kw)
+    assert joint.V_P_ < sep.V_P_ - 0.5
+    assert abs(joint.V_R_ - sep.V_R_) <= 0.2
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_joint_beats_separate_at_p8_for_every_seed(seed):
+    train, val, test = pendulum(seed=seed), pendulum(seed=seed + 1000), pendulum(seed=seed + 2000)
+    joint = _fit(train, val, "joint", random_state=seed)
+    sep = _fit(train, val, "separate", random_state=seed)
+    cmp = sd.compare(test, joint, sep, horizons=[8], names=["joint", "separate"])
+    assert cmp.fit["joint"][0] > cmp.fit["separate"][0]
+
+
+def test_tile_joint_beats_naive():
+    train, val, test = moving_tile(seed=0), moving_tile(seed=1000), moving_tile(seed=2000)
+    joint = _fit(train, val, "joint", random_state=0, hidden=(25, 12, 8), narx_hidden=(5,))
+    naive = _fit(train, val, "naive")
+    cmp = sd.compare(test, joint, naive, horizons=H, names=["joint", "naive"])
+    assert np.all(cmp.fit["joint"] > cmp.fit["naive"])
+
+
+def test_ipopt_and_bfgs_reach_the_same_objective():
+    """Same data, same initialisation (the same random_state), both run to convergence."""
+    train = pendulum(n_frames=150, size=21, seed=0)
+    kw = {"pca_components": 10, "hidden": (6, 4), "narx_hidden": (4,), "max_iter": 1500,
+          "random_state": 0, "tol": 1e-9}
+    b = _fit(train, None, "joint", solver="bfgs", **kw)
+    i = _fit(train, None, "joint", solver="ipopt", **kw)
+    assert abs(b.training_result_.fun - i.training_result_.fun) < 0.1
