@@ -211,20 +211,28 @@ def test_simulate_video_checks_come_first(tmp_path, capsys):
 
 # -- reproduce -------------------------------------------------------------------------
 
-@pytest.mark.skipif(not HAS_REPRODUCTION, reason="sysid_deep.reproduction or sysid_deep.experiments is not there yet")
 def test_reproduce_quick(tmp_path):
     proc = run("reproduce", "pendulum", "--quick", "--seeds", "1", "--max-iter", "5", "--out", "res", "-q",
                cwd=tmp_path)
-    if proc.returncode == 2 and "too few samples" in proc.stderr:
-        # reported: --quick simulates 80 frames, too few for N4SID on 50 PCA outputs
-        assert_one_line_error(proc.stderr)
-        pytest.xfail("reproduction --quick: N4SID with pca_components=50 cannot fit 80 frames")
     assert proc.returncode == 0, proc.stderr
-    metrics = json.loads((tmp_path / "res" / "pendulum" / "metrics.json").read_text())
+    folder = tmp_path / "res" / "pendulum"
+    metrics = json.loads((folder / "metrics.json").read_text())
     for name in metrics["fit_percent"]:
         assert name in proc.stdout
     assert "p=8" in proc.stdout and f"results written to res{os.sep}pendulum" in proc.stdout
     assert "metrics.json" in proc.stdout
+    # the file's contents: every method, horizon and cost, the settings and the paper's numbers
+    assert metrics["quick"] is True and metrics["horizons"] == list(range(9))
+    assert set(metrics["fit_percent"]) == {"joint", "separate", "joint_paper", "separate_paper", "n4sid", "naive"}
+    for s in metrics["fit_percent"].values():
+        assert len(s["median"]) == 9 and all(lo <= md <= hi <= 100 for lo, md, hi in zip(s["min"], s["median"], s["max"]))
+    assert metrics["fit_percent"]["naive"]["median"][0] == 100.0
+    assert metrics["settings"]["training"]["max_iter"] == 5
+    assert metrics["paper"]["table1"]["joint"] == {"V_P": -6.91, "V_R": -6.92}
+    for name in ("joint", "separate", "n4sid"):
+        assert set(metrics["table1"][name]) == {"V_P_train", "V_R_train", "V_P_test", "V_R_test"}
+    for fig in metrics["figures"]:
+        assert (folder / fig).stat().st_size > 1000
 
 
 def test_reproduce_calls_run_and_prints_summary(tmp_path, monkeypatch, capsys):
@@ -240,7 +248,11 @@ def test_reproduce_calls_run_and_prints_summary(tmp_path, monkeypatch, capsys):
                                 "naive": {"median": [100.0, 87.125], "min": [100.0, 86.0], "max": [100.0, 88.0]}},
                 "paper": {"fit_percent_by_horizon_p0_to_p8": {"joint": [94.1555, 94.0422]}}}
 
-    monkeypatch.setitem(sys.modules, "sysid_deep.reproduction", types.SimpleNamespace(run=fake_run))
+    import sysid_deep.reproduction as real
+
+    fake = types.SimpleNamespace(run=fake_run, PAPER_TO_METHOD=real.PAPER_TO_METHOD,
+                                 published_results=real.published_results)
+    monkeypatch.setitem(sys.modules, "sysid_deep.reproduction", fake)
     assert cli.main(["reproduce", "tile", "--seeds", "3", "--out", str(tmp_path), "-q"]) == 0
     assert calls == [("tile", {"quick": False, "out": str(tmp_path), "verbose": 0, "seeds": 3})]
     out = capsys.readouterr().out
