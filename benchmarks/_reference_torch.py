@@ -1,11 +1,13 @@
 """The joint objective ``V_R + V_P`` in PyTorch (autograd), for the benchmarks only.
 
 Same architecture and costs as :class:`sysid_deep.objectives.CostGraph` with
-``kind="joint"``, ``loss_horizon=1``: encoder, decoder and NARX networks sliced out
-of one flat parameter vector laid out as ``net.layout`` (column-major blocks), the
-costs the logs of the mean squared pixel errors, computed on PCA scores plus the
-frames' truncation residual. torch is an optional benchmark dependency (the
-``bench`` extra); the library never imports this module.
+``kind="joint"``: encoder, decoder and NARX networks sliced out of one flat parameter
+vector laid out as ``net.layout`` (column-major blocks), the costs the logs of the
+mean squared pixel errors, computed on PCA scores plus the frames' truncation
+residual; ``loss_horizon = k`` rolls the NARX out ``k`` steps and decodes all
+predictions in one batch, as CostGraph does (``k = 1`` is the paper's ``V_P``).
+torch is an optional benchmark dependency (the ``bench`` extra); the library never
+imports this module.
 """
 
 import numpy as np
@@ -26,11 +28,15 @@ class TorchJointObjective:
         Scaled inputs.
     residual : ndarray, shape (N,)
     n_pixels : int
+    loss_horizon : int, default 1
     dtype : torch.dtype, default torch.float64
     """
 
-    def __init__(self, net, X, U, residual, n_pixels, dtype=torch.float64):
+    def __init__(self, net, X, U, residual, n_pixels, loss_horizon=1, dtype=torch.float64):
+        if getattr(net, "narx_linear", False):
+            raise NotImplementedError("the reference has no linear NARX term")
         self.dtype = dtype
+        self.k = int(loss_horizon)
         self.n = int(net.order)
         self.m = int(net.latent_dim)
         X = np.asarray(X, dtype=float)
@@ -38,19 +44,22 @@ class TorchJointObjective:
         self.K = self.N - self.n
         # time along rows (the layout torch's matmul prefers): H_{k+1} = tanh(H_k W^T + b)
         self.X = torch.tensor(X, dtype=dtype)
-        self.XP = self.X[self.n :].contiguous()
         self.U = None if U is None else torch.tensor(np.asarray(U, dtype=float), dtype=dtype)
+        n, N, k = self.n, self.N, self.k
+        self.Ks = [N - n - j + 1 for j in range(1, k + 1)]
+        # targets of every horizon stacked in time, as the decoder batch
+        self.XP = torch.cat([self.X[n - 1 + j :] for j in range(1, k + 1)], dim=0).contiguous()
         r = np.asarray(residual, dtype=float)
-        self.rR, self.rP = float(r.sum()), float(r[self.n :].sum())
-        self.cR = 1.0 / (2.0 * self.N * n_pixels)
-        self.cP = 1.0 / (2.0 * self.K * n_pixels)
+        self.rR = float(r.sum())
+        self.rP = float(sum(r[n - 1 + j :].sum() for j in range(1, k + 1)))
+        self.cR = 1.0 / (2.0 * N * n_pixels)
+        self.cP = 1.0 / (2.0 * sum(self.Ks) * n_pixels)
         self.size = net.layout.size
         self.layers = {name: self._layers(net, mlp) for name, mlp in
                        (("enc", net.encoder), ("dec", net.decoder), ("narx", net.narx))}
-        self.lags = [self.n - 1 - k for k in range(self.n)]
-        # the input columns of the regressor are constant: stack them once
-        if self.U is not None:
-            self.Ulags = [self.U[s : s + self.K] for s in self.lags]
+        # inputs of lag kk + 1 at step j (rows of U), constant: sliced once
+        self.Ulags = None if self.U is None else [
+            [self.U[n + j - 2 - kk : n + j - 2 - kk + self.Ks[j - 1]] for kk in range(n)] for j in range(1, k + 1)]
 
     @staticmethod
     def _layers(net, mlp):
@@ -73,15 +82,22 @@ class TorchJointObjective:
 
     def cost(self, w):
         """The joint cost (a 0-d tensor) at the flat parameter tensor ``w``."""
+        n, Ks = self.n, self.Ks
         Z = self._mlp(self.layers["enc"], w, self.X)
-        blocks = []
-        for k, s in enumerate(self.lags):
-            blocks.append(Z[s : s + self.K])
-            if self.U is not None:
-                blocks.append(self.Ulags[k])
-        Zp = self._mlp(self.layers["narx"], w, torch.cat(blocks, dim=1))
+        lags = [Z[n - 1 - kk : n - 1 - kk + Ks[0]] for kk in range(n)]
+        preds = []
+        for j in range(self.k):
+            lags = [z[: Ks[j]] for z in lags]
+            blocks = []
+            for kk in range(n):
+                blocks.append(lags[kk])
+                if self.U is not None:
+                    blocks.append(self.Ulags[j][kk])
+            zhat = self._mlp(self.layers["narx"], w, torch.cat(blocks, dim=1))
+            preds.append(zhat)
+            lags = [zhat] + lags[:-1]
         ER = self.X - self._mlp(self.layers["dec"], w, Z)
-        EP = self.XP - self._mlp(self.layers["dec"], w, Zp)
+        EP = self.XP - self._mlp(self.layers["dec"], w, preds[0] if self.k == 1 else torch.cat(preds, dim=0))
         V_R = torch.log(((ER * ER).sum() + self.rR) * self.cR)
         V_P = torch.log(((EP * EP).sum() + self.rP) * self.cP)
         return V_R + V_P

@@ -182,10 +182,14 @@ class Setup:
         self.X, self.U, self.r = m._to_features(train), m._scale_u(train.u), m._residual(train)
         self.Xv, self.Uv_raw, self.rv = m._to_features(val), val.u, m._residual(val)
         self.Uv = m._scale_u(val.u)
+        self.k = int(m.loss_horizon)
         t0 = time.perf_counter()
-        self.g = CostGraph(self.net, self.X, self.U, self.r, self.M, "joint")
-        self.gv = CostGraph(self.net, self.Xv, self.Uv, self.rv, self.M, "joint")
+        # the training and validation objectives exactly as DeepDynamicalModel builds them
+        self.g = m._graph(self.X, self.U, self.r, "joint")
+        self.gv = m._graph(self.Xv, self.Uv, self.rv, "joint")
         self.t_graphs = time.perf_counter() - t0
+        # the paper's joint objective (one-step V_P)
+        self.g1 = CostGraph(self.net, self.X, self.U, self.r, self.M, "joint", loss_horizon=1)
         self.val = val
         self.t0 = max(m.first_defined(p) for p in HORIZONS)
 
@@ -244,15 +248,25 @@ def first_time(log, level, cpu=False):
 
 # -- 1. objective + gradient --------------------------------------------------------------
 def bench_eval(S, number, rounds):
-    g, w0 = S.g, S.w0
+    print("\n## Objective and gradient\n")
+    objectives = [(1, S.g1)] + ([(S.k, S.g)] if S.k != 1 else [])
+    out = {}
+    for k, g in objectives:
+        out[k] = _bench_eval_one(S, g, k, number, rounds)
+    return out
+
+
+def _bench_eval_one(S, g, k, number, rounds):
+    w0 = S.w0
     nf = NumpyFunction(g.cost_grad)
-    ref = JointObjective(S.net, S.X, S.U, S.r, S.M)
+    ref = JointObjective(S.net, S.X, S.U, S.r, S.M, loss_horizon=k)
     wdm = ca.DM(w0)
     rng = np.random.default_rng(1)
     points = [w0, w0 + 0.05 * rng.standard_normal(w0.size)]
-    print("\n## Objective and gradient\n")
-    print(f"joint objective V_R + V_P, {S.X.shape[0]} frames, {S.X.shape[1]} PCA scores, "
-          f"{S.net.n_params} parameters")
+    what = "the paper's V_R + V_P (one-step)" if k == 1 else f"V_R + V_P over 1..{k}-step rollouts (loss_horizon={k})"
+    default = " -- DeepDynamicalModel's default" if k == S.k else ""
+    print(f"### {what}{default}\n")
+    print(f"{S.X.shape[0]} frames, {S.X.shape[1]} PCA scores, {S.net.n_params} parameters")
     print("agreement with our NumpyFunction (max |dJ|, max |d grad| / max |grad|) at w0 and at w0 + noise:")
 
     def agree(name, fg, tol):
@@ -276,7 +290,7 @@ def bench_eval(S, number, rounds):
     }
     if torch is not None:
         for dt, label in ((torch.float32, "PyTorch fp32"), (torch.float64, "PyTorch fp64")):
-            obj = TorchJointObjective(S.net, S.X, S.U, S.r, S.M, dtype=dt)
+            obj = TorchJointObjective(S.net, S.X, S.U, S.r, S.M, loss_horizon=k, dtype=dt)
             agree(label, obj.fun_grad, 1e-10 if dt == torch.float64 else None)
             p = obj.parameters(w0)
 
@@ -288,14 +302,17 @@ def bench_eval(S, number, rounds):
     res = time_calls(fns, number, rounds)
     base_w, base_c = res["ours: NumpyFunction"]
     print(f"\nmedian of {rounds} interleaved rounds of {number} calls (wall; thread CPU in brackets):")
-    print(f"{'implementation':30s} {'ms / eval':>10s} {'(CPU)':>8s} {'vs ours':>8s}")
-    for k, (tw, tc) in res.items():
-        print(f"{k:30s} {tw:10.3f} {tc:8.3f} {tw / base_w:7.2f}x")
-    hw = res["hand-written numpy"][0]
-    print(f"  ours / hand-written numpy: {base_w / hw:.2f} (target <= 1.5)")
+    print(f"{'implementation':30s} {'ms / eval':>10s} {'(CPU)':>8s} {'vs ours':>8s} {'(CPU)':>7s}")
+    for name, (tw, tc) in res.items():
+        print(f"{name:30s} {tw:10.3f} {tc:8.3f} {tw / base_w:7.2f}x {tc / base_c:6.2f}x")
+    hw, hc = res["hand-written numpy"]
+    print(f"  ours / hand-written numpy: {base_w / hw:.2f} wall, {base_c / hc:.2f} CPU (target <= 1.5)")
     if torch is not None:
-        print(f"  PyTorch fp64 / ours: {res['PyTorch fp64'][0] / base_w:.2f} (target >= 2)")
-        print(f"  PyTorch fp32 / ours: {res['PyTorch fp32'][0] / base_w:.2f}")
+        for lab in ("PyTorch fp64", "PyTorch fp32"):
+            tw, tc = res[lab]
+            print(f"  {lab} / ours: {tw / base_w:.2f} wall, {tc / base_c:.2f} CPU"
+                  + (" (target >= 2)" if lab.endswith("64") else ""))
+    print()
     return res
 
 
@@ -340,7 +357,7 @@ def run_ours(S, solver, targets, max_iter, check_every=10, memory=20, stop=True)
 
 def run_torch(S, targets, max_iter, dtype, check_every=10, history=20, stop=True):
     """torch.optim.LBFGS (strong Wolfe) from the same initialisation, checked every 10 iterations."""
-    obj = TorchJointObjective(S.net, S.X, S.U, S.r, S.M, dtype=dtype)
+    obj = TorchJointObjective(S.net, S.X, S.U, S.r, S.M, loss_horizon=S.k, dtype=dtype)
     p = obj.parameters(S.w0)
     opt = torch.optim.LBFGS([p], lr=1.0, max_iter=check_every, max_eval=25 * check_every, tolerance_grad=1e-12,
                             tolerance_change=1e-14, history_size=history, line_search_fn="strong_wolfe")

@@ -133,6 +133,8 @@ _GER_MIN = 256
 _GEMV_MIN = 64
 # Smallest array whose scalar multiples are deferred (see _Compiler._scale_chain).
 _SCALE_MIN = 1024
+# Largest array whose known-zero entries are tracked at compile time (_setnz).
+_TRACK_ZEROS_MAX = 1 << 20
 
 _erf_obj = np.frompyfunc(math.erf, 1, 1)
 _remainder_obj = np.frompyfunc(math.remainder, 2, 1)
@@ -224,7 +226,7 @@ class _Value:
 
     __slots__ = (
         "vid", "var", "sp", "shape", "roots", "zero", "last_read", "lazy_n", "uniform",
-        "scale", "scale_general", "const",
+        "scale", "scale_general", "const", "known_zero",
     )
 
     def __init__(self, vid, var):
@@ -248,6 +250,9 @@ class _Value:
         self.scale_general = False
         # The numpy array of a constant (OP_CONST) value, else None.
         self.const = None
+        # Boolean array, True where the entry is known to be exactly 0.0 at run
+        # time (arrays assembled from blocks by SET/ADDNONZEROS), else None.
+        self.known_zero = None
 
 
 def _positions(sp):
@@ -482,7 +487,9 @@ class _Compiler:
                 handler = getattr(self, "op_" + name[3:].lower(), None)
                 if handler is None:
                     raise UnsupportedOperation(name)
-                self.materialize(k, op, rec[4])
+                # a scattered block may keep its pending scale: _setnz folds it in
+                keep = (rec[4][1],) if op in (ca.OP_ADDNONZEROS, ca.OP_SETNONZEROS) else ()
+                self.materialize(k, op, rec[4], keep)
                 handler(*rec)
             if self.check:
                 for v in rec[5]:
@@ -498,7 +505,7 @@ class _Compiler:
         return self.env["_run"], source
 
     # -- generic helpers -----------------------------------------------------
-    def materialize(self, k, op, in_v):
+    def materialize(self, k, op, in_v, keep=()):
         """Expand lazy values before instruction ``k`` reads them.
 
         Pending scalar multiples are multiplied out (in place when nothing
@@ -508,7 +515,7 @@ class _Compiler:
         evaluated without allocating and filling the repeated matrix.
         """
         for v in in_v:
-            if v is not None and v.scale is not None:
+            if v is not None and v.scale is not None and not any(v is w for w in keep):
                 self._apply_scale(k, v)
         if op in _BINARY_UFUNCS or op in _BINARY_LOGICAL:
             x, y = in_v
@@ -630,10 +637,12 @@ class _Compiler:
         self.emit(f"{target.var} = {tmp}")
         self.fresh(target)
 
-    def scatter(self, out_var, out_shape, tR, tC, y, yR, yC, add):
+    def scatter(self, out_var, out_shape, tR, tC, y, yR, yC, add, scale=None):
         """Emit ``out[tR, tC] (+)= y[yR, yC]`` on an array the caller owns.
 
-        tR/tC may contain -1 (skipped entries).
+        tR/tC may contain -1 (skipped entries).  ``scale`` (only for an
+        assignment of a dense ``y`` to a rectangular block) multiplies ``y`` by
+        that run-time factor on the way.
         """
         valid = tR >= 0
         if not valid.any():
@@ -645,8 +654,13 @@ class _Compiler:
                 rs, cs, bp, bq, whole = blk
                 rhs = y.var if (bp, bq) == y.shape else f"{y.var}.reshape({(bp, bq)}, order='F')"
                 lhs = f"{out_var}[...]" if whole else f"{out_var}[{rs}, {cs}]"
-                self.emit(f"{lhs} {opr} {rhs}")
+                if scale is not None:
+                    self.emit(f"{self.ufunc('multiply')}({rhs}, {scale}, out={lhs})")
+                else:
+                    self.emit(f"{lhs} {opr} {rhs}")
                 return
+        if scale is not None:  # pragma: no cover - _setnz only fuses rectangular blocks
+            raise AssertionError("scale given for a non-rectangular scatter")
         tR, tC, yR, yC = tR[valid], tC[valid], yR[valid], yC[valid]
         flat = tR * out_shape[1] + tC
         if add:
@@ -1168,6 +1182,28 @@ class _Compiler:
         R, C = _positions(x.sp)
         tR, tC = self._lookup(R, C, nz)
         yR, yC = _positions(y.sp)
+        valid = tR >= 0
+        inplace = not x.zero and self.can_inplace(k, x, v.shape)
+        # Adding into entries known to be zero is assigning: gradients assembled
+        # from blocks (one per horizon, say) are written once instead of zeroed
+        # and accumulated, and a block's pending scale goes in with the copy.
+        if add and valid.any() and v.sp.is_dense():
+            flat = tR[valid] * v.shape[1] + tC[valid]
+            if len(np.unique(flat)) == len(flat) and (
+                x.zero or (inplace and x.known_zero is not None and x.known_zero[tR[valid], tC[valid]].all())
+            ):
+                add = False
+        fuse = (
+            y.scale is not None
+            and not add
+            and valid.all()
+            and y.sp.is_dense()
+            and len(yR) == y.shape[0] * y.shape[1]
+            and _block(tR, tC, v.shape) is not None
+            and not (x.zero and len(nz) == v.shape[0] * v.shape[1])
+        )
+        if y.scale is not None and not fuse:
+            self._apply_scale(k, y)
         # Whole-array overwrite/accumulate of a known zero: just reshape y.
         if (
             x.zero
@@ -1180,17 +1216,24 @@ class _Compiler:
             self.emit(f"{v.var} = {expr}")
             self.alias(v, y)
             return
+        track = v.sp.is_dense() and v.shape[0] * v.shape[1] <= _TRACK_ZEROS_MAX
         if x.zero:
             self.emit(f"_t = np.zeros({v.shape})")
             self.fresh(v)
-        elif self.can_inplace(k, x, v.shape):
+            zeros = np.ones(v.shape, dtype=bool) if track else None
+        elif inplace:
             self.emit(f"_t = {x.var}")
             self.alias(v, x)
+            zeros = None if x.known_zero is None or not track else x.known_zero.copy()
         else:
             self.emit(f"_t = {x.var}.copy()")
             self.fresh(v)
-        self.scatter("_t", v.shape, tR, tC, y, yR, yC, add)
+            zeros = None if x.known_zero is None or not track else x.known_zero.copy()
+        self.scatter("_t", v.shape, tR, tC, y, yR, yC, add, scale=y.scale if fuse else None)
         self.emit(f"{v.var} = _t")
+        if zeros is not None:
+            zeros[tR[valid], tC[valid]] = False
+        v.known_zero = zeros
 
     def op_addnonzeros(self, k, op, ins, outs, in_v, out_v):
         self._setnz(k, in_v, out_v, add=True)
