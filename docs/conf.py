@@ -64,6 +64,8 @@ html_title = f"sysid_deep {release}"
 html_theme_options = {
     "description": "Deep dynamical models from image pixels, beside classical system identification",
     "fixed_sidebar": True,
+    "page_width": "1180px",
+    "body_max_width": "none",
 }
 
 # The Markdown pages are written beside the code that produces their numbers, by

@@ -25,7 +25,8 @@ The sample convention is the package's: frame ``y[t]`` is
 taken at ``t Ts`` and ``u[t]`` is the input held over ``[t Ts, (t + 1) Ts)``, so
 ``u[t]`` first shows in ``y[t + 1]``.
 
-Reading image files needs the ``video`` extra (``pip install sysid_deep[video]``:
+Bad arguments raise ``TypeError`` or :class:`~sysid_deep.DataError` (a ``ValueError``)
+naming the argument. Reading image files needs the ``video`` extra (``pip install sysid_deep[video]``:
 imageio and Pillow); GIF, animated PNG/WebP and multi-page TIFF are read by Pillow,
 other video containers (MP4, AVI, MOV, ...) need imageio's FFMPEG plugin
 (``pip install imageio[ffmpeg]``). :func:`from_gymnasium` needs the ``gym`` extra.
@@ -40,6 +41,7 @@ import warnings
 import numpy as np
 
 from .data import IdData
+from .exceptions import DataError
 
 __all__ = ["from_frames", "from_image_folder", "from_video", "from_gymnasium", "to_gray", "resize_frames",
            "LUMA_WEIGHTS"]
@@ -67,7 +69,7 @@ def _check_size(size, name="size"):
         if isinstance(v, bool) or not isinstance(v, numbers.Integral):
             raise TypeError(f"{name} must be None, an int or a pair (H, W) of ints, got {size!r}")
         if v < 1:
-            raise ValueError(f"{name} must be positive, got {size!r}")
+            raise DataError(f"{name} must be positive, got {size!r}")
     return int(h), int(w)
 
 
@@ -83,7 +85,7 @@ def _check_crop(crop):
         raise TypeError(f"crop must be None or four ints (top, left, height, width), got {crop!r}")
     top, left, h, w = (int(v) for v in vals)
     if top < 0 or left < 0 or h < 1 or w < 1:
-        raise ValueError(f"crop must have top, left >= 0 and height, width >= 1, got {crop!r}")
+        raise DataError(f"crop must have top, left >= 0 and height, width >= 1, got {crop!r}")
     return top, left, h, w
 
 
@@ -95,7 +97,7 @@ def _check_value_range(value_range):
     except (TypeError, ValueError):
         raise TypeError(f"value_range must be None or a pair (lo, hi) of numbers, got {value_range!r}") from None
     if not (np.isfinite(lo) and np.isfinite(hi) and hi > lo):
-        raise ValueError(f"value_range must be finite with hi > lo, got {value_range!r}")
+        raise DataError(f"value_range must be finite with hi > lo, got {value_range!r}")
     return lo, hi
 
 
@@ -106,7 +108,7 @@ def _check_Ts(Ts, where):
         raise TypeError(f"Ts must be a positive number of seconds, got {type(Ts).__name__}")
     Ts = float(Ts)
     if not np.isfinite(Ts) or Ts <= 0:
-        raise ValueError(f"Ts must be a positive finite sample time in seconds, got {Ts}")
+        raise DataError(f"Ts must be a positive finite sample time in seconds, got {Ts}")
     return Ts
 
 
@@ -126,9 +128,9 @@ def _check_u(u, N, name="u", cut=False):
     if U.ndim == 1:
         U = U[:, None]
     if U.ndim != 2:
-        raise ValueError(f"{name} must have shape (N,) or (N, nu), got shape {U.shape}")
+        raise DataError(f"{name} must have shape (N,) or (N, nu), got shape {U.shape}")
     if U.shape[0] != N and not (cut and U.shape[0] > N):
-        raise ValueError(
+        raise DataError(
             f"{name} has {U.shape[0]} samples but there are {N} frames: give one input "
             "sample per frame (time first, (N, nu))"
         )
@@ -146,7 +148,7 @@ def _to_gray_native(a, has_channels, name):
         r, g, b = LUMA_WEIGHTS
         a = a.astype(np.float64, copy=False)
         return r * a[..., 0] + g * a[..., 1] + b * a[..., 2]
-    raise ValueError(f"{name} must have 1, 2 (gray + alpha), 3 (RGB) or 4 (RGBA) channels, got {c}")
+    raise DataError(f"{name} must have 1, 2 (gray + alpha), 3 (RGB) or 4 (RGBA) channels, got {c}")
 
 
 def to_gray(frames):
@@ -164,7 +166,7 @@ def to_gray(frames):
     """
     a = _numeric(frames, "frames")
     if a.ndim not in (3, 4):
-        raise ValueError(f"frames must have shape (N, H, W) or (N, H, W, C), got shape {a.shape}")
+        raise DataError(f"frames must have shape (N, H, W) or (N, H, W, C), got shape {a.shape}")
     return _to_gray_native(a, a.ndim == 4, "frames")
 
 
@@ -210,7 +212,7 @@ def resize_frames(frames, size):
     size = _check_size(size)
     a = np.asarray(frames, dtype=np.float64)
     if a.ndim != 3:
-        raise ValueError(f"frames must have shape (N, H, W), got shape {a.shape}")
+        raise DataError(f"frames must have shape (N, H, W), got shape {a.shape}")
     if size is None or size == a.shape[1:]:
         return a.copy()
     Rh = _resize_matrix(a.shape[1], size[0])
@@ -255,12 +257,12 @@ class _Frames:
         if self.kind is None:
             self.kind, self.dtype = kind, a.dtype
         elif (kind, a.dtype) != (self.kind, self.dtype):
-            raise ValueError(f"{what} has dtype {a.dtype}, earlier frames have {self.dtype}: frames must share one type")
+            raise DataError(f"{what} has dtype {a.dtype}, earlier frames have {self.dtype}: frames must share one type")
         g = _to_gray_native(a, has_channels, what)
         if g.shape[1:] != self.shape:
             if self.shape is not None:
                 if self.size is None or self.crop is not None:
-                    raise ValueError(
+                    raise DataError(
                         f"{what} has frames of {g.shape[1]} x {g.shape[2]} pixels, earlier frames "
                         f"{self.shape[0]} x {self.shape[1]}: every frame must have the same size "
                         "(or pass size=(H, W) to resize each one)"
@@ -271,20 +273,20 @@ class _Frames:
             top, left, h, w = self.crop
             H, W = g.shape[1:]
             if top + h > H or left + w > W:
-                raise ValueError(
+                raise DataError(
                     f"crop={self.crop} (top, left, height, width) does not fit in frames of "
                     f"{H} x {W} pixels (H x W)"
                 )
             g = g[:, top:top + h, left:left + w]
         if g.size and not np.all(np.isfinite(g)):
-            raise ValueError(f"{what} contains NaN or inf values; all pixel values must be finite")
+            raise DataError(f"{what} contains NaN or inf values; all pixel values must be finite")
         if g.size:
             self.lo, self.hi = min(self.lo, float(g.min())), max(self.hi, float(g.max()))
         self.blocks.append(resize_frames(g, self.size) if self.size is not None else g)
 
     def result(self):
         if not self.blocks or sum(b.shape[0] for b in self.blocks) == 0:
-            raise ValueError(f"{self.name} holds no frames")
+            raise DataError(f"{self.name} holds no frames")
         Y = np.concatenate(self.blocks) if len(self.blocks) > 1 else self.blocks[0]
         lo, hi = self._range()
         if (lo, hi) != (0.0, 1.0):
@@ -308,12 +310,12 @@ class _Frames:
 def _gray_frames(frames, crop, size, value_range, name="frames"):
     a = _numeric(frames, name)
     if a.ndim not in (3, 4):
-        raise ValueError(
+        raise DataError(
             f"{name} must have shape (N, H, W) (gray) or (N, H, W, C) (colour, C = 3 or 4), "
             f"got shape {a.shape}; a single frame needs a leading time axis, frames[None]"
         )
     if a.shape[0] == 0:
-        raise ValueError(f"{name} holds no frames (N = 0)")
+        raise DataError(f"{name} holds no frames (N = 0)")
     acc = _Frames(name, crop, size, value_range)
     acc.add(a, a.ndim == 4)
     return acc.result()
@@ -356,8 +358,8 @@ def from_frames(frames, u, Ts, size=None, *, crop=None, value_range=None, u_name
     ------
     TypeError
         ``frames`` or ``u`` is not numeric, ``Ts`` is not a number.
-    ValueError
-        Wrong shapes, ``u`` not of length ``N``, a crop outside the frames.
+    DataError
+        (a ``ValueError``) Wrong shapes, ``u`` not of length ``N``, a crop outside the frames.
 
     Examples
     --------
@@ -421,8 +423,8 @@ def from_image_folder(path, u=None, *, Ts, size=(51, 51), pattern="*.png", crop=
     ------
     ImportError
         imageio is not installed (the ``video`` extra).
-    ValueError
-        No file matches, files of different sizes without ``size``, ``u`` of another
+    DataError
+        (a ``ValueError``) No file matches, files of different sizes without ``size``, ``u`` of another
         length than the number of files.
     """
     crop, size, value_range = _check_crop(crop), _check_size(size), _check_value_range(value_range)
@@ -433,12 +435,12 @@ def from_image_folder(path, u=None, *, Ts, size=(51, 51), pattern="*.png", crop=
         raise TypeError(f"pattern must be a non-empty glob pattern string, got {pattern!r}")
     folder = os.fspath(path)
     if not os.path.isdir(folder):
-        raise ValueError(f"path {folder!r} is not a folder" + (" (it is a file: use from_video for a video)"
+        raise DataError(f"path {folder!r} is not a folder" + (" (it is a file: use from_video for a video)"
                                                              if os.path.isfile(folder) else ""))
     files = sorted((f for f in glob.glob(os.path.join(glob.escape(folder), pattern)) if os.path.isfile(f)),
                    key=_natural_key)
     if not files:
-        raise ValueError(f"no file in {folder!r} matches pattern={pattern!r}")
+        raise DataError(f"no file in {folder!r} matches pattern={pattern!r}")
     iio = _imageio()
     acc = _Frames("frames", crop, size, value_range)
     for f in files:
@@ -447,9 +449,9 @@ def from_image_folder(path, u=None, *, Ts, size=(51, 51), pattern="*.png", crop=
                 warnings.simplefilter("ignore", DeprecationWarning)  # imageio's legacy plugin notices
                 img = iio.imread(f)
         except Exception as exc:  # noqa: BLE001 - any reader failure is reported with its file
-            raise ValueError(f"cannot read image {f!r}: {exc}") from None
+            raise DataError(f"cannot read image {f!r}: {exc}") from None
         if img.ndim not in (2, 3):
-            raise ValueError(f"image {f!r} has shape {img.shape}: one gray or colour frame per file is expected")
+            raise DataError(f"image {f!r} has shape {img.shape}: one gray or colour frame per file is expected")
         acc.add(img[None], img.ndim == 3, where=f"image {f!r}")
     Y = acc.result()
     U = _check_u(u, Y.shape[0])
@@ -509,8 +511,8 @@ def from_video(path, u=None, Ts=None, size=(51, 51), max_frames=None, *, crop=No
     ImportError
         imageio is missing (``pip install sysid_deep[video]``), or the container needs
         the FFMPEG plugin (``pip install imageio[ffmpeg]``).
-    ValueError
-        The file cannot be read, holds no frames, has no frame rate and ``Ts`` is not
+    DataError
+        (a ``ValueError``) The file cannot be read, holds no frames, has no frame rate and ``Ts`` is not
         given, or ``u`` does not match the frames.
     """
     crop, size, value_range = _check_crop(crop), _check_size(size), _check_value_range(value_range)
@@ -520,14 +522,14 @@ def from_video(path, u=None, Ts=None, size=(51, 51), max_frames=None, *, crop=No
         if isinstance(max_frames, bool) or not isinstance(max_frames, numbers.Integral):
             raise TypeError(f"max_frames must be None or a positive int, got {max_frames!r}")
         if max_frames < 1:
-            raise ValueError(f"max_frames must be >= 1, got {max_frames}")
+            raise DataError(f"max_frames must be >= 1, got {max_frames}")
     if not isinstance(path, (str, os.PathLike)):
         raise TypeError(f"path must be a file path (str or os.PathLike), got {type(path).__name__}")
     path = os.fspath(path)
     if os.path.isdir(path):
-        raise ValueError(f"path {path!r} is a folder: use from_image_folder for a folder of frames")
+        raise DataError(f"path {path!r} is a folder: use from_image_folder for a folder of frames")
     if not os.path.isfile(path):
-        raise ValueError(f"path {path!r}: no such file")
+        raise DataError(f"path {path!r}: no such file")
     iio = _imageio()
     if path.lower().endswith(_VIDEO_CONTAINERS) and not _has_video_plugin():
         raise _ffmpeg_error(path)
@@ -541,7 +543,7 @@ def from_video(path, u=None, Ts=None, size=(51, 51), max_frames=None, *, crop=No
     except Exception as exc:  # noqa: BLE001 - any reader failure is reported with its file
         if "Could not find a backend" in str(exc):
             raise _ffmpeg_error(path) from None
-        raise ValueError(f"cannot read video {path!r}: {exc}") from None
+        raise DataError(f"cannot read video {path!r}: {exc}") from None
     with reader:
         try:
             meta = dict(reader.metadata())
@@ -558,14 +560,14 @@ def from_video(path, u=None, Ts=None, size=(51, 51), max_frames=None, *, crop=No
             except StopIteration:
                 break
             except Exception as exc:  # noqa: BLE001 - a corrupt file fails inside the reader
-                raise ValueError(f"cannot read frame {count} of video {path!r}: {exc}") from None
+                raise DataError(f"cannot read frame {count} of video {path!r}: {exc}") from None
             frame = np.asarray(frame)
             if frame.ndim not in (2, 3):
-                raise ValueError(f"frame {count} of {path!r} has shape {frame.shape}, expected (H, W) or (H, W, C)")
+                raise DataError(f"frame {count} of {path!r} has shape {frame.shape}, expected (H, W) or (H, W, C)")
             acc.add(frame[None], frame.ndim == 3, where=f"frame {count} of {path!r}")
             count += 1
     if count == 0:
-        raise ValueError(f"video {path!r} holds no frames")
+        raise DataError(f"video {path!r} holds no frames")
     if Ts is None:
         Ts = _file_sample_time(path, fps, durations)
     Y = acc.result()
@@ -580,9 +582,9 @@ def _file_sample_time(path, fps, durations):
     # the last frame of a GIF often carries a longer "hold" duration: it is not a sample
     d_used = d[:-1] if d.size > 1 else d
     if d_used.size == 0 or not np.all(np.isfinite(d_used)) or np.any(d_used <= 0):
-        raise ValueError(f"video {path!r} does not give its frame rate: pass Ts (the sample time in seconds)")
+        raise DataError(f"video {path!r} does not give its frame rate: pass Ts (the sample time in seconds)")
     if np.ptp(d_used) > 1e-9:
-        raise ValueError(
+        raise DataError(
             f"the frames of {path!r} are not equally spaced in time (durations from "
             f"{d_used.min():g} to {d_used.max():g} ms): pass Ts if the frames are samples at a fixed rate"
         )
@@ -654,7 +656,7 @@ def from_gymnasium(env, policy=None, n_steps=400, size=(51, 51), seed=0, *, Ts=N
     if isinstance(n_steps, bool) or not isinstance(n_steps, numbers.Integral):
         raise TypeError(f"n_steps must be an int, got {type(n_steps).__name__}")
     if n_steps < 1:
-        raise ValueError(f"n_steps must be >= 1, got {n_steps}")
+        raise DataError(f"n_steps must be >= 1, got {n_steps}")
     n_steps = int(n_steps)
     if seed is not None and (isinstance(seed, bool) or not isinstance(seed, numbers.Integral)):
         raise TypeError(f"seed must be an int or None, got {type(seed).__name__}")
@@ -675,14 +677,14 @@ def from_gymnasium(env, policy=None, n_steps=400, size=(51, 51), seed=0, *, Ts=N
             raise TypeError(f"env must be a gymnasium.Env (with reset, step and render), got {type(env).__name__}")
     mode = getattr(env, "render_mode", None)
     if mode != "rgb_array":
-        raise ValueError(
+        raise DataError(
             f"env must render frames: make it with render_mode='rgb_array' (it has render_mode={mode!r}), "
             "e.g. gymnasium.make('Pendulum-v1', render_mode='rgb_array')"
         )
     if Ts is None:
         Ts = _env_sample_time(env)
         if Ts is None:
-            raise ValueError(f"env {type(getattr(env, 'unwrapped', env)).__name__} has no dt attribute: pass Ts")
+            raise DataError(f"env {type(getattr(env, 'unwrapped', env)).__name__} has no dt attribute: pass Ts")
     Ts = _check_Ts(Ts, "")
 
     actions = None
@@ -702,10 +704,10 @@ def from_gymnasium(env, policy=None, n_steps=400, size=(51, 51), seed=0, *, Ts=N
         for t in range(n_steps):
             frame = env.render()
             if frame is None:
-                raise ValueError("env.render() returned None: make the env with render_mode='rgb_array'")
+                raise DataError("env.render() returned None: make the env with render_mode='rgb_array'")
             frame = np.asarray(frame)
             if frame.ndim not in (2, 3):
-                raise ValueError(f"env.render() returned shape {frame.shape}, expected (H, W, 3)")
+                raise DataError(f"env.render() returned shape {frame.shape}, expected (H, W, 3)")
             acc.add(frame[None], frame.ndim == 3, where="env.render()")
             if actions is not None:
                 a = actions[t]
@@ -716,7 +718,7 @@ def from_gymnasium(env, policy=None, n_steps=400, size=(51, 51), seed=0, *, Ts=N
                 action = policy(obs)
             u_t = np.asarray(action, dtype=float).ravel()
             if us and u_t.size != us[0].size:
-                raise ValueError(f"policy returned {u_t.size} action values at step {t}, {us[0].size} before")
+                raise DataError(f"policy returned {u_t.size} action values at step {t}, {us[0].size} before")
             us.append(u_t)
             obs, _, terminated, _truncated, _ = env.step(action)
             if terminated and t < n_steps - 1:

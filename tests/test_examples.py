@@ -68,6 +68,7 @@ def test_own_video_demo_gif(tmp_path):
     assert set(rows) == {"joint", "n4sid", "naive"}
 
 
+@pytest.mark.filterwarnings("ignore:the estimated A was unstable:RuntimeWarning")
 def test_own_video_from_a_folder(tmp_path, monkeypatch):
     """The --folder path, in-process (the subprocess run above covers the script as such)."""
     iio = pytest.importorskip("imageio.v3")

@@ -9,7 +9,11 @@ import pytest
 import sysid_deep as sd
 from sysid_deep import sources
 
-iio = pytest.importorskip("imageio.v3")
+try:
+    import imageio.v3 as iio
+except ImportError:  # the file readers need the video extra; from_frames and gym do not
+    iio = None
+needs_imageio = pytest.mark.skipif(iio is None, reason="imageio is not installed (pip install sysid_deep[video])")
 
 R, G, B = sources.LUMA_WEIGHTS
 
@@ -124,8 +128,10 @@ def test_from_frames_does_not_alias_or_modify_input():
     ],
 )
 def test_from_frames_bad_inputs(kwargs, exc, word):
-    with pytest.raises(exc, match=word):
+    with pytest.raises(exc, match=word) as info:
         sources.from_frames(**kwargs)
+    if exc is ValueError:
+        assert isinstance(info.value, sd.DataError)  # the package's data error, a ValueError
 
 
 def test_from_frames_feeds_identify():
@@ -147,6 +153,7 @@ def _write_pngs(folder, values, shape=(20, 30), rgb=False):
         iio.imwrite(os.path.join(folder, f"frame{i}.png"), img)
 
 
+@needs_imageio
 def test_from_image_folder_natural_order_and_resize(tmp_path):
     values = [0, 20, 40, 60, 80, 100, 120, 140, 160, 180, 200, 220]  # frame0 .. frame11
     _write_pngs(tmp_path, values)
@@ -158,6 +165,7 @@ def test_from_image_folder_natural_order_and_resize(tmp_path):
     assert d.name == os.path.basename(tmp_path)
 
 
+@needs_imageio
 def test_from_image_folder_rgb_gray_by_hand_and_default_size(tmp_path):
     img = np.zeros((60, 80, 3), dtype=np.uint8)
     img[..., 0], img[..., 1], img[..., 2] = 30, 60, 90
@@ -168,6 +176,7 @@ def test_from_image_folder_rgb_gray_by_hand_and_default_size(tmp_path):
     assert np.allclose(d.frames, (0.299 * 30 + 0.587 * 60 + 0.114 * 90) / 255)
 
 
+@needs_imageio
 def test_from_image_folder_pattern_and_sixteen_bit(tmp_path):
     for i in range(3):
         iio.imwrite(tmp_path / f"a{i}.png", np.full((4, 4), 1000 * (i + 1), dtype=np.uint16))
@@ -176,6 +185,7 @@ def test_from_image_folder_pattern_and_sixteen_bit(tmp_path):
     assert np.allclose(d.frames[:, 0, 0], np.array([1000, 2000, 3000]) / 65535)
 
 
+@needs_imageio
 def test_from_image_folder_errors(tmp_path):
     with pytest.raises(TypeError, match="Ts"):
         sources.from_image_folder(tmp_path, Ts=None)
@@ -204,6 +214,7 @@ def _write_gif(path, n=6, duration=50, shape=(24, 32)):
     return frames
 
 
+@needs_imageio
 def test_from_video_gif(tmp_path):
     path = tmp_path / "clip.gif"
     raw = _write_gif(path)
@@ -217,6 +228,7 @@ def test_from_video_gif(tmp_path):
     assert d.name == "clip.gif"
 
 
+@needs_imageio
 def test_from_video_max_frames_cuts_u_and_ts_override(tmp_path):
     path = tmp_path / "clip.gif"
     _write_gif(path, n=8)
@@ -226,6 +238,7 @@ def test_from_video_max_frames_cuts_u_and_ts_override(tmp_path):
         sources.from_video(path, u=np.arange(5.0))
 
 
+@needs_imageio
 def test_from_video_uneven_frame_times_need_ts(tmp_path):
     path = tmp_path / "uneven.gif"
     frames = np.stack([np.full((8, 8), 40 * k, dtype=np.uint8) for k in range(4)])
@@ -235,6 +248,7 @@ def test_from_video_uneven_frame_times_need_ts(tmp_path):
     assert sources.from_video(path, Ts=0.05).N == 4
 
 
+@needs_imageio
 def test_from_video_container_without_ffmpeg_names_the_install(tmp_path, monkeypatch):
     path = tmp_path / "movie.mp4"
     path.write_bytes(b"\x00" * 64)
@@ -243,6 +257,7 @@ def test_from_video_container_without_ffmpeg_names_the_install(tmp_path, monkeyp
         sources.from_video(path)
 
 
+@needs_imageio
 def test_from_video_errors(tmp_path):
     with pytest.raises(ValueError, match="no such file"):
         sources.from_video(tmp_path / "none.gif")
@@ -257,6 +272,7 @@ def test_from_video_errors(tmp_path):
         sources.from_video(tmp_path / "ok.gif", max_frames=0)
 
 
+@needs_imageio
 def test_from_video_mp4_with_ffmpeg(tmp_path):
     pytest.importorskip("imageio_ffmpeg")
     path = tmp_path / "movie.mp4"
