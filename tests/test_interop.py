@@ -48,8 +48,7 @@ def signals():
 def records(signals, bar_data):
     """Training and validation data for an estimator: frames for the deep model, signals otherwise.
 
-    (The deep model is fitted on frames: on signals with fewer outputs than the first
-    hidden width its layer-wise PCA pre-training cannot initialise the wider layer.)
+    (The deep model is fitted on the small rotating-bar frames, the data it is made for.)
     """
     return lambda est: bar_data if isinstance(est, sd.DeepDynamicalModel) else signals
 
@@ -121,14 +120,7 @@ def test_fitted_attributes_end_in_underscore(est, records):
     np.testing.assert_array_equal(again.predict(val, 2), est.predict(val, 2))
 
 
-@pytest.mark.parametrize("est", [
-    _estimators()[0],
-    pytest.param(_estimators()[1], marks=pytest.mark.xfail(
-        strict=True, raises=AttributeError,
-        reason="control.StateSpace (python-control 0.10) holds a lambda and cannot be pickled, "
-               "so neither can N4SID's ss_; joblib's process workers cannot return a fitted N4SID")),
-    _estimators()[2],
-], ids=lambda e: type(e).__name__)
+@pytest.mark.parametrize("est", _estimators(), ids=lambda e: type(e).__name__)
 def test_pickle_round_trip(est, records):
     train, val = records(est)
     with warnings.catch_warnings():
@@ -144,7 +136,7 @@ def test_n4sid_ss_is_a_control_statespace_simulated_like_simulate(signals):
     model = N4SID(order=TRUE_ORDER).fit(train)
     ss = model.ss
     assert isinstance(ss, control.StateSpace)
-    assert ss is model.ss_
+    assert np.array_equal(ss.A, model.A_) and np.array_equal(ss.B, model.B_)
     assert ss.dt == train.Ts and control.isdtime(ss, strict=True)
     assert (ss.ninputs, ss.noutputs, ss.nstates) == (1, 2, TRUE_ORDER)
     np.testing.assert_allclose(ss.A, model.A_)

@@ -86,7 +86,7 @@ def test_noise_free_recovery_and_order(seed, n, ny, nu):
     assert model.order_ == n
     assert eig_distance(G.A, model.A_) < 1e-8
     assert freq_error(G, model.ss_) < 1e-8
-    assert model.ss is model.ss_ and model.ss_.dt == 1.0
+    assert np.array_equal(model.ss.A, model.ss_.A) and model.ss_.dt == 1.0
 
 
 @pytest.mark.parametrize("weighting", ["MOESP", "CVA", "moesp"])

@@ -253,9 +253,21 @@ class N4SID(DynamicModel):
         return super().fit(data, validation_data)
 
     @property
+    def ss_(self):
+        """The identified model as a ``control.StateSpace`` (built from ``A_ ... D_``, ``K_``).
+
+        Built on access rather than stored: python-control 0.10's StateSpace holds a
+        lambda, and storing one would make the fitted model unpicklable (joblib's
+        process workers could not return it).
+        """
+        check_is_fitted(self, "A_")
+        if self.n_inputs_:
+            return control.StateSpace(self.A_, self.B_, self.C_, self.D_, dt=self.Ts_)
+        return control.StateSpace(self.A_, self.K_, self.C_, np.eye(self.C_.shape[0]), dt=self.Ts_)
+
+    @property
     def ss(self):
-        """The identified ``control.StateSpace`` (same object as ``ss_``)."""
-        check_is_fitted(self)
+        """The identified ``control.StateSpace`` (the same as ``ss_``)."""
         return self.ss_
 
     def first_defined(self, horizon):
@@ -348,10 +360,6 @@ class N4SID(DynamicModel):
         self.P_, self.K_, self.Kf_, self.innovation_cov_ = P, K, Kf, Sigma
         self.init_samples_ = s
         self.n_initial_ = 0
-        if nu:
-            self.ss_ = control.StateSpace(A, B, C, D, dt=self.Ts_)
-        else:
-            self.ss_ = control.StateSpace(A, K, C, np.eye(ny), dt=self.Ts_)
 
     def _choose_block_rows(self, N, nu, ny):
         def need(s):  # Hankel columns the projections need (rows of the Z_{i+1} projection)
