@@ -39,8 +39,8 @@ def parse_args(argv=None):
 def fit_and_predict(order, train, val, horizon):
     """One point of the sweep (runs in a worker): fit, then predict the validation record.
 
-    Returns arrays, not the model: a fitted N4SID holds a ``control.StateSpace``, which
-    cannot be pickled back from a worker process.
+    Returns arrays, not the model: the predictions are all the sweep needs, and they
+    are cheap to send back from a worker process.
     """
     from sysid_deep.baselines.n4sid import N4SID
 

@@ -205,7 +205,7 @@ def _where():
 def _fit_and_predict(order, train, val):
     """One point of the sweep, run in a worker: fit, predict the validation record.
 
-    Returns arrays, not the model (a fitted N4SID cannot be pickled, see above).
+    Returns arrays, not the model: the predictions are all the sweep needs.
     """
     model = N4SID(order=order, block_rows=8).fit(train)
     return order, model.first_defined(HORIZON), model.predict(val, HORIZON), _where()
