@@ -9,7 +9,7 @@ baselines behind one ``identify`` / ``predict`` / ``compare`` API.
 __version__ = "0.1.0"
 
 from .api import CompareResult, compare, costs, identify, predict, simulate
-from .baselines import NaivePredictor
+from .baselines import N4SID, NaivePredictor
 from .data import IdData
 from .deep import DeepDynamicalModel
 from .io import load
@@ -34,6 +34,7 @@ __all__ = [
     "load",
     "DeepDynamicalModel",
     "NaivePredictor",
+    "N4SID",
     "PixelPCA",
     "fit_percent",
     "nrmse_fit",

@@ -48,12 +48,12 @@ class DynamicModel(BaseEstimator):
     learned attributes end in ``_``.
     """
 
-    #: class attribute; None means "never reduce the outputs"
+    # class attribute; None means "never reduce the outputs"
     pca_components = None
     #: models that learn dynamics refuse outputs that never change (nothing to identify)
     _requires_varying_outputs = True
-    #: models whose costs are in pixel space get the PCA truncation residual of every
-    #: training (and validation) frame as ``residual=``, ``residual_val=`` keywords
+    # models whose costs are in pixel space get the PCA truncation residual of every
+    # training (and validation) frame as ``residual=``, ``residual_val=`` keywords
     _fit_uses_residual = False
 
     # -- what subclasses provide ------------------------------------------------------
@@ -205,7 +205,7 @@ class DynamicModel(BaseEstimator):
 
         return save(self, path)
 
-    #: fitted attributes rebuilt by ``_set_state`` instead of being stored
+    # fitted attributes rebuilt by ``_set_state`` instead of being stored
     _state_rebuilt = ()
 
     def _get_state(self):

@@ -11,7 +11,7 @@ as CasADi stores matrices).
 import casadi as ca
 import numpy as np
 
-__all__ = ["Layout", "MLP", "ACTIVATIONS"]
+__all__ = ["Layout", "MLP", "AutoencoderNARX", "ACTIVATIONS"]
 
 #: activation name -> (CasADi function, numpy function)
 ACTIVATIONS = {
