@@ -36,29 +36,12 @@ def parse_args(argv=None):
 
 
 # [sweep]
-def fit_and_predict(order, train, val, horizon):
-    """One point of the sweep (runs in a worker): fit, then predict the validation record.
-
-    Returns arrays, not the model: the predictions are all the sweep needs, and they
-    are cheap to send back from a worker process.
-    """
-    from sysid_deep.baselines.n4sid import N4SID
-
-    model = N4SID(order=order).fit(train)
-    return order, model.first_defined(horizon), model.predict(val, horizon)
-
-
 def order_sweep(train, val, orders, horizon=5, n_jobs=2, tol=0.1):
     """FIT_p on validation data for every order, all scored on the same time steps."""
     import sysid_deep as sd
-    from joblib import Parallel, delayed
 
-    results = Parallel(n_jobs=n_jobs)(delayed(fit_and_predict)(n, train, val, horizon) for n in orders)
-    t0 = max(r[1] for r in results)          # the latest first-defined index of all orders
-    fits = {n: sd.fit_percent(val.Y[t0:], P.reshape(val.N, -1)[t0:]) for n, _, P in results}
-    best = max(fits.values())
-    chosen = min(n for n, f in fits.items() if f >= best - tol)
-    return chosen, fits
+    sel = sd.select_order(train, val, "n4sid", orders, horizon=horizon, n_jobs=n_jobs, tol=tol, refit=False)
+    return sel.best_order, dict(zip(sel.orders, sel.fit))
 # [/sweep]
 
 

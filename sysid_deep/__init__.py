@@ -22,6 +22,7 @@ from .exceptions import (
 )
 from .metrics import fit_percent, log_mse, nrmse_fit
 from .preprocessing import PixelPCA
+from .selection import OrderSelection, select_order
 
 __all__ = [
     "IdData",
@@ -30,6 +31,8 @@ __all__ = [
     "simulate",
     "compare",
     "costs",
+    "select_order",
+    "OrderSelection",
     "CompareResult",
     "load",
     "DeepDynamicalModel",

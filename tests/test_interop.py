@@ -202,38 +202,18 @@ def _where():
         return os.getpid()
 
 
-def _fit_and_predict(order, train, val):
-    """One point of the sweep, run in a worker: fit, predict the validation record.
-
-    Returns arrays, not the model: the predictions are all the sweep needs.
-    """
-    model = N4SID(order=order, block_rows=8).fit(train)
-    return order, model.first_defined(HORIZON), model.predict(val, HORIZON), _where()
-
-
-def _best_order(results, val):
-    """Score every order on the same time steps (the latest first-defined index).
-
-    Higher orders fit the output noise and gain hundredths of a FIT point on
-    validation data; the smallest order within ``TOL`` of the best is the choice
-    (parsimony, as MATLAB's order selection suggests).
-    """
-    t0 = max(r[1] for r in results)
-    Y = val.Y[t0:]
-    fits = {r[0]: sd.fit_percent(Y, r[2].reshape(val.N, -1)[t0:]) for r in results}
-    top = max(fits.values())
-    return min(o for o, f in fits.items() if f >= top - TOL), fits
-
-
-def _sweep(train, val):
-    results = Parallel(n_jobs=2)(delayed(_fit_and_predict)(o, train, val) for o in ORDERS)
-    return (*_best_order(results, val), {r[3] for r in results})
+def _sweep(train, val, n_jobs=2):
+    """The library's order sweep, plus where two probe tasks of the same backend ran."""
+    sel = sd.select_order(train, val, "n4sid", ORDERS, horizon=HORIZON, n_jobs=n_jobs, tol=TOL,
+                          refit=False, block_rows=8)
+    where = set(Parallel(n_jobs=n_jobs)(delayed(_where)() for _ in range(2)))
+    return sel.best_order, dict(zip(sel.orders, sel.fit)), where
 
 
 @pytest.fixture(scope="module")
 def serial_sweep(signals):
-    train, val = signals
-    return _best_order([_fit_and_predict(o, train, val) for o in ORDERS], val)
+    best, fits, _ = _sweep(*signals, n_jobs=1)
+    return best, fits
 
 
 def test_joblib_order_sweep_default_backend(signals, serial_sweep):
