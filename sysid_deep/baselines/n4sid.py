@@ -254,7 +254,7 @@ class N4SID(DynamicModel):
 
     @property
     def ss_(self):
-        """The identified model as a ``control.StateSpace`` (built from ``A_ ... D_``, ``K_``).
+        """The identified model as a ``control.StateSpace``, built from the stored matrices.
 
         Built on access rather than stored: python-control 0.10's StateSpace holds a
         lambda, and storing one would make the fitted model unpicklable (joblib's
