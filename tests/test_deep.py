@@ -230,3 +230,21 @@ def test_linear_narx_gradient_and_init(tiny):
     h = 1e-6
     fd = np.array([(float(g.cost(w + h * e)) - float(g.cost(w - h * e))) / (2 * h) for e in np.eye(w.size)])
     assert np.linalg.norm(grad - fd) / np.linalg.norm(fd) < 1e-6
+
+
+@pytest.mark.parametrize("horizon,linear", [(1, False), (4, False), (3, True)])
+def test_numpy_evaluator_matches_casadi_on_training_graphs(tiny, horizon, linear):
+    """The fast path that training uses computes the CasADi graph's cost and gradient."""
+    from sysid_deep._mxeval import NumpyFunction
+
+    _, X, U, r, _ = tiny
+    net = AutoencoderNARX(X.shape[1], 2, (4, 3), (3,), 2, U.shape[1], narx_linear=linear)
+    w = 0.4 * np.random.default_rng(7).standard_normal(net.n_params)
+    narx = net.layout.indices("narx.")
+    for kind, free in (("joint", None), ("reconstruction", None), ("prediction", None), ("prediction", narx)):
+        g = CostGraph(net, X, U, r, n_pixels=40, kind=kind, loss_horizon=horizon, w_fixed=w, free=free)
+        x = w if free is None else w[free]
+        ref = [np.array(v) for v in g.cost_grad(x)]
+        fast = NumpyFunction(g.cost_grad)(x)
+        for a, b in zip(fast, ref):
+            np.testing.assert_allclose(a.reshape(b.shape), b, rtol=1e-12, atol=1e-12 * np.abs(b).max())
