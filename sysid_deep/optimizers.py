@@ -22,6 +22,7 @@ import casadi as ca
 import numpy as np
 from scipy.optimize import OptimizeResult
 from scipy.optimize import minimize as _scipy_minimize
+from threadpoolctl import threadpool_limits
 
 from ._mxeval import numpy_or_casadi
 from .exceptions import ConvergenceWarning, TrainingError
@@ -77,10 +78,16 @@ class Problem:
     def __init__(self, cost, cost_grad, terms=None, validation=None):
         self.cost = cost
         self.n = cost.size1_in(0)
+        self._f = numpy_or_casadi(cost)
         self._fg = numpy_or_casadi(cost_grad)
         self._terms = None if terms is None else numpy_or_casadi(terms)
         self.validation = validation
         self.nfev = 0
+
+    def fun(self, x):
+        """The cost alone (line searches need no gradient)."""
+        self.nfev += 1
+        return float(self._f(x)[0].ravel()[0])
 
     def fun_grad(self, x):
         self.nfev += 1
@@ -184,9 +191,12 @@ def minimize(problem, x0, solver="bfgs", *, max_iter=3000, tol=1e-10, verbose=1,
     mon = _Monitor(problem, x0, verbose, record_every, patience, label)
     t0 = time.perf_counter()
     run = _run_bfgs if solver == "bfgs" else _run_ipopt
+    # one BLAS thread: at these matrix sizes threads only contend (measured 44x slower
+    # unpinned on a loaded 2-core machine)
     interrupted = False
     try:
-        x, success, status, message = run(problem, x0, mon, max_iter, tol, verbose, hessian, memory)
+        with threadpool_limits(limits=1, user_api="blas"):
+            x, success, status, message = run(problem, x0, mon, max_iter, tol, verbose, hessian, memory)
     except KeyboardInterrupt:
         interrupted = True
         x, success, status, message = mon.last_finite, False, "interrupted", "interrupted by the user (Ctrl-C)"
@@ -285,7 +295,7 @@ class _FastCost(ca.Callback):
 
     def eval(self, arg):
         try:
-            f, _ = self.problem.fun_grad(np.asarray(arg[0]).ravel())
+            f = self.problem.fun(np.asarray(arg[0]).ravel())
         except KeyboardInterrupt:
             # CasADi turns exceptions in callbacks into a solver failure; remember the
             # Ctrl-C so the run is reported as interrupted, not as failed
