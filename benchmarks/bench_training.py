@@ -74,34 +74,10 @@ HORIZONS = (1, 8)
 
 
 # -- data ---------------------------------------------------------------------------
-def rotating_bar(n_frames, size=51, seed=0):
-    """Stand-in for the pendulum when ``sysid_deep.experiments`` is not available."""
-    rng = np.random.default_rng(seed)
-    u = np.zeros(n_frames)
-    th = np.zeros(n_frames)
-    om = 0.0
-    for t in range(n_frames - 1):
-        u[t + 1] = 0.8 * u[t] + 0.3 * rng.standard_normal()
-        om = 0.7 * om + 0.2 * u[t]
-        th[t + 1] = th[t] + om
-    c = (size - 1) / 2
-    yy, xx = np.mgrid[0:size, 0:size] - c
-    ex, ey = np.cos(th)[:, None, None], np.sin(th)[:, None, None]
-    s = np.clip(xx * ex + yy * ey, 0, c)
-    d = np.hypot(xx - s * ex, yy - s * ey)
-    return sd.IdData(np.clip(1.8 - d, 0, 1), u[:, None], Ts=0.1)
+def load_data(n_frames, seed_train, seed_val):
+    from sysid_deep.experiments import pendulum
 
-
-def load_data(name, n_frames, seed_train, seed_val):
-    if name == "pendulum":
-        try:
-            from sysid_deep.experiments import pendulum
-        except ImportError:
-            print("sysid_deep.experiments.pendulum is not available: using the rotating bar")
-        else:
-            return ("pendulum", pendulum(n_frames=n_frames, seed=seed_train),
-                    pendulum(n_frames=n_frames, seed=seed_val))
-    return "rotating bar", rotating_bar(n_frames, seed=seed_train), rotating_bar(n_frames, seed=seed_val)
+    return "pendulum", pendulum(n_frames=n_frames, seed=seed_train), pendulum(n_frames=n_frames, seed=seed_val)
 
 
 # -- timing helpers -----------------------------------------------------------------
@@ -684,7 +660,6 @@ def machine():
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--data", choices=("pendulum", "bar"), default="pendulum")
     ap.add_argument("--frames", type=int, default=400)
     ap.add_argument("--seed-train", type=int, default=0)
     ap.add_argument("--seed-val", type=int, default=1)
@@ -706,7 +681,7 @@ def main(argv=None):
     ap.add_argument("--skip", nargs="*", default=(), choices=("eval", "quality", "objective"))
     args = ap.parse_args(argv)
     print(machine())
-    name, train, val = load_data(args.data, args.frames, args.seed_train, args.seed_val)
+    name, train, val = load_data(args.frames, args.seed_train, args.seed_val)
     print(f"data: {name}, train seed {args.seed_train}, validation seed {args.seed_val}: {train}")
     S = Setup(train, val)
     ref = None
