@@ -103,8 +103,9 @@ class DeepDynamicalModel(DynamicModel):
         Seeds the NARX initialisation of every restart; the PCA pre-training is
         deterministic.
     verbose : int, default 1
-        0 silent; 1 progress lines (iteration, cost, V_P, V_R, validation FIT_1);
-        2 also the solver's own output.
+        0 silent; 1 a progress bar (tqdm, when installed, else progress lines) with
+        the iteration, cost, V_P, V_R and validation FIT_1; 2 progress lines and the
+        solver's own output.
 
     Attributes
     ----------

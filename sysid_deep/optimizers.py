@@ -104,9 +104,19 @@ class Problem:
 class _Monitor:
     """Bookkeeping shared by both solvers: history, progress, best point, early stop."""
 
-    def __init__(self, problem, x0, verbose, record_every, patience, label):
+    def __init__(self, problem, x0, verbose, record_every, patience, label, max_iter=None):
         self.p = problem
         self.verbose = int(verbose)
+        # verbose=1: a progress bar when tqdm is installed, else a line every 10 records;
+        # verbose>=2: the lines (next to the solver's own output)
+        self.bar = None
+        if self.verbose == 1:
+            try:
+                from tqdm.auto import tqdm
+            except ImportError:  # pragma: no cover - tqdm is an optional extra
+                pass
+            else:
+                self.bar = tqdm(total=max_iter, desc=label, unit="it", leave=True, mininterval=0.5)
         self.every = max(int(record_every), 1)
         self.patience = patience
         self.label = label
@@ -122,6 +132,8 @@ class _Monitor:
     def __call__(self, x, cost):
         self.nit += 1
         it = self.nit
+        if self.bar is not None:
+            self.bar.update(1)
         if np.isfinite(cost):
             self.last_finite = np.array(x, dtype=float)
         if it % self.every and not self._is_first(it):
@@ -137,9 +149,18 @@ class _Monitor:
                 self.stop = True
         for k, v in zip(self.history, (it, cost, vp, vr, val, fit1)):
             self.history[k].append(float(v))
-        if self.verbose and (it % (self.every * 10) == 0 or self._is_first(it)):
+        if self.bar is not None:
+            post = {"cost": f"{cost:.4f}", "V_P": f"{vp:.3f}", "V_R": f"{vr:.3f}"}
+            if not np.isnan(val):
+                post["val FIT_1"] = f"{fit1:.2f}%"
+            self.bar.set_postfix(post, refresh=False)
+        elif self.verbose and (it % (self.every * 10) == 0 or self._is_first(it)):
             extra = "" if np.isnan(val) else f"  val cost {val: .4f}  val FIT_1 {fit1:.2f}%"
             print(f"[{self.label}] iter {it:6d}  cost {cost: .5f}  V_P {vp: .4f}  V_R {vr: .4f}{extra}", flush=True)
+
+    def close(self):
+        if self.bar is not None:
+            self.bar.close()
 
     @staticmethod
     def _is_first(it):
@@ -161,8 +182,9 @@ def minimize(problem, x0, solver="bfgs", *, max_iter=3000, tol=1e-10, verbose=1,
     tol : float
         Convergence tolerance (relative cost decrease for bfgs, IPOPT's ``tol``).
     verbose : int
-        0 silent, 1 a progress line every ``10 * record_every`` iterations, 2 also the
-        solver's own output.
+        0 silent; 1 a progress bar (tqdm, when installed; else a line every
+        ``10 * record_every`` iterations) with the cost, V_P, V_R and validation FIT_1;
+        2 progress lines and the solver's own output.
     record_every : int
         History (and validation) period in iterations.
     patience : int, optional
@@ -188,7 +210,7 @@ def minimize(problem, x0, solver="bfgs", *, max_iter=3000, tol=1e-10, verbose=1,
     f0, _ = problem.fun_grad(x0)
     if not np.isfinite(f0):
         raise TrainingError(f"the training cost is {f0} at the initial parameters; check the data scale")
-    mon = _Monitor(problem, x0, verbose, record_every, patience, label)
+    mon = _Monitor(problem, x0, verbose, record_every, patience, label, max_iter)
     t0 = time.perf_counter()
     run = _run_bfgs if solver == "bfgs" else _run_ipopt
     # one BLAS thread: at these matrix sizes threads only contend (measured 44x slower
@@ -197,7 +219,9 @@ def minimize(problem, x0, solver="bfgs", *, max_iter=3000, tol=1e-10, verbose=1,
     try:
         with threadpool_limits(limits=1, user_api="blas"):
             x, success, status, message = run(problem, x0, mon, max_iter, tol, verbose, hessian, memory)
+        mon.close()
     except KeyboardInterrupt:
+        mon.close()
         interrupted = True
         x, success, status, message = mon.last_finite, False, "interrupted", "interrupted by the user (Ctrl-C)"
         msg = f"training interrupted at iteration {mon.nit}: returning the best parameters so far"

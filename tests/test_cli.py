@@ -81,10 +81,12 @@ def test_identify_writes_models(work, identified):
     proc = identified["joint"]
     assert proc.returncode == 0, proc.stderr
     assert "joint model saved to joint.npz" in proc.stdout and "validation FIT_1" in proc.stdout
-    assert "[joint] iter" in proc.stdout  # progress without -q
+    assert "[joint] iter" in proc.stdout or "joint:" in proc.stderr  # progress (lines or a bar) without -q
     # hitting --max-iter is reported as a one-line warning, not a traceback
     assert "Traceback" not in proc.stderr
-    assert all(line.startswith("sysid-deep: warning: ") for line in proc.stderr.splitlines())
+    # stderr holds one-line warnings and the training's progress bar, nothing else
+    assert all(line.startswith("sysid-deep: warning: ") or line.startswith("joint:") or not line.strip()
+               for line in proc.stderr.splitlines())
     model = sd.load(work / "joint.npz")
     assert isinstance(model, sd.DeepDynamicalModel)
     assert (model.training, model.order, model.max_iter, model.random_state, model.latent_dim) == ("joint", 2, 20, 0, 2)

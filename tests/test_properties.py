@@ -154,7 +154,9 @@ def test_nrmse_is_per_channel(p):
     fit = sd.nrmse_fit(y, yhat)
     assert fit.shape == (y.shape[1],)
     for k in range(y.shape[1]):
-        assert np.array_equal(sd.nrmse_fit(y[:, [k]], yhat[:, [k]]), fit[[k]])
+        # equal up to rounding: numpy reduces a column alone and inside a matrix in other orders
+        alone = sd.nrmse_fit(y[:, [k]], yhat[:, [k]])
+        assert alone == pytest.approx(fit[[k]], rel=1e-12, abs=1e-12) or (np.isinf(alone) and alone == fit[[k]])
         if np.ptp(y[:, k]) > 0:
             ref = 100.0 * (1.0 - np.linalg.norm(e[:, k]) / np.linalg.norm(y[:, k] - y[:, k].mean()))
         else:  # a constant channel: exact or nothing
