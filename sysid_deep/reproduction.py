@@ -22,6 +22,7 @@ import warnings
 from importlib import resources
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from . import experiments
 from .api import compare, costs, identify
@@ -124,6 +125,13 @@ def run(experiment="pendulum", *, seeds=5, quick=False, out="results", n_restart
     """
     if experiment not in EXPERIMENTS:
         raise ValueError(f"experiment must be one of {sorted(EXPERIMENTS)}, got {experiment!r}")
+    # one BLAS thread for the whole run: at these sizes threads only contend (a fresh
+    # environment without OPENBLAS_NUM_THREADS=1 ran a reproduction 4x slower)
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _run(experiment, seeds, quick, out, n_restarts, max_iter, figures, verbose)
+
+
+def _run(experiment, seeds, quick, out, n_restarts, max_iter, figures, verbose):
     if isinstance(seeds, (int, np.integer)):
         if seeds < 1:
             raise ValueError(f"seeds must be >= 1, got {seeds}")
