@@ -374,7 +374,10 @@ def test_order_beyond_numerical_rank_warns():
     G = random_system(11, 2, 1, 1)
     u, y = simulate_system(G, 500, 11)
     with pytest.warns(RuntimeWarning, match="exceeds the numerical rank 2"):
-        N4SID(order=4, block_rows=6).fit(sd.IdData(y, u))
+        model = N4SID(order=4, block_rows=6).fit(sd.IdData(y, u))
+    # the order asked for is kept (with the warning), and the model is not unstable
+    assert model.order_ == 4
+    assert np.max(np.abs(np.linalg.eigvals(model.A_))) < 1.0
 
 
 def _unstable_data(N=300):
@@ -420,9 +423,11 @@ def test_caller_arrays_are_not_mutated():
 def test_no_warnings_on_ordinary_data():
     u, y = _good_data(1000)
     with warnings.catch_warnings():
-        warnings.simplefilter("error")
+        warnings.simplefilter("error")  # any warning fails the test
         m = N4SID().fit(sd.IdData(y, u))
-        m.predict(sd.IdData(y, u), 4)
+        p = m.predict(sd.IdData(y, u), 4)
+    first = m.first_defined(4)
+    assert np.all(np.isfinite(p[first:])) and np.all(np.isnan(p[:first]))
 
 
 # -- the paper's pendulum ------------------------------------------------------------------
