@@ -131,6 +131,16 @@ def model_label(model):
     return getattr(model, "method_name", type(model).__name__)
 
 
+def fit_table_rows(fits, horizons, title, min_width=8):
+    """Rows of a FIT table (header, rule, one row per model) for ``{name: values}``."""
+    width = max(min_width, len(title), *(len(n) for n in fits))
+    head = title.ljust(width) + "".join(f"{'p=' + str(p):>8}" for p in horizons)
+    rows = [head, "-" * len(head)]
+    for name, vals in fits.items():
+        rows.append(name.ljust(width) + "".join(f"{float(v):8.2f}" for v in vals))
+    return rows
+
+
 class CompareResult:
     """FIT of several models at several horizons, scored on the same time steps.
 
@@ -169,11 +179,7 @@ class CompareResult:
         }
 
     def __str__(self):
-        width = max(8, *(len(n) for n in self.fit))
-        head = "FIT_p (%)".ljust(width) + "".join(f"{'p=' + str(p):>8}" for p in self.horizons)
-        rows = [head, "-" * len(head)]
-        for name, vals in self.fit.items():
-            rows.append(name.ljust(width) + "".join(f"{v:8.2f}" for v in vals))
+        rows = fit_table_rows(self.fit, self.horizons, "FIT_p (%)")
         rows.append(f"scored on t = {self.t0}..{self.t0 + self.n_scored - 1} ({self.n_scored} steps)")
         return "\n".join(rows)
 

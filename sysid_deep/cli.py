@@ -136,10 +136,8 @@ def _pyplot(interactive=False):
 
 
 def _simulator(name):
-    try:
-        experiments = importlib.import_module("sysid_deep.experiments")
-    except ImportError as exc:
-        raise ImportError(f"the simulators (sysid_deep.experiments) are not available: {exc}") from None
+    from . import experiments
+
     return {"pendulum": experiments.pendulum, "tile": experiments.moving_tile}[name]
 
 
@@ -187,29 +185,23 @@ def _check_video_path(path):
 def _accepts(method, name):
     import inspect
 
-    from .api import METHODS
+    from .api import _estimator_class
 
-    module, _, cls = METHODS[method].partition(":")
-    return name in inspect.signature(getattr(importlib.import_module(module), cls).__init__).parameters
+    return name in inspect.signature(_estimator_class(method).__init__).parameters
 
 
 def _table(fits, horizons, title):
     """Rows of a FIT table: ``fits`` is ``{name: values}``."""
-    width = max(12, *(len(n) for n in fits))
-    head = title.ljust(width) + "".join(f"{'p=' + str(p):>8}" for p in horizons)
-    rows = [head, "-" * len(head)]
-    for name, vals in fits.items():
-        rows.append(name.ljust(width) + "".join(f"{float(v):8.2f}" for v in vals))
-    return rows
+    from .api import fit_table_rows
+
+    return fit_table_rows(fits, horizons, title, min_width=12)
 
 
 # -- commands --------------------------------------------------------------------------
 
 def _cmd_reproduce(args):
-    try:
-        reproduction = importlib.import_module("sysid_deep.reproduction")
-    except ImportError as exc:
-        raise ImportError(f"sysid_deep.reproduction is not available: {exc}") from None
+    # looked up at call time (not imported at the top) so the CLI starts fast
+    reproduction = importlib.import_module("sysid_deep.reproduction")
     kwargs = {"quick": args.quick, "out": args.out, "verbose": 0 if args.quiet else 1}
     if args.seeds is not None:
         kwargs["seeds"] = args.seeds

@@ -229,11 +229,10 @@ class DeepDynamicalModel(DynamicModel):
             w0 = net.layout.pack({**ae_blocks, **init_narx(net, Z0, None if Us is None else Us.T, rng)})
             label = f"{self.training}" + (f" {r + 1}/{len(seeds)}" if len(seeds) > 1 else "")
             w, stages = self._train(w0, X, Us, residual, X_val, Us_val, residual_val, label)
-            if X_val is not None:
-                score = self._graph(X_val, Us_val, residual_val, "joint" if self.training == "joint" else "prediction").cost
-                score = float(numpy_or_casadi(score)(w)[0].ravel()[0])
-            else:
-                score = float(stages[-1].fun)
+            # the last stage's cost is the one restarts compete on: on validation data
+            # when given (the monitor already evaluated it), else on the training data
+            last = stages[-1]
+            score = last.validation_cost if X_val is not None and np.isfinite(last.validation_cost) else last.fun
             scores.append(score)
             if best is None or score < best[0]:
                 best = (score, w, stages)

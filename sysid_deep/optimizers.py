@@ -55,6 +55,8 @@ class TrainingResult(OptimizeResult):
         Seconds spent.
     solver : str
     stopped_early, interrupted, recovered : bool
+    validation_cost : float
+        Validation cost at ``x`` (NaN without a validation monitor).
     """
 
 
@@ -240,10 +242,11 @@ def minimize(problem, x0, solver="bfgs", *, max_iter=3000, tol=1e-10, verbose=1,
     if f > f0 + 1e-9 * max(1.0, abs(f0)):
         raise TrainingError(f"training diverged: cost rose from {f0:.6g} to {f:.6g} ({solver}, status {status})")
     stopped_early = mon.stop
+    vcost = np.nan
     if problem.validation is not None and mon.best_val < np.inf:
-        vx = problem.validation(x)[0]
-        if mon.best_val < vx:
-            x = mon.best_x
+        vcost = problem.validation(x)[0]
+        if mon.best_val < vcost:
+            x, vcost = mon.best_x, mon.best_val
             f, _ = problem.fun_grad(x)
     if not success and not interrupted and not stopped_early and not warned:
         msg = f"{solver} did not converge: {message} (status {status}) after {mon.nit} iterations"
@@ -254,6 +257,7 @@ def minimize(problem, x0, solver="bfgs", *, max_iter=3000, tol=1e-10, verbose=1,
         x=x, fun=f, success=bool(success or stopped_early), status=status, message=message,
         nit=mon.nit, nfev=problem.nfev, history=mon.history, wall_time=wall, solver=solver,
         stopped_early=stopped_early, interrupted=interrupted, recovered=recovered,
+        validation_cost=float(vcost),
     )
 
 

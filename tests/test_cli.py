@@ -24,8 +24,6 @@ from sysid_deep import cli
 matplotlib.use("Agg")  # in-process `show` without -o must not open a window on a desktop
 
 ROOT = Path(__file__).resolve().parents[1]
-HAS_EXPERIMENTS = importlib.util.find_spec("sysid_deep.experiments") is not None
-HAS_REPRODUCTION = importlib.util.find_spec("sysid_deep.reproduction") is not None and HAS_EXPERIMENTS
 PNG = b"\x89PNG\r\n\x1a\n"
 
 
@@ -99,7 +97,6 @@ def test_identify_writes_models(work, identified):
 
 
 def test_identify_in_process_options(work, capsys):
-    pytest.importorskip("sysid_deep.baselines.n4sid")
     assert cli.main(["identify", str(work / "train.npz"), "--method", "n4sid", "--order", "3",
                      "-o", str(work / "n4sid.npz")]) == 0
     assert "order 3" in capsys.readouterr().out
@@ -182,7 +179,6 @@ def test_show_in_process(work, identified, capsys):
 
 # -- simulate --------------------------------------------------------------------------
 
-@pytest.mark.skipif(not HAS_EXPERIMENTS, reason="sysid_deep.experiments (the simulators) is not there yet")
 def test_simulate(tmp_path):
     proc = run("simulate", "pendulum", "-o", "sim.npz", "--frames", "60", "--seed", "3", "--video", "sim.gif",
                cwd=tmp_path)
@@ -195,7 +191,6 @@ def test_simulate(tmp_path):
     assert iio.improps(tmp_path / "sim.gif").shape[0] == 60
 
 
-@pytest.mark.skipif(not HAS_EXPERIMENTS, reason="sysid_deep.experiments (the simulators) is not there yet")
 def test_simulate_tile_in_process(tmp_path, capsys):
     assert cli.main(["simulate", "tile", "-o", str(tmp_path / "tile.npz"), "--frames", "30"]) == 0
     data = sd.IdData.load(tmp_path / "tile.npz")

@@ -48,7 +48,6 @@ def baselines(bar_data):
 
 @pytest.fixture(scope="module")
 def n4sid(bar_data):
-    pytest.importorskip("sysid_deep.baselines.n4sid")
     return sd.identify(bar_data[0], "n4sid", order=3)
 
 
@@ -266,7 +265,7 @@ def test_singular_values(baselines, n4sid, tmp_path):
 
 
 def test_singular_values_known_order():
-    N4SID = pytest.importorskip("sysid_deep.baselines.n4sid").N4SID
+    from sysid_deep import N4SID
     rng = np.random.default_rng(0)
     u = rng.standard_normal(400)
     x, y = np.zeros(2), np.zeros(400)
@@ -326,7 +325,6 @@ def test_history_of_a_result_without_validation(bar_data):
 # -- compare ---------------------------------------------------------------------------
 
 def test_compare_signals(signals, tmp_path):
-    pytest.importorskip("sysid_deep.baselines.n4sid")
     train, val = signals
     n4, naive = sd.identify(train, "n4sid"), sd.identify(train, "naive")
     fig = plot.compare(val, n4, naive, horizon=2)
@@ -348,7 +346,6 @@ def test_compare_signals(signals, tmp_path):
 
 
 def test_compare_outputs_names_and_images(signals, bar_data, small_deep):
-    pytest.importorskip("sysid_deep.baselines.n4sid")
     train, val = signals
     n4 = sd.identify(train, "n4sid")
     fig = plot.compare(val, n4, outputs=["vel"], names=["linear"])
