@@ -82,6 +82,8 @@ class DeepDynamicalModel(DynamicModel):
     n_restarts : int, default 1
         Trainings from different NARX initialisations; the best is kept, judged on
         ``validation_data`` when given (never on test data), else on the training cost.
+        On the pendulum the restarts' validation costs spread by about 0.2 nats; use
+        about 4 with validation data for numbers you report (the reproduction does).
     early_stopping : bool, default True
         With validation data, stop when the validation cost has not improved for
         ``patience`` iterations. The best point on validation data is returned

@@ -80,7 +80,7 @@ def published_results(experiment=None):
 
 def _settings(experiment, quick, n_restarts, max_iter):
     cfg = EXPERIMENTS[experiment]
-    training = {"max_iter": 3000, "n_restarts": 2, "patience": 500}
+    training = {"max_iter": 3000, "n_restarts": 4, "patience": 500}
     n_frames = cfg["n_frames"]
     if quick:
         # CI smoke run: a few frames and iterations; the numbers are not the paper's

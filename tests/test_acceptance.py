@@ -57,23 +57,18 @@ def test_paper_recipe_has_table_1_shape():
     assert abs(joint.V_R_ - sep.V_R_) <= 0.2
 
 
-@pytest.mark.parametrize("seed", [
-    1,
-    # open in issue 3: the margin at p = 8 is within the spread that rounding alone
-    # moves (joint 89.62 against separate 89.90 after a reformulation of the multi-step
-    # sum that changed nothing but the order of additions; it passed before)
-    pytest.param(2, marks=pytest.mark.xfail(strict=False, reason="issue 3: p=8 margin over separate is fragile")),
-    3,
-])
+@pytest.mark.parametrize("seed", [1, 2, 3])
 def test_joint_beats_separate_at_p8_for_every_seed(seed):
-    """With two restarts chosen on validation data, as the reproduction runs them.
+    """With four restarts chosen on validation data, as the reproduction runs them.
 
-    With a single restart seed 3 misses (joint 89.40 against separate 89.57 at p = 8,
-    measured 2026-12-13): one unlucky NARX initialisation decides it.
+    The restarts differ in the NARX initialisation and their validation costs spread
+    by about 0.2 nats. With two restarts seed 2 missed (joint 89.62 against separate
+    89.90 at p = 8) and with one seed 3 did (89.40 against 89.57); with four the
+    margins are 1.1 to 1.9 points (measured 2026-12-13).
     """
     train, val, test = pendulum(seed=seed), pendulum(seed=seed + 1000), pendulum(seed=seed + 2000)
-    joint = _fit(train, val, "joint", random_state=seed, n_restarts=2)
-    sep = _fit(train, val, "separate", random_state=seed, n_restarts=2)
+    joint = _fit(train, val, "joint", random_state=seed, n_restarts=4)
+    sep = _fit(train, val, "separate", random_state=seed, n_restarts=4)
     cmp = sd.compare(test, joint, sep, horizons=[8], names=["joint", "separate"])
     assert cmp.fit["joint"][0] > cmp.fit["separate"][0]
 
