@@ -79,6 +79,10 @@ class DeepDynamicalModel(DynamicModel):
         default 4 is measured (docs/reproduction.md): with one-step errors alone the
         NARX's errors along directions the decoder ignores are free, and they make
         the rolled-out predictions drift (pendulum FIT_8 about 86 % against 91 %).
+        The price is a blurrier decoder (pendulum V_R about 0.4 nats above separate
+        training's): under a squared error the best prediction of an uncertain
+        future frame is a blurred one, and one decoder serves every horizon. Use 1
+        for the sharpest reconstructions and one-step predictions.
     n_restarts : int, default 1
         Trainings from different NARX initialisations; the best is kept, judged on
         ``validation_data`` when given (never on test data), else on the training cost.
