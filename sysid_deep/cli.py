@@ -207,6 +207,8 @@ def _cmd_reproduce(args):
         kwargs["seeds"] = args.seeds
     if args.max_iter is not None:
         kwargs["max_iter"] = args.max_iter
+    if args.jobs is not None:
+        kwargs["n_jobs"] = args.jobs
     metrics = reproduction.run(args.experiment, **kwargs)
 
     print("\n".join(_summary(metrics)))
@@ -381,6 +383,8 @@ def _build_parser():
     p.add_argument("--quick", action="store_true", help="a small smoke run (few frames and iterations)")
     p.add_argument("--seeds", type=_positive_int, metavar="N", help="number of seeds (default: 5, 1 with --quick)")
     p.add_argument("--max-iter", type=_nonnegative_int, metavar="N", help="override the training iterations")
+    p.add_argument("--jobs", type=_positive_int, metavar="N",
+                   help="seeds identified in parallel (default: one per core; results do not depend on it)")
     p.add_argument("--out", default="results", metavar="DIR", help="output folder (default: results)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress output")
     p.set_defaults(func=_cmd_reproduce)

@@ -99,7 +99,7 @@ def _summary(values):
 
 
 def run(experiment="pendulum", *, seeds=5, quick=False, out="results", n_restarts=None, max_iter=None,
-        figures=True, verbose=1):
+        figures=True, n_jobs=None, verbose=1):
     """Run one of the paper's experiments end to end.
 
     Parameters
@@ -115,8 +115,11 @@ def run(experiment="pendulum", *, seeds=5, quick=False, out="results", n_restart
         Override the training settings of the deep models.
     figures : bool, default True
         Also draw the figures (needs matplotlib).
+    n_jobs : int, optional
+        joblib workers, one seed each (None: one per core, at most one per seed; 1 runs
+        in this process). The results do not depend on it.
     verbose : int, default 1
-        0 silent, 1 one line per model and seed, 2 also the training progress.
+        0 silent, 1 a progress bar over the seeds, 2 also the training progress.
 
     Returns
     -------
@@ -125,13 +128,15 @@ def run(experiment="pendulum", *, seeds=5, quick=False, out="results", n_restart
     """
     if experiment not in EXPERIMENTS:
         raise ValueError(f"experiment must be one of {sorted(EXPERIMENTS)}, got {experiment!r}")
+    if n_jobs is not None and (isinstance(n_jobs, bool) or not isinstance(n_jobs, (int, np.integer)) or n_jobs < 1):
+        raise ValueError(f"n_jobs must be None or an int >= 1, got {n_jobs!r}")
     # one BLAS thread for the whole run: at these sizes threads only contend (a fresh
     # environment without OPENBLAS_NUM_THREADS=1 ran a reproduction 4x slower)
     with threadpool_limits(limits=1, user_api="blas"):
-        return _run(experiment, seeds, quick, out, n_restarts, max_iter, figures, verbose)
+        return _run(experiment, seeds, quick, out, n_restarts, max_iter, figures, n_jobs, verbose)
 
 
-def _run(experiment, seeds, quick, out, n_restarts, max_iter, figures, verbose):
+def _run(experiment, seeds, quick, out, n_restarts, max_iter, figures, n_jobs, verbose):
     if isinstance(seeds, (int, np.integer)):
         if seeds < 1:
             raise ValueError(f"seeds must be >= 1, got {seeds}")
@@ -144,42 +149,20 @@ def _run(experiment, seeds, quick, out, n_restarts, max_iter, figures, verbose):
     paper = published_results(experiment)
 
     methods = tuple(VARIANTS)
-    per_seed = []
-    kept = None
-    progress = _progress(len(seeds) * len(methods), verbose)
-    for seed in seeds:
-        train = simulate(n_frames=n_frames, seed=seed)
-        val = simulate(n_frames=n_frames, seed=seed + 1000)
-        test = simulate(n_frames=n_frames, seed=seed + 2000)
-        models, times = {}, {}
-        for label, (method, extra) in VARIANTS.items():
-            t0 = time.perf_counter()
-            opts, fit_kw = dict(extra), {}
-            if label in DEEP:
-                opts.update({**cfg["model"], **training, "random_state": seed, "verbose": max(verbose - 1, 0)})
-                opts.update(extra)
-                fit_kw = {"validation_data": val}
-            with warnings.catch_warnings():
-                # hitting max_iter is expected in a fixed-budget reproduction; it is recorded
-                warnings.simplefilter("ignore", ConvergenceWarning)
-                models[label] = identify(train, method, **fit_kw, **opts)
-            times[label] = time.perf_counter() - t0
-            progress(f"seed {seed}: {label} identified in {times[label]:.1f} s")
-        cmp = compare(test, *models.values(), horizons=HORIZONS, names=list(models))
-        record = {
-            "seed": seed, "fit_percent": {k: v.tolist() for k, v in cmp.fit.items()},
-            "wall_time_s": times, "scored_t0": cmp.t0, "n_scored": cmp.n_scored,
-            "costs": {},
-        }
-        for name in DEEP + ("n4sid",):
-            m = models[name]
-            record["costs"][name] = {"train": costs(m, train), "test": costs(m, test)}
-            if hasattr(m, "training_result_"):
-                record["costs"][name]["iterations"] = int(sum(r.nit for r in m.stage_results_))
-                record["costs"][name]["restart_scores"] = m.restart_scores_.tolist()
+    from joblib import Parallel, delayed
+
+    n_jobs = min(len(seeds), os.cpu_count() or 1) if n_jobs is None else n_jobs
+    # seeds are independent and each is deterministic, so the workers change nothing
+    # but the wall time; the first seed's models come back for the figures
+    jobs = (delayed(_one_seed)(simulate, cfg["model"], n_frames, training, seed, i == 0, verbose)
+            for i, seed in enumerate(seeds))
+    progress = _progress(len(seeds), verbose, unit="seed")
+    per_seed, kept = [], None
+    for record, first in Parallel(n_jobs=n_jobs, return_as="generator")(jobs):
         per_seed.append(record)
-        if kept is None:
-            kept = (seed, models, train, val, test)
+        kept = kept or first
+        progress(f"seed {record['seed']}: " + ", ".join(f"{k} {v:.0f} s" for k, v in record["wall_time_s"].items()
+                                                      if k in DEEP))
 
     fits = {m: _summary([r["fit_percent"][m] for r in per_seed]) for m in methods}
     table = {
@@ -213,11 +196,49 @@ def _run(experiment, seeds, quick, out, n_restarts, max_iter, figures, verbose):
     return metrics
 
 
+def _one_seed(simulate, model_cfg, n_frames, training, seed, keep, verbose):
+    """Simulate the three records of one seed, identify every variant, score on the test record.
+
+    Returns the seed's record for ``metrics.json`` and, when ``keep``, the models and
+    records for the figures (else None).
+    """
+    with threadpool_limits(limits=1, user_api="blas"):
+        train = simulate(n_frames=n_frames, seed=seed)
+        val = simulate(n_frames=n_frames, seed=seed + 1000)
+        test = simulate(n_frames=n_frames, seed=seed + 2000)
+        models, times = {}, {}
+        for label, (method, extra) in VARIANTS.items():
+            t0 = time.perf_counter()
+            opts, fit_kw = dict(extra), {}
+            if label in DEEP:
+                opts.update({**model_cfg, **training, "random_state": seed, "verbose": max(verbose - 1, 0)})
+                opts.update(extra)
+                fit_kw = {"validation_data": val}
+            with warnings.catch_warnings():
+                # hitting max_iter is expected in a fixed-budget reproduction; it is recorded
+                warnings.simplefilter("ignore", ConvergenceWarning)
+                models[label] = identify(train, method, **fit_kw, **opts)
+            times[label] = time.perf_counter() - t0
+        cmp = compare(test, *models.values(), horizons=HORIZONS, names=list(models))
+        record = {
+            "seed": seed, "fit_percent": {k: v.tolist() for k, v in cmp.fit.items()},
+            "wall_time_s": times, "scored_t0": cmp.t0, "n_scored": cmp.n_scored,
+            "costs": {},
+        }
+        for name in DEEP + ("n4sid",):
+            m = models[name]
+            record["costs"][name] = {"train": costs(m, train), "test": costs(m, test)}
+            if hasattr(m, "training_result_"):
+                record["costs"][name]["iterations"] = int(sum(r.nit for r in m.stage_results_))
+                record["costs"][name]["restart_scores"] = m.restart_scores_.tolist()
+    return record, ((seed, models, train, val, test) if keep else None)
+
+
 def _jsonable(d):
     return {k: (list(v) if isinstance(v, tuple) else v) for k, v in d.items()}
 
 
-def _progress(total, verbose):
+def _progress(total, verbose, unit="model"):
     """A tqdm bar when available and verbose, else plain lines (or nothing)."""
     if not verbose:
         return lambda msg: None
@@ -225,7 +246,7 @@ def _progress(total, verbose):
         from tqdm.auto import tqdm
     except ImportError:  # pragma: no cover - tqdm is an optional extra
         return lambda msg: print(msg, flush=True)
-    bar = tqdm(total=total, unit="model")
+    bar = tqdm(total=total, unit=unit)
 
     def step(msg):
         bar.set_postfix_str(msg)

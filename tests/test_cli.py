@@ -259,6 +259,8 @@ def test_reproduce_calls_run_and_prints_summary(tmp_path, monkeypatch, capsys):
     assert "metrics.json" in out
     cli.main(["reproduce", "pendulum", "--quick", "--out", str(tmp_path / "q")])
     assert calls[-1] == ("pendulum", {"quick": True, "out": str(tmp_path / "q"), "verbose": 1})
+    cli.main(["reproduce", "pendulum", "--jobs", "2", "--out", str(tmp_path / "j"), "-q"])
+    assert calls[-1] == ("pendulum", {"quick": False, "out": str(tmp_path / "j"), "verbose": 0, "n_jobs": 2})
 
 
 # -- errors ------------------------------------------------------------------------------

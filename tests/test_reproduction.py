@@ -1,0 +1,24 @@
+"""sysid_deep.reproduction beyond the CLI smoke run: parallel seeds change nothing but time."""
+
+import pytest
+
+from sysid_deep import reproduction
+
+
+def _numbers(metrics):
+    return [(r["seed"], r["fit_percent"], r["costs"]) for r in metrics["per_seed"]]
+
+
+def test_parallel_seeds_give_the_serial_results(tmp_path):
+    kw = {"seeds": [0, 1], "quick": True, "max_iter": 5, "figures": False, "verbose": 0}
+    serial = reproduction.run("pendulum", out=tmp_path / "serial", n_jobs=1, **kw)
+    parallel = reproduction.run("pendulum", out=tmp_path / "parallel", n_jobs=2, **kw)
+    assert _numbers(parallel) == _numbers(serial)  # bit for bit, in seed order
+    assert parallel["fit_percent"] == serial["fit_percent"]
+    assert [r["seed"] for r in serial["per_seed"]] == [0, 1]
+
+
+@pytest.mark.parametrize("bad", [0, -1, 1.5, True, "2"])
+def test_bad_n_jobs(tmp_path, bad):
+    with pytest.raises(ValueError, match="n_jobs must be None or an int >= 1"):
+        reproduction.run("pendulum", quick=True, out=tmp_path, n_jobs=bad, figures=False, verbose=0)
