@@ -27,9 +27,10 @@ taken at ``t Ts`` and ``u[t]`` is the input held over ``[t Ts, (t + 1) Ts)``, so
 
 Bad arguments raise ``TypeError`` or :class:`~sysid_deep.DataError` (a ``ValueError``)
 naming the argument. Reading image files needs the ``video`` extra (``pip install sysid_deep[video]``:
-imageio and Pillow); GIF, animated PNG/WebP and multi-page TIFF are read by Pillow,
-other video containers (MP4, AVI, MOV, ...) need imageio's FFMPEG plugin
-(``pip install imageio[ffmpeg]``). :func:`from_gymnasium` needs the ``gym`` extra.
+imageio with its FFMPEG plugin, and Pillow); GIF, animated PNG/WebP and multi-page TIFF
+are read by Pillow, other video containers (MP4, AVI, MOV, ...) by the FFMPEG plugin
+(``pip install imageio[ffmpeg]`` adds it to an existing imageio).
+:func:`from_gymnasium` needs the ``gym`` extra.
 """
 
 import glob
