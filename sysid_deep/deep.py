@@ -105,6 +105,15 @@ class DeepDynamicalModel(DynamicModel):
     narx_linear : bool, default False
         Add a linear term to the NARX network (``l(phi) = MLP(phi) + L phi``, the
         structure of MATLAB's nonlinear ARX models).
+    refine_decoder : bool, default False
+        After training, refit the decoder alone on the paper's one-step ``V_R + V_P``,
+        the encoder and the NARX (every feature and predicted feature) held. The
+        multi-step loss blurs the decoder, because the best squared-error prediction
+        of an uncertain frame is a blurred one; the refit sharpens it for
+        reconstruction and short horizons at the price of long ones. Measured on the
+        pendulum (``validation/tradeoff.py``, median of 3 seeds): train V_R -6.85
+        against -6.29, FIT_1 94.5 against 93.1, FIT_8 89.3 against 91.4; it beats
+        ``loss_horizon=1`` at every horizon.
     random_state : int, numpy Generator or None
         Seeds the NARX initialisation of every restart; the PCA pre-training is
         deterministic.
@@ -144,7 +153,7 @@ class DeepDynamicalModel(DynamicModel):
     def __init__(self, order=2, latent_dim=2, hidden=(25, 12, 6), narx_hidden=(4,), pca_components=50,
                  training="joint", solver="bfgs", max_iter=3000, tol=1e-10, loss_horizon=4,
                  n_restarts=1, early_stopping=True, patience=500, hessian="limited-memory",
-                 pretraining="slow", narx_linear=False, random_state=None, verbose=1):
+                 pretraining="slow", narx_linear=False, refine_decoder=False, random_state=None, verbose=1):
         self.order = order
         self.latent_dim = latent_dim
         self.hidden = hidden
@@ -161,6 +170,7 @@ class DeepDynamicalModel(DynamicModel):
         self.hessian = hessian
         self.pretraining = pretraining
         self.narx_linear = narx_linear
+        self.refine_decoder = refine_decoder
         self.random_state = random_state
         self.verbose = verbose
 
@@ -193,8 +203,9 @@ class DeepDynamicalModel(DynamicModel):
         _check_int(self.verbose, "verbose", low=0)
         if not isinstance(self.early_stopping, (bool, np.bool_)):
             raise TypeError(f"early_stopping must be True or False, got {self.early_stopping!r}")
-        if not isinstance(self.narx_linear, (bool, np.bool_)):
-            raise TypeError(f"narx_linear must be True or False, got {self.narx_linear!r}")
+        for name in ("narx_linear", "refine_decoder"):
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                raise TypeError(f"{name} must be True or False, got {getattr(self, name)!r}")
         if not (isinstance(self.tol, numbers.Real) and self.tol > 0):
             raise ValueError(f"tol must be a positive number, got {self.tol!r}")
         return _check_widths(self.hidden, "hidden"), _check_widths(self.narx_hidden, "narx_hidden")
@@ -251,9 +262,11 @@ class DeepDynamicalModel(DynamicModel):
         vp, vr = numpy_or_casadi(terms)(self.params_)
         self.V_P_, self.V_R_ = float(vp.ravel()[0]), float(vr.ravel()[0])
 
-    def _graph(self, X, U, r, kind, w_fixed=None, free=None):
-        return CostGraph(self.net_, X, U, r, self.n_outputs_, kind,
-                         self.loss_horizon if kind != "reconstruction" else 1, w_fixed, free)
+    def _graph(self, X, U, r, stage, w_fixed=None, free=None):
+        # the decoder refit minimises the paper's one-step joint cost
+        kind, horizon = {"reconstruction": ("reconstruction", 1), "refine": ("joint", 1)}.get(
+            stage, (stage, int(self.loss_horizon)))
+        return CostGraph(self.net_, X, U, r, self.n_outputs_, kind, horizon, w_fixed, free)
 
     def _train(self, w0, X, U, r, X_val, U_val, r_val, label):
         """Run the training stages from ``w0``; returns the parameters and stage results."""
@@ -263,6 +276,8 @@ class DeepDynamicalModel(DynamicModel):
         else:
             stages = [("reconstruction", np.concatenate([lay.indices("enc."), lay.indices("dec.")])),
                       ("prediction", lay.indices("narx."))]
+        if self.refine_decoder:
+            stages.append(("refine", lay.indices("dec.")))
         w = np.array(w0)
         results = []
         for kind, free in stages:

@@ -160,6 +160,14 @@ class _Monitor:
             extra = "" if np.isnan(val) else f"  val cost {val: .4f}  val FIT_1 {fit1:.2f}%"
             print(f"[{self.label}] iter {it:6d}  cost {cost: .5f}  V_P {vp: .4f}  V_R {vr: .4f}{extra}", flush=True)
 
+    def start(self):
+        """Score the starting point on validation data: it is a candidate too, so what is
+        returned is never worse there than what was given."""
+        if self.p.validation is not None:
+            val = float(self.p.validation(self.best_x)[0])
+            if np.isfinite(val):
+                self.best_val = val
+
     def close(self):
         if self.bar is not None:
             self.bar.close()
@@ -220,6 +228,7 @@ def minimize(problem, x0, solver="bfgs", *, max_iter=3000, tol=1e-10, verbose=1,
     interrupted = False
     try:
         with threadpool_limits(limits=1, user_api="blas"):
+            mon.start()
             x, success, status, message = run(problem, x0, mon, max_iter, tol, verbose, hessian, memory)
         mon.close()
     except KeyboardInterrupt:

@@ -116,8 +116,11 @@ def run(experiment="pendulum", *, seeds=5, quick=False, out="results", n_restart
     figures : bool, default True
         Also draw the figures (needs matplotlib).
     n_jobs : int, optional
-        joblib workers, one seed each (None: one per core, at most one per seed; 1 runs
-        in this process). The results do not depend on it.
+        joblib workers, one seed each (None: one per available core, at most one per
+        seed; 1 runs in this process). The results do not depend on it. Warnings
+        raised in other workers (other than the ``ConvergenceWarning`` of a fixed
+        training budget, which is recorded and silenced) are printed by the worker
+        and do not reach the caller's warning filters.
     verbose : int, default 1
         0 silent, 1 a progress bar over the seeds, 2 also the training progress.
 
@@ -142,6 +145,8 @@ def _run(experiment, seeds, quick, out, n_restarts, max_iter, figures, n_jobs, v
             raise ValueError(f"seeds must be >= 1, got {seeds}")
         seeds = list(range(1 if quick and seeds == 5 else int(seeds)))
     seeds = [int(s) for s in seeds]
+    if not seeds:
+        raise ValueError("seeds must name at least one seed, got an empty sequence")
     cfg, n_frames, training = _settings(experiment, quick, n_restarts, max_iter)
     simulate = getattr(experiments, cfg["simulator"])
     folder = os.path.join(os.fspath(out), experiment)
@@ -149,9 +154,10 @@ def _run(experiment, seeds, quick, out, n_restarts, max_iter, figures, n_jobs, v
     paper = published_results(experiment)
 
     methods = tuple(VARIANTS)
-    from joblib import Parallel, delayed
+    from joblib import Parallel, cpu_count, delayed
 
-    n_jobs = min(len(seeds), os.cpu_count() or 1) if n_jobs is None else n_jobs
+    # joblib's count honours CPU affinity and container limits, os.cpu_count() does not
+    n_jobs = min(len(seeds), cpu_count()) if n_jobs is None else n_jobs
     # seeds are independent and each is deterministic, so the workers change nothing
     # but the wall time; the first seed's models come back for the figures
     jobs = (delayed(_one_seed)(simulate, cfg["model"], n_frames, training, seed, i == 0, verbose)
@@ -160,7 +166,8 @@ def _run(experiment, seeds, quick, out, n_restarts, max_iter, figures, n_jobs, v
     per_seed, kept = [], None
     for record, first in Parallel(n_jobs=n_jobs, return_as="generator")(jobs):
         per_seed.append(record)
-        kept = kept or first
+        if first is not None:
+            kept = first
         progress(f"seed {record['seed']}: " + ", ".join(f"{k} {v:.0f} s" for k, v in record["wall_time_s"].items()
                                                       if k in DEEP))
 
@@ -204,8 +211,8 @@ def _one_seed(simulate, model_cfg, n_frames, training, seed, keep, verbose):
     """
     with threadpool_limits(limits=1, user_api="blas"):
         train = simulate(n_frames=n_frames, seed=seed)
-        val = simulate(n_frames=n_frames, seed=seed + 1000)
-        test = simulate(n_frames=n_frames, seed=seed + 2000)
+        val = simulate(n_frames=n_frames, seed=seed + experiments.VALIDATION_SEED_OFFSET)
+        test = simulate(n_frames=n_frames, seed=seed + experiments.TEST_SEED_OFFSET)
         models, times = {}, {}
         for label, (method, extra) in VARIANTS.items():
             t0 = time.perf_counter()
@@ -238,7 +245,7 @@ def _jsonable(d):
     return {k: (list(v) if isinstance(v, tuple) else v) for k, v in d.items()}
 
 
-def _progress(total, verbose, unit="model"):
+def _progress(total, verbose, unit):
     """A tqdm bar when available and verbose, else plain lines (or nothing)."""
     if not verbose:
         return lambda msg: None

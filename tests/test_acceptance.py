@@ -57,14 +57,20 @@ def test_paper_recipe_has_table_1_shape():
     assert abs(joint.V_R_ - sep.V_R_) <= 0.2
 
 
-@pytest.mark.parametrize("seed", [1, 2, 3])
+@pytest.mark.parametrize("seed", [
+    1, 2, 3,
+    # beyond the issue's three seeds, and open: joint 90.35 against separate 90.49 at
+    # p = 8 (the reproduction's seed 4, 2026-12-13); the median margin is 1.2 points
+    pytest.param(4, marks=pytest.mark.xfail(strict=False, reason="issue 3: seed 4 misses by 0.14 at p=8")),
+])
 def test_joint_beats_separate_at_p8_for_every_seed(seed):
     """With four restarts chosen on validation data, as the reproduction runs them.
 
     The restarts differ in the NARX initialisation and their validation costs spread
     by about 0.2 nats. With two restarts seed 2 missed (joint 89.62 against separate
     89.90 at p = 8) and with one seed 3 did (89.40 against 89.57); with four the
-    margins are 1.1 to 1.9 points (measured 2026-12-13).
+    margins on seeds 1-3 are 1.1 to 1.9 points (measured 2026-12-13). Seed 0 is the
+    first acceptance test's.
     """
     train, val, test = pendulum(seed=seed), pendulum(seed=seed + 1000), pendulum(seed=seed + 2000)
     joint = _fit(train, val, "joint", random_state=seed, n_restarts=4)

@@ -1,5 +1,7 @@
 """The deep dynamical model: graphs, gradients, pre-training, prediction, persistence."""
 
+import warnings
+
 import casadi as ca
 import numpy as np
 import pytest
@@ -172,6 +174,32 @@ def test_separate_keeps_autoencoder_fixed_in_stage_two(bar_data):
     # the reconstruction stage's result is the auto-encoder that was kept
     assert np.array_equal(m.stage_results_[0].x, m.params_[ae])
     assert m.stage_results_[1].x.size == lay.indices("narx.").size
+
+
+@pytest.mark.parametrize("training", ["joint", "separate"])
+def test_refine_decoder_refits_only_the_decoder_and_lowers_its_cost(bar_data, training):
+    """The refit is one more stage after the same, deterministic training."""
+    train, val = bar_data
+    kw = {"training": training, "pca_components": 8, "hidden": (6, 4), "max_iter": 30, "verbose": 0,
+          "random_state": 0}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", sd.ConvergenceWarning)
+        plain = sd.DeepDynamicalModel(**kw).fit(train, validation_data=val)
+        sharp = sd.DeepDynamicalModel(refine_decoder=True, **kw).fit(train, validation_data=val)
+    assert len(sharp.stage_results_) == len(plain.stage_results_) + 1
+    lay = plain.net_.layout
+    dec = lay.indices("dec.")
+    rest = np.setdiff1d(np.arange(lay.size), dec)
+    assert np.array_equal(sharp.params_[rest], plain.params_[rest])  # encoder and NARX held
+    assert np.array_equal(sharp.encode(val), plain.encode(val))
+    assert not np.array_equal(sharp.params_[dec], plain.params_[dec])
+    # the refit minimises the one-step V_R + V_P from the trained decoder and returns
+    # its best point on validation data, the starting point included
+    def joint(m, data):
+        c = sd.costs(m, data)
+        return c["V_P"] + c["V_R"]
+    assert joint(sharp, val) <= joint(plain, val) + 1e-12
+    assert sharp.stage_results_[-1].x.size == dec.size
 
 
 def test_training_decreases_cost_and_records_history(small_deep):

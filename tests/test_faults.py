@@ -154,7 +154,7 @@ def test_ctrl_c_in_validation_returns_the_best_so_far(solver):
 
     def validation(x):
         calls["n"] += 1
-        if calls["n"] == 4:
+        if calls["n"] == 5:  # call 1 scores the starting point, calls 2.. the iterations
             raise KeyboardInterrupt
         return float(np.sum((x - 1) ** 2)), -3.0
 
@@ -163,6 +163,26 @@ def test_ctrl_c_in_validation_returns_the_best_so_far(solver):
         res = minimize(p, np.zeros(2), solver=solver, verbose=0, record_every=1)
     assert res.interrupted and res.nit == 4
     assert len(res.history["validation"]) == 3  # the recorded iterations before Ctrl-C
+
+
+def test_ctrl_c_while_scoring_the_start_returns_the_start():
+    def validation(x):
+        raise KeyboardInterrupt
+
+    p = _problem(rosenbrock, validation=validation)
+    with pytest.warns(ConvergenceWarning, match="interrupted"):
+        res = minimize(p, np.zeros(2), verbose=0)
+    assert res.interrupted and res.nit == 0
+    assert np.array_equal(res.x, np.zeros(2))
+
+
+@pytest.mark.filterwarnings("ignore::sysid_deep.ConvergenceWarning")
+def test_the_start_is_kept_when_no_iterate_beats_it_on_validation():
+    # validation prefers the start: every iterate moves away from it
+    p = _problem(rosenbrock, validation=lambda x: (float(np.sum(x**2)), -3.0))
+    res = minimize(p, np.zeros(2), verbose=0, record_every=1, max_iter=20)
+    assert np.array_equal(res.x, np.zeros(2))
+    assert res.validation_cost == 0.0
 
 
 def test_ctrl_c_during_deep_training_keeps_a_usable_model(bar_small, monkeypatch):

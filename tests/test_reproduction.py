@@ -10,15 +10,26 @@ def _numbers(metrics):
 
 
 def test_parallel_seeds_give_the_serial_results(tmp_path):
-    kw = {"seeds": [0, 1], "quick": True, "max_iter": 5, "figures": False, "verbose": 0}
-    serial = reproduction.run("pendulum", out=tmp_path / "serial", n_jobs=1, **kw)
-    parallel = reproduction.run("pendulum", out=tmp_path / "parallel", n_jobs=2, **kw)
+    pytest.importorskip("matplotlib")
+    kw = {"seeds": [0, 1], "quick": True, "max_iter": 5, "verbose": 0}
+    serial = reproduction.run("pendulum", out=tmp_path / "serial", n_jobs=1, figures=False, **kw)
+    # the figures are drawn from the first seed's models, which come back from a worker
+    parallel = reproduction.run("pendulum", out=tmp_path / "parallel", n_jobs=2, figures=True, **kw)
     assert _numbers(parallel) == _numbers(serial)  # bit for bit, in seed order
     assert parallel["fit_percent"] == serial["fit_percent"]
     assert [r["seed"] for r in serial["per_seed"]] == [0, 1]
+    assert "latent.png" in parallel["figures"]
+    for name in parallel["figures"]:
+        assert (tmp_path / "parallel" / "pendulum" / name).stat().st_size > 1000
 
 
 @pytest.mark.parametrize("bad", [0, -1, 1.5, True, "2"])
 def test_bad_n_jobs(tmp_path, bad):
     with pytest.raises(ValueError, match="n_jobs must be None or an int >= 1"):
         reproduction.run("pendulum", quick=True, out=tmp_path, n_jobs=bad, figures=False, verbose=0)
+
+
+@pytest.mark.parametrize("seeds", [[], ()])
+def test_empty_seeds(tmp_path, seeds):
+    with pytest.raises(ValueError, match="seeds must name at least one seed"):
+        reproduction.run("pendulum", seeds=seeds, quick=True, out=tmp_path, figures=False, verbose=0)
