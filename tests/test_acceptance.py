@@ -79,6 +79,22 @@ def test_joint_beats_separate_at_p8_for_every_seed(seed):
     assert cmp.fit["joint"][0] > cmp.fit["separate"][0]
 
 
+def test_longer_record_meets_every_pendulum_criterion_with_refine_decoder():
+    """With 1600 training frames (four times the paper's) ``refine_decoder=True`` meets
+    the criteria that conflict on 400 frames: above separate, N4SID and naive at every
+    p = 1..8 and V_R within 0.2 of separate's (docs/reproduction.md; margins of 0.31
+    points or more on seeds 0-2, measured 2026-12-13)."""
+    train, val, test = pendulum(n_frames=1600, seed=0), pendulum(seed=1000), pendulum(seed=2000)
+    sharp = _fit(train, val, "joint", random_state=0, refine_decoder=True)
+    models = {"sharp": sharp, "separate": _fit(train, val, "separate", random_state=0),
+              "n4sid": _fit(train, val, "n4sid"), "naive": _fit(train, val, "naive")}
+    cmp = sd.compare(test, *models.values(), horizons=H, names=list(models))
+    for other in ("separate", "n4sid", "naive"):
+        assert np.all(cmp.fit["sharp"] > cmp.fit[other]), (other, cmp.fit["sharp"], cmp.fit[other])
+    assert abs(sharp.V_R_ - models["separate"].V_R_) <= 0.2
+    assert sharp.V_P_ < models["separate"].V_P_
+
+
 def test_tile_joint_beats_naive():
     train, val, test = moving_tile(seed=0), moving_tile(seed=1000), moving_tile(seed=2000)
     joint = _fit(train, val, "joint", random_state=0, hidden=(25, 12, 8), narx_hidden=(5,))
