@@ -254,6 +254,32 @@ class DynamicModel(BaseEstimator):
                 raise ValueError(f"unknown stored attribute kind {kind!r}")
             setattr(self, name, value)
 
+    def _expected_shapes(self):
+        """``[(name, array, shape)]``: fitted arrays and the shapes the fitted sizes imply.
+
+        Checked when a model is loaded, so a file edited by hand or assembled from two
+        models fails there, naming the array, rather than later in ``predict``.
+        """
+        if self.pca_ is None:
+            return []
+        k = self.pca_.components_.shape[0]
+        return [("pca_ components", self.pca_.components_, (k, self.n_outputs_)),
+                ("pca_ mean", self.pca_.mean_, (self.n_outputs_,))]
+
+    def _feature_dim(self):
+        """Dimension of what the models work on: PCA scores, or the outputs themselves."""
+        return self.pca_.components_.shape[0] if self.pca_ is not None else self.n_outputs_
+
+    def _check_state(self):
+        """Raise ValueError when the fitted arrays do not fit together (see ``_expected_shapes``)."""
+        size = int(np.prod(self.output_shape_))
+        if size != self.n_outputs_:
+            raise ValueError(f"output_shape_ {tuple(self.output_shape_)} holds {size} values, n_outputs_ is {self.n_outputs_}")
+        for name, value, shape in self._expected_shapes():
+            got = np.shape(value)
+            if got != tuple(shape):
+                raise ValueError(f"{name} has shape {got}, expected {tuple(shape)} for this model")
+
     # -- helpers ------------------------------------------------------------------------
     def _to_features(self, data):
         return self.pca_.transform(data.Y) if self.pca_ is not None else np.array(data.Y)

@@ -113,7 +113,8 @@ class DeepDynamicalModel(DynamicModel):
         reconstruction and short horizons at the price of long ones. Measured on the
         pendulum (``validation/tradeoff.py``, median of 3 seeds): train V_R -6.85
         against -6.29, FIT_1 94.5 against 93.1, FIT_8 89.3 against 91.4; it beats
-        ``loss_horizon=1`` at every horizon.
+        ``loss_horizon=1`` at every horizon. Restarts are then compared on the
+        refit's (one-step) validation cost.
     random_state : int, numpy Generator or None
         Seeds the NARX initialisation of every restart; the PCA pre-training is
         deterministic.
@@ -474,15 +475,20 @@ class DeepDynamicalModel(DynamicModel):
         ]
         return arrays, attrs
 
+    def _expected_shapes(self):
+        nu = self.n_inputs_
+        return super()._expected_shapes() + [
+            ("params_", self.params_, (self.net_.n_params,)),
+            ("u_mean_", self.u_mean_, (nu,)), ("u_scale_", self.u_scale_, (nu,)),
+        ]
+
     def _set_state(self, arrays, attrs):
         stages = attrs.pop("stage_results_")
         super()._set_state(arrays, attrs)
         hidden, narx_hidden = self._validate_params()
         self.net_ = AutoencoderNARX(
-            self.pca_.n_components if self.pca_ is not None else self.n_outputs_,
+            self._feature_dim(),
             self.latent_dim, hidden, narx_hidden, self.order, self.n_inputs_, bool(self.narx_linear),
         )
-        if self.net_.n_params != self.params_.size:
-            raise ValueError(f"params_ has {self.params_.size} entries, the architecture needs {self.net_.n_params}")
         self.stage_results_ = [TrainingResult(**r) for r in stages]
         self.training_result_ = self.stage_results_[-1]

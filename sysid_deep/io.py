@@ -154,6 +154,7 @@ def load(path):
         raise ModelFormatError(f"{path} holds unusable {name} settings: {exc}") from None
     try:
         model._set_state(arrays, _from_json(meta["attrs"]))
+        model._check_state()
     except (KeyError, ValueError, TypeError, AttributeError) as exc:
         raise ModelFormatError(f"{path} holds an incomplete {name}: {exc}") from None
     return model

@@ -312,6 +312,32 @@ def test_damaged_files_give_clear_errors(models, tmp_path):
     assert issubclass(ModelFormatError, ValueError)
 
 
+def _swap_array(path, out, name, value):
+    with np.load(path) as f:
+        arrays = {k: f[k] for k in f.files}
+    assert f"a:{name}" in arrays, sorted(arrays)
+    arrays[f"a:{name}"] = value
+    np.savez(out, **arrays)
+    return out
+
+
+@pytest.mark.parametrize("kind,name,value,pattern", [
+    # arrays that load but do not fit the rest of the model: the error names the array
+    ("n4sid", "A_", np.zeros((2, 2)), r"A_ has shape \(2, 2\), expected \(3, 3\)"),
+    ("n4sid", "C_", np.zeros((5, 3)), r"C_ has shape \(5, 3\), expected \(4, 3\)"),
+    ("n4sid", "pca_.components", np.zeros((4, 10)), r"pca_ components has shape \(4, 10\), expected \(4, 49\)"),
+    ("joint", "params_", np.zeros(7), r"params_ has shape \(7,\), expected \(\d+,\)"),
+    ("joint", "u_scale_", np.ones(2), r"u_scale_ has shape \(2,\), expected \(1,\)"),
+    ("joint", "pca_.mean", np.zeros(3), r"pca_ mean has shape \(3,\), expected \(49,\)"),
+])
+def test_arrays_that_do_not_fit_the_model_are_refused_on_load(models, tmp_path, kind, name, value, pattern):
+    m = models[kind]
+    path = m.save(tmp_path / "m.npz")
+    bad = _swap_array(path, tmp_path / "bad.npz", name, value)
+    with pytest.raises(ModelFormatError, match=f"holds an incomplete {type(m).__name__}: {pattern}"):
+        sd.load(bad)
+
+
 class _Interrupted(Exception):
     pass
 

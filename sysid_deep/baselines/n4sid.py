@@ -252,6 +252,12 @@ class N4SID(DynamicModel):
         self._check_params()
         return super().fit(data, validation_data)
 
+    def _expected_shapes(self):
+        n, nu, p = self.order_, self.n_inputs_, self._feature_dim()
+        want = {"A_": (n, n), "B_": (n, nu), "C_": (p, n), "D_": (p, nu), "Q_": (n, n), "S_": (n, p),
+                "R_": (p, p), "P_": (n, n), "K_": (n, p), "Kf_": (n, p), "innovation_cov_": (p, p)}
+        return super()._expected_shapes() + [(k, getattr(self, k), v) for k, v in want.items()]
+
     @property
     def ss_(self):
         """The identified model as a ``control.StateSpace``, built from the stored matrices.
