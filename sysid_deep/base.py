@@ -29,7 +29,15 @@ from .data import IdData, as_float_array
 from .exceptions import DataError
 from .preprocessing import PixelPCA
 
-__all__ = ["DynamicModel", "check_horizon"]
+__all__ = ["DynamicModel", "check_flags", "check_horizon"]
+
+
+def check_flags(obj, *names):
+    """Raise TypeError unless every setting ``names`` of ``obj`` is True or False."""
+    for name in names:
+        value = getattr(obj, name)
+        if not isinstance(value, (bool, np.bool_)):
+            raise TypeError(f"{name} must be True or False, got {value!r}")
 
 
 def check_horizon(horizon, name="horizon"):

@@ -15,7 +15,7 @@ import numpy as np
 from sklearn.utils.validation import check_is_fitted
 
 from ._mxeval import numpy_or_casadi
-from .base import DynamicModel
+from .base import DynamicModel, check_flags
 from .exceptions import DataError
 from .networks import AutoencoderNARX
 from .objectives import CostGraph
@@ -81,8 +81,9 @@ class DeepDynamicalModel(DynamicModel):
         the rolled-out predictions drift (pendulum FIT_8 about 86 % against 91 %).
         The price is a blurrier decoder (pendulum V_R about 0.4 nats above separate
         training's): under a squared error the best prediction of an uncertain
-        future frame is a blurred one, and one decoder serves every horizon. Use 1
-        for the sharpest reconstructions and one-step predictions.
+        future frame is a blurred one, and one decoder serves every horizon. For
+        sharp reconstructions and short horizons keep it and add
+        ``refine_decoder=True``, which measured better than 1 (see there).
     n_restarts : int, default 1
         Trainings from different NARX initialisations; the best is kept, judged on
         ``validation_data`` when given (never on test data), else on the training cost.
@@ -112,9 +113,12 @@ class DeepDynamicalModel(DynamicModel):
         of an uncertain frame is a blurred one; the refit sharpens it for
         reconstruction and short horizons at the price of long ones. Measured on the
         pendulum (``validation/tradeoff.py``, median of 3 seeds): train V_R -6.85
-        against -6.29, FIT_1 94.5 against 93.1, FIT_8 89.3 against 91.4; it beats
-        ``loss_horizon=1`` at every horizon. Restarts are then compared on the
-        refit's (one-step) validation cost.
+        against -6.29, FIT_1 94.5 against 93.1, FIT_8 89.3 against 91.4; in the
+        median it beats ``loss_horizon=1`` at every horizon (on one seed of the three
+        it trails by up to 0.2 points at p >= 5). Restarts are then compared on the
+        refit's (one-step) validation cost. Meant for joint training: after separate
+        training the decoder already minimises V_R for its encoder, and the refit
+        trades V_R for V_P. ``max_iter`` applies to the refit as to every stage.
     random_state : int, numpy Generator or None
         Seeds the NARX initialisation of every restart; the PCA pre-training is
         deterministic.
@@ -202,11 +206,7 @@ class DeepDynamicalModel(DynamicModel):
                     and self.random_state >= 0)):
             raise TypeError(f"random_state must be None, a non-negative int or a numpy Generator, got {self.random_state!r}")
         _check_int(self.verbose, "verbose", low=0)
-        if not isinstance(self.early_stopping, (bool, np.bool_)):
-            raise TypeError(f"early_stopping must be True or False, got {self.early_stopping!r}")
-        for name in ("narx_linear", "refine_decoder"):
-            if not isinstance(getattr(self, name), (bool, np.bool_)):
-                raise TypeError(f"{name} must be True or False, got {getattr(self, name)!r}")
+        check_flags(self, "early_stopping", "narx_linear", "refine_decoder")
         if not (isinstance(self.tol, numbers.Real) and self.tol > 0):
             raise ValueError(f"tol must be a positive number, got {self.tol!r}")
         return _check_widths(self.hidden, "hidden"), _check_widths(self.narx_hidden, "narx_hidden")
@@ -269,8 +269,8 @@ class DeepDynamicalModel(DynamicModel):
             stage, (stage, int(self.loss_horizon)))
         return CostGraph(self.net_, X, U, r, self.n_outputs_, kind, horizon, w_fixed, free)
 
-    def _train(self, w0, X, U, r, X_val, U_val, r_val, label):
-        """Run the training stages from ``w0``; returns the parameters and stage results."""
+    def _stages(self):
+        """``[(stage, free parameter positions or None for all)]`` of the training."""
         lay = self.net_.layout
         if self.training == "joint":
             stages = [("joint", None)]
@@ -279,6 +279,12 @@ class DeepDynamicalModel(DynamicModel):
                       ("prediction", lay.indices("narx."))]
         if self.refine_decoder:
             stages.append(("refine", lay.indices("dec.")))
+        return stages
+
+    def _train(self, w0, X, U, r, X_val, U_val, r_val, label):
+        """Run the training stages from ``w0``; returns the parameters and stage results."""
+        lay = self.net_.layout
+        stages = self._stages()
         w = np.array(w0)
         results = []
         for kind, free in stages:

@@ -154,7 +154,10 @@ def load(path):
         raise ModelFormatError(f"{path} holds unusable {name} settings: {exc}") from None
     try:
         model._set_state(arrays, _from_json(meta["attrs"]))
-        model._check_state()
-    except (KeyError, ValueError, TypeError, AttributeError) as exc:
+    except (KeyError, ValueError, TypeError, AttributeError, IndexError) as exc:
         raise ModelFormatError(f"{path} holds an incomplete {name}: {exc}") from None
+    try:
+        model._check_state()
+    except ValueError as exc:
+        raise ModelFormatError(f"{path} holds an inconsistent {name}: {exc}") from None
     return model

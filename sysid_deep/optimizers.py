@@ -230,13 +230,13 @@ def minimize(problem, x0, solver="bfgs", *, max_iter=3000, tol=1e-10, verbose=1,
         with threadpool_limits(limits=1, user_api="blas"):
             mon.start()
             x, success, status, message = run(problem, x0, mon, max_iter, tol, verbose, hessian, memory)
-        mon.close()
     except KeyboardInterrupt:
-        mon.close()
         interrupted = True
         x, success, status, message = mon.last_finite, False, "interrupted", "interrupted by the user (Ctrl-C)"
         msg = f"training interrupted at iteration {mon.nit}: returning the best parameters so far"
         warnings.warn(ConvergenceWarning(msg, status), stacklevel=2)
+    finally:
+        mon.close()
     wall = time.perf_counter() - t0
     # bfgs stops at the first non-finite trial cost and returns the last finite iterate
     recovered = status == "nonfinite"
@@ -248,15 +248,16 @@ def minimize(problem, x0, solver="bfgs", *, max_iter=3000, tol=1e-10, verbose=1,
         f, _ = problem.fun_grad(x)
         message = f"{message}; the cost became non-finite, stepped back to the last finite iterate"
         warnings.warn(ConvergenceWarning(message, status), stacklevel=2)
-    if f > f0 + 1e-9 * max(1.0, abs(f0)):
-        raise TrainingError(f"training diverged: cost rose from {f0:.6g} to {f:.6g} ({solver}, status {status})")
     stopped_early = mon.stop
     vcost = np.nan
     if problem.validation is not None and mon.best_val < np.inf:
         vcost = problem.validation(x)[0]
-        if mon.best_val < vcost:
+        if not np.isfinite(vcost) or mon.best_val < vcost:
             x, vcost = mon.best_x, mon.best_val
             f, _ = problem.fun_grad(x)
+    # judged on the point returned (the best on validation data when there is one)
+    if f > f0 + 1e-9 * max(1.0, abs(f0)):
+        raise TrainingError(f"training diverged: cost rose from {f0:.6g} to {f:.6g} ({solver}, status {status})")
     if not success and not interrupted and not stopped_early and not warned:
         msg = f"{solver} did not converge: {message} (status {status}) after {mon.nit} iterations"
         warnings.warn(ConvergenceWarning(msg, status), stacklevel=2)

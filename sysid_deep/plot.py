@@ -461,7 +461,7 @@ def _stages(obj):
     """``[(stage name, history dict), ...]`` of a model, a result or a list of results."""
     if hasattr(obj, "stage_results_"):
         results = list(obj.stage_results_)
-        names = ["reconstruction", "prediction"] if getattr(obj, "training", None) == "separate" else ["joint"]
+        names = [name for name, _ in obj._stages()][: len(results)]  # fewer after Ctrl-C
     elif isinstance(obj, Mapping) and "history" in obj:
         results, names = [obj], []
     elif isinstance(obj, (list, tuple)) and obj and all(isinstance(r, Mapping) and "history" in r for r in obj):
@@ -479,8 +479,9 @@ def _stages(obj):
 def history(model_or_result, ax=None):
     """Training cost, V_P, V_R and validation FIT_1 against iteration, for every stage.
 
-    The stages of separate training (reconstruction, then prediction) follow one
-    another on the iteration axis, split by a dotted line. Validation FIT_1 is drawn
+    The stages of a training (separate training's reconstruction and prediction, and
+    the decoder refit of ``refine_decoder=True``) follow one another on the iteration
+    axis, split by a dotted line. Validation FIT_1 is drawn
     on a second y axis when validation data was monitored.
 
     Parameters

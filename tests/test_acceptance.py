@@ -61,7 +61,7 @@ def test_paper_recipe_has_table_1_shape():
     1, 2, 3,
     # beyond the issue's three seeds, and open: joint 90.35 against separate 90.49 at
     # p = 8 (the reproduction's seed 4, 2026-12-13); the median margin is 1.2 points
-    pytest.param(4, marks=pytest.mark.xfail(strict=False, reason="issue 3: seed 4 misses by 0.14 at p=8")),
+    pytest.param(4, marks=pytest.mark.xfail(strict=True, reason="issue 3: seed 4 misses by 0.14 at p=8")),
 ])
 def test_joint_beats_separate_at_p8_for_every_seed(seed):
     """With four restarts chosen on validation data, as the reproduction runs them.

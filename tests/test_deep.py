@@ -199,6 +199,8 @@ def test_refine_decoder_refits_only_the_decoder_and_lowers_its_cost(bar_data, tr
         c = sd.costs(m, data)
         return c["V_P"] + c["V_R"]
     assert joint(sharp, val) <= joint(plain, val) + 1e-12
+    # and here, with a briefly trained decoder, it does lower the training cost
+    assert joint(sharp, train) < joint(plain, train)
     assert sharp.stage_results_[-1].x.size == dec.size
 
 

@@ -185,6 +185,16 @@ def test_the_start_is_kept_when_no_iterate_beats_it_on_validation():
     assert res.validation_cost == 0.0
 
 
+@pytest.mark.filterwarnings("ignore::sysid_deep.ConvergenceWarning")
+def test_the_start_is_kept_when_every_iterate_scores_nan_on_validation():
+    def validation(x):
+        return (0.0 if np.array_equal(x, np.zeros(2)) else np.nan), -3.0
+
+    res = minimize(_problem(rosenbrock, validation=validation), np.zeros(2), verbose=0, record_every=1,
+                   max_iter=20)
+    assert np.array_equal(res.x, np.zeros(2)) and res.validation_cost == 0.0
+
+
 def test_ctrl_c_during_deep_training_keeps_a_usable_model(bar_small, monkeypatch):
     train, val = bar_small
     monkeypatch.setattr(sd.deep, "Problem", _interrupt_after(5))
@@ -214,6 +224,11 @@ def models(bar_small):
             "naive": sd.identify(train, "naive"),
             "n4sid": sd.identify(train, "n4sid", pca_components=4, order=3),
             "joint": sd.identify(train, "joint", random_state=0, **TINY_DEEP),
+            "joint_refine": sd.identify(train, "joint", random_state=0, refine_decoder=True, **TINY_DEEP),
+            # signals: no PCA, and no inputs
+            "n4sid_signals": sd.identify(sd.IdData(train.Y[:, :3]), "n4sid", order=2),
+            "joint_signals": sd.identify(sd.IdData(train.Y[:, :3]), "joint", random_state=0,
+                                         **{**TINY_DEEP, "pca_components": None}),
         }
 
 
@@ -221,10 +236,12 @@ def _fitted(model):
     return {k: v for k, v in vars(model).items() if k.endswith("_") and not k.startswith("_")}
 
 
-@pytest.mark.parametrize("kind", ["naive", "n4sid", "joint"])
+@pytest.mark.parametrize("kind", ["naive", "n4sid", "joint", "joint_refine", "n4sid_signals", "joint_signals"])
 def test_round_trip_is_bit_exact(models, bar_small, tmp_path, kind):
     m = models[kind]
     _, val = bar_small
+    if kind.endswith("_signals"):
+        val = sd.IdData(val.Y[:, :3])
     m2 = sd.load(m.save(tmp_path / f"{kind}.npz"))
     assert type(m2) is type(m) and m2.get_params() == m.get_params()
     a, b = _fitted(m), _fitted(m2)
@@ -334,7 +351,7 @@ def test_arrays_that_do_not_fit_the_model_are_refused_on_load(models, tmp_path, 
     m = models[kind]
     path = m.save(tmp_path / "m.npz")
     bad = _swap_array(path, tmp_path / "bad.npz", name, value)
-    with pytest.raises(ModelFormatError, match=f"holds an incomplete {type(m).__name__}: {pattern}"):
+    with pytest.raises(ModelFormatError, match=f"holds an inconsistent {type(m).__name__}: {pattern}"):
         sd.load(bad)
 
 

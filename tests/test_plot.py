@@ -313,6 +313,14 @@ def test_history_stages_follow_each_other(separate, tmp_path):
     _save(fig, tmp_path, "history_separate")
 
 
+def test_history_names_the_decoder_refit(bar_data):
+    m = _fit(*bar_data, refine_decoder=True)
+    ax = plot.history(m).axes[0]
+    assert [t.get_text() for t in ax.texts] == ["joint", "refine"]
+    boundary = [ln for ln in ax.get_lines() if ln.get_label().startswith("_")]
+    assert len(boundary) == 1 and boundary[0].get_xdata()[0] == m.stage_results_[0].history["iteration"][-1]
+
+
 def test_history_of_a_result_without_validation(bar_data):
     train, _ = bar_data
     m = _fit(train)

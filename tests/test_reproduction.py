@@ -9,18 +9,23 @@ def _numbers(metrics):
     return [(r["seed"], r["fit_percent"], r["costs"]) for r in metrics["per_seed"]]
 
 
+KW = {"seeds": [0, 1], "quick": True, "max_iter": 5, "verbose": 0}
+
+
 def test_parallel_seeds_give_the_serial_results(tmp_path):
-    pytest.importorskip("matplotlib")
-    kw = {"seeds": [0, 1], "quick": True, "max_iter": 5, "verbose": 0}
-    serial = reproduction.run("pendulum", out=tmp_path / "serial", n_jobs=1, figures=False, **kw)
-    # the figures are drawn from the first seed's models, which come back from a worker
-    parallel = reproduction.run("pendulum", out=tmp_path / "parallel", n_jobs=2, figures=True, **kw)
+    serial = reproduction.run("pendulum", out=tmp_path / "serial", n_jobs=1, figures=False, **KW)
+    parallel = reproduction.run("pendulum", out=tmp_path / "parallel", n_jobs=2, figures=False, **KW)
     assert _numbers(parallel) == _numbers(serial)  # bit for bit, in seed order
     assert parallel["fit_percent"] == serial["fit_percent"]
     assert [r["seed"] for r in serial["per_seed"]] == [0, 1]
-    assert "latent.png" in parallel["figures"]
-    for name in parallel["figures"]:
-        assert (tmp_path / "parallel" / "pendulum" / name).stat().st_size > 1000
+
+
+def test_parallel_run_draws_the_figures_from_a_workers_models(tmp_path):
+    pytest.importorskip("matplotlib")
+    metrics = reproduction.run("pendulum", out=tmp_path, n_jobs=2, figures=True, **KW)
+    assert "latent.png" in metrics["figures"]
+    for name in metrics["figures"]:
+        assert (tmp_path / "pendulum" / name).stat().st_size > 1000
 
 
 @pytest.mark.parametrize("bad", [0, -1, 1.5, True, "2"])

@@ -89,8 +89,9 @@ def _models(seed, restarts, loss_horizons, train_frames):
     val = pendulum(seed=seed + VALIDATION_SEED_OFFSET)
     kw = {"validation_data": val, "random_state": seed, "n_restarts": restarts, "verbose": 0}
     models = {f"joint, loss_horizon={k}": sd.identify(train, "joint", loss_horizon=k, **kw) for k in loss_horizons}
-    # the default model with its decoder refitted (with one restart, the same encoder
-    # and NARX as the loss_horizon=4 row, bit for bit)
+    # the default model with its decoder refitted: with one restart the same encoder and
+    # NARX as the loss_horizon=4 row, bit for bit (with more, the restarts are compared
+    # on the refit's cost and the kept one may differ)
     models["joint, refine_decoder"] = sd.identify(train, "joint", refine_decoder=True, **kw)
     models["separate"] = sd.identify(train, "separate", **kw)
     models["n4sid"] = sd.identify(train, "n4sid")
@@ -130,8 +131,9 @@ def main(argv=None):
             row = {"seed": seed}
             for name, m in models.items():
                 row[name] = {"fit_percent": cmp.fit[name].tolist()}
-                if name != "naive":
-                    row[name] |= {"V_R_train": sd.costs(m, train)["V_R"], "V_R_test": sd.costs(m, test)["V_R"]}
+                # naive has no reconstruction: null in the JSON, nan in the table
+                v_r = (sd.costs(m, train)["V_R"], sd.costs(m, test)["V_R"]) if name != "naive" else (None, None)
+                row[name] |= {"V_R_train": v_r[0], "V_R_test": v_r[1]}
             out["per_seed"].append(row)
             print(f"seed {seed} done", flush=True)
     if out["per_seed"]:
@@ -143,16 +145,15 @@ def main(argv=None):
         for name in out["per_seed"][0]:
             if name == "seed":
                 continue
-            rows = [[r[name].get("V_R_train", np.nan), r[name].get("V_R_test", np.nan), *r[name]["fit_percent"]]
-                    for r in out["per_seed"]]
-            med = np.median(np.array(rows), axis=0)
-            out["median"][name] = dict(zip(cols, med.tolist()))
+            rows = [[r[name]["V_R_train"], r[name]["V_R_test"], *r[name]["fit_percent"]] for r in out["per_seed"]]
+            med = np.median(np.array(rows, dtype=float), axis=0)
+            out["median"][name] = {c: (float(v) if np.isfinite(v) else None) for c, v in zip(cols, med)}
             print(f"{name:24s}" + "".join(f"{v:9.2f}" for v in med))
     folder = os.path.dirname(a.out)
     if folder:
         os.makedirs(folder, exist_ok=True)
     with open(a.out, "w") as fh:
-        json.dump(out, fh, indent=1)
+        json.dump(out, fh, indent=1, allow_nan=False)
     print(f"written to {a.out}")
     return 0
 

@@ -32,7 +32,7 @@ from numpy.lib.stride_tricks import sliding_window_view
 from scipy.signal import lfilter
 from sklearn.utils.validation import check_is_fitted
 
-from ..base import DynamicModel, check_horizon
+from ..base import DynamicModel, check_flags, check_horizon
 from ..exceptions import DataError
 
 __all__ = ["N4SID", "WEIGHTINGS"]
@@ -228,9 +228,7 @@ class N4SID(DynamicModel):
             raise ValueError(f"weighting must be one of {', '.join(WEIGHTINGS)}, got {self.weighting!r}")
         if not isinstance(self.factorization, str) or self.factorization not in ("auto", "qr"):
             raise ValueError(f"factorization must be 'auto' or 'qr', got {self.factorization!r}")
-        for name in ("stable", "feedthrough"):
-            if not isinstance(getattr(self, name), (bool, np.bool_)):
-                raise TypeError(f"{name} must be True or False, got {getattr(self, name)!r}")
+        check_flags(self, "stable", "feedthrough")
 
     def fit(self, data, validation_data=None):
         """Identify the model from training data.
