@@ -221,16 +221,14 @@ def test_naive_fit_matches_paper(name, sim):
 
 
 # -- argument checks ---------------------------------------------------------------------
-def test_bad_arguments():
-    with pytest.raises(ValueError, match="n_frames"):
-        pendulum(n_frames=1)
-    with pytest.raises(TypeError, match="n_frames"):
-        moving_tile(n_frames=10.0)
-    with pytest.raises(ValueError, match="does not fit"):
-        pendulum(size=21)
-    with pytest.raises(ValueError, match="does not fit"):
-        moving_tile(side=60)
-    with pytest.raises(ValueError, match="drift"):
-        moving_tile(drift=1.0)
-    with pytest.raises(ValueError, match="damping"):
-        pendulum(damping=0)
+@pytest.mark.parametrize("sim,kwargs,exc,match", [
+    (pendulum, {"n_frames": 1}, ValueError, "n_frames"),
+    (moving_tile, {"n_frames": 10.0}, TypeError, "n_frames"),
+    (pendulum, {"size": 21}, ValueError, "does not fit"),
+    (moving_tile, {"side": 60}, ValueError, "does not fit"),
+    (moving_tile, {"drift": 1.0}, ValueError, "drift"),
+    (pendulum, {"damping": 0}, ValueError, "damping"),
+])
+def test_bad_arguments(sim, kwargs, exc, match):
+    with pytest.raises(exc, match=match):
+        sim(**kwargs)
