@@ -21,7 +21,7 @@ from .exceptions import ConvergenceWarning, DataError, warn_external
 from .networks import AutoencoderNARX
 from .numpy_eval import numpy_or_casadi
 from .objectives import CostGraph
-from .optimizers import HESSIANS, SOLVERS, Problem, TrainingResult, minimize
+from .optimizers import HESSIANS, SOLVERS, Problem, TrainingResult, _Plateau, minimize
 from .predictor import regressor, rollout
 from .pretraining import init_narx, narx_hidden_layers, narx_output_layer, pretrain_autoencoder
 from .stages import training_stages
@@ -137,6 +137,22 @@ class DeepDynamicalModel(DynamicModel):
         noise the encoder would see through the orthonormal basis. One corruption is
         drawn per restart (seeded by ``random_state``); validation costs use the
         validation data as given. 0 trains the plain auto-encoder.
+    subsequence_length : int or None, default None
+        Train on random subsequences of the training record instead of the whole of it
+        (truncated rollouts, as SUBNET's encoder method trains; for long records, where
+        an iteration on the full batch costs too much time or memory). Each round draws
+        ``n_subsequences`` windows of this many samples, uniformly from the record,
+        and runs ``resample_every`` solver iterations on them (L-BFGS needs one fixed
+        objective for its line search and memory; each round starts a fresh memory from
+        the previous round's parameters). The plateau rule and ``max_iter`` count the
+        iterations of all rounds; the rule is checked at the end of each round, on the
+        validation cost when ``validation_data`` is given, else on the round's training
+        cost. None (default) trains on the full batch; a window covering the record
+        (one window of ``N`` samples, ``resample_every >= max_iter``) is the full batch.
+    n_subsequences : int, default 16
+        Windows per round (with ``subsequence_length``).
+    resample_every : int, default 100
+        Solver iterations per draw of windows (with ``subsequence_length``).
     n_jobs : int or None, default None
         Number of joblib workers for the restarts (None: joblib's default, one unless a
         ``joblib.parallel_config`` says otherwise, e.g. a dask cluster; -1: one per
@@ -181,8 +197,8 @@ class DeepDynamicalModel(DynamicModel):
                  training="joint", solver="bfgs", max_iter=3000, tol=1e-10, loss_horizon=4,
                  n_restarts=1, early_stopping=True, patience=500, plateau_window=PLATEAU_WINDOW,
                  plateau_tol="auto", hessian="limited-memory", pretraining="slow", narx_linear=False,
-                 refine_decoder=False, denoising=0.0, n_jobs=None, random_state=None,
-                 verbose=1):
+                 refine_decoder=False, denoising=0.0, subsequence_length=None, n_subsequences=16,
+                 resample_every=100, n_jobs=None, random_state=None, verbose=1):
         self.order = order
         self.latent_dim = latent_dim
         self.hidden = hidden
@@ -203,6 +219,9 @@ class DeepDynamicalModel(DynamicModel):
         self.narx_linear = narx_linear
         self.refine_decoder = refine_decoder
         self.denoising = denoising
+        self.subsequence_length = subsequence_length
+        self.n_subsequences = n_subsequences
+        self.resample_every = resample_every
         self.n_jobs = n_jobs
         self.random_state = random_state
         self.verbose = verbose
@@ -216,8 +235,10 @@ class DeepDynamicalModel(DynamicModel):
     def _check_settings(self):
         """Validate the settings; returns the encoder and NARX hidden widths as tuples."""
         for name, low in (("order", 1), ("latent_dim", 1), ("max_iter", 0), ("loss_horizon", 1),
-                          ("n_restarts", 1), ("patience", 1), ("plateau_window", 1)):
+                          ("n_restarts", 1), ("patience", 1), ("plateau_window", 1), ("n_subsequences", 1),
+                          ("resample_every", 1)):
             check_int(getattr(self, name), name, low)
+        check_int(self.subsequence_length, "subsequence_length", 1, allow_none=True)
         check_int(self.pca_components, "pca_components", 1, allow_none=True)
         check_choice(self.training, "training", TRAININGS)
         check_choice(self.solver, "solver", SOLVERS)
@@ -244,6 +265,9 @@ class DeepDynamicalModel(DynamicModel):
                 f"data has N={N} samples, too short for order={n} and loss_horizon={self.loss_horizon}: "
                 f"need at least {need}"
             )
+        if self.subsequence_length is not None and self.subsequence_length < need:
+            raise DataError(f"subsequence_length={self.subsequence_length} is too short for order={n} and "
+                            f"loss_horizon={self.loss_horizon}: need at least {need}")
         if X_val is not None and X_val.shape[0] < need:
             raise DataError(f"validation_data has N={X_val.shape[0]} samples, need at least {need}")
         if U is not None:
@@ -285,9 +309,9 @@ class DeepDynamicalModel(DynamicModel):
         vp, vr = numpy_or_casadi(terms)(self.params_)
         self.V_P_, self.V_R_ = float(vp.ravel()[0]), float(vr.ravel()[0])
 
-    def _graph(self, X, U, r, stage, w_fixed=None, free=None, X_input=None):
+    def _graph(self, X, U, r, stage, w_fixed=None, free=None, X_input=None, stride=1):
         return CostGraph(self.net_, X, U, r, self.n_outputs_, stage.cost, stage.loss_horizon, w_fixed, free,
-                         X_input)
+                         X_input, stride)
 
     def _restart(self, r, seed, n, ae_blocks, Z0, data):
         """Train restart ``r`` of ``n`` from the NARX initialisation of ``seed``."""
@@ -298,7 +322,9 @@ class DeepDynamicalModel(DynamicModel):
         # a generator of its own, so the NARX initialisation is the same with and without
         X_in = None if not self.denoising else (
             data[0] + float(self.denoising) * np.random.default_rng([int(seed), 1]).standard_normal(data[0].shape))
-        return (r,) + self._train(w0, *data, label, X_in)
+        # and a third for the windows of subsequence training
+        windows = np.random.default_rng([int(seed), 2])
+        return (r,) + self._train(w0, *data, label, X_in, windows)
 
     def _restarts(self, seeds, ae_blocks, Z0, data):
         """``(r, parameters, stage results)`` of every restart, in order.
@@ -320,10 +346,11 @@ class DeepDynamicalModel(DynamicModel):
         jobs = (delayed(quiet._restart)(r, seed, n, ae_blocks, Z0, data) for r, seed in enumerate(seeds))
         return Parallel(n_jobs=self.n_jobs, verbose=5 if self.verbose else 0)(jobs)
 
-    def _train(self, w0, X, U, r, X_val, U_val, r_val, label, X_in=None):
+    def _train(self, w0, X, U, r, X_val, U_val, r_val, label, X_in=None, windows=None):
         """Run the training stages from ``w0``; returns the parameters and stage results.
 
-        ``X_in``: the corrupted encoder inputs of a denoising auto-encoder (None: ``X``).
+        ``X_in``: the corrupted encoder inputs of a denoising auto-encoder (None: ``X``);
+        ``windows``: the generator of subsequence training's windows.
         """
         net = self.net_
         lay = net.layout
@@ -333,7 +360,6 @@ class DeepDynamicalModel(DynamicModel):
             free = None if stage.free is None else np.concatenate([lay.indices(p) for p in stage.free])
             if stage.refit_narx_output:
                 w = self._refit_narx_output(w, X, U)
-            g = self._graph(X, U, r, stage, w, free, X_in)
             validation = None
             if X_val is not None:
                 vfun = numpy_or_casadi(self._graph(X_val, U_val, r_val, stage, w, free).cost_terms)
@@ -342,19 +368,59 @@ class DeepDynamicalModel(DynamicModel):
                     J, vp = vfun(x)
                     return float(J.ravel()[0]), float(vp.ravel()[0])
 
-            problem = Problem(g.cost, g.cost_grad_terms, g.terms, validation)
-            res = minimize(
-                problem, w[g.free], self.solver, max_iter=int(self.max_iter), tol=float(self.tol),
-                verbose=self.verbose, patience=int(self.patience) if (self.early_stopping and X_val is not None) else None,
+            opts = dict(
+                tol=float(self.tol), verbose=self.verbose, hessian=self.hessian, warn=False,
+                patience=int(self.patience) if (self.early_stopping and X_val is not None) else None,
                 plateau=self._plateau(X_val is not None),
-                hessian=self.hessian, label=f"{label}:{stage.name}" if len(self.stages_) > 1 else label, warn=False,
+                label=f"{label}:{stage.name}" if len(self.stages_) > 1 else label,
             )
+            if self.subsequence_length is None:
+                g = self._graph(X, U, r, stage, w, free, X_in)
+                res = minimize(Problem(g.cost, g.cost_grad_terms, g.terms, validation), w[g.free], self.solver,
+                               max_iter=int(self.max_iter), **opts)
+                w = g.full(res.x)
+            else:
+                w, res = self._train_windows(w, (X, U, r, X_in), stage, free, validation, windows, opts)
             res.stage = stage
-            w = g.full(res.x)
             results.append(res)
             if res.interrupted:
                 break
         return w, results
+
+    def _train_windows(self, w, data, stage, free, validation, rng, opts):
+        """One stage on random subsequences: rounds of ``resample_every`` iterations.
+
+        Returns the parameters and one TrainingResult for the whole stage (histories
+        joined, iterations counted over the rounds).
+        """
+        X, U, r, X_in = data
+        N, L, B = X.shape[0], min(int(self.subsequence_length), X.shape[0]), int(self.n_subsequences)
+        max_iter, every = int(self.max_iter), int(self.resample_every)
+        plateau = None if opts["plateau"] is None else _Plateau(*opts["plateau"])
+        opts = {**opts, "plateau": None, "patience": None}
+        rounds, done, best, stopped = [], 0, (np.inf, w), False
+        while True:
+            # time-major: row t * B + b is time t of window b (CostGraph's stride)
+            rows = (rng.integers(0, N - L + 1, size=B)[None, :] + np.arange(L)[:, None]).ravel()
+            g = self._graph(X[rows], None if U is None else U[rows], r[rows], stage, w, free,
+                            None if X_in is None else X_in[rows], stride=B)
+            res = minimize(Problem(g.cost, g.cost_grad_terms, g.terms, validation), w[g.free], self.solver,
+                           max_iter=min(every, max_iter - done), **opts)
+            w = g.full(res.x)
+            done += res.nit
+            rounds.append(res)
+            score = res.validation_cost if validation is not None else res.fun
+            if score < best[0]:
+                best = (score, w)
+            if res.interrupted or res.recovered or done >= max_iter or res.nit == 0:
+                break
+            if plateau is not None and plateau.update(done, score):
+                stopped = True
+                break
+        if validation is not None:
+            w = best[1]
+        vcost = best[0] if validation is not None else np.nan
+        return w, _join_rounds(rounds, g.free, w, vcost, stopped, done >= max_iter, max_iter, plateau)
 
     def _refit_narx_output(self, w, X, U):
         """``w`` with the NARX output layer refitted to the features of its encoder."""
@@ -618,6 +684,38 @@ class DeepDynamicalModel(DynamicModel):
         self.stages_ = training_stages(self.training, int(self.loss_horizon), bool(self.refine_decoder))
         self.stage_results_ = [TrainingResult(**r, stage=st) for r, st in zip(stages, self.stages_)]
         self.training_result_ = self.stage_results_[-1]
+
+
+def _join_rounds(rounds, free, w, vcost, stopped, exhausted, max_iter, plateau):
+    """One TrainingResult for the rounds of subsequence training.
+
+    A round that ends at its share of the iterations is the normal case, not a
+    failure: only an interruption, a non-finite cost, or the whole ``max_iter``
+    spent without reaching the plateau is reported.
+    """
+    history, offset = {k: [] for k in rounds[0].history}, 0
+    for res in rounds:
+        for k, v in res.history.items():
+            history[k] += [x + offset for x in v] if k == "iteration" else list(v)
+        offset += res.nit
+    last = rounds[-1]
+    notes = [n for res in rounds if res.interrupted or res.recovered for n in res.warnings]
+    nit = sum(res.nit for res in rounds)
+    if stopped:
+        message = (f"stopped at the plateau: cost fell by less than {plateau.tol:g} in {plateau.window} "
+                   f"iterations ({len(rounds)} rounds of random subsequences)")
+    elif exhausted and not notes:
+        message = f"max_iter={max_iter} iterations in {len(rounds)} rounds of random subsequences"
+        notes.append(f"{last.solver} did not converge: {message}")
+    else:
+        message = f"{last.message} ({len(rounds)} rounds of random subsequences)"
+    return TrainingResult(
+        x=np.asarray(w)[free], fun=last.fun, success=not notes, status=last.status, message=message, nit=nit,
+        nfev=sum(res.nfev for res in rounds), history=history, wall_time=sum(res.wall_time for res in rounds),
+        solver=last.solver, stopped_early=stopped, interrupted=last.interrupted,
+        recovered=any(res.recovered for res in rounds), validation_cost=float(vcost),
+        warnings=notes,
+    )
 
 
 def _warn_once(results, max_iter):

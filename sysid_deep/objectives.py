@@ -56,6 +56,11 @@ class CostGraph:
     X_input : ndarray, shape (N, d), optional
         What the encoder sees, when it is not ``X``: a denoising auto-encoder (Vincent
         et al. 2008) encodes corrupted inputs and is scored against the clean ``X``.
+    stride : int, default 1
+        Number of records interleaved in the rows of ``X``, ``U``, ``residual`` (and
+        ``X_input``), time-major: row ``t * stride + w`` is time ``t`` of record ``w``
+        (random subsequences of a long record). Each record is rolled out on its own,
+        and the costs are the means over all of them; 1 is one record.
 
     Attributes
     ----------
@@ -78,13 +83,15 @@ class CostGraph:
     """
 
     def __init__(self, net, X, U, residual, n_pixels, kind="joint", loss_horizon=1, w_fixed=None, free=None,
-                 X_input=None):
+                 X_input=None, stride=1):
         if kind not in KINDS:
             raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
-        n = net.order
+        n, s = net.order, int(stride)
         N = X.shape[0]
-        if N <= n + loss_horizon - 1:
-            raise ValueError(f"a record of N={N} is too short for order={n} and loss_horizon={loss_horizon}")
+        if s < 1 or N % s:
+            raise ValueError(f"stride must be a positive divisor of the N={N} rows, got {stride!r}")
+        if N // s <= n + loss_horizon - 1:
+            raise ValueError(f"a record of N={N // s} is too short for order={n} and loss_horizon={loss_horizon}")
         free = np.arange(net.n_params) if free is None else np.asarray(free, dtype=int)
         self.free = free
         self.w_fixed = np.zeros(net.n_params) if w_fixed is None else np.array(w_fixed, dtype=float)
@@ -98,17 +105,17 @@ class CostGraph:
         V_R = ca.log((ca.sumsqr(Xc - net.decoder(P, Z)) + r.sum()) / (2.0 * N * n_pixels))
 
         horizon = int(loss_horizon)
-        preds = rollout(lambda Phi: net.step(P, Phi), Z, Uc, n, horizon)
+        preds = rollout(lambda Phi: net.step(P, Phi), Z, Uc, n, horizon, s)
         # one decoder call and one error sum for every horizon: one product per layer
         # and one reduction instead of k (docs/performance.md)
         dec = net.decoder(P, ca.horzcat(*preds))
         K1 = preds[0].shape[1]
-        V_P = ca.log((ca.sumsqr(Xc[:, n:] - dec[:, :K1]) + r[n:].sum()) / (2.0 * K1 * n_pixels))
+        V_P = ca.log((ca.sumsqr(Xc[:, n * s :] - dec[:, :K1]) + r[n * s :].sum()) / (2.0 * K1 * n_pixels))
         if horizon == 1:
             V_Pk = V_P
         else:
-            targets = np.hstack([X.T[:, n - 1 + j :] for j in range(1, horizon + 1)])
-            res = sum(r[n - 1 + j :].sum() for j in range(1, horizon + 1))
+            targets = np.hstack([X.T[:, (n - 1 + j) * s :] for j in range(1, horizon + 1)])
+            res = sum(r[(n - 1 + j) * s :].sum() for j in range(1, horizon + 1))
             V_Pk = ca.log((ca.sumsqr(ca.DM(targets) - dec) + res) / (2.0 * targets.shape[1] * n_pixels))
         J = {"joint": V_R + V_Pk, "reconstruction": V_R, "prediction": V_Pk}[kind]
         self._x, self._J, self._VP, self._VR = x, J, V_P, V_R

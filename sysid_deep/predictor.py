@@ -34,7 +34,7 @@ def regressor(z_lags, u_lags):
     return _vcat([b for pair in zip(z_lags, u_lags) for b in pair])
 
 
-def rollout(step, Z, U, order, horizon):
+def rollout(step, Z, U, order, horizon, stride=1):
     """Iterate the one-step predictor from every origin of a record.
 
     Parameters
@@ -50,6 +50,11 @@ def rollout(step, Z, U, order, horizon):
         NARX order ``n``.
     horizon : int
         Number of steps ``p >= 1``.
+    stride : int, default 1
+        Number of records interleaved along the columns, time-major: column
+        ``t * stride + w`` is time ``t`` of record ``w`` (random subsequences of a
+        long record trained as one batch). Every record is rolled out on its own;
+        1 is one record.
 
     Returns
     -------
@@ -58,18 +63,20 @@ def rollout(step, Z, U, order, horizon):
         prediction made at origin ``o = order - 1 + i`` from the measured features
         ``z_o ... z_{o-n+1}`` and the known inputs up to ``t - 1``. ``K_j = N - order - j + 1``,
         so column ``i`` of every horizon shares its origin and ``out[j-1]`` targets
-        ``Z[:, order - 1 + j:]``.
+        ``Z[:, order - 1 + j:]`` (with ``stride`` s: ``K_j * s`` columns, interleaved
+        as ``Z``, targeting ``Z[:, (order - 1 + j) * s:]``).
     """
-    n = order
-    N = Z.shape[1]
+    n, s = order, int(stride)
+    N = Z.shape[1] // s
     K = N - n
-    # lag k + 1 of the step taken at origin o is time o - k
-    z_lags = [Z[:, n - 1 - k : n - 1 - k + K] for k in range(n)]
+    # lag k + 1 of the step taken at origin o is time o - k; with interleaved records a
+    # time step is ``s`` columns, so the same slices take every record at once
+    z_lags = [Z[:, (n - 1 - k) * s : (n - 1 - k + K) * s] for k in range(n)]
     out = []
     for j in range(1, horizon + 1):
         K = N - n - j + 1
-        z_lags = [z[:, :K] for z in z_lags]
-        u_lags = None if U is None else [U[:, n + j - 2 - k : n + j - 2 - k + K] for k in range(n)]
+        z_lags = [z[:, : K * s] for z in z_lags]
+        u_lags = None if U is None else [U[:, (n + j - 2 - k) * s : (n + j - 2 - k + K) * s] for k in range(n)]
         zhat = step(regressor(z_lags, u_lags))
         out.append(zhat)
         z_lags = [zhat] + z_lags[:-1]

@@ -13,6 +13,7 @@ scores and still report the paper's pixel-space costs exactly.
 
 import numpy as np
 from scipy.linalg import eigh
+from scipy.linalg.blas import dsyrk
 from sklearn.decomposition import PCA
 
 from .data import IdData, as_float_array
@@ -133,15 +134,16 @@ class PixelPCA:
             mean += B.sum(axis=0)
         mean /= N
         if M <= N:
-            # pixels x pixels covariance: its top eigenvectors are the components
-            C = np.zeros((M, M))
+            # pixels x pixels covariance: its top eigenvectors are the components. It is
+            # accumulated in place by BLAS rank-k updates of its upper triangle (column
+            # major, as LAPACK reads it), so no second M x M product is ever allocated
+            # and eigh works on it without a copy
+            C = np.zeros((M, M), order="F")
             for _, _, B in _blocks(Y):
-                B = B - mean
-                C += B.T @ B
+                # (B - mean).T is column-major: dsyrk reads it without a copy
+                C = dsyrk(1.0, (B - mean).T, beta=1.0, c=C, overwrite_c=True)
             total = np.trace(C)
-            # C.T: the same symmetric matrix in LAPACK's (column-major) order, so eigh
-            # works in place instead of on a copy of M x M values
-            lam, V = eigh(C.T, subset_by_index=[M - k, M - 1], overwrite_a=True, check_finite=False)
+            lam, V = eigh(C, lower=False, subset_by_index=[M - k, M - 1], overwrite_a=True, check_finite=False)
             lam, V = lam[::-1], V[:, ::-1]
         else:
             # frames x frames Gram matrix, built from pairs of blocks; the components

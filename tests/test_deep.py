@@ -354,3 +354,83 @@ def test_one_convergence_warning_at_the_callers_line(bar_data, entry, capsys):
     assert "4 of 4 training runs" in str(hits[0].message) and "raise max_iter (now 5)" in str(hits[0].message)
     assert all(r.warnings for r in model.stage_results_)
     assert "bfgs:" not in capsys.readouterr().out  # the summary line of a run that ended well
+
+
+# -- training on random subsequences ----------------------------------------------------
+def _interleave(blocks):
+    """Rows of equally long records, time-major: row t * B + b is time t of block b."""
+    return np.stack(blocks, axis=1).reshape(-1, blocks[0].shape[1]) if blocks[0].ndim == 2 else \
+        np.stack(blocks, axis=1).ravel()
+
+
+@pytest.mark.parametrize("horizon", [1, 3])
+def test_interleaved_windows_pool_the_costs_of_each_window(tiny, horizon):
+    # the strided graph is the sum of squared errors of every window rolled out on its
+    # own, normalised by the total count: exp(V) times the count adds up over windows
+    net, X, U, r, w = tiny
+    starts, L = (0, 7, 12), 15
+    cut = [(X[s:s + L], U[s:s + L], r[s:s + L]) for s in starts]
+    pooled = CostGraph(net, _interleave([c[0] for c in cut]), _interleave([c[1] for c in cut]),
+                       _interleave([c[2] for c in cut]), n_pixels=40, kind="joint", loss_horizon=horizon,
+                       stride=len(starts))
+    vp, vr = (float(v) for v in pooled.terms(w))
+    parts = [[float(v) for v in CostGraph(net, *c, n_pixels=40, loss_horizon=horizon).terms(w)] for c in cut]
+    n = net.order
+    assert np.exp(vr) * len(starts) * L == pytest.approx(sum(np.exp(p[1]) * L for p in parts), rel=1e-13)
+    assert np.exp(vp) * len(starts) * (L - n) == pytest.approx(sum(np.exp(p[0]) * (L - n) for p in parts),
+                                                               rel=1e-13)
+    # and its gradient is exact: central differences, as for one record
+    J, grad = (np.array(v).ravel() for v in pooled.cost_grad(w))
+    h = 1e-6
+    fd = np.array([(float(pooled.cost(w + h * e)) - float(pooled.cost(w - h * e))) / (2 * h)
+                   for e in np.eye(w.size)])
+    assert np.linalg.norm(grad - fd) / np.linalg.norm(fd) < 1e-6
+
+
+def test_stride_must_divide_the_rows(tiny):
+    net, X, U, r, _ = tiny
+    with pytest.raises(ValueError, match="stride must be a positive divisor"):
+        CostGraph(net, X, U, r, n_pixels=40, stride=7)
+
+
+def test_one_window_covering_the_record_is_the_full_batch(bar_data):
+    train, val = bar_data
+    kw = dict(pca_components=8, hidden=(6,), narx_hidden=(4,), max_iter=30, random_state=0, verbose=0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", sd.ConvergenceWarning)
+        full = sd.DeepDynamicalModel(**kw).fit(train, validation_data=val)
+        window = sd.DeepDynamicalModel(subsequence_length=train.N, n_subsequences=1, resample_every=30,
+                                       **kw).fit(train, validation_data=val)
+    np.testing.assert_array_equal(window.params_, full.params_)
+    assert window.training_result_.nit == full.training_result_.nit == 30
+    assert window.training_result_.history["cost"] == full.training_result_.history["cost"]
+
+
+@pytest.mark.filterwarnings("ignore::sysid_deep.ConvergenceWarning")
+def test_subsequence_rounds_count_iterations_and_keep_the_best_on_validation(bar_data):
+    train, val = bar_data
+    m = sd.DeepDynamicalModel(pca_components=8, hidden=(6,), narx_hidden=(4,), max_iter=45, subsequence_length=20,
+                              n_subsequences=4, resample_every=10, plateau_tol=None, random_state=0,
+                              verbose=0).fit(train, validation_data=val)
+    res = m.training_result_
+    assert res.nit == 45 and "5 rounds" in res.message
+    it = np.array(res.history["iteration"])
+    # the rounds' records joined in one history, counted from the first round
+    assert np.all(np.diff(it) > 0) and it[0] == 1 and 41 <= it[-1] <= 45
+    # the parameters returned are the best of every round on validation data
+    assert res.validation_cost <= min(res.history["validation"])
+    # deterministic given random_state: the same windows are drawn again
+    again = sd.DeepDynamicalModel(**m.get_params()).fit(train, validation_data=val)
+    np.testing.assert_array_equal(again.params_, m.params_)
+
+
+@pytest.mark.parametrize("name,bad,exc", [("subsequence_length", 0, ValueError), ("subsequence_length", 2.5, TypeError),
+                                          ("n_subsequences", 0, ValueError), ("resample_every", "10", TypeError)])
+def test_subsequence_settings_are_checked(bar_data, name, bad, exc):
+    with pytest.raises(exc, match=f"{name} must be"):
+        sd.DeepDynamicalModel(pca_components=6, hidden=(4,), verbose=0, **{name: bad}).fit(bar_data[0])
+
+
+def test_subsequence_shorter_than_the_loss_is_refused(bar_data):
+    with pytest.raises(sd.DataError, match="subsequence_length=4 is too short"):
+        sd.DeepDynamicalModel(pca_components=6, hidden=(4,), verbose=0, subsequence_length=4).fit(bar_data[0])
