@@ -15,8 +15,12 @@ stop early when validation stops improving, and return the best point so far on
 Ctrl-C with a warning instead of losing the run.
 """
 
+import ctypes
+import ctypes.util
+import platform
 import time
 from bisect import bisect_right
+from contextlib import contextmanager
 from functools import cached_property
 
 import casadi as ca
@@ -355,11 +359,12 @@ def minimize(problem, x0, solver="bfgs", *, max_iter=3000, tol=1e-10, verbose=1,
         plateau = (check_int(plateau[0], "plateau window", 1), check_positive(plateau[1], "plateau tol", allow_zero=True))
     mon = _Monitor(problem, x0, verbose, record_every, patience, label, max_iter, plateau)
     t0 = time.perf_counter()
-    # one BLAS thread: at these matrix sizes threads only contend (docs/performance.md)
+    # one BLAS thread: at these matrix sizes threads only contend; large arrays reused
+    # from one evaluation to the next instead of page-faulted in again (docs/performance.md)
     interrupted = False
     notes = []
     try:
-        with threadpool_limits(limits=1, user_api="blas"):
+        with threadpool_limits(limits=1, user_api="blas"), _large_arrays_reused():
             mon.start(f0)
             if solver == "bfgs":
                 x, success, status, message = _run_bfgs(problem, x0, mon, max_iter, tol, memory)
@@ -409,6 +414,40 @@ def minimize(problem, x0, solver="bfgs", *, max_iter=3000, tol=1e-10, verbose=1,
 
 class _Stop(Exception):
     pass
+
+
+# glibc's mallopt parameters and defaults (malloc.h)
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD, _GLIBC_DEFAULT_THRESHOLD = -1, -3, 128 * 1024
+
+
+@contextmanager
+def _large_arrays_reused():
+    """Keep freed large arrays in the heap for the next evaluation (glibc only).
+
+    glibc serves an allocation above its mmap threshold (at most 32 MB however it
+    adapts) by a fresh ``mmap`` and returns it to the system when freed, so every
+    evaluation of a long record (activations of 50 x 4N float64 values, 41 MB at
+    25600 frames) pays page faults again: 6-12 thousand per evaluation, and half of
+    its time in the kernel (docs/performance.md). Within a training run the
+    thresholds are raised, so freed arrays are reused; afterwards glibc's defaults
+    are restored and the memory kept is given back. Elsewhere this does nothing.
+    """
+    mallopt = trim = None
+    if platform.system() == "Linux" and platform.libc_ver()[0] == "glibc":
+        try:
+            libc = ctypes.CDLL(ctypes.util.find_library("c"))
+            mallopt, trim = libc.mallopt, libc.malloc_trim
+        except (OSError, AttributeError):  # pragma: no cover - an unusual libc
+            pass
+    if mallopt is None or not (mallopt(_M_MMAP_THRESHOLD, 1 << 30) and mallopt(_M_TRIM_THRESHOLD, 1 << 30)):
+        yield
+        return
+    try:
+        yield
+    finally:
+        mallopt(_M_MMAP_THRESHOLD, _GLIBC_DEFAULT_THRESHOLD)
+        mallopt(_M_TRIM_THRESHOLD, _GLIBC_DEFAULT_THRESHOLD)
+        trim(0)
 
 
 def _run_bfgs(problem, x0, mon, max_iter, tol, memory):

@@ -1,5 +1,6 @@
 """The stopping rule at the plateau and the training history's terms (sysid_deep.optimizers)."""
 
+import platform
 import warnings
 
 import numpy as np
@@ -118,3 +119,28 @@ def test_deep_model_default_stops_at_the_validation_plateau(bar_data):
         off.fit(train, validation_data=val)
     # the same path: the rule only decides where it ends
     assert np.array_equal(off.params_, m.params_)
+
+
+@pytest.mark.skipif(platform.system() != "Linux" or platform.libc_ver()[0] != "glibc", reason="glibc's mallopt")
+def test_large_arrays_are_reused_inside_a_training_run_only():
+    # a 40 MB array is above glibc's largest mmap threshold: every allocation is a fresh
+    # mapping, touched page by page, unless the thresholds are raised (as in minimize)
+    import resource
+
+    from sysid_deep.optimizers import _large_arrays_reused
+
+    def faults():
+        a = np.empty(5_000_000)
+        a[:] = 1.0
+        del a
+        before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+        a = np.empty(5_000_000)
+        a[:] = 1.0
+        del a
+        return resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before
+
+    outside = faults()
+    with _large_arrays_reused():
+        inside = faults()
+    assert inside == 0 < outside
+    assert faults() > 0  # glibc's defaults are back afterwards
