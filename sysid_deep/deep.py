@@ -21,7 +21,7 @@ from .exceptions import ConvergenceWarning, DataError, warn_external
 from .networks import AutoencoderNARX
 from .numpy_eval import numpy_or_casadi
 from .objectives import CostGraph
-from .optimizers import HESSIANS, SOLVERS, Problem, TrainingResult, _Plateau, minimize
+from .optimizers import HESSIANS, SOLVERS, PlateauRule, Problem, TrainingResult, minimize
 from .predictor import regressor, rollout
 from .pretraining import init_narx, narx_hidden_layers, narx_output_layer, pretrain_autoencoder
 from .stages import training_stages
@@ -396,7 +396,7 @@ class DeepDynamicalModel(DynamicModel):
         X, U, r, X_in = data
         N, L, B = X.shape[0], min(int(self.subsequence_length), X.shape[0]), int(self.n_subsequences)
         max_iter, every = int(self.max_iter), int(self.resample_every)
-        plateau = None if opts["plateau"] is None else _Plateau(*opts["plateau"])
+        plateau = None if opts["plateau"] is None else PlateauRule(*opts["plateau"])
         opts = {**opts, "plateau": None, "patience": None}
         rounds, done, best, stopped = [], 0, (np.inf, w), False
         while True:

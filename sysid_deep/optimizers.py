@@ -33,7 +33,7 @@ from .checks import check_choice, check_int, check_positive
 from .exceptions import ConvergenceWarning, TrainingError, warn_external
 from .numpy_eval import numpy_or_casadi
 
-__all__ = ["minimize", "TrainingResult", "Problem", "SOLVERS", "HESSIANS"]
+__all__ = ["minimize", "TrainingResult", "Problem", "PlateauRule", "SOLVERS", "HESSIANS"]
 
 #: Accepted values of ``solver``: L-BFGS-B (scipy) or IPOPT.
 SOLVERS = ("bfgs", "ipopt")
@@ -181,13 +181,27 @@ class Problem:
         return float(vp.ravel()[0]), float(vr.ravel()[0])
 
 
-class _Plateau:
+class PlateauRule:
     """The stopping rule at the plateau: the best cost fell by less than ``tol`` over ``window`` iterations.
 
     The costs are logarithms of mean squared errors, so ``tol`` is a relative
     decrease of the error (0.001: a tenth of a percent) and does not depend on the
     data's scale. The decision at iteration ``it`` compares the best cost so far with
     the best cost at the last record at least ``window`` iterations earlier.
+    :func:`minimize` applies it every ``record_every`` iterations (its ``plateau``);
+    subsequence training applies it at the end of each round.
+
+    Parameters
+    ----------
+    window : int
+        Iterations over which the decrease is measured.
+    tol : float
+        Smallest decrease of the best cost over ``window`` that counts as progress.
+
+    Attributes
+    ----------
+    its, best : list
+        The iterations recorded and the best cost at each.
     """
 
     def __init__(self, window, tol):
@@ -195,7 +209,20 @@ class _Plateau:
         self.its, self.best = [], []
 
     def update(self, it, cost):
-        """Record the cost at iteration ``it``; True when the run is on the plateau."""
+        """Record the cost at iteration ``it``.
+
+        Parameters
+        ----------
+        it : int
+            The iteration (increasing from call to call).
+        cost : float
+            The cost there; a non-finite cost counts as no progress.
+
+        Returns
+        -------
+        bool
+            True when the run is on the plateau.
+        """
         cost = float(cost) if np.isfinite(cost) else np.inf
         best = min(cost, self.best[-1]) if self.best else cost
         self.its.append(it)
@@ -222,7 +249,7 @@ class _Monitor:
                 self.bar = tqdm(total=max_iter, desc=label, unit="it", leave=True, mininterval=0.5)
         self.every = max(int(record_every), 1)
         self.patience = patience
-        self.plateau = None if plateau is None else _Plateau(*plateau)
+        self.plateau = None if plateau is None else PlateauRule(*plateau)
         self.stop_message = ""
         self.label = label
         self.history = {k: [] for k in ("iteration", "cost", "V_P", "V_R", "validation", "validation_fit1")}

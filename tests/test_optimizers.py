@@ -9,19 +9,19 @@ import pytest
 import sysid_deep as sd
 from sysid_deep.numpy_eval import numpy_or_casadi
 from sysid_deep.objectives import CostGraph
-from sysid_deep.optimizers import Problem, _Plateau, minimize
+from sysid_deep.optimizers import PlateauRule, Problem, minimize
 
 
 def test_plateau_stops_one_window_after_the_cost_stops_falling():
     # the cost falls by 1e-4 per iteration until 500, then stays: over a window of 100
     # the decrease is 1e-2 until the window reaches past 500, and 0 from 600 on
-    rule = _Plateau(100, 1e-3)
+    rule = PlateauRule(100, 1e-3)
     stops = [it for it in range(0, 1001, 10) if rule.update(it, -1e-4 * min(it, 500))]
     assert stops[0] == 600
 
 
 def test_plateau_tolerance_is_on_the_best_cost_and_ignores_nan():
-    rule = _Plateau(20, 0.5)
+    rule = PlateauRule(20, 0.5)
     assert not rule.update(0, 0.0)
     assert not rule.update(10, np.nan)  # a non-finite cost never counts as progress
     assert not rule.update(20, -1.0)    # fell by 1 > 0.5 since iteration 0
