@@ -443,8 +443,10 @@ class _Stop(Exception):
     pass
 
 
-# glibc's mallopt parameters and defaults (malloc.h)
-_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD, _GLIBC_DEFAULT_THRESHOLD = -1, -3, 128 * 1024
+# glibc's mallopt parameters (malloc.h), and the thresholds its dynamic rule settles at
+# in a process that has freed large arrays: mmap 32 MB (its cap), trim twice that
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
+_GLIBC_SETTLED_MMAP, _GLIBC_SETTLED_TRIM = 32 << 20, 64 << 20
 
 
 @contextmanager
@@ -456,8 +458,10 @@ def _large_arrays_reused():
     evaluation of a long record (activations of 50 x 4N float64 values, 41 MB at
     25600 frames) pays page faults again: 6-12 thousand per evaluation, and half of
     its time in the kernel (docs/performance.md). Within a training run the
-    thresholds are raised, so freed arrays are reused; afterwards glibc's defaults
-    are restored and the memory kept is given back. Elsewhere this does nothing.
+    thresholds are raised, so freed arrays are reused; afterwards they are set to
+    where glibc's own rule settles in a process that has freed large arrays (setting
+    them turns that rule off, so it cannot be handed back), and the memory kept is
+    returned to the system. Elsewhere this does nothing.
     """
     mallopt = trim = None
     if platform.system() == "Linux" and platform.libc_ver()[0] == "glibc":
@@ -472,8 +476,8 @@ def _large_arrays_reused():
     try:
         yield
     finally:
-        mallopt(_M_MMAP_THRESHOLD, _GLIBC_DEFAULT_THRESHOLD)
-        mallopt(_M_TRIM_THRESHOLD, _GLIBC_DEFAULT_THRESHOLD)
+        mallopt(_M_MMAP_THRESHOLD, _GLIBC_SETTLED_MMAP)
+        mallopt(_M_TRIM_THRESHOLD, _GLIBC_SETTLED_TRIM)
         trim(0)
 
 

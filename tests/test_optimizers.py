@@ -143,4 +143,4 @@ def test_large_arrays_are_reused_inside_a_training_run_only():
     with _large_arrays_reused():
         inside = faults()
     assert inside == 0 < outside
-    assert faults() > 0  # glibc's defaults are back afterwards
+    assert faults() > 0  # afterwards a 40 MB array is mapped afresh again, as glibc does
