@@ -12,22 +12,25 @@ scores and still report the paper's pixel-space costs exactly.
 """
 
 import numpy as np
-from scipy.linalg import eigh
+from scipy.linalg import eigh, qr
 from scipy.linalg.blas import dsyrk
 from sklearn.decomposition import PCA
 
 from .data import IdData, as_float_array
-from .exceptions import DataError, NotFittedError
+from .exceptions import DataError, DataWarning, NotFittedError, warn_external
 
 __all__ = ["PixelPCA", "SVD_SOLVERS"]
 
 #: Accepted values of ``svd_solver``.
-SVD_SOLVERS = ("auto", "full", "gram")
+SVD_SOLVERS = ("auto", "full", "gram", "subspace")
 # float64 values of a block of frames read at a time (8 MB)
 _BLOCK = 1 << 20
 # "auto" runs the exact SVD up to this many float64 values of frames (400 frames of
 # 51 x 51 are 1.04e6); beyond it the streaming Gram solver
 _FULL_MAX = 1 << 21
+# subspace iteration: directions beyond the components, the residual at which a
+# direction counts as converged (relative to its eigenvalue), and the pass limit
+_OVERSAMPLE, _SUBSPACE_TOL, _SUBSPACE_MAX_PASSES = 50, 1e-10, 100
 
 
 def _blocks(Y, size=_BLOCK):
@@ -52,15 +55,21 @@ class PixelPCA:
     ----------
     n_components : int
         Number of principal components kept (the paper uses 50).
-    svd_solver : {"auto", "full", "gram"}, default "auto"
+    svd_solver : {"auto", "full", "gram", "subspace"}, default "auto"
         ``"full"``: the exact SVD of the centred frames (LAPACK, via scikit-learn),
         which needs them as one float64 matrix. ``"gram"``: the eigendecomposition of
         the smaller Gram matrix of the centred frames (pixels x pixels when there are
         more frames than pixels, else frames x frames), accumulated a block of frames
         at a time, so integer frames are never converted whole; it agrees with the
         exact PCA to rounding amplified by the conditioning of the Gram matrix
-        (docs/performance.md states the measured agreement). ``"auto"``: full while
-        the frames are at most 2**21 float64 values, else gram.
+        (docs/performance.md states the measured agreement). ``"subspace"``:
+        subspace iteration on the covariance (Halko, Martinsson and Tropp 2011,
+        Algorithm 4.4, with 50 directions beyond ``n_components`` from a fixed
+        seed), one pass over the frames a block at a time per iteration, until every
+        component's eigen-residual is below 1e-10 of its eigenvalue; it keeps only a
+        few pixels x (components + 50) matrices, so its memory does not grow with
+        the frames or with the pixels squared. ``"auto"``: full while the frames are
+        at most 2**21 float64 values, else subspace.
 
     Attributes
     ----------
@@ -115,17 +124,52 @@ class PixelPCA:
             )
         solver = self.svd_solver
         if solver == "auto":
-            solver = "full" if shape[0] * shape[1] <= _FULL_MAX else "gram"
+            solver = "full" if shape[0] * shape[1] <= _FULL_MAX else "subspace"
         if solver == "full":
             # deterministic (no random_state needed) and exact
             pca = PCA(n_components=int(n), svd_solver="full").fit(Y.Y if isinstance(Y, IdData) else Y)
             self.mean_ = pca.mean_.copy()
             self.components_ = pca.components_.copy()
             self.explained_variance_ratio_ = pca.explained_variance_ratio_.copy()
-        else:
+        elif solver == "gram":
             self._fit_gram(Y, shape, int(n))
+        else:
+            self._fit_subspace(Y, shape, int(n))
         self.solver_ = solver
         return self
+
+    def _fit_subspace(self, Y, shape, k):
+        N, M = shape
+        mean, total = np.zeros(M), 0.0
+        for _, _, B in _blocks(Y):
+            mean += B.sum(axis=0)
+        mean /= N
+        width = min(k + _OVERSAMPLE, N, M)
+        Q = qr(np.random.default_rng(0).standard_normal((M, width)), mode="economic")[0]
+        for passes in range(1, _SUBSPACE_MAX_PASSES + 1):
+            # Z = C Q for the covariance C of the centred frames, one block at a time
+            Z = np.zeros((M, width))
+            for _, _, B in _blocks(Y):
+                B = B - mean
+                Z += B.T @ (B @ Q)
+                if passes == 1:
+                    total += np.einsum("ij,ij->", B, B)
+            # Rayleigh-Ritz in span(Q): C V = Z W for the Ritz vectors V = Q W, so the
+            # residuals come without another pass
+            lam, W = np.linalg.eigh(Q.T @ Z)
+            lam, W = lam[::-1][:k], W[:, ::-1][:, :k]
+            R = Z @ W - (Q @ W) * lam
+            if np.all(np.linalg.norm(R, axis=0) <= _SUBSPACE_TOL * np.maximum(lam, np.finfo(float).tiny)):
+                break
+            Q = qr(Z, mode="economic")[0]
+        else:
+            warn_external(DataWarning(
+                f"PixelPCA(svd_solver='subspace'): the components did not converge in {_SUBSPACE_MAX_PASSES} "
+                "passes (eigenvalues too close); use svd_solver='gram' for this record"))
+        self.mean_ = mean
+        self.components_ = np.ascontiguousarray(_sign_fix(Q @ W).T)
+        self.explained_variance_ratio_ = lam / total
+        self.n_passes_ = passes
 
     def _fit_gram(self, Y, shape, k):
         N, M = shape

@@ -1,4 +1,4 @@
-"""PixelPCA: the exact and the streaming (Gram) solvers, blocks, integer frames."""
+"""PixelPCA: the exact and the streaming (Gram, subspace) solvers, blocks, integer frames."""
 
 import numpy as np
 import pytest
@@ -20,14 +20,16 @@ def _frames(N, H, W, seed=0):
     return np.clip(out / out.max(), 0, 1)
 
 
+@pytest.mark.parametrize("solver", ["gram", "subspace"])
 @pytest.mark.parametrize("N, H, W", [(60, 6, 5), (40, 9, 9)])  # more frames than pixels, and fewer
-def test_gram_solver_agrees_with_the_exact_svd(N, H, W, monkeypatch):
-    # small blocks, so the Gram matrices are accumulated from several blocks and pairs
+def test_streaming_solvers_agree_with_the_exact_svd(N, H, W, solver, monkeypatch):
+    # small blocks, so the Gram matrices (and the subspace products) are accumulated
+    # from several blocks and pairs
     monkeypatch.setattr(preprocessing, "_BLOCK", 7 * H * W)
     Y = _frames(N, H, W).reshape(N, -1)
     k = 8
-    a, b = PixelPCA(k, "full").fit(Y), PixelPCA(k, "gram").fit(Y)
-    assert (a.solver_, b.solver_) == ("full", "gram")
+    a, b = PixelPCA(k, "full").fit(Y), PixelPCA(k, solver).fit(Y)
+    assert (a.solver_, b.solver_) == ("full", solver)
     np.testing.assert_allclose(b.mean_, a.mean_, rtol=0, atol=1e-14)
     np.testing.assert_allclose(b.explained_variance_ratio_, a.explained_variance_ratio_, rtol=1e-9)
     # the same directions up to sign (the spectrum here has no repeated values)
@@ -45,7 +47,7 @@ def test_auto_solver_is_exact_for_small_records_and_streams_large_ones(monkeypat
     Y = _frames(30, 5, 5).reshape(30, -1)
     assert PixelPCA(4).fit(Y).solver_ == "full"
     monkeypatch.setattr(preprocessing, "_FULL_MAX", 100)
-    assert PixelPCA(4).fit(Y).solver_ == "gram"
+    assert PixelPCA(4).fit(Y).solver_ == "subspace"
     with pytest.raises(ValueError, match="svd_solver must be one of"):
         PixelPCA(4, "randomised").fit(Y)
 
@@ -80,3 +82,12 @@ def test_integer_frames_round_trip_and_identify_like_scaled_floats(tmp_path):
     b = sd.identify(sd.IdData(d.y, Ts=0.5), **kw)
     np.testing.assert_array_equal(a.pca_.components_, b.pca_.components_)
     np.testing.assert_allclose(a.predict(d, 2), b.predict(d, 2), rtol=0, atol=1e-12, equal_nan=True)
+
+
+def test_subspace_iteration_that_does_not_converge_says_so(monkeypatch):
+    # two passes cannot resolve the trailing components of these frames
+    monkeypatch.setattr(preprocessing, "_SUBSPACE_MAX_PASSES", 2)
+    monkeypatch.setattr(preprocessing, "_OVERSAMPLE", 2)
+    Y = _frames(80, 9, 9).reshape(80, -1)
+    with pytest.warns(sd.DataWarning, match="did not converge in 2 passes"):
+        PixelPCA(20, "subspace").fit(Y)
