@@ -26,7 +26,7 @@ SVD_SOLVERS = ("auto", "full", "gram", "subspace")
 # float64 values of a block of frames read at a time (8 MB)
 _BLOCK = 1 << 20
 # "auto" runs the exact SVD up to this many float64 values of frames (400 frames of
-# 51 x 51 are 1.04e6); beyond it the streaming Gram solver
+# 51 x 51 are 1.04e6); beyond it the streaming subspace solver
 _FULL_MAX = 1 << 21
 # subspace iteration: directions beyond the components, the residual at which a
 # direction counts as converged (relative to its eigenvalue), and the pass limit
