@@ -706,3 +706,17 @@ def test_tanh_kernel_default_follows_numpys_dispatch(monkeypatch):
         assert _mxeval.tanh_kernel() == "numpy"
     finally:
         _mxeval._tanh_choice = before
+
+
+def test_large_dense_constants_are_read_exactly_and_in_order():
+    # above the size where CasADi writes a constant into numpy memory itself: the
+    # values and their row/column order must be those of the DM
+    rng = np.random.default_rng(5)
+    C = rng.standard_normal((37, 601))
+    x = ca.MX.sym("x", 37, 1)
+    f = ca.Function("f", [x], [ca.mtimes(ca.DM(C).T, x) + ca.sum2(ca.DM(C) * x)[0]])
+    xv = rng.standard_normal((37, 1))
+    out = NumpyFunction(f)(xv)[0]
+    # entries out of place would be off by O(1); products summed in another order by 1e-15
+    np.testing.assert_allclose(out, C.T @ xv + (C * xv).sum(axis=1)[0], rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(out, np.array(f(xv)), rtol=1e-12, atol=1e-12)

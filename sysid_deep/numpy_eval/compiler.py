@@ -249,6 +249,27 @@ def _scalar(v):
     return np.array([[v]], dtype=np.float64)
 
 
+# dense constants with more entries than this are copied by CasADi into numpy memory
+_BUFFER_MIN = 1 << 14
+
+
+def _constant_value(node, v):
+    """The value of a constant MX node as a C-ordered float64 array of ``v.shape``.
+
+    ``DM.full()`` builds a Python list of every entry first (four times the array's
+    memory, and seconds for the data of a long record); a large dense constant is
+    instead written by a CasADi Function straight into numpy memory (column-major,
+    then one reordering copy).
+    """
+    if not v.sp.is_dense() or v.sp.nnz() < _BUFFER_MIN:
+        return np.array(ca.evalf(node).full(), dtype=np.float64).reshape(v.shape)
+    flat = np.empty(v.sp.nnz())
+    buf, trigger = ca.Function("constant", [], [node]).buffer()
+    buf.set_res(0, memoryview(flat))
+    trigger()
+    return np.ascontiguousarray(flat.reshape(v.shape, order="F"))
+
+
 def _convert_input(arg, shape, zero_mask, index):
     """Bring a user argument to a float64 array of ``shape``.
 
@@ -826,7 +847,7 @@ class _Compiler:
 
     def op_const(self, k, op, ins, outs, in_v, out_v):
         v = self.out1(k, out_v)
-        val = np.array(ca.evalf(self.node(k)).full(), dtype=np.float64).reshape(v.shape)
+        val = _constant_value(self.node(k), v)
         val.setflags(write=False)
         v.zero = not np.any(val)
         if val.size and v.sp.is_dense() and np.all(val == val.flat[0]):
