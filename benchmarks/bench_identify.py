@@ -13,8 +13,11 @@ and prints the wall and CPU time of each call, the iterations, and FIT_p (p = 0.
 on the test record, with the difference of the defaults to the 3000-iteration run.
 Every call runs the whole identification (PCA, pre-training, graphs, training).
 
-``--plateau W TOL`` replaces the default rule (to measure candidates). Times on a
-shared machine: compare the CPU times and the ratios of the same run.
+``--plateau W TOL`` replaces the default rule (to measure candidates).
+``--numpy-lbfgs M [M ...]`` adds, per seed, the default call with the L-BFGS-B driver
+replaced by ``bench_training.lean_lbfgs`` (a numpy L-BFGS, same line search) of memory
+``M`` (a what-if: does torch's history 100 help on our side?). Times on a shared
+machine: compare the CPU times and the ratios of the same run.
 """
 
 import os
@@ -53,6 +56,34 @@ def timed_identify(train, val, seed, **opts):
     return model, wall, cpu, n_warn
 
 
+def numpy_lbfgs(memory):
+    """A context in which ``minimize(solver="bfgs")`` runs ``lean_lbfgs`` of this memory."""
+    import contextlib
+
+    from bench_training import lean_lbfgs
+
+    from sysid_deep import optimizers
+
+    def run(problem, x0, mon, max_iter, tol, _memory):
+        def callback(x, f):
+            mon(x, f)
+            return mon.stop
+
+        x, _, _, message = lean_lbfgs(problem.fun_grad, x0, memory=memory, max_iter=max_iter, callback=callback,
+                                      ftol=tol)
+        return x, True, 0, message
+
+    @contextlib.contextmanager
+    def patched():
+        saved, optimizers._run_bfgs = optimizers._run_bfgs, run
+        try:
+            yield
+        finally:
+            optimizers._run_bfgs = saved
+
+    return patched()
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, nargs="*", default=[0, 1, 2, 3, 4])
@@ -60,6 +91,8 @@ def main(argv=None):
                     help="candidate rule instead of the default")
     ap.add_argument("--cases", nargs="*", default=["validation", "no-validation"],
                     choices=["validation", "no-validation"], help="with and/or without validation data")
+    ap.add_argument("--numpy-lbfgs", type=int, nargs="*", default=[], metavar="M",
+                    help="also run the defaults with a numpy L-BFGS of these memories (with validation)")
     args = ap.parse_args(argv)
     print(machine())
     new = {} if args.plateau is None else {"plateau_window": int(args.plateau[0]), "plateau_tol": args.plateau[1]}
@@ -82,6 +115,14 @@ def main(argv=None):
             it_old = sum(r.nit for r in m_old.stage_results_)
             d = fit["new"] - fit["old"]
             rows[case].append((seed, w_new, c_new, it_new, w_old, c_old, it_old, d, fit["old"], warn_new))
+            for mem in args.numpy_lbfgs if with_val else ():
+                with numpy_lbfgs(mem):
+                    m_np, _, c_np, _ = timed_identify(train, v, seed, **new)
+                d_np = sd.compare(test, m_np, m_old, horizons=HORIZONS, names=["np", "old"]).fit
+                d_np = d_np["np"] - d_np["old"]
+                print(f"[{case}] seed {seed}: numpy L-BFGS m={mem}: {c_np:.2f} s CPU, "
+                      f"{sum(r.nit for r in m_np.stage_results_)} it; FIT_p - 3000-it: "
+                      f"{np.array2string(d_np, precision=2)}", flush=True)
             print(f"[{case}] seed {seed}: defaults {w_new:.2f} s wall / {c_new:.2f} s CPU, {it_new} it, "
                   f"{warn_new} ConvergenceWarning; 3000-it {w_old:.2f} / {c_old:.2f} s, {it_old} it; "
                   f"CPU ratio {c_new / c_old:.2f}; FIT_p - 3000-it: {np.array2string(d, precision=2)}", flush=True)
