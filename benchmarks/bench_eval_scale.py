@@ -61,8 +61,8 @@ def main(argv=None):
                     times[where].append((time.thread_time() - t) / calls)
                     faults[where] = (resource.getrusage(resource.RUSAGE_SELF).ru_minflt - r0) / calls
         a, b = np.median(times["outside"]), np.median(times["inside"])
-        print(f"| {N} | {a * 1e3:.1f} ({a / N * 1e6:.2f}) | {faults['outside']:.0f} | {b * 1e3:.1f} ({b / N * 1e6:.2f}) "
-              f"| {faults['inside']:.0f} | {a / b:.2f} |", flush=True)
+        print(f"| {N} | {a * 1e3:.1f} ({a / N * 1e6:.2f}) | {faults['outside']:.0f} "
+              f"| {b * 1e3:.1f} ({b / N * 1e6:.2f}) | {faults['inside']:.0f} | {a / b:.2f} |", flush=True)
 
 
 if __name__ == "__main__":

@@ -398,6 +398,7 @@ class DeepDynamicalModel(DynamicModel):
         max_iter, every = int(self.max_iter), int(self.resample_every)
         plateau = None if opts["plateau"] is None else PlateauRule(*opts["plateau"])
         opts = {**opts, "plateau": None, "patience": None}
+        label = opts.pop("label")
         rounds, done, best, stopped = [], 0, (np.inf, w), False
         while True:
             # time-major: row t * B + b is time t of window b (CostGraph's stride)
@@ -405,7 +406,7 @@ class DeepDynamicalModel(DynamicModel):
             g = self._graph(X[rows], None if U is None else U[rows], r[rows], stage, w, free,
                             None if X_in is None else X_in[rows], stride=B)
             res = minimize(Problem(g.cost, g.cost_grad_terms, g.terms, validation), w[g.free], self.solver,
-                           max_iter=min(every, max_iter - done), **opts)
+                           max_iter=min(every, max_iter - done), label=f"{label} round {len(rounds) + 1}", **opts)
             w = g.full(res.x)
             done += res.nit
             rounds.append(res)
