@@ -23,7 +23,7 @@ from .numpy_eval import numpy_or_casadi
 from .objectives import CostGraph
 from .optimizers import HESSIANS, SOLVERS, PlateauRule, Problem, TrainingResult, minimize
 from .predictor import regressor, rollout
-from .pretraining import init_narx, narx_hidden_layers, narx_output_layer, pretrain_autoencoder
+from .pretraining import init_narx, narx_output_layer, pretrain_autoencoder
 from .stages import training_stages
 
 __all__ = ["DeepDynamicalModel"]
@@ -424,17 +424,18 @@ class DeepDynamicalModel(DynamicModel):
         return w, _join_rounds(rounds, g.free, w, vcost, stopped, done >= max_iter, max_iter, plateau)
 
     def _refit_narx_output(self, w, X, U):
-        """``w`` with the NARX output layer refitted to the features of its encoder."""
+        """``w`` with the NARX output layer refitted to the features of its encoder.
+
+        The least squares runs on the hidden features of the NARX's own hidden layers
+        in ``w``, so the refitted output layer is the best one for the network trained next.
+        """
         net, lay = self.net_, self.net_.layout
-        Z = net.encoder(lay.unpack(w), X.T)
-        # NB: the least squares runs on the hidden features of a fresh draw of hidden
-        # layers from a fixed seed, not on those in ``w``; the committed reproduction
-        # numbers were made this way (see the note on issue 14)
-        hidden = narx_hidden_layers(net, np.random.default_rng(0))
-        narx = narx_output_layer(net, hidden, Z, None if U is None else U.T)
+        P = lay.unpack(w)
         last = net.narx.n_layers - 1
+        hidden = {f"narx.{p}{k}": P[f"narx.{p}{k}"] for k in range(last) for p in "Wb"}
+        narx = narx_output_layer(net, hidden, net.encoder(P, X.T), None if U is None else U.T)
         refit = [f"narx.W{last}", f"narx.b{last}"] + (["narx.L"] if net.narx_linear else [])
-        return lay.pack({**lay.unpack(w), **{k: narx[k] for k in refit}})
+        return lay.pack({**P, **{k: narx[k] for k in refit}})
 
     def _plateau(self, on_validation):
         """``(window, tol)`` of the stopping rule for ``minimize``, or None when it is off."""

@@ -34,6 +34,7 @@ __all__ = [
     "pendulum_zoh",
     "render_pendulum",
     "render_tile",
+    "tile_coverage",
     "VALIDATION_SEED_OFFSET",
     "TEST_SEED_OFFSET",
 ]
@@ -258,11 +259,34 @@ def pendulum(n_frames=400, size=51, seed=0, *, Ts=0.1, inertia=1.0, damping=1.0,
 
 
 # -- moving tile ---------------------------------------------------------------------------
-def _coverage(centre, side, size):
-    """Fraction of each pixel ``[i - 1/2, i + 1/2]`` covered by ``[centre -/+ side / 2]``."""
+def tile_coverage(centres, size=51, side=5.75):
+    """One axis of the tile's drawing: the fraction of each pixel the tile covers.
+
+    :func:`render_tile` is separable, the frame being the outer product of the
+    coverage of the rows and that of the columns, so this is also what a readout
+    that matches templates needs (:func:`sysid_deep.readout.tile_readout`).
+
+    Parameters
+    ----------
+    centres : array_like, shape (K,)
+        Tile centres along one axis, in pixel coordinates (pixel ``i`` centred at ``i``).
+    size : int, default 51
+        Pixels along the axis.
+    side : float, default 5.75
+        Side of the square in pixels.
+
+    Returns
+    -------
+    ndarray, shape (K, size)
+        The length of ``[i - 1/2, i + 1/2]`` that ``[c - side / 2, c + side / 2]``
+        covers, in [0, 1], for every centre ``c`` and pixel ``i``.
+    """
+    centres = np.asarray(centres, dtype=float).reshape(-1)
+    size = check_int(size, "size", 1)
+    side = check_positive(side, "side")
     i = np.arange(size)[None, :]
-    lo = np.maximum(i - 0.5, centre[:, None] - 0.5 * side)
-    hi = np.minimum(i + 0.5, centre[:, None] + 0.5 * side)
+    lo = np.maximum(i - 0.5, centres[:, None] - 0.5 * side)
+    hi = np.minimum(i + 0.5, centres[:, None] + 0.5 * side)
     return np.clip(hi - lo, 0.0, 1.0)
 
 
@@ -289,10 +313,7 @@ def render_tile(positions, size=51, side=5.75):
         pixels of the true centre while the tile is inside the frame.
     """
     pos = np.asarray(positions, dtype=float).reshape(-1, 2)
-    size = check_int(size, "size", 1)
-    side = check_positive(side, "side")
-    cx = _coverage(pos[:, 0], side, size)
-    cy = _coverage(pos[:, 1], side, size)
+    cx, cy = tile_coverage(pos[:, 0], size, side), tile_coverage(pos[:, 1], size, side)
     # a square's coverage is separable: (row coverage) x (column coverage)
     return cy[:, :, None] * cx[:, None, :]
 

@@ -213,7 +213,7 @@ def narx_output_layer(net, hidden, Z, U):
     H = Phi = regressor(z_lags, u_lags)
     blocks = dict(hidden)
     for k in range(net.narx.n_layers - 1):
-        H = np.tanh(blocks[f"narx.W{k}"] @ H)
+        H = np.tanh(blocks[f"narx.W{k}"] @ H + blocks[f"narx.b{k}"])
     last = net.narx.n_layers - 1
     if net.narx_linear:
         # output layer and linear term together: one least-squares problem

@@ -29,7 +29,7 @@ import numpy as np
 
 from .checks import check_flag, check_int, check_positive
 from .exceptions import DataError
-from .experiments import _coverage, render_pendulum, render_tile
+from .experiments import render_pendulum, render_tile, tile_coverage
 
 __all__ = ["StateReadout", "pendulum_readout", "tile_readout", "read_pendulum", "read_tile",
            "wrap_angle", "feature_r2"]
@@ -153,7 +153,7 @@ def read_tile(frames, *, step=0.5, refine=True, size=51, side=5.75):
     F = _frames(frames, size)
     lo, hi = 0.5 * side - 0.5, size - 0.5 - 0.5 * side
     grid = np.arange(lo, hi + 1e-9, float(step))
-    C = _coverage(grid, side, size)  # (n_grid, size): one axis' coverage at every centre
+    C = tile_coverage(grid, size, side)  # (n_grid, size): one axis' coverage at every centre
     C /= np.linalg.norm(C, axis=1, keepdims=True)
     # the score of centre (x_j, y_i) is C[i] . F . C[j]: rows are y, columns x
     S = np.einsum("ir,nrc,jc->nij", C, F, C, optimize=True)

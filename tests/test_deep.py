@@ -176,6 +176,35 @@ def test_separate_keeps_autoencoder_fixed_in_stage_two(bar_data):
     assert m.stage_results_[1].x.size == lay.indices("narx.").size
 
 
+@pytest.mark.parametrize("linear", [False, True])
+def test_narx_output_refit_is_least_squares_on_the_models_own_hidden_layers(tiny, linear):
+    """Separate training's refit of the NARX output layer: with the hidden layers in ``w``
+    (random, biases non-zero) held, the one-step residual of the features is orthogonal to
+    every regressor of the output layer (the normal equations), and the rest of ``w`` is kept."""
+    _, X, U, _, _ = tiny
+    net = AutoencoderNARX(X.shape[1], 2, (4, 3), (3, 3), 2, U.shape[1], narx_linear=linear)
+    w = 0.5 * np.random.default_rng(7).standard_normal(net.n_params)
+    model = sd.DeepDynamicalModel()
+    model.net_ = net
+    refit = model._refit_narx_output(w, X, U)
+    lay, last = net.layout, net.narx.n_layers - 1
+    out = [f"narx.W{last}", f"narx.b{last}"] + (["narx.L"] if linear else [])
+    kept = np.setdiff1d(np.arange(w.size), np.concatenate([lay.indices(k) for k in out]))
+    assert np.array_equal(refit[kept], w[kept])
+    P = lay.unpack(refit)
+    Z = net.encoder(P, X.T)
+    n, N = net.order, X.shape[0]
+    Phi = np.vstack([np.vstack([Z[:, n - 1 - k : N - 1 - k], U.T[:, n - 1 - k : N - 1 - k]]) for k in range(n)])
+    H = Phi
+    for k in range(last):
+        H = np.tanh(P[f"narx.W{k}"] @ H + P[f"narx.b{k}"])
+    A = np.vstack([H, np.ones((1, H.shape[1]))] + ([Phi] if linear else []))
+    residual = net.step(P, Phi) - Z[:, n:]
+    # zero up to rounding, relative to the sizes of the regressors and the residual
+    assert np.abs(A @ residual.T).max() < 1e-10 * np.linalg.norm(A) * np.linalg.norm(residual)
+    assert np.linalg.norm(residual) > 1e-3  # not a trivial zero residual
+
+
 @pytest.mark.parametrize("training", ["joint", "separate"])
 def test_refine_decoder_refits_only_the_decoder_and_lowers_its_cost(bar_data, training):
     """The refit is one more stage after the same, deterministic training."""

@@ -15,6 +15,7 @@ from sysid_deep.experiments import (
     pendulum_zoh,
     render_pendulum,
     render_tile,
+    tile_coverage,
 )
 
 # the paper's naive (previous-frame) FIT_p curves, p = 0..8 (published_results.json)
@@ -186,6 +187,24 @@ def test_tile_centroid_is_the_true_position(tile):
     cy = (f.sum(axis=2) * rows).sum(axis=1) / mass
     err = np.hypot(cx - pos[:, 0], cy - pos[:, 1])
     assert err.max() <= np.sqrt(2) / (8 * 5.75) + 1e-9
+
+
+def test_tile_coverage_is_one_axis_of_the_drawing():
+    """Inside the frame an axis' coverage sums to the side and its first moment is the
+    centre (exact for a box: every fully covered pixel weighs 1, the two partial ones
+    their covered lengths); the frame is the outer product of the rows' and columns'."""
+    c = np.array([3.0, 10.3, 25.0, 47.1])
+    C = tile_coverage(c, 51, 5.75)
+    assert C.shape == (4, 51) and C.min() >= 0 and C.max() <= 1
+    np.testing.assert_allclose(C.sum(axis=1), 5.75, rtol=0, atol=1e-12)
+    # a partial pixel's mass sits at the pixel centre, off by at most 1 / (8 side) from the centre
+    assert np.abs(C @ np.arange(51) / 5.75 - c).max() <= 1 / (8 * 5.75) + 1e-12
+    pos = np.array([[10.3, 25.0], [47.1, 3.0]])
+    np.testing.assert_array_equal(render_tile(pos), tile_coverage(pos[:, 1])[:, :, None] * tile_coverage(pos[:, 0])[:, None, :])
+    # a tile beyond the frame covers nothing
+    assert tile_coverage([-10.0, 70.0]).max() == 0
+    with pytest.raises(ValueError, match="side"):
+        tile_coverage(c, side=0)
 
 
 def test_tile_image_is_lipschitz_in_position():

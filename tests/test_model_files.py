@@ -7,7 +7,7 @@ on signals without PCA, N4SID and the naive predictor, with their predictions at
 horizons 0, 1 and 3 (every fifth row from row 5). Loading must reproduce those
 predictions, and a fresh fit with the same settings and ``random_state`` must
 reproduce them too (training is deterministic, so a refactoring that changes it
-shows here).
+shows here), except where training was changed on purpose (``CHANGED``).
 """
 
 import json
@@ -44,6 +44,13 @@ def test_old_file_loads_and_predicts_as_before(name, stored):
         np.testing.assert_allclose(model.predict(d, p)[ROWS], preds[f"{name}/p{p}"], rtol=0, atol=1e-12)
 
 
+#: deliberate changes of training since the files were written: model -> (horizons
+#: still reproduced, why the others changed)
+CHANGED = {"deep_separate": ((0,), "issue 16: separate training refits the NARX output layer on the "
+                                   "model's own hidden layers (it used a fresh draw); the auto-encoder "
+                                   "stage, hence the reconstructions, is unchanged")}
+
+
 @pytest.mark.parametrize("name", sorted(SETTINGS))
 def test_fresh_fit_reproduces_the_old_file(name, stored):
     preds, data = stored
@@ -53,8 +60,13 @@ def test_fresh_fit_reproduces_the_old_file(name, stored):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", sd.ConvergenceWarning)
         model = sd.identify(d, s["method"], **opts)
+    kept = CHANGED.get(name, (HORIZONS,))[0]
     for p in HORIZONS:
-        np.testing.assert_allclose(model.predict(d, p)[ROWS], preds[f"{name}/p{p}"], rtol=0, atol=1e-12)
+        got, old = model.predict(d, p)[ROWS], preds[f"{name}/p{p}"]
+        if p in kept:
+            np.testing.assert_allclose(got, old, rtol=0, atol=1e-12)
+        else:
+            assert np.abs(got - old).max() > 1e-6  # the change is real, so CHANGED stays accurate
 
 
 @pytest.mark.parametrize("name,expected", [
