@@ -72,6 +72,10 @@ VARIANTS = {
     "narx16": {"narx_hidden": (16, 16)},
     "narx16_refine": {"narx_hidden": (16, 16), "refine_decoder": True},
     "restarts4": {"n_restarts": 4},
+    "h8": {"loss_horizon": 8},
+    "latent3": {"latent_dim": 3},
+    "order3": {"order": 3},
+    "budget": {"plateau_tol": None},
 }
 
 HORIZONS = list(range(9))
@@ -105,8 +109,8 @@ def one_seed(experiment, seed, variants, max_iter=None):
     for name in variants:
         t0 = time.perf_counter()
         budget = {} if max_iter is None else {"max_iter": max_iter}
-        models[name] = sd.identify(train, order=2, validation_data=val, random_state=seed, verbose=0,
-                                   **VARIANTS[name], **budget)
+        models[name] = sd.identify(train, validation_data=val, random_state=seed, verbose=0,
+                                   **({"order": 2} | VARIANTS[name] | budget))
         times[name] = time.perf_counter() - t0
     models["n4sid"], models["naive"] = sd.identify(train, "n4sid"), sd.identify(train, "naive")
     res = sd.compare(test, *models.values(), horizons=HORIZONS, names=list(models), state=state,
