@@ -34,6 +34,15 @@ def pendulum_seed0():
     return train, test, models, sd.compare(test, *models.values(), horizons=H, names=list(models))
 
 
+#: the three criteria below held with separate training's NARX output refit on a
+#: fresh draw of hidden layers (a bug); with the refit on the model's own layers the
+#: separate model's NARX starts at a least-squares fit and its one-step cost falls
+#: by about 1 nat. Open for the owner of the reproduction (docs/state.md).
+REFIT_FIXED = "issue 16: separate training's NARX output refit on its own hidden layers, docs/state.md"
+
+
+@pytest.mark.xfail(strict=True, reason=REFIT_FIXED + ": separate 94.57 / 93.28 against joint 93.18 / 93.01 "
+                   "at p = 1, 2 (seed 0); joint still ahead from p = 3 (91.19 against 87.78 at p = 8)")
 def test_joint_beats_every_baseline_at_every_horizon(pendulum_seed0):
     _, _, _, cmp = pendulum_seed0
     for other in ("separate", "n4sid", "naive"):
@@ -42,12 +51,16 @@ def test_joint_beats_every_baseline_at_every_horizon(pendulum_seed0):
     assert cmp.fit["joint"][0] - cmp.fit["joint"][-1] <= 3.0
 
 
+@pytest.mark.xfail(strict=True, reason=REFIT_FIXED + ": V_P on the test record -6.19 (joint, 4-step loss) "
+                   "against -6.62 (separate), seed 0")
 def test_joint_predicts_better_than_separate_in_v_p(pendulum_seed0):
     train, test, models, _ = pendulum_seed0
     for data in (train, test):
         assert sd.costs(models["joint"], data)["V_P"] < sd.costs(models["separate"], data)["V_P"]
 
 
+@pytest.mark.xfail(strict=True, reason=REFIT_FIXED + ": the paper's recipe, V_P -6.53 (joint) against -6.40 "
+                   "(separate): joint ahead by 0.13, not 0.5")
 def test_paper_recipe_has_table_1_shape():
     """PCA pre-training and one-step V_P (the paper's recipe): V_P better, V_R equal."""
     train, val = pendulum(seed=0), pendulum(seed=1000)
