@@ -72,10 +72,13 @@ VARIANTS = {
     "narx16": {"narx_hidden": (16, 16)},
     "narx16_refine": {"narx_hidden": (16, 16), "refine_decoder": True},
     "restarts4": {"n_restarts": 4},
+    # issue 16, session 4: the candidates measured against the targets (docs/state.md)
+    "h6": {"loss_horizon": 6},
     "h8": {"loss_horizon": 8},
     "latent3": {"latent_dim": 3},
     "order3": {"order": 3},
     "budget": {"plateau_tol": None},
+    "order3_budget": {"order": 3, "plateau_tol": None},
 }
 
 HORIZONS = list(range(9))
