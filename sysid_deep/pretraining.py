@@ -194,7 +194,8 @@ def narx_output_layer(net, hidden, Z, U):
     net : AutoencoderNARX
         The architecture.
     hidden : dict
-        The hidden-layer blocks (from :func:`narx_hidden_layers`).
+        The hidden-layer blocks ``narx.W{k}``, ``narx.b{k}`` (from
+        :func:`narx_hidden_layers`, or a network's own).
     Z : ndarray, shape (m, N)
         Features of the training record (time along columns).
     U : ndarray, shape (nu, N) or None

@@ -32,7 +32,8 @@ class TrainingStage:
         ``"narx."``); None trains every parameter.
     refit_narx_output : bool
         Before the stage, re-initialise the NARX output layer by least squares on the
-        features of the current encoder (as at the start of training).
+        features of the current encoder, through the NARX's own hidden layers (as at
+        the start of training).
     """
 
     name: str
