@@ -41,14 +41,28 @@ def pendulum_seed0():
 REFIT_FIXED = "issue 16: separate training's NARX output refit on its own hidden layers, docs/state.md"
 
 
-@pytest.mark.xfail(strict=True, reason=REFIT_FIXED + ": separate 94.57 / 93.28 against joint 93.18 / 93.01 "
-                   "at p = 1, 2 (seed 0); joint still ahead from p = 3 (91.19 against 87.78 at p = 8)")
-def test_joint_beats_every_baseline_at_every_horizon(pendulum_seed0):
+def test_joint_beats_n4sid_and_naive_at_every_horizon(pendulum_seed0):
     _, _, _, cmp = pendulum_seed0
-    for other in ("separate", "n4sid", "naive"):
+    for other in ("n4sid", "naive"):
         assert np.all(cmp.fit["joint"] > cmp.fit[other]), (other, cmp.fit["joint"], cmp.fit[other])
     # the paper's joint curve loses 2.7 points from p=1 to p=8: ours is at least as flat
     assert cmp.fit["joint"][0] - cmp.fit["joint"][-1] <= 3.0
+
+
+def test_joint_beats_separate_at_long_horizons(pendulum_seed0):
+    """The paper's claim about long-term predictions, from p = 3 on (seed 0: 91.19
+    against 87.78 at p = 8 after the refit fix)."""
+    _, _, _, cmp = pendulum_seed0
+    long = np.asarray(list(H)) >= 3
+    assert np.all(cmp.fit["joint"][long] > cmp.fit["separate"][long]), (cmp.fit["joint"], cmp.fit["separate"])
+
+
+@pytest.mark.xfail(strict=True, reason=REFIT_FIXED + ": separate 94.57 / 93.28 against joint 93.18 / 93.01 "
+                   "at p = 1, 2 (seed 0)")
+def test_joint_beats_separate_at_short_horizons(pendulum_seed0):
+    _, _, _, cmp = pendulum_seed0
+    short = np.asarray(list(H)) < 3
+    assert np.all(cmp.fit["joint"][short] > cmp.fit["separate"][short]), (cmp.fit["joint"], cmp.fit["separate"])
 
 
 @pytest.mark.xfail(strict=True, reason=REFIT_FIXED + ": V_P on the test record -6.19 (joint, 4-step loss) "
