@@ -462,7 +462,8 @@ def _build_parser():
     p.add_argument("--max-iter", type=_nonnegative_int, metavar="N",
                    help="training iterations per stage (default: 3000, 60 with --quick)")
     p.add_argument("--jobs", type=_positive_int, metavar="N",
-                   help="seeds identified in parallel (default: one per core; results do not depend on it)")
+                   help="worker processes, one identification each at a time (default: one per core; "
+                        "results do not depend on it)")
     p.add_argument("--out", default="results", metavar="DIR", help="output folder (default: results)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress output")
     p.set_defaults(func=_cmd_reproduce)

@@ -8,8 +8,8 @@ data", a record not used for fitting; our test record plays that role, and keepi
 third record means that choosing restarts on validation data never touches the
 numbers reported.
 
-Output, in ``out/<experiment>/``: ``metrics.json`` (every setting, seed, cost, FIT_p
-and wall time, with the medians and ranges over seeds and the paper's numbers
+Output, in ``out/<experiment>/``: ``metrics.json`` (every setting, seed, cost, FIT_p,
+wall and CPU time, with the medians and ranges over seeds and the paper's numbers
 beside them) and, when matplotlib is installed, the figures ``fit_vs_horizon.png``,
 ``latent.png``, ``latent_zoom.png`` and ``frames.png``.
 
@@ -21,6 +21,7 @@ for the deep models the share of the true state's variance a quadratic map of th
 test features explains (``feature_r2``).
 """
 
+import collections
 import json
 import os
 import platform
@@ -39,6 +40,10 @@ __all__ = ["run"]
 
 #: the state readout of each experiment (a factory of :mod:`sysid_deep.readout`)
 READOUTS = {"pendulum": "pendulum_readout", "tile": "tile_readout"}
+#: the relative cost of identifying each variant (median CPU seconds per seed, full-scale
+#: pendulum, docs/reproduction.md): the jobs start longest first, so that the last ones
+#: to end are short and both workers stay busy to the end
+_COST = {"joint": 50, "separate": 37, "separate_paper": 27, "joint_paper": 17, "n4sid": 0.2, "naive": 0.0}
 
 
 def _settings(experiment, quick, n_restarts, max_iter):
@@ -82,16 +87,18 @@ def run(experiment="pendulum", *, seeds=5, quick=False, out="results", n_restart
     figures : bool, default True
         Also draw the figures (needs matplotlib).
     n_jobs : int, optional
-        Number of joblib workers, one seed each (None: one per available core, at most one per
-        seed; 1 runs in this process). The results do not depend on it. Warnings
-        raised in other workers (other than the ``ConvergenceWarning`` of a fixed
-        training budget, which is recorded and silenced) are printed by the worker
-        and do not reach the caller's warning filters.
+        Number of worker processes (None: one per available core; 1 runs in this
+        process). Each identification (seed x variant) is a job, started longest first,
+        and each seed is scored as soon as its models are in, so every worker stays busy
+        to the end. The results do not depend on it. Warnings raised in other workers
+        (other than the ``ConvergenceWarning`` of a fixed training budget, which is
+        recorded and silenced) are printed by the worker and do not reach the caller's
+        warning filters.
     verbose : int, default 1
         0 silent; 1 a progress bar over the trainings of the run (seeds x deep
-        variants x restarts), moved by the workers as each model is identified, so it
-        moves within a seed and its estimate counts every worker; 2 also each
-        training's own progress (printed by the worker).
+        variants x restarts), moved as each model is identified, so it moves within a
+        seed and its estimate counts every worker; 2 also each training's own progress
+        (printed by the worker).
 
     Returns
     -------
@@ -122,28 +129,41 @@ def _run(experiment, seeds, quick, out, n_restarts, max_iter, figures, n_jobs, v
     if not seeds:
         raise ValueError("seeds must name at least one seed, got an empty sequence")
     cfg, n_frames, training = _settings(experiment, quick, n_restarts, max_iter)
-    simulate = getattr(experiments, cfg["simulator"])
     folder = os.path.join(os.fspath(out), experiment)
     os.makedirs(folder, exist_ok=True)
     paper = published_results(experiment)
 
     methods = tuple(VARIANTS)
-    from joblib import Parallel, cpu_count, delayed
+    from joblib import cpu_count
 
+    # the jobs are (seed, variant) identifications and one scoring per seed, so both
+    # cores stay busy to the end (five seeds on two workers would leave one idle for a
+    # seed); each job is deterministic, so the workers change nothing but the wall time
+    fits = sorted(((seed, label) for seed in seeds for label in methods), key=lambda job: -_COST[job[1]])
     # joblib's count honours CPU affinity and container limits, os.cpu_count() does not
-    n_jobs = min(len(seeds), cpu_count()) if n_jobs is None else n_jobs
-    # seeds are independent and each is deterministic, so the workers change nothing
-    # but the wall time; the first seed's models come back for the figures
+    n_jobs = min(len(fits), cpu_count()) if n_jobs is None else n_jobs
     weights = {label: (training["n_restarts"] if label in DEEP_VARIANTS else 0) for label in methods}
-    per_seed, kept = [], None
+    queue = collections.deque((key, _fit, (experiment, n_frames, training, *key, verbose)) for key in fits)
+    models, times, per_seed = {s: {} for s in seeds}, {s: {} for s in seeds}, {}
+    wall0 = time.perf_counter()
     with _Progress(len(seeds) * sum(weights.values()), verbose) as progress:
-        jobs = (delayed(_one_seed)(simulate, cfg["model"], n_frames, training, seed, i == 0, verbose,
-                                   READOUTS[experiment], progress.queue, weights)
-                for i, seed in enumerate(seeds))
-        for record, first in Parallel(n_jobs=n_jobs, return_as="generator")(jobs):
-            per_seed.append(record)
-            if first is not None:
-                kept = first
+        for key, result in _schedule(queue, n_jobs):
+            if key[1] is None:  # a seed's scores
+                per_seed[key[0]] = result | {"wall_time_s": {m: times[key[0]][m][0] for m in methods},
+                                             "cpu_time_s": {m: times[key[0]][m][1] for m in methods}}
+                continue
+            seed, label = key
+            models[seed][label], *times[seed][label] = result
+            progress.update(f"seed {seed}: {label} {times[seed][label][0]:.0f} s", weights[label])
+            if len(models[seed]) == len(methods):
+                # first in line: the scores free the models, and no seed waits to the end
+                ordered = {m: models[seed][m] for m in methods}
+                queue.appendleft(((seed, None), _score, (experiment, n_frames, seed, ordered)))
+                if seed != seeds[0]:
+                    del models[seed]
+    wall = time.perf_counter() - wall0
+    per_seed = [per_seed[s] for s in seeds]
+    cpu = sum(sum(r["cpu_time_s"].values()) + r["scoring_cpu_s"] for r in per_seed)
 
     fits = {m: _summary([r["fit_percent"][m] for r in per_seed]) for m in methods}
     table = {
@@ -171,45 +191,60 @@ def _run(experiment, seeds, quick, out, n_restarts, max_iter, figures, n_jobs, v
         "feature_r2": {m: _summary([r["feature_r2"][m] for r in per_seed]) for m in DEEP_VARIANTS},
         "table1": table,
         "wall_time_s": _summary([[r["wall_time_s"][m] for m in methods] for r in per_seed]) | {"methods": list(methods)},
+        "cpu_time_s": _summary([[r["cpu_time_s"][m] for m in methods] for r in per_seed]) | {"methods": list(methods)},
+        # the jobs' CPU time (identifications and scores) beside the wall time they took,
+        # with the machine's load: on a shared machine the wall time says little alone
+        "run": {"wall_s": wall, "cpu_s": cpu, "n_jobs": n_jobs,
+                "load_average": list(os.getloadavg()) if hasattr(os, "getloadavg") else None},
         "per_seed": per_seed,
         "paper": paper,
     }
     with open(os.path.join(folder, "metrics.json"), "w") as fh:
         json.dump(metrics, fh, indent=1)
     if figures:
-        metrics["figures"] = _figures(folder, metrics, kept, paper)
+        seed = seeds[0]
+        train, val, test = (_record(experiment, n_frames, seed, which) for which in ("train", "val", "test"))
+        metrics["figures"] = _figures(folder, metrics, (seed, models[seed], train, val, test), paper)
         with open(os.path.join(folder, "metrics.json"), "w") as fh:
             json.dump(metrics, fh, indent=1)
     return metrics
 
 
-def _one_seed(simulate, model_cfg, n_frames, training, seed, keep, verbose, readout_name, queue=None, weights=None):
-    """Simulate the three records of one seed, identify every variant, score on the test record.
+def _record(experiment, n_frames, seed, which, **options):
+    """Record ``which`` ("train", "val" or "test") of ``seed``: the simulator's output."""
+    offset = {"train": 0, "val": experiments.VALIDATION_SEED_OFFSET, "test": experiments.TEST_SEED_OFFSET}[which]
+    return getattr(experiments, EXPERIMENTS[experiment]["simulator"])(n_frames=n_frames, seed=seed + offset, **options)
 
-    Returns the seed's record for ``metrics.json`` and, when ``keep``, the models and
-    records for the figures (else None). Each finished identification is reported to
-    ``queue`` (when given) as ``(seed, label, seconds, trainings)``.
+
+def _fit(experiment, n_frames, training, seed, label, verbose):
+    """Identify variant ``label`` on the training record of ``seed``.
+
+    Returns the model and the wall and CPU seconds of its identification.
     """
+    method, extra = VARIANTS[label]
+    deep = label in DEEP_VARIANTS
     with threadpool_limits(limits=1, user_api="blas"):
-        train = simulate(n_frames=n_frames, seed=seed)
-        val = simulate(n_frames=n_frames, seed=seed + experiments.VALIDATION_SEED_OFFSET)
-        test, state = simulate(n_frames=n_frames, seed=seed + experiments.TEST_SEED_OFFSET, return_state=True)
-        reader = getattr(readout, readout_name)()
-        models, times = {}, {}
-        for label, (method, extra) in VARIANTS.items():
-            t0 = time.perf_counter()
-            opts, fit_kw = dict(extra), {}
-            if label in DEEP_VARIANTS:
-                opts.update({**model_cfg, **training, "random_state": seed, "verbose": max(verbose - 1, 0)})
-                opts.update(extra)
-                fit_kw = {"validation_data": val}
-            with warnings.catch_warnings():
-                # hitting max_iter is expected in a fixed-budget reproduction; it is recorded
-                warnings.simplefilter("ignore", ConvergenceWarning)
-                models[label] = identify(train, method, **fit_kw, **opts)
-            times[label] = time.perf_counter() - t0
-            if queue is not None:
-                queue.put((seed, label, times[label], weights[label]))
+        train = _record(experiment, n_frames, seed, "train")
+        opts, fit_kw = dict(extra), {}
+        if deep:
+            opts = {**EXPERIMENTS[experiment]["model"], **training, "random_state": seed,
+                    "verbose": max(verbose - 1, 0), **extra}
+            fit_kw = {"validation_data": _record(experiment, n_frames, seed, "val")}
+        t0, c0 = time.perf_counter(), time.process_time()
+        with warnings.catch_warnings():
+            # hitting max_iter is expected in a fixed-budget reproduction; it is recorded
+            warnings.simplefilter("ignore", ConvergenceWarning)
+            model = identify(train, method, **fit_kw, **opts)
+        return model, time.perf_counter() - t0, time.process_time() - c0
+
+
+def _score(experiment, n_frames, seed, models):
+    """The record of one seed for ``metrics.json``: every model scored on its test record."""
+    c0 = time.process_time()
+    with threadpool_limits(limits=1, user_api="blas"):
+        train = _record(experiment, n_frames, seed, "train")
+        test, state = _record(experiment, n_frames, seed, "test", return_state=True)
+        reader = getattr(readout, READOUTS[experiment])()
         cmp = compare(test, *models.values(), horizons=HORIZONS, names=list(models), state=state, readout=reader)
         scores = cmp.to_dict()
         record = {
@@ -218,7 +253,7 @@ def _one_seed(simulate, model_cfg, n_frames, training, seed, keep, verbose, read
             "peak_ratio": scores["peak_ratio"],
             "feature_r2": {k: readout.feature_r2(models[k].encode(test), reader.structure_target(state))
                            for k in DEEP_VARIANTS},
-            "wall_time_s": times, "scored_t0": cmp.t0, "n_scored": cmp.n_scored,
+            "scored_t0": cmp.t0, "n_scored": cmp.n_scored,
             "costs": {},
         }
         for name in DEEP_VARIANTS + ("n4sid",):
@@ -227,7 +262,41 @@ def _one_seed(simulate, model_cfg, n_frames, training, seed, keep, verbose, read
             if hasattr(m, "training_result_"):
                 record["costs"][name]["iterations"] = int(sum(r.nit for r in m.stage_results_))
                 record["costs"][name]["restart_scores"] = m.restart_scores_.tolist()
-    return record, ((seed, models, train, val, test) if keep else None)
+    return record | {"scoring_cpu_s": time.process_time() - c0}
+
+
+def _schedule(queue, n_jobs):
+    """Run the jobs ``(key, function, args)`` of ``queue`` on ``n_jobs`` processes, in order.
+
+    Yields ``(key, result)`` as each job ends; the caller may put new jobs on the queue
+    meanwhile (at its front to run them next). With ``n_jobs=1`` the jobs run here, in
+    this process, one after the other.
+    """
+    if n_jobs == 1:
+        while queue:
+            key, function, args = queue.popleft()
+            yield key, function(*args)
+        return
+    from concurrent.futures import FIRST_COMPLETED, wait
+
+    # loky: joblib's process pool, which reuses its workers and their imports
+    from joblib.externals.loky import get_reusable_executor
+
+    executor = get_reusable_executor(max_workers=n_jobs)
+    running = {}
+    try:
+        while queue or running:
+            while queue and len(running) < n_jobs:
+                key, function, args = queue.popleft()
+                running[executor.submit(function, *args)] = key
+            done, _ = wait(running, return_when=FIRST_COMPLETED)
+            for future in done:
+                yield running.pop(future), future.result()
+    except BaseException:
+        # a failed job, Ctrl-C or a caller that stops early: the other jobs' work is lost
+        # anyway, so the workers stop now rather than finish it
+        executor.shutdown(wait=False, kill_workers=True)
+        raise
 
 
 def _jsonable(d):
@@ -235,54 +304,38 @@ def _jsonable(d):
 
 
 class _Progress:
-    """A progress bar over the trainings of a run (deep variants times restarts), fed by
-    the workers through a queue.
+    """A progress bar over the trainings of a run (deep variants times restarts).
 
-    The seeds run in joblib workers, possibly other processes, so the bar lives here and
-    the workers report each identification as it ends: the bar moves within a seed, by
+    Each identification is its own job, so the bar moves within a seed: by
     ``n_restarts`` trainings when a deep model is done, and its estimate is the rate of
-    finished trainings over every worker.
+    finished trainings over every worker. Without tqdm, one line per identification.
     """
 
     def __init__(self, total, verbose):
-        self.total, self.verbose = total, verbose
-        self.queue = self._manager = self._thread = None
+        self.total, self.verbose, self._bar = total, verbose, None
 
     def __enter__(self):
-        if not self.verbose:
-            return self
-        import multiprocessing
-        import threading
-
-        # a manager's queue reaches processes that joblib starts on its own (loky)
-        self._manager = multiprocessing.Manager()
-        self.queue = self._manager.Queue()
-        self._thread = threading.Thread(target=self._listen, daemon=True)
-        self._thread.start()
+        if self.verbose:
+            try:
+                from tqdm.auto import tqdm
+            except ImportError:  # pragma: no cover - tqdm is an optional extra
+                tqdm = None
+            if tqdm is not None:
+                self._bar = tqdm(total=self.total, unit="training")
         return self
 
-    def _listen(self):
-        try:
-            from tqdm.auto import tqdm
-        except ImportError:  # pragma: no cover - tqdm is an optional extra
-            tqdm = None
-        bar = None if tqdm is None else tqdm(total=self.total, unit="training")
-        while (item := self.queue.get()) is not None:
-            seed, label, seconds, n = item
-            msg = f"seed {seed}: {label} {seconds:.0f} s"
-            if bar is None:
-                print(msg, flush=True)
-            else:
-                bar.set_postfix_str(msg, refresh=False)
-                bar.update(n)
-        if bar is not None:
-            bar.close()
+    def update(self, message, n):
+        if not self.verbose:
+            return
+        if self._bar is None:
+            print(message, flush=True)
+        else:
+            self._bar.set_postfix_str(message, refresh=False)
+            self._bar.update(n)
 
     def __exit__(self, *exc):
-        if self.queue is not None:
-            self.queue.put(None)
-            self._thread.join()
-            self._manager.shutdown()
+        if self._bar is not None:
+            self._bar.close()
         return False
 
 

@@ -1,5 +1,7 @@
-"""sysid_deep.reproduction beyond the CLI smoke run: parallel seeds change nothing but time."""
+"""sysid_deep.reproduction beyond the CLI smoke run: parallel jobs change nothing but time."""
 
+import collections
+import operator
 import sys
 
 import pytest
@@ -9,18 +11,50 @@ from sysid_deep.paper import VARIANTS
 
 
 def _numbers(metrics):
-    return [(r["seed"], r["fit_percent"], r["costs"]) for r in metrics["per_seed"]]
+    keys = ("seed", "fit_percent", "costs", "state_error", "peak_ratio", "feature_r2", "scored_t0")
+    return [tuple(r[k] for k in keys) for r in metrics["per_seed"]]
 
 
 KW = {"seeds": [0, 1], "quick": True, "max_iter": 5, "verbose": 0}
 
 
-def test_parallel_seeds_give_the_serial_results(tmp_path):
-    serial = reproduction.run("pendulum", out=tmp_path / "serial", n_jobs=1, figures=False, **KW)
-    parallel = reproduction.run("pendulum", out=tmp_path / "parallel", n_jobs=2, figures=False, **KW)
+def test_parallel_jobs_give_the_serial_results(tmp_path):
+    # each identification is a job of its own, in another order and another process than
+    # in the serial run; three seeds on two workers, so the jobs of a seed are split
+    kw = {**KW, "seeds": [0, 1, 2]}
+    serial = reproduction.run("pendulum", out=tmp_path / "serial", n_jobs=1, figures=False, **kw)
+    parallel = reproduction.run("pendulum", out=tmp_path / "parallel", n_jobs=2, figures=False, **kw)
     assert _numbers(parallel) == _numbers(serial)  # bit for bit, in seed order
-    assert parallel["fit_percent"] == serial["fit_percent"]
-    assert [r["seed"] for r in serial["per_seed"]] == [0, 1]
+    assert parallel["fit_percent"] == serial["fit_percent"] and parallel["table1"] == serial["table1"]
+    assert [r["seed"] for r in serial["per_seed"]] == [0, 1, 2]
+    for metrics, n_jobs in ((serial, 1), (parallel, 2)):
+        assert metrics["run"]["n_jobs"] == n_jobs
+        assert metrics["cpu_time_s"]["methods"] == list(VARIANTS)
+        # the run's CPU time counts every identification and every seed's scoring
+        seeds = metrics["per_seed"]
+        assert all(s["scoring_cpu_s"] > 0 and s["cpu_time_s"]["joint"] > 0 for s in seeds)
+        assert metrics["run"]["cpu_s"] == pytest.approx(
+            sum(sum(s["cpu_time_s"].values()) + s["scoring_cpu_s"] for s in seeds))
+
+
+@pytest.mark.parametrize("n_jobs", [1, 2])
+def test_schedule_runs_jobs_added_while_it_runs(n_jobs):
+    queue = collections.deque((k, operator.mul, (k, 10)) for k in range(4))
+    seen = []
+    for key, result in reproduction._schedule(queue, n_jobs):
+        seen.append((key, result))
+        if key == 1:
+            queue.appendleft(("after 1", operator.add, (key, 100)))
+    assert sorted(seen, key=str) == sorted([(k, 10 * k) for k in range(4)] + [("after 1", 101)], key=str)
+    if n_jobs == 1:  # in this process, in the queue's order: the added job goes first
+        assert [key for key, _ in seen] == [0, 1, "after 1", 2, 3]
+
+
+@pytest.mark.parametrize("n_jobs", [1, 2])
+def test_schedule_raises_a_jobs_error(n_jobs):
+    queue = collections.deque([(0, operator.mul, (2, 3)), (1, operator.truediv, (1, 0))])
+    with pytest.raises(ZeroDivisionError):
+        list(reproduction._schedule(queue, n_jobs))
 
 
 def test_parallel_run_draws_the_figures_from_a_workers_models(tmp_path):
@@ -66,5 +100,10 @@ def test_progress_moves_within_a_seed(tmp_path, capsys, monkeypatch, n_jobs):
     reproduction.run("pendulum", out=tmp_path, n_jobs=n_jobs, figures=False, n_restarts=1,
                      **{**KW, "verbose": 1})
     lines = [line for line in capsys.readouterr().out.splitlines() if line.startswith("seed ")]
-    got = sorted((int(line.split(":")[0].split()[1]), line.split(": ")[1].split()[0]) for line in lines)
-    assert got == sorted((seed, label) for seed in (0, 1) for label in VARIANTS)
+    got = [(int(line.split(":")[0].split()[1]), line.split(": ")[1].split()[0]) for line in lines]
+    assert sorted(got) == sorted((seed, label) for seed in (0, 1) for label in VARIANTS)
+    if n_jobs == 1:
+        # longest first (the costliest variant of every seed, then the next), so that the
+        # last jobs to end are the short ones and no worker waits for another at the end
+        order = sorted(VARIANTS, key=lambda label: -reproduction._COST[label])
+        assert got == [(seed, label) for label in order for seed in (0, 1)]

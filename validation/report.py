@@ -46,9 +46,17 @@ def state_table(m):
     return "\n".join(rows) + f"\n\nQuadratic map from the test features to the true state, R^2: {r2}"
 
 
-def times(m):
-    w = m["wall_time_s"]
+def times(m, key="wall_time_s"):
+    w = m[key]
     return ", ".join(f"{k} {md:.1f} s" for k, md in zip(w["methods"], w["median"]))
+
+
+def run_time(m):
+    """The run's wall time beside its jobs' CPU time and the machine's load."""
+    r = m["run"]
+    load = "" if r.get("load_average") is None else f", load average {r['load_average'][0]:.1f} at the end"
+    return (f"identifications and scoring: {r['wall_s'] / 60:.1f} min wall on {r['n_jobs']} workers, "
+            f"{r['cpu_s'] / 60:.1f} CPU-minutes{load}")
 
 
 if __name__ == "__main__":
@@ -59,3 +67,6 @@ if __name__ == "__main__":
         print(cost_table(m), "\n")
         print(state_table(m), "\n")
         print("Median wall time per identification:", times(m), "\n")
+        if "cpu_time_s" in m:
+            print("Median CPU time per identification:", times(m, "cpu_time_s"), "\n")
+            print(f"Run: {run_time(m)}", "\n")
