@@ -274,6 +274,12 @@ def _summary(metrics, notes=None):
             lines += ["", f"state read back from the predicted frames: {stat} error ({metrics['state_unit']})"]
             lines += _table(errors, horizons, "method")
     lines += _table1(metrics.get("table1") or {}, paper.get("table1") or {}, over)
+    run = metrics.get("run")
+    if run:
+        # the CPU time is the work; on a machine shared with other jobs the wall time is not
+        load = "" if run.get("load_average") is None else f", load average {run['load_average'][0]:.1f}"
+        lines += ["", f"time: {run['wall_s'] / 60:.1f} min wall on {run['n_jobs']} worker(s), "
+                      f"{run['cpu_s'] / 60:.1f} CPU-minutes of identification and scoring{load}"]
     return lines
 
 

@@ -40,10 +40,11 @@ __all__ = ["run"]
 
 #: the state readout of each experiment (a factory of :mod:`sysid_deep.readout`)
 READOUTS = {"pendulum": "pendulum_readout", "tile": "tile_readout"}
-#: the relative cost of identifying each variant (median CPU seconds per seed, full-scale
-#: pendulum, docs/reproduction.md): the jobs start longest first, so that the last ones
-#: to end are short and both workers stay busy to the end
-_COST = {"joint": 50, "separate": 37, "separate_paper": 27, "joint_paper": 17, "n4sid": 0.2, "naive": 0.0}
+#: the order in which the identifications start: the baselines (a fraction of a second
+#: each), then the deep models longest first (median CPU seconds per seed at full scale,
+#: pendulum: joint 50, separate 37, separate_paper 27, joint_paper 17), so that the last
+#: jobs are short, both workers stay busy to the end and the seeds are scored meanwhile
+ORDER = ("n4sid", "naive", "joint", "separate", "separate_paper", "joint_paper")
 
 
 def _settings(experiment, quick, n_restarts, max_iter):
@@ -139,7 +140,7 @@ def _run(experiment, seeds, quick, out, n_restarts, max_iter, figures, n_jobs, v
     # the jobs are (seed, variant) identifications and one scoring per seed, so both
     # cores stay busy to the end (five seeds on two workers would leave one idle for a
     # seed); each job is deterministic, so the workers change nothing but the wall time
-    fits = sorted(((seed, label) for seed in seeds for label in methods), key=lambda job: -_COST[job[1]])
+    fits = [(seed, label) for label in ORDER for seed in seeds]
     # joblib's count honours CPU affinity and container limits, os.cpu_count() does not
     n_jobs = min(len(fits), cpu_count()) if n_jobs is None else n_jobs
     weights = {label: (training["n_restarts"] if label in DEEP_VARIANTS else 0) for label in methods}

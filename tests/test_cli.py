@@ -247,7 +247,8 @@ def test_reproduce_calls_run_and_prints_summary(tmp_path, monkeypatch, capsys):
                 "table1": {"joint_paper": {k: {"median": v} for k, v in
                                            {"V_P_train": -6.5, "V_R_train": -6.25, "V_P_test": -6.125, "V_R_test": -6.0}.items()}},
                 "paper": {"fit_percent_by_horizon_p0_to_p8": {"joint": [94.1555, 94.0422]},
-                          "table1": {"joint": {"V_P": -6.91, "V_R": -6.92}}}}
+                          "table1": {"joint": {"V_P": -6.91, "V_R": -6.92}}},
+                "run": {"wall_s": 150.0, "cpu_s": 270.0, "n_jobs": 2, "load_average": [1.5, 1.0, 1.0]}}
 
     import sysid_deep.reproduction as real
 
@@ -258,6 +259,7 @@ def test_reproduce_calls_run_and_prints_summary(tmp_path, monkeypatch, capsys):
     assert calls == [("tile", {"quick": False, "out": str(tmp_path), "verbose": 0, "seeds": 3})]
     out = capsys.readouterr().out
     assert "median over 3 seeds" in out
+    assert "time: 2.5 min wall on 2 worker(s), 4.5 CPU-minutes of identification and scoring, load average 1.5" in out
     assert "joint" in out and "94.25" in out and "87.12" in out
     assert "joint (paper)" in out and "94.16" in out
     assert "metrics.json" in out

@@ -103,7 +103,7 @@ def test_progress_moves_within_a_seed(tmp_path, capsys, monkeypatch, n_jobs):
     got = [(int(line.split(":")[0].split()[1]), line.split(": ")[1].split()[0]) for line in lines]
     assert sorted(got) == sorted((seed, label) for seed in (0, 1) for label in VARIANTS)
     if n_jobs == 1:
-        # longest first (the costliest variant of every seed, then the next), so that the
-        # last jobs to end are the short ones and no worker waits for another at the end
-        order = sorted(VARIANTS, key=lambda label: -reproduction._COST[label])
-        assert got == [(seed, label) for label in order for seed in (0, 1)]
+        # a variant for every seed, then the next: the deep ones longest first, so that
+        # the last jobs to end are short and no worker waits for another at the end
+        assert sorted(reproduction.ORDER) == sorted(VARIANTS)
+        assert got == [(seed, label) for label in reproduction.ORDER for seed in (0, 1)]
