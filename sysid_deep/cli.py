@@ -464,7 +464,8 @@ def _build_parser():
                    help="a smoke run in seconds (80 frames, 60 iterations, 1 seed): the pipeline, not the numbers")
     p.add_argument("--seeds", type=_positive_int, metavar="N", help="number of seeds (default: 5, 1 with --quick)")
     p.add_argument("--restarts", type=_positive_int, metavar="N",
-                   help="trainings per deep model and seed, the best on validation data kept (default: 4, 1 with --quick)")
+                   help="trainings per deep model and seed, the best on validation data kept "
+                        "(default: 2 for the pendulum, 4 for the tile, 1 with --quick)")
     p.add_argument("--max-iter", type=_nonnegative_int, metavar="N",
                    help="training iterations per stage (default: 3000, 60 with --quick)")
     p.add_argument("--jobs", type=_positive_int, metavar="N",
@@ -506,7 +507,7 @@ def _build_parser():
                    help="random_state of the deep models (default: none, so two runs differ; give one to repeat a run)")
     p.add_argument("--restarts", type=_positive_int, metavar="N",
                    help="trainings from different initialisations, the best on validation data kept "
-                        "(deep models, default 1; single trainings differ, the reproduction keeps the best of 4)")
+                        "(deep models, default 1; single trainings differ, the reproduction keeps the best of 2)")
     p.add_argument("--latent-dim", type=_positive_int, metavar="M", help="feature dimension (deep models, default 2)")
     p.add_argument("-q", "--quiet", action="store_true", help="no training progress")
     p.set_defaults(func=_cmd_identify)

@@ -41,17 +41,23 @@ __all__ = ["run"]
 #: the state readout of each experiment (a factory of :mod:`sysid_deep.readout`)
 READOUTS = {"pendulum": "pendulum_readout", "tile": "tile_readout"}
 #: the order in which the identifications start: the baselines (a fraction of a second
-#: each), then the deep models longest first (median CPU seconds per seed at full scale,
-#: pendulum: joint 50, separate 37, separate_paper 27, joint_paper 17), so that the last
-#: jobs are short, both workers stay busy to the end and the seeds are scored meanwhile
-ORDER = ("n4sid", "naive", "joint", "separate", "separate_paper", "joint_paper")
+#: each), then the deep models longest first (median CPU seconds per identification at
+#: full scale, pendulum, 2 restarts: joint 19, separate 15, joint_paper 11,
+#: separate_paper 11), so that the last jobs are short, both workers stay busy to the
+#: end and the seeds are scored meanwhile
+ORDER = ("n4sid", "naive", "joint", "separate", "joint_paper", "separate_paper")
+#: restarts per deep model and seed. The pendulum, the README's first command, takes 2
+#: to finish in under 3 minutes on 2 cores: measured at full scale (docs/reproduction.md,
+#: "Budget"), 4 restarts double the deep models' CPU time for 0.2 FIT points of joint at
+#: p = 8, and the plateau rule would save only a sixth of it (the paper's recipe does
+#: not level off within 3000 iterations). The tile keeps 4: 2 were not measured on it
+RESTARTS = {"pendulum": 2, "tile": 4}
 
 
 def _settings(experiment, quick, n_restarts, max_iter):
     cfg = EXPERIMENTS[experiment]
-    # the fixed budget of the published runs: no stopping at the plateau, so the
-    # committed numbers regenerate bit for bit (docs/performance.md measures the rule)
-    training = {"max_iter": 3000, "n_restarts": 4, "patience": 500, "plateau_tol": None}
+    # the paper's fixed budget: 3000 iterations, no stopping at the plateau
+    training = {"max_iter": 3000, "n_restarts": RESTARTS[experiment], "patience": 500, "plateau_tol": None}
     n_frames = cfg["n_frames"]
     if quick:
         # CI smoke run: a few frames and iterations; the numbers are not the paper's

@@ -64,7 +64,7 @@ def test_paper_recipe_has_table_1_shape():
     pytest.param(4, marks=pytest.mark.xfail(strict=True, reason="issue 3: seed 4 misses by 0.14 at p=8")),
 ])
 def test_joint_beats_separate_at_p8_for_every_seed(seed):
-    """With four restarts chosen on validation data, as the reproduction runs them.
+    """With four restarts chosen on validation data (the reproduction runs two).
 
     The restarts differ in the NARX initialisation and their validation costs spread
     by about 0.2 nats. With two restarts seed 2 missed (joint 89.62 against separate
