@@ -51,14 +51,6 @@ def times(m, key="wall_time_s"):
     return ", ".join(f"{k} {md:.1f} s" for k, md in zip(w["methods"], w["median"]))
 
 
-def run_time(m):
-    """The run's wall time beside its jobs' CPU time and the machine's load."""
-    r = m["run"]
-    load = "" if r.get("load_average") is None else f", load average {r['load_average'][0]:.1f} at the end"
-    return (f"identifications and scoring: {r['wall_s'] / 60:.1f} min wall on {r['n_jobs']} workers, "
-            f"{r['cpu_s'] / 60:.1f} CPU-minutes{load}")
-
-
 if __name__ == "__main__":
     for path in sys.argv[1:]:
         m = json.load(open(path))
@@ -69,4 +61,3 @@ if __name__ == "__main__":
         print("Median wall time per identification:", times(m), "\n")
         if "cpu_time_s" in m:
             print("Median CPU time per identification:", times(m, "cpu_time_s"), "\n")
-            print(f"Run: {run_time(m)}", "\n")
