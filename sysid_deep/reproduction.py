@@ -49,8 +49,9 @@ ORDER = ("n4sid", "naive", "joint", "separate", "joint_paper", "separate_paper")
 #: restarts per deep model and seed. The pendulum, the README's first command, takes 2
 #: to finish in under 3 minutes on 2 cores: measured at full scale (docs/reproduction.md,
 #: "Budget"), 4 restarts double the deep models' CPU time for 0.2 FIT points of joint at
-#: p = 8, and the plateau rule would save only a sixth of it (the paper's recipe does
-#: not level off within 3000 iterations). The tile keeps 4: 2 were not measured on it
+#: p = 8, and the plateau rule would save only a sixth of it (most trainings, the
+#: paper's recipe above all, still improve late in the budget). The tile keeps 4: 2 were
+#: not measured on it
 RESTARTS = {"pendulum": 2, "tile": 4}
 
 
