@@ -274,6 +274,12 @@ def _summary(metrics, notes=None):
             lines += ["", f"state read back from the predicted frames: {stat} error ({metrics['state_unit']})"]
             lines += _table(errors, horizons, "method")
     lines += _table1(metrics.get("table1") or {}, paper.get("table1") or {}, over)
+    run = metrics.get("run")
+    if run:
+        # the CPU time is the work; on a machine shared with other jobs the wall time is not
+        load = "" if run.get("load_average") is None else f", load average {run['load_average'][0]:.1f}"
+        lines += ["", f"time: {run['wall_s'] / 60:.1f} min wall on {run['n_jobs']} worker(s), "
+                      f"{run['cpu_s'] / 60:.1f} CPU-minutes of identification and scoring{load}"]
     return lines
 
 
@@ -458,11 +464,13 @@ def _build_parser():
                    help="a smoke run in seconds (80 frames, 60 iterations, 1 seed): the pipeline, not the numbers")
     p.add_argument("--seeds", type=_positive_int, metavar="N", help="number of seeds (default: 5, 1 with --quick)")
     p.add_argument("--restarts", type=_positive_int, metavar="N",
-                   help="trainings per deep model and seed, the best on validation data kept (default: 4, 1 with --quick)")
+                   help="trainings per deep model and seed, the best on validation data kept "
+                        "(default: 2 for the pendulum, 4 for the tile, 1 with --quick)")
     p.add_argument("--max-iter", type=_nonnegative_int, metavar="N",
                    help="training iterations per stage (default: 3000, 60 with --quick)")
     p.add_argument("--jobs", type=_positive_int, metavar="N",
-                   help="seeds identified in parallel (default: one per core; results do not depend on it)")
+                   help="worker processes, one identification each at a time (default: one per core; "
+                        "results do not depend on it)")
     p.add_argument("--out", default="results", metavar="DIR", help="output folder (default: results)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress output")
     p.set_defaults(func=_cmd_reproduce)
@@ -499,7 +507,7 @@ def _build_parser():
                    help="random_state of the deep models (default: none, so two runs differ; give one to repeat a run)")
     p.add_argument("--restarts", type=_positive_int, metavar="N",
                    help="trainings from different initialisations, the best on validation data kept "
-                        "(deep models, default 1; single trainings differ, the reproduction keeps the best of 4)")
+                        "(deep models, default 1; single trainings differ, the reproduction keeps the best of 2)")
     p.add_argument("--latent-dim", type=_positive_int, metavar="M", help="feature dimension (deep models, default 2)")
     p.add_argument("-q", "--quiet", action="store_true", help="no training progress")
     p.set_defaults(func=_cmd_identify)

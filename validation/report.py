@@ -46,8 +46,8 @@ def state_table(m):
     return "\n".join(rows) + f"\n\nQuadratic map from the test features to the true state, R^2: {r2}"
 
 
-def times(m):
-    w = m["wall_time_s"]
+def times(m, key="wall_time_s"):
+    w = m[key]
     return ", ".join(f"{k} {md:.1f} s" for k, md in zip(w["methods"], w["median"]))
 
 
@@ -59,3 +59,5 @@ if __name__ == "__main__":
         print(cost_table(m), "\n")
         print(state_table(m), "\n")
         print("Median wall time per identification:", times(m), "\n")
+        if "cpu_time_s" in m:
+            print("Median CPU time per identification:", times(m, "cpu_time_s"), "\n")
