@@ -24,7 +24,7 @@ from .checks import check_int
 from .data import IdData
 from .exceptions import DataError, warn_external
 
-__all__ = ["closed_loop", "learn_to_control", "LearningResult", "Episode", "random_excitation"]
+__all__ = ["closed_loop", "learn_to_control", "LearningResult", "Episode", "random_excitation", "Replay"]
 
 
 def _check_steps(n_steps, name="n_steps"):
@@ -169,8 +169,22 @@ def random_excitation(plant, n_steps, seed=0, hold=1):
     return np.repeat(levels, hold, axis=0)[:n_steps]
 
 
-class _Replay:
-    """A controller that plays back recorded inputs."""
+class Replay:
+    """A controller that plays back given inputs (open loop), the last one held.
+
+    Parameters
+    ----------
+    inputs : array_like, shape (N, nu)
+        The inputs, one row per step.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from sysid_deep.plants import PendulumPlant
+    >>> data = closed_loop(PendulumPlant(), Replay(np.ones((5, 1))), 5, seed=0)
+    >>> data.u.ravel().tolist()
+    [1.0, 1.0, 1.0, 1.0, 1.0]
+    """
 
     frame_shape = None
 
@@ -179,9 +193,24 @@ class _Replay:
         self.t = 0
 
     def reset(self):
+        """Start again from the first input."""
         self.t = 0
 
     def __call__(self, obs, info):
+        """The next input, whatever the observation.
+
+        Parameters
+        ----------
+        obs : ndarray
+            The observation (ignored).
+        info : dict
+            The plant's info (ignored).
+
+        Returns
+        -------
+        ndarray
+            The next input.
+        """
         u = self.inputs[min(self.t, len(self.inputs) - 1)]
         self.t += 1
         return u
@@ -334,7 +363,7 @@ def learn_to_control(plant, make_controller, *, goal, n_episodes=5, episode_step
     def excite(n, s):
         # pieces of `chunk` samples, each from the plant's own random start: a plant that
         # settles (a hanging pendulum) is seen away from its rest too
-        recs = [closed_loop(plant, _Replay(random_excitation(plant, min(chunk, n - k), s + k, excitation_hold)),
+        recs = [closed_loop(plant, Replay(random_excitation(plant, min(chunk, n - k), s + k, excitation_hold)),
                             min(chunk, n - k), seed=s + k, name="interaction") for k in range(0, n, chunk)]
         return _concat(recs)
 

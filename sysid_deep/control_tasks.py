@@ -12,9 +12,9 @@ import warnings
 
 import numpy as np
 
-from .closedloop import _Replay, closed_loop, learn_to_control, random_excitation
+from .closedloop import Replay, closed_loop, learn_to_control, random_excitation
 from .experiments import render_pendulum
-from .mpc import LQR, MPC, gym_pendulum_oracle, pendulum_oracle
+from .mpc import LQR, MPC, PixelModel, gym_pendulum_oracle, pendulum_oracle
 from .plants import GymPendulumPlant, PendulumPlant, wrap_angle
 
 __all__ = ["servo_data", "identify_servo_model", "pendulum_servo", "torque_step_test", "gym_swing_up",
@@ -101,7 +101,7 @@ def servo_data(n_frames=2000, seed=0, hold=5, max_torque=2.0):
     """
     plant = PendulumPlant(max_torque=max_torque)
     u = random_excitation(plant, n_frames, seed, hold)
-    return closed_loop(plant, _Replay(u), n_frames, seed=seed, name="pendulum servo excitation")
+    return closed_loop(plant, Replay(u), n_frames, seed=seed, name="pendulum servo excitation")
 
 
 def identify_servo_model(n_frames=2000, seed=0, verbose=0, **options):
@@ -164,9 +164,7 @@ def torque_step_test(deep, n_steps=8, torque=2.0, n_angles=12):
         ``"wrong_sign"`` (count of predictions moving the wrong way).
     """
     from .experiments import pendulum_zoh
-    from .mpc import _PixelModel
-
-    pm = _PixelModel(deep)
+    pm = PixelModel(deep)
     grid = np.linspace(-np.pi, np.pi, 721)[:-1]
     Zg = pm.features(render_pendulum(grid))
     A, B = pendulum_zoh()

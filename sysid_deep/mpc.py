@@ -47,7 +47,7 @@ from .checks import check_flag, check_int, check_positive
 from .exceptions import ConvergenceWarning, DataError, warn_external
 from .registry import is_deep as _is_deep
 
-__all__ = ["MPC", "StateMPC", "LQR", "Controller", "MPCStep", "FallbackWarning", "pendulum_oracle",
+__all__ = ["MPC", "StateMPC", "LQR", "Controller", "MPCStep", "FallbackWarning", "PixelModel", "pendulum_oracle",
            "gym_pendulum_oracle"]
 
 #: IPOPT statuses taken as solved
@@ -176,6 +176,8 @@ class _ShootingProblem:
             f, h = _expand(f), _expand(h)
         X, U = Sym.sym("X", nx, H + 1), Sym.sym("U", nu, H)
         x0, u_prev, r = Sym.sym("x0", nx), Sym.sym("u_prev", nu), Sym.sym("r", ny, H)
+        # the input the target steady state needs (offset-free MPC); 0 otherwise
+        u_ref = Sym.sym("u_ref", nu)
         # a third input of f is a disturbance held over the horizon (offset-free MPC)
         self.nd = nd = f.size1_in(2) if f.n_in() == 3 else 0
         d = Sym.sym("d", nd)
@@ -192,7 +194,8 @@ class _ShootingProblem:
             ubg.append(np.zeros(nx))
             e = h(X[:, k + 1]) - r[:, k]
             du = U[:, k] - up
-            J += ca.bilin(P if k == H - 1 else Qd, e, e) + ca.bilin(Rd, U[:, k], U[:, k]) + ca.bilin(Sd, du, du)
+            eu = U[:, k] - u_ref
+            J += ca.bilin(P if k == H - 1 else Qd, e, e) + ca.bilin(Rd, eu, eu) + ca.bilin(Sd, du, du)
             if pixel:
                 w = 1.0 if k < H - 1 or np.ndim(terminal_weight) else float(terminal_weight)
                 ep = decoder(h(X[:, k + 1])) - rp[:, k]
@@ -203,7 +206,7 @@ class _ShootingProblem:
                 ubg.append(rate)
             up = U[:, k]
         wvar = ca.vertcat(ca.vec(X), ca.vec(U))
-        p = ca.vertcat(x0, u_prev, ca.vec(r), ca.vec(rp), d)
+        p = ca.vertcat(x0, u_prev, ca.vec(r), ca.vec(rp), d, u_ref)
         opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-8,
                 "ipopt.max_iter": 200}
         opts.update(solver_options or {})
@@ -213,6 +216,7 @@ class _ShootingProblem:
         self.ubx = np.r_[np.full(nx * (H + 1), np.inf), np.tile(hi, H)]
         self.f_num = f
         self.d = np.zeros(nd)
+        self.u_ref = np.zeros(nu)
         # the warm start is the primal plan only: IPOPT started from the shifted
         # multipliers too (warm_start_init_point) kept Pendulum-v1's oracle at the
         # stationary point of hanging at rest (0 % swing-up against 70 % without)
@@ -245,7 +249,7 @@ class _ShootingProblem:
         p = np.r_[x0, u_prev, refs.ravel()]
         if self.npx:
             p = np.r_[p, pixel_refs.ravel()]
-        p = np.r_[p, self.d]
+        p = np.r_[p, self.d, self.u_ref]
         w0 = self.initial_guess(x0, u_prev, warm)
         t, c = time.perf_counter(), time.process_time()
         sol = self.solver(x0=w0, p=p, lbx=self.lbx, ubx=self.ubx, lbg=self.lbg, ubg=self.ubg)
@@ -270,6 +274,39 @@ class _ShootingProblem:
         warn_external(FallbackWarning(f"MPC solve failed ({status}); applying the previous plan's next input",
                                       status))
         return MPCStep(Us[0].copy(), Us, Xs, status, False, True, iters, elapsed, cpu, float("nan"))
+
+
+class _SteadyTarget:
+    """The steady state nearest a reference under a disturbance: the target of offset-free MPC.
+
+    ``min ||h(x_s) - r||_Q^2 + eps ||u_s||^2`` subject to ``x_s = f(x_s, u_s, d)`` and the
+    input bounds; ``eps`` (tiny) picks the smallest input among equal fits.
+    """
+
+    def __init__(self, f, h, nx, nu, ny, nd, lo, hi, Q):
+        f, h = _expand(f), _expand(h)
+        x, u, r, d = ca.SX.sym("x", nx), ca.SX.sym("u", nu), ca.SX.sym("r", ny), ca.SX.sym("d", nd)
+        e = h(x) - r
+        J = ca.bilin(ca.DM(Q), e, e) + 1e-9 * ca.sumsqr(u)
+        opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-10,
+                "ipopt.max_iter": 100}
+        self.solver = ca.nlpsol("steady_target", "ipopt", {"x": ca.vertcat(x, u), "p": ca.vertcat(r, d), "f": J,
+                                                           "g": x - f(x, u, d)}, opts)
+        self.nx, self.lbx = nx, np.r_[np.full(nx, -np.inf), lo]
+        self.ubx = np.r_[np.full(nx, np.inf), hi]
+        self.last = None
+
+    def solve(self, x, r, d, u_ref):
+        """The steady input for reference ``r`` and disturbance ``d``; ``u_ref`` kept (with a warning) on failure."""
+        w0 = self.last if self.last is not None else np.r_[x, u_ref]
+        sol = self.solver(x0=w0, p=np.r_[r, d], lbx=self.lbx, ubx=self.ubx, lbg=0.0, ubg=0.0)
+        status = str(self.solver.stats().get("return_status", "unknown"))
+        w = np.array(sol["x"]).ravel()
+        if status not in _SOLVED or not np.all(np.isfinite(w)):
+            warn_external(FallbackWarning(f"steady-state target failed ({status}); keeping the last one", status))
+            return u_ref
+        self.last = w
+        return np.clip(w[self.nx:], self.lbx[self.nx:], self.ubx[self.nx:])
 
 
 def _expand(fun):
@@ -302,10 +339,39 @@ class Controller:
         problem = getattr(self, "problem_", None)
         if problem is not None:
             problem.last = None
+            problem.d[:] = 0.0
+            problem.u_ref[:] = 0.0
+        if getattr(self, "steady_", None) is not None:
+            self.steady_.last = None
+        self._pred = None
+        self.disturbance_ = np.zeros(getattr(self, "_nd", 0))
         self._reset_observer()
 
     def _reset_observer(self):
         pass
+
+    # -- offset-free MPC: a constant disturbance estimated from the one-step errors --
+    def _setup_disturbance(self, gain, f_pred, nd, steady_target):
+        """Estimate a disturbance of size ``nd`` with ``gain``; ``f_pred(x, u)`` predicts what is measured next."""
+        self.disturbance_gain = check_positive(gain, "disturbance_gain", allow_zero=True)
+        if self.disturbance_gain > 1:
+            raise ValueError(f"disturbance_gain must be in [0, 1], got {gain!r}")
+        self.steady_target = check_flag(steady_target, "steady_target")
+        self._f_pred, self._nd = f_pred, nd if self.disturbance_gain else 0
+        p = self.problem_
+        self.steady_ = (_SteadyTarget(p.f_num, self._h_num, self.nx, self.nu, self.ny, nd, *self.bounds_, self.Q_)
+                        if self.disturbance_gain and self.steady_target else None)
+
+    def _predict_measured(self, x, u):
+        if getattr(self, "disturbance_gain", 0.0):
+            self._pred = np.array(self._f_pred(x, u)).ravel()
+
+    def _estimate_disturbance(self, measured):
+        # the one-step error of the model, low-passed: a constant disturbance that the
+        # predictions carry over the horizon (an integrating disturbance model)
+        if getattr(self, "disturbance_gain", 0.0) and self._pred is not None:
+            self.disturbance_ = self.disturbance_ + self.disturbance_gain * (measured - self._pred - self.disturbance_)
+            self.problem_.d = self.disturbance_
 
     def __call__(self, observation, info=None):
         """The input to apply after seeing ``observation``.
@@ -358,6 +424,10 @@ class Controller:
 
     def _act(self, x):
         refs, pix = self._references()
+        if getattr(self, "steady_", None) is not None:
+            # the input cost is measured from the input that holds the final reference
+            # under the current disturbance estimate, so R leaves no offset either
+            self.problem_.u_ref = self.steady_.solve(x, refs[-1], self.disturbance_, self.problem_.u_ref)
         step = self.problem_.solve(x, self.u_prev_, refs, pix, warm=self.warm_start)
         self.steps_.append(step)
         return step.u
@@ -411,8 +481,46 @@ def _check_pixel_model(model):
     return model
 
 
-class _PixelModel:
-    """The state, dynamics and output of a pixel model as the MPC needs them."""
+class PixelModel:
+    """A fitted pixel model as a controller sees it: state, dynamics, output and encoder.
+
+    The one place that turns a :class:`~sysid_deep.DeepDynamicalModel` or an
+    :class:`~sysid_deep.baselines.n4sid.N4SID` model into CasADi Functions of a state
+    ``x`` (what :class:`MPC` and :class:`LQR` control) and frames into features.
+
+    Parameters
+    ----------
+    model : DeepDynamicalModel or N4SID
+        Fitted on frames with inputs.
+
+    Attributes
+    ----------
+    f : casadi.Function
+        ``(x, u, d) -> x_next`` for the deep model (``d`` a feature disturbance added
+        to the predicted features), ``(x, u) -> x_next`` for N4SID.
+    h : casadi.Function
+        ``x -> y``: the features (deep) or the PCA scores (N4SID).
+    predict_z : casadi.Function
+        ``(x, u) -> z_next``, the predicted features without disturbance (deep only).
+    decoder : casadi.Function or None
+        Features to flattened pixels.
+    nx, ny, nu : int
+        Sizes of the state, the features and the inputs.
+    order : int
+        The NARX order (deep only).
+    frame_shape : tuple of int
+        The model's frame shape.
+
+    Raises
+    ------
+    DataError
+        An N4SID model with a feedthrough term.
+
+    Notes
+    -----
+    The deep model's state is ``[z_t; ...; z_{t-n+1}; u_{t-1}; ...; u_{t-n+1}]``, the
+    state of :meth:`~sysid_deep.DeepDynamicalModel.linearize`.
+    """
 
     def __init__(self, model):
         self.model = model
@@ -455,22 +563,62 @@ class _PixelModel:
         else:
             self.decoder = None
 
-    def features(self, frames, name="target"):
-        """Model features of frames ``(K, H, W)`` (encoder or PCA scores), ``(K, ny)``."""
+    def features(self, frames):
+        """The model's features of frames: the encoder's ``z``, or N4SID's PCA scores.
+
+        Parameters
+        ----------
+        frames : array_like, shape (K, H, W)
+            Frames of the model's shape.
+
+        Returns
+        -------
+        ndarray, shape (K, ny)
+            One row of features per frame.
+        """
         Y = np.asarray(frames, dtype=float).reshape(len(frames), -1)
         if _is_deep(self.model):
             return np.array(self._encoder(Y.T)).T
         return self.model.pca_.transform(Y) if self.model.pca_ is not None else Y
 
     def feature_weight(self, data):
-        """The default Q: one over the features' mean variance on ``data`` (1 without data)."""
+        """The default weight ``Q``: one over the features' mean variance on ``data``.
+
+        Parameters
+        ----------
+        data : IdData or None
+            The training data; None gives 1.
+
+        Returns
+        -------
+        float
+            The weight.
+        """
         if data is None:
             return 1.0
         Z = self.features(data.frames if data.is_image else data.Y)
         return 1.0 / max(float(np.mean(np.var(Z, axis=0))), 1e-12)
 
     def check_frames(self, target, name):
-        """A target image ``frame_shape`` or trajectory ``(K,) + frame_shape`` as ``(K, H, W)``."""
+        """An image of ``frame_shape`` or a trajectory of them, as ``(K, H, W)``.
+
+        Parameters
+        ----------
+        target : array_like
+            One image or a stack of images.
+        name : str
+            The argument's name in error messages.
+
+        Returns
+        -------
+        ndarray, shape (K, H, W)
+            The images as floats.
+
+        Raises
+        ------
+        DataError
+            The wrong shape, or NaN or inf values.
+        """
         a = np.asarray(target, dtype=float)
         if a.shape == self.frame_shape:
             a = a[None]
@@ -530,6 +678,10 @@ class MPC(Controller):
         low-passed with this gain, is added to every predicted step as a constant
         disturbance, so a model that drifts where the real system rests leaves no
         steady-state offset. 0 switches it off.
+    steady_target : bool, default True
+        With ``disturbance_gain > 0``: measure the input cost from the steady-state
+        input that holds the (final) target under the disturbance estimate, recomputed
+        at every step, instead of from 0, so that ``R`` leaves no offset either.
     data : IdData, optional
         The training data: the default bounds and feature scale.
     solver_options : dict, optional
@@ -561,20 +713,20 @@ class MPC(Controller):
     """
 
     def __init__(self, model, target=None, horizon=10, *, bounds=None, rate_limit=None, Q=None, R=1e-3, S=0.0,
-                 terminal_weight=1.0, pixel_weight=0.0, target_features=None, disturbance_gain=0.0, data=None,
-                 solver_options=None, warm_start=True):
+                 terminal_weight=1.0, pixel_weight=0.0, target_features=None, disturbance_gain=0.0,
+                 steady_target=True, data=None, solver_options=None, warm_start=True):
         self.model = _check_pixel_model(model)
-        self.pm_ = pm = _PixelModel(model)
+        self.pm_ = pm = PixelModel(model)
         self.nu, self.frame_shape = pm.nu, pm.frame_shape
-        self.disturbance_gain = check_positive(disturbance_gain, "disturbance_gain", allow_zero=True)
-        if self.disturbance_gain > 1 or (self.disturbance_gain and not _is_deep(model)):
-            raise ValueError("disturbance_gain must be in [0, 1], and 0 for N4SID (its Kalman filter does the work), "
+        if disturbance_gain and not _is_deep(model):
+            raise ValueError(f"disturbance_gain must be 0 for N4SID (its Kalman filter does the work), "
                              f"got {disturbance_gain!r}")
         if Q is None:
             Q = pm.feature_weight(data)
         self._setup_mpc(pm.f, pm.h, pm.nx, pm.ny, horizon, bounds, rate_limit, Q, R, S, terminal_weight, data,
                         pm.decoder if pm.decoder is not None else None, pixel_weight, solver_options, warm_start)
         self._h_num = pm.h
+        self._setup_disturbance(disturbance_gain, getattr(pm, "predict_z", None), pm.ny, steady_target)
         self.set_target(target, target_features)
         self.reset()
 
@@ -613,8 +765,6 @@ class MPC(Controller):
 
     def _reset_observer(self):
         self._x = None  # the state (deep: lags) or the predicted Kalman state
-        self._z_pred = None
-        self.disturbance_ = np.zeros(self.ny if _is_deep(self.model) else 0)
 
     def _observe(self, frame, info):
         frame = np.asarray(frame, dtype=float)
@@ -627,12 +777,7 @@ class MPC(Controller):
                 self._x = np.r_[np.tile(y, n), np.zeros((n - 1) * self.nu)]
             else:
                 self._x[:m] = y
-                gain = getattr(self, "disturbance_gain", 0.0)
-                if gain:
-                    # the one-step error of the model, low-passed: a constant disturbance
-                    # of the features that the predictions carry over the horizon
-                    self.disturbance_ = self.disturbance_ + gain * (y - self._z_pred - self.disturbance_)
-                    self.problem_.d = self.disturbance_
+                self._estimate_disturbance(y)
             return self._x.copy()
         mdl = self.model
         if self._x is None:
@@ -643,8 +788,7 @@ class MPC(Controller):
     def _advance_observer(self, u):
         if _is_deep(self.model):
             n, m, nu = self.pm_.order, self.ny, self.nu
-            if getattr(self, "disturbance_gain", 0.0):
-                self._z_pred = np.array(self.pm_.predict_z(self._x, u)).ravel()
+            self._predict_measured(self._x, u)
             # shift the lags: z_t becomes z_{t-1}, u_t the newest past input; z_{t+1} comes with the next frame
             self._x = np.concatenate([self._x[:m], *_shift_lags(self._x, u, n, m, nu)])
         else:
@@ -677,6 +821,12 @@ class StateMPC(Controller):
         As in :class:`MPC`.
     state : callable, optional
         ``state(observation, info) -> x``; default ``info["state"]``.
+    disturbance_gain : float in [0, 1], default 0
+        Offset-free MPC: the one-step error of the model's state prediction,
+        low-passed with this gain, is added to every predicted step as a constant
+        state disturbance (the model becomes ``f(x, u) + d``). 0 switches it off.
+    steady_target : bool, default True
+        As in :class:`MPC`.
     solver_options : dict, optional
         As in :class:`MPC`.
     warm_start : bool, default True
@@ -689,7 +839,8 @@ class StateMPC(Controller):
     """
 
     def __init__(self, dynamics, output, target, horizon=10, *, bounds, rate_limit=None, Q=1.0, R=1e-3, S=0.0,
-                 terminal_weight=1.0, state=None, solver_options=None, warm_start=True):
+                 terminal_weight=1.0, state=None, disturbance_gain=0.0, steady_target=True, solver_options=None,
+                 warm_start=True):
         for f, name in ((dynamics, "dynamics"), (output, "output")):
             if not isinstance(f, ca.Function):
                 raise TypeError(f"{name} must be a casadi.Function, got {type(f).__name__}")
@@ -702,9 +853,14 @@ class StateMPC(Controller):
             raise DataError("dynamics has no inputs: there is nothing to control")
         ny = output.size1_out(0)
         self.state = state if state is not None else (lambda obs, info: info["state"])
-        self._setup_mpc(dynamics, output, nx, ny, horizon, bounds, rate_limit, Q, R, S, terminal_weight, None,
+        f = dynamics
+        if disturbance_gain:
+            x, u, d = ca.MX.sym("x", nx), ca.MX.sym("u", self.nu), ca.MX.sym("d", nx)
+            f = ca.Function("disturbed", [x, u, d], [dynamics(x, u) + d], ["x", "u", "d"], ["x_next"])
+        self._setup_mpc(f, output, nx, ny, horizon, bounds, rate_limit, Q, R, S, terminal_weight, None,
                         solver_options=solver_options, warm_start=warm_start)
         self._h_num = output
+        self._setup_disturbance(disturbance_gain, dynamics, nx, steady_target)
         r = np.asarray(target, dtype=float)
         r = r[None] if r.shape == (ny,) else r
         if r.ndim != 2 or r.shape[1] != ny or not np.all(np.isfinite(r)):
@@ -716,7 +872,12 @@ class StateMPC(Controller):
         x = np.asarray(self.state(observation, info), dtype=float).ravel()
         if x.size != self.nx:
             raise DataError(f"the state must have {self.nx} values, got {x.size}")
+        self._estimate_disturbance(x)
+        self._x = x
         return x
+
+    def _advance_observer(self, u):
+        self._predict_measured(self._x, u)
 
 
 class LQR(Controller):
@@ -763,7 +924,7 @@ class LQR(Controller):
         if not _is_deep(model):
             raise TypeError(f"model must be a fitted DeepDynamicalModel, got {type(model).__name__}")
         self.model = _check_pixel_model(model)
-        self.pm_ = pm = _PixelModel(model)
+        self.pm_ = pm = PixelModel(model)
         self.nu, self.frame_shape, self.nx, self.ny = pm.nu, pm.frame_shape, pm.nx, pm.ny
         self.bounds_ = _check_bounds(bounds, self.nu, data)
         img = pm.check_frames(target, "target")

@@ -424,8 +424,6 @@ class GymPendulumPlant(Plant):
     """
 
     def __init__(self, size=(51, 51), *, crop=None, max_episode_steps=200, g=10.0):
-        from .sources import _check_crop, _check_size
-
         super().__init__(max_episode_steps)
         try:
             import gymnasium
@@ -434,7 +432,7 @@ class GymPendulumPlant(Plant):
                 'GymPendulumPlant needs gymnasium: pip install "sysid_deep[gym]"  (which brings '
                 "gymnasium[classic-control] and pygame)"
             ) from exc
-        self.crop, self.size = _check_crop(crop), _check_size(size)
+        self.crop, self.size = crop, size
         # the unwrapped environment: the time limit is this plant's own
         self.env = gymnasium.make("Pendulum-v1", render_mode="rgb_array", g=g).unwrapped
         self.Ts = float(self.env.dt)
@@ -461,12 +459,9 @@ class GymPendulumPlant(Plant):
         return self.env.state
 
     def _render(self):
-        from .sources import _Frames
+        from .sources import prepare_frames
 
-        frames = _Frames("env.render()", self.crop, self.size)
-        frame = np.asarray(self.env.render())
-        frames.add(frame[None], frame.ndim == 3)
-        return frames.result()[0]
+        return prepare_frames(np.asarray(self.env.render())[None], self.size, crop=self.crop, name="env.render()")[0]
 
     def close(self):
         """Close Gymnasium's environment (its pygame surface)."""

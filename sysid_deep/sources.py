@@ -45,7 +45,7 @@ from .data import IdData
 from .exceptions import DataError, warn_external
 
 __all__ = ["from_frames", "from_image_folder", "from_video", "from_gymnasium", "to_gray", "resize_frames",
-           "LUMA_WEIGHTS"]
+           "prepare_frames", "LUMA_WEIGHTS"]
 
 #: ITU-R BT.601 weights of R, G, B in the gray value (MATLAB ``rgb2gray``, Pillow ``"L"``).
 LUMA_WEIGHTS = (0.299, 0.587, 0.114)
@@ -342,6 +342,48 @@ class _Frames:
         if self.kind == "f" and self.lo >= 0 and self.hi <= 1:
             return 0.0, 1.0
         return self.lo, self.hi
+
+
+def prepare_frames(frames, size=None, *, crop=None, value_range=None, name="frames"):
+    """Frames of any type as the data sources make them: gray, cropped, resized, in [0, 1].
+
+    The pipeline of :func:`from_frames` without the data object, for code that gets
+    frames one at a time (a plant's renderer, a camera in a control loop) and must
+    convert them exactly as the frames a model was identified on.
+
+    Parameters
+    ----------
+    frames : array_like, shape (N, H, W) or (N, H, W, C)
+        Gray or colour (``C = 3`` or ``4``) frames of any numeric type, time first.
+    size : int or (int, int), optional
+        Resize every frame to ``(H, W)`` pixels; None keeps the size.
+    crop : (int, int, int, int), optional
+        ``(top, left, height, width)`` in pixels, applied before resizing.
+    value_range : (float, float), optional
+        Pixel values mapped to 0 and 1 (default as in :func:`from_frames`).
+    name : str, default "frames"
+        The argument's name in error messages.
+
+    Returns
+    -------
+    ndarray, shape (N, H', W')
+        Float gray frames in [0, 1].
+
+    Raises
+    ------
+    TypeError
+        ``frames`` not numeric, or a bad ``size``, ``crop`` or ``value_range``.
+    DataError
+        Wrong shapes, no frames, a crop outside the frames, NaN or inf.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> prepare_frames(np.full((2, 100, 80, 3), 255, dtype=np.uint8), size=(51, 51)).shape
+    (2, 51, 51)
+    """
+    crop, size, value_range = _check_crop(crop), _check_size(size), _check_value_range(value_range)
+    return _gray_frames(frames, crop, size, value_range, name)
 
 
 def _gray_frames(frames, crop, size, value_range, name="frames"):

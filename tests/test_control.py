@@ -165,6 +165,57 @@ class _Linear(PendulumPlant):
         self.A, self.B = A2, B2[:, 0]
 
 
+class _InputDisturbed(_Linear):
+    """``_Linear`` with a constant disturbance ``w`` added to the input (a torque offset)."""
+
+    w = 0.3
+
+    def _advance(self, u):
+        return super()._advance(np.asarray(u) + self.w)
+
+
+def _offset_free_run(**kwargs):
+    f, h = linear_functions()
+    mpc = StateMPC(f, h, [1.0, 0.0], 10, bounds=(-2, 2), Q=np.diag([10.0, 1.0]), R=1e-2, **kwargs)
+    rec, info = closed_loop(_InputDisturbed(), mpc, 150, options={"state": [0.0, 0.0]}, return_info=True)
+    return mpc, rec, info["state"][-1]
+
+
+def test_offset_free_mpc_removes_a_constant_input_disturbance():
+    """A constant input disturbance w on a known linear plant: offset-free MPC ends at the reference.
+
+    Theory: the one-step error of the state prediction is B w exactly at every step,
+    so the low-passed estimate converges to B w; the steady target is then u_s = -w
+    (A2 is at rest only if u + w = 0) and the loop's fixed point is the reference
+    itself, to the solver's tolerance.
+    """
+    mpc, rec, x_end = _offset_free_run(disturbance_gain=0.5)
+    np.testing.assert_allclose(mpc.disturbance_, B2[:, 0] * _InputDisturbed.w, atol=1e-9)
+    np.testing.assert_allclose(mpc.problem_.u_ref, [-_InputDisturbed.w], atol=1e-7)
+    np.testing.assert_allclose(x_end, [1.0, 0.0], atol=1e-6)
+    np.testing.assert_allclose(rec.u[-1], [-_InputDisturbed.w], atol=1e-6)
+
+
+def test_without_disturbance_estimate_the_offset_is_the_one_theory_predicts():
+    """Without the estimate the loop rests where the MPC's linear law gives u = -w: x1 - 1 = w / K_1.
+
+    Unconstrained, the MPC on the undisturbed model is the finite-horizon LQ law
+    u = -K (x - r), K from the Riccati recursion of its cost (terminal weight Q); the
+    plant rests only at u = -w, so at x = (1 + w / K_1, 0). With the estimate but
+    the input cost measured from 0 (``steady_target=False``), R pulls the input
+    towards 0 and leaves an offset in between.
+    """
+    Q, R, P = np.diag([10.0, 1.0]), 1e-2, np.diag([10.0, 1.0])
+    for _ in range(10):  # P_H = Q, back to P_1; K_0 from P_1
+        K = np.linalg.solve(R + B2.T @ P @ B2, B2.T @ P @ A2)
+        P_prev, P = P, Q + A2.T @ P @ (A2 - B2 @ K)
+    K0 = np.linalg.solve(R + B2.T @ P_prev @ B2, B2.T @ P_prev @ A2)[0]
+    _, _, x_plain = _offset_free_run()
+    np.testing.assert_allclose(x_plain, [1.0 + _InputDisturbed.w / K0[0], 0.0], atol=1e-5)
+    _, _, x_r = _offset_free_run(disturbance_gain=0.5, steady_target=False)
+    assert 1e-6 < abs(x_r[0] - 1.0) < abs(x_plain[0] - 1.0)  # 1e-6: the offset-free tolerance above
+
+
 def test_oracle_settles_no_faster_than_physics_allows():
     """The oracle on the true pendulum reaches a 90 degree target and holds it.
 
