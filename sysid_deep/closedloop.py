@@ -24,7 +24,7 @@ from .checks import check_int
 from .data import IdData
 from .exceptions import DataError, warn_external
 
-__all__ = ["closed_loop", "learn_to_control", "LearningResult", "Episode", "random_excitation", "Replay"]
+__all__ = ["closed_loop", "learn_to_control", "LearningResult", "Episode", "random_excitation", "square_wave_excitation", "Replay", "concatenate"]
 
 
 def _check_steps(n_steps, name="n_steps"):
@@ -169,6 +169,53 @@ def random_excitation(plant, n_steps, seed=0, hold=1):
     return np.repeat(levels, hold, axis=0)[:n_steps]
 
 
+def square_wave_excitation(plant, n_steps, seed=0, half_period=(8, 25)):
+    """Full-amplitude inputs of alternating sign, each held a random number of samples.
+
+    Near a pendulum's resonance (half a natural period in the range) the square wave
+    pumps energy into the swing, so the record reaches states that uniform random
+    levels at the same amplitude never reach (an arm that a torque bound cannot lift
+    directly is swung up). It needs no measurement of the state.
+
+    Parameters
+    ----------
+    plant : Plant
+        Its ``action_space`` gives the amplitudes (the upper bound for positive
+        half-waves, the lower for negative).
+    n_steps : int
+        Number of samples.
+    seed : int, default 0
+        Seeds the first sign and the half-periods.
+    half_period : (int, int), default (8, 25)
+        Half-periods drawn uniformly from ``lo .. hi`` samples (both included).
+
+    Returns
+    -------
+    ndarray, shape (n_steps, nu)
+        The inputs.
+
+    Raises
+    ------
+    ValueError
+        ``half_period`` not a pair ``1 <= lo <= hi``.
+    """
+    n_steps = _check_steps(n_steps)
+    try:
+        lo_h, hi_h = (int(v) for v in half_period)
+    except (TypeError, ValueError):
+        raise ValueError(f"half_period must be a pair (lo, hi) of ints, got {half_period!r}") from None
+    if not 1 <= lo_h <= hi_h:
+        raise ValueError(f"half_period must have 1 <= lo <= hi, got {half_period!r}")
+    rng = np.random.default_rng(seed)
+    lo, hi = np.ravel(plant.action_space.low), np.ravel(plant.action_space.high)
+    sign, pieces, n = rng.choice([-1, 1]), [], 0
+    while n < n_steps:
+        k = int(rng.integers(lo_h, hi_h + 1))
+        pieces.append(np.tile(hi if sign > 0 else lo, (k, 1)))
+        n, sign = n + k, -sign
+    return np.concatenate(pieces)[:n_steps]
+
+
 class Replay:
     """A controller that plays back given inputs (open loop), the last one held.
 
@@ -216,7 +263,19 @@ class Replay:
         return u
 
 
-def _concat(records):
+def concatenate(records):
+    """One record of frame records laid end to end (the name and ``Ts`` of the first).
+
+    Parameters
+    ----------
+    records : sequence of IdData
+        Frame records with inputs and the same ``Ts`` and frame shape.
+
+    Returns
+    -------
+    IdData
+        The frames and inputs of every record, in order.
+    """
     Y = np.concatenate([r.frames for r in records])
     U = np.concatenate([r.u for r in records])
     return IdData(Y, U, records[0].Ts, name=records[0].name)
@@ -299,7 +358,7 @@ class LearningResult:
 
 def learn_to_control(plant, make_controller, *, goal, n_episodes=5, episode_steps=200, excitation_steps=400,
                      validation_steps=200, reset_options=None, method="joint", identify_options=None,
-                     excitation_hold=1, excitation_restarts=None, seed=0, verbose=1):
+                     excitation_hold=1, excitation_restarts=None, excitation=None, seed=0, verbose=1):
     """Learn a model and a controller from interaction (identify, control, append, re-identify).
 
     Parameters
@@ -327,11 +386,15 @@ def learn_to_control(plant, make_controller, *, goal, n_episodes=5, episode_step
     identify_options : dict, optional
         Settings of :func:`~sysid_deep.identify` (``random_state`` defaults to ``seed``).
     excitation_hold : int, default 1
-        Samples each random input level is held.
+        Samples each random input level is held (the default excitation).
     excitation_restarts : int, optional
         Restart the plant from its random initial state every this many samples of
         the excitation and validation records (the pieces are concatenated; the few
         samples at each seam are not real transitions). Default: one record each.
+    excitation : callable, optional
+        ``excitation(plant, n_steps, seed) -> inputs (n_steps, nu)`` for each piece;
+        default :func:`random_excitation` with ``excitation_hold``
+        (:func:`square_wave_excitation` swings a pendulum up).
     seed : int, default 0
         Seeds the excitation and the identification.
     verbose : int, default 1
@@ -360,12 +423,21 @@ def learn_to_control(plant, make_controller, *, goal, n_episodes=5, episode_step
     chunk = excitation_steps if excitation_restarts is None else _check_steps(excitation_restarts,
                                                                               "excitation_restarts")
 
+    if excitation is None:
+        def excite_inputs(plant, n, s):
+            return random_excitation(plant, n, s, excitation_hold)
+    elif callable(excitation):
+        excite_inputs = excitation
+    else:
+        raise TypeError(f"excitation must be None or a callable (plant, n_steps, seed) -> inputs, got "
+                        f"{type(excitation).__name__}")
+
     def excite(n, s):
         # pieces of `chunk` samples, each from the plant's own random start: a plant that
         # settles (a hanging pendulum) is seen away from its rest too
-        recs = [closed_loop(plant, Replay(random_excitation(plant, min(chunk, n - k), s + k, excitation_hold)),
+        recs = [closed_loop(plant, Replay(excite_inputs(plant, min(chunk, n - k), s + k)),
                             min(chunk, n - k), seed=s + k, name="interaction") for k in range(0, n, chunk)]
-        return _concat(recs)
+        return concatenate(recs)
 
     data, valid = excite(excitation_steps, seed), excite(validation_steps, seed + 10_000)
     episodes, model, interrupted = [], None, False
@@ -392,7 +464,7 @@ def learn_to_control(plant, make_controller, *, goal, n_episodes=5, episode_step
             if verbose:
                 print(f"episode {ep + 1}: {e!r}", flush=True)
             if ep < n_episodes - 1:
-                data = _concat([data, rec])
+                data = concatenate([data, rec])
     except KeyboardInterrupt:
         interrupted = True
         warn_external(f"learning interrupted (Ctrl-C) after {len(episodes)} episodes; returning what was learnt",

@@ -12,12 +12,13 @@ import warnings
 
 import numpy as np
 
-from .closedloop import Replay, closed_loop, learn_to_control, random_excitation
+from .closedloop import (Replay, closed_loop, concatenate, learn_to_control, random_excitation,
+                         square_wave_excitation)
 from .experiments import render_pendulum
 from .mpc import LQR, MPC, PixelModel, gym_pendulum_oracle, pendulum_oracle
 from .plants import GymPendulumPlant, PendulumPlant, wrap_angle
 
-__all__ = ["servo_data", "identify_servo_model", "pendulum_servo", "torque_step_test", "gym_swing_up",
+__all__ = ["servo_data", "identify_servo_model", "servo_learning", "pendulum_servo", "torque_step_test", "gym_swing_up",
            "settling_steps", "machine", "SERVO_MODEL"]
 
 #: a servo succeeds when the arm is and stays within this angle of the target
@@ -136,6 +137,76 @@ def identify_servo_model(n_frames=2000, seed=0, verbose=0, **options):
                         **{**SERVO_MODEL, **options})
         lin = identify(train, method="n4sid")
     return deep, lin, train
+
+
+def servo_learning(deep, train, *, rounds=2, pairs=10, horizon=15, n_steps=60, bounds=(-2.0, 2.0), R=1e-3,
+                   disturbance_gain=0.5, seed=0, verbose=1, **options):
+    """Re-identify the servo's model on its own closed-loop records (the learning loop of the servo).
+
+    Each round runs the deep-model MPC on ``pairs`` random (start, target) pairs
+    (drawn from ``seed + 1000 + round``, so never the pairs :func:`pendulum_servo`
+    measures with the same ``seed``), appends the records to the training data and
+    identifies again on all of it: the data then hold the moves, stops and holds a
+    servo makes.
+
+    Parameters
+    ----------
+    deep : DeepDynamicalModel
+        The first model (from :func:`identify_servo_model`).
+    train : IdData
+        Its training data.
+    rounds, pairs, horizon, n_steps : int
+        Rounds of re-identification, servo episodes per round, the MPC horizon and
+        the steps of each episode.
+    bounds : (lo, hi), default (-2, 2)
+        Torque bounds.
+    R, disturbance_gain : float
+        As in :func:`pendulum_servo`.
+    seed : int, default 0
+        Seeds the pairs, the validation record and the identification.
+    verbose : int, default 1
+        0 silent; 1 a line per round.
+    **options
+        Override :data:`SERVO_MODEL`.
+
+    Returns
+    -------
+    deep : DeepDynamicalModel
+        The last model.
+    train : IdData
+        The data it was identified on.
+    history : list of dict
+        Per round: frames, the torque-step test's median error, the episodes'
+        final errors (degrees).
+    """
+    from .api import identify
+
+    plant = PendulumPlant(max_torque=max(abs(bounds[0]), abs(bounds[1])))
+    val = servo_data(max(train.N // 3, 60), seed + 1)
+    history = []
+    for k in range(rounds):
+        rng = np.random.default_rng(seed + 1000 + k)
+        records, errs = [], []
+        for _ in range(pairs):
+            th0, tgt = rng.uniform(-np.pi, np.pi, 2)
+            img = render_pendulum([tgt], plant.size, plant.length, plant.width)[0]
+            ctrl = MPC(deep, img, horizon, bounds=bounds, data=train, R=R, disturbance_gain=disturbance_gain)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                rec, info = closed_loop(plant, ctrl, n_steps, options={"state": [th0, 0.0]}, return_info=True)
+            records.append(rec)
+            errs.append(float(np.rad2deg(abs(wrap_angle(info["state"][-1, 0] - tgt)))))
+        train = concatenate([train, *records])
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            deep = identify(train, method="joint", validation_data=val, random_state=seed, verbose=0,
+                            **{**SERVO_MODEL, **options})
+        step = torque_step_test(deep)["median_abs_error_deg"]
+        history.append({"round": k + 1, "frames": train.N, "episode_final_err_deg": errs, "torque_step_err_deg": step})
+        if verbose:
+            print(f"servo learning round {k + 1}: {train.N} frames, episodes ended within 5 deg in "
+                  f"{sum(e < TOLERANCE_DEG for e in errs)} of {pairs}; torque-step error {step:.1f} deg", flush=True)
+    return deep, train, history
 
 
 def torque_step_test(deep, n_steps=8, torque=2.0, n_angles=12):
@@ -276,12 +347,16 @@ def pendulum_servo(deep, n4sid=None, *, data, n_pairs=20, horizon=15, n_steps=60
     }
 
 
+_EXCITATIONS = {"square": square_wave_excitation, "random": None}
+
+
 def _upright(state):
     return abs(float(wrap_angle(state[0]))) < np.pi / 6
 
 
 def gym_swing_up(seed=0, *, horizon=30, n_episodes=7, episode_steps=200, excitation_steps=400,
-                 validation_steps=200, identify_options=None, R=1e-3, disturbance_gain=0.5, verbose=1):
+                 validation_steps=200, excitation="square", excitation_restarts=100, identify_options=None, R=1e-3,
+                 disturbance_gain=0.5, verbose=1):
     """Learn to swing up Gymnasium's Pendulum-v1 from pixels; the oracle NMPC beside.
 
     The learning loop of :func:`~sysid_deep.closedloop.learn_to_control` with the
@@ -298,6 +373,13 @@ def gym_swing_up(seed=0, *, horizon=30, n_episodes=7, episode_steps=200, excitat
         MPC horizon in samples.
     n_episodes, episode_steps, excitation_steps, validation_steps : int
         As in :func:`~sysid_deep.closedloop.learn_to_control`.
+    excitation : {"square", "random"}, default "square"
+        The exploration: :func:`~sysid_deep.closedloop.square_wave_excitation` (full
+        torque of alternating sign, which pumps the swing up) or uniform random
+        torques (:func:`~sysid_deep.closedloop.random_excitation`, which never
+        brings the arm near upright with ``|u| <= 2``).
+    excitation_restarts : int, default 100
+        The excitation's pieces, each from Gymnasium's random start.
     identify_options : dict, optional
         Default :data:`SERVO_MODEL` with ``max_iter=1000``.
     R, disturbance_gain : float
@@ -330,7 +412,8 @@ def gym_swing_up(seed=0, *, horizon=30, n_episodes=7, episode_steps=200, excitat
     t0 = time.perf_counter()
     res = learn_to_control(plant, make_controller, goal=_upright, n_episodes=n_episodes, episode_steps=episode_steps,
                            excitation_steps=excitation_steps, validation_steps=validation_steps, reset_options=start,
-                           identify_options=identify_options, excitation_restarts=100, seed=seed,
+                           identify_options=identify_options, excitation_restarts=excitation_restarts,
+                           excitation=_EXCITATIONS[excitation], seed=seed,
                            verbose=verbose)
     plant.close()
     fits = {}
@@ -346,7 +429,8 @@ def gym_swing_up(seed=0, *, horizon=30, n_episodes=7, episode_steps=200, excitat
             "goal_fraction": e.goal_fraction, "solve_ms_median": 1e3 * e.solve_time_median,
             "solve_ms_max": 1e3 * e.solve_time_max} for e in res.episodes]
     best = max(e["goal_fraction"] for e in eps) if eps else 0.0
-    return {"seed": seed, "episodes": eps, "oracle_goal_fraction": oracle_goal, "fit_held_out": fits,
+    return {"seed": seed, "excitation": excitation, "episodes": eps, "oracle_goal_fraction": oracle_goal,
+            "fit_held_out": fits,
             "oracle_solve_ms_median": 1e3 * float(np.median(oracle.solve_times_)),
             "best_ratio": best / oracle_goal if oracle_goal else float("nan"),
             "last_ratio": (eps[-1]["goal_fraction"] / oracle_goal) if eps and oracle_goal else float("nan"),

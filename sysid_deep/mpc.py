@@ -279,19 +279,23 @@ class _ShootingProblem:
 class _SteadyTarget:
     """The steady state nearest a reference under a disturbance: the target of offset-free MPC.
 
-    ``min ||h(x_s) - r||_Q^2 + eps ||u_s||^2`` subject to ``x_s = f(x_s, u_s, d)`` and the
-    input bounds; ``eps`` (tiny) picks the smallest input among equal fits.
+    ``min rho ||x_s - f(x_s, u_s, d)||^2 + ||h(x_s) - r||_Q^2 + eps ||u_s||^2`` within the
+    input bounds. The steady-state equation is a heavy penalty rather than a
+    constraint, so a learnt model without an exact equilibrium near ``r`` still gives
+    its nearest one; where an exact steady state at ``r`` exists, both terms vanish
+    there and it is found exactly. ``eps`` (tiny) picks the smallest input among equal fits.
     """
 
     def __init__(self, f, h, nx, nu, ny, nd, lo, hi, Q):
         f, h = _expand(f), _expand(h)
         x, u, r, d = ca.SX.sym("x", nx), ca.SX.sym("u", nu), ca.SX.sym("r", ny), ca.SX.sym("d", nd)
         e = h(x) - r
-        J = ca.bilin(ca.DM(Q), e, e) + 1e-9 * ca.sumsqr(u)
+        rho = 1e4 * max(float(np.max(np.linalg.eigvalsh(Q))), 1e-12)
+        J = rho * ca.sumsqr(x - f(x, u, d)) + ca.bilin(ca.DM(Q), e, e) + 1e-9 * ca.sumsqr(u)
         opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-10,
                 "ipopt.max_iter": 100}
-        self.solver = ca.nlpsol("steady_target", "ipopt", {"x": ca.vertcat(x, u), "p": ca.vertcat(r, d), "f": J,
-                                                           "g": x - f(x, u, d)}, opts)
+        self.solver = ca.nlpsol("steady_target", "ipopt", {"x": ca.vertcat(x, u), "p": ca.vertcat(r, d), "f": J},
+                                opts)
         self.nx, self.lbx = nx, np.r_[np.full(nx, -np.inf), lo]
         self.ubx = np.r_[np.full(nx, np.inf), hi]
         self.last = None
@@ -299,7 +303,7 @@ class _SteadyTarget:
     def solve(self, x, r, d, u_ref):
         """The steady input for reference ``r`` and disturbance ``d``; ``u_ref`` kept (with a warning) on failure."""
         w0 = self.last if self.last is not None else np.r_[x, u_ref]
-        sol = self.solver(x0=w0, p=np.r_[r, d], lbx=self.lbx, ubx=self.ubx, lbg=0.0, ubg=0.0)
+        sol = self.solver(x0=w0, p=np.r_[r, d], lbx=self.lbx, ubx=self.ubx)
         status = str(self.solver.stats().get("return_status", "unknown"))
         w = np.array(sol["x"]).ravel()
         if status not in _SOLVED or not np.all(np.isfinite(w)):
