@@ -257,7 +257,7 @@ def torque_step_test(deep, n_steps=8, torque=2.0, n_angles=12):
 
 
 def pendulum_servo(deep, n4sid=None, *, data, n_pairs=20, horizon=15, n_steps=60, bounds=(-2.0, 2.0),
-                   R=1e-3, disturbance_gain=0.5, seed=0, verbose=1):
+                   R=1e-3, disturbance_gain=0.5, terminal_weight=1.0, steady_target=True, seed=0, verbose=1):
     """Servo the paper's pendulum from pixels to target images; oracle, N4SID and LQR beside.
 
     For each of ``n_pairs`` random (start angle, target angle) pairs, the arm starts at
@@ -283,6 +283,10 @@ def pendulum_servo(deep, n4sid=None, *, data, n_pairs=20, horizon=15, n_steps=60
         The MPC's input weight.
     disturbance_gain : float, default 0.5
         The MPC's disturbance-estimate gain.
+    terminal_weight : float or "lqr", default 1.0
+        The deep MPC's terminal weight (:class:`~sysid_deep.mpc.MPC`).
+    steady_target : bool, default True
+        The deep MPC's input cost from the steady-state input (offset-free MPC).
     seed : int, default 0
         Seeds the pairs.
     verbose : int, default 1
@@ -303,7 +307,8 @@ def pendulum_servo(deep, n4sid=None, *, data, n_pairs=20, horizon=15, n_steps=60
         th0, tgt = rng.uniform(-np.pi, np.pi, 2)
         img = render_pendulum([tgt], plant.size, plant.length, plant.width)[0]
         ctrls = {"oracle": pendulum_oracle(plant, tgt, th0, horizon, bounds=bounds, R=R),
-                 "deep": MPC(deep, img, horizon, bounds=bounds, data=data, R=R, disturbance_gain=disturbance_gain),
+                 "deep": MPC(deep, img, horizon, bounds=bounds, data=data, R=R, disturbance_gain=disturbance_gain,
+                             terminal_weight=terminal_weight, steady_target=steady_target),
                  "lqr": LQR(deep, img, bounds=bounds, data=data, R=R)}
         if n4sid is not None:
             ctrls["n4sid"] = MPC(n4sid, img, horizon, bounds=bounds, data=data, R=R)
@@ -342,7 +347,8 @@ def pendulum_servo(deep, n4sid=None, *, data, n_pairs=20, horizon=15, n_steps=60
                      "oracle_cpu_median": 1e3 * float(np.median(c_or)),
                      "ratio_cpu_median": float(np.median(c_deep) / np.median(c_or))},
         "settings": {"horizon": horizon, "n_steps": n_steps, "bounds": list(bounds), "R": R,
-                     "disturbance_gain": disturbance_gain, "seed": seed},
+                     "disturbance_gain": disturbance_gain, "terminal_weight": terminal_weight,
+                     "steady_target": steady_target, "seed": seed},
         "machine": machine(),
     }
 

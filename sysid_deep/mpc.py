@@ -162,7 +162,7 @@ class _ShootingProblem:
     """The multiple-shooting NLP, built once; ``solve`` warm starts from the shifted last solution."""
 
     def __init__(self, f, h, nx, nu, ny, horizon, lo, hi, rate, Q, R, S, terminal_weight,
-                 decoder=None, pixel_weight=0.0, solver_options=None):
+                 decoder=None, pixel_weight=0.0, solver_options=None, state_terminal=False):
         H = horizon
         self.f, self.nx, self.nu, self.ny, self.H = f, nx, nu, ny, H
         self.lo, self.hi = lo, hi
@@ -205,8 +205,16 @@ class _ShootingProblem:
                 lbg.append(-rate)
                 ubg.append(rate)
             up = U[:, k]
+        # a terminal cost on the whole state, (x_H - x_ref)' P (x_H - x_ref), both parameters
+        # (the LQR's Riccati solution at the target, set with the target)
+        self.state_terminal = bool(state_terminal)
+        x_ref, P_state = Sym.sym("x_ref", nx if state_terminal else 0), Sym.sym("P", nx, nx if state_terminal else 0)
+        if state_terminal:
+            ex = X[:, H] - x_ref
+            J += ca.bilin(P_state, ex, ex)
+        self.x_ref, self.P_state = np.zeros(x_ref.numel()), np.zeros(P_state.numel())
         wvar = ca.vertcat(ca.vec(X), ca.vec(U))
-        p = ca.vertcat(x0, u_prev, ca.vec(r), ca.vec(rp), d, u_ref)
+        p = ca.vertcat(x0, u_prev, ca.vec(r), ca.vec(rp), d, u_ref, x_ref, ca.vec(P_state))
         opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-8,
                 "ipopt.max_iter": 200}
         opts.update(solver_options or {})
@@ -249,7 +257,7 @@ class _ShootingProblem:
         p = np.r_[x0, u_prev, refs.ravel()]
         if self.npx:
             p = np.r_[p, pixel_refs.ravel()]
-        p = np.r_[p, self.d, self.u_ref]
+        p = np.r_[p, self.d, self.u_ref, self.x_ref, self.P_state]
         w0 = self.initial_guess(x0, u_prev, warm)
         t, c = time.perf_counter(), time.process_time()
         sol = self.solver(x0=w0, p=p, lbx=self.lbx, ubx=self.ubx, lbg=self.lbg, ubg=self.ubg)
@@ -403,7 +411,7 @@ class Controller:
 
     # -- the MPC part shared by MPC and StateMPC --
     def _setup_mpc(self, f, h, nx, ny, horizon, bounds, rate_limit, Q, R, S, terminal_weight, data,
-                   decoder=None, pixel_weight=0.0, solver_options=None, warm_start=True):
+                   decoder=None, pixel_weight=0.0, solver_options=None, warm_start=True, state_terminal=False):
         self.horizon = check_int(horizon, "horizon", 1)
         self.bounds_ = _check_bounds(bounds, self.nu, data)
         self.rate_limit_ = _check_rate(rate_limit, self.nu)
@@ -418,7 +426,7 @@ class Controller:
         self.nx, self.ny = nx, ny
         self.problem_ = _ShootingProblem(f, h, nx, self.nu, ny, self.horizon, *self.bounds_, self.rate_limit_,
                                          self.Q_, self.R_, self.S_, self.terminal_weight, decoder,
-                                         self.pixel_weight, solver_options)
+                                         self.pixel_weight, solver_options, state_terminal)
 
     def _references(self):
         """References ``r_{t+1} .. r_{t+H}`` from the target trajectory (its last entry held)."""
@@ -667,10 +675,14 @@ class MPC(Controller):
         Weight of ``u' R u`` (physical units of the inputs).
     S : float, vector or matrix, default 0
         Weight of the input change ``(u_k - u_{k-1})' S (u_k - u_{k-1})``.
-    terminal_weight : float or matrix, default 1.0
+    terminal_weight : float, matrix or "lqr", default 1.0
         The weight of the error at the end of the horizon: a number times ``Q``, or a
         ``(ny, ny)`` matrix (a Riccati solution makes the MPC the LQR where no bound
-        is active).
+        is active). ``"lqr"`` (deep model): the terminal cost is the LQR's on the whole
+        state, ``(x_H - x*)' P (x_H - x*)`` with ``P`` the Riccati solution of the model
+        linearised at rest at the (final) target, recomputed with the target; near
+        the target the MPC is then the :class:`LQR`, far from it it plans on the
+        nonlinear model.
     pixel_weight : float, default 0
         Adds ``pixel_weight`` times the mean squared pixel error of the decoded
         predictions against the target images (through the decoder).
@@ -727,8 +739,16 @@ class MPC(Controller):
                              f"got {disturbance_gain!r}")
         if Q is None:
             Q = pm.feature_weight(data)
-        self._setup_mpc(pm.f, pm.h, pm.nx, pm.ny, horizon, bounds, rate_limit, Q, R, S, terminal_weight, data,
-                        pm.decoder if pm.decoder is not None else None, pixel_weight, solver_options, warm_start)
+        lqr_terminal = isinstance(terminal_weight, str)
+        if lqr_terminal and (terminal_weight != "lqr" or not _is_deep(model)):
+            raise ValueError(f"terminal_weight must be a number, a matrix or 'lqr' (deep model only), "
+                             f"got {terminal_weight!r}")
+        self._setup_mpc(pm.f, pm.h, pm.nx, pm.ny, horizon, bounds, rate_limit, Q, R, S,
+                        0.0 if lqr_terminal else terminal_weight, data,
+                        pm.decoder if pm.decoder is not None else None, pixel_weight, solver_options, warm_start,
+                        state_terminal=lqr_terminal)
+        if lqr_terminal:
+            self.terminal_weight = "lqr"
         self._h_num = pm.h
         self._setup_disturbance(disturbance_gain, getattr(pm, "predict_z", None), pm.ny, steady_target)
         self.set_target(target, target_features)
@@ -766,6 +786,22 @@ class MPC(Controller):
                 raise DataError(f"target_features must have shape ({self.ny},) or (K, {self.ny}) and be finite, "
                                 f"got shape {np.shape(target_features)}")
             self.target_, self.target_pixels_ = z, None
+        if self.problem_.state_terminal:
+            self.problem_.x_ref, P = self._lqr_terminal(self.target_[-1])
+            self.problem_.P_state = P.ravel(order="F")
+
+    def _lqr_terminal(self, z):
+        """The target state at rest at features ``z`` and the LQR's Riccati solution there."""
+        import control
+
+        pm = self.pm_
+        xs = np.r_[np.tile(z, pm.order), np.zeros((pm.order - 1) * self.nu)]
+        x, u = ca.MX.sym("x", pm.nx), ca.MX.sym("u", self.nu)
+        nxt = pm.f(x, u, np.zeros(pm.ny))
+        jac = ca.Function("linearised_at_target", [x, u], [ca.jacobian(nxt, x), ca.jacobian(nxt, u), ca.jacobian(pm.h(x), x)])
+        A, B, C = (np.array(M) for M in jac(xs, np.zeros(self.nu)))
+        _, P, _ = control.dlqr(A, B, C.T @ self.Q_ @ C, self.R_)
+        return xs, np.asarray(P)
 
     def _reset_observer(self):
         self._x = None  # the state (deep: lags) or the predicted Kalman state

@@ -289,6 +289,22 @@ def test_offset_free_mpc_estimates_the_models_drift(small_deep, bar_data):
     np.testing.assert_allclose(mpc.disturbance_, -drift, atol=1e-6)
 
 
+def test_lqr_terminal_is_the_riccati_solution_of_the_linearised_model(small_deep, bar_data):
+    """terminal_weight="lqr": P solves the DARE of linearize() at the target, so MPC and LQR agree there."""
+    train = bar_data[0]
+    frame = train.frames[30]
+    mpc = MPC(small_deep, frame, 3, bounds=(-1, 1), data=train, terminal_weight="lqr")
+    lqr = LQR(small_deep, frame, data=train, bounds=(-1, 1))
+    A, B, C = (np.asarray(M) for M in (lqr.ss_.A, lqr.ss_.B, lqr.ss_.C))
+    P = mpc.problem_.P_state.reshape(mpc.nx, mpc.nx, order="F")
+    Qx, R = C.T @ mpc.Q_ @ C, mpc.R_
+    riccati = A.T @ P @ A - A.T @ P @ B @ np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A) + Qx
+    np.testing.assert_allclose(P, riccati, rtol=1e-8, atol=1e-10 * np.abs(P).max())
+    np.testing.assert_allclose(mpc.problem_.x_ref, lqr.x_target_, atol=1e-12)
+    with pytest.raises(ValueError, match="terminal_weight"):
+        MPC(small_deep, frame, 3, bounds=(-1, 1), data=train, terminal_weight="riccati")
+
+
 @pytest.mark.parametrize("kwargs, error, match", [
     (dict(target=np.zeros((5, 5))), sd.DataError, r"target must be an image of shape \(15, 15\)"),
     (dict(target=np.full((15, 15), np.nan)), sd.DataError, "NaN"),
