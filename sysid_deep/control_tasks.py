@@ -18,7 +18,7 @@ from .experiments import render_pendulum
 from .mpc import LQR, MPC, PixelModel, gym_pendulum_oracle, pendulum_oracle
 from .plants import GymPendulumPlant, PendulumPlant, wrap_angle
 
-__all__ = ["servo_data", "identify_servo_model", "servo_learning", "pendulum_servo", "torque_step_test", "gym_swing_up",
+__all__ = ["servo_data", "identify_servo_model", "servo_learning", "pendulum_servo", "torque_step_test", "torque_gain", "gym_swing_up",
            "settling_steps", "machine", "SERVO_MODEL"]
 
 #: a servo succeeds when the arm is and stays within this angle of the target
@@ -254,6 +254,56 @@ def torque_step_test(deep, n_steps=8, torque=2.0, n_angles=12):
     truth = np.r_[np.full(n_angles, true), np.full(n_angles, -true)]
     return {"true_deg": true, "predicted_deg": p.tolist(), "median_abs_error_deg": float(np.median(np.abs(p - truth))),
             "wrong_sign": int(np.sum(np.sign(p) != np.sign(truth)))}
+
+
+def torque_gain(deep, n_steps=8, n_angles=24):
+    """The learnt NARX's gain from torque to angle at rest, against the true one, angle by angle.
+
+    At rest at each angle the NARX is linearised
+    (:meth:`~sysid_deep.DeepDynamicalModel.linearize`), a unit torque is held for
+    ``n_steps`` samples in the linear model, and the predicted feature change is
+    projected on the tangent of the encoded ring of frames (``dz/dtheta``, by central
+    differences of rendered frames): the model's angle change per unit torque. The
+    truth is the ZOH model of the plant.
+
+    Parameters
+    ----------
+    deep : DeepDynamicalModel
+        The identified deep model of the paper's pendulum.
+    n_steps : int, default 8
+        Samples the torque is held.
+    n_angles : int, default 24
+        Angles of rest, evenly around the circle.
+
+    Returns
+    -------
+    dict
+        ``"angle_deg"``, ``"ring_speed"`` (``|dz/dtheta|``), ``"ratio"`` (model over
+        true angle change after ``n_steps``), ``"median_ratio"``,
+        ``"median_abs_error"`` (median ``|ratio - 1|``), ``"wrong_sign"``.
+    """
+    from .experiments import pendulum_zoh
+
+    pm = PixelModel(deep)
+    A, B = pendulum_zoh()
+    xt = np.zeros(2)
+    for _ in range(n_steps):
+        xt = A @ xt + B
+    angles, speed, ratio, h = np.linspace(-np.pi, np.pi, n_angles + 1)[:-1], [], [], 1e-3
+    for th in angles:
+        z = pm.features(render_pendulum([th - h, th, th + h]))
+        tangent = (z[2] - z[0]) / (2 * h)
+        ss = deep.linearize(z[1], u0=np.zeros(pm.nu))
+        Ad, Bd, Cd = (np.asarray(M) for M in (ss.A, ss.B, ss.C))
+        x = np.zeros(Ad.shape[0])
+        for _ in range(n_steps):
+            x = Ad @ x + Bd[:, 0]
+        speed.append(float(np.linalg.norm(tangent)))
+        ratio.append(float(tangent @ (Cd @ x) / (tangent @ tangent) / xt[0]))
+    r = np.array(ratio)
+    return {"angle_deg": np.rad2deg(angles).tolist(), "ring_speed": speed, "ratio": ratio,
+            "median_ratio": float(np.median(r)), "median_abs_error": float(np.median(np.abs(r - 1))),
+            "wrong_sign": int(np.sum(r < 0))}
 
 
 def pendulum_servo(deep, n4sid=None, *, data, n_pairs=20, horizon=15, n_steps=60, bounds=(-2.0, 2.0),

@@ -177,3 +177,32 @@ def test_no_import_points_to_a_higher_layer(module):
     above = sorted(d for d in GRAPH[module] if d in MODULES and (_layer(d) or 0) > (layer or 0))
     assert not above, (f"{module} (layer {layer}) imports {above} "
                        f"(layers {[_layer(d) for d in above]}); see docs/design.md, 'Layers'")
+
+
+def _private_imports(name):
+    """``(target module, name)`` of every private name ``name`` imports from another package module."""
+    path, is_pkg = MODULES[name]
+    package = name if is_pkg else name.rpartition(".")[0]
+    out = []
+    for node in ast.walk(ast.parse(open(path, encoding="utf-8").read(), path)):
+        if isinstance(node, ast.ImportFrom) and node.level:
+            base = package.split(".")
+            target = ".".join(base[: len(base) - (node.level - 1)] + ([node.module] if node.module else []))
+            out += [(target, a.name) for a in node.names
+                    if a.name.startswith("_") and not a.name.startswith("__") and target != name]
+    return out
+
+
+#: private names still imported across modules, with their owners' issues: design.md's
+#: rule says they become public in the lower module (a subpackage's own modules may
+#: share private names: numpy_eval's compiler and runtime are one unit)
+KNOWN_PRIVATE_IMPORTS = {"sysid_deep.readout": {("sysid_deep.experiments", "_coverage")}}
+
+
+@pytest.mark.parametrize("module", sorted(MODULES))
+def test_no_private_name_crosses_a_module(module):
+    found = {(t, n) for t, n in _private_imports(module)
+             if t.rpartition(".")[0] != module.rpartition(".")[0] or t.count(".") < 2}
+    found -= KNOWN_PRIVATE_IMPORTS.get(module, set())
+    assert not found, (f"{module} imports private names {sorted(found)}: make them public in the lower module "
+                       "(docs/design.md, 'Where new code goes')")

@@ -27,16 +27,30 @@ import sys
 
 import numpy as np
 
+import sysid_deep as sd
 from sysid_deep import control_tasks as tasks
 
 
 def servo(args):
     opts = {"n_frames": 300, "max_iter": 100, "narx_hidden": (8,)} if args.quick else {}
     deep, lin, train = tasks.identify_servo_model(seed=args.seed, **opts)
-    res = tasks.pendulum_servo(deep, lin, data=train, n_pairs=args.pairs, seed=args.seed, verbose=1)
+    first = {"torque_step_test": tasks.torque_step_test(deep), "torque_gain": tasks.torque_gain(deep)}
+    if args.servo_rounds:
+        # re-identification on the servo's own closed-loop records (pairs never measured below)
+        deep, train, first["servo_learning"] = tasks.servo_learning(
+            deep, train, rounds=args.servo_rounds, pairs=3 if args.quick else 10, seed=args.seed,
+            **({"max_iter": 100, "narx_hidden": (8,)} if args.quick else {}))
+        lin = sd.identify(train, method="n4sid")
+    res = tasks.pendulum_servo(deep, lin, data=train, n_pairs=args.pairs, seed=args.seed, verbose=1,
+                               terminal_weight=args.terminal)
     step = tasks.torque_step_test(deep)
-    res["torque_step_test"] = step
-    print(f"\nPendulum servo, {args.pairs} pairs (train: {train.N} frames of held random torques)")
+    res["torque_step_test"], res["torque_gain"], res["first_model"] = step, tasks.torque_gain(deep), first
+    g0, g = first["torque_gain"], res["torque_gain"]
+    print(f"\nPendulum servo, {args.pairs} pairs (train: {train.N} frames: held random torques"
+          f"{f' + {args.servo_rounds} rounds of servo records' if args.servo_rounds else ''})")
+    print(f"torque gain at rest, model / true (median; median |ratio - 1|; wrong sign of 24): first model "
+          f"{g0['median_ratio']:.2f}; {g0['median_abs_error']:.2f}; {g0['wrong_sign']}, used "
+          f"{g['median_ratio']:.2f}; {g['median_abs_error']:.2f}; {g['wrong_sign']}")
     print(f"{'controller':<12}{'success':>9}   failing moves (deg)")
     for k, v in res["success"].items():
         bad = [f"{c['move_deg']:.0f}" for c in res["cases"] if not c[f"{k}_ok"]]
@@ -79,6 +93,9 @@ def main(argv=None):
     p.add_argument("--pairs", type=int, default=20)
     p.add_argument("--gym-seeds", type=int, default=5, help="swing-up seeds (0 skips the swing-up)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--servo-rounds", type=int, default=2, help="rounds of re-identification on servo records")
+    p.add_argument("--terminal", default="lqr", type=lambda v: v if v == "lqr" else float(v),
+                   help="the deep MPC's terminal weight: 'lqr' or a number")
     p.add_argument("--out", default="results")
     args = p.parse_args(argv)
     out = {"servo": servo(args)}
