@@ -94,9 +94,10 @@ class MPCStep:
     iterations : int
         IPOPT's iterations.
     solve_time : float
-        Wall-clock seconds of the solver call.
+        Wall-clock seconds of the solver calls (with the steady-state target's, in
+        offset-free MPC).
     cpu_time : float
-        CPU seconds of the process during the call (on a loaded machine the wall
+        CPU seconds of the process during those calls (on a loaded machine the wall
         clock also counts time the process waited for a core).
     cost : float
         The optimal cost (nan after a fallback).
@@ -436,11 +437,14 @@ class Controller:
 
     def _act(self, x):
         refs, pix = self._references()
+        t, c = time.perf_counter(), time.process_time()
         if getattr(self, "steady_", None) is not None:
             # the input cost is measured from the input that holds the final reference
             # under the current disturbance estimate, so R leaves no offset either
             self.problem_.u_ref = self.steady_.solve(x, refs[-1], self.disturbance_, self.problem_.u_ref)
+        t, c = time.perf_counter() - t, time.process_time() - c
         step = self.problem_.solve(x, self.u_prev_, refs, pix, warm=self.warm_start)
+        step.solve_time, step.cpu_time = step.solve_time + t, step.cpu_time + c  # a step's time includes the target
         self.steps_.append(step)
         return step.u
 

@@ -411,3 +411,44 @@ def test_gym_oracle_swings_up_from_hanging_at_rest():
     plant.close()
     upright = np.abs(wrap_angle(info["state"][:, 0])) < np.pi / 6
     assert 0.55 <= upright.mean() <= 0.8 and upright[-50:].all()
+
+
+def test_square_wave_excitation_alternates_full_amplitude():
+    from sysid_deep.closedloop import square_wave_excitation
+
+    u = square_wave_excitation(PendulumPlant(max_torque=2.0), 500, seed=3, half_period=(8, 25))[:, 0]
+    assert u.shape == (500,) and set(np.unique(u)) == {-2.0, 2.0}
+    edges = np.flatnonzero(np.diff(u)) + 1
+    lengths = np.diff(np.r_[0, edges])  # every complete half-wave (the last one may be cut)
+    assert lengths.min() >= 8 and lengths.max() <= 25
+    np.testing.assert_array_equal(square_wave_excitation(PendulumPlant(), 50, seed=3)[:, 0],
+                                  square_wave_excitation(PendulumPlant(), 50, seed=3)[:, 0])
+    with pytest.raises(ValueError, match="half_period"):
+        square_wave_excitation(PendulumPlant(), 10, half_period=(5, 2))
+
+
+def test_square_wave_pumps_a_pendulum_that_a_held_torque_cannot_lift():
+    """Pendulum-v1's equations: |u| <= 2 holds the arm at most asin(6 / 15) = 23.6 degrees from hanging.
+
+    A torque held at the bound never lifts it past twice that (the overshoot of an
+    undamped pendulum released into a constant torque); the square wave near the
+    natural half-period (pi / sqrt(15) s = 16 samples) pumps it past horizontal.
+    """
+    from sysid_deep.closedloop import square_wave_excitation
+
+    def peak(u):  # the largest angle from hanging, Gymnasium's Euler step
+        th, thd, out = np.pi, 0.0, 0.0
+        for a in u:
+            thd = np.clip(thd + (15 * np.sin(th) + 3 * a) * 0.05, -8, 8)
+            th += thd * 0.05
+            out = max(out, abs(wrap_angle(th - np.pi)))
+        return out
+
+    assert peak(np.full(200, 2.0)) <= 2 * np.arcsin(0.4) + 0.05
+    assert peak(square_wave_excitation(PendulumPlant(max_torque=2.0), 200, seed=0, half_period=(14, 18))[:, 0]) \
+        > np.pi / 2
+
+
+def test_learning_loop_refuses_a_bad_excitation(bar_plant):
+    with pytest.raises(TypeError, match="excitation must be None or a callable"):
+        learn_to_control(bar_plant, lambda m, d: None, goal=lambda s: True, excitation="square")
