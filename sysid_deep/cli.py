@@ -582,6 +582,9 @@ def _add_control_parser(sub):
                    help="pendulum: servo the paper's pendulum to target images; gym: swing up Pendulum-v1")
     p.add_argument("--quick", action="store_true", help="a small smoke run")
     p.add_argument("--pairs", type=_positive_int, metavar="N", help="servo start/target pairs (default 20)")
+    p.add_argument("--servo-rounds", type=_nonnegative_int, metavar="R",
+                   help="pendulum: rounds of re-identification on the servo's own closed-loop records before "
+                        "the measurement (default 2; 0 with --quick)")
     p.add_argument("--seed", type=_nonnegative_int, default=0, metavar="S", help="random seed (default 0)")
     p.add_argument("--out", default="results", metavar="DIR", help="output folder (default: results)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress output")
@@ -627,6 +630,12 @@ def _control_pendulum(tasks, args, verbose):
     opts = {"n_frames": 300, "max_iter": 100, "narx_hidden": (8,)} if args.quick else {}
     deep, lin, train = tasks.identify_servo_model(seed=args.seed, verbose=verbose, **opts)
     pairs = args.pairs or (3 if args.quick else 20)
+    rounds = args.servo_rounds if args.servo_rounds is not None else (0 if args.quick else 2)
+    if rounds:
+        deep, train, _ = tasks.servo_learning(deep, train, rounds=rounds, pairs=2 if args.quick else 10,
+                                              seed=args.seed, verbose=verbose,
+                                              **{k: v for k, v in opts.items() if k != "n_frames"})
+        lin = importlib.import_module("sysid_deep.api").identify(train, method="n4sid")
     result = tasks.pendulum_servo(deep, lin, data=train, n_pairs=pairs, n_steps=40 if args.quick else 60,
                                   seed=args.seed, verbose=verbose)
     for k, v in result["success"].items():
