@@ -94,7 +94,7 @@ def main(argv=None):
     p.add_argument("--gym-seeds", type=int, default=5, help="swing-up seeds (0 skips the swing-up)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--servo-rounds", type=int, default=2, help="rounds of re-identification on servo records")
-    p.add_argument("--terminal", default="lqr", type=lambda v: v if v == "lqr" else float(v),
+    p.add_argument("--terminal", default=1.0, type=lambda v: v if v == "lqr" else float(v),
                    help="the deep MPC's terminal weight: 'lqr' or a number")
     p.add_argument("--out", default="results")
     args = p.parse_args(argv)
