@@ -193,16 +193,14 @@ def _private_imports(name):
     return out
 
 
-#: private names still imported across modules, with their owners' issues: design.md's
-#: rule says they become public in the lower module (a subpackage's own modules may
-#: share private names: numpy_eval's compiler and runtime are one unit)
-KNOWN_PRIVATE_IMPORTS = {"sysid_deep.readout": {("sysid_deep.experiments", "_coverage")}}
-
-
 @pytest.mark.parametrize("module", sorted(MODULES))
 def test_no_private_name_crosses_a_module(module):
+    """design.md's rule: a private helper another module needs becomes public in the lower module.
+
+    A subpackage's own modules may share private names (numpy_eval's compiler and
+    runtime are one unit).
+    """
     found = {(t, n) for t, n in _private_imports(module)
              if t.rpartition(".")[0] != module.rpartition(".")[0] or t.count(".") < 2}
-    found -= KNOWN_PRIVATE_IMPORTS.get(module, set())
     assert not found, (f"{module} imports private names {sorted(found)}: make them public in the lower module "
                        "(docs/design.md, 'Where new code goes')")
