@@ -119,7 +119,8 @@ def _run_script(args, tmp_path):
 def test_suite_script_quick_writes_the_table(tmp_path):
     import json
 
-    _run_script(["validation/suite.py", "--quick", "--part", "table", "--systems", "ball", "tile",
+    # two worker processes: each (system, seed) task writes its own cache file
+    _run_script(["validation/suite.py", "--quick", "--part", "table", "--systems", "ball", "tile", "--jobs", "2",
                  "--out", str(tmp_path), "--cache", str(tmp_path / "cache"), "--deepsi", str(tmp_path / "none")],
                 tmp_path)
     result = json.loads((tmp_path / "suite.json").read_text())
@@ -129,9 +130,16 @@ def test_suite_script_quick_writes_the_table(tmp_path):
         assert all(len(v["median"]) == 9 and v["n_seeds"] == 1 for v in fit.values())
         # the previous frame reconstructs the current one exactly (p = 0)
         assert fit["naive"]["median"][0] == pytest.approx(100.0)
+        floors = result["floors"][name]
+        # scored on the table's steps: the naive FIT_1 is the table's
+        assert floors["naive_1"] == pytest.approx(fit["naive"]["median"][1], abs=1e-9)
+        # every deep and N4SID prediction lies in the training PCA's affine subspace, and the
+        # orthogonal projection is its closest point to each frame: no p can beat it
+        for method in ("joint", "joint+val", "n4sid"):
+            assert max(fit[method]["median"]) <= floors["pca"] + 1e-9
         assert (tmp_path / "figures" / f"suite_{name}.png").is_file()
     page = (tmp_path / "suite.md").read_text()
-    assert "### `ball` (1 seeds: 0)" in page and "Regenerate:" in page
+    assert "### `ball` (1 seeds: 0)" in page and "Regenerate:" in page and "the floors" in page
 
 
 @pytest.mark.slow

@@ -118,8 +118,10 @@ def _cached(path, compute):
     return value
 
 
-def run_table(systems, seeds, quick, cache, log):
+def run_table(systems, seeds, quick, cache):
+    """Tasks of the table: every method on every (system, seed)."""
     methods = _methods(quick)
+    tasks = []
     for seed in seeds:  # seed-major: an interrupted run leaves whole seeds of every system
         for name in systems:
             path = os.path.join(cache, f"table_{name}_{seed}.json")
@@ -135,22 +137,51 @@ def run_table(systems, seeds, quick, cache, log):
                                        for k, m in models.items() if hasattr(m, "stage_results_")},
                         "n4sid_order": int(models["n4sid"].order_)}
 
-            r = _cached(path, compute)
-            log(f"table {name} seed {seed}: " + ", ".join(
-                f"{k} FIT_1 {v[1]:.1f} FIT_8 {v[8]:.1f}" for k, v in r["fit_percent"].items()))
+            tasks.append((path, compute, f"table {name} seed {seed}", _fit_line))
+            tasks.append((os.path.join(cache, f"floors_{name}_{seed}.json"),
+                          lambda name=name, seed=seed: floors(name, seed, quick), f"floors {name} seed {seed}",
+                          _floors_line))
+    return tasks
 
 
-def run_noise(systems, seeds, quick, cache, log):
+def floors(name, seed, quick):
+    """What no model of the table can beat, and what a model must beat, on the table's test steps.
+
+    ``pca``: FIT of the test frames' orthogonal projection on the training PCA's
+    (affine) subspace, ``pca_components`` as the models' default: every prediction the
+    deep models and N4SID make lies in that subspace, so this bounds their FIT_p at
+    every p. ``mean_frame``: FIT of the constant prediction by the mean training frame
+    (a model below it at a horizon predicts worse than no information). ``naive``: the
+    previous frame, FIT_1. Scored from ``t0``, the first step ``compare`` scores in the
+    table (N4SID's and the order-2 deep model's first defined 8-step predictions).
+    """
+    from sysid_deep.preprocessing import PixelPCA
+
+    train, _, test = load_system(name, seed=seed, n_frames=_frames(name, quick))
+    components = sd.DeepDynamicalModel().pca_components
+    n4sid = sd.identify(train, "n4sid")
+    order = _methods(quick)["joint"][1]["order"]
+    t0 = max(n4sid.first_defined(HORIZONS[-1]), HORIZONS[-1] + order - 1)
+    pca = PixelPCA(components).fit(train.Y)
+    Y = test.Y[t0:]
+    return {"system": name, "seed": seed, "t0": int(t0), "pca_components": components,
+            "pca": fit_percent(Y, pca.inverse_transform(pca.transform(Y))),
+            "mean_frame": fit_percent(Y, np.broadcast_to(train.Y.mean(axis=0), Y.shape)),
+            "naive_1": fit_percent(Y, test.Y[t0 - 1:-1])}
+
+
+def run_noise(systems, seeds, quick, cache):
+    """Tasks of the noise curves: every noise level on every (system, seed)."""
     methods = _methods(quick)
+    tasks = []
     for seed in seeds:
         for name in systems:
-            train, val, test = load_system(name, seed=seed, n_frames=_frames(name, quick))
-            sigma0 = float(train.frames.std())
             for level in NOISE_LEVELS:
                 path = os.path.join(cache, f"noise_{name}_{seed}_{level:g}.json")
 
-                def compute(level=level):
-                    s = level * sigma0
+                def compute(name=name, seed=seed, level=level):
+                    train, val, test = load_system(name, seed=seed, n_frames=_frames(name, quick))
+                    s = level * float(train.frames.std())
                     ntrain, nval, ntest = (add_noise(d, s, seed + k) for k, d in
                                            zip((11, 12, 13), (train, val, test)))
                     models, times = {}, {}
@@ -163,22 +194,23 @@ def run_noise(systems, seeds, quick, cache, log):
                     return {"system": name, "seed": seed, "level": level, "noise_std": s,
                             "fit_noisy": noisy, "fit_clean": clean, "wall_time_s": times}
 
-                r = _cached(path, compute)
-                log(f"noise {name} seed {seed} level {level:g}: " + ", ".join(
-                    f"{k} FIT_1 {r['fit_clean'][k][1]:.1f}" for k in NOISE_METHODS))
+                tasks.append((path, compute, f"noise {name} seed {seed} level {level:g}", _noise_line))
+    return tasks
 
 
 #: candidate fixes of the plain default (no validation data), measured by --part defaults:
 #: label -> (options, validation split of the training record or None)
 DEFAULT_FIXES = {
-    "joint split+4 restarts": ({"n_restarts": 4}, 0.75),
+    "joint refine_decoder": ({"refine_decoder": True}, None),
+    "joint loss_horizon=8": ({"loss_horizon": 8}, None),
     "joint latent_dim=4": ({"latent_dim": 4}, None),
 }
 
 
-def run_defaults(systems, seeds, quick, cache, log):
-    """Where the plain default loses: candidate fixes, scored with the table's rivals and their cost."""
+def run_defaults(systems, seeds, quick, cache):
+    """Tasks of the defaults study: candidate fixes, scored with the table's rivals, and their cost."""
     methods = _methods(quick)
+    tasks = []
     for seed in seeds:
         for name in systems:
             path = os.path.join(cache, f"defaults_{name}_{seed}.json")
@@ -199,9 +231,40 @@ def run_defaults(systems, seeds, quick, cache, log):
                 fit, _ = score(models, test)
                 return {"system": name, "seed": seed, "fit_percent": fit, "wall_time_s": times}
 
-            r = _cached(path, compute)
-            log(f"defaults {name} seed {seed}: " + ", ".join(
-                f"{k} FIT_1 {v[1]:.1f} FIT_8 {v[8]:.1f}" for k, v in r["fit_percent"].items()))
+            tasks.append((path, compute, f"defaults {name} seed {seed}", _fit_line))
+    return tasks
+
+
+def _fit_line(r):
+    return ", ".join(f"{k} FIT_1 {v[1]:.1f} FIT_8 {v[8]:.1f}" for k, v in r["fit_percent"].items())
+
+
+def _floors_line(r):
+    return f"PCA projection {r['pca']:.2f}, mean frame {r['mean_frame']:.2f}, naive FIT_1 {r['naive_1']:.2f}"
+
+
+def _noise_line(r):
+    return ", ".join(f"{k} FIT_1 {r['fit_clean'][k][1]:.1f}" for k in NOISE_METHODS)
+
+
+def _task(path, compute):
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _cached(path, compute)
+
+
+def run(tasks, jobs, log):
+    """Run ``(path, compute, label, line)`` tasks (cached ones are read back), ``jobs`` at a time.
+
+    Each task is one (system, seed[, level]) and writes its own cache file, so tasks are
+    independent: joblib runs them in worker processes (or on a dask cluster, under
+    ``joblib.parallel_config(backend="dask")``), and the log follows the tasks' order.
+    """
+    from joblib import Parallel, delayed
+
+    results = Parallel(n_jobs=jobs, return_as="generator")(delayed(_task)(path, compute)
+                                                            for path, compute, _, _ in tasks)
+    for (_, _, label, line), r in zip(tasks, results):
+        log(f"{label}: {line(r)}")
 
 
 def _frames(name, quick):
@@ -242,6 +305,13 @@ def _per_system(records):
 def aggregate(cache):
     result = {"table": _per_system(_load(cache, "table_")), "noise": {},
               "defaults": _per_system(_load(cache, "defaults_"))}
+    for r in _load(cache, "floors_"):
+        f = result.setdefault("floors", {}).setdefault(r["system"], {"seeds": []})
+        f["seeds"].append(r["seed"])
+        for k in ("pca", "mean_frame", "naive_1"):
+            f.setdefault(k, []).append(r[k])
+    for f in result.get("floors", {}).values():
+        f.update({k: float(np.median(f[k])) for k in ("pca", "mean_frame", "naive_1")})
     noise = {}
     for r in _load(cache, "noise_"):
         n = noise.setdefault(r["system"], {})
@@ -290,6 +360,24 @@ def markdown(result, command):
                                                 f"by up to {worst:.2f} points" if lost
                                                 else "beats N4SID and naive (median) at every p = 1..8"))
             rows += ["", f"![{name}](figures/suite_{name}.png)", ""]
+    if result.get("floors"):
+        rows += ["## Why the defaults trail: the floors", "",
+                 "Medians over seeds, on the table's test steps. *PCA projection*: FIT of the test frames' "
+                 "projection on the training PCA subspace (50 components); every prediction of the deep models "
+                 "and of N4SID lies in it, so no p beats it. *joint p=0*: the auto-encoder's reconstruction. "
+                 "*mean frame*: the constant mean training frame, which knows nothing of the state; it is the "
+                 "level a blurred prediction of an unpredictable frame reaches.", "",
+                 "| system | seeds | PCA projection | joint p=0 | naive p=1 | joint p=1 | mean frame "
+                 "| n4sid p=8 | joint p=8 |", "| --- " * 9 + "|"]
+        for name, f in result["floors"].items():
+            t = result["table"].get(name, {}).get("fit_percent", {})
+
+            def med(k, p, t=t):
+                return f"{t[k]['median'][p]:.1f}" if k in t else "-"
+
+            rows.append(f"| `{name}` | {len(f['seeds'])} | {f['pca']:.1f} | {med('joint', 0)} | {f['naive_1']:.1f} "
+                        f"| {med('joint', 1)} | {f['mean_frame']:.1f} | {med('n4sid', 8)} | {med('joint', 8)} |")
+        rows += ["", FLOORS_TEXT, ""]
     if result.get("defaults"):
         rows += ["## Where the plain default loses, and candidate fixes", "",
                  "Median FIT_p on the test records over the seeds named (the plain `joint` and "
@@ -404,6 +492,10 @@ def figures(result, folder):
         plt.close(fig)
 
 
+#: what the floors show (written from the measurements; the numbers are in the table above it)
+FLOORS_TEXT = """TODO"""
+
+
 PAGE_HEAD = """# A suite of image systems
 
 `sysid_deep.suite.load_system(name, seed=0, n_frames=None)` returns the training,
@@ -489,6 +581,8 @@ def main(argv=None):
                    "results/suite_quick/ with --quick)")
     p.add_argument("--deepsi", nargs="+", default=[os.path.join(ROOT, "results", "bench_deepsi.json")],
                    help="results of benchmarks/bench_deepsi.py to put on the page (files that exist)")
+    p.add_argument("--jobs", type=int, default=1, help="(system, seed) runs at a time, through joblib "
+                   "(-1: one per core)")
     p.add_argument("--cache", default=None, help="per-run results (default results/suite[_quick]/cache)")
     a = p.parse_args(argv)
     if a.quick and a.seeds == 5:
@@ -504,14 +598,15 @@ def main(argv=None):
     def log(msg):
         print(time.strftime("%H:%M:%S"), msg, flush=True)
 
-    with threadpool_limits(limits=1, user_api="blas"):
-        if a.part in ("table", "all"):
-            run_table(a.systems, seeds, a.quick, cache, log)
-        if a.part == "defaults":
-            run_defaults(a.systems, seeds, a.quick, cache, log)
-        if a.part in ("noise", "all"):
-            run_noise([s for s in a.noise_systems if s in a.systems] if a.part == "all" else a.noise_systems,
-                      seeds, a.quick, cache, log)
+    tasks = []
+    if a.part in ("table", "all"):
+        tasks += run_table(a.systems, seeds, a.quick, cache)
+    if a.part == "defaults":
+        tasks += run_defaults(a.systems, seeds, a.quick, cache)
+    if a.part in ("noise", "all"):
+        tasks += run_noise([s for s in a.noise_systems if s in a.systems] if a.part == "all" else a.noise_systems,
+                           seeds, a.quick, cache)
+    run(tasks, a.jobs, log)
     result = aggregate(cache)
     result["_table_rows"] = _load(cache, "table_")
     result["deepsi"] = []
