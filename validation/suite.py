@@ -7,8 +7,8 @@ Usage::
 
     # the committed table and figures (docs/suite.md, docs/figures/suite_*.png)
     nice python validation/suite.py --seeds 5 --part table
-    # the noise curves
-    nice python validation/suite.py --seeds 3 --part noise --systems ball pendulum
+    # the noise curves, two (system, seed) tasks at a time
+    nice python validation/suite.py --seeds 3 --part noise --noise-systems ball --jobs 2
 
 Each (system, seed, method) result is stored under ``--cache`` as soon as it is
 computed, and a rerun skips what is stored: the run can be stopped and resumed, and
@@ -381,10 +381,10 @@ def markdown(result, command):
     if result.get("defaults"):
         rows += ["## Where the plain default loses, and candidate fixes", "",
                  "Median FIT_p on the test records over the seeds named (the plain `joint` and "
-                 "`joint+val` rows are the table's, on the same seeds when available). "
-                 "`joint split+4 restarts`: no validation data given, so the last 25 % of the training "
-                 "record is held out for early stopping and the choice among 4 restarts; "
-                 "`joint latent_dim=4`: the plain default with four features.", ""]
+                 "`joint+val` rows are the table's, on the same seeds). Each candidate is the plain default "
+                 "(no validation data) with one setting changed: `refine_decoder=True` (the decoder refit on "
+                 "the one-step cost after training), `loss_horizon=8` (the multi-step loss over the 8 horizons "
+                 "scored, not 4), `latent_dim=4` (four features).", ""]
         for name, d in result["defaults"].items():
             fits = dict(d["fit_percent"])
             times = dict(d["wall_time_s"])
@@ -543,29 +543,29 @@ singular values, `naive` the previous frame; deep models use `random_state=seed`
 Every FIT_p is on the test record, every model scored by `compare` on the same time
 steps.
 
-The committed page was made on the 2-core development machine while other jobs ran
-(times are comparable within one run only), with the training code of before the
-plateau stopping rule of issue 13, by:
+The committed page was made on the 2-core development machine while five other
+agents' jobs ran beside it (load average 20-30: times are comparable within one run
+only), with the package defaults of this commit (the plateau stopping rule of issue 13
+included), by:
 
 ```bash
-nice python validation/suite.py --seeds 5 --part table        # stopped after 3 seeds
-nice python validation/suite.py --seeds 3 --part noise        # stopped after 1 seed
-nice python validation/suite.py --seeds 1 --part defaults --systems acrobot ball pendulum gym-pendulum
-nice python benchmarks/bench_deepsi.py --systems ball pendulum --budget-minutes 25 --val-freq 25 --patience 20
-nice python benchmarks/bench_deepsi.py --systems ball pendulum --models subnet --pca 10 --val-freq 25 \
-    --patience 20 --out results/bench_deepsi_pca10.json
-nice python benchmarks/bench_deepsi.py --systems ball --models subnet --pca 10 --val-freq 25 \
-    --patience 100 --budget-minutes 12 --out results/bench_deepsi_pca10_long.json
-python validation/suite.py --part page --deepsi results/bench_deepsi.json results/bench_deepsi_pca10.json \
-    results/bench_deepsi_pca10_long.json
+nice python validation/suite.py --seeds 5 --part table --jobs 2
+nice python validation/suite.py --seeds 3 --part defaults --systems pendulum ball gym-pendulum acrobot --jobs 2
+nice python validation/suite.py --seeds 3 --part noise --noise-systems ball --jobs 2
+nice -n 15 python benchmarks/bench_deepsi.py --systems ball --models cnn --budget-minutes 88 --val-freq 50 \
+    --patience 20 --out results/bench_deepsi_cnn_fair.json
+nice -n 15 python benchmarks/bench_deepsi.py --systems ball --models subnet --pca 50 --budget-minutes 30 \
+    --val-freq 100 --patience 40 --out results/bench_deepsi_pca50_fair.json
+nice -n 15 python benchmarks/bench_deepsi.py --systems ball --models subnet --pca 10 --budget-minutes 25 \
+    --val-freq 100 --patience 40 --out results/bench_deepsi_pca10_fair.json
+python validation/suite.py --part page --deepsi results/bench_deepsi_cnn_fair.json \
+    results/bench_deepsi_pca50_fair.json results/bench_deepsi_pca10_fair.json
 ```
 
-A patience of 20 checks (500 iterations) stopped deepSI's SUBNET runs at the level of the
-mean image; the longer run on the ball was still improving when its 12 minutes ran out.
-Neither deepSI model had a fair budget here: the table shows what it reached, not its best.
-
-Every part reads and extends the per-seed cache (`results/suite/cache`), so the same
-commands with more seeds complete the page."""
+Every part reads and extends the per-seed cache (`results/suite/cache`; one file per
+system, seed and part), so the same commands with more seeds complete the page, and
+`--jobs` runs the (system, seed) tasks in parallel through joblib (a dask cluster
+takes them under `joblib.parallel_config(backend="dask")`)."""
 
 
 def main(argv=None):
