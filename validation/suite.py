@@ -235,6 +235,51 @@ def run_defaults(systems, seeds, quick, cache):
     return tasks
 
 
+def run_select(systems, seeds, quick, cache):
+    """Tasks choosing ``refine_decoder`` by validation FIT at p = 1..8 (``sd.select``), per (system, seed).
+
+    The candidates are the table's ``joint`` and the defaults study's ``joint
+    refine_decoder`` (same settings and seed: the same deterministic fits), so the
+    chosen one's test FIT is read from those records and ``select`` needs no refit.
+    """
+    method, deep, _ = _methods(quick)["joint"]
+    tasks = []
+    for seed in seeds:
+        for name in systems:
+            def compute(name=name, seed=seed):
+                train, val, _ = load_system(name, seed=seed, n_frames=_frames(name, quick))
+                t = time.perf_counter()
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", sd.ConvergenceWarning)
+                    sel = sd.select(train, val, method, SELECT_GRID, horizons=HORIZONS[1:], refit=False, n_jobs=1,
+                                    random_state=seed, **deep)
+                return {"system": name, "seed": seed, "candidates": sel.candidates, "fit_val": sel.fit.tolist(),
+                        "chosen": sel.best_index, "wall_time_s": time.perf_counter() - t}
+
+            tasks.append((os.path.join(cache, f"select_{name}_{seed}.json"), compute, f"select {name} seed {seed}",
+                          lambda r: f"chose {r['candidates'][r['chosen']]}"))
+    return tasks
+
+
+#: the selection measured by --part select, and the rows of the table and defaults
+#: study that hold its candidates' test FIT
+SELECT_GRID = {"refine_decoder": [False, True]}
+SELECT_ROWS = ("joint", "joint refine_decoder")
+SELECT_LABEL = "joint, refine_decoder chosen on validation"
+
+
+def _selected_rows(cache):
+    """(system, seed, chosen label, test FIT_p) of every select task whose candidates' records exist."""
+    fits = {(r["system"], r["seed"], k): v for prefix in ("table_", "defaults_") for r in _load(cache, prefix)
+            for k, v in r["fit_percent"].items()}
+    out = []
+    for r in _load(cache, "select_"):
+        label = SELECT_ROWS[r["chosen"]]
+        if (r["system"], r["seed"], label) in fits:
+            out.append((r["system"], r["seed"], label, fits[(r["system"], r["seed"], label)]))
+    return out
+
+
 def _fit_line(r):
     return ", ".join(f"{k} FIT_1 {v[1]:.1f} FIT_8 {v[8]:.1f}" for k, v in r["fit_percent"].items())
 
@@ -305,6 +350,16 @@ def _per_system(records):
 def aggregate(cache):
     result = {"table": _per_system(_load(cache, "table_")), "noise": {},
               "defaults": _per_system(_load(cache, "defaults_"))}
+    times = {(r["system"], r["seed"]): r["wall_time_s"] for r in _load(cache, "select_")}
+    for name, seed, label, fit in _selected_rows(cache):
+        t = result.setdefault("select", {}).setdefault(name, {"seeds": [], "chosen": [], "fit": [], "time": []})
+        t["seeds"].append(seed)
+        t["chosen"].append(label)
+        t["fit"].append(fit)
+        t["time"].append(times[(name, seed)])
+    for t in result.get("select", {}).values():
+        t["fit_percent"] = _summary(t.pop("fit"))
+        t["wall_time_s"] = float(np.median(t.pop("time")))
     for r in _load(cache, "floors_"):
         f = result.setdefault("floors", {}).setdefault(r["system"], {"seeds": []})
         f["seeds"].append(r["seed"])
@@ -401,6 +456,13 @@ def markdown(result, command):
             for k in sorted(fits, key=lambda k: (k not in ("joint", "joint+val"), k)):
                 rows.append(f"| {k} | " + " | ".join(f"{m:.1f}" for m in fits[k]["median"][1:])
                             + f" | {times.get(k, float('nan')):.1f} |")
+            sel = result.get("select", {}).get(name)
+            if sel:
+                rows.append(f"| {SELECT_LABEL} (seeds {', '.join(map(str, sel['seeds']))}) | "
+                            + " | ".join(f"{m:.1f}" for m in sel["fit_percent"]["median"][1:])
+                            + f" | {sel['wall_time_s']:.1f} |")
+                rows += ["", f"Chosen on validation (seeds {', '.join(map(str, sel['seeds']))}): "
+                         + ", ".join(f"`{c}`" for c in sel["chosen"]) + "."]
             rows.append("")
     if result.get("deepsi"):
         rows += ["## deepSI side by side", "",
@@ -574,7 +636,7 @@ def main(argv=None):
     p.add_argument("--seeds", type=int, default=5)
     p.add_argument("--first-seed", type=int, default=0)
     p.add_argument("--systems", nargs="+", default=list(SYSTEMS), choices=list(SYSTEMS))
-    p.add_argument("--part", choices=("table", "noise", "all", "defaults", "page"), default="all",
+    p.add_argument("--part", choices=("table", "noise", "all", "defaults", "select", "page"), default="all",
                    help="what to compute before writing the page (page: only rebuild it from the cache)")
     p.add_argument("--noise-systems", nargs="+", default=["ball", "pendulum"], choices=list(SYSTEMS))
     p.add_argument("--out", default=None, help="folder of suite.md and suite.json (default docs/, "
@@ -603,6 +665,8 @@ def main(argv=None):
         tasks += run_table(a.systems, seeds, a.quick, cache)
     if a.part == "defaults":
         tasks += run_defaults(a.systems, seeds, a.quick, cache)
+    if a.part == "select":
+        tasks += run_select(a.systems, seeds, a.quick, cache)
     if a.part in ("noise", "all"):
         tasks += run_noise([s for s in a.noise_systems if s in a.systems] if a.part == "all" else a.noise_systems,
                            seeds, a.quick, cache)
