@@ -116,11 +116,12 @@ def _run_script(args, tmp_path):
     return proc
 
 
-def test_suite_script_quick_writes_the_table(tmp_path):
+def test_suite_script_quick_writes_the_table_floors_and_noise_curves(tmp_path):
     import json
 
     # two worker processes: each (system, seed) task writes its own cache file
-    _run_script(["validation/suite.py", "--quick", "--part", "table", "--systems", "ball", "tile", "--jobs", "2",
+    _run_script(["validation/suite.py", "--quick", "--part", "all", "--systems", "ball", "tile", "--jobs", "2",
+                 "--noise-systems", "ball",
                  "--out", str(tmp_path), "--cache", str(tmp_path / "cache"), "--deepsi", str(tmp_path / "none")],
                 tmp_path)
     result = json.loads((tmp_path / "suite.json").read_text())
@@ -138,6 +139,15 @@ def test_suite_script_quick_writes_the_table(tmp_path):
         for method in ("joint", "joint+val", "n4sid"):
             assert max(fit[method]["median"]) <= floors["pca"] + 1e-9
         assert (tmp_path / "figures" / f"suite_{name}.png").is_file()
+    # with noisy frames the predictions lie in the PCA subspace fitted to the noisy training
+    # frames: no model, nor the projection of the noisy frame, comes closer to the clean one
+    # than the clean frame's own projection
+    noise = result["noise"]["ball"]["fit_clean"]
+    bound = noise["bound: PCA subspace, clean frame"]
+    assert set(bound) == {"0.05", "0.2", "0.5", "1"}
+    for level, b in bound.items():
+        for method in ("joint+val", "denoising", "n4sid", "PCA projection of the noisy frame"):
+            assert max(noise[method][level]["median"]) <= b["median"][0] + 1e-9
     page = (tmp_path / "suite.md").read_text()
     assert "### `ball` (1 seeds: 0)" in page and "Regenerate:" in page and "the floors" in page
 

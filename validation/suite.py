@@ -151,23 +151,36 @@ def floors(name, seed, quick):
     (affine) subspace, ``pca_components`` as the models' default: every prediction the
     deep models and N4SID make lies in that subspace, so this bounds their FIT_p at
     every p. ``mean_frame``: FIT of the constant prediction by the mean training frame
-    (a model below it at a horizon predicts worse than no information). ``naive``: the
+    (a model below it at a horizon predicts worse than no information). ``naive_1``: the
     previous frame, FIT_1. Scored from ``t0``, the first step ``compare`` scores in the
     table (N4SID's and the order-2 deep model's first defined 8-step predictions).
     """
+    train, _, test = load_system(name, seed=seed, n_frames=_frames(name, quick))
+    return {"system": name, "seed": seed, **_subspace_floors(train, test, test, quick)}
+
+
+def _subspace_floors(train, test, observed, quick):
+    """The floors of :func:`floors` for models trained on ``train`` and run on ``observed``.
+
+    ``observed`` is ``test`` as the models see it (noisy frames in the noise study);
+    FIT is against ``test``. ``pca_observed``: the projection of the observed frames,
+    what the encoder is given.
+    """
     from sysid_deep.preprocessing import PixelPCA
 
-    train, _, test = load_system(name, seed=seed, n_frames=_frames(name, quick))
     components = sd.DeepDynamicalModel().pca_components
-    n4sid = sd.identify(train, "n4sid")
     order = _methods(quick)["joint"][1]["order"]
-    t0 = max(n4sid.first_defined(HORIZONS[-1]), HORIZONS[-1] + order - 1)
+    t0 = max(sd.identify(train, "n4sid").first_defined(HORIZONS[-1]), HORIZONS[-1] + order - 1)
     pca = PixelPCA(components).fit(train.Y)
-    Y = test.Y[t0:]
-    return {"system": name, "seed": seed, "t0": int(t0), "pca_components": components,
-            "pca": fit_percent(Y, pca.inverse_transform(pca.transform(Y))),
+    Y, O = test.Y[t0:], observed.Y[t0:]
+
+    def projection(Z):
+        return pca.inverse_transform(pca.transform(Z))
+
+    return {"t0": int(t0), "pca_components": components, "pca": fit_percent(Y, projection(Y)),
+            "pca_observed": fit_percent(Y, projection(O)),
             "mean_frame": fit_percent(Y, np.broadcast_to(train.Y.mean(axis=0), Y.shape)),
-            "naive_1": fit_percent(Y, test.Y[t0 - 1:-1])}
+            "naive_1": fit_percent(Y, observed.Y[t0 - 1:-1])}
 
 
 def run_noise(systems, seeds, quick, cache):
@@ -180,10 +193,7 @@ def run_noise(systems, seeds, quick, cache):
                 path = os.path.join(cache, f"noise_{name}_{seed}_{level:g}.json")
 
                 def compute(name=name, seed=seed, level=level):
-                    train, val, test = load_system(name, seed=seed, n_frames=_frames(name, quick))
-                    s = level * float(train.frames.std())
-                    ntrain, nval, ntest = (add_noise(d, s, seed + k) for k, d in
-                                           zip((11, 12, 13), (train, val, test)))
+                    (train, val, test), (ntrain, nval, ntest), s = _noisy_records(name, seed, level, quick)
                     models, times = {}, {}
                     for label in NOISE_METHODS:
                         method, opts, with_val = methods[label]
@@ -194,8 +204,26 @@ def run_noise(systems, seeds, quick, cache):
                     return {"system": name, "seed": seed, "level": level, "noise_std": s,
                             "fit_noisy": noisy, "fit_clean": clean, "wall_time_s": times}
 
+                def noise_floors(name=name, seed=seed, level=level):
+                    (_, _, test), (ntrain, _, ntest), s = _noisy_records(name, seed, level, quick)
+                    return {"system": name, "seed": seed, "level": level, "noise_std": s,
+                            **_subspace_floors(ntrain, test, ntest, quick)}
+
                 tasks.append((path, compute, f"noise {name} seed {seed} level {level:g}", _noise_line))
+                tasks.append((os.path.join(cache, f"noisefloors_{name}_{seed}_{level:g}.json"), noise_floors,
+                              f"noise floors {name} seed {seed} level {level:g}", _floors_line))
     return tasks
+
+
+def _noisy_records(name, seed, level, quick):
+    """The clean records, the same with pixel noise of ``level`` times the training frames' std, and that std."""
+    clean = load_system(name, seed=seed, n_frames=_frames(name, quick))
+    s = level * float(clean[0].frames.std())
+    return clean, tuple(add_noise(d, s, seed + k) for k, d in zip((11, 12, 13), clean)), s
+
+
+#: the noise study's floors (``_subspace_floors`` of the noisy training record) as rows
+NOISE_FLOORS = {"pca_observed": "PCA projection of the noisy frame", "pca": "bound: PCA subspace, clean frame"}
 
 
 #: candidate fixes of the plain default (no validation data), measured by --part defaults:
@@ -285,7 +313,8 @@ def _fit_line(r):
 
 
 def _floors_line(r):
-    return f"PCA projection {r['pca']:.2f}, mean frame {r['mean_frame']:.2f}, naive FIT_1 {r['naive_1']:.2f}"
+    return (f"PCA projection {r['pca']:.2f} (of the frames as seen {r['pca_observed']:.2f}), mean frame "
+            f"{r['mean_frame']:.2f}, naive FIT_1 {r['naive_1']:.2f}")
 
 
 def _noise_line(r):
@@ -373,6 +402,10 @@ def aggregate(cache):
         for kind in ("fit_noisy", "fit_clean"):
             for k, v in r[kind].items():
                 n.setdefault(kind, {}).setdefault(k, {}).setdefault(r["level"], {})[r["seed"]] = v
+    for r in _load(cache, "noisefloors_"):  # horizon-free references, beside the models against clean frames
+        by_level = noise.setdefault(r["system"], {}).setdefault("fit_clean", {})
+        for k, label in NOISE_FLOORS.items():
+            by_level.setdefault(label, {}).setdefault(r["level"], {})[r["seed"]] = [r[k]] * len(HORIZONS)
     for name, n in noise.items():
         result["noise"][name] = {
             kind: {k: {f"{lvl:g}": _summary(list(by_seed.values())) for lvl, by_seed in sorted(levels.items())}
