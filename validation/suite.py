@@ -118,8 +118,8 @@ def _cached(path, compute):
     return value
 
 
-def run_table(systems, seeds, quick, cache):
-    """Tasks of the table: every method on every (system, seed)."""
+def run_table(systems, seeds, quick, cache, fits=True):
+    """Tasks of the table: every method on every (system, seed), and its floors (only those if not ``fits``)."""
     methods = _methods(quick)
     tasks = []
     for seed in seeds:  # seed-major: an interrupted run leaves whole seeds of every system
@@ -137,7 +137,7 @@ def run_table(systems, seeds, quick, cache):
                                        for k, m in models.items() if hasattr(m, "stage_results_")},
                         "n4sid_order": int(models["n4sid"].order_)}
 
-            tasks.append((path, compute, f"table {name} seed {seed}", _fit_line))
+            tasks += [(path, compute, f"table {name} seed {seed}", _fit_line)] if fits else []
             tasks.append((os.path.join(cache, f"floors_{name}_{seed}.json"),
                           lambda name=name, seed=seed: floors(name, seed, quick), f"floors {name} seed {seed}",
                           _floors_line))
@@ -183,8 +183,8 @@ def _subspace_floors(train, test, observed, quick):
             "naive_1": fit_percent(Y, observed.Y[t0 - 1:-1])}
 
 
-def run_noise(systems, seeds, quick, cache):
-    """Tasks of the noise curves: every noise level on every (system, seed)."""
+def run_noise(systems, seeds, quick, cache, fits=True):
+    """Tasks of the noise curves: every level on every (system, seed), and its floors (only those if not ``fits``)."""
     methods = _methods(quick)
     tasks = []
     for seed in seeds:
@@ -209,7 +209,7 @@ def run_noise(systems, seeds, quick, cache):
                     return {"system": name, "seed": seed, "level": level, "noise_std": s,
                             **_subspace_floors(ntrain, test, ntest, quick)}
 
-                tasks.append((path, compute, f"noise {name} seed {seed} level {level:g}", _noise_line))
+                tasks += [(path, compute, f"noise {name} seed {seed} level {level:g}", _noise_line)] if fits else []
                 tasks.append((os.path.join(cache, f"noisefloors_{name}_{seed}_{level:g}.json"), noise_floors,
                               f"noise floors {name} seed {seed} level {level:g}", _floors_line))
     return tasks
@@ -497,6 +497,7 @@ def markdown(result, command):
                 rows += ["", f"Chosen on validation (seeds {', '.join(map(str, sel['seeds']))}): "
                          + ", ".join(f"`{c}`" for c in sel["chosen"]) + "."]
             rows.append("")
+        rows += [DEFAULTS_TEXT, ""]
     if result.get("deepsi"):
         rows += ["## deepSI side by side", "",
                  "`benchmarks/bench_deepsi.py` (commands in `benchmarks/README.md`), test record, FIT_p on "
@@ -504,6 +505,7 @@ def markdown(result, command):
                  "(loaded: other jobs shared its 2 cores, so times are comparable within a run only).", ""]
         for bench in result["deepsi"]:
             rows += deepsi_markdown(bench)
+        rows += [DEEPSI_TEXT, ""]
     if result["noise"]:
         rows += ["## Noisy frames", "",
                  "FIT_1 and FIT_8 (median over seeds) against the noise level (fraction of the frames' "
@@ -527,6 +529,7 @@ def markdown(result, command):
                      "Anchor (Beintema et al. 2021, ball in a box, simulation NRMS from 5 % to 100 % noise): "
                      "SUBNET 7.08 % -> 9.27 % (ratio 1.31), a Wahlström-style auto-encoder 7.77 % -> "
                      "13.10 % (ratio 1.69).", ""]
+        rows += [NOISE_TEXT, ""]
     return "\n".join(rows) + "\n"
 
 
@@ -588,7 +591,50 @@ def figures(result, folder):
 
 
 #: what the floors show (written from the measurements; the numbers are in the table above it)
-FLOORS_TEXT = """TODO"""
+FLOORS_TEXT = """What they show:
+
+- **p = 1 (pendulum, ball, and mountain car with validation data).** The deep model's
+  one-step FIT is its reconstruction's (joint p=1 is within 0.2 of p=0), and the
+  reconstruction through the two-feature auto-encoder is below what the previous frame
+  gets at p = 1 when consecutive frames differ little. The PCA subspace is not what
+  limits it (its projection is 2-4 points higher); the 50-25-12-6-2 auto-encoder
+  trained on the multi-step loss is. No change of the dynamics (the NARX, the loss
+  horizon, restarts) can lift FIT_1 above FIT_0; a sharper decoder can
+  (`refine_decoder=True`, below), at the price of long horizons where the future is
+  uncertain.
+- **Long horizons (gym-pendulum, acrobot).** N4SID's 8-step prediction sits near the
+  mean frame's FIT: a stable linear model's prediction decays towards the mean, which
+  is the best constant guess under a squared error. The deep model draws a sharp thin
+  rod (gym-pendulum, spinning fast) or a chaotic two-link arm (acrobot) and is charged
+  twice for every misplaced one, once where it is drawn and once where it is missing,
+  so at p = 8 it falls below the mean frame: FIT rewards the blur there (issue 16 has
+  the decoded-state view, in which the sharp prediction is the useful one). A longer
+  loss horizon teaches the model that blur (`loss_horizon=8`, below)."""
+
+#: what the candidate fixes show (the numbers are the tables above it)
+DEFAULTS_TEXT = """No candidate is better everywhere, so the defaults stay (the rule of the team: a
+default changes only when it is better or equal on the paper's two experiments and not
+worse on the other systems):
+
+- `refine_decoder=True` lifts the ball at every horizon (it beats the previous frame at
+  p = 1 there) and every system's p = 1 except the acrobot's, but costs the pendulum
+  3 points at p = 8 and gym-pendulum 0.4: the decoder refit on the one-step cost is
+  sharp, and a sharp frame at an uncertain horizon loses FIT.
+- `loss_horizon=8` gives gym-pendulum its long horizons (FIT_8 above N4SID's), is neutral
+  on the acrobot, and costs the ball 0.6-0.9 points at every p and the pendulum 0.3 at
+  p = 8.
+- `latent_dim=4` helps gym-pendulum (whose frames also show the torque arrow) and costs
+  the pendulum 2 points at p = 8 and the ball 0.8.
+
+With validation data a user can choose per system instead of per package:
+`sd.select(train, val, "joint", {"refine_decoder": [False, True]}, horizons=range(1, 9))`
+(the last row of each table, where measured)."""
+
+#: what the peer comparison shows
+DEEPSI_TEXT = """TODO_DEEPSI"""
+
+#: what the noise study shows
+NOISE_TEXT = """TODO_NOISE"""
 
 
 PAGE_HEAD = """# A suite of image systems
@@ -669,7 +715,7 @@ def main(argv=None):
     p.add_argument("--seeds", type=int, default=5)
     p.add_argument("--first-seed", type=int, default=0)
     p.add_argument("--systems", nargs="+", default=list(SYSTEMS), choices=list(SYSTEMS))
-    p.add_argument("--part", choices=("table", "noise", "all", "defaults", "select", "page"), default="all",
+    p.add_argument("--part", choices=("table", "noise", "all", "defaults", "select", "floors", "page"), default="all",
                    help="what to compute before writing the page (page: only rebuild it from the cache)")
     p.add_argument("--noise-systems", nargs="+", default=["ball", "pendulum"], choices=list(SYSTEMS))
     p.add_argument("--out", default=None, help="folder of suite.md and suite.json (default docs/, "
@@ -700,6 +746,9 @@ def main(argv=None):
         tasks += run_defaults(a.systems, seeds, a.quick, cache)
     if a.part == "select":
         tasks += run_select(a.systems, seeds, a.quick, cache)
+    if a.part == "floors":  # the references alone (no training): seconds per task
+        tasks += run_table(a.systems, seeds, a.quick, cache, fits=False)
+        tasks += run_noise(a.noise_systems, seeds, a.quick, cache, fits=False)
     if a.part in ("noise", "all"):
         tasks += run_noise([s for s in a.noise_systems if s in a.systems] if a.part == "all" else a.noise_systems,
                            seeds, a.quick, cache)
