@@ -635,27 +635,29 @@ DEEPSI_TEXT = """Where the goal is not met: **no fair budget for deepSI on this 
 issue measured CNN_SUBNET at about 1.3 s an iteration (batch 64, T = 20, 51 x 51
 frames) and found 300 iterations reach only the mean-image level. Run at `nice -n 15`
 beside five other agents' jobs (load average 25-31 on 2 cores), it took 40-67 s an
-iteration on the ball's 25 x 25 frames, so its 88-minute cap bought about a hundred
-iterations: its validation NRMS was still falling (1.02 at the start, 0.92 after 50,
-0.81 after 100 iterations) when the cap ended it, far from a trained model. SUBNET on
+iteration on the ball's 25 x 25 frames, so its 88-minute cap bought 150 iterations:
+its validation NRMS was still falling fast (1.02 at the start, 0.92 after 50, 0.81
+after 100, 0.59 after 150 iterations) when the cap ended it (FIT_8 84.5 against our
+94.4), far from a trained model. SUBNET on
 PCA scores trains faster per iteration, but its validation NRMS, a free-run simulation
 over the 600-step validation record, first rises while the training NRMS falls (50
 scores: 1.01 to 1.18 over 1900 iterations; 10 scores: above 1 for 400 iterations, then
-falling, 0.81 after 900) and needs thousands of iterations to come down: the previous
+falling to 0.73 after 1300, when its 25 minutes ended) and needs thousands of
+iterations to come down: the previous
 session's 12-minute run on 10 scores (10 325 iterations) reached 0.55 and FIT_8 91.3
 against our 94.4, still improving. So deepSI wins at no horizon in these runs, and
-none of them shows its best; ours trains in 2-6 minutes under the same load. A fair
+none of them shows its best; ours trained in 4-18 minutes beside them (same load). A fair
 comparison needs an idle machine and hours: the commands above with
 `--budget-minutes 240`."""
 
 #: what the noise study shows
-NOISE_TEXT = """Where the goal is not met: **the relative degradation on the ball is about 1.75, not
-SUBNET's 1.31** (the 8-step RMS error ratio between 100 % and 5 % noise, against clean
+NOISE_TEXT = """Where the goal is not met: **the relative degradation on the ball is 1.81 (denoising 1.76),
+not SUBNET's 1.31** (the 8-step RMS error ratio between 100 % and 5 % noise, against clean
 frames; Beintema et al.'s Wahlström-style auto-encoder: 1.69), and the denoising option
 does not change it. The floors show where it comes from. Every prediction lies in the
 PCA subspace fitted to the noisy training frames; that subspace still holds a point
-close to each clean frame (the bound row loses about 3 points at 100 % noise), but what
-the encoder is given is the projection of the *noisy* frame, which loses about 6 points
+close to each clean frame (the bound row loses 2.7 points at 100 % noise), but what
+the encoder is given is the projection of the *noisy* frame, which loses 5.4 points
 (PCA projection row), and the model's FIT_1 at 100 % noise sits at that projection's
 level: the camera noise that survives the 50 components reaches the features. The
 denoising option corrupts inputs that are already noisy and keeps those noisy frames as
