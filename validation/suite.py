@@ -593,7 +593,7 @@ def figures(result, folder):
 #: what the floors show (written from the measurements; the numbers are in the table above it)
 FLOORS_TEXT = """What they show:
 
-- **p = 1 (pendulum, ball, and mountain car with validation data).** The deep model's
+- **p = 1 (pendulum, mountain car, ball).** The deep model's
   one-step FIT is its reconstruction's (joint p=1 is within 0.2 of p=0), and the
   reconstruction through the two-feature auto-encoder is below what the previous frame
   gets at p = 1 when consecutive frames differ little. The PCA subspace is not what
@@ -602,7 +602,7 @@ FLOORS_TEXT = """What they show:
   horizon, restarts) can lift FIT_1 above FIT_0; a sharper decoder can
   (`refine_decoder=True`, below), at the price of long horizons where the future is
   uncertain.
-- **Long horizons (gym-pendulum, acrobot).** N4SID's 8-step prediction sits near the
+- **Long horizons (acrobot; gym-pendulum on some seeds).** N4SID's 8-step prediction sits near the
   mean frame's FIT: a stable linear model's prediction decays towards the mean, which
   is the best constant guess under a squared error. The deep model draws a sharp thin
   rod (gym-pendulum, spinning fast) or a chaotic two-link arm (acrobot) and is charged
@@ -616,15 +616,15 @@ DEFAULTS_TEXT = """No candidate is better everywhere, so the defaults stay (the 
 default changes only when it is better or equal on the paper's two experiments and not
 worse on the other systems):
 
-- `refine_decoder=True` lifts the ball at every horizon (it beats the previous frame at
-  p = 1 there) and every system's p = 1 except the acrobot's, but costs the pendulum
-  3 points at p = 8 and gym-pendulum 0.4: the decoder refit on the one-step cost is
-  sharp, and a sharp frame at an uncertain horizon loses FIT.
-- `loss_horizon=8` gives gym-pendulum its long horizons (FIT_8 above N4SID's), is neutral
-  on the acrobot, and costs the ball 0.6-0.9 points at every p and the pendulum 0.3 at
-  p = 8.
-- `latent_dim=4` helps gym-pendulum (whose frames also show the torque arrow) and costs
-  the pendulum 2 points at p = 8 and the ball 0.8.
+- `refine_decoder=True` lifts the ball at every horizon (p = 1: 96.7, above the previous
+  frame's 95.8) and the pendulum's p = 1 (94.4, above naive's 93.2), but costs the
+  pendulum 2.7 points at p = 8, gym-pendulum 1.1 and the acrobot 0.3: the decoder refit
+  on the one-step cost is sharp, and a sharp frame at an uncertain horizon loses FIT.
+- `loss_horizon=8` gives gym-pendulum and the acrobot their long horizons (FIT_8 94.6 and
+  94.7 against 93.8 and 93.9), and costs the ball 0.6-0.9 points at every p and the
+  pendulum 0.4 at p = 8.
+- `latent_dim=4` helps gym-pendulum (whose frames also show the torque arrow) and the
+  acrobot by about 0.5 at p = 8, and costs the pendulum 2.2 points there and the ball 0.5.
 
 With validation data a user can choose per system instead of per package:
 `sd.select(train, val, "joint", {"refine_decoder": [False, True]}, horizons=range(1, 9))`
