@@ -158,7 +158,10 @@ class PixelPCA:
             # residuals come without another pass
             lam, W = np.linalg.eigh(Q.T @ Z)
             lam, W = lam[::-1][:k], W[:, ::-1][:, :k]
-            R = Z @ W - (Q @ W) * lam
+            # the Ritz vectors of this pass: Q is replaced below, and after the last
+            # pass V (not the new Q times this W) is the answer
+            V = Q @ W
+            R = Z @ W - V * lam
             if np.all(np.linalg.norm(R, axis=0) <= _SUBSPACE_TOL * np.maximum(lam, np.finfo(float).tiny)):
                 break
             Q = qr(Z, mode="economic")[0]
@@ -167,7 +170,7 @@ class PixelPCA:
                 f"PixelPCA(svd_solver='subspace'): the components did not converge in {_SUBSPACE_MAX_PASSES} "
                 "passes (eigenvalues too close); use svd_solver='gram' for this record"))
         self.mean_ = mean
-        self.components_ = np.ascontiguousarray(_sign_fix(Q @ W).T)
+        self.components_ = np.ascontiguousarray(_sign_fix(V).T)
         self.explained_variance_ratio_ = lam / total
         self.n_passes_ = passes
 

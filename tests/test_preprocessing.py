@@ -90,4 +90,11 @@ def test_subspace_iteration_that_does_not_converge_says_so(monkeypatch):
     monkeypatch.setattr(preprocessing, "_OVERSAMPLE", 2)
     Y = _frames(80, 9, 9).reshape(80, -1)
     with pytest.warns(sd.DataWarning, match="did not converge in 2 passes"):
-        PixelPCA(20, "subspace").fit(Y)
+        p = PixelPCA(20, "subspace").fit(Y)
+    # still the Rayleigh-Ritz pairs of the last pass: orthonormal directions whose
+    # variances (Rayleigh quotients of the covariance) are the ratios reported
+    V = p.components_
+    np.testing.assert_allclose(V @ V.T, np.eye(20), rtol=0, atol=1e-12)
+    Yc = Y - Y.mean(axis=0)
+    quotients = np.einsum("ij,ij->i", V @ Yc.T, V @ Yc.T) / np.einsum("ij,ij->", Yc, Yc)
+    np.testing.assert_allclose(quotients, p.explained_variance_ratio_, rtol=1e-9, atol=1e-15)
