@@ -12,6 +12,7 @@ import warnings
 
 import numpy as np
 
+from .checks import check_choice
 from .closedloop import (Replay, closed_loop, concatenate, learn_to_control, random_excitation,
                          square_wave_excitation)
 from .experiments import render_pendulum
@@ -450,6 +451,8 @@ def gym_swing_up(seed=0, *, horizon=30, n_episodes=7, episode_steps=200, excitat
         ``"oracle_goal_fraction"``; ``"best_ratio"`` (best episode's goal fraction
         over the oracle's), ``"frames_total"``.
     """
+    # checked before the oracle's episode, which takes a while
+    excite = _EXCITATIONS[check_choice(excitation, "excitation", tuple(_EXCITATIONS))]
     # no time limit: the records are as long as asked (the episodes' length is episode_steps)
     plant = GymPendulumPlant(max_episode_steps=None)
     start = {"state": [np.pi, 0.0]}
@@ -469,7 +472,7 @@ def gym_swing_up(seed=0, *, horizon=30, n_episodes=7, episode_steps=200, excitat
     res = learn_to_control(plant, make_controller, goal=_upright, n_episodes=n_episodes, episode_steps=episode_steps,
                            excitation_steps=excitation_steps, validation_steps=validation_steps, reset_options=start,
                            identify_options=identify_options, excitation_restarts=excitation_restarts,
-                           excitation=_EXCITATIONS[excitation], seed=seed,
+                           excitation=excite, seed=seed,
                            verbose=verbose)
     plant.close()
     fits = {}

@@ -452,3 +452,15 @@ def test_square_wave_pumps_a_pendulum_that_a_held_torque_cannot_lift():
 def test_learning_loop_refuses_a_bad_excitation(bar_plant):
     with pytest.raises(TypeError, match="excitation must be None or a callable"):
         learn_to_control(bar_plant, lambda m, d: None, goal=lambda s: True, excitation="square")
+
+
+def test_gym_swing_up_refuses_an_unknown_excitation_before_any_work(monkeypatch):
+    # refused by name before the plant is built or the oracle's episode runs (no gymnasium needed)
+    from sysid_deep import control_tasks
+
+    def no_plant(*args, **kwargs):
+        raise AssertionError("the plant was built before the excitation was checked")
+
+    monkeypatch.setattr(control_tasks, "GymPendulumPlant", no_plant)
+    with pytest.raises(ValueError, match=r"excitation must be one of \('square', 'random'\), got 'sine'"):
+        control_tasks.gym_swing_up(excitation="sine", verbose=0)
