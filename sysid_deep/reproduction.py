@@ -136,6 +136,10 @@ def _run(experiment, seeds, quick, out, n_restarts, max_iter, figures, n_jobs, v
     seeds = [int(s) for s in seeds]
     if not seeds:
         raise ValueError("seeds must name at least one seed, got an empty sequence")
+    if len(set(seeds)) < len(seeds):
+        # the jobs and the scores are keyed by seed: a repeated one would be scored twice
+        # or its models freed before its second copy comes in
+        raise ValueError(f"seeds must be distinct, got {seeds}")
     cfg, n_frames, training = _settings(experiment, quick, n_restarts, max_iter)
     folder = os.path.join(os.fspath(out), experiment)
     os.makedirs(folder, exist_ok=True)

@@ -92,6 +92,16 @@ def test_empty_seeds(tmp_path, seeds):
         reproduction.run("pendulum", seeds=seeds, quick=True, out=tmp_path, figures=False, verbose=0)
 
 
+@pytest.mark.parametrize("seeds", [[0, 0], [0, 1, 1]])
+def test_repeated_seeds_are_refused_before_any_work(tmp_path, monkeypatch, seeds):
+    def no_fit(*args):
+        raise AssertionError("a model was identified before the seeds were checked")
+
+    monkeypatch.setattr(reproduction, "_fit", no_fit)
+    with pytest.raises(ValueError, match=r"seeds must be distinct, got \[0, (0|1, 1)\]"):
+        reproduction.run("pendulum", seeds=seeds, quick=True, out=tmp_path, figures=False, n_jobs=1, verbose=0)
+
+
 @pytest.mark.parametrize("n_jobs", [1, 2])
 def test_progress_moves_within_a_seed(tmp_path, capsys, monkeypatch, n_jobs):
     # the bar counts trainings (deep variants x restarts), reported by the workers as each
