@@ -275,7 +275,30 @@ def concatenate(records):
     -------
     IdData
         The frames and inputs of every record, in order.
+
+    Raises
+    ------
+    TypeError
+        ``records`` is not a sequence of IdData.
+    DataError
+        No records, a record without frames or inputs, or records that differ in
+        ``Ts``, frame shape or number of inputs.
     """
+    try:
+        records = list(records) if not isinstance(records, IdData) else None
+    except TypeError:
+        records = None
+    if records is None or not all(isinstance(r, IdData) for r in records):
+        raise TypeError("records must be a sequence of IdData")
+    if not records:
+        raise DataError("records must hold at least one record, got none")
+    first = records[0]
+    for k, r in enumerate(records):
+        if not r.is_image or r.u is None:
+            raise DataError(f"records[{k}] must hold frames with inputs")
+        if (r.Ts, r.frame_shape, r.nu) != (first.Ts, first.frame_shape, first.nu):
+            raise DataError(f"records[{k}] has Ts={r.Ts}, frame shape {r.frame_shape} and {r.nu} inputs; "
+                            f"records[0] has Ts={first.Ts}, {first.frame_shape} and {first.nu}")
     Y = np.concatenate([r.frames for r in records])
     U = np.concatenate([r.u for r in records])
     return IdData(Y, U, records[0].Ts, name=records[0].name)

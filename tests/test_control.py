@@ -464,3 +464,35 @@ def test_gym_swing_up_refuses_an_unknown_excitation_before_any_work(monkeypatch)
     monkeypatch.setattr(control_tasks, "GymPendulumPlant", no_plant)
     with pytest.raises(ValueError, match=r"excitation must be one of \('square', 'random'\), got 'sine'"):
         control_tasks.gym_swing_up(excitation="sine", verbose=0)
+
+
+def _frame_record(N=6, shape=(4, 5), nu=1, Ts=0.1, seed=0):
+    rng = np.random.default_rng(seed)
+    return sd.IdData(rng.random((N,) + shape), rng.random((N, nu)) if nu else None, Ts)
+
+
+def test_concatenate_lays_records_end_to_end():
+    from sysid_deep.closedloop import concatenate
+
+    a, b = _frame_record(6, seed=1), _frame_record(4, seed=2)
+    c = concatenate((a, b))
+    assert c.N == 10 and c.Ts == a.Ts
+    np.testing.assert_array_equal(c.frames, np.concatenate([a.frames, b.frames]))
+    np.testing.assert_array_equal(c.u, np.concatenate([a.u, b.u]))
+
+
+@pytest.mark.parametrize("records, exc, match", [
+    ([], sd.DataError, "at least one record"),
+    (5, TypeError, "records must be a sequence of IdData"),
+    ("ab", TypeError, "records must be a sequence of IdData"),
+    ([np.zeros((3, 4, 5))], TypeError, "records must be a sequence of IdData"),
+    ([_frame_record(), _frame_record(Ts=0.2)], sd.DataError, r"records\[1\] has Ts=0.2"),
+    ([_frame_record(), _frame_record(shape=(5, 4))], sd.DataError, r"records\[1\] has .* frame shape \(5, 4\)"),
+    ([_frame_record(), _frame_record(nu=2)], sd.DataError, r"records\[1\] has .* 2 inputs"),
+    ([_frame_record(nu=0)], sd.DataError, r"records\[0\] must hold frames with inputs"),
+])
+def test_concatenate_refuses_records_that_do_not_join(records, exc, match):
+    from sysid_deep.closedloop import concatenate
+
+    with pytest.raises(exc, match=match):
+        concatenate(records)
