@@ -470,15 +470,18 @@ def _large_arrays_reused():
             mallopt, trim = libc.mallopt, libc.malloc_trim
         except (OSError, AttributeError):  # pragma: no cover - an unusual libc
             pass
-    if mallopt is None or not (mallopt(_M_MMAP_THRESHOLD, 1 << 30) and mallopt(_M_TRIM_THRESHOLD, 1 << 30)):
-        yield
-        return
+    # each threshold that was raised is set back, also when the other one was refused
+    raised = [] if mallopt is None else [
+        (param, settled) for param, settled in ((_M_MMAP_THRESHOLD, _GLIBC_SETTLED_MMAP),
+                                                (_M_TRIM_THRESHOLD, _GLIBC_SETTLED_TRIM))
+        if mallopt(param, 1 << 30)]
     try:
         yield
     finally:
-        mallopt(_M_MMAP_THRESHOLD, _GLIBC_SETTLED_MMAP)
-        mallopt(_M_TRIM_THRESHOLD, _GLIBC_SETTLED_TRIM)
-        trim(0)
+        for param, settled in raised:
+            mallopt(param, settled)
+        if raised:
+            trim(0)
 
 
 def _run_bfgs(problem, x0, mon, max_iter, tol, memory):

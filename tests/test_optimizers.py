@@ -144,3 +144,33 @@ def test_large_arrays_are_reused_inside_a_training_run_only():
         inside = faults()
     assert inside == 0 < outside
     assert faults() > 0  # afterwards a 40 MB array is mapped afresh again, as glibc does
+
+
+@pytest.mark.parametrize("accepted", [(-3,), (-1,), (-3, -1), ()])
+def test_raised_malloc_thresholds_are_set_back_even_when_one_is_refused(monkeypatch, accepted):
+    # a C library that accepts only some of the two thresholds (mallopt returns 0 for
+    # the others): each one raised is set back on exit, also after an exception
+    import ctypes
+
+    from sysid_deep import optimizers
+
+    calls = []
+
+    class FakeLibc:
+        def mallopt(self, param, value):
+            calls.append((param, value))
+            return int(param in accepted)
+
+        def malloc_trim(self, pad):
+            calls.append(("trim", pad))
+            return 1
+
+    monkeypatch.setattr(platform, "system", lambda: "Linux")
+    monkeypatch.setattr(platform, "libc_ver", lambda *a, **k: ("glibc", "2.36"))
+    monkeypatch.setattr(ctypes, "CDLL", lambda name: FakeLibc())
+    with pytest.raises(RuntimeError, match="inside"):
+        with optimizers._large_arrays_reused():
+            raise RuntimeError("inside")
+    settled = {-3: 32 << 20, -1: 64 << 20}
+    after = calls[2:]
+    assert after == [(p, settled[p]) for p in (-3, -1) if p in accepted] + ([("trim", 0)] if accepted else [])
