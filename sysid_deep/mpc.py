@@ -352,8 +352,10 @@ class Controller:
         problem = getattr(self, "problem_", None)
         if problem is not None:
             problem.last = None
-            problem.d[:] = 0.0
-            problem.u_ref[:] = 0.0
+            # new arrays, not zeroed in place: problem.d is the disturbance_ a caller may
+            # have kept from the last episode
+            problem.d = np.zeros_like(problem.d)
+            problem.u_ref = np.zeros_like(problem.u_ref)
         if getattr(self, "steady_", None) is not None:
             self.steady_.last = None
         self._pred = None

@@ -496,3 +496,15 @@ def test_concatenate_refuses_records_that_do_not_join(records, exc, match):
 
     with pytest.raises(exc, match=match):
         concatenate(records)
+
+
+def test_reset_leaves_the_last_episodes_disturbance_estimate_alone():
+    # what a caller kept of an episode (its final disturbance estimate) is not zeroed by
+    # the next reset; the controller itself starts again from no disturbance
+    mpc, _, _ = _offset_free_run(disturbance_gain=0.5)
+    kept = mpc.disturbance_
+    before = kept.copy()
+    mpc.reset()
+    np.testing.assert_array_equal(kept, before)
+    assert np.abs(before).max() > 1e-3
+    assert not np.any(mpc.disturbance_) and not np.any(mpc.problem_.d) and not np.any(mpc.problem_.u_ref)
