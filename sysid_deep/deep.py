@@ -147,8 +147,12 @@ class DeepDynamicalModel(DynamicModel):
         the previous round's parameters). The plateau rule and ``max_iter`` count the
         iterations of all rounds; the rule is checked at the end of each round, on the
         validation cost when ``validation_data`` is given, else on the round's training
-        cost. None (default) trains on the full batch; a window covering the record
-        (one window of ``N`` samples, ``resample_every >= max_iter``) is the full batch.
+        cost. With validation data the parameters of the round best on it are kept
+        (``patience`` does not apply within a round: rounds are short, and the plateau
+        rule ends the training); without, those of the last round, whose windows' cost
+        is then the score that compares restarts. None (default) trains on the full
+        batch; a window covering the record (one window of ``N`` samples,
+        ``resample_every >= max_iter``) is the full batch.
     n_subsequences : int, default 16
         Windows per round (with ``subsequence_length``).
     resample_every : int, default 100
@@ -399,7 +403,7 @@ class DeepDynamicalModel(DynamicModel):
         plateau = None if opts["plateau"] is None else PlateauRule(*opts["plateau"])
         opts = {**opts, "plateau": None, "patience": None}
         label = opts.pop("label")
-        rounds, done, best, stopped = [], 0, (np.inf, w), False
+        rounds, done, best, stopped = [], 0, (np.inf, w, np.nan), False
         while True:
             # time-major: row t * B + b is time t of window b (CostGraph's stride)
             rows = (rng.integers(0, N - L + 1, size=B)[None, :] + np.arange(L)[:, None]).ravel()
@@ -412,16 +416,18 @@ class DeepDynamicalModel(DynamicModel):
             rounds.append(res)
             score = res.validation_cost if validation is not None else res.fun
             if score < best[0]:
-                best = (score, w)
+                best = (score, w, res.fun)
             if res.interrupted or res.recovered or done >= max_iter or res.nit == 0:
                 break
             if plateau is not None and plateau.update(done, score):
                 stopped = True
                 break
+        # with validation data the best round is kept, and its own cost is reported with it
+        fun = rounds[-1].fun
         if validation is not None:
-            w = best[1]
+            w, fun = best[1], best[2]
         vcost = best[0] if validation is not None else np.nan
-        return w, _join_rounds(rounds, g.free, w, vcost, stopped, done >= max_iter, max_iter, plateau)
+        return w, _join_rounds(rounds, g.free, w, fun, vcost, stopped, done >= max_iter, max_iter, plateau)
 
     def _refit_narx_output(self, w, X, U):
         """``w`` with the NARX output layer refitted to the features of its encoder.
@@ -688,12 +694,13 @@ class DeepDynamicalModel(DynamicModel):
         self.training_result_ = self.stage_results_[-1]
 
 
-def _join_rounds(rounds, free, w, vcost, stopped, exhausted, max_iter, plateau):
+def _join_rounds(rounds, free, w, fun, vcost, stopped, exhausted, max_iter, plateau):
     """One TrainingResult for the rounds of subsequence training.
 
     A round that ends at its share of the iterations is the normal case, not a
     failure: only an interruption, a non-finite cost, or the whole ``max_iter``
-    spent without reaching the plateau is reported.
+    spent without reaching the plateau is reported. ``fun`` is the training cost of the
+    round whose parameters ``w`` are returned.
     """
     history, offset = {k: [] for k in rounds[0].history}, 0
     for res in rounds:
@@ -712,7 +719,7 @@ def _join_rounds(rounds, free, w, vcost, stopped, exhausted, max_iter, plateau):
     else:
         message = f"{last.message} ({len(rounds)} rounds of random subsequences)"
     return TrainingResult(
-        x=np.asarray(w)[free], fun=last.fun, success=not notes, status=last.status, message=message, nit=nit,
+        x=np.asarray(w)[free], fun=float(fun), success=not notes, status=last.status, message=message, nit=nit,
         nfev=sum(res.nfev for res in rounds), history=history, wall_time=sum(res.wall_time for res in rounds),
         solver=last.solver, stopped_early=stopped, interrupted=last.interrupted,
         recovered=any(res.recovered for res in rounds), validation_cost=float(vcost),

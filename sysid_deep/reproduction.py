@@ -42,8 +42,8 @@ __all__ = ["run"]
 READOUTS = {"pendulum": "pendulum_readout", "tile": "tile_readout"}
 #: the order in which the identifications start: the baselines (a fraction of a second
 #: each), then the deep models longest first (median CPU seconds per identification at
-#: full scale, pendulum, 2 restarts: joint 19, separate 15, joint_paper 11,
-#: separate_paper 11), so that the last jobs are short, both workers stay busy to the
+#: full scale, pendulum, 2 restarts, docs/figures/pendulum_metrics.json: joint 14,
+#: separate 11, joint_paper 9, separate_paper 8.5), so that the last jobs are short, both workers stay busy to the
 #: end and the seeds are scored meanwhile
 ORDER = ("n4sid", "naive", "joint", "separate", "joint_paper", "separate_paper")
 #: restarts per deep model and seed. The pendulum, the README's first command, takes 2

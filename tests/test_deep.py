@@ -453,6 +453,30 @@ def test_subsequence_rounds_count_iterations_and_keep_the_best_on_validation(bar
     np.testing.assert_array_equal(again.params_, m.params_)
 
 
+def test_subsequence_result_reports_the_cost_of_the_round_it_keeps(bar_data, monkeypatch):
+    """``fun`` belongs to the parameters returned: the best round's on validation data."""
+    import sysid_deep.deep as deep_module
+
+    rounds, minimize = [], deep_module.minimize
+
+    def recording(*args, **kwargs):
+        res = minimize(*args, **kwargs)
+        rounds.append((res.fun, res.validation_cost))
+        return res
+
+    monkeypatch.setattr(deep_module, "minimize", recording)
+    train, val = bar_data
+    # short windows, so that the validation cost goes up and down between rounds
+    m = sd.DeepDynamicalModel(pca_components=8, hidden=(6,), narx_hidden=(4,), max_iter=60, subsequence_length=12,
+                              n_subsequences=2, resample_every=10, plateau_tol=None, random_state=0,
+                              verbose=0).fit(train, validation_data=val)
+    res = m.training_result_
+    best = min(rounds, key=lambda fv: fv[1])
+    assert len(rounds) == 6 and best is not rounds[-1], "the case needs a best round before the last"
+    assert res.validation_cost == best[1]
+    assert res.fun == best[0]
+
+
 @pytest.mark.parametrize("name,bad,exc", [("subsequence_length", 0, ValueError), ("subsequence_length", 2.5, TypeError),
                                           ("n_subsequences", 0, ValueError), ("resample_every", "10", TypeError)])
 def test_subsequence_settings_are_checked(bar_data, name, bad, exc):
