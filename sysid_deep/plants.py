@@ -412,6 +412,9 @@ class GymPendulumPlant(Plant):
 
     Raises
     ------
+    TypeError, DataError
+        A bad ``size`` or ``crop`` (see :func:`~sysid_deep.sources.check_frame_settings`),
+        or a ``crop`` that does not fit in the 500 x 500 rendering.
     ImportError
         Without gymnasium (the ``gym`` extra).
 
@@ -424,6 +427,10 @@ class GymPendulumPlant(Plant):
     """
 
     def __init__(self, size=(51, 51), *, crop=None, max_episode_steps=200, g=10.0):
+        from .sources import check_frame_settings
+
+        # before the environment is built: a bad setting is refused by name, not at a render
+        crop, size, _ = check_frame_settings(crop=crop, size=size)
         super().__init__(max_episode_steps)
         try:
             import gymnasium

@@ -45,7 +45,7 @@ from .data import IdData
 from .exceptions import DataError, warn_external
 
 __all__ = ["from_frames", "from_image_folder", "from_video", "from_gymnasium", "to_gray", "resize_frames",
-           "prepare_frames", "LUMA_WEIGHTS"]
+           "prepare_frames", "check_frame_settings", "LUMA_WEIGHTS"]
 
 #: ITU-R BT.601 weights of R, G, B in the gray value (MATLAB ``rgb2gray``, Pillow ``"L"``).
 LUMA_WEIGHTS = (0.299, 0.587, 0.114)
@@ -100,6 +100,46 @@ def _check_value_range(value_range):
     if not (np.isfinite(lo) and np.isfinite(hi) and hi > lo):
         raise DataError(f"value_range must be finite with hi > lo, got {value_range!r}")
     return lo, hi
+
+
+def check_frame_settings(*, crop=None, size=None, value_range=None):
+    """Check the frame pipeline's settings, as every data source does before reading a frame.
+
+    For code that keeps settings to apply to frames later (a plant that renders, a
+    camera in a control loop), so bad settings are refused when they are given, not at
+    the first frame.
+
+    Parameters
+    ----------
+    crop : (int, int, int, int), optional
+        ``(top, left, height, width)`` in pixels: ``top, left >= 0``, ``height, width >= 1``.
+    size : int or (int, int), optional
+        The frame size ``(H, W)`` after resizing (an int is a square), positive.
+    value_range : (float, float), optional
+        Pixel values mapped to 0 and 1: finite, ``hi > lo``.
+
+    Returns
+    -------
+    crop : tuple of 4 int or None
+        ``(top, left, height, width)`` as Python ints.
+    size : tuple of 2 int or None
+        ``(H, W)`` as Python ints (an int given is a square).
+    value_range : tuple of 2 float or None
+        ``(lo, hi)`` as Python floats.
+
+    Raises
+    ------
+    TypeError
+        A setting of the wrong type (named in the message).
+    DataError
+        A setting out of its range (named in the message).
+
+    Examples
+    --------
+    >>> check_frame_settings(crop=(10, 20, 400, 400), size=51)
+    ((10, 20, 400, 400), (51, 51), None)
+    """
+    return _check_crop(crop), _check_size(size), _check_value_range(value_range)
 
 
 def _check_Ts(Ts, where):
@@ -382,7 +422,7 @@ def prepare_frames(frames, size=None, *, crop=None, value_range=None, name="fram
     >>> prepare_frames(np.full((2, 100, 80, 3), 255, dtype=np.uint8), size=(51, 51)).shape
     (2, 51, 51)
     """
-    crop, size, value_range = _check_crop(crop), _check_size(size), _check_value_range(value_range)
+    crop, size, value_range = check_frame_settings(crop=crop, size=size, value_range=value_range)
     return _gray_frames(frames, crop, size, value_range, name)
 
 
@@ -448,7 +488,7 @@ def from_frames(frames, u, Ts, size=None, *, crop=None, value_range=None, u_name
     >>> data.frames.shape, data.u.shape, data.Ts
     ((10, 51, 51), (10, 1), 0.05)
     """
-    crop, size, value_range = _check_crop(crop), _check_size(size), _check_value_range(value_range)
+    crop, size, value_range = check_frame_settings(crop=crop, size=size, value_range=value_range)
     Ts = _check_Ts(Ts, "from_frames cannot know the time between frames")
     Y = _gray_frames(frames, crop, size, value_range)
     U = _check_u(u, Y.shape[0])
@@ -513,7 +553,7 @@ def from_image_folder(path, u=None, *, Ts, size=(51, 51), pattern="*.png", crop=
         (a ``ValueError``) No file matches, files of different sizes without ``size``, ``u`` of another
         length than the number of files.
     """
-    crop, size, value_range = _check_crop(crop), _check_size(size), _check_value_range(value_range)
+    crop, size, value_range = check_frame_settings(crop=crop, size=size, value_range=value_range)
     Ts = _check_Ts(Ts, "a folder of images carries no frame rate")
     if not isinstance(path, (str, os.PathLike)):
         raise TypeError(f"path must be a folder path (str or os.PathLike), got {type(path).__name__}")
@@ -608,7 +648,7 @@ def from_video(path, u=None, Ts=None, size=(51, 51), max_frames=None, *, crop=No
         (a ``ValueError``) The file cannot be read, holds no frames, has no frame rate and ``Ts`` is not
         given, or ``u`` does not match the frames.
     """
-    crop, size, value_range = _check_crop(crop), _check_size(size), _check_value_range(value_range)
+    crop, size, value_range = check_frame_settings(crop=crop, size=size, value_range=value_range)
     if Ts is not None:
         Ts = _check_Ts(Ts, "")
     if max_frames is not None:
@@ -760,7 +800,7 @@ def from_gymnasium(env, policy=None, n_steps=400, size=(51, 51), seed=0, *, Ts=N
     >>> data.frames.shape, data.Ts                                        # doctest: +SKIP
     ((400, 51, 51), 0.05)
     """
-    crop, size, value_range = _check_crop(crop), _check_size(size), _check_value_range(value_range)
+    crop, size, value_range = check_frame_settings(crop=crop, size=size, value_range=value_range)
     if isinstance(n_steps, bool) or not isinstance(n_steps, numbers.Integral):
         raise TypeError(f"n_steps must be an int, got {type(n_steps).__name__}")
     if n_steps < 1:

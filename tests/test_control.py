@@ -83,6 +83,38 @@ def test_gym_plant_frames_are_from_gymnasiums():
     assert rec.Ts == ref.Ts == 0.05
 
 
+@pytest.mark.parametrize("kwargs, exc, pattern", [
+    (dict(size=0), sd.DataError, "size must be positive"),
+    (dict(size=(51, 51, 3)), TypeError, "size must be None, an int or a pair"),
+    (dict(size=(51.0, 51)), TypeError, "size must be None, an int or a pair"),
+    (dict(crop=(0, 0, 100)), TypeError, "crop must be None or four ints"),
+    (dict(crop=(-1, 0, 100, 100)), sd.DataError, "crop must have top, left >= 0"),
+    (dict(crop=5), TypeError, "crop must be None or"),
+])
+def test_gym_plant_refuses_bad_frame_settings_before_building_the_environment(kwargs, exc, pattern, monkeypatch):
+    gymnasium = pytest.importorskip("gymnasium")
+    from sysid_deep.plants import GymPendulumPlant
+
+    def no_env(*args, **kw):
+        raise AssertionError("the environment was built before the settings were checked")
+
+    monkeypatch.setattr(gymnasium, "make", no_env)
+    with pytest.raises(exc, match=pattern):
+        GymPendulumPlant(**kwargs)
+
+
+def test_gym_plant_refuses_a_crop_outside_the_rendering():
+    pytest.importorskip("pygame")
+    pytest.importorskip("gymnasium")
+    from sysid_deep.plants import GymPendulumPlant
+
+    with pytest.raises(sd.DataError, match=r"crop=\(0, 0, 600, 600\) .* does not fit in frames of 500 x 500"):
+        GymPendulumPlant(crop=(0, 0, 600, 600))
+    plant = GymPendulumPlant(size=7, crop=[50, 50, 400, 400])  # normal forms, as from_gymnasium's
+    assert (plant.size, plant.crop, plant.observation_space.shape) == ((7, 7), (50, 50, 400, 400), (7, 7))
+    plant.close()
+
+
 # -- MPC on known models ------------------------------------------------------------------------
 A2 = np.array([[1.0, 0.1], [0.0, 0.9]])
 B2 = np.array([[0.005], [0.1]])
