@@ -35,6 +35,9 @@ from .preprocessing import PixelPCA
 
 __all__ = ["DynamicModel"]
 
+# a fitted PixelPCA's settings and scalars, saved beside its arrays (JSON)
+_PCA_SCALARS = ("n_components", "svd_solver", "solver_", "n_passes_")
+
 
 class DynamicModel(BaseEstimator):
     """Base class of the identified models (scikit-learn estimator conventions).
@@ -305,6 +308,8 @@ class DynamicModel(BaseEstimator):
             elif isinstance(value, PixelPCA):
                 arrays[name + ".mean"], arrays[name + ".components"] = value.mean_, value.components_
                 arrays[name + ".evr"] = value.explained_variance_ratio_
+                # its settings and fitted scalars too, so it loads back whole
+                attrs[name] = {k: getattr(value, k) for k in _PCA_SCALARS if hasattr(value, k)}
                 kinds[name] = "pca"
             elif isinstance(value, control.StateSpace):
                 for m in "ABCD":
@@ -326,6 +331,11 @@ class DynamicModel(BaseEstimator):
             elif kind == "pca":
                 value = PixelPCA.from_arrays(arrays[name + ".mean"], arrays[name + ".components"])
                 value.explained_variance_ratio_ = arrays[name + ".evr"]
+                # files written before 2026-12-15 hold the arrays only
+                stored = attrs.get(name, {})
+                for k in _PCA_SCALARS:
+                    if k in stored:
+                        setattr(value, k, stored[k])
             elif kind == "ss":
                 value = control.StateSpace(*(arrays[f"{name}.{m}"] for m in "ABCD"), attrs[name])
             elif kind == "json":

@@ -79,7 +79,10 @@ class PixelPCA:
         Orthonormal principal directions (rows).
     explained_variance_ratio_ : ndarray, shape (n_components,)
     solver_ : str
-        The solver used.
+        The solver used (``"full"``, ``"gram"`` or ``"subspace"``; ``"auto"`` resolved).
+    n_passes_ : int or None
+        Iterations of the subspace solver (passes over the frames); None for the
+        direct solvers ``"full"`` and ``"gram"``.
     """
 
     def __init__(self, n_components=50, svd_solver="auto"):
@@ -125,6 +128,7 @@ class PixelPCA:
         solver = self.svd_solver
         if solver == "auto":
             solver = "full" if shape[0] * shape[1] <= _FULL_MAX else "subspace"
+        self.n_passes_ = None  # set by the subspace iteration
         if solver == "full":
             # deterministic (no random_state needed) and exact
             pca = PCA(n_components=int(n), svd_solver="full").fit(Y.Y if isinstance(Y, IdData) else Y)

@@ -236,6 +236,25 @@ def _fitted(model):
     return {k: v for k, v in vars(model).items() if k.endswith("_") and not k.startswith("_")}
 
 
+def _assert_same_pca(a, b):
+    """Every setting and fitted attribute of two PCAs equal: arrays bit for bit, scalars by type and value."""
+    assert set(vars(a)) == set(vars(b))
+    for k, v in vars(a).items():
+        if isinstance(v, np.ndarray):
+            assert v.dtype == vars(b)[k].dtype and np.array_equal(v, vars(b)[k], equal_nan=True), k
+        else:
+            assert type(v) is type(vars(b)[k]) and v == vars(b)[k], k
+
+
+def test_round_trip_keeps_the_pca_solver_and_its_passes(bar_small, tmp_path, monkeypatch):
+    from sysid_deep import preprocessing
+
+    monkeypatch.setattr(preprocessing, "_FULL_MAX", 100)  # "auto" runs the subspace iteration
+    m = sd.identify(bar_small[0], "n4sid", pca_components=4, order=3)
+    assert m.pca_.solver_ == "subspace" and m.pca_.n_passes_ >= 1
+    _assert_same_pca(m.pca_, sd.load(m.save(tmp_path / "m.npz")).pca_)
+
+
 @pytest.mark.parametrize("kind", ["naive", "n4sid", "joint", "joint_refine", "n4sid_signals", "joint_signals"])
 def test_round_trip_is_bit_exact(models, bar_small, tmp_path, kind):
     m = models[kind]
@@ -250,7 +269,7 @@ def test_round_trip_is_bit_exact(models, bar_small, tmp_path, kind):
         if isinstance(v, np.ndarray):
             assert v.dtype == b[k].dtype and np.array_equal(v, b[k], equal_nan=True), k
         elif isinstance(v, sd.PixelPCA):
-            assert np.array_equal(v.mean_, b[k].mean_) and np.array_equal(v.components_, b[k].components_)
+            _assert_same_pca(v, b[k])
         elif isinstance(v, (int, float, str, tuple, type(None))):
             assert v == b[k], k
     for p in (0, 1, 3):
