@@ -28,9 +28,11 @@ _BLOCK = 1 << 20
 # "auto" runs the exact SVD up to this many float64 values of frames (400 frames of
 # 51 x 51 are 1.04e6); beyond it the streaming subspace solver
 _FULL_MAX = 1 << 21
-# subspace iteration: directions beyond the components, the residual at which a
-# direction counts as converged (relative to its eigenvalue), and the pass limit
-_OVERSAMPLE, _SUBSPACE_TOL, _SUBSPACE_MAX_PASSES = 50, 1e-10, 100
+# subspace iteration: directions beyond the components, the backward error at which
+# it stops (relative to the largest eigenvalue, the norm of the covariance: sqrt(eps),
+# so the Ritz values, accurate to its square over the gaps, are exact to rounding), and
+# the pass limit
+_OVERSAMPLE, _SUBSPACE_TOL, _SUBSPACE_MAX_PASSES = 50, float(np.sqrt(np.finfo(float).eps)), 100
 
 
 def _blocks(Y, size=_BLOCK):
@@ -65,10 +67,16 @@ class PixelPCA:
         (docs/performance.md states the measured agreement). ``"subspace"``:
         subspace iteration on the covariance (Halko, Martinsson and Tropp 2011,
         Algorithm 4.4, with 50 directions beyond ``n_components`` from a fixed
-        seed), one pass over the frames a block at a time per iteration, until every
-        component's eigen-residual is below 1e-10 of its eigenvalue; it keeps only a
-        few pixels x (components + 50) matrices, so its memory does not grow with
-        the frames or with the pixels squared. ``"auto"``: full while the frames are
+        seed), one pass over the frames a block at a time per iteration, until the
+        components and their variances are the exact ones of a covariance within
+        ``sqrt(eps) ~ 1.5e-8`` of the largest variance of the given one (backward
+        error): the variances then agree with the exact PCA's to within that (in
+        practice to rounding, the error being quadratic) and each component to
+        within that over its variance's distance to the others (Davis-Kahan), as the
+        exact SVD's own do at rounding level (docs/performance.md has the measured
+        agreement on clean and noisy frames); it keeps only a few pixels x
+        (components + 50) matrices, so its memory does not grow with the frames or
+        with the pixels squared. ``"auto"``: full while the frames are
         at most 2**21 float64 values, else subspace.
 
     Attributes
@@ -166,7 +174,13 @@ class PixelPCA:
             # pass V (not the new Q times this W) is the answer
             V = Q @ W
             R = Z @ W - V * lam
-            if np.all(np.linalg.norm(R, axis=0) <= _SUBSPACE_TOL * np.maximum(lam, np.finfo(float).tiny)):
+            # Rayleigh-Ritz makes V^T R = 0, so the pairs (V, lam) are exact for C + E,
+            # E = -(R V^T + V R^T), ||E||_2 = ||R||_2 <= ||R||_F: stop on that backward
+            # error against ||C||_2 ~ lam[0], as a dense solver's is against rounding. A
+            # test relative to each eigenvalue would ask the trailing, noise-level
+            # directions for far more than their gaps can determine (Davis-Kahan: a
+            # direction moves by ||E|| / its gap, for any solver)
+            if np.linalg.norm(R) <= _SUBSPACE_TOL * max(lam[0], np.finfo(float).tiny):
                 break
             Q = qr(Z, mode="economic")[0]
         else:

@@ -1,10 +1,13 @@
 """PixelPCA: the exact and the streaming (Gram, subspace) solvers, blocks, integer frames."""
 
+import warnings
+
 import numpy as np
 import pytest
 
 import sysid_deep as sd
 from sysid_deep import preprocessing
+from sysid_deep.experiments import pendulum
 from sysid_deep.preprocessing import PixelPCA
 
 
@@ -98,3 +101,27 @@ def test_subspace_iteration_that_does_not_converge_says_so(monkeypatch):
     Yc = Y - Y.mean(axis=0)
     quotients = np.einsum("ij,ij->i", V @ Yc.T, V @ Yc.T) / np.einsum("ij,ij->", Yc, Yc)
     np.testing.assert_allclose(quotients, p.explained_variance_ratio_, rtol=1e-9, atol=1e-15)
+
+
+def test_subspace_iteration_on_noisy_frames_stops_quietly_within_its_backward_error():
+    # 900 pendulum frames (beyond 2**21 values, where "auto" picks this solver) with
+    # pixel noise: the trailing components lie in the noise, whose eigenvalues are so
+    # close that their residuals shrink by only 0.82 a pass; a test relative to each
+    # eigenvalue (1e-10) ran out of passes and warned
+    Y = pendulum(900, seed=0).Y
+    Y = Y + 0.2 * np.random.default_rng(1).standard_normal(Y.shape)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", sd.DataWarning)
+        sub = PixelPCA(50, "subspace").fit(Y)
+    assert sub.n_passes_ < preprocessing._SUBSPACE_MAX_PASSES
+    exact = PixelPCA(51, "full").fit(Y)
+    r = exact.explained_variance_ratio_
+    # the result is exact for a covariance within tol * lam_1 of the data's (plus the
+    # rounding of both solvers), so: variances within that (Weyl) ...
+    err = (preprocessing._SUBSPACE_TOL + 1e-13) * r[0]
+    np.testing.assert_allclose(sub.explained_variance_ratio_, r[:50], rtol=0, atol=err)
+    # ... and each direction within that over its variance's gap to the others (Davis-Kahan)
+    gap = np.minimum(np.r_[np.inf, -np.diff(r[:50])], -np.diff(r))
+    U, V = exact.components_[:50], sub.components_
+    sin = np.linalg.norm(V - np.sum(U * V, axis=1)[:, None] * U, axis=1)
+    assert np.all(sin <= err / gap)
