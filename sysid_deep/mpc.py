@@ -310,16 +310,20 @@ class _SteadyTarget:
         self.last = None
 
     def solve(self, x, r, d, u_ref):
-        """The steady input for reference ``r`` and disturbance ``d``; ``u_ref`` kept (with a warning) on failure."""
+        """The steady state and input ``(x_s, u_s)`` for reference ``r`` and disturbance ``d``.
+
+        Started from the last solution (else from ``x`` and ``u_ref``); None, with a
+        warning, when the solve fails (the caller keeps its last target).
+        """
         w0 = self.last if self.last is not None else np.r_[x, u_ref]
         sol = self.solver(x0=w0, p=np.r_[r, d], lbx=self.lbx, ubx=self.ubx)
         status = str(self.solver.stats().get("return_status", "unknown"))
         w = np.array(sol["x"]).ravel()
         if status not in _SOLVED or not np.all(np.isfinite(w)):
             warn_external(FallbackWarning(f"steady-state target failed ({status}); keeping the last one", status))
-            return u_ref
+            return None
         self.last = w
-        return np.clip(w[self.nx:], self.lbx[self.nx:], self.ubx[self.nx:])
+        return w[:self.nx], np.clip(w[self.nx:], self.lbx[self.nx:], self.ubx[self.nx:])
 
 
 def _expand(fun):
@@ -430,6 +434,36 @@ class Controller:
         self.problem_ = _ShootingProblem(f, h, nx, self.nu, ny, self.horizon, *self.bounds_, self.rate_limit_,
                                          self.Q_, self.R_, self.S_, self.terminal_weight, decoder,
                                          self.pixel_weight, solver_options, state_terminal)
+        if state_terminal:
+            x, u, d = ca.MX.sym("x", nx), ca.MX.sym("u", self.nu), ca.MX.sym("d", self.problem_.nd)
+            nxt = f(x, u, d) if self.problem_.nd else f(x, u)
+            self._linearised = ca.Function("linearised", [x, u, d],
+                                           [ca.jacobian(nxt, x), ca.jacobian(nxt, u), ca.jacobian(h(x), x)])
+
+    def _rest_state(self, x, u):
+        """The state of rest that the steady state ``(x, u)`` stands for (itself here)."""
+        return x
+
+    def _set_terminal(self, xs, us, d):
+        """The LQR terminal cost at the steady state ``(xs, us)`` under disturbance ``d``.
+
+        The model is linearised there and ``P`` solves its Riccati equation with the
+        stage weights ``C' Q C`` and ``R``, so ``(x_H - xs)' P (x_H - xs)`` is the
+        LQR's cost-to-go in deviations from that steady state (the input cost is
+        measured from ``us`` too). Where the DARE has no solution the last ``P`` is
+        kept, with a warning.
+        """
+        import control
+
+        A, B, C = (np.array(M) for M in self._linearised(xs, us, np.broadcast_to(d, (self.problem_.nd,))))
+        try:
+            _, P, _ = control.dlqr(A, B, C.T @ self.Q_ @ C, self.R_)
+        except (ValueError, np.linalg.LinAlgError) as err:
+            warn_external(FallbackWarning(f"no LQR terminal cost at the steady state ({err}); keeping the last one",
+                                          "dlqr failed"))
+            return
+        self.problem_.x_ref = np.asarray(xs, dtype=float).copy()
+        self.problem_.P_state = np.asarray(P).ravel(order="F")
 
     def _references(self):
         """References ``r_{t+1} .. r_{t+H}`` from the target trajectory (its last entry held)."""
@@ -443,7 +477,12 @@ class Controller:
         if getattr(self, "steady_", None) is not None:
             # the input cost is measured from the input that holds the final reference
             # under the current disturbance estimate, so R leaves no offset either
-            self.problem_.u_ref = self.steady_.solve(x, refs[-1], self.disturbance_, self.problem_.u_ref)
+            steady = self.steady_.solve(x, refs[-1], self.disturbance_, self.problem_.u_ref)
+            if steady is not None:
+                self.problem_.u_ref = steady[1]
+                if self.problem_.state_terminal:
+                    # and the LQR terminal cost is built at that steady state, not at rest under zero input
+                    self._set_terminal(self._rest_state(*steady), steady[1], self.disturbance_)
         t, c = time.perf_counter() - t, time.process_time() - c
         step = self.problem_.solve(x, self.u_prev_, refs, pix, warm=self.warm_start)
         step.solve_time, step.cpu_time = step.solve_time + t, step.cpu_time + c  # a step's time includes the target
@@ -686,9 +725,14 @@ class MPC(Controller):
         ``(ny, ny)`` matrix (a Riccati solution makes the MPC the LQR where no bound
         is active). ``"lqr"`` (deep model): the terminal cost is the LQR's on the whole
         state, ``(x_H - x*)' P (x_H - x*)`` with ``P`` the Riccati solution of the model
-        linearised at rest at the (final) target, recomputed with the target; near
-        the target the MPC is then the :class:`LQR`, far from it it plans on the
-        nonlinear model.
+        linearised at rest at the (final) target under zero input, recomputed with the
+        target; near the target the MPC is then the :class:`LQR`, far from it it plans
+        on the nonlinear model. With the steady target on (``disturbance_gain > 0``
+        and ``steady_target``), ``x*`` is instead the steady state that target
+        computes at every step (lags at rest, past inputs at its steady input
+        ``u_s``) and ``P`` is the Riccati solution of the model linearised there
+        (at ``x*``, ``u_s`` and the disturbance estimate), in deviations from
+        ``(x*, u_s)``: the terminal cost vanishes at that steady state.
     pixel_weight : float, default 0
         Adds ``pixel_weight`` times the mean squared pixel error of the decoded
         predictions against the target images (through the decoder).
@@ -793,21 +837,15 @@ class MPC(Controller):
                                 f"got shape {np.shape(target_features)}")
             self.target_, self.target_pixels_ = z, None
         if self.problem_.state_terminal:
-            self.problem_.x_ref, P = self._lqr_terminal(self.target_[-1])
-            self.problem_.P_state = P.ravel(order="F")
+            # at rest at the (final) target under zero input; with the steady target on,
+            # every step replaces it with the steady state that target computes
+            u0 = np.zeros(self.nu)
+            self._set_terminal(self._rest_state(np.tile(self.target_[-1], self.pm_.order), u0), u0, 0.0)
 
-    def _lqr_terminal(self, z):
-        """The target state at rest at features ``z`` and the LQR's Riccati solution there."""
-        import control
-
-        pm = self.pm_
-        xs = np.r_[np.tile(z, pm.order), np.zeros((pm.order - 1) * self.nu)]
-        x, u = ca.MX.sym("x", pm.nx), ca.MX.sym("u", self.nu)
-        nxt = pm.f(x, u, np.zeros(pm.ny))
-        jac = ca.Function("linearised_at_target", [x, u], [ca.jacobian(nxt, x), ca.jacobian(nxt, u), ca.jacobian(pm.h(x), x)])
-        A, B, C = (np.array(M) for M in jac(xs, np.zeros(self.nu)))
-        _, P, _ = control.dlqr(A, B, C.T @ self.Q_ @ C, self.R_)
-        return xs, np.asarray(P)
+    def _rest_state(self, x, u):
+        """The lags at rest: every feature lag ``x``'s newest, every past input ``u``."""
+        n = self.pm_.order
+        return np.r_[np.tile(x[:self.ny], n), np.tile(u, n - 1)]
 
     def _reset_observer(self):
         self._x = None  # the state (deep: lags) or the predicted Kalman state
@@ -863,8 +901,11 @@ class StateMPC(Controller):
         Weight of the output error (the identity by default).
     R, S : float, vector or matrix
         As in :class:`MPC`.
-    terminal_weight : float or matrix, default 1.0
-        As in :class:`MPC`.
+    terminal_weight : float, matrix or "lqr", default 1.0
+        As in :class:`MPC`; ``"lqr"`` needs the steady target (``disturbance_gain > 0``
+        and ``steady_target``): ``(x_H - x_s)' P (x_H - x_s)`` with ``(x_s, u_s)`` the
+        steady state of every step and ``P`` the Riccati solution of the dynamics
+        linearised there.
     state : callable, optional
         ``state(observation, info) -> x``; default ``info["state"]``.
     disturbance_gain : float in [0, 1], default 0
@@ -903,8 +944,15 @@ class StateMPC(Controller):
         if disturbance_gain:
             x, u, d = ca.MX.sym("x", nx), ca.MX.sym("u", self.nu), ca.MX.sym("d", nx)
             f = ca.Function("disturbed", [x, u, d], [dynamics(x, u) + d], ["x", "u", "d"], ["x_next"])
-        self._setup_mpc(f, output, nx, ny, horizon, bounds, rate_limit, Q, R, S, terminal_weight, None,
-                        solver_options=solver_options, warm_start=warm_start)
+        lqr_terminal = isinstance(terminal_weight, str)
+        if lqr_terminal and (terminal_weight != "lqr" or not disturbance_gain or not steady_target):
+            raise ValueError(f"terminal_weight must be a number, a matrix or 'lqr' (with disturbance_gain > 0 and "
+                             f"steady_target, whose steady state it is built at), got {terminal_weight!r}")
+        self._setup_mpc(f, output, nx, ny, horizon, bounds, rate_limit, Q, R, S,
+                        0.0 if lqr_terminal else terminal_weight, None,
+                        solver_options=solver_options, warm_start=warm_start, state_terminal=lqr_terminal)
+        if lqr_terminal:
+            self.terminal_weight = "lqr"
         self._h_num = output
         self._setup_disturbance(disturbance_gain, dynamics, nx, steady_target)
         r = np.asarray(target, dtype=float)

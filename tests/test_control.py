@@ -248,6 +248,85 @@ def test_without_disturbance_estimate_the_offset_is_the_one_theory_predicts():
     assert 1e-6 < abs(x_r[0] - 1.0) < abs(x_plain[0] - 1.0)  # 1e-6: the offset-free tolerance above
 
 
+class _DelayedDisturbed(_InputDisturbed):
+    """``_InputDisturbed`` whose input acts half now and half one sample later."""
+
+    def _reset_state(self, options):
+        super()._reset_state(options)
+        self.u_last = 0.0
+
+    def _advance(self, u):
+        v, self.u_last = 0.5 * (u[0] + self.u_last), u[0]
+        return super()._advance(np.array([v]))
+
+
+# its model: the state carries the past input, as the NARX lags do: x = (position, velocity, u_{t-1})
+A3 = np.block([[A2, 0.5 * B2], [np.zeros((1, 3))]])
+B3 = np.r_[0.5 * B2, [[1.0]]]
+
+
+def _lqr_terminal_run(rest_state=None):
+    x, u = ca.MX.sym("x", 3), ca.MX.sym("u", 1)
+    f = ca.Function("f", [x, u], [ca.mtimes(ca.DM(A3), x) + ca.mtimes(ca.DM(B3), u)])
+    h = ca.Function("h", [x], [x[:2]])
+    mpc = StateMPC(f, h, [1.0, 0.0], 10, bounds=(-2, 2), Q=np.diag([10.0, 1.0]), R=1e-2, terminal_weight="lqr",
+                   disturbance_gain=0.5, state=lambda obs, info: np.r_[info["state"], mpc.u_prev_])
+    if rest_state is not None:
+        mpc._rest_state = rest_state
+    rec, info = closed_loop(_DelayedDisturbed(), mpc, 150, options={"state": [0.0, 0.0]}, return_info=True)
+    return mpc, rec, info["state"][-1]
+
+
+def test_lqr_terminal_is_built_at_the_steady_state_under_an_input_disturbance():
+    """terminal_weight="lqr" with the steady target ends at the reference under a constant input disturbance.
+
+    The plant is ``_DelayedDisturbed``, its model (A3, B3) exact. Theory: the one-step error is (B w, 0), so the estimate converges to it and the steady
+    state is x_s = (1, 0, -w) with u_s = -w (the past input included). The model is linear,
+    so P is the DARE solution of (A3, B3, C' Q C, R) wherever it is linearised; at the fixed
+    point every error is zero, so the optimal cost vanishes: the terminal cost is zero at
+    the steady state. Built at rest under zero input instead (past input 0 in x*), it costs
+    w^2 P_33 there and pulls the last inputs off -w: the loop then ends off the reference.
+    """
+    w = _InputDisturbed.w
+    mpc, rec, x_end = _lqr_terminal_run()
+    C = np.eye(3)[:2]
+    _, P, _ = control.dlqr(A3, B3, C.T @ mpc.Q_ @ C, mpc.R_)
+    np.testing.assert_allclose(mpc.problem_.P_state.reshape(3, 3, order="F"), P, rtol=1e-9)
+    np.testing.assert_allclose(mpc.problem_.x_ref, [1.0, 0.0, -w], atol=1e-7)
+    np.testing.assert_allclose(mpc.problem_.u_ref, [-w], atol=1e-7)
+    assert abs(mpc.steps_[-1].cost) < 1e-10
+    np.testing.assert_allclose(x_end, [1.0, 0.0], atol=1e-6)
+    np.testing.assert_allclose(rec.u[-1], [-w], atol=1e-6)
+    # the inconsistency this guards against: x* with the past input at 0 costs w^2 P_33 > 0
+    # at the steady state, so the loop settles off it (by 2e-5 here, 20 times the tolerance above)
+    assert P[2, 2] > 0
+    zero, _, x_zero = _lqr_terminal_run(rest_state=lambda x, u: np.r_[x[:2], 0.0])
+    assert abs(x_zero[0] - 1.0) > 1e-5 and zero.steps_[-1].cost > 1e-5
+
+
+def test_lqr_terminal_is_linearised_at_the_steady_state():
+    """On a nonlinear model (a pendulum with gravity) P is the DARE solution of the Jacobian at (x_s, u_s).
+
+    Euler step of theta'' = -sin(theta) - b theta' + u: at rest at theta* the steady input
+    is sin(theta*) and A = [[1, dt], [-dt cos(theta*), 1 - dt b]] (analytic), which differs
+    from the Jacobian at rest under zero input (theta = 0) by dt (1 - cos(theta*)).
+    """
+    dt, b, th = 0.1, 0.5, 2.0
+    x, u = ca.MX.sym("x", 2), ca.MX.sym("u", 1)
+    f = ca.Function("f", [x, u], [ca.vertcat(x[0] + dt * x[1], x[1] + dt * (-ca.sin(x[0]) - b * x[1] + u))])
+    h = ca.Function("h", [x], [x[0]])
+    mpc = StateMPC(f, h, [th], 5, bounds=(-2, 2), Q=1.0, R=1e-2, terminal_weight="lqr", disturbance_gain=0.5)
+    mpc(None, {"state": [th, 0.0]})
+    A = np.array([[1.0, dt], [-dt * np.cos(th), 1.0 - dt * b]])
+    B = np.array([[0.0], [dt]])
+    _, P, _ = control.dlqr(A, B, np.diag([1.0, 0.0]), mpc.R_)
+    np.testing.assert_allclose(mpc.problem_.u_ref, [np.sin(th)], atol=1e-7)
+    np.testing.assert_allclose(mpc.problem_.x_ref, [th, 0.0], atol=1e-7)
+    np.testing.assert_allclose(mpc.problem_.P_state.reshape(2, 2, order="F"), P, rtol=1e-6)
+    with pytest.raises(ValueError, match="steady_target"):
+        StateMPC(f, h, [th], 5, bounds=(-2, 2), terminal_weight="lqr")
+
+
 def test_oracle_settles_no_faster_than_physics_allows():
     """The oracle on the true pendulum reaches a 90 degree target and holds it.
 
@@ -335,6 +414,25 @@ def test_lqr_terminal_is_the_riccati_solution_of_the_linearised_model(small_deep
     np.testing.assert_allclose(mpc.problem_.x_ref, lqr.x_target_, atol=1e-12)
     with pytest.raises(ValueError, match="terminal_weight"):
         MPC(small_deep, frame, 3, bounds=(-1, 1), data=train, terminal_weight="riccati")
+
+
+def test_lqr_terminal_with_the_steady_target_is_linearised_there(small_deep, bar_data):
+    """With the steady target, x* is at rest at its steady features with past inputs u_s, and P is
+    the DARE solution of ``linearize(z_s, u0=u_s)`` (the model's own linearisation, a separate path)."""
+    train = bar_data[0]
+    mpc = MPC(small_deep, train.frames[30], 3, bounds=(-1, 1), data=train, terminal_weight="lqr",
+              disturbance_gain=0.5)
+    for frame in train.frames[5:8]:
+        mpc(frame)
+    n, m, us = mpc.pm_.order, mpc.ny, mpc.problem_.u_ref
+    zs = mpc.steady_.last[:m]
+    np.testing.assert_allclose(mpc.problem_.x_ref, np.r_[np.tile(zs, n), np.tile(us, n - 1)], atol=1e-12)
+    assert np.any(np.abs(us) > 1e-3)  # a steady input away from 0: the case the fix is about
+    ss = small_deep.linearize(zs, u0=us)
+    C = np.asarray(ss.C)
+    _, P, _ = control.dlqr(ss.A, ss.B, C.T @ mpc.Q_ @ C, mpc.R_)
+    np.testing.assert_allclose(mpc.problem_.P_state.reshape(mpc.nx, mpc.nx, order="F"), P, rtol=1e-7,
+                               atol=1e-9 * np.abs(P).max())
 
 
 @pytest.mark.parametrize("kwargs, error, match", [

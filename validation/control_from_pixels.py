@@ -16,7 +16,8 @@ Named so as not to be ``control.py``: a script runs with its folder first on
    oracle NMPC's, and the final model's FIT_1..8 on its held-out record against
    N4SID and naive.
 
-Usage: ``python validation/control_from_pixels.py [--quick] [--pairs 20] [--gym-seeds 5] [--out results]``
+Usage: ``python validation/control_from_pixels.py [--quick] [--pairs 20] [--gym-seeds 5] [--servo-rounds 2]
+[--terminal 1.0 [lqr]] [--out results]``
 (the servo takes about 5 minutes of one core; each swing-up seed about 10-20 minutes).
 """
 
@@ -41,22 +42,30 @@ def servo(args):
             deep, train, rounds=args.servo_rounds, pairs=3 if args.quick else 10, seed=args.seed,
             **({"max_iter": 100, "narx_hidden": (8,)} if args.quick else {}))
         lin = sd.identify(train, method="n4sid")
-    res = tasks.pendulum_servo(deep, lin, data=train, n_pairs=args.pairs, seed=args.seed, verbose=1,
-                               terminal_weight=args.terminal)
-    step = tasks.torque_step_test(deep)
-    res["torque_step_test"], res["torque_gain"], res["first_model"] = step, tasks.torque_gain(deep), first
-    g0, g = first["torque_gain"], res["torque_gain"]
-    print(f"\nPendulum servo, {args.pairs} pairs (train: {train.N} frames: held random torques"
-          f"{f' + {args.servo_rounds} rounds of servo records' if args.servo_rounds else ''})")
-    print(f"torque gain at rest, model / true (median; median |ratio - 1|; wrong sign of 24): first model "
-          f"{g0['median_ratio']:.2f}; {g0['median_abs_error']:.2f}; {g0['wrong_sign']}, used "
-          f"{g['median_ratio']:.2f}; {g['median_abs_error']:.2f}; {g['wrong_sign']}")
-    print(f"{'controller':<12}{'success':>9}   failing moves (deg)")
-    for k, v in res["success"].items():
-        bad = [f"{c['move_deg']:.0f}" for c in res["cases"] if not c[f"{k}_ok"]]
-        print(f"{k:<12}{v:>5}/{args.pairs}   {', '.join(bad) or '-'}")
-    need = int(np.ceil(0.95 * args.pairs))
-    print(f"acceptance (deep >= {need}/{args.pairs}): {'met' if res['success']['deep'] >= need else 'NOT met'}")
+    step, gain = tasks.torque_step_test(deep), tasks.torque_gain(deep)
+    # every terminal weight asked for is measured on the same model and pairs
+    runs = {}
+    for terminal in args.terminal:
+        res = tasks.pendulum_servo(deep, lin, data=train, n_pairs=args.pairs, seed=args.seed, verbose=1,
+                                   terminal_weight=terminal)
+        res["torque_step_test"], res["torque_gain"], res["first_model"] = step, gain, first
+        runs[str(terminal)] = res
+        g0, g = first["torque_gain"], res["torque_gain"]
+        print(f"\nPendulum servo, {args.pairs} pairs (train: {train.N} frames: held random torques"
+              f"{f' + {args.servo_rounds} rounds of servo records' if args.servo_rounds else ''}); "
+              f"deep MPC terminal weight {terminal}")
+        print(f"torque gain at rest, model / true (median; median |ratio - 1|; wrong sign of 24): first model "
+              f"{g0['median_ratio']:.2f}; {g0['median_abs_error']:.2f}; {g0['wrong_sign']}, used "
+              f"{g['median_ratio']:.2f}; {g['median_abs_error']:.2f}; {g['wrong_sign']}")
+        print(f"{'controller':<12}{'success':>9}   failing moves (deg)")
+        for k, v in res["success"].items():
+            bad = [f"{c['move_deg']:.0f}" for c in res["cases"] if not c[f"{k}_ok"]]
+            print(f"{k:<12}{v:>5}/{args.pairs}   {', '.join(bad) or '-'}")
+        need = int(np.ceil(0.95 * args.pairs))
+        print(f"acceptance (deep >= {need}/{args.pairs}): {'met' if res['success']['deep'] >= need else 'NOT met'}")
+    res = runs[str(args.terminal[0])]
+    if len(runs) > 1:
+        res["by_terminal"] = {k: r["success"] for k, r in runs.items()}
     print(f"torque-step test ({step['true_deg']:.1f} deg true after 8 steps of 2 N m from rest): median model error "
           f"{step['median_abs_error_deg']:.1f} deg, wrong direction {step['wrong_sign']} of 24")
     t = res["solve_ms"]
@@ -94,8 +103,8 @@ def main(argv=None):
     p.add_argument("--gym-seeds", type=int, default=5, help="swing-up seeds (0 skips the swing-up)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--servo-rounds", type=int, default=2, help="rounds of re-identification on servo records")
-    p.add_argument("--terminal", default=1.0, type=lambda v: v if v == "lqr" else float(v),
-                   help="the deep MPC's terminal weight: 'lqr' or a number")
+    p.add_argument("--terminal", default=[1.0], nargs="+", type=lambda v: v if v == "lqr" else float(v),
+                   help="the deep MPC's terminal weight: 'lqr' or a number; several are measured on one model")
     p.add_argument("--out", default="results")
     args = p.parse_args(argv)
     out = {"servo": servo(args)}
