@@ -1,13 +1,33 @@
-"""What a benchmark ran on: CPU, its SIMD features as numpy sees them, BLAS, load."""
+"""The benchmarks' common ground: one BLAS thread, the repository on the path, and the machine.
+
+Every benchmark imports this module first, before numpy, scipy or torch::
+
+    import _machine  # noqa: F401  (first: one BLAS thread, the repository importable)
+
+Importing it sets ``OPENBLAS_NUM_THREADS``, ``OMP_NUM_THREADS`` and ``MKL_NUM_THREADS``
+to 1 unless the environment already sets them (BLAS and OpenMP runtimes read them
+once, when they load, so this must happen before numpy is imported; threadpoolctl
+in the benchmarks is the run-time guard for libraries that ignore them), and puts
+the repository root and ``benchmarks/`` first on ``sys.path``, so a script run from
+anywhere times this checkout. It imports nothing heavy itself: :func:`machine`
+describes what a benchmark ran on (CPU, its SIMD features as numpy sees them, BLAS,
+load) and loads numpy when called.
+"""
 
 import os
 import platform
+import sys
 import time
+from pathlib import Path
 
-import casadi as ca
-import numpy as np
-import scipy
-from threadpoolctl import threadpool_info
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+HERE = Path(__file__).resolve().parent
+for _path in (HERE, HERE.parent):
+    if str(_path) not in sys.path[:2]:
+        sys.path.insert(0, str(_path))
+del _var, _path
 
 
 def cpu_features():
@@ -22,6 +42,8 @@ def cpu_features():
 
 def tanh_kernels(shape=(25, 1600), rounds=15, number=20):
     """Median microseconds of each tanh kernel on a block of activations."""
+    import numpy as np
+
     from sysid_deep.numpy_eval import compiler as _mxeval
 
     x = np.random.default_rng(0).standard_normal(shape) * 0.7
@@ -39,6 +61,11 @@ def tanh_kernels(shape=(25, 1600), rounds=15, number=20):
 
 def machine(torch=None):
     """A few lines describing the machine, for the top of a benchmark's output."""
+    import casadi as ca
+    import numpy as np
+    import scipy
+    from threadpoolctl import threadpool_info
+
     from sysid_deep.numpy_eval import compiler as _mxeval
 
     cpu = "unknown"

@@ -30,7 +30,7 @@ import os
 import sys
 import time
 
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+import _machine  # noqa: F401  (first: one BLAS thread, the repository importable)
 
 import numpy as np  # noqa: E402
 from _machine import machine  # noqa: E402

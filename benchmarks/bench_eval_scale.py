@@ -8,23 +8,15 @@ afresh on every allocation), with the page faults per evaluation. Shows why time
 iteration grew faster than the frames at 25600 frames (docs/performance.md).
 """
 
-import os
 
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+import _machine  # noqa: F401  (first: one BLAS thread, the repository importable)
 
 import argparse  # noqa: E402
 import contextlib  # noqa: E402
 import resource  # noqa: E402
-import sys  # noqa: E402
 import time  # noqa: E402
-from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
-
-HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE.parent))
-sys.path.insert(0, str(HERE))
 
 from sysid_deep.networks import AutoencoderNARX  # noqa: E402
 from sysid_deep.numpy_eval import NumpyFunction  # noqa: E402

@@ -9,20 +9,13 @@ pool.  Prints results; asserts nothing except agreement of the outputs.
 Run with ``python benchmarks/bench_numpy_eval.py [--repeat R] [--number N]``.
 """
 
-import os
 
-# Must be set before numpy loads its BLAS; threadpoolctl below is the
-# run-time guard for BLAS builds that ignore the variables.
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-os.environ.setdefault("OMP_NUM_THREADS", "1")
-os.environ.setdefault("MKL_NUM_THREADS", "1")
+import _machine  # noqa: F401  (first: one BLAS thread, the repository importable)
 
 import argparse  # noqa: E402
 import statistics  # noqa: E402
-import sys  # noqa: E402
 import time  # noqa: E402
 from contextlib import nullcontext  # noqa: E402
-from pathlib import Path  # noqa: E402
 
 import casadi as ca  # noqa: E402
 import numpy as np  # noqa: E402
@@ -32,7 +25,6 @@ try:
 except ImportError:  # pragma: no cover - env vars above still apply
     threadpool_limits = None
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from sysid_deep.numpy_eval import NumpyFunction  # noqa: E402
 
 LAYERS = [50, 25, 12, 6, 2, 6, 12, 25, 50]

@@ -14,24 +14,18 @@ CPU time is the cost, and the load average is printed beside both.
 
 import os
 
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+import _machine  # noqa: F401  (first: one BLAS thread, the repository importable)
 
 import argparse  # noqa: E402
 import json  # noqa: E402
-import sys  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE.parent))
-sys.path.insert(0, str(HERE))
-
 from sysid_deep import reproduction  # noqa: E402
 from sysid_deep.paper import DEEP_VARIANTS  # noqa: E402
 
-from _machine import machine  # noqa: E402
+from _machine import HERE, machine  # noqa: E402
 
 
 def _tol(text):

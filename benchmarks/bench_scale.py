@@ -19,10 +19,8 @@ the log-log figure of docs/performance.md. Long: the 25600-frame size takes minu
 run it with ``nice`` on a shared machine.
 """
 
-import os
 
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+import _machine  # noqa: F401  (first: one BLAS thread, the repository importable)
 
 import argparse  # noqa: E402
 import json  # noqa: E402
@@ -32,13 +30,8 @@ import sys  # noqa: E402
 import time  # noqa: E402
 import tracemalloc  # noqa: E402
 import warnings  # noqa: E402
-from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
-
-HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE.parent))
-sys.path.insert(0, str(HERE))
 
 SIZES = ["400x51", "1600x51", "6400x51", "25600x51", "1600x128"]
 

@@ -15,23 +15,15 @@ The rule in ``sysid_deep.optimizers`` also scores the starting point (iteration 
 here the first record is iteration 1, which can only delay a stop by one record.
 """
 
-import os
 
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+import _machine  # noqa: F401  (first: one BLAS thread, the repository importable)
 
 import argparse  # noqa: E402
 import itertools  # noqa: E402
-import sys  # noqa: E402
 import warnings  # noqa: E402
 from bisect import bisect_right  # noqa: E402
-from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
-
-HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE.parent))
-sys.path.insert(0, str(HERE))
 
 import sysid_deep as sd  # noqa: E402
 import sysid_deep.deep as deep  # noqa: E402

@@ -17,21 +17,13 @@ tracemalloc; frames as given excluded) against the uint8 frames, and FIT_1 / FIT
 on the test record. CPU times, since the machine is shared.
 """
 
-import os
 
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+import _machine  # noqa: F401  (first: one BLAS thread, the repository importable)
 
 import argparse  # noqa: E402
-import sys  # noqa: E402
 import time  # noqa: E402
 import tracemalloc  # noqa: E402
 import warnings  # noqa: E402
-from pathlib import Path  # noqa: E402
-
-HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE.parent))
-sys.path.insert(0, str(HERE))
 
 import sysid_deep as sd  # noqa: E402
 from sysid_deep.experiments import TEST_SEED_OFFSET, VALIDATION_SEED_OFFSET  # noqa: E402

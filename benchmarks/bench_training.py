@@ -27,19 +27,13 @@ Run with ``python benchmarks/bench_training.py`` (``--help`` for options). torch
 optional (the ``bench`` extra); without it the torch rows are skipped.
 """
 
-import os
 
-# Must be set before numpy, scipy or torch load their BLAS / OpenMP runtimes;
-# threadpoolctl below is the run-time guard for libraries that ignore them.
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+import _machine  # noqa: F401  (first: one BLAS thread, the repository importable)
 
 import argparse  # noqa: E402
 import statistics  # noqa: E402
-import sys  # noqa: E402
 import time  # noqa: E402
 import warnings  # noqa: E402
-from pathlib import Path  # noqa: E402
 
 import casadi as ca  # noqa: E402
 import numpy as np  # noqa: E402
@@ -47,10 +41,6 @@ import scipy  # noqa: E402
 import scipy.optimize  # noqa: E402, F401  (load scipy's BLAS before pinning threads)
 import sklearn  # noqa: E402, F401
 from threadpoolctl import threadpool_limits  # noqa: E402
-
-HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE.parent))
-sys.path.insert(0, str(HERE))
 
 import sysid_deep as sd  # noqa: E402
 from sysid_deep.numpy_eval import NumpyFunction, numpy_or_casadi  # noqa: E402
