@@ -17,6 +17,7 @@ Ctrl-C with a warning instead of losing the run.
 
 import ctypes
 import ctypes.util
+import os
 import platform
 import time
 from bisect import bisect_right
@@ -447,6 +448,28 @@ class _Stop(Exception):
 # in a process that has freed large arrays: mmap 32 MB (its cap), trim twice that
 _M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
 _GLIBC_SETTLED_MMAP, _GLIBC_SETTLED_TRIM = 32 << 20, 64 << 20
+# where a process's own thresholds come from: the tunable, else its legacy variable
+_MALLOC_ENV = {_M_MMAP_THRESHOLD: ("glibc.malloc.mmap_threshold", "MALLOC_MMAP_THRESHOLD_"),
+               _M_TRIM_THRESHOLD: ("glibc.malloc.trim_threshold", "MALLOC_TRIM_THRESHOLD_")}
+
+
+def _malloc_thresholds_set(environ=None):
+    """The malloc thresholds the environment sets, ``{mallopt parameter: bytes}``.
+
+    glibc reads them at start-up from ``GLIBC_TUNABLES`` (``glibc.malloc.mmap_threshold``,
+    ``glibc.malloc.trim_threshold``) or, failing that, from ``MALLOC_MMAP_THRESHOLD_``
+    and ``MALLOC_TRIM_THRESHOLD_``; a value glibc would not parse is left out.
+    """
+    environ = os.environ if environ is None else environ
+    tunables = dict(item.split("=", 1) for item in environ.get("GLIBC_TUNABLES", "").split(":") if "=" in item)
+    found = {}
+    for param, (tunable, legacy) in _MALLOC_ENV.items():
+        value = tunables.get(tunable, environ.get(legacy))
+        try:
+            found[param] = int(value, 0)
+        except (TypeError, ValueError):
+            pass
+    return found
 
 
 @contextmanager
@@ -458,10 +481,12 @@ def _large_arrays_reused():
     evaluation of a long record (activations of 50 x 4N float64 values, 41 MB at
     25600 frames) pays page faults again: 6-12 thousand per evaluation, and half of
     its time in the kernel (docs/performance.md). Within a training run the
-    thresholds are raised, so freed arrays are reused; afterwards they are set to
-    where glibc's own rule settles in a process that has freed large arrays (setting
-    them turns that rule off, so it cannot be handed back), and the memory kept is
-    returned to the system. Elsewhere this does nothing.
+    thresholds are raised, so freed arrays are reused; afterwards each is set back to
+    the process's own value: the one its environment gives (``GLIBC_TUNABLES`` or
+    ``MALLOC_*_THRESHOLD_``), else where glibc's dynamic rule settles in a process
+    that has freed large arrays (setting a threshold turns that rule off, so it
+    cannot be handed back); the memory kept is returned to the system. Elsewhere
+    this does nothing.
     """
     mallopt = trim = None
     if platform.system() == "Linux" and platform.libc_ver()[0] == "glibc":
@@ -470,16 +495,16 @@ def _large_arrays_reused():
             mallopt, trim = libc.mallopt, libc.malloc_trim
         except (OSError, AttributeError):  # pragma: no cover - an unusual libc
             pass
+    own = {_M_MMAP_THRESHOLD: _GLIBC_SETTLED_MMAP, _M_TRIM_THRESHOLD: _GLIBC_SETTLED_TRIM,
+           **_malloc_thresholds_set()}
     # each threshold that was raised is set back, also when the other one was refused
     raised = [] if mallopt is None else [
-        (param, settled) for param, settled in ((_M_MMAP_THRESHOLD, _GLIBC_SETTLED_MMAP),
-                                                (_M_TRIM_THRESHOLD, _GLIBC_SETTLED_TRIM))
-        if mallopt(param, 1 << 30)]
+        (param, own[param]) for param in (_M_MMAP_THRESHOLD, _M_TRIM_THRESHOLD) if mallopt(param, 1 << 30)]
     try:
         yield
     finally:
-        for param, settled in raised:
-            mallopt(param, settled)
+        for param, value in raised:
+            mallopt(param, value)
         if raised:
             trim(0)
 

@@ -168,9 +168,33 @@ def test_raised_malloc_thresholds_are_set_back_even_when_one_is_refused(monkeypa
     monkeypatch.setattr(platform, "system", lambda: "Linux")
     monkeypatch.setattr(platform, "libc_ver", lambda *a, **k: ("glibc", "2.36"))
     monkeypatch.setattr(ctypes, "CDLL", lambda name: FakeLibc())
+    for var in ("GLIBC_TUNABLES", "MALLOC_MMAP_THRESHOLD_", "MALLOC_TRIM_THRESHOLD_"):
+        monkeypatch.delenv(var, raising=False)
     with pytest.raises(RuntimeError, match="inside"):
         with optimizers._large_arrays_reused():
             raise RuntimeError("inside")
     settled = {-3: 32 << 20, -1: 64 << 20}
     after = calls[2:]
     assert after == [(p, settled[p]) for p in (-3, -1) if p in accepted] + ([("trim", 0)] if accepted else [])
+    # a threshold the environment sets is the process's own: it is the one set back
+    calls.clear()
+    monkeypatch.setenv("MALLOC_TRIM_THRESHOLD_", "131072")
+    monkeypatch.setenv("GLIBC_TUNABLES", "glibc.malloc.mmap_threshold=0x20000:glibc.malloc.arena_max=2")
+    with optimizers._large_arrays_reused():
+        pass
+    own = {-3: 0x20000, -1: 131072}
+    assert calls[2:] == [(p, own[p]) for p in (-3, -1) if p in accepted] + ([("trim", 0)] if accepted else [])
+
+
+@pytest.mark.parametrize("environ, expected", [
+    ({}, {}),
+    ({"MALLOC_MMAP_THRESHOLD_": "65536"}, {-3: 65536}),
+    ({"MALLOC_TRIM_THRESHOLD_": "0x1000", "MALLOC_MMAP_THRESHOLD_": "lots"}, {-1: 4096}),
+    # the tunable wins over the legacy variable, as in glibc
+    ({"GLIBC_TUNABLES": "glibc.malloc.trim_threshold=10", "MALLOC_TRIM_THRESHOLD_": "20"}, {-1: 10}),
+    ({"GLIBC_TUNABLES": "glibc.malloc.mmap_threshold=1:bogus"}, {-3: 1}),
+])
+def test_malloc_thresholds_from_the_environment(environ, expected):
+    from sysid_deep.optimizers import _malloc_thresholds_set
+
+    assert _malloc_thresholds_set(environ) == expected
