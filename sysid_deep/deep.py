@@ -146,11 +146,13 @@ class DeepDynamicalModel(DynamicModel):
         objective for its line search and memory; each round starts a fresh memory from
         the previous round's parameters). The plateau rule and ``max_iter`` count the
         iterations of all rounds; the rule is checked at the end of each round, on the
-        validation cost when ``validation_data`` is given, else on the round's training
-        cost. With validation data the parameters of the round best on it are kept
-        (``patience`` does not apply within a round: rounds are short, and the plateau
-        rule ends the training); without, those of the last round, whose windows' cost
-        is then the score that compares restarts. None (default) trains on the full
+        validation cost when ``validation_data`` is given, else on the training cost of
+        one fixed draw of windows (the same for every round and restart, so the costs
+        compared are like for like). With validation data the parameters of the round
+        best on it are kept (``patience`` does not apply within a round: rounds are
+        short, and the plateau rule ends the training); without, those of the last
+        round, whose cost on the fixed windows is then the stage's ``fun`` and the
+        score that compares restarts. None (default) trains on the full
         batch; a window covering the record (one window of ``N`` samples,
         ``resample_every >= max_iter``) is the full batch.
     n_subsequences : int, default 16
@@ -317,8 +319,12 @@ class DeepDynamicalModel(DynamicModel):
         return CostGraph(self.net_, X, U, r, self.n_outputs_, stage.cost, stage.loss_horizon, w_fixed, free,
                          X_input, stride)
 
-    def _restart(self, r, seed, n, ae_blocks, Z0, data):
-        """Train restart ``r`` of ``n`` from the NARX initialisation of ``seed``."""
+    def _restart(self, r, seed, n, ae_blocks, Z0, data, score_seed):
+        """Train restart ``r`` of ``n`` from the NARX initialisation of ``seed``.
+
+        ``score_seed``: the seed of subsequence training's scoring windows, the same
+        for every restart.
+        """
         net, Us = self.net_, data[1]
         rng = np.random.default_rng(int(seed))
         w0 = net.layout.pack({**ae_blocks, **init_narx(net, Z0, None if Us is None else Us.T, rng)})
@@ -327,7 +333,7 @@ class DeepDynamicalModel(DynamicModel):
         X_in = None if not self.denoising else (
             data[0] + float(self.denoising) * np.random.default_rng([int(seed), 1]).standard_normal(data[0].shape))
         # and a third for the windows of subsequence training
-        windows = np.random.default_rng([int(seed), 2])
+        windows = (np.random.default_rng([int(seed), 2]), int(score_seed))
         return (r,) + self._train(w0, *data, label, X_in, windows)
 
     def _restarts(self, seeds, ae_blocks, Z0, data):
@@ -341,20 +347,21 @@ class DeepDynamicalModel(DynamicModel):
 
         n = len(seeds)
         if n == 1 or effective_n_jobs(self.n_jobs) == 1:
-            return (self._restart(r, seed, n, ae_blocks, Z0, data) for r, seed in enumerate(seeds))
+            return (self._restart(r, seed, n, ae_blocks, Z0, data, seeds[0]) for r, seed in enumerate(seeds))
         # workers show no progress bars of their own (they would overwrite each other)
         quiet = clone(self).set_params(verbose=max(int(self.verbose) - 1, 0))
         for k, v in vars(self).items():
             if k.endswith("_"):
                 setattr(quiet, k, v)
-        jobs = (delayed(quiet._restart)(r, seed, n, ae_blocks, Z0, data) for r, seed in enumerate(seeds))
+        jobs = (delayed(quiet._restart)(r, seed, n, ae_blocks, Z0, data, seeds[0]) for r, seed in enumerate(seeds))
         return Parallel(n_jobs=self.n_jobs, verbose=5 if self.verbose else 0)(jobs)
 
     def _train(self, w0, X, U, r, X_val, U_val, r_val, label, X_in=None, windows=None):
         """Run the training stages from ``w0``; returns the parameters and stage results.
 
         ``X_in``: the corrupted encoder inputs of a denoising auto-encoder (None: ``X``);
-        ``windows``: the generator of subsequence training's windows.
+        ``windows``: the generator of subsequence training's windows and the seed of
+        its scoring windows.
         """
         net = self.net_
         lay = net.layout
@@ -391,30 +398,40 @@ class DeepDynamicalModel(DynamicModel):
                 break
         return w, results
 
-    def _train_windows(self, w, data, stage, free, validation, rng, opts):
+    def _train_windows(self, w, data, stage, free, validation, windows, opts):
         """One stage on random subsequences: rounds of ``resample_every`` iterations.
 
-        Returns the parameters and one TrainingResult for the whole stage (histories
-        joined, iterations counted over the rounds).
+        ``windows``: the generator of the rounds' windows and the seed of the scoring
+        windows. Returns the parameters and one TrainingResult for the whole stage
+        (histories joined, iterations counted over the rounds).
         """
         X, U, r, X_in = data
+        rng, score_seed = windows
         N, L, B = X.shape[0], min(int(self.subsequence_length), X.shape[0]), int(self.n_subsequences)
         max_iter, every = int(self.max_iter), int(self.resample_every)
         plateau = None if opts["plateau"] is None else PlateauRule(*opts["plateau"])
         opts = {**opts, "plateau": None, "patience": None}
         label = opts.pop("label")
-        rounds, done, best, stopped = [], 0, (np.inf, w, np.nan), False
-        while True:
+
+        def graph(rng):
             # time-major: row t * B + b is time t of window b (CostGraph's stride)
             rows = (rng.integers(0, N - L + 1, size=B)[None, :] + np.arange(L)[:, None]).ravel()
-            g = self._graph(X[rows], None if U is None else U[rows], r[rows], stage, w, free,
-                            None if X_in is None else X_in[rows], stride=B)
+            return self._graph(X[rows], None if U is None else U[rows], r[rows], stage, w, free,
+                               None if X_in is None else X_in[rows], stride=B)
+
+        # without validation data every round is scored on the same windows (drawn
+        # alike for every restart), so the plateau rule and the restarts compare like
+        # with like; a round's own windows change from round to round
+        scoring = None if validation is not None else numpy_or_casadi(graph(np.random.default_rng([score_seed, 3])).cost)
+        rounds, done, best, stopped = [], 0, (np.inf, w, np.nan), False
+        while True:
+            g = graph(rng)
             res = minimize(Problem(g.cost, g.cost_grad_terms, g.terms, validation), w[g.free], self.solver,
                            max_iter=min(every, max_iter - done), label=f"{label} round {len(rounds) + 1}", **opts)
             w = g.full(res.x)
             done += res.nit
             rounds.append(res)
-            score = res.validation_cost if validation is not None else res.fun
+            score = res.validation_cost if validation is not None else float(scoring(res.x)[0].ravel()[0])
             if score < best[0]:
                 best = (score, w, res.fun)
             if res.interrupted or res.recovered or done >= max_iter or res.nit == 0:
@@ -422,8 +439,9 @@ class DeepDynamicalModel(DynamicModel):
             if plateau is not None and plateau.update(done, score):
                 stopped = True
                 break
-        # with validation data the best round is kept, and its own cost is reported with it
-        fun = rounds[-1].fun
+        # with validation data the best round is kept, and its own cost is reported with
+        # it; without, the last round's parameters and their cost on the scoring windows
+        fun = score
         if validation is not None:
             w, fun = best[1], best[2]
         vcost = best[0] if validation is not None else np.nan

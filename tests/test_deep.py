@@ -477,6 +477,52 @@ def test_subsequence_result_reports_the_cost_of_the_round_it_keeps(bar_data, mon
     assert res.fun == best[0]
 
 
+@pytest.mark.filterwarnings("ignore::sysid_deep.ConvergenceWarning")
+def test_subsequence_rounds_without_validation_are_scored_on_the_same_windows(bar_data, monkeypatch):
+    """Without validation data the plateau rule and the restarts compare costs on one fixed draw of windows."""
+    import sysid_deep.deep as deep_module
+    from sysid_deep.optimizers import PlateauRule
+
+    graphs, xs, scores = [], [], []
+    make_graph, minimize, update = deep_module.DeepDynamicalModel._graph, deep_module.minimize, PlateauRule.update
+
+    def graph(self, X, *args, **kwargs):
+        graphs.append((X, make_graph(self, X, *args, **kwargs)))
+        return graphs[-1][1]
+
+    def recording(*args, **kwargs):
+        res = minimize(*args, **kwargs)
+        xs.append(res.x)
+        return res
+
+    def scored(self, it, cost):
+        scores.append(cost)
+        return update(self, it, cost)
+
+    monkeypatch.setattr(deep_module.DeepDynamicalModel, "_graph", graph)
+    monkeypatch.setattr(deep_module, "minimize", recording)
+    monkeypatch.setattr(PlateauRule, "update", scored)
+    train, _ = bar_data
+    m = sd.DeepDynamicalModel(pca_components=8, hidden=(6,), narx_hidden=(4,), max_iter=30, subsequence_length=12,
+                              n_subsequences=3, resample_every=10, plateau_tol=1e-12, n_restarts=2, random_state=0,
+                              verbose=0).fit(train)
+    # per restart: the scoring windows, then one graph per round (3 rounds, the last
+    # one ends on max_iter before the rule is asked)
+    assert len(graphs) == 2 * 4 and len(xs) == 6 and len(scores) == 2 * 2
+    score_X = [graphs[0][0], graphs[4][0]]
+    np.testing.assert_array_equal(score_X[0], score_X[1])  # the same windows for both restarts
+    assert not any(np.array_equal(score_X[0], X) for X, _ in graphs[1:4] + graphs[5:8])
+    for restart in range(2):
+        scoring = graphs[4 * restart][1]
+        for k in range(2):
+            x = xs[3 * restart + k]
+            assert scores[2 * restart + k] == pytest.approx(float(np.asarray(scoring.cost(x)).ravel()[0]), rel=1e-12)
+    # the restarts compete on those windows too: the stage's fun is the cost there
+    for restart in range(2):
+        expected = float(np.asarray(graphs[4 * restart][1].cost(xs[3 * restart + 2])).ravel()[0])
+        assert m.restart_scores_[restart] == pytest.approx(expected, rel=1e-12)
+
+
 @pytest.mark.parametrize("name,bad,exc", [("subsequence_length", 0, ValueError), ("subsequence_length", 2.5, TypeError),
                                           ("n_subsequences", 0, ValueError), ("resample_every", "10", TypeError)])
 def test_subsequence_settings_are_checked(bar_data, name, bad, exc):
