@@ -19,9 +19,8 @@ from .base import DynamicModel
 from .checks import check_choice, check_flags, check_int, check_positive, check_random_state
 from .exceptions import ConvergenceWarning, DataError, warn_external
 from .networks import AutoencoderNARX
-from .numpy_eval import numpy_or_casadi
 from .objectives import CostGraph
-from .optimizers import HESSIANS, SOLVERS, PlateauRule, Problem, TrainingResult, minimize
+from .optimizers import HESSIANS, SOLVERS, PlateauRule, TrainingResult, minimize
 from .predictor import regressor, rollout
 from .pretraining import init_narx, narx_output_layer, pretrain_autoencoder
 from .stages import training_stages
@@ -311,8 +310,8 @@ class DeepDynamicalModel(DynamicModel):
         self.training_result_ = self.stage_results_[-1]
         self.restart_scores_ = np.array(scores)
         _warn_once(all_results, self.max_iter)
-        terms = CostGraph(net, X, Us, residual, self.n_outputs_, "joint").terms
-        vp, vr = numpy_or_casadi(terms)(self.params_)
+        terms = CostGraph(net, X, Us, residual, self.n_outputs_, "joint").evaluator("terms")
+        vp, vr = terms(self.params_)
         self.V_P_, self.V_R_ = float(vp.ravel()[0]), float(vr.ravel()[0])
 
     def _graph(self, X, U, r, stage, w_fixed=None, free=None, X_input=None, stride=1):
@@ -373,7 +372,7 @@ class DeepDynamicalModel(DynamicModel):
                 w = self._refit_narx_output(w, X, U)
             validation = None
             if X_val is not None:
-                vfun = numpy_or_casadi(self._graph(X_val, U_val, r_val, stage, w, free).cost_terms)
+                vfun = self._graph(X_val, U_val, r_val, stage, w, free).evaluator("cost_terms")
 
                 def validation(x, vfun=vfun):
                     J, vp = vfun(x)
@@ -387,8 +386,7 @@ class DeepDynamicalModel(DynamicModel):
             )
             if self.subsequence_length is None:
                 g = self._graph(X, U, r, stage, w, free, X_in)
-                res = minimize(Problem(g.cost, g.cost_grad_terms, g.terms, validation), w[g.free], self.solver,
-                               max_iter=int(self.max_iter), **opts)
+                res = minimize(g.problem(validation), w[g.free], self.solver, max_iter=int(self.max_iter), **opts)
                 w = g.full(res.x)
             else:
                 w, res = self._train_windows(w, (X, U, r, X_in), stage, free, validation, windows, opts)
@@ -422,12 +420,12 @@ class DeepDynamicalModel(DynamicModel):
         # without validation data every round is scored on the same windows (drawn
         # alike for every restart), so the plateau rule and the restarts compare like
         # with like; a round's own windows change from round to round
-        scoring = None if validation is not None else numpy_or_casadi(graph(np.random.default_rng([score_seed, 3])).cost)
+        scoring = None if validation is not None else graph(np.random.default_rng([score_seed, 3])).evaluator("cost")
         rounds, done, best, stopped = [], 0, (np.inf, w, np.nan), False
         while True:
             g = graph(rng)
-            res = minimize(Problem(g.cost, g.cost_grad_terms, g.terms, validation), w[g.free], self.solver,
-                           max_iter=min(every, max_iter - done), label=f"{label} round {len(rounds) + 1}", **opts)
+            res = minimize(g.problem(validation), w[g.free], self.solver, max_iter=min(every, max_iter - done),
+                           label=f"{label} round {len(rounds) + 1}", **opts)
             w = g.full(res.x)
             done += res.nit
             rounds.append(res)

@@ -21,6 +21,8 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
+from .numpy_eval import numpy_or_casadi
+from .optimizers import Problem
 from .predictor import rollout
 
 __all__ = ["CostGraph", "KINDS"]
@@ -98,13 +100,25 @@ class CostGraph:
         x = ca.MX.sym("x", len(free))
         P = net.layout.unpack(_assemble(self.w_fixed, free, x))
 
-        Xc = ca.DM(np.ascontiguousarray(X.T))
-        Uc = None if U is None else ca.DM(np.ascontiguousarray(U.T))
+        # the record enters the graph as inputs fed at each evaluation, not as constants:
+        # building a CasADi constant from numpy costs 0.1-0.7 us per element, most of the
+        # setup of a long record (docs/performance.md)
+        data = {"X": X.T} if X_input is None else {"X": X.T, "X_input": X_input.T}
+        if U is not None:
+            data["U"] = U.T
+        horizon = int(loss_horizon)
+        if horizon > 1:
+            data["targets"] = np.hstack([X.T[:, (n - 1 + j) * s :] for j in range(1, horizon + 1)])
+        # own read-only copies: the compiled graph may keep derived arrays of them
+        self.data = {k: np.array(v, dtype=float, order="C") for k, v in data.items()}
+        for v in self.data.values():
+            v.setflags(write=False)
+        syms = {k: ca.MX.sym(k, *v.shape) for k, v in self.data.items()}
+        Xc, Uc = syms["X"], syms.get("U")
         r = np.asarray(residual, dtype=float)
-        Z = net.encoder(P, Xc if X_input is None else ca.DM(np.ascontiguousarray(X_input.T)))
+        Z = net.encoder(P, syms.get("X_input", Xc))
         V_R = ca.log((ca.sumsqr(Xc - net.decoder(P, Z)) + r.sum()) / (2.0 * N * n_pixels))
 
-        horizon = int(loss_horizon)
         preds = rollout(lambda Phi: net.step(P, Phi), Z, Uc, n, horizon, s)
         # one decoder call and one error sum for every horizon: one product per layer
         # and one reduction instead of k (docs/performance.md)
@@ -114,32 +128,78 @@ class CostGraph:
         if horizon == 1:
             V_Pk = V_P
         else:
-            targets = np.hstack([X.T[:, (n - 1 + j) * s :] for j in range(1, horizon + 1)])
+            targets = syms["targets"]
             res = sum(r[(n - 1 + j) * s :].sum() for j in range(1, horizon + 1))
-            V_Pk = ca.log((ca.sumsqr(ca.DM(targets) - dec) + res) / (2.0 * targets.shape[1] * n_pixels))
+            V_Pk = ca.log((ca.sumsqr(targets - dec) + res) / (2.0 * targets.shape[1] * n_pixels))
         J = {"joint": V_R + V_Pk, "reconstruction": V_R, "prediction": V_Pk}[kind]
         self._x, self._J, self._VP, self._VR = x, J, V_P, V_R
+        self._syms = list(syms.values())
 
     # the Functions are built on first use: a validation graph needs no gradient, and
     # building one costs about 50 ms of the setup of a pendulum run
-    @cached_property
-    def cost(self):
-        """``x -> J``, the training cost over the free parameters."""
-        return ca.Function("cost", [self._x], [self._J], ["x"], ["J"])
-
-    @cached_property
-    def terms(self):
-        """``x -> (V_P, V_R)``, the paper's costs (V_P one-step whatever ``loss_horizon``)."""
-        return ca.Function("terms", [self._x], [self._VP, self._VR], ["x"], ["V_P", "V_R"])
+    _OUTPUTS = {
+        "cost": ["J"], "terms": ["V_P", "V_R"], "cost_grad": ["J", "grad"],
+        "cost_grad_terms": ["J", "grad", "V_P", "V_R"], "cost_terms": ["J", "V_P"],
+    }
 
     @cached_property
     def _grad(self):
         return ca.gradient(self._J, self._x)
 
+    def _function(self, name):
+        """``(x, *data) -> outputs``: the graph with the record as inputs."""
+        key = f"_fn_{name}"
+        if key not in self.__dict__:
+            nodes = {"J": self._J, "V_P": self._VP, "V_R": self._VR}
+            outs = self._OUTPUTS[name]
+            exprs = [self._grad if o == "grad" else nodes[o] for o in outs]
+            self.__dict__[key] = ca.Function(f"{name}_graph", [self._x, *self._syms], exprs,
+                                             ["x", *self.data], outs)
+        return self.__dict__[key]
+
+    def _embedded(self, name):
+        # x -> outputs, the record embedded as constants (for CasADi's own use: IPOPT's
+        # exact Hessian, symbolic calls); the numeric fast path is ``evaluator``
+        f = self._function(name)
+        x = ca.MX.sym("x", self._x.shape[0])
+        outs = f.call([x, *(ca.DM(v) for v in self.data.values())])
+        return ca.Function(name, [x], outs, ["x"], self._OUTPUTS[name])
+
+    def evaluator(self, name):
+        """The numeric fast path of one Function: ``x -> outputs`` with numpy arrays.
+
+        Parameters
+        ----------
+        name : {"cost", "terms", "cost_grad", "cost_grad_terms", "cost_terms"}
+            Which Function (the attributes of the same name).
+
+        Returns
+        -------
+        callable
+            ``f(x)`` returning the outputs as a tuple of 2-D float64 arrays; the graph is
+            compiled once (:func:`sysid_deep.numpy_eval.numpy_or_casadi`) and fed the
+            record at each call. ``f.function`` is the CasADi Function of ``x`` alone.
+        """
+        key = f"_ev_{name}"
+        if key not in self.__dict__:
+            self.__dict__[key] = _Fed(numpy_or_casadi(self._function(name)), self.data.values(),
+                                      lambda: getattr(self, name))
+        return self.__dict__[key]
+
+    @cached_property
+    def cost(self):
+        """``x -> J``, the training cost over the free parameters."""
+        return self._embedded("cost")
+
+    @cached_property
+    def terms(self):
+        """``x -> (V_P, V_R)``, the paper's costs (V_P one-step whatever ``loss_horizon``)."""
+        return self._embedded("terms")
+
     @cached_property
     def cost_grad(self):
         """``x -> (J, dJ/dx)``, the cost and its exact gradient."""
-        return ca.Function("cost_grad", [self._x], [self._J, self._grad], ["x"], ["J", "grad"])
+        return self._embedded("cost_grad")
 
     @cached_property
     def cost_grad_terms(self):
@@ -148,13 +208,28 @@ class CostGraph:
         The training history's terms are nodes of the gradient's graph, so they come
         with every evaluation at no cost.
         """
-        return ca.Function("cost_grad_terms", [self._x], [self._J, self._grad, self._VP, self._VR],
-                           ["x"], ["J", "grad", "V_P", "V_R"])
+        return self._embedded("cost_grad_terms")
 
     @cached_property
     def cost_terms(self):
         """``x -> (J, V_P)`` in one forward pass (what a validation monitor needs)."""
-        return ca.Function("cost_terms", [self._x], [self._J, self._VP], ["x"], ["J", "V_P"])
+        return self._embedded("cost_terms")
+
+    def problem(self, validation=None):
+        """The training problem on this graph, evaluated on the fast path.
+
+        Parameters
+        ----------
+        validation : callable, optional
+            ``x -> (cost, V_P)`` on validation data (see :class:`sysid_deep.optimizers.Problem`).
+
+        Returns
+        -------
+        Problem
+            Cost, gradient and terms from :meth:`evaluator`.
+        """
+        return Problem(self.evaluator("cost"), self.evaluator("cost_grad_terms"), self.evaluator("terms"),
+                       validation)
 
     def full(self, x):
         """Assemble the full parameter vector from the free parameters.
@@ -172,6 +247,23 @@ class CostGraph:
         w = self.w_fixed.copy()
         w[self.free] = np.asarray(x, dtype=float).ravel()
         return w
+
+
+class _Fed:
+    """A compiled graph of ``(x, *data)`` called as a function of ``x``: the data fed at each call."""
+
+    def __init__(self, compiled, data, function):
+        self._compiled, self._data, self._function = compiled, tuple(data), function
+        self.n_out = compiled.n_out
+        self.shapes_in, self.shapes_out = compiled.shapes_in[:1], compiled.shapes_out
+
+    @property
+    def function(self):
+        """The CasADi Function of ``x`` alone (the record embedded; built on first use)."""
+        return self._function()
+
+    def __call__(self, x):
+        return self._compiled(x, *self._data)
 
 
 def _assemble(w_fixed, free, x):

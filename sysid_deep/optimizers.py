@@ -82,13 +82,18 @@ class Problem:
 
     Parameters
     ----------
-    cost : casadi.Function
+    cost : casadi.Function or evaluator
         ``x -> J`` (the graph; IPOPT's exact-Hessian path uses it directly).
-    cost_grad : casadi.Function
+    cost_grad : casadi.Function or evaluator
         ``x -> (J, dJ/dx)`` of the same graph, or ``x -> (J, dJ/dx, V_P, V_R)``
         (then ``terms`` is evaluated only for points never evaluated).
-    terms : casadi.Function, optional
+    terms : casadi.Function or evaluator, optional
         ``x -> (V_P, V_R)`` for the progress display and history.
+
+        A CasADi Function is compiled for numpy (:func:`sysid_deep.numpy_eval.numpy_or_casadi`);
+        an evaluator (:meth:`sysid_deep.objectives.CostGraph.evaluator`: numpy arrays
+        in and out, ``n_out``, ``shapes_in`` and its CasADi Function as ``function``)
+        is used as it is.
     validation : callable, optional
         ``x -> (cost, V_P)`` on validation data: the cost (lower is better) enables
         keeping the best point and early stopping; ``V_P`` gives the validation
@@ -103,24 +108,28 @@ class Problem:
     """
 
     def __init__(self, cost, cost_grad, terms=None, validation=None):
-        self.cost = cost
-        self.n = cost.size1_in(0)
-        self._fg = numpy_or_casadi(cost_grad)
         self._cost, self._terms_f = cost, terms
+        self.n = cost.size1_in(0) if isinstance(cost, ca.Function) else cost.shapes_in[0][0]
+        self._fg = _numeric(cost_grad)
         # a cost_grad with the outputs (J, grad, V_P, V_R) gives the terms of every
         # evaluated point; the history asks for them at the last one
-        self._with_terms = cost_grad.n_out() == 4
+        self._with_terms = (cost_grad.n_out() if isinstance(cost_grad, ca.Function) else cost_grad.n_out) == 4
         self._last = None
         self.validation = validation
         self.nfev = 0
 
     @cached_property
+    def cost(self):
+        """The cost as a ``casadi.Function`` of ``x`` (what IPOPT's exact Hessian works on)."""
+        return self._cost if isinstance(self._cost, ca.Function) else self._cost.function
+
+    @cached_property
     def _f(self):
-        return numpy_or_casadi(self._cost)
+        return _numeric(self._cost)
 
     @cached_property
     def _terms(self):
-        return None if self._terms_f is None else numpy_or_casadi(self._terms_f)
+        return None if self._terms_f is None else _numeric(self._terms_f)
 
     def fun(self, x):
         """Evaluate the cost alone (line searches need no gradient).
@@ -180,6 +189,11 @@ class Problem:
             return np.nan, np.nan
         vp, vr = self._terms(x)
         return float(vp.ravel()[0]), float(vr.ravel()[0])
+
+
+def _numeric(f):
+    """A numpy callable for a CasADi Function (compiled once), or the evaluator given."""
+    return numpy_or_casadi(f) if isinstance(f, ca.Function) else f
 
 
 class PlateauRule:

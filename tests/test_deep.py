@@ -533,3 +533,21 @@ def test_subsequence_settings_are_checked(bar_data, name, bad, exc):
 def test_subsequence_shorter_than_the_loss_is_refused(bar_data):
     with pytest.raises(sd.DataError, match="subsequence_length=4 is too short"):
         sd.DeepDynamicalModel(pca_components=6, hidden=(4,), verbose=0, subsequence_length=4).fit(bar_data[0])
+
+
+def test_cost_graph_feeds_its_own_copy_of_the_record(tiny):
+    # the record is an input of the compiled graph, not constants: the evaluator equals
+    # CasADi's Function of x (the record embedded), and changing the caller's arrays
+    # afterwards changes nothing
+    net, X, U, r, w = tiny
+    X, U = X.copy(), U.copy()
+    g = CostGraph(net, X, U, r, n_pixels=40, kind="joint", loss_horizon=3)
+    fast = g.evaluator("cost_grad_terms")
+    ref = [np.asarray(v) for v in g.cost_grad_terms(w)]
+    before = fast(w)
+    for got, want in zip(before, ref):
+        np.testing.assert_allclose(got.reshape(want.shape), want, rtol=1e-12, atol=1e-14)
+    X += 1.0
+    U *= 2.0
+    assert all(np.array_equal(a, b) for a, b in zip(fast(w), before))
+    assert all(not v.flags.writeable for v in g.data.values())

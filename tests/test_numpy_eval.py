@@ -720,3 +720,35 @@ def test_large_dense_constants_are_read_exactly_and_in_order():
     # entries out of place would be off by O(1); products summed in another order by 1e-15
     np.testing.assert_allclose(out, C.T @ xv + (C * xv).sum(axis=1)[0], rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(out, np.array(f(xv)), rtol=1e-12, atol=1e-12)
+
+
+def test_data_fed_as_an_input_gives_the_values_of_embedded_constants():
+    # a weight gradient multiplies by the data's transpose: embedded as a constant it
+    # is stored contiguous at compile time; fed as a read-only input it is made
+    # contiguous once per array, so the two graphs agree bit for bit; a writeable
+    # input (which may change between calls) gets the transposed view, equal to rounding
+    rng = np.random.default_rng(0)
+    data = rng.standard_normal((5, 40))
+    W = ca.MX.sym("W", 3, 5)
+    D = ca.MX.sym("D", 5, 40)
+    J = ca.sumsqr(ca.tanh(ca.mtimes(W, D)))
+    fed = NumpyFunction(ca.Function("fed", [W, D], [J, ca.gradient(J, W)]))
+    Jc = ca.sumsqr(ca.tanh(ca.mtimes(W, ca.DM(data))))
+    const = NumpyFunction(ca.Function("const", [W], [Jc, ca.gradient(Jc, W)]))
+    w = rng.standard_normal((3, 5))
+    frozen = data.copy()
+    frozen.setflags(write=False)
+    ref = const(w)
+    for _ in range(2):  # the second call reuses the stored transpose
+        got = fed(w, frozen)
+        assert all(np.array_equal(a, b) for a, b in zip(got, ref))
+    writeable = data.copy()
+    np.testing.assert_allclose(fed(w, writeable)[1], ref[1], rtol=1e-13, atol=1e-15)
+    # a new array, or a writeable one changed between calls, is never served a stale transpose
+    writeable[:, 0] += 1.0
+    other = writeable.copy()
+    other.setflags(write=False)
+    Jn = ca.sumsqr(ca.tanh(ca.mtimes(W, ca.DM(other))))
+    expected = NumpyFunction(ca.Function("c2", [W], [Jn, ca.gradient(Jn, W)]))(w)[1]
+    np.testing.assert_array_equal(fed(w, other)[1], expected)
+    np.testing.assert_allclose(fed(w, writeable)[1], expected, rtol=1e-13, atol=1e-15)

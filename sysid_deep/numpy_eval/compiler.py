@@ -227,6 +227,28 @@ def _dot(a, b):
     return np.array([[np.vdot(a, b)]])
 
 
+class _TransposedOnce:
+    """``a.T`` of an input, made contiguous once per read-only array and then reused.
+
+    A transposed constant is stored contiguous at compile time (BLAS multiplies by it
+    faster than by a transposed view); data fed as an input gets the same once per
+    array. A writeable array may change between calls, so it gets the plain view.
+    """
+
+    def __init__(self):
+        self._last = (None, None)
+
+    def __call__(self, a):
+        if a.flags.writeable:
+            return a.T
+        last, t = self._last
+        if last is not a:
+            t = np.ascontiguousarray(a.T)
+            t.setflags(write=False)
+            self._last = (a, t)
+        return t
+
+
 def _bilin(A, x, y):
     return _dot(x, A @ y)
 
@@ -436,6 +458,8 @@ class _Compiler:
         self.root_members = {}
         self._const_cache = {}
         self.used_ops = set()
+        # values that are a whole input as given: vid -> input index
+        self.whole_inputs = {}
 
     # -- bookkeeping -------------------------------------------------------
     def emit(self, line):
@@ -807,6 +831,7 @@ class _Compiler:
         if offset == 0 and v.sp == full_sp:
             self.emit(f"{v.var} = a{i}")
             self.set_roots(v, [self.input_roots[i]])
+            self.whole_inputs[v.vid] = i
             return
         src = _Value(-1, f"a{i}")
         src.sp, src.shape = full_sp, (full_sp.size1(), full_sp.size2())
@@ -1081,6 +1106,12 @@ class _Compiler:
             val.setflags(write=False)
             v.const = val
             self.emit(f"{v.var} = {self.const(val)}")
+            self.set_roots(v, [self.new_root(external=True)])
+            return
+        if x.vid in self.whole_inputs and x.shape[0] > 1 and x.shape[1] > 1:
+            # the same for data fed as an input (a long record): stored contiguous once
+            # per array, as long as the array cannot change (read-only)
+            self.emit(f"{v.var} = {self.const(_TransposedOnce(), '_tr')}({x.var})")
             self.set_roots(v, [self.new_root(external=True)])
             return
         self.emit(f"{v.var} = {x.var}.T")
