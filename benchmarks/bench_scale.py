@@ -8,7 +8,9 @@ the frames as uint8 (as a video would arrive) and runs
 - the setup alone, ``identify(..., max_iter=0)``: PCA, pre-training, graphs;
 - the default ``identify(train, "joint", 2, validation_data=val)`` (training ends at
   the plateau; validation on 400 frames of the same size, so the per-iteration time
-  is the training record's);
+  is the training record's); a size written ``FRAMESxPIXELS:sub`` trains on random
+  subsequences instead (``SUBSEQUENCES``: 16 windows of 100 samples, 100 iterations a
+  round), to its plateau whatever ``--max-iter`` says;
 
 and prints the setup time (and the PCA's part of it), the time per iteration, the
 iterations to the plateau, the peak of memory allocated during identify (Python's
@@ -33,7 +35,10 @@ import warnings  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-SIZES = ["400x51", "1600x51", "6400x51", "25600x51", "1600x128"]
+SIZES = ["400x51", "1600x51", "6400x51", "6400x51:sub", "25600x51:sub", "1600x128"]
+#: subsequence training where the full batch no longer pays (``FRAMESxPIXELS:sub``):
+#: the settings of bench_subsequences.py, a round sees 1600 samples
+SUBSEQUENCES = {"subsequence_length": 100, "n_subsequences": 16, "resample_every": 100}
 
 
 def record(n_frames, size, seed):
@@ -49,7 +54,7 @@ def record(n_frames, size, seed):
     return sd.IdData(y8, d.u, d.Ts, name=d.name)
 
 
-def one(n_frames, size, max_iter=None, seed=0):
+def one(n_frames, size, max_iter=None, seed=0, subsequences=False):
     import sysid_deep as sd
     from sysid_deep import preprocessing
     from sysid_deep.experiments import TEST_SEED_OFFSET, VALIDATION_SEED_OFFSET
@@ -58,14 +63,16 @@ def one(n_frames, size, max_iter=None, seed=0):
     val = record(400, size, seed + VALIDATION_SEED_OFFSET)
     test = record(400, size, seed + TEST_SEED_OFFSET)
     rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    out = {"frames": n_frames, "size": size, "frames_MB": train.y_stored.nbytes / 2**20}
-    opts = {} if max_iter is None else {"max_iter": max_iter}
+    out = {"frames": n_frames, "size": size, "frames_MB": train.y_stored.nbytes / 2**20, "subsequences": subsequences}
+    opts = {} if max_iter is None or subsequences else {"max_iter": max_iter}
+    if subsequences:
+        opts.update(SUBSEQUENCES)
     t, c = time.perf_counter(), time.process_time()
     pca = preprocessing.PixelPCA(50).fit(train)
     out["pca_s"], out["pca_cpu_s"], out["pca_solver"] = time.perf_counter() - t, time.process_time() - c, pca.solver_
     del pca
     t, c = time.perf_counter(), time.process_time()
-    sd.identify(train, "joint", 2, validation_data=val, random_state=seed, verbose=0, max_iter=0)
+    sd.identify(train, "joint", 2, validation_data=val, random_state=seed, verbose=0, **{**opts, "max_iter": 0})
     out["setup_s"], out["setup_cpu_s"] = time.perf_counter() - t, time.process_time() - c
     t, c = time.perf_counter(), time.process_time()
     with warnings.catch_warnings():
@@ -76,7 +83,7 @@ def one(n_frames, size, max_iter=None, seed=0):
     # tracemalloc slows numpy's allocations many times over: the memory is measured on
     # a second, short run (the peak is in the setup and the first evaluations)
     tracemalloc.start()
-    sd.identify(train, "joint", 2, validation_data=val, random_state=seed, verbose=0, max_iter=20)
+    sd.identify(train, "joint", 2, validation_data=val, random_state=seed, verbose=0, **{**opts, "max_iter": 20})
     out["peak_MB"] = tracemalloc.get_traced_memory()[1] / 2**20
     tracemalloc.stop()
     res = model.training_result_
@@ -84,7 +91,7 @@ def one(n_frames, size, max_iter=None, seed=0):
     out["ms_per_it"] = 1e3 * res.wall_time / max(res.nit, 1)
     # CPU time of training: the identify call's less its setup's (robust on a shared machine)
     out["cpu_ms_per_it"] = 1e3 * (out["identify_cpu_s"] - out["setup_cpu_s"]) / max(res.nit, 1)
-    out["capped"] = max_iter is not None
+    out["capped"] = max_iter is not None and not subsequences
     out["message"] = res.message
     out["rss_before_MB"] = rss0
     fit = sd.compare(test, model, horizons=[1, 8]).fit
@@ -98,13 +105,21 @@ def figure(rows, path):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    r51 = [r for r in rows if r["size"] == 51]
-    N = np.array([r["frames"] for r in r51], dtype=float)
-    fig, ax = plt.subplots(figsize=(6, 4))
-    for key, label in [("setup_cpu_s", "setup (CPU s)"), ("cpu_ms_per_it", "time per iteration (CPU ms)"),
-                       ("peak_MB", "peak memory allocated (MB)"), ("frames_MB", "frames as uint8 (MB)")]:
-        ax.loglog(N, [r[key] for r in r51], "o-", label=label)
-    ax.loglog(N, N / N[0] * r51[0]["cpu_ms_per_it"], "k:", lw=1, label="linear in frames")
+    keys = [("setup_cpu_s", "setup (CPU s)"), ("cpu_ms_per_it", "time per iteration (CPU ms)"),
+            ("peak_MB", "peak memory allocated (MB)"), ("frames_MB", "frames as uint8 (MB)")]
+    fig, ax = plt.subplots(figsize=(6.5, 4.2))
+    full = [r for r in rows if r["size"] == 51 and not r.get("subsequences")]
+    sub = [r for r in rows if r["size"] == 51 and r.get("subsequences")]
+    colors = {}
+    for key, label in keys:
+        line, = ax.loglog([r["frames"] for r in full], [r[key] for r in full], "o-", label=label)
+        colors[key] = line.get_color()
+    if sub:
+        for key, _ in keys[:3]:
+            ax.loglog([r["frames"] for r in sub], [r[key] for r in sub], "s--", mfc="none", color=colors[key])
+        ax.plot([], [], "ks--", mfc="none", label="with subsequences (same colours)")
+    N = np.array([r["frames"] for r in full], dtype=float)
+    ax.loglog(N, N / N[0] * full[0]["cpu_ms_per_it"], "k:", lw=1, label="linear in frames")
     for r in rows:
         if r["size"] != 51:
             ax.loglog([r["frames"]] * 3, [r["setup_cpu_s"], r["cpu_ms_per_it"], r["peak_MB"]], "k^", ms=7)
@@ -127,8 +142,9 @@ def main(argv=None):
     ap.add_argument("--table", help="print the table (and figure) of the rows in this JSON-lines file; no runs")
     args = ap.parse_args(argv)
     if args.one:
-        n, s = (int(v) for v in args.one.split("x"))
-        print("ROW " + json.dumps(one(n, s, args.max_iter)), flush=True)
+        spec, _, how = args.one.partition(":")
+        n, s = (int(v) for v in spec.split("x"))
+        print("ROW " + json.dumps(one(n, s, args.max_iter, subsequences=how == "sub")), flush=True)
         return
     from _machine import machine
 
@@ -148,12 +164,15 @@ def main(argv=None):
             with open(args.json, "a") as fh:
                 fh.write(json.dumps(r) + "\n")
         print(f"{spec}: {r}", flush=True)
-    print("\n| frames | pixels | frames uint8 MB | PCA s CPU (solver) | setup s CPU | ms / iteration CPU (wall) | "
-          "iterations | identify s CPU (wall) | peak allocated MB (x frames) | peak RSS MB | FIT_1 | FIT_8 |")
-    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    print("\n| frames | pixels | training | frames uint8 MB | PCA s CPU (solver) | setup s CPU "
+          "| ms / iteration CPU (wall) | iterations | identify s CPU (wall) | peak allocated MB (x frames) "
+          "| peak RSS MB | FIT_1 | FIT_8 |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for r in rows:
-        its = f"{r['iterations']}" + (" (capped)" if r.get("capped") else "")
-        print(f"| {r['frames']} | {r['size']} x {r['size']} | {r['frames_MB']:.1f} "
+        its = f"{r['iterations']}" + (" (capped)" if r.get("capped") else " (plateau)" if "plateau" in r["message"]
+                                      else "")
+        how = "subsequences" if r.get("subsequences") else "full batch"
+        print(f"| {r['frames']} | {r['size']} x {r['size']} | {how} | {r['frames_MB']:.1f} "
               f"| {r['pca_cpu_s']:.2f} ({r['pca_solver']}) | {r['setup_cpu_s']:.2f} "
               f"| {r['cpu_ms_per_it']:.1f} ({r['ms_per_it']:.1f}) | {its} "
               f"| {r['identify_cpu_s']:.1f} ({r['identify_s']:.1f}) "
