@@ -2,8 +2,10 @@
 
 ``identify(train, "joint", 2, validation_data=val, n_restarts=4)`` on the paper's
 pendulum, serial (``n_jobs=1``) and on two workers (``n_jobs=2``, joblib's loky
-processes), alternating, ``--rounds`` times; prints the wall times, their ratio and
-whether the fitted parameters are identical. On a machine shared with other jobs two
+processes), alternating, ``--rounds`` times; prints the wall times, their ratio,
+whether the fitted parameters are identical, and each restart's time in the serial
+run with the bound their schedule on the workers puts on the ratio (restarts end at
+their own plateaus, so they are of unequal length). On a machine shared with other jobs two
 workers do not get two cores: the load average is printed beside the figures.
 """
 
@@ -23,6 +25,31 @@ from sysid_deep.experiments import VALIDATION_SEED_OFFSET, pendulum  # noqa: E40
 from _machine import machine  # noqa: E402
 
 
+def greedy_makespan(durations, workers):
+    """When the last of ``durations``, dispatched in order to the first free worker, ends."""
+    free = [0.0] * workers
+    for d in durations:
+        k = free.index(min(free))
+        free[k] += d
+    return max(free)
+
+
+def timing_restarts():
+    """Record each restart's time in this process (the serial run; workers run their own copy)."""
+    from sysid_deep import deep
+
+    times, restart = [], deep.DeepDynamicalModel._restart
+
+    def timed(self, r, *args):
+        t = time.perf_counter()
+        out = restart(self, r, *args)
+        times.append((r, time.perf_counter() - t, sum(s.nit for s in out[2])))
+        return out
+
+    deep.DeepDynamicalModel._restart = timed
+    return times
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--restarts", type=int, default=4)
@@ -33,6 +60,7 @@ def main(argv=None):
     train, val = pendulum(seed=0), pendulum(seed=VALIDATION_SEED_OFFSET)
     times = {1: [], args.jobs: []}
     params = {}
+    per_restart = timing_restarts()
     for rnd in range(args.rounds):
         for jobs in times:
             with warnings.catch_warnings():
@@ -47,6 +75,13 @@ def main(argv=None):
     serial, par = np.median(times[1]), np.median(times[args.jobs])
     print(f"\nmedian wall: serial {serial:.1f} s, n_jobs={args.jobs} {par:.1f} s, ratio {par / serial:.2f} "
           f"(target <= 0.6); parameters identical: {np.array_equal(params[1], params[args.jobs])}")
+    # the restarts are of unequal length (each ends at its own plateau): the ratio can
+    # be no lower than their schedule on the workers, in the order joblib dispatches them
+    last = per_restart[-args.restarts:]
+    durations = [d for _, d, _ in last]
+    bound = greedy_makespan(durations, args.jobs) / sum(durations)
+    print("restarts in the last serial round: " + ", ".join(f"{r}: {d:.1f} s ({it} it)" for r, d, it in last)
+          + f"; their schedule on {args.jobs} workers bounds the ratio of the training at {bound:.2f}")
 
 
 if __name__ == "__main__":
