@@ -26,15 +26,24 @@ from sysid_deep.optimizers import _large_arrays_reused  # noqa: E402
 from _machine import machine  # noqa: E402
 
 
-def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--sizes", type=int, nargs="*", default=[1600, 6400, 25600])
-    ap.add_argument("--rounds", type=int, default=5)
+def setting(description, sizes, rounds, argv=None):
+    """Arguments ``--sizes``/``--rounds``, the machine printed, and the paper's network.
+
+    Returns ``(args, rng, net, w)``: the network (50 PCA scores, 50-25-12-6-2 with a
+    6-4-2 NARX, one input) with random parameters ``w``; ``rng`` draws the records.
+    """
+    ap = argparse.ArgumentParser(description=description)
+    ap.add_argument("--sizes", type=int, nargs="*", default=sizes)
+    ap.add_argument("--rounds", type=int, default=rounds)
     args = ap.parse_args(argv)
     print(machine())
     rng = np.random.default_rng(0)
     net = AutoencoderNARX(50, 2, (25, 12, 6), (4,), 2, 1)
-    w = 0.3 * rng.standard_normal(net.n_params)
+    return args, rng, net, 0.3 * rng.standard_normal(net.n_params)
+
+
+def main(argv=None):
+    args, rng, net, w = setting(__doc__.splitlines()[0], [1600, 6400, 25600], 5, argv)
     print("| frames | outside minimize: ms (us / frame) | page faults / evaluation | inside: ms (us / frame) "
           "| page faults | ratio |\n| --- | --- | --- | --- | --- | --- |")
     for N in args.sizes:

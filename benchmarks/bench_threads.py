@@ -20,7 +20,6 @@ machine compare the ratios of the same run. Prints figures; asserts nothing.
 
 import _machine  # noqa: F401  (first: one BLAS thread, the repository importable)
 
-import argparse  # noqa: E402
 import os  # noqa: E402
 import time  # noqa: E402
 from concurrent.futures import ThreadPoolExecutor  # noqa: E402
@@ -28,23 +27,15 @@ from concurrent.futures import ThreadPoolExecutor  # noqa: E402
 import numpy as np  # noqa: E402
 from threadpoolctl import threadpool_limits  # noqa: E402
 
-from sysid_deep.networks import AutoencoderNARX  # noqa: E402
 from sysid_deep.numpy_eval import NumpyFunction  # noqa: E402
 from sysid_deep.objectives import CostGraph  # noqa: E402
 from sysid_deep.optimizers import _large_arrays_reused  # noqa: E402
 
-from _machine import machine  # noqa: E402
+from bench_eval_scale import setting  # noqa: E402
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--sizes", type=int, nargs="*", default=[400, 1600, 6400])
-    ap.add_argument("--rounds", type=int, default=7)
-    args = ap.parse_args(argv)
-    print(machine())
-    rng = np.random.default_rng(0)
-    net = AutoencoderNARX(50, 2, (25, 12, 6), (4,), 2, 1)
-    w = 0.3 * rng.standard_normal(net.n_params)
+    args, rng, net, w = setting(__doc__.splitlines()[0], [400, 1600, 6400], 7, argv)
 
     def graph(X, U, r):
         return NumpyFunction(CostGraph(net, X, U, r, 2601, "joint", 4).cost_grad_terms)
