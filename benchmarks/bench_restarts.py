@@ -36,10 +36,14 @@ def greedy_makespan(durations, workers):
 
 def timing_restarts():
     """Record each restart's time in this process (the serial run; workers run their own copy)."""
+    import functools
+
     from sysid_deep import deep
 
     times, restart = [], deep.DeepDynamicalModel._restart
 
+    # named as the original, so a worker unpickles the method as its own (untimed) one
+    @functools.wraps(restart)
     def timed(self, r, *args):
         t = time.perf_counter()
         out = restart(self, r, *args)
