@@ -43,7 +43,7 @@ import sklearn  # noqa: E402, F401
 from threadpoolctl import threadpool_limits  # noqa: E402
 
 import sysid_deep as sd  # noqa: E402
-from sysid_deep.numpy_eval import NumpyFunction, numpy_or_casadi  # noqa: E402
+
 from sysid_deep.objectives import CostGraph  # noqa: E402
 from sysid_deep.optimizers import Problem, minimize  # noqa: E402
 
@@ -178,7 +178,7 @@ class Setup:
 
     def validation_monitor(self):
         """What DeepDynamicalModel hands minimize() as its validation callback."""
-        vfun = numpy_or_casadi(self.gv.cost_terms)
+        vfun = self.gv.evaluator("cost_terms")
 
         def validation(x):
             J, vp = vfun(x)
@@ -225,7 +225,7 @@ def bench_eval(S, number, rounds):
 
 def _bench_eval_one(S, g, k, number, rounds):
     w0 = S.w0
-    nf = NumpyFunction(g.cost_grad)
+    nf = g.evaluator("cost_grad")  # what training calls: the compiled graph fed the record
     ref = JointObjective(S.net, S.X, S.U, S.r, S.M, loss_horizon=k)
     wdm = ca.DM(w0)
     rng = np.random.default_rng(1)
@@ -306,7 +306,7 @@ def run_ours(S, solver, targets, max_iter, check_every=10, memory=20, stop=True)
         return out
 
     t0 = time.perf_counter()
-    problem = LoggedProblem(S.g.cost, S.g.cost_grad_terms, S.g.terms, validation, clock=clock)
+    problem = LoggedProblem(*(S.g.evaluator(f) for f in ("cost", "cost_grad_terms", "terms")), validation, clock=clock)
     t_build = time.perf_counter() - t0  # compiling the graphs: setup, reported separately
     clock.start()
     with warnings.catch_warnings():
@@ -452,7 +452,8 @@ def lean_lbfgs(fg, x0, memory=10, max_iter=3000, callback=None, ftol=1e-10):
 def run_lean(S, targets, max_iter, memory=10, check_every=10, stop=True):
     """lean_lbfgs with the same objective, history terms and validation monitor as minimize()."""
     clock = Clock()
-    problem = LoggedProblem(S.g.cost, S.g.cost_grad, S.g.terms, S.validation_monitor(), clock=clock)
+    problem = LoggedProblem(*(S.g.evaluator(f) for f in ("cost", "cost_grad", "terms")), S.validation_monitor(),
+                            clock=clock)
     state = {"reached": None, "best": (-np.inf, -np.inf), "it": 0}
 
     def callback(x, f):
@@ -594,7 +595,7 @@ def bench_objective(S, ref, args):
         configs.append(("what-if: ipopt m=6", "ipopt", args.ipopt_max_iter, 6))
     for label, solver, it, mem in configs:
         clock = Clock()
-        problem = LoggedProblem(S.g.cost, S.g.cost_grad, S.g.terms, None, clock=clock)
+        problem = LoggedProblem(*(S.g.evaluator(f) for f in ("cost", "cost_grad", "terms")), None, clock=clock)
         clock.start()
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
