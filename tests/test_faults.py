@@ -197,7 +197,8 @@ def test_the_start_is_kept_when_every_iterate_scores_nan_on_validation():
 
 def test_ctrl_c_during_deep_training_keeps_a_usable_model(bar_small, monkeypatch):
     train, val = bar_small
-    monkeypatch.setattr(sd.deep, "Problem", _interrupt_after(5))
+    # the deep model's training problems are built by CostGraph.problem
+    monkeypatch.setattr(sd.objectives, "Problem", _interrupt_after(5))
     m = sd.DeepDynamicalModel(random_state=0, **{**TINY_DEEP, "max_iter": 50})
     with pytest.warns(ConvergenceWarning, match="interrupted"):
         m.fit(train)
