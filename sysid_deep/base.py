@@ -360,6 +360,19 @@ class DynamicModel(BaseEstimator):
         """Dimension of what the models work on: PCA scores, or the outputs themselves."""
         return self.pca_.components_.shape[0] if self.pca_ is not None else self.n_outputs_
 
+    def _signal_labels(self):
+        """``(inputs, features)``: names for the signals of a ``control.StateSpace`` of the
+        model, the data's ``u_names`` and ``y_names`` (``pc1, ...`` for PCA scores)."""
+        inputs = [str(s) for s in (getattr(self, "u_names_", None) or ())]
+        if len(inputs) != self.n_inputs_:
+            inputs = [f"u{i + 1}" for i in range(self.n_inputs_)]
+        if self.pca_ is not None:
+            return inputs, [f"pc{i + 1}" for i in range(self._feature_dim())]
+        features = [str(s) for s in (getattr(self, "y_names_", None) or ())]
+        if len(features) != self.n_outputs_:
+            features = [f"y{i + 1}" for i in range(self.n_outputs_)]
+        return inputs, features
+
     def _check_state(self):
         """Raise ValueError when the fitted arrays do not fit together (see ``_expected_shapes``)."""
         size = int(np.prod(self.output_shape_))

@@ -175,12 +175,24 @@ def _integer_frames(y):
     """``(copy, (low, high))`` for integer frames (3-D), else ``(y, None)``.
 
     Integer frames are kept in their dtype (a uint8 video stays one byte per pixel)
-    and scaled from the dtype's range to [0, 1] when read.
+    and scaled to [0, 1] when read: unsigned ones from their dtype's full scale, signed
+    ones within [0, 255] as 8-bit values (the rule of :mod:`sysid_deep.sources`).
+    Signed frames off [0, 255] are refused: their dtype's range would put the frames
+    near 0.5 at a contrast that float64 cannot hold (int64 0..255 became constant).
     """
     if not isinstance(y, np.ndarray) or y.dtype.kind not in "ui" or y.ndim != 3:
         return y, None
-    info = np.iinfo(y.dtype)
-    return np.array(y, copy=True), (int(info.min), int(info.max))
+    if y.dtype.kind == "u":
+        return np.array(y, copy=True), (0, int(np.iinfo(y.dtype).max))
+    lo, hi = (int(y.min()), int(y.max())) if y.size else (0, 0)
+    if lo < 0 or hi > 255:
+        raise DataError(
+            f"y frames of dtype {y.dtype.name} must be 8-bit gray values in [0, 255], found values in "
+            f"[{lo}, {hi}]; cast them to an unsigned dtype (uint8, uint16: scaled from its full range), "
+            "scale them to floats in [0, 1], or build the data with sysid_deep.sources.from_frames(frames, "
+            "u, Ts, value_range=(lo, hi))"
+        )
+    return np.array(y, copy=True), (0, 255)
 
 
 def _check_names(names, n, default_prefix, argname):
@@ -201,8 +213,8 @@ class IdData:
     ----------
     y : array_like, shape (N, ny) or (N, H, W) or (N,)
         Outputs, time first. A 3-D array is a stack of ``N`` gray frames of ``H x W``
-        pixels with values in [0, 1] (integer frames, e.g. uint8, are scaled from their
-        dtype's range, see Notes); the frame shape is kept so predictions can be
+        pixels with values in [0, 1] (integer frames, e.g. uint8, are scaled to it,
+        see Notes); the frame shape is kept so predictions can be
         shown as images. A 1-D array is one output channel.
     u : array_like, shape (N, nu) or (N,), optional
         Inputs applied at the same sampling instants; None for a system without
@@ -235,7 +247,7 @@ class IdData:
     ------
     DataError
         Shapes that do not fit together, non-finite values, frames far outside [0, 1]
-        (the range found is named), inputs whose length matches the last axis of
+        (the range found is named), signed integer frames outside [0, 255], inputs whose length matches the last axis of
         ``y`` (frames stored as ``(H, W, N)``).
     TypeError
         Non-numeric arrays, a missing ``Ts`` for frames.
@@ -253,8 +265,9 @@ class IdData:
     data object can be changed behind the other's back.
 
     Integer frames (a 3-D array of an integer dtype, e.g. a uint8 video) are stored
-    as given and scaled from their dtype's range to [0, 1] when read (uint8: ``/ 255``;
-    the repr says so): ``y`` and ``Y`` return scaled float64 copies, :meth:`rows`
+    as given and scaled to [0, 1] when read, unsigned ones from their dtype's full
+    scale (uint8: ``/ 255``, uint16: ``/ 65535``, as MATLAB's ``im2double``), signed
+    ones as 8-bit values (``/ 255``; they must lie in [0, 255]); the repr says so: ``y`` and ``Y`` return scaled float64 copies, :meth:`rows`
     scaled blocks, and the models read them a block at a time, so a long video is
     never held as float64 frames.
 
@@ -575,6 +588,9 @@ class IdData:
         try:
             with np.load(os.fspath(path), allow_pickle=False) as f:
                 files = set(f.files)
+                if "y" not in files and "__meta__" in files:  # what a model's save writes
+                    raise DataError(
+                        f"{path} is a sysid_deep model file, not data: read it with sysid_deep.load")
                 if "y" not in files:
                     raise DataError(f"{path} holds no array 'y' (found {sorted(files)})")
                 meta = json.loads(str(f["meta"])) if "meta" in files else {}

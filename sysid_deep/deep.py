@@ -17,6 +17,7 @@ from sklearn.utils.validation import check_is_fitted
 
 from .base import DynamicModel
 from .checks import check_choice, check_flags, check_int, check_positive, check_random_state
+from .data import as_float_array
 from .exceptions import ConvergenceWarning, DataError, warn_external
 from .networks import AutoencoderNARX
 from .objectives import CostGraph
@@ -619,7 +620,9 @@ class DeepDynamicalModel(DynamicModel):
         Returns
         -------
         control.StateSpace
-            Discrete time, ``dt`` the training data's sample time.
+            Discrete time, ``dt`` the training data's sample time; the inputs named
+            as the training data's (``u_names``), the states ``z1[t], ..., u1[t-1], ...``
+            and the feature outputs ``z1, z2, ...``.
 
         Raises
         ------
@@ -628,7 +631,7 @@ class DeepDynamicalModel(DynamicModel):
         ValueError
             ``output`` is not ``"features"`` or ``"outputs"``.
         DataError
-            ``z0`` or ``u0`` has the wrong shape.
+            ``z0`` or ``u0`` has the wrong shape, or NaN or inf values.
         """
         import control
 
@@ -636,11 +639,11 @@ class DeepDynamicalModel(DynamicModel):
         if output not in ("features", "outputs"):
             raise ValueError(f"output must be 'features' or 'outputs', got {output!r}")
         n, m, nu = self.net_.order, self.net_.latent_dim, self.n_inputs_
-        z0 = np.asarray(z0, dtype=float)
+        z0 = as_float_array(z0, "z0")
         z_lags = np.tile(z0, (n, 1)) if z0.shape == (m,) else z0
         if z_lags.shape != (n, m):
             raise DataError(f"z0 must have shape ({m},) or ({n}, {m}), got {z0.shape}")
-        u0 = self.u_mean_ if u0 is None else np.asarray(u0, dtype=float)
+        u0 = self.u_mean_ if u0 is None else as_float_array(u0, "u0")
         u_lags = np.tile(u0, (n, 1)) if u0.shape == (nu,) else u0
         if u_lags.shape != (n, nu):
             raise DataError(f"u0 must have shape ({nu},) or ({n}, {nu}), got {u0.shape}")
@@ -664,7 +667,12 @@ class DeepDynamicalModel(DynamicModel):
             z = ca.MX.sym("z", m)
             Jd = np.array(ca.Function("decoder_jacobian", [z], [ca.jacobian(f["decoder"](z), z)])(z_lags[0]))
             C = Jd @ C
-        return control.StateSpace(A, B, C, np.zeros((C.shape[0], nu)), self.Ts_)
+        inputs, _ = self._signal_labels()
+        features = [f"z{j + 1}" for j in range(m)]
+        states = [f"{z}[t]" if k == 0 else f"{z}[t-{k}]" for k in range(n) for z in features]
+        states += [f"{u}[t-{k}]" for k in range(1, n) for u in inputs]
+        return control.StateSpace(A, B, C, np.zeros((C.shape[0], nu)), self.Ts_, inputs=inputs,
+                                  states=states, outputs=features if output == "features" else None)
 
     def __sklearn_is_fitted__(self):
         return hasattr(self, "params_")

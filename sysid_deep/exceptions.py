@@ -73,6 +73,9 @@ def warn_external(message, category=UserWarning):
 
     ``stacklevel`` counted by hand would depend on the path into the package
     (``identify`` or ``fit``, ``select_order``, the CLI); walking the stack does not.
+    The user's line is the caller of the outermost frame of the package, so frames of
+    libraries the package calls back through (joblib running ``select``'s candidates)
+    are passed over too.
 
     Parameters
     ----------
@@ -81,7 +84,9 @@ def warn_external(message, category=UserWarning):
     category : type of Warning, default UserWarning
         The warning's class, when ``message`` is a str.
     """
-    frame, level = sys._getframe(1), 2
-    while frame is not None and os.path.abspath(frame.f_code.co_filename).startswith(_PACKAGE_DIR):
+    frame, level, outermost = sys._getframe(1), 2, 2
+    while frame is not None:
+        if os.path.abspath(frame.f_code.co_filename).startswith(_PACKAGE_DIR):
+            outermost = level
         frame, level = frame.f_back, level + 1
-    warnings.warn(message, category, stacklevel=level)
+    warnings.warn(message, category, stacklevel=outermost + 1)

@@ -130,6 +130,10 @@ def load(path):
     try:
         with np.load(path, allow_pickle=False) as f:
             if "__meta__" not in f.files:
+                if "y" in f.files:  # what IdData.save writes: the arguments swapped, as a rule
+                    raise ModelFormatError(
+                        f"{path} is a data file (arrays {sorted(f.files)}), not a model: read it with "
+                        "sysid_deep.IdData.load, or identify a model from it first")
                 raise ModelFormatError(f"{path} is not a sysid_deep model file (no metadata)")
             meta = json.loads(str(f["__meta__"]))
             arrays = {k[2:]: f[k] for k in f.files if k.startswith("a:")}

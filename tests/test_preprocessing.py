@@ -65,9 +65,9 @@ def test_integer_frames_are_stored_as_given_and_scaled_from_the_dtype_range():
     np.testing.assert_array_equal(d.y, y8 / 255.0)
     np.testing.assert_array_equal(d.rows(3, 5), (y8[3:5] / 255.0).reshape(2, -1))
     assert d.y.dtype == np.float64 and d.y.max() <= 1.0
-    # signed: the dtype's minimum maps to 0, its maximum to 1
-    i8 = sd.IdData(np.array([[[-128, 127]], [[0, 0]]], dtype=np.int8), Ts=1.0)
-    np.testing.assert_array_equal(i8.y.ravel(), [0.0, 1.0, 128 / 255, 128 / 255])
+    # signed: 8-bit values (off [0, 255] they are refused: tests/test_first_hour.py)
+    i8 = sd.IdData(np.array([[[0, 127]], [[0, 0]]], dtype=np.int8), Ts=1.0)
+    np.testing.assert_array_equal(i8.y.ravel(), [0.0, 127 / 255, 0.0, 0.0])
     # slicing, splitting and saving keep the integer storage
     tr, va = d.split(0.5)
     assert tr.y_stored.dtype == np.uint8 and np.array_equal(va.y, d.y[10:])

@@ -263,9 +263,12 @@ class N4SID(DynamicModel):
         process workers could not return it).
         """
         check_is_fitted(self, "A_")
+        inputs, outputs = self._signal_labels()
         if self.n_inputs_:
-            return control.StateSpace(self.A_, self.B_, self.C_, self.D_, dt=self.Ts_)
-        return control.StateSpace(self.A_, self.K_, self.C_, np.eye(self.C_.shape[0]), dt=self.Ts_)
+            return control.StateSpace(self.A_, self.B_, self.C_, self.D_, dt=self.Ts_,
+                                      inputs=inputs, outputs=outputs)
+        return control.StateSpace(self.A_, self.K_, self.C_, np.eye(self.C_.shape[0]), dt=self.Ts_,
+                                  inputs=[f"e_{y}" for y in outputs], outputs=outputs)
 
     def first_defined(self, horizon):
         """First time index at which the ``horizon``-step prediction is defined.

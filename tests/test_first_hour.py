@@ -1,0 +1,141 @@
+"""What a new user meets in the first hour with their own video: each test is a
+friction point found by trying the package as a student would (docs/design.md)."""
+
+import warnings
+
+import numpy as np
+import pytest
+
+import sysid_deep as sd
+from sysid_deep import sources
+from sysid_deep.exceptions import warn_external
+
+
+def _frames(n=30, h=6, w=7, seed=0):
+    return np.random.default_rng(seed).uniform(0, 1, (n, h, w))
+
+
+# -- integer frames ------------------------------------------------------------------
+
+@pytest.mark.parametrize("dtype", [np.int16, np.int32, np.int64])
+def test_signed_integer_frames_in_0_255_are_8_bit_values(dtype):
+    # np.array(list_of_frames).astype(int) gives int64 frames of 0..255; scaled from
+    # int64's range they were all 0.5 to within 1e-17, i.e. constant after rounding
+    f8 = np.round(_frames() * 255).astype(np.uint8)
+    d = sd.IdData(f8.astype(dtype), np.zeros(30), Ts=0.1)
+    np.testing.assert_array_equal(d.y, f8 / 255.0)
+    assert d.scale == (0, 255) and d.y_stored.dtype == dtype
+    # the same rule as the data sources, so both doors give the same frames
+    np.testing.assert_array_equal(sources.from_frames(f8.astype(dtype), np.zeros(30), 0.1).y, d.y)
+    # slices and saved copies keep it
+    np.testing.assert_array_equal(d[5:9].y, f8[5:9] / 255.0)
+
+
+def test_signed_integer_frames_round_trip(tmp_path):
+    f = np.round(_frames() * 255).astype(np.int64)
+    d = sd.IdData(f, np.zeros(30), Ts=0.1)
+    e = sd.IdData.load(d.save(tmp_path / "d.npz"))
+    assert e.scale == (0, 255) and np.array_equal(e.y, d.y)
+
+
+@pytest.mark.parametrize("values, dtype", [
+    ([-1, 200], np.int64),
+    ([0, 256], np.int32),
+    ([-128, 127], np.int8),
+])
+def test_signed_integer_frames_outside_0_255_are_refused_by_name(values, dtype):
+    y = np.zeros((4, 3, 3), dtype=dtype)
+    y[0, 0, 0], y[1, 0, 0] = values
+    with pytest.raises(sd.DataError, match=rf"y frames of dtype {np.dtype(dtype).name} .*\[{values[0]}, {values[1]}\].*"
+                                           r"value_range"):
+        sd.IdData(y, Ts=0.1)
+
+
+def test_unsigned_integer_frames_keep_their_full_scale():
+    y = np.full((3, 2, 2), 1000, dtype=np.uint16)  # a 10-bit camera's frames stored as uint16
+    assert sd.IdData(y, Ts=0.1).scale == (0, 65535)
+
+
+# -- linearize: bad operating points -------------------------------------------------
+
+@pytest.fixture(scope="module")
+def small_deep():
+    rng = np.random.default_rng(0)
+    data = sd.IdData(rng.uniform(0, 1, (60, 4, 4)), rng.uniform(-1, 1, (60, 1)), Ts=0.1, u_names=["torque"])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", sd.ConvergenceWarning)
+        return sd.identify(data, method="joint", order=2, pca_components=4, hidden=(4,), max_iter=3,
+                           random_state=0, verbose=0), data
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(z0=[np.nan, 0.0]), r"z0 contains 1 NaN"),
+    (dict(z0=[[0.0, np.inf], [0.0, 0.0]]), r"z0 contains 1 NaN or inf"),
+    (dict(z0=[0.0, 0.0], u0=[np.nan]), r"u0 contains 1 NaN"),
+    (dict(z0=[0.0, 0.0, 0.0]), r"z0 must have shape \(2,\) or \(2, 2\), got \(3,\)"),
+    (dict(z0=[0.0, 0.0], u0=[0.0, 0.0]), r"u0 must have shape \(1,\) or \(2, 1\), got \(2,\)"),
+])
+def test_linearize_refuses_bad_operating_points_by_name(small_deep, kwargs, match):
+    model, _ = small_deep
+    with pytest.raises(sd.DataError, match=match):
+        model.linearize(**kwargs)
+
+
+def test_linearize_does_not_mutate_the_operating_point(small_deep):
+    model, _ = small_deep
+    z0, u0 = np.array([0.1, -0.2]), np.array([0.3])
+    model.linearize(z0, u0)
+    assert z0.tolist() == [0.1, -0.2] and u0.tolist() == [0.3]
+
+
+# -- state-space models carry the data's signal names ---------------------------------
+
+def test_linearized_model_names_its_signals(small_deep):
+    model, _ = small_deep
+    ss = model.linearize([0.0, 0.0], u0=[0.0])
+    assert ss.input_labels == ["torque"]
+    assert ss.output_labels == ["z1", "z2"]
+    # xi_t = [z_t; z_{t-1}; u_{t-1}] (the docstring's state, order 2)
+    assert ss.state_labels == ["z1[t]", "z2[t]", "z1[t-1]", "z2[t-1]", "torque[t-1]"]
+    assert model.linearize([0.0, 0.0], output="outputs").input_labels == ["torque"]
+
+
+def test_n4sid_state_space_names_its_signals():
+    rng = np.random.default_rng(1)
+    u = rng.uniform(-1, 1, (200, 2))
+    y = np.c_[np.convolve(u[:, 0], [0, 0.5, 0.25])[:200], np.convolve(u[:, 1], [0, 1.0])[:200]]
+    data = sd.IdData(y, u, Ts=0.5, y_names=["angle", "rate"], u_names=["torque", "force"])
+    ss = sd.identify(data, method="n4sid", order=3).ss
+    assert ss.input_labels == ["torque", "force"] and ss.output_labels == ["angle", "rate"]
+    assert ss.dt == 0.5
+    # without inputs the model is driven by the innovations, one per output
+    ts = sd.identify(sd.IdData(y, Ts=0.5, y_names=["angle", "rate"]), method="n4sid", order=2).ss
+    assert ts.input_labels == ["e_angle", "e_rate"] and ts.output_labels == ["angle", "rate"]
+
+
+def test_n4sid_on_frames_names_its_pca_scores():
+    rng = np.random.default_rng(2)
+    data = sd.IdData(rng.uniform(0, 1, (80, 5, 5)), rng.uniform(-1, 1, (80, 1)), Ts=0.1, u_names=["torque"])
+    ss = sd.identify(data, method="n4sid", order=2, pca_components=3).ss
+    assert ss.input_labels == ["torque"] and ss.output_labels == ["pc1", "pc2", "pc3"]
+
+
+# -- warnings at the user's line, also through joblib ---------------------------------
+
+def test_warnings_from_joblib_workers_point_at_the_users_line():
+    joblib = pytest.importorskip("joblib")
+    from sysid_deep import selection  # a package module that calls joblib
+
+    def inside_the_package():
+        warn_external("from a candidate", sd.DataWarning)
+
+    # a package frame, then joblib's frames, then a package frame again, as select_order's
+    inside_the_package.__code__ = inside_the_package.__code__.replace(co_filename=selection.__file__)
+
+    def dispatch():
+        return joblib.Parallel(n_jobs=None)(joblib.delayed(inside_the_package)() for _ in range(1))
+
+    dispatch.__code__ = dispatch.__code__.replace(co_filename=selection.__file__)
+    with pytest.warns(sd.DataWarning) as record:
+        dispatch()
+    assert record[0].filename == __file__
