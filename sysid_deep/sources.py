@@ -789,8 +789,8 @@ def from_gymnasium(env, policy=None, n_steps=400, size=(51, 51), seed=0, *, Ts=N
     than an episode of the registered environment (Pendulum-v1 stops at 200 steps):
     the dynamics go on. A true end (``terminated``, e.g. a pole that fell) stops the
     record with a warning, shorter than ``n_steps``, since the system cannot go on.
-    Requires the ``gym`` extra (``pip install sysid_deep[gym]``; classic-control
-    environments also need ``pip install "gymnasium[classic-control]"`` for pygame).
+    Requires the ``gym`` extra (``pip install sysid_deep[gym]``, which brings
+    ``gymnasium[classic-control]`` and pygame).
 
     Examples
     --------
@@ -840,8 +840,8 @@ def _make_env(env_id):
         import gymnasium
     except ImportError as exc:
         raise ImportError(
-            "from_gymnasium needs gymnasium: pip install sysid_deep[gym]  (classic-control "
-            'environments also need: pip install "gymnasium[classic-control]")'
+            'from_gymnasium needs gymnasium: pip install "sysid_deep[gym]"  (which brings '
+            "gymnasium[classic-control] and pygame)"
         ) from exc
     return gymnasium.make(env_id, render_mode="rgb_array")
 
