@@ -217,7 +217,10 @@ class DynamicModel(BaseEstimator):
         Returns
         -------
         IdData
-            The simulated outputs (frames for image models) with the inputs ``u``.
+            The simulated outputs (frames for image models) with the inputs ``u``: the
+            ``M`` samples after ``initial``, the first from ``initial`` alone (its last
+            input acts on it) and ``u[k]`` first showing in output ``k + 1``, so
+            ``simulate(data.u[n:], data[:n])`` lines up with ``data[n:]``.
 
         Raises
         ------

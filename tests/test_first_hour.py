@@ -150,3 +150,26 @@ def test_warnings_from_joblib_workers_point_at_the_users_line():
     with pytest.warns(sd.DataWarning) as record:
         dispatch()
     assert record[0].filename == __file__
+
+
+# -- simulate lines up with the record it continues (docs/conventions.rst) ------------
+
+@pytest.mark.parametrize("method", ["n4sid", "naive", "joint"])
+def test_simulate_continues_the_record_it_starts_from(method, small_deep):
+    _, data = small_deep
+    if method == "joint":
+        model = small_deep[0]
+    else:
+        model = sd.identify(data, method, **({"order": 2, "pca_components": 4} if method == "n4sid" else {}))
+    n = 30
+    sim = sd.simulate(model, data.u[n:], initial=data[:n])
+    assert sim.N == data.N - n and np.array_equal(sim.u, data.u[n:])
+    # the first output from the history alone: the one-step prediction of sample n
+    np.testing.assert_allclose(sim.y[0], sd.predict(model, data, 1)[n], rtol=0, atol=1e-12)
+    # u[n] first shows in output 1: changing it leaves output 0 as it was and moves output 1
+    u = data.u[n:].copy()
+    u[0] += 1.0
+    other = sd.simulate(model, u, initial=data[:n])
+    np.testing.assert_array_equal(other.y[0], sim.y[0])
+    if method != "naive":
+        assert np.abs(other.y[1] - sim.y[1]).max() > 1e-9
