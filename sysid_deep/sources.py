@@ -42,7 +42,7 @@ import warnings
 import numpy as np
 
 from .data import IdData
-from .exceptions import DataError, warn_external
+from .exceptions import DataError, DataWarning, warn_external
 
 __all__ = ["from_frames", "from_image_folder", "from_video", "from_gymnasium", "to_gray", "resize_frames",
            "prepare_frames", "check_frame_settings", "LUMA_WEIGHTS"]
@@ -619,8 +619,11 @@ def from_video(path, u=None, Ts=None, size=(51, 51), max_frames=None, *, crop=No
     Ts : float, optional
         Sample time in seconds. Default: from the file, ``1 / fps`` (or the frame
         duration of a GIF); an error when the file does not say, or when its frames
-        are not equally spaced in time. Give it to override the file (a slowed-down
-        recording, a GIF whose 10 ms resolution rounds the frame time).
+        are not equally spaced in time. A GIF frame lasting ``k`` times the shortest
+        is read as ``k`` samples, with a :class:`~sysid_deep.DataWarning` (GIF
+        writers, Pillow among them, merge identical consecutive frames). Give ``Ts``
+        to override the file (a slowed-down recording, a GIF whose 10 ms resolution
+        rounds the frame time); the frames are then read as stored.
     size : int or (int, int) or None, default (51, 51)
         Frame size ``(H, W)`` after resizing; None keeps the video's size.
     max_frames : int, optional
@@ -701,27 +704,50 @@ def from_video(path, u=None, Ts=None, size=(51, 51), max_frames=None, *, crop=No
             count += 1
     if count == 0:
         raise DataError(f"video {path!r} holds no frames")
+    repeats = None
     if Ts is None:
-        Ts = _file_sample_time(path, fps, durations)
+        Ts, repeats = _file_sample_time(path, fps, durations)
     Y = acc.result()
+    if repeats is not None:
+        Y = np.repeat(Y, repeats, axis=0)[:max_frames]
     U = _check_u(u, Y.shape[0], cut=max_frames is not None)
     return IdData(Y, U, Ts, u_names=u_names, name=name or os.path.basename(path))
 
 
 def _file_sample_time(path, fps, durations):
+    """``(Ts, repeats)`` of a video: its frame rate, or the per-frame durations of a GIF.
+
+    ``repeats`` is None, or how many samples each frame stands for: GIF writers
+    (Pillow, so imageio) merge identical consecutive frames into one frame of twice
+    the duration, so a frame lasting ``k`` sample times is what a camera at ``Ts`` saw
+    ``k`` times, and repeating it restores the record, one frame per input sample.
+    """
     if fps:
-        return 1.0 / float(fps)
+        return 1.0 / float(fps), None
     d = np.array([np.nan if v is None else v for v in durations], dtype=float)
     # the last frame of a GIF often carries a longer "hold" duration: it is not a sample
     d_used = d[:-1] if d.size > 1 else d
     if d_used.size == 0 or not np.all(np.isfinite(d_used)) or np.any(d_used <= 0):
         raise DataError(f"video {path!r} does not give its frame rate: pass Ts (the sample time in seconds)")
-    if np.ptp(d_used) > 1e-9:
+    if np.ptp(d_used) <= 1e-9:
+        return float(d_used[0]) / 1000.0, None
+    step = d_used.min()
+    k = np.rint(d_used / step)
+    if np.any(np.abs(d_used - k * step) > 1e-6 * step):
         raise DataError(
             f"the frames of {path!r} are not equally spaced in time (durations from "
-            f"{d_used.min():g} to {d_used.max():g} ms): pass Ts if the frames are samples at a fixed rate"
+            f"{d_used.min():g} to {d_used.max():g} ms, not multiples of one sample time): pass Ts "
+            "if the frames are samples at a fixed rate"
         )
-    return float(d_used[0]) / 1000.0
+    repeats = np.append(k.astype(int), 1)[: d.size]
+    held = int(np.count_nonzero(repeats > 1))
+    warn_external(
+        f"{held} of the {d.size} frames of {path!r} last several sample times of {step:g} ms (up to "
+        f"{int(k.max())}): GIF writers merge identical consecutive frames, so each is repeated for every "
+        f"sample time it lasts ({int(repeats.sum())} frames); pass Ts to read the frames as stored",
+        DataWarning,
+    )
+    return float(step) / 1000.0, repeats
 
 
 def _env_sample_time(env):

@@ -173,3 +173,28 @@ def test_simulate_continues_the_record_it_starts_from(method, small_deep):
     np.testing.assert_array_equal(other.y[0], sim.y[0])
     if method != "naive":
         assert np.abs(other.y[1] - sim.y[1]).max() > 1e-9
+
+
+# -- a GIF written from a record with a repeated frame ---------------------------------
+
+def test_gif_with_merged_identical_frames_reads_back_one_frame_per_sample(tmp_path):
+    iio = pytest.importorskip("imageio.v3")
+    pytest.importorskip("PIL")
+    frames = np.stack([np.full((8, 8), 30 * k, dtype=np.uint8) for k in (0, 1, 1, 1, 2, 3, 3, 4)])
+    frames[:, :2, :2] = 255
+    path = tmp_path / "clip.gif"
+    iio.imwrite(path, frames, duration=50, loop=0)
+    assert iio.imread(path).shape[0] == 5  # Pillow stored 1 1 1 and 3 3 as one frame each
+    u = np.arange(8.0)
+    with pytest.warns(sd.DataWarning, match=r"2 of the 5 frames of .*clip\.gif.* last several sample times of "
+                                            r"50 ms \(up to 3\).*8 frames\); pass Ts") as record:
+        d = sources.from_video(path, u=u, size=None)
+    assert record[0].filename == __file__
+    assert d.Ts == pytest.approx(0.05) and d.N == 8
+    np.testing.assert_allclose(d.frames, frames / 255.0, atol=1 / 255)  # gray through the GIF palette
+    np.testing.assert_array_equal(d.u.ravel(), u)
+    # max_frames still counts samples
+    with pytest.warns(sd.DataWarning):
+        assert sources.from_video(path, u=u, size=None, max_frames=3).N == 3
+    # with Ts given, the frames are read as stored
+    assert sources.from_video(path, Ts=0.05, size=None).N == 5
