@@ -73,9 +73,9 @@ def warn_external(message, category=UserWarning):
 
     ``stacklevel`` counted by hand would depend on the path into the package
     (``identify`` or ``fit``, ``select_order``, the CLI); walking the stack does not.
-    The user's line is the caller of the outermost frame of the package, so frames of
-    libraries the package calls back through (joblib running ``select``'s candidates)
-    are passed over too.
+    Frames of joblib are passed over too: the package runs ``select``'s candidates and
+    the reproduction's jobs through it, and a warning at ``joblib/parallel.py`` would
+    name no line of the user's.
 
     Parameters
     ----------
@@ -84,9 +84,13 @@ def warn_external(message, category=UserWarning):
     category : type of Warning, default UserWarning
         The warning's class, when ``message`` is a str.
     """
-    frame, level, outermost = sys._getframe(1), 2, 2
-    while frame is not None:
-        if os.path.abspath(frame.f_code.co_filename).startswith(_PACKAGE_DIR):
-            outermost = level
+    frame, level = sys._getframe(1), 2
+    while frame is not None and _passed_over(frame.f_code.co_filename):
         frame, level = frame.f_back, level + 1
-    warnings.warn(message, category, stacklevel=outermost + 1)
+    warnings.warn(message, category, stacklevel=level)
+
+
+def _passed_over(filename):
+    """True for a frame of this package or of joblib (not the user's line)."""
+    path = os.path.abspath(filename)
+    return path.startswith(_PACKAGE_DIR) or f"{os.sep}joblib{os.sep}" in path

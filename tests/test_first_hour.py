@@ -151,6 +151,19 @@ def test_warnings_from_joblib_workers_point_at_the_users_line():
         dispatch()
     assert record[0].filename == __file__
 
+    # the user's own code called back by the package (a controller in a closed loop)
+    # is the user's line, the innermost one
+    def users_callback():
+        inside_the_package()
+
+    def package_loop():
+        users_callback()
+
+    package_loop.__code__ = package_loop.__code__.replace(co_filename=selection.__file__)
+    with pytest.warns(sd.DataWarning) as record:
+        package_loop()
+    assert record[0].filename == __file__ and record[0].lineno == users_callback.__code__.co_firstlineno + 1
+
 
 # -- simulate lines up with the record it continues (docs/conventions.rst) ------------
 
