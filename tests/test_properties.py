@@ -12,7 +12,6 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 import sysid_deep as sd
-from sysid_deep.baselines.n4sid import N4SID
 
 FEW = settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 VERY_FEW = settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
