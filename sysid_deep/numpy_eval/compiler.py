@@ -114,8 +114,6 @@ _BINARY_LOGICAL = {
     ca.OP_AND: "logical_and",
     ca.OP_OR: "logical_or",
 }
-# Ops that return (a view of) their first argument unchanged.
-_PASSTHROUGH = {ca.OP_ASSIGN, ca.OP_MONITOR, ca.OP_PRINTME, ca.OP_ASSERTION, ca.OP_LIFT}
 
 try:  # scipy is a dependency of sysid_deep; the evaluator works without it
     from scipy.linalg.blas import dger as _dger
