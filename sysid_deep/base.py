@@ -28,7 +28,7 @@ import numpy as np
 from sklearn.base import BaseEstimator
 from sklearn.utils.validation import check_is_fitted
 
-from .checks import check_horizon
+from .checks import check_horizon, numbered_labels
 from .data import IdData, as_float_array
 from .exceptions import DataError, DataWarning, warn_external
 from .preprocessing import PixelPCA
@@ -365,16 +365,18 @@ class DynamicModel(BaseEstimator):
 
     def _signal_labels(self):
         """``(inputs, features)``: names for the signals of a ``control.StateSpace`` of the
-        model, the data's ``u_names`` and ``y_names`` (``pc1, ...`` for PCA scores)."""
+        model, the data's ``u_names`` and ``y_names`` (``pc1, ...`` for PCA scores), made
+        distinct (python-control keeps one of two equal labels, and the system breaks)."""
         inputs = [str(s) for s in (getattr(self, "u_names_", None) or ())]
         if len(inputs) != self.n_inputs_:
             inputs = [f"u{i + 1}" for i in range(self.n_inputs_)]
         if self.pca_ is not None:
-            return inputs, [f"pc{i + 1}" for i in range(self._feature_dim())]
-        features = [str(s) for s in (getattr(self, "y_names_", None) or ())]
-        if len(features) != self.n_outputs_:
-            features = [f"y{i + 1}" for i in range(self.n_outputs_)]
-        return inputs, features
+            features = [f"pc{i + 1}" for i in range(self._feature_dim())]
+        else:
+            features = [str(s) for s in (getattr(self, "y_names_", None) or ())]
+            if len(features) != self.n_outputs_:
+                features = [f"y{i + 1}" for i in range(self.n_outputs_)]
+        return numbered_labels(inputs), numbered_labels(features)
 
     def _check_state(self):
         """Raise ValueError when the fitted arrays do not fit together (see ``_expected_shapes``)."""

@@ -124,6 +124,18 @@ def test_n4sid_state_space_names_its_signals():
     assert ts.input_labels == ["e_angle", "e_rate"] and ts.output_labels == ["angle", "rate"]
 
 
+def test_repeated_signal_names_are_numbered_so_the_state_space_works():
+    import control
+
+    rng = np.random.default_rng(3)
+    u = rng.uniform(-1, 1, (200, 2))
+    y = np.c_[np.convolve(u[:, 0], [0, 0.5])[:200], np.convolve(u[:, 1], [0, 1.0])[:200]]
+    data = sd.IdData(y, u, Ts=0.5, y_names=["y", "y"], u_names=["u", "u"])
+    ss = sd.identify(data, method="n4sid", order=2).ss
+    assert ss.input_labels == ["u#1", "u#2"] and ss.output_labels == ["y#1", "y#2"]
+    assert control.forced_response(ss, U=np.ones((2, 5))).outputs.shape == (2, 5)
+
+
 def test_n4sid_on_frames_names_its_pca_scores():
     rng = np.random.default_rng(2)
     data = sd.IdData(rng.uniform(0, 1, (80, 5, 5)), rng.uniform(-1, 1, (80, 1)), Ts=0.1, u_names=["torque"])
