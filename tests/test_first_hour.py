@@ -59,12 +59,15 @@ def test_unsigned_integer_frames_keep_their_full_scale():
 # -- several orders, as MATLAB's n4sid(data, 1:10) takes them ------------------------
 
 @pytest.mark.parametrize("method, order", [("n4sid", range(1, 4)), ("n4sid", [1, 2]), ("joint", (1, 2)),
-                                           ("naive", np.arange(1, 3))])
+                                           ("separate", np.arange(1, 3))])
 def test_several_orders_point_to_select_order(method, order):
     data = sd.IdData(_frames(), np.arange(30.0), Ts=0.1)
     with pytest.raises(TypeError, match=rf"order must be one int, got .*select_order\(data, validation_data, "
                                         rf"'{method}', orders="):
         sd.identify(data, method, order=order)
+    # a method without an order says so first
+    with pytest.raises(TypeError, match=r"method='naive' takes no order"):
+        sd.identify(data, "naive", order=order)
 
 
 # -- linearize: bad operating points -------------------------------------------------
