@@ -95,7 +95,7 @@ def main(argv=None):
                         f"{100 * (1 - args.train_fraction):.0f}% of the record").savefig(
         os.path.join(args.out, "fit_vs_horizon.png"), dpi=120)
     t = test.N // 2 - 4
-    plot.frames(test, {m.method_name if hasattr(m, "method_name") else type(m).__name__: m for m in models[:-1]},
+    plot.frames(test, models[:-1],
                 t=t).savefig(os.path.join(args.out, "frames.png"), dpi=120)
     print(f"wrote {sorted(f for f in os.listdir(args.out) if f.endswith('.png'))} to {args.out}")
     return result

@@ -10,7 +10,7 @@ them alike.
 import numpy as np
 
 from .base import DynamicModel
-from .checks import check_horizon, numbered_labels
+from .checks import check_horizon, check_labels, numbered_labels
 from .data import IdData, as_float_array
 from .exceptions import DataError
 from .metrics import fit_percent, log_mse, nrmse_fit
@@ -334,8 +334,8 @@ def compare(data, *models, horizons=range(9), names=None, state=None, readout=No
         raise DataError("horizons must hold at least one horizon")
     if names is None:
         names = numbered_labels(model_label(m) for m in models)
-    elif isinstance(names, str) or len(names) != len(models) or len(set(names)) != len(names):
-        raise DataError(f"names must be {len(models)} distinct labels, got {names!r}")
+    else:
+        names = check_labels(names, len(models))
     t0 = max(m.first_defined(p) for m in models for p in hz)
     if t0 >= data.N:
         raise DataError(

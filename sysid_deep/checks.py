@@ -281,6 +281,36 @@ def check_save_path(path, what=""):
     return path
 
 
+def check_labels(names, n, name="names"):
+    """Check user-given labels for ``n`` items: a sequence of ``n`` distinct strings.
+
+    Parameters
+    ----------
+    names : sequence of str
+        The labels, one per item (a bare string is refused: it is a sequence of characters).
+    n : int
+        How many items they name.
+    name : str, default "names"
+        The argument's name, for the error message.
+
+    Returns
+    -------
+    list of str
+
+    Raises
+    ------
+    DataError
+        If ``names`` is a string, or does not hold ``n`` distinct labels.
+    """
+    want = "1 label" if n == 1 else f"{n} distinct labels"
+    if isinstance(names, (str, bytes)) or not hasattr(names, "__len__"):
+        raise DataError(f"{name} must be a list of {want}, got {names!r}")
+    labels = [str(x) for x in names]
+    if len(labels) != n or len(set(labels)) != n:
+        raise DataError(f"{name} must be a list of {want}, got {names!r}")
+    return labels
+
+
 def numbered_labels(labels):
     """Make labels distinct by numbering repeats.
 

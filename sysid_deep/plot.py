@@ -25,7 +25,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from .checks import numbered_labels
+from .checks import check_labels, numbered_labels
 from .paper import PAPER_TO_METHOD, published_fit
 
 __all__ = ["fit_vs_horizon", "frames", "latent", "singular_values", "history", "compare", "closed_loop",
@@ -657,10 +657,7 @@ def compare(data, *models, horizon=1, names=None, outputs=None, fig=None):
     horizon = check_horizon(horizon)
     named = _as_named_models(list(models))
     if names is not None:
-        names = [str(n) for n in names]
-        if len(names) != len(models) or len(set(names)) != len(names):
-            raise ValueError(f"names must be {len(models)} distinct labels, got {names!r}")
-        named = dict(zip(names, models))
+        named = dict(zip(check_labels(names, len(models)), models))
     if outputs is None:
         chans = list(range(data.ny))
     else:

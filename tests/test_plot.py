@@ -386,6 +386,10 @@ def test_compare_outputs_names_and_images(signals, bar_data, small_deep):
         plot.compare(bar_data[1], small_deep)
     with pytest.raises(ValueError, match="no output named"):
         plot.compare(val, n4, outputs=["acc"])
+    # the same check as sysid_deep.compare's (one mechanism): a DataError, a ValueError
+    for bad, want in ((["a", "b"], "names must be a list of 1 label, got"), ("linear", "1 label")):
+        with pytest.raises(sd.DataError, match=want):
+            plot.compare(val, n4, names=bad)
 
 
 def test_missing_matplotlib_names_the_extra(monkeypatch):
