@@ -296,6 +296,7 @@ def check_labels(names, n, name="names"):
     Returns
     -------
     list of str
+        The labels as strings, in the order given.
 
     Raises
     ------
