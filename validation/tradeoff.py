@@ -47,21 +47,21 @@ from sysid_deep.optimizers import Problem, minimize
 from sysid_deep.predictor import rollout
 
 
-def fit_narx(Z, U, hidden, seed=0, horizon=8, restarts=2):
-    """A NARX of order 2 fitted to the features ``Z`` ``(2, N)`` on their 1..``horizon``-step errors.
+def fit_narx(Z, U, hidden, seed=0, horizon=8, restarts=2, order=2):
+    """A NARX of order ``order`` fitted to the features ``Z`` ``(2, N)`` on their 1..``horizon``-step errors.
 
     ``U`` ``(1, N)`` are the scaled inputs. The best of ``restarts`` BFGS fits from
-    random initialisations is kept; returns ``predict(Z, U) -> [(2, N - 1 - p)]``, the
-    rolled-out predictions for p = 1..``horizon`` (of times ``1 + p ..``).
+    random initialisations is kept; returns ``predict(Z, U) -> [(2, N - order + 1 - p)]``,
+    the rolled-out predictions for p = 1..``horizon`` (of times ``order - 1 + p ..``).
     """
-    net = MLP([2 * 3, *hidden, 2], ["tanh"] * len(hidden) + ["linear"], "narx")
+    net = MLP([order * 3, *hidden, 2], ["tanh"] * len(hidden) + ["linear"], "narx")
     x = ca.MX.sym("x", net.layout.size)
     P = net.layout.unpack(x)
 
     def predictions(Z, U):
-        return rollout(lambda Phi: net(P, Phi), ca.DM(Z), ca.DM(U), 2, horizon)
+        return rollout(lambda Phi: net(P, Phi), ca.DM(Z), ca.DM(U), order, horizon)
 
-    targets = ca.horzcat(*[ca.DM(Z[:, 1 + j:]) for j in range(1, horizon + 1)])
+    targets = ca.horzcat(*[ca.DM(Z[:, order - 1 + j:]) for j in range(1, horizon + 1)])
     J = ca.log(ca.sumsqr(targets - ca.horzcat(*predictions(Z, U))) / targets.shape[1])
     problem = Problem(ca.Function("J", [x], [J]), ca.Function("Jg", [x], [J, ca.gradient(J, x)]))
     rng = np.random.default_rng(seed)
