@@ -128,6 +128,13 @@ class DeepDynamicalModel(DynamicModel):
         refit's (one-step) validation cost. Meant for joint training: after separate
         training the decoder already minimises V_R for its encoder, and the refit
         trades V_R for V_P. ``max_iter`` applies to the refit as to every stage.
+    refine_narx : int, default 0
+        After training (before ``refine_decoder``'s refit), refit the NARX alone on
+        the 1..``refine_narx``-step prediction cost, the encoder and decoder held; 0
+        does not. Restarts are then compared on this stage's validation cost. The
+        jointly trained NARX balances its loss against the reconstruction; refitted
+        alone on a longer horizon it rolls out further on the same features
+        (measured in docs/state.md, "Where the pendulum's angle error comes from").
     denoising : float, default 0.0
         Train a denoising auto-encoder (Vincent et al. 2008; the paper's future work):
         the encoder sees the training outputs corrupted by Gaussian noise of this
@@ -203,7 +210,7 @@ class DeepDynamicalModel(DynamicModel):
                  training="joint", solver="bfgs", max_iter=3000, tol=1e-10, loss_horizon=4,
                  n_restarts=1, early_stopping=True, patience=500, plateau_window=PLATEAU_WINDOW,
                  plateau_tol="auto", hessian="limited-memory", pretraining="slow", narx_linear=False,
-                 refine_decoder=False, denoising=0.0, subsequence_length=None, n_subsequences=16,
+                 refine_decoder=False, refine_narx=0, denoising=0.0, subsequence_length=None, n_subsequences=16,
                  resample_every=100, n_jobs=None, random_state=None, verbose=1):
         self.order = order
         self.latent_dim = latent_dim
@@ -224,6 +231,7 @@ class DeepDynamicalModel(DynamicModel):
         self.pretraining = pretraining
         self.narx_linear = narx_linear
         self.refine_decoder = refine_decoder
+        self.refine_narx = refine_narx
         self.denoising = denoising
         self.subsequence_length = subsequence_length
         self.n_subsequences = n_subsequences
@@ -242,7 +250,7 @@ class DeepDynamicalModel(DynamicModel):
         """Validate the settings; returns the encoder and NARX hidden widths as tuples."""
         for name, low in (("order", 1), ("latent_dim", 1), ("max_iter", 0), ("loss_horizon", 1),
                           ("n_restarts", 1), ("patience", 1), ("plateau_window", 1), ("n_subsequences", 1),
-                          ("resample_every", 1)):
+                          ("resample_every", 1), ("refine_narx", 0)):
             check_int(getattr(self, name), name, low)
         check_int(self.subsequence_length, "subsequence_length", 1, allow_none=True)
         check_int(self.pca_components, "pca_components", 1, allow_none=True)
@@ -263,7 +271,8 @@ class DeepDynamicalModel(DynamicModel):
 
     def _fit_features(self, X, U, X_val, U_val, residual, residual_val):
         hidden, narx_hidden = self._check_settings()
-        self.stages_ = training_stages(self.training, int(self.loss_horizon), bool(self.refine_decoder))
+        self.stages_ = training_stages(self.training, int(self.loss_horizon), bool(self.refine_decoder),
+                                      int(self.refine_narx))
         n, N = int(self.order), X.shape[0]
         need = n + max(s.loss_horizon for s in self.stages_) + 1
         if N < need:
@@ -713,7 +722,8 @@ class DeepDynamicalModel(DynamicModel):
             self._feature_dim(),
             self.latent_dim, hidden, narx_hidden, self.order, self.n_inputs_, bool(self.narx_linear),
         )
-        self.stages_ = training_stages(self.training, int(self.loss_horizon), bool(self.refine_decoder))
+        self.stages_ = training_stages(self.training, int(self.loss_horizon), bool(self.refine_decoder),
+                                      int(self.refine_narx))
         self.stage_results_ = [TrainingResult(**r, stage=st) for r, st in zip(stages, self.stages_)]
         self.training_result_ = self.stage_results_[-1]
 

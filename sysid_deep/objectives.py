@@ -27,8 +27,8 @@ from .predictor import rollout
 
 __all__ = ["CostGraph", "KINDS"]
 
-#: The costs a training stage can minimise: ``V_R + V_P``, ``V_R``, ``V_P``.
-KINDS = ("joint", "reconstruction", "prediction")
+#: The costs a training stage can minimise: ``V_R + V_P``, ``V_R``, ``V_P``, ``V_F``.
+KINDS = ("joint", "reconstruction", "prediction", "features")
 
 
 class CostGraph:
@@ -46,8 +46,11 @@ class CostGraph:
         Truncation residual ``r_t`` of each frame (zeros when no PCA is used).
     n_pixels : int
         ``M``, the dimension of the data space the paper's costs are normalised by.
-    kind : {"joint", "reconstruction", "prediction"}
-        ``V_R + V_P``, ``V_R`` alone, or ``V_P`` alone.
+    kind : {"joint", "reconstruction", "prediction", "features"}
+        ``V_R + V_P``, ``V_R`` alone, ``V_P`` alone, or ``V_F``: the log mean squared
+        error of the 1..``loss_horizon``-step feature predictions against the encoded
+        features, over the features' variance (so that it does not depend on their
+        scale), scored in feature space instead of through the decoder.
     loss_horizon : int, default 1
         ``k`` of the multi-step prediction term (1 is the paper's V_P).
     w_fixed : ndarray, optional
@@ -131,7 +134,12 @@ class CostGraph:
             targets = syms["targets"]
             res = sum(r[(n - 1 + j) * s :].sum() for j in range(1, horizon + 1))
             V_Pk = ca.log((ca.sumsqr(targets - dec) + res) / (2.0 * targets.shape[1] * n_pixels))
-        J = {"joint": V_R + V_Pk, "reconstruction": V_R, "prediction": V_Pk}[kind]
+        if kind == "features":
+            Zt = ca.horzcat(*[Z[:, (n - 1 + j) * s :] for j in range(1, horizon + 1)])
+            spread = ca.sumsqr(Z - ca.repmat(ca.sum2(Z) / N, 1, N)) / N
+            J = ca.log(ca.sumsqr(Zt - ca.horzcat(*preds)) / Zt.shape[1] / spread)
+        else:
+            J = {"joint": V_R + V_Pk, "reconstruction": V_R, "prediction": V_Pk}[kind]
         self._x, self._J, self._VP, self._VR = x, J, V_P, V_R
         self._syms = list(syms.values())
 

@@ -22,9 +22,10 @@ class TrainingStage:
     Parameters
     ----------
     name : str
-        ``"joint"``, ``"reconstruction"``, ``"prediction"`` or ``"refine"``.
-    cost : {"joint", "reconstruction", "prediction"}
-        The cost minimised (``objectives.CostGraph``'s kind): ``V_R + V_P``, ``V_R`` or ``V_P``.
+        ``"joint"``, ``"reconstruction"``, ``"prediction"``, ``"refine_narx"`` or ``"refine"``.
+    cost : {"joint", "reconstruction", "prediction", "features"}
+        The cost minimised (``objectives.CostGraph``'s kind): ``V_R + V_P``, ``V_R``,
+        ``V_P`` or the feature-space prediction cost ``V_F``.
     loss_horizon : int
         Steps of the prediction loss (1 is the paper's one-step ``V_P``).
     free : tuple of str or None
@@ -43,14 +44,16 @@ class TrainingStage:
     refit_narx_output: bool = False
 
 
-def training_stages(training, loss_horizon, refine_decoder):
+def training_stages(training, loss_horizon, refine_decoder, refine_narx=0):
     """The stages of a deep model's training, from its (validated) settings.
 
     ``training="joint"``: one stage on ``V_R + V_P`` over every parameter, with the
     ``loss_horizon``-step prediction loss. ``"separate"``: the auto-encoder on
     ``V_R``, then the NARX on ``V_P`` (its output layer refitted to the trained
     features first). ``refine_decoder`` adds a last stage: the decoder alone on the
-    paper's one-step ``V_R + V_P``.
+    paper's one-step ``V_R + V_P``. ``refine_narx > 0`` adds a stage before it: the
+    NARX alone on the ``refine_narx``-step feature prediction error (``V_F``), the
+    encoder and decoder held.
 
     Parameters
     ----------
@@ -60,6 +63,8 @@ def training_stages(training, loss_horizon, refine_decoder):
         Steps of the prediction loss of the stage that trains the NARX.
     refine_decoder : bool
         Whether the decoder is refitted last.
+    refine_narx : int, default 0
+        Steps of the prediction loss of a NARX refit after training (0: none).
 
     Returns
     -------
@@ -71,6 +76,8 @@ def training_stages(training, loss_horizon, refine_decoder):
     else:
         stages = [TrainingStage("reconstruction", "reconstruction", 1, ("enc.", "dec.")),
                   TrainingStage("prediction", "prediction", loss_horizon, ("narx.",), refit_narx_output=True)]
+    if refine_narx:
+        stages.append(TrainingStage("refine_narx", "features", refine_narx, ("narx.",)))
     if refine_decoder:
         stages.append(TrainingStage("refine", "joint", 1, ("dec.",)))
     return stages

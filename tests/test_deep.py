@@ -38,7 +38,8 @@ def test_layout_roundtrip():
     assert np.array_equal(lay.indices("b"), [6, 7, 8])
 
 
-@pytest.mark.parametrize("kind,horizon", [("joint", 1), ("reconstruction", 1), ("prediction", 1), ("joint", 3)])
+@pytest.mark.parametrize("kind,horizon", [("joint", 1), ("reconstruction", 1), ("prediction", 1), ("joint", 3),
+                                          ("features", 3)])
 def test_gradient_matches_central_differences(tiny, kind, horizon):
     net, X, U, r, w = tiny
     g = CostGraph(net, X, U, r, n_pixels=40, kind=kind, loss_horizon=horizon)
@@ -70,6 +71,29 @@ def test_costs_equal_pixel_space_definition(tiny):
     Ypred = net.decoder(P, zp).T @ V.T
     assert vr == pytest.approx(sd.log_mse(Y, Yrec), rel=1e-12)
     assert vp == pytest.approx(sd.log_mse(Y[2:], Ypred), rel=1e-12)
+
+
+def test_feature_cost_is_the_explicit_multistep_feature_error(tiny):
+    """V_F: log of the mean squared 1..k-step feature error of an explicit loop over the
+    origins, divided by the features' variance (summed over the features)."""
+    net, X, U, r, w = tiny
+    k, n, N = 3, 2, X.shape[0]
+    P = net.layout.unpack(w)
+    Z = np.asarray(net.encoder(P, X.T))
+    # every horizon j over all the origins it has inside the record (more for short ones)
+    g = CostGraph(net, X, U, r, n_pixels=40, kind="features", loss_horizon=k)
+    per_h = {j: [] for j in range(1, k + 1)}
+    for o in range(n - 1, N - 1):
+        lags = [Z[:, o - i] for i in range(n)]
+        for j in range(1, min(k, N - 1 - o) + 1):
+            t = o + j
+            phi = np.concatenate([np.concatenate([lags[i], U[t - 1 - i]]) for i in range(n)])
+            z = np.asarray(net.narx(P, phi[:, None])).ravel()
+            per_h[j].append(np.sum((Z[:, t] - z) ** 2))
+            lags = [z] + lags[:-1]
+    sq = np.concatenate([per_h[j] for j in per_h])
+    spread = np.sum(Z.var(axis=1))
+    assert float(g.cost(w)) == pytest.approx(np.log(sq.mean() / spread), rel=1e-12)
 
 
 def test_rollout_matches_explicit_loop(tiny):
@@ -231,6 +255,34 @@ def test_refine_decoder_refits_only_the_decoder_and_lowers_its_cost(bar_data, tr
     # and here, with a briefly trained decoder, it does lower the training cost
     assert joint(sharp, train) < joint(plain, train)
     assert sharp.stage_results_[-1].x.size == dec.size
+
+
+def test_refine_narx_refits_only_the_narx_on_the_feature_cost(bar_data):
+    """``refine_narx=k``: one more stage, the NARX alone on the k-step feature cost V_F from
+    the trained model; the encoder and decoder are held bit for bit, and the stage returns
+    its best point on validation data (its start included), so V_F on it cannot rise."""
+    train, val = bar_data
+    kw = {"pca_components": 8, "hidden": (6, 4), "max_iter": 30, "verbose": 0, "random_state": 0}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", sd.ConvergenceWarning)
+        plain = sd.DeepDynamicalModel(**kw).fit(train, validation_data=val)
+        refit = sd.DeepDynamicalModel(refine_narx=6, **kw).fit(train, validation_data=val)
+    assert [s.name for s in refit.stages_] == ["joint", "refine_narx"]
+    stage = refit.stages_[-1]
+    assert (stage.cost, stage.loss_horizon, stage.free) == ("features", 6, ("narx.",))
+    lay = plain.net_.layout
+    narx = lay.indices("narx.")
+    rest = np.setdiff1d(np.arange(lay.size), narx)
+    assert np.array_equal(refit.params_[rest], plain.params_[rest])
+    assert not np.array_equal(refit.params_[narx], plain.params_[narx])
+    assert refit.stage_results_[-1].x.size == narx.size
+
+    def v_f(m, data):
+        X = m._to_features(data)
+        g = CostGraph(m.net_, X, m._scale_u(data.u), np.zeros(data.N), X.shape[1], "features", 6)
+        return float(g.cost(m.params_))
+    assert v_f(refit, val) <= v_f(plain, val) + 1e-12
+    assert v_f(refit, train) < v_f(plain, train)  # and the 30 iterations did lower it
 
 
 def test_training_decreases_cost_and_records_history(small_deep):

@@ -142,6 +142,8 @@ CASES = [
      r"solver must be one of \('bfgs', 'ipopt'\), got 'adam'"),
     ("deep refine_decoder not bool", lambda c: sd.identify(c.sig, "joint", refine_decoder="yes", **FAST_DEEP),
      TypeError, r"refine_decoder must be True or False, got 'yes'"),
+    ("deep refine_narx negative", lambda c: sd.identify(c.sig, "joint", refine_narx=-1, **FAST_DEEP), ValueError,
+     r"refine_narx must be an int >= 0, got -1"),
     ("deep narx_linear not bool", lambda c: sd.identify(c.sig, "joint", narx_linear=1, **FAST_DEEP),
      TypeError, r"narx_linear must be True or False, got 1"),
     ("deep max_iter negative", lambda c: sd.identify(c.sig, "joint", **{**FAST_DEEP, "max_iter": -1}), ValueError,

@@ -79,6 +79,10 @@ VARIANTS = {
     "order3": {"order": 3},
     "budget": {"plateau_tol": None},
     "order3_budget": {"order": 3, "plateau_tol": None},
+    # session 5: the NARX refitted alone on the 8-step V_P after training
+    "rnarx8": {"refine_narx": 8},
+    "rnarx8_order3": {"refine_narx": 8, "order": 3},
+    "rnarx8_refine": {"refine_narx": 8, "refine_decoder": True},
 }
 
 HORIZONS = list(range(9))

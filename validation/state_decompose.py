@@ -19,7 +19,9 @@ D. ``model's features``: the encoded training and test frames (warp and error), 
    NARX refitted on them;
 E. ``model's own NARX``: the jointly trained predictor, unchanged;
 F. ``model's frames``: E decoded and read back from the pixels by template matching
-   (the number ``compare`` reports).
+   (the number ``compare`` reports);
+G. ``D's predictions decoded``: the NARX refitted in D, its predictions drawn by the
+   model's decoder and read back as in F.
 
 Angles are read from features by the nearest point of the loop (``f`` on a 0.1
 degree grid; for A and B, ``atan2``), so A-E are scored in feature space and only F
@@ -117,10 +119,16 @@ def decompose(model, seed, hidden=None, restarts=2):
               "D model's features": (Z, Zt, loop.angle, loop.angle(Zt))}
     out = {"order": n, "narx_hidden": list(hidden), "seed": seed,
            "feature error p=0": summary([degrees(loop.angle(Zt), tht)])}
+    reader = pendulum_readout()
     for name, (Ztr, Zte, angle, a0) in stages.items():
         predict = fit_narx(Ztr, U, hidden, seed, HORIZON, restarts, order=n)
-        errs = [degrees(a0, tht)] + [degrees(angle(z), targets(p)) for p, z in enumerate(predict(Zte, Ut), start=1)]
-        out[name] = summary(errs)
+        Zp = predict(Zte, Ut)
+        out[name] = summary([degrees(a0, tht)] + [degrees(angle(z), targets(p)) for p, z in enumerate(Zp, start=1)])
+        if name.startswith("D"):  # the refitted NARX's predictions through the model's decoder
+            frames = [reader(model.decode(z.T))[:, 0] for z in Zp]
+            out["G D's predictions decoded"] = summary(
+                [degrees(reader(model.decode(Zt.T))[:, 0], tht)]
+                + [degrees(a, targets(p)) for p, a in enumerate(frames, start=1)])
     P, net = model._blocks(), model.net_
     own = rollout(lambda Phi: net.step(P, Phi), Zt, model._scale_u(test.u).T, n, HORIZON)
     own = [np.asarray(z) for z in own]
@@ -135,7 +143,7 @@ def decompose(model, seed, hidden=None, restarts=2):
 
 def report(rows):
     """Median over the models of every stage, printed: RMS / median (deg) at p in SHOWN."""
-    stages = [k for k in rows[0] if k[:2] in ("A ", "B ", "C ", "D ", "E ", "F ") or k == "feature error p=0"]
+    stages = [k for k in rows[0] if k[:2] in ("A ", "B ", "C ", "D ", "E ", "F ", "G ") or k == "feature error p=0"]
     print(f"\nangle error RMS / median (deg), median over seeds {[r['seed'] for r in rows]} "
           f"(order {rows[0]['order']}, NARX {rows[0]['narx_hidden']})")
     print(f"{'stage':34s}" + "".join(f"{f'p={p}':>13s}" for p in SHOWN))
