@@ -23,6 +23,11 @@ F. ``model's frames``: E decoded and read back from the pixels by template match
 G. ``D's predictions decoded``: the NARX refitted in D, its predictions drawn by the
    model's decoder and read back as in F.
 
+T. ``true dynamics, encoder's angles``: no NARX at all, the simulator's exact model
+   run from the state fitted to the last 2 (and the model's order, and 4) angles the
+   encoder reports (``true_dynamics``): the floor set by the encoder's angle error
+   alone, for any predictor of that order that is exact on exact features.
+
 Angles are read from features by the nearest point of the loop (``f`` on a 0.1
 degree grid; for A and B, ``atan2``), so A-E are scored in feature space and only F
 goes through the decoder. ``delta`` is the angle the encoder reports minus the true
@@ -37,6 +42,10 @@ Usage::
 where each model file is ``model.save(...)`` of ``identify(pendulum(seed=s), ...,
 validation_data=pendulum(seed=s + 1000), random_state=s)``, named ``*_<s>.npz`` (the
 seed is read from the name). Scores are on the test record ``s + 2000``.
+
+``--noise 0.5 1 2 --seeds 0 1 2 [--narx-hidden 16 16]``: stage A with white angle
+noise of those standard deviations (degrees) on both records, no model: how precise
+the features must be for a NARX of that size.
 """
 
 import argparse
@@ -94,6 +103,38 @@ def summary(errors):
             "median": [float(np.median(e)) for e in errors]}
 
 
+def true_dynamics(theta_measured, u, order, horizon=HORIZON):
+    """p-step angle predictions of the simulator's own (exact, linear) dynamics from measured angles.
+
+    At every origin ``t`` the state ``[theta_t, omega_t]`` is the least-squares fit to the
+    ``order`` measured angles ``theta_{t-k}`` (``k < order``), each written through the
+    exact ZOH model and the known inputs as an affine function of the state at ``t``
+    (exact on exact angles; for ``order = 2`` the unique fit); then the model runs
+    ``horizon`` steps ahead. Returns ``[(N - order + 1 - p,)]`` for p = 0..horizon (of
+    times ``order - 1 + p ..``): the floor of every predictor of that order that is exact
+    on exact features, given the features' angle errors.
+    """
+    A, B = experiments.pendulum_zoh()
+    Ainv = np.linalg.inv(A)
+    N, u = len(theta_measured), np.ravel(u)
+    out = [[] for _ in range(horizon + 1)]
+    for t in range(order - 1, N):
+        # theta_{t-k} = e1 (M_k x_t + c_k): x_{t-k} = A^-1 (x_{t-k+1} - B u_{t-k})
+        M, c, rows, rhs = np.eye(2), np.zeros(2), [], []
+        for k in range(order):
+            if k:
+                M, c = Ainv @ M, Ainv @ (c - B * u[t - k])
+            rows.append(M[0])
+            rhs.append(theta_measured[t - k] - c[0])
+        x = np.linalg.lstsq(np.array(rows), np.array(rhs), rcond=None)[0]
+        for p in range(horizon + 1):
+            if t + p < N:
+                out[p].append(x[0])
+            if t + p + 1 < N:
+                x = A @ x + B * u[t + p]
+    return [np.array(o) for o in out]
+
+
 def decompose(model, seed, hidden=None, restarts=2):
     """The stages A-F for one model (its training record ``seed``); angle errors in degrees."""
     train, st = experiments.pendulum(seed=seed, return_state=True)
@@ -119,6 +160,9 @@ def decompose(model, seed, hidden=None, restarts=2):
               "D model's features": (Z, Zt, loop.angle, loop.angle(Zt))}
     out = {"order": n, "narx_hidden": list(hidden), "seed": seed,
            "feature error p=0": summary([degrees(loop.angle(Zt), tht)])}
+    for k in sorted({2, n, 4}):
+        out[f"T true dynamics, encoder's angles, {k} lags"] = summary(
+            [degrees(a, tht[k - 1 + p:]) for p, a in enumerate(true_dynamics(tht + delta_t, test.u, k))])
     reader = pendulum_readout()
     for name, (Ztr, Zte, angle, a0) in stages.items():
         predict = fit_narx(Ztr, U, hidden, seed, HORIZON, restarts, order=n)
@@ -141,9 +185,34 @@ def decompose(model, seed, hidden=None, restarts=2):
     return out
 
 
+def noise_floor(seed, sigmas, hidden, restarts=2, order=2):
+    """Stage A with white angle noise of ``sigmas`` degrees on the training and test circles.
+
+    How precise must the features be for a NARX of that size to meet a target: the
+    angle error (degrees, against the true angle) at p = 0..8 for each noise level.
+    """
+    train, st = experiments.pendulum(seed=seed, return_state=True)
+    test, stt = experiments.pendulum(seed=seed + experiments.TEST_SEED_OFFSET, return_state=True)
+    th, tht = st[:, 0], stt[:, 0]
+    mean, scale = train.u.mean(), train.u.std()
+    U, Ut = (train.u.T - mean) / scale, (test.u.T - mean) / scale
+    rng = np.random.default_rng([seed, 7])
+    out = {}
+    for sigma in sigmas:
+        noisy, noisy_t = (t + np.radians(sigma) * rng.standard_normal(t.shape) for t in (th, tht))
+        predict = fit_narx(circle(noisy), U, hidden, seed, HORIZON, restarts, order=order)
+        atan = [np.arctan2(z[1], z[0]) for z in predict(circle(noisy_t), Ut)]
+        out[f"{sigma:g}"] = summary([degrees(noisy_t, tht)]
+                                    + [degrees(a, tht[order - 1 + p:]) for p, a in enumerate(atan, start=1)])
+        r, md = out[f"{sigma:g}"]["rms"], out[f"{sigma:g}"]["median"]
+        print(f"  circle, white angle noise {sigma:4g} deg, NARX {hidden}, order {order}:"
+              + "".join(f"{r[p]:6.1f} /{md[p]:5.1f}" for p in SHOWN), flush=True)
+    return out
+
+
 def report(rows):
     """Median over the models of every stage, printed: RMS / median (deg) at p in SHOWN."""
-    stages = [k for k in rows[0] if k[:2] in ("A ", "B ", "C ", "D ", "E ", "F ", "G ") or k == "feature error p=0"]
+    stages = [k for k in rows[0] if k[:2] in ("T ", "A ", "B ", "C ", "D ", "E ", "F ", "G ") or k == "feature error p=0"]
     print(f"\nangle error RMS / median (deg), median over seeds {[r['seed'] for r in rows]} "
           f"(order {rows[0]['order']}, NARX {rows[0]['narx_hidden']})")
     print(f"{'stage':34s}" + "".join(f"{f'p={p}':>13s}" for p in SHOWN))
@@ -159,12 +228,25 @@ def report(rows):
 
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--models", nargs="+", required=True, help="saved pendulum models, named *_<seed>.npz")
+    p.add_argument("--models", nargs="+", default=[], help="saved pendulum models, named *_<seed>.npz")
+    p.add_argument("--noise", type=float, nargs="+", metavar="DEG",
+                   help="instead: stage A with white angle noise of these standard deviations (degrees)")
+    p.add_argument("--seeds", type=int, nargs="+", default=[0], help="records of --noise")
+    p.add_argument("--order", type=int, default=2, help="NARX order of --noise")
     p.add_argument("--narx-hidden", type=int, nargs="+", default=None,
                    help="hidden widths of the refitted NARXs (default: the model's)")
     p.add_argument("--restarts", type=int, default=2, help="BFGS fits per refitted NARX (best kept)")
     p.add_argument("--out", default="results/state_decompose.json")
     a = p.parse_args(argv)
+    if a.noise:
+        hidden = (4,) if a.narx_hidden is None else tuple(a.narx_hidden)
+        with threadpool_limits(limits=1, user_api="blas"):
+            out = {"settings": vars(a), "noise": {s: noise_floor(s, a.noise, hidden, a.restarts, a.order)
+                                                  for s in a.seeds}}
+        os.makedirs(os.path.dirname(a.out) or ".", exist_ok=True)
+        with open(a.out, "w") as fh:
+            json.dump(out, fh, indent=1)
+        return 0
     rows = []
     with threadpool_limits(limits=1, user_api="blas"), warnings.catch_warnings():
         warnings.simplefilter("ignore", sd.ConvergenceWarning)
