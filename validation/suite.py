@@ -232,8 +232,6 @@ DEFAULT_FIXES = {
     "joint refine_decoder": ({"refine_decoder": True}, None),
     "joint loss_horizon=8": ({"loss_horizon": 8}, None),
     "joint latent_dim=4": ({"latent_dim": 4}, None),
-    # issue 16: the NARX refitted alone on the 8-step feature-space cost (docs/state.md)
-    "joint refine_narx=8": ({"refine_narx": 8}, None),
 }
 
 
