@@ -130,11 +130,14 @@ class DeepDynamicalModel(DynamicModel):
         trades V_R for V_P. ``max_iter`` applies to the refit as to every stage.
     refine_narx : int, default 0
         After training (before ``refine_decoder``'s refit), refit the NARX alone on
-        the 1..``refine_narx``-step prediction cost, the encoder and decoder held; 0
-        does not. Restarts are then compared on this stage's validation cost. The
-        jointly trained NARX balances its loss against the reconstruction; refitted
-        alone on a longer horizon it rolls out further on the same features
-        (measured in docs/state.md, "Where the pendulum's angle error comes from").
+        the 1..``refine_narx``-step prediction error of the features themselves, the
+        encoder and decoder held; 0 does not. The cost is ``V_F``, the log mean squared
+        feature error over the features' variance, scored in feature space rather than
+        through the decoder, whose blur hides where a predicted frame is. Restarts are
+        then compared on its validation value. On the pendulum at ``order=2``
+        ``refine_narx=8`` lowers the 8-step angle error and raises FIT_8 on every seed
+        measured; on the tile, whose features fold, it lowers FIT_8 (docs/state.md,
+        "Where the pendulum's angle error comes from").
     denoising : float, default 0.0
         Train a denoising auto-encoder (Vincent et al. 2008; the paper's future work):
         the encoder sees the training outputs corrupted by Gaussian noise of this
