@@ -135,8 +135,8 @@ class DeepDynamicalModel(DynamicModel):
         feature error over the features' variance, scored in feature space rather than
         through the decoder, whose blur hides where a predicted frame is. Restarts are
         then compared on its validation value. On the pendulum at ``order=2``
-        ``refine_narx=8`` lowers the 8-step angle error and raises FIT_8 on every seed
-        measured; on the tile, whose features fold, it lowers FIT_8 (docs/state.md,
+        ``refine_narx=8`` lowers the 8-step angle error in the median of five seeds and
+        raises FIT_8 on each; on the tile, whose features fold, it lowers FIT_8 (docs/state.md,
         "Where the pendulum's angle error comes from").
     denoising : float, default 0.0
         Train a denoising auto-encoder (Vincent et al. 2008; the paper's future work):
