@@ -257,7 +257,7 @@ def test_refine_decoder_refits_only_the_decoder_and_lowers_its_cost(bar_data, tr
     assert sharp.stage_results_[-1].x.size == dec.size
 
 
-def test_refine_narx_refits_only_the_narx_on_the_feature_cost(bar_data):
+def test_refine_narx_refits_only_the_narx_on_the_feature_cost(bar_data, tmp_path):
     """``refine_narx=k``: one more stage, the NARX alone on the k-step feature cost V_F from
     the trained model; the encoder and decoder are held bit for bit, and the stage returns
     its best point on validation data (its start included), so V_F on it cannot rise."""
@@ -283,6 +283,9 @@ def test_refine_narx_refits_only_the_narx_on_the_feature_cost(bar_data):
         return float(g.cost(m.params_))
     assert v_f(refit, val) <= v_f(plain, val) + 1e-12
     assert v_f(refit, train) < v_f(plain, train)  # and the 30 iterations did lower it
+    back = sd.load(refit.save(tmp_path / "refit.npz"))
+    assert [s.name for s in back.stages_] == ["joint", "refine_narx"] and back.refine_narx == 6
+    assert np.array_equal(back.predict(val, 4), refit.predict(val, 4), equal_nan=True)
 
 
 def test_training_decreases_cost_and_records_history(small_deep):
