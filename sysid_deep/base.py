@@ -31,7 +31,7 @@ from sklearn.utils.validation import check_is_fitted
 from .checks import check_horizon, numbered_labels
 from .data import IdData, as_float_array
 from .exceptions import DataError, DataWarning, warn_external
-from .preprocessing import PixelPCA
+from .preprocessing import PixelPCA, auto_pca
 
 __all__ = ["DynamicModel"]
 
@@ -152,7 +152,9 @@ class DynamicModel(BaseEstimator):
                     "of the simulator, or another part of the recording)", DataWarning,
                 )
         n_pca = self.pca_components
-        if n_pca is not None and data.ny > n_pca:
+        if isinstance(n_pca, str):  # "auto" (validated by the subclass): frames only
+            self.pca_ = auto_pca(data) if data.frame_shape is not None else None
+        elif n_pca is not None and data.ny > n_pca:
             self.pca_ = PixelPCA(n_pca).fit(data)
         else:
             self.pca_ = None

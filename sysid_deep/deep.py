@@ -62,9 +62,12 @@ class DeepDynamicalModel(DynamicModel):
     narx_hidden : sequence of int, default (4,)
         Hidden widths of the NARX network (paper: 6-4-2 for the pendulum, 8-5-2 for the
         tile, the first number being ``order * (latent_dim + nu)``).
-    pca_components : int or None, default 50
+    pca_components : int, "auto" or None, default 50
         Outputs with more channels than this (frames) are reduced by PCA fitted on the
-        training data; None uses the outputs as they are.
+        training data; None uses the outputs as they are. ``"auto"`` reduces image
+        data to the fewest components whose residual on the training frames is a
+        tenth of their frame-to-frame change (:func:`~sysid_deep.preprocessing.auto_pca`);
+        the fitted number is ``pca_.n_components``.
     training : {"joint", "separate"}, default "joint"
         The paper's joint (``V_R + V_P``) or separate (``V_R``, then ``V_P``) training.
     solver : {"bfgs", "ipopt"}, default "bfgs"
@@ -256,7 +259,10 @@ class DeepDynamicalModel(DynamicModel):
                           ("resample_every", 1), ("refine_narx", 0)):
             check_int(getattr(self, name), name, low)
         check_int(self.subsequence_length, "subsequence_length", 1, allow_none=True)
-        check_int(self.pca_components, "pca_components", 1, allow_none=True)
+        if not (isinstance(self.pca_components, str) and self.pca_components == "auto"):
+            if isinstance(self.pca_components, str):
+                raise ValueError(f"pca_components must be an int >= 1, 'auto' or None, got {self.pca_components!r}")
+            check_int(self.pca_components, "pca_components", 1, allow_none=True)
         check_choice(self.training, "training", TRAININGS)
         check_choice(self.solver, "solver", SOLVERS)
         check_choice(self.pretraining, "pretraining", PRETRAININGS)

@@ -19,7 +19,7 @@ from sklearn.decomposition import PCA
 from .data import IdData, as_float_array
 from .exceptions import DataError, DataWarning, NotFittedError, warn_external
 
-__all__ = ["PixelPCA", "SVD_SOLVERS"]
+__all__ = ["PixelPCA", "SVD_SOLVERS", "auto_pca", "AUTO_RESIDUAL_RATIO", "AUTO_MAX_COMPONENTS"]
 
 #: Accepted values of ``svd_solver``.
 SVD_SOLVERS = ("auto", "full", "gram", "subspace")
@@ -33,6 +33,13 @@ _FULL_MAX = 1 << 21
 # so the Ritz values, accurate to its square over the gaps, are exact to rounding), and
 # the pass limit
 _OVERSAMPLE, _SUBSPACE_TOL, _SUBSPACE_MAX_PASSES = 50, float(np.sqrt(np.finfo(float).eps)), 100
+#: ``pca_components="auto"``: the training frames' mean squared PCA residual must be at
+#: most this fraction of their mean squared change from one frame to the next (the
+#: naive predictor's one-step error), so that the projection's FIT is well above the
+#: previous frame's (docs/suite.md, "The p = 1 floor", measures it)
+AUTO_RESIDUAL_RATIO = 0.1
+#: ... with at most this many components
+AUTO_MAX_COMPONENTS = 200
 
 
 def _blocks(Y, size=_BLOCK):
@@ -334,3 +341,68 @@ class PixelPCA:
             R = B - self.inverse_transform((B - self.mean_) @ self.components_.T)
             out[i:j] = np.einsum("ij,ij->i", R, R)
         return out
+
+
+def auto_pca(Y, ratio=AUTO_RESIDUAL_RATIO, max_components=AUTO_MAX_COMPONENTS, svd_solver="auto"):
+    """Fit a :class:`PixelPCA` with as few components as keep its residual below the frames' motion.
+
+    The number of components is the smallest ``k`` for which the mean squared
+    truncation residual of the frames, ``mean_t r(y_t)``, is at most ``ratio`` times
+    their mean squared change from one frame to the next,
+    ``mean_t ||y_t - y_{t-1}||^2`` (the naive previous-frame predictor's one-step
+    error). Below that, a model whose predictions lie in the PCA subspace could not
+    beat the previous frame at one step however good its dynamics: every prediction
+    pays the residual. The criterion is scale-free and needs no validation data.
+
+    Parameters
+    ----------
+    Y : array_like, shape (N, M), or IdData
+        Training outputs, one flattened frame per row, in time order.
+    ratio : float, default AUTO_RESIDUAL_RATIO (0.1)
+        The residual's largest fraction of the one-step change.
+    max_components : int, default AUTO_MAX_COMPONENTS (200)
+        Upper limit of ``k`` (and at most ``min(N, M)``); reached when the frames'
+        variance is spread over more directions.
+    svd_solver : str, default "auto"
+        As in :class:`PixelPCA`.
+
+    Returns
+    -------
+    PixelPCA
+        Fitted with ``n_components = k``; the same components as ``PixelPCA(k)``
+        fitted directly (bit for bit with the exact solver: its directions are
+        nested).
+
+    Raises
+    ------
+    ValueError
+        ``ratio`` is not positive or ``max_components`` not a positive int.
+    DataError
+        ``Y`` has fewer than two frames.
+    """
+    if not (np.isscalar(ratio) and np.isreal(ratio) and np.isfinite(ratio) and ratio > 0):
+        raise ValueError(f"ratio must be a positive finite number, got {ratio!r}")
+    if isinstance(max_components, bool) or not isinstance(max_components, (int, np.integer)) or max_components < 1:
+        raise ValueError(f"max_components must be a positive int, got {max_components!r}")
+    if not isinstance(Y, IdData):
+        Y = as_float_array(Y, "Y", ndim=2)
+    N, M = (Y.N, Y.ny) if isinstance(Y, IdData) else Y.shape
+    if N < 2:
+        raise DataError(f"pca_components='auto' needs at least 2 frames to measure their motion, got N={N}")
+    pca = PixelPCA(min(int(max_components), N, M), svd_solver=svd_solver).fit(Y)
+    total = change = 0.0
+    last = None
+    for _, _, B in _blocks(Y):
+        total += float(np.einsum("ij,ij->", B - pca.mean_, B - pca.mean_))
+        D = np.diff(B, axis=0) if last is None else np.diff(np.vstack([last, B]), axis=0)
+        change += float(np.einsum("ij,ij->", D, D))
+        last = B[-1:]
+    # explained_variance_ratio_ is each direction's share of the total variance, so the
+    # mean residual of k components is (1 - its cumulative sum) * total / N
+    residual = np.maximum(1.0 - np.cumsum(pca.explained_variance_ratio_), 0.0) * total / N
+    ok = np.flatnonzero(residual <= ratio * change / (N - 1))
+    k = int(ok[0]) + 1 if ok.size else pca.n_components
+    pca.n_components = k
+    pca.components_ = np.ascontiguousarray(pca.components_[:k])
+    pca.explained_variance_ratio_ = pca.explained_variance_ratio_[:k].copy()
+    return pca

@@ -125,3 +125,54 @@ def test_subspace_iteration_on_noisy_frames_stops_quietly_within_its_backward_er
     U, V = exact.components_[:50], sub.components_
     sin = np.linalg.norm(V - np.sum(U * V, axis=1)[:, None] * U, axis=1)
     assert np.all(sin <= err / gap)
+
+
+# -- pca_components="auto" ----------------------------------------------------------------
+
+def _brute_force_components(Y, ratio):
+    """The smallest k whose PCA's mean residual is <= ratio x the mean one-step change, by definition."""
+    change = np.mean(np.sum(np.diff(Y, axis=0) ** 2, axis=1))
+    for k in range(1, min(Y.shape) + 1):
+        if PixelPCA(k, "full").fit(Y).residual(Y).mean() <= ratio * change:
+            return k
+    return min(Y.shape)
+
+
+@pytest.mark.parametrize("ratio", [0.3, 0.1, 0.02])
+def test_auto_pca_takes_the_fewest_components_below_the_frames_motion(ratio, monkeypatch):
+    # small blocks: the one-step change is accumulated across block boundaries
+    monkeypatch.setattr(preprocessing, "_BLOCK", 7 * 81)
+    Y = _frames(60, 9, 9).reshape(60, -1)
+    pca = preprocessing.auto_pca(Y, ratio=ratio)
+    k = _brute_force_components(Y, ratio)
+    assert pca.n_components == k and pca.components_.shape == (k, 81)
+    # the chosen PCA is the k-component one, bit for bit (the exact SVD's directions are nested)
+    direct = PixelPCA(k, "full").fit(Y)
+    np.testing.assert_array_equal(pca.components_, direct.components_)
+    np.testing.assert_array_equal(pca.explained_variance_ratio_, direct.explained_variance_ratio_)
+
+
+def test_auto_pca_stops_at_its_limit_and_checks_its_arguments():
+    Y = _frames(40, 9, 9).reshape(40, -1)
+    assert preprocessing.auto_pca(Y, ratio=1e-12, max_components=3).n_components == 3
+    for bad, match in (({"ratio": 0}, "ratio must be a positive"), ({"ratio": np.nan}, "ratio must be a positive"),
+                       ({"max_components": 0}, "max_components must be a positive int")):
+        with pytest.raises(ValueError, match=match):
+            preprocessing.auto_pca(Y, **bad)
+    with pytest.raises(sd.DataError, match="at least 2 frames"):
+        preprocessing.auto_pca(Y[:1])
+
+
+@pytest.mark.filterwarnings("ignore::sysid_deep.ConvergenceWarning")
+def test_model_with_auto_components_uses_the_rule_on_frames_only():
+    train = pendulum(n_frames=60, seed=0)
+    model = sd.DeepDynamicalModel(pca_components="auto", max_iter=2, verbose=0, random_state=0).fit(train)
+    rule = preprocessing.auto_pca(train)
+    assert 1 < model.pca_.n_components == rule.n_components < 60
+    np.testing.assert_array_equal(model.pca_.components_, rule.components_)
+    # plain output channels (no frames) are used as they are
+    y = np.random.default_rng(0).uniform(size=(60, 3))
+    plain = sd.IdData(y, train.u, train.Ts)
+    assert sd.DeepDynamicalModel(pca_components="auto", max_iter=2, verbose=0, random_state=0).fit(plain).pca_ is None
+    with pytest.raises(ValueError, match="pca_components must be an int >= 1, 'auto' or None, got 'Auto'"):
+        sd.DeepDynamicalModel(pca_components="Auto", verbose=0).fit(train)

@@ -166,7 +166,7 @@ def _subspace_floors(train, test, observed, quick):
     FIT is against ``test``. ``pca_observed``: the projection of the observed frames,
     what the encoder is given.
     """
-    from sysid_deep.preprocessing import PixelPCA
+    from sysid_deep.preprocessing import PixelPCA, auto_pca
 
     components = sd.DeepDynamicalModel().pca_components
     order = _methods(quick)["joint"][1]["order"]
@@ -177,10 +177,32 @@ def _subspace_floors(train, test, observed, quick):
     def projection(Z):
         return pca.inverse_transform(pca.transform(Z))
 
+    # the same bound for other numbers of components (PCA subspaces are nested, so one
+    # fit of the largest gives every smaller one), and the training frames' criterion of
+    # pca_components="auto": the PCA residual over the previous-frame error
+    kmax = min(max(FLOOR_COMPONENTS), *train.Y.shape)
+    big = PixelPCA(kmax).fit(train.Y)
+    Tc = train.Y - big.mean_
+
+    def proj_k(Z, k):
+        V = big.components_[:k]
+        return big.mean_ + ((Z - big.mean_) @ V.T) @ V
+
+    prev = float(np.sum((train.Y[1:] - train.Y[:-1]) ** 2) / (train.N - 1))
+    resid = {k: float(np.sum((Tc - (Tc @ big.components_[:k].T) @ big.components_[:k]) ** 2) / train.N)
+             for k in FLOOR_COMPONENTS if k <= kmax}
     return {"t0": int(t0), "pca_components": components, "pca": fit_percent(Y, projection(Y)),
             "pca_observed": fit_percent(Y, projection(O)),
+            "pca_k": {str(k): fit_percent(Y, proj_k(Y, k)) for k in FLOOR_COMPONENTS if k <= kmax},
+            "pca_k_observed": {str(k): fit_percent(Y, proj_k(O, k)) for k in FLOOR_COMPONENTS if k <= kmax},
+            "train_residual_over_previous": {str(k): r / prev for k, r in resid.items()},
+            "auto_components": auto_pca(train).n_components,
             "mean_frame": fit_percent(Y, np.broadcast_to(train.Y.mean(axis=0), Y.shape)),
             "naive_1": fit_percent(Y, observed.Y[t0 - 1:-1])}
+
+
+#: numbers of PCA components whose projection bound the floors report
+FLOOR_COMPONENTS = (10, 25, 50, 100, 200)
 
 
 def run_noise(systems, seeds, quick, cache, fits=True):
@@ -286,6 +308,42 @@ def run_select(systems, seeds, quick, cache):
 
             tasks.append((os.path.join(cache, f"select_{name}_{seed}.json"), compute, f"select {name} seed {seed}",
                           lambda r: f"chose {r['candidates'][r['chosen']]}"))
+    return tasks
+
+
+#: numbers of PCA components measured by --part components (the plain default, no
+#: validation data, with only ``pca_components`` changed; 50 is the default itself)
+COMPONENT_GRID = (25, 50, 100)
+
+
+def run_components(systems, seeds, quick, cache):
+    """Tasks of the components study: the plain default at every ``COMPONENT_GRID`` size, its cost and FIT_0..8.
+
+    FIT_0 is the auto-encoder's reconstruction, the ceiling of its FIT_1 (the one-step
+    frame is decoded from features that encode it); the floors give the PCA
+    projection's FIT at the same sizes, the ceiling of any model through that PCA.
+    """
+    methods = _methods(quick)
+    method, deep, _ = methods["joint"]
+    tasks = []
+    for seed in seeds:
+        for name in systems:
+            def compute(name=name, seed=seed):
+                train, val, test = load_system(name, seed=seed, n_frames=_frames(name, quick))
+                models, times = {}, {}
+                for label in ("n4sid", "naive"):
+                    models[label], times[label] = _fit(label, methods[label], train, val, seed)
+                its = {}
+                for k in COMPONENT_GRID:
+                    label = f"joint pca_components={k}"
+                    models[label], times[label] = _fit(label, (method, {**deep, "pca_components": k}, False),
+                                                       train, None, seed)
+                    its[label] = int(sum(r.nit for r in models[label].stage_results_))
+                fit, _ = score(models, test)
+                return {"system": name, "seed": seed, "fit_percent": fit, "wall_time_s": times, "iterations": its}
+
+            tasks.append((os.path.join(cache, f"components_{name}_{seed}.json"), compute,
+                          f"components {name} seed {seed}", _fit_line))
     return tasks
 
 
@@ -747,7 +805,7 @@ def main(argv=None):
     p.add_argument("--seeds", type=int, default=5)
     p.add_argument("--first-seed", type=int, default=0)
     p.add_argument("--systems", nargs="+", default=list(SYSTEMS), choices=list(SYSTEMS))
-    p.add_argument("--part", choices=("table", "noise", "all", "defaults", "select", "floors", "page"), default="all",
+    p.add_argument("--part", choices=("table", "noise", "all", "defaults", "select", "components", "floors", "page"), default="all",
                    help="what to compute before writing the page (page: only rebuild it from the cache)")
     p.add_argument("--noise-systems", nargs="+", default=["ball", "pendulum"], choices=list(SYSTEMS))
     p.add_argument("--out", default=None, help="folder of suite.md and suite.json (default docs/, "
@@ -778,6 +836,8 @@ def main(argv=None):
         tasks += run_defaults(a.systems, seeds, a.quick, cache)
     if a.part == "select":
         tasks += run_select(a.systems, seeds, a.quick, cache)
+    if a.part == "components":
+        tasks += run_components(a.systems, seeds, a.quick, cache)
     if a.part == "floors":  # the references alone (no training): seconds per task
         tasks += run_table(a.systems, seeds, a.quick, cache, fits=False)
         tasks += run_noise(a.noise_systems, seeds, a.quick, cache, fits=False)
