@@ -22,7 +22,7 @@ from .data import IdData
 from .exceptions import DataError
 from .registry import accepts, make_estimator
 
-__all__ = ["select", "Selection", "select_order", "OrderSelection"]
+__all__ = ["select", "Selection", "select_order", "OrderSelection", "choose"]
 
 
 class Selection:
@@ -207,10 +207,28 @@ def select(data, validation_data, method="joint", grid=None, *, horizons=(1,), n
     M = validation_data.Y.shape[1]
     # FIT_p = 100 (1 - RMS error) over the common steps t0.., as metrics.fit_percent
     fit = np.array([100.0 * (1.0 - np.sqrt(err[t0:].sum(axis=0) / (err[t0:].shape[0] * M))) for _, err in results])
-    score = fit.mean(axis=1)
-    best = int(np.flatnonzero(score >= score.max() - tol)[0])
+    best = choose(fit.mean(axis=1), tol)
     model = make_estimator(method, **candidates[best], **options).fit(data) if refit else None
     return Selection(candidates, fit, best, horizons, t0, model)
+
+
+def choose(score, tol=0.1):
+    """Index of the first candidate whose score is within ``tol`` of the best (the rule of :func:`select`).
+
+    Parameters
+    ----------
+    score : array_like, shape (n_candidates,)
+        Each candidate's score (higher is better), simplest candidate first.
+    tol : float, default 0.1
+        How far below the best score the chosen one may be.
+
+    Returns
+    -------
+    int
+        The chosen index.
+    """
+    score = np.asarray(score, dtype=float)
+    return int(np.flatnonzero(score >= score.max() - tol)[0])
 
 
 class OrderSelection(Selection):

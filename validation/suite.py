@@ -347,6 +347,47 @@ def run_components(systems, seeds, quick, cache):
     return tasks
 
 
+#: the noise study's lever, measured by --part noise-components: ``joint+val`` with fewer
+#: PCA components (which filter more of the pixel noise), chosen by validation FIT
+NOISE_COMPONENT_GRID = (10, 25, 50)
+NOISE_COMPONENT_LEVELS = (0.05, 1.0)
+
+
+def run_noise_components(systems, seeds, quick, cache):
+    """Tasks of the noise study's components lever: every ``NOISE_COMPONENT_GRID`` size at two noise levels.
+
+    Each candidate is ``joint+val`` with ``pca_components=k`` on the noisy records; the
+    chosen one is the first within 0.1 of the best mean FIT_1..8 on the noisy
+    validation record (:func:`sysid_deep.selection.choose`, the rule of ``select``).
+    """
+    from sysid_deep.selection import choose
+
+    method, deep, _ = _methods(quick)["joint+val"]
+    tasks = []
+    for seed in seeds:
+        for name in systems:
+            for level in NOISE_COMPONENT_LEVELS:
+                def compute(name=name, seed=seed, level=level):
+                    (train, val, test), (ntrain, nval, ntest), s = _noisy_records(name, seed, level, quick)
+                    models, times = {}, {}
+                    for k in NOISE_COMPONENT_GRID:
+                        label = f"joint+val pca_components={k}"
+                        models[label], times[label] = _fit(label, (method, {**deep, "pca_components": k}, True),
+                                                           ntrain, nval, seed)
+                    noisy, clean = score(models, ntest, test)
+                    on_val, _ = score(models, nval)
+                    val_score = [float(np.mean(on_val[k][1:])) for k in models]
+                    return {"system": name, "seed": seed, "level": level, "noise_std": s, "fit_noisy": noisy,
+                            "fit_clean": clean, "fit_val": on_val, "chosen": list(models)[choose(val_score)],
+                            "wall_time_s": times}
+
+                tasks.append((os.path.join(cache, f"noisecomp_{name}_{seed}_{level:g}.json"), compute,
+                              f"noise components {name} seed {seed} level {level:g}",
+                              lambda r: ", ".join(f"{k} FIT_8 {v[8]:.1f}" for k, v in r["fit_clean"].items())
+                              + f"; chose {r['chosen']}"))
+    return tasks
+
+
 #: the selection measured by --part select, and the rows of the table and defaults
 #: study that hold its candidates' test FIT
 SELECT_GRID = {"refine_decoder": [False, True]}
@@ -805,7 +846,8 @@ def main(argv=None):
     p.add_argument("--seeds", type=int, default=5)
     p.add_argument("--first-seed", type=int, default=0)
     p.add_argument("--systems", nargs="+", default=list(SYSTEMS), choices=list(SYSTEMS))
-    p.add_argument("--part", choices=("table", "noise", "all", "defaults", "select", "components", "floors", "page"), default="all",
+    p.add_argument("--part", choices=("table", "noise", "all", "defaults", "select", "components", "noise-components", "floors",
+                                       "page"), default="all",
                    help="what to compute before writing the page (page: only rebuild it from the cache)")
     p.add_argument("--noise-systems", nargs="+", default=["ball", "pendulum"], choices=list(SYSTEMS))
     p.add_argument("--out", default=None, help="folder of suite.md and suite.json (default docs/, "
@@ -838,6 +880,8 @@ def main(argv=None):
         tasks += run_select(a.systems, seeds, a.quick, cache)
     if a.part == "components":
         tasks += run_components(a.systems, seeds, a.quick, cache)
+    if a.part == "noise-components":
+        tasks += run_noise_components(a.noise_systems, seeds, a.quick, cache)
     if a.part == "floors":  # the references alone (no training): seconds per task
         tasks += run_table(a.systems, seeds, a.quick, cache, fits=False)
         tasks += run_noise(a.noise_systems, seeds, a.quick, cache, fits=False)
