@@ -78,3 +78,11 @@ def test_select_bad_input(records, kwargs, exc, match):
     train, val = records
     with pytest.raises(exc, match=match):
         sd.select(train, val, "n4sid", **kwargs)
+
+
+@pytest.mark.parametrize("score, tol, expected", [([90.0, 91.0, 91.05], 0.1, 1), ([91.0, 91.05], 0.1, 0),
+                                                  ([91.0, 91.05], 0.0, 1), ([92.0, 91.0, 93.0], 1.0, 0)])
+def test_choose_takes_the_first_candidate_within_tol_of_the_best(score, tol, expected):
+    from sysid_deep.selection import choose
+
+    assert choose(score, tol) == expected
