@@ -351,6 +351,7 @@ def run_components(systems, seeds, quick, cache):
 #: PCA components (which filter more of the pixel noise), chosen by validation FIT
 NOISE_COMPONENT_GRID = (10, 25, 50)
 NOISE_COMPONENT_LEVELS = (0.05, 1.0)
+NOISE_CHOSEN = "joint+val, pca_components chosen on validation"
 
 
 def run_noise_components(systems, seeds, quick, cache):
@@ -493,8 +494,33 @@ def aggregate(cache):
         f["seeds"].append(r["seed"])
         for k in ("pca", "mean_frame", "naive_1"):
             f.setdefault(k, []).append(r[k])
+        for k, v in r.get("pca_k", {}).items():
+            f.setdefault("pca_k", {}).setdefault(k, []).append(v)
+        for k, v in r.get("train_residual_over_previous", {}).items():
+            f.setdefault("train_residual_over_previous", {}).setdefault(k, []).append(v)
+        if "auto_components" in r:
+            f.setdefault("auto_components", []).append(r["auto_components"])
     for f in result.get("floors", {}).values():
         f.update({k: float(np.median(f[k])) for k in ("pca", "mean_frame", "naive_1")})
+        for key in ("pca_k", "train_residual_over_previous"):
+            if key in f:
+                f[key] = {k: float(np.median(v)) for k, v in f[key].items()}
+    result["components"] = _per_system(_load(cache, "components_"))
+    nc = {}
+    for r in _load(cache, "noisecomp_"):
+        n = nc.setdefault(r["system"], {}).setdefault(f"{r['level']:g}", {"seeds": [], "chosen": []})
+        n["seeds"].append(r["seed"])
+        n["chosen"].append(r["chosen"])
+        n.setdefault("chosen_fit_clean", []).append(r["fit_clean"][r["chosen"]])
+        for kind in ("fit_clean", "fit_noisy", "fit_val"):
+            for k, v in r[kind].items():
+                n.setdefault(kind, {}).setdefault(k, []).append(v)
+    for by_level in nc.values():
+        for n in by_level.values():
+            for kind in ("fit_clean", "fit_noisy", "fit_val"):
+                n[kind] = {k: _summary(v) for k, v in n[kind].items()}
+            n["fit_clean"][NOISE_CHOSEN] = _summary(n.pop("chosen_fit_clean"))
+    result["noise_components"] = nc
     noise = {}
     for r in _load(cache, "noise_"):
         n = noise.setdefault(r["system"], {})
@@ -565,6 +591,8 @@ def markdown(result, command):
             rows.append(f"| `{name}` | {len(f['seeds'])} | {f['pca']:.1f} | {med('joint', 0)} | {f['naive_1']:.1f} "
                         f"| {med('joint', 1)} | {f['mean_frame']:.1f} | {med('n4sid', 8)} | {med('joint', 8)} |")
         rows += ["", FLOORS_TEXT, ""]
+    if result.get("floors") and any("pca_k" in f for f in result["floors"].values()):
+        rows += components_markdown(result)
     if result.get("defaults"):
         rows += ["## Where the plain default loses, and candidate fixes", "",
                  "Median FIT_p on the test records over the seeds named (the plain `joint` and "
@@ -611,6 +639,8 @@ def markdown(result, command):
                  "standard deviation); scored against the clean test frames and against the noisy ones.", ""]
         for name, n in result["noise"].items():
             for kind, label in (("fit_clean", "against clean frames"), ("fit_noisy", "against noisy frames")):
+                if kind not in n or not any(k in NOISE_METHODS for k in n[kind]):
+                    continue  # only the floors are stored (--part floors): no curve to draw
                 levels = list(next(iter(n[kind].values())))
                 rows += [f"### `{name}`, {label}", "",
                          "| method | " + " | ".join(f"FIT_1 @ {lv}" for lv in levels) + " | "
@@ -630,6 +660,64 @@ def markdown(result, command):
                      "13.10 % (ratio 1.69).", ""]
         rows += [NOISE_TEXT, ""]
     return "\n".join(rows) + "\n"
+
+
+def components_markdown(result):
+    """The p = 1 floor: PCA projections at several sizes, the auto-encoder's reconstruction, the cost."""
+    floors = {n: f for n, f in result["floors"].items() if "pca_k" in f}
+    sizes = list(next(iter(floors.values()))["pca_k"])
+    rows = ["## The p = 1 floor: PCA components and the auto-encoder", "",
+            "Every one-step frame of the deep model is decoded from features and mapped back "
+            "through the PCA, so its FIT_1 is bounded by the FIT of the PCA projection of the "
+            "true frame, and in practice by the auto-encoder's reconstruction (FIT_0); the naive "
+            "predictor's FIT_1 is the previous frame. Medians over seeds on the table's test steps. "
+            "*PCA-k*: the test frames' projection on the training PCA's k components. *residual / "
+            "change at 50*: the training frames' mean squared PCA-50 residual over their mean squared "
+            "frame-to-frame change (the criterion of `pca_components=\"auto\"`, which takes the "
+            "fewest components bringing it to 0.1: *auto k*, min - max over seeds).", "",
+            "| system | seeds | naive FIT_1 | " + " | ".join(f"PCA-{k}" for k in sizes)
+            + " | residual / change at 50 | auto k |", "| --- " * (len(sizes) + 5) + "|"]
+    for name, f in floors.items():
+        auto = f.get("auto_components", [])
+        rows.append(f"| `{name}` | {len(f['seeds'])} | {f['naive_1']:.2f} | "
+                    + " | ".join(f"{f['pca_k'][k]:.2f}" for k in sizes)
+                    + f" | {f['train_residual_over_previous'].get('50', float('nan')):.3f} | "
+                    + (f"{min(auto)} - {max(auto)}" if auto else "-") + " |")
+    rows.append("")
+    if result.get("components"):
+        rows += ["The plain default (`identify(train, \"joint\", order=2)`, no validation data) with only "
+                 "`pca_components` changed, on the test record: FIT_0 is the auto-encoder's reconstruction, "
+                 "the ceiling of its FIT_1. Median over the seeds named; time is the median wall time of one "
+                 "identification on the loaded machine.", "",
+                 "| system | seeds | model | FIT_0 | FIT_1 | FIT_2 | FIT_4 | FIT_8 | time (s) |",
+                 "| --- " * 9 + "|"]
+        for name, c in result["components"].items():
+            for k, s in c["fit_percent"].items():
+                m = s["median"]
+                f0 = f"{m[0]:.2f}" if k != "naive" else "-"
+                rows.append(f"| `{name}` | {len(c['seeds'])} | {k} | {f0} | {m[1]:.2f} | {m[2]:.2f} | {m[4]:.2f} "
+                            f"| {m[8]:.2f} | {c['wall_time_s'][k]:.1f} |")
+        rows.append("")
+    for name, by_level in result.get("noise_components", {}).items():
+        rows += [f"### `{name}`: fewer components against pixel noise", "",
+                 "`joint+val` on the noisy records with `pca_components` = k, FIT against the clean test frames; "
+                 "*chosen*: the first k within 0.1 of the best mean FIT_1..8 on the noisy validation record "
+                 "(`select`'s rule).", "",
+                 "| noise | seeds | model | FIT_1 | FIT_8 | validation FIT_1..8 (mean) | chosen |", "| --- " * 7 + "|"]
+        for level, n in by_level.items():
+            for k, s in n["fit_clean"].items():
+                val = f"{np.mean(n['fit_val'][k]['median'][1:]):.2f}" if k in n["fit_val"] else "-"
+                chosen = f"{n['chosen'].count(k)} of {len(n['seeds'])}" if k in n["fit_val"] else "-"
+                rows.append(f"| {level} | {len(n['seeds'])} | {k} | {s['median'][1]:.2f} | {s['median'][8]:.2f} "
+                            f"| {val} | {chosen} |")
+        levels = list(by_level)
+        if len(levels) >= 2:
+            lo, hi = by_level[levels[0]]["fit_clean"], by_level[levels[-1]]["fit_clean"]
+            rows += [""] + [f"- {k}: 8-step RMS error ratio {levels[-1]} / {levels[0]} = "
+                            f"{(100 - hi[k]['median'][8]) / (100 - lo[k]['median'][8]):.2f}" for k in lo if k in hi]
+        rows.append("")
+    rows += [COMPONENTS_TEXT, ""]
+    return rows
 
 
 def _load_rows(result, name, method):
@@ -672,6 +760,8 @@ def figures(result, folder):
         fig.savefig(os.path.join(folder, f"suite_{name}.png"), dpi=100, bbox_inches="tight")
         plt.close(fig)
     for name, n in result["noise"].items():
+        if "fit_noisy" not in n:  # floors only (--part floors)
+            continue
         fig, axes = plt.subplots(1, 2, figsize=(11, 4))
         for ax, p in zip(axes, (1, 8)):
             for kind, style in (("fit_clean", "-"), ("fit_noisy", ":")):
@@ -709,6 +799,9 @@ FLOORS_TEXT = """What they show:
   so at p = 8 it falls below the mean frame: FIT rewards the blur there (issue 16 has
   the decoded-state view, in which the sharp prediction is the useful one). A longer
   loss horizon teaches the model that blur (`loss_horizon=8`, below)."""
+
+#: what the components study shows (written from the measurements above it)
+COMPONENTS_TEXT = """(to be written from the measurements)"""
 
 #: what the candidate fixes show (the numbers are the tables above it)
 DEFAULTS_TEXT = """No candidate is better everywhere, so the defaults stay (the rule of the team: a
