@@ -197,6 +197,9 @@ def _subspace_floors(train, test, observed, quick):
             "pca_k_observed": {str(k): fit_percent(Y, proj_k(O, k)) for k in FLOOR_COMPONENTS if k <= kmax},
             "train_residual_over_previous": {str(k): r / prev for k, r in resid.items()},
             "auto_components": auto_pca(train).n_components,
+            # the criterion at every k = 1..kmax, so the rule's k at any ratio can be read back
+            "train_residual_over_previous_curve": (np.maximum(1.0 - np.cumsum(big.explained_variance_ratio_), 0.0)
+                                                   * float(np.sum(Tc ** 2)) / train.N / prev).tolist(),
             "mean_frame": fit_percent(Y, np.broadcast_to(train.Y.mean(axis=0), Y.shape)),
             "naive_1": fit_percent(Y, observed.Y[t0 - 1:-1])}
 
@@ -313,7 +316,7 @@ def run_select(systems, seeds, quick, cache):
 
 #: numbers of PCA components measured by --part components (the plain default, no
 #: validation data, with only ``pca_components`` changed; 50 is the default itself)
-COMPONENT_GRID = (25, 50, 100)
+COMPONENT_GRID = (50, 100)
 
 
 def run_components(systems, seeds, quick, cache):
@@ -801,7 +804,48 @@ FLOORS_TEXT = """What they show:
   loss horizon teaches the model that blur (`loss_horizon=8`, below)."""
 
 #: what the components study shows (written from the measurements above it)
-COMPONENTS_TEXT = """(to be written from the measurements)"""
+COMPONENTS_TEXT = """What it shows:
+
+- **The PCA is not the p = 1 floor on any system of the suite.** With 50 components
+  the projection of the true frame is above the previous frame's FIT_1 everywhere, by
+  1.3 (mountain car) to 6.0 points (the tile); it falls below naive only with 10
+  components (pendulum, mountain car, ball). So no choice of the number of components
+  lifts FIT_1 over naive where the defaults trail at p = 1 (pendulum, mountain car,
+  ball): the PCA-50 projection is already 2.7 (pendulum), 1.3 (mountain car) and 2.1
+  (ball) points above naive.
+- **The auto-encoder is the floor.** The deep model's FIT_1 is its reconstruction's
+  FIT_0 to within 0.1 (0.3 on the tile, 0.5 on the acrobot; the table's medians), and
+  FIT_0 sits 1.4-3.8 points below the PCA-50
+  projection. Twice the components raise the PCA-100 projection by 0.4 (ball), 0.4
+  (mountain car) and 2.2 points (pendulum) but FIT_0 by 0.08, -0.04 and -0.01, at 1.3
+  to 1.8 times the training time, and cost the pendulum 0.5 at p = 8: the two features
+  and the decoder's 25-unit last layer bound the reconstruction, not the PCA (as
+  `docs/state.md` found on the tile: 100 and 200 components move its FIT_1 by -0.05 and
+  -0.11). The reconstruction's squared error is the PCA residual plus the error within
+  the 50 components (the table's medians: 4.4 RMS points on the ball, 2.6 on mountain
+  car, 6.1 on the pendulum); a decoder that reproduced every further component
+  exactly and kept that error would reach FIT_0 95.6 on the ball and 97.4 on mountain
+  car, still below naive (95.8 and 97.8), and 93.9 on the pendulum (naive 93.2). Where
+  the defaults trail at p = 1, that error within the PCA subspace is the floor; the
+  lever is the decoder (`refine_decoder=True`, below, lifts the ball's FIT_1 to 96.7
+  and the pendulum's to 94.4 at the price of long horizons), not the PCA.
+- **`pca_components="auto"`** (the fewest components whose mean residual on the
+  training frames is a tenth of their mean squared frame-to-frame change) picks 25-57
+  components on the paper's pendulum and the four other systems and 77-86 on the tile,
+  for about 1.1 times a 50-component PCA's time (0.70 s against 0.66 s and 0.87 s
+  against 0.76 s in two interleaved runs on the pendulum's 400 frames; the PCA is under
+  1 % of an identification). It stays an option, not the default: it changes the paper's
+  tile to about 80 components, which `docs/state.md` measured (at 100) slightly below
+  the default (FIT_1 91.14 against 91.19, FIT_8 90.82 against 90.87) and slower, so it
+  fails the rule for a default change on a paper experiment; and on the systems where
+  it takes fewer components (ball, mountain car, gym-pendulum) the PCA is not the floor
+  either way. The paper's recipe (`paper.py`) keeps 50 components.
+- **Under pixel noise the components are the lever.** Fewer components filter the
+  noise: with 100 % noise the ball's FIT_8 is 90.0 with 50 components and 91.3 with
+  25, and `select`'s rule on the noisy validation record picks 25 at 5 % noise (3 of 3
+  seeds) and 10 or 25 at 100 % (2 and 1 of 3). Chosen so, the 8-step error ratio from
+  5 % to 100 % noise is 1.60 against 1.81 with 50 components fixed: better than the
+  Wahlström-style auto-encoder of Beintema et al. (1.69), not yet SUBNET's 1.31."""
 
 #: what the candidate fixes show (the numbers are the tables above it)
 DEFAULTS_TEXT = """No candidate is better everywhere, so the defaults stay (the rule of the team: a
