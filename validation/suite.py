@@ -900,8 +900,10 @@ denoising option corrupts inputs that are already noisy and keeps those noisy fr
 its targets (a user has no clean ones), so it teaches robustness to more noise, not the
 removal of the noise there is. Fewer components filter more (seed 0, 100 % noise: the
 projection on 10 components keeps 93.0 against 50 components' 92.1, but at 5 % noise
-94.2 against 97.7), so `pca_components` chosen on validation data by `sd.select` is the
-lever left to measure. The measures differ (their simulation NRMS over long records, our
+94.2 against 97.7), so `pca_components` chosen on validation data is the lever, and it
+is measured above ("fewer components against pixel noise"): chosen by `select`'s rule on
+the noisy validation record, the ratio is 1.60 (3 seeds) instead of 1.81, below the
+Wahlström-style auto-encoder's 1.69 and still above SUBNET's 1.31. The measures differ (their simulation NRMS over long records, our
 FIT_8 on 600-frame records), so the ratio is the comparison, not the levels."""
 
 
