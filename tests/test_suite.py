@@ -152,6 +152,42 @@ def test_suite_script_quick_writes_the_table_floors_and_noise_curves(tmp_path):
     assert "### `ball` (1 seeds: 0)" in page and "Regenerate:" in page and "the floors" in page
 
 
+def test_suite_script_quick_measures_the_p1_floor_over_pca_components(tmp_path):
+    import json
+
+    common = ["--quick", "--systems", "ball", "--noise-systems", "ball", "--out", str(tmp_path),
+              "--cache", str(tmp_path / "cache"), "--deepsi", str(tmp_path / "none")]
+    for part in ("floors", "components", "noise-components"):
+        _run_script(["validation/suite.py", "--part", part, *common], tmp_path)
+    result = json.loads((tmp_path / "suite.json").read_text())
+    floors = result["floors"]["ball"]
+    pca = {int(k): v for k, v in floors["pca_k"].items()}
+    # nested subspaces: the orthogonal projection's error cannot grow with k, nor the
+    # training residual's share of the one-step change
+    assert list(pca.values()) == sorted(pca.values()) and pca[50] == pytest.approx(floors["pca"], abs=1e-9)
+    ratio = [floors["train_residual_over_previous"][str(k)] for k in pca]
+    assert ratio == sorted(ratio, reverse=True)
+    # the auto rule's k is the first whose training residual is at most 0.1 of the change
+    record = json.loads((tmp_path / "cache" / "floors_ball_0.json").read_text())
+    curve = np.asarray(record["train_residual_over_previous_curve"])
+    assert record["auto_components"] == int(np.flatnonzero(curve <= 0.1)[0]) + 1
+    assert curve[49] == pytest.approx(record["train_residual_over_previous"]["50"], rel=1e-9)
+    # every prediction of a model through k components lies in the k-component PCA
+    # subspace: none beats that projection at any p, the reconstruction (p = 0) included
+    comps = result["components"]["ball"]["fit_percent"]
+    for k in (50, 100):
+        assert max(comps[f"joint pca_components={k}"]["median"]) <= pca[k] + 1e-9
+    noise = result["noise_components"]["ball"]
+    assert set(noise) == {"0.05", "1"}
+    for level in noise.values():
+        score = {k: np.mean(v["median"][1:]) for k, v in level["fit_val"].items()}
+        # select's rule: the first candidate within 0.1 of the best validation score
+        first = next(k for k, v in score.items() if v >= max(score.values()) - 0.1)
+        assert level["chosen"] == [first]
+    page = (tmp_path / "suite.md").read_text()
+    assert "## The p = 1 floor" in page and "chosen on validation" in page
+
+
 @pytest.mark.slow
 def test_deepsi_benchmark_quick_scores_every_model_on_the_same_steps(tmp_path):
     import json
