@@ -789,7 +789,8 @@ FLOORS_TEXT = """What they show:
   one-step FIT is its reconstruction's (joint p=1 is within 0.2 of p=0), and the
   reconstruction through the two-feature auto-encoder is below what the previous frame
   gets at p = 1 when consecutive frames differ little. The PCA subspace is not what
-  limits it (its projection is 2-4 points higher); the 50-25-12-6-2 auto-encoder
+  limits it (its projection is 1.8-3.8 points higher; more components do not help,
+  next section); the 50-25-12-6-2 auto-encoder
   trained on the multi-step loss is. No change of the dynamics (the NARX, the loss
   horizon, restarts) can lift FIT_1 above FIT_0; a sharper decoder can
   (`refine_decoder=True`, below), at the price of long horizons where the future is
@@ -963,6 +964,10 @@ included), by:
 nice python validation/suite.py --seeds 5 --part table --jobs 2
 nice python validation/suite.py --seeds 3 --part defaults --systems pendulum ball gym-pendulum acrobot --jobs 2
 nice python validation/suite.py --seeds 3 --part noise --noise-systems ball --jobs 2
+nice -n 10 python validation/suite.py --seeds 3 --part floors --noise-systems ball --jobs 2
+nice -n 10 python validation/suite.py --seeds 3 --part components --systems ball mountain-car pendulum --jobs 2
+nice -n 10 python validation/suite.py --seeds 1 --part components --systems tile
+nice -n 10 python validation/suite.py --seeds 3 --part noise-components --noise-systems ball --jobs 2
 nice -n 15 python benchmarks/bench_deepsi.py --systems ball --models cnn --budget-minutes 88 --val-freq 50 \
     --patience 20 --out results/bench_deepsi_cnn_fair.json
 nice -n 15 python benchmarks/bench_deepsi.py --systems ball --models subnet --pca 50 --budget-minutes 30 \
