@@ -818,10 +818,13 @@ COMPONENTS_TEXT = """What it shows:
   FIT_0 to within 0.1 (0.3 on the tile, 0.5 on the acrobot; the table's medians), and
   FIT_0 sits 1.4-3.8 points below the PCA-50
   projection. Twice the components raise the PCA-100 projection by 0.4 (ball), 0.4
-  (mountain car) and 2.2 points (pendulum) but FIT_0 by 0.08, -0.04 and -0.01, at 1.3
-  to 1.8 times the training time, and cost the pendulum 0.5 at p = 8: the two features
-  and the decoder's 25-unit last layer bound the reconstruction, not the PCA (as
-  `docs/state.md` found on the tile: 100 and 200 components move its FIT_1 by -0.05 and
+  (mountain car) and 2.2 points (pendulum) but FIT_0 by 0.15, 0.04 and 0.01 (3 seeds)
+  and the tile's by 0.00 (seed 0), at 1.45-1.55 times the CPU time per iteration
+  (300-iteration fits interleaved three times, ball and pendulum; the wall times in the
+  table are of a loaded machine and not comparable); they lift the ball by 0.15-0.26
+  at every p but cost the pendulum 0.5 at p = 8. The two features and the decoder's
+  25-unit last layer bound the reconstruction, not the PCA (as `docs/state.md` found on
+  the tile: 100 and 200 components move its FIT_1 by -0.05 and
   -0.11). The reconstruction's squared error is the PCA residual plus the error within
   the 50 components (the table's medians: 4.4 RMS points on the ball, 2.6 on mountain
   car, 6.1 on the pendulum); a decoder that reproduced every further component
@@ -835,10 +838,13 @@ COMPONENTS_TEXT = """What it shows:
   components on the paper's pendulum and the four other systems and 77-86 on the tile,
   for about 1.1 times a 50-component PCA's time (0.70 s against 0.66 s and 0.87 s
   against 0.76 s in two interleaved runs on the pendulum's 400 frames; the PCA is under
-  1 % of an identification). It stays an option, not the default: it changes the paper's
-  tile to about 80 components, which `docs/state.md` measured (at 100) slightly below
-  the default (FIT_1 91.14 against 91.19, FIT_8 90.82 against 90.87) and slower, so it
-  fails the rule for a default change on a paper experiment; and on the systems where
+  1 % of an identification); training then costs what its number of components does
+  (CPU time per iteration 0.83 times the default's on the ball at 32 components, 1.07
+  times on the pendulum at 56). It stays an option, not the default: it changes the paper's
+  tile to about 80 components, and at 100 the tile is equal to the default to 0.09 at
+  every p (seed 0, above; `docs/state.md`: FIT_1 91.14 against 91.19) for about 1.5
+  times the CPU per iteration, so it fails the rule for a default change (better, or
+  equal and cheaper, on both paper experiments); and on the systems where
   it takes fewer components (ball, mountain car, gym-pendulum) the PCA is not the floor
   either way. The paper's recipe (`paper.py`) keeps 50 components.
 - **Under pixel noise the components are the lever.** Fewer components filter the
