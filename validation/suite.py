@@ -980,8 +980,13 @@ nice -n 15 python benchmarks/bench_deepsi.py --systems ball --models subnet --pc
     --val-freq 100 --patience 40 --out results/bench_deepsi_pca50_fair.json
 nice -n 15 python benchmarks/bench_deepsi.py --systems ball --models subnet --pca 10 --budget-minutes 25 \
     --val-freq 100 --patience 40 --out results/bench_deepsi_pca10_fair.json
+nice -n 10 python benchmarks/bench_deepsi.py --systems pendulum tile gym-pendulum --models subnet --pca 10 \
+    --budget-minutes 10 --val-freq 100 --patience 40 --out results/bench_deepsi_pca10_six_pendulum.json
+nice -n 10 python benchmarks/bench_deepsi.py --systems mountain-car acrobot ball --models subnet --pca 10 \
+    --budget-minutes 10 --val-freq 100 --patience 40 --out results/bench_deepsi_pca10_six_mountain-car.json
 python validation/suite.py --part page --deepsi results/bench_deepsi_cnn_fair.json \
-    results/bench_deepsi_pca50_fair.json results/bench_deepsi_pca10_fair.json
+    results/bench_deepsi_pca50_fair.json results/bench_deepsi_pca10_fair.json \
+    results/bench_deepsi_pca10_six_pendulum.json results/bench_deepsi_pca10_six_mountain-car.json
 ```
 
 Every part reads and extends the per-seed cache (`results/suite/cache`; one file per
