@@ -825,7 +825,7 @@ COMPONENTS_TEXT = """What it shows:
   at every p but cost the pendulum 0.5 at p = 8. The two features and the decoder's
   25-unit last layer bound the reconstruction, not the PCA (as `docs/state.md` found on
   the tile: 100 and 200 components move its FIT_1 by -0.05 and
-  -0.11). The reconstruction's squared error is the PCA residual plus the error within
+  -0.11; on the acrobot and gym-pendulum, seed 0, FIT_0 moves by +0.05 and -0.04). The reconstruction's squared error is the PCA residual plus the error within
   the 50 components (the table's medians: 4.4 RMS points on the ball, 2.6 on mountain
   car, 6.1 on the pendulum); a decoder that reproduced every further component
   exactly and kept that error would reach FIT_0 95.6 on the ball and 97.4 on mountain
@@ -891,7 +891,21 @@ session's 12-minute run on 10 scores (10 325 iterations) reached 0.55 and FIT_8 
 against our 94.4, still improving. So deepSI wins at no horizon in these runs, and
 none of them shows its best; ours trained in 4-18 minutes beside them (same load). A fair
 comparison needs an idle machine and hours: the commands above with
-`--budget-minutes 240`."""
+`--budget-minutes 240`.
+
+**SUBNET on 10 PCA scores of all six systems** (seed 0, 10 minutes each, two runs beside
+four other agents' jobs, load average 10-18; the last tables of this section): it wins
+where the mean frame wins, and only there. Its validation NRMS, a free-run simulation of
+the validation record, was lowest at its first check (after 100 iterations) on every
+system and rose after it, so the model it keeps predicts little more than the mean
+frame: its FIT_p is flat in p and within 0.1 of the mean training frame's FIT on the
+pendulum (91.4), gym-pendulum (94.8), mountain car (95.5) and acrobot (94.4), 0.4 below
+it on the tile. That level beats our sharp predictions on the acrobot at every p (94.4
+against 93.5-93.9, as N4SID does: the long-horizon floor above), on gym-pendulum at
+p = 6-8 (94.8 against 93.8-94.2) and on the pendulum at p = 8 (91.4 against 91.3); ours
+wins at every other horizon and on the tile and mountain car throughout, in 1-2.5
+minutes of training against its 10. Like the runs above, these show deepSI's first
+minutes, not its best."""
 
 #: what the noise study shows
 NOISE_TEXT = """Where the goal is not met: **the relative degradation on the ball is 1.81 (denoising 1.76),
