@@ -852,7 +852,21 @@ COMPONENTS_TEXT = """What it shows:
   25, and `select`'s rule on the noisy validation record picks 25 at 5 % noise (3 of 3
   seeds) and 10 or 25 at 100 % (2 and 1 of 3). Chosen so, the 8-step error ratio from
   5 % to 100 % noise is 1.60 against 1.81 with 50 components fixed: better than the
-  Wahlström-style auto-encoder of Beintema et al. (1.69), not yet SUBNET's 1.31."""
+  Wahlström-style auto-encoder of Beintema et al. (1.69), not yet SUBNET's 1.31.
+
+**The floor, per system where the table's goal is not met** (the table's 5-seed medians):
+
+- `pendulum`, p = 1: FIT_0 93.2 equals naive's 93.2 (joint FIT_1 93.1, 0.07 short);
+  within the PCA-50 subspace the reconstruction errs by 6.1 RMS points, which alone
+  caps FIT_0 at 93.9 however many components. p = 7-8 (0.2 short of N4SID): N4SID's
+  prediction decays towards the mean frame (91.4; N4SID 90.6, joint 90.4).
+- `mountain-car`, p = 1: FIT_0 97.2 against naive 97.8; the error within PCA-50
+  (2.6) caps FIT_0 at 97.4, below naive.
+- `acrobot`, p = 1-8 (at most 0.33 short of N4SID): N4SID sits at the mean frame's
+  level (94.6 at p = 8, mean frame 94.7); the deep model's sharp chaotic arm scores
+  below it, while its FIT_0 (95.3) is above naive's FIT_1 (93.8).
+- `ball`, p = 1: FIT_0 95.0 against naive 95.8; the error within PCA-50 (4.4) caps
+  FIT_0 at 95.6, below naive."""
 
 #: what the candidate fixes show (the numbers are the tables above it)
 DEFAULTS_TEXT = """No candidate is better everywhere, so the defaults stay (the rule of the team: a
