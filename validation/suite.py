@@ -914,9 +914,9 @@ the validation record, was lowest at its first check (after 100 iterations) on a
 the ball and rose after it, so the model it keeps predicts little more than the mean
 frame: its FIT_p is flat in p and within 0.1 of the mean training frame's FIT on the
 pendulum (91.4), gym-pendulum (94.8), mountain car (95.5) and acrobot (94.4), 0.4 below
-it on the tile. That level beats our sharp predictions on the acrobot at every p (94.4
-against 93.5-93.9, as N4SID does: the long-horizon floor above), on gym-pendulum at
-p = 6-8 (94.8 against 93.8-94.2) and on the pendulum at p = 8 (91.4 against 91.3); ours
+it on the tile. That level beats our sharp predictions on the acrobot at every p (by 0.4
+at p = 1 to 1.0, as N4SID does: the long-horizon floor above), on gym-pendulum at
+p = 5-8 (by 0.1 to 1.1) and on the pendulum at p = 8 (by 0.2); ours
 wins at every other horizon and on the tile and mountain car throughout, in 1-2.5
 minutes of training against its 10. On the ball SUBNET did learn the dynamics (its
 validation NRMS fell from 1.01 to 0.53 over 13 900 iterations, still falling at the
