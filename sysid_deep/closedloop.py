@@ -196,16 +196,21 @@ def square_wave_excitation(plant, n_steps, seed=0, half_period=(8, 25)):
 
     Raises
     ------
+    TypeError
+        ``half_period`` not a pair of ints, a plant without an ``action_space``.
     ValueError
-        ``half_period`` not a pair ``1 <= lo <= hi``.
+        ``half_period`` not ``1 <= lo <= hi``, ``n_steps < 1``.
     """
     n_steps = _check_steps(n_steps)
+    plant = _check_plant(plant)
     try:
-        lo_h, hi_h = (int(v) for v in half_period)
+        lo_h, hi_h = half_period
     except (TypeError, ValueError):
-        raise ValueError(f"half_period must be a pair (lo, hi) of ints, got {half_period!r}") from None
-    if not 1 <= lo_h <= hi_h:
-        raise ValueError(f"half_period must have 1 <= lo <= hi, got {half_period!r}")
+        raise TypeError(f"half_period must be a pair (lo, hi) of ints, got {half_period!r}") from None
+    # ints, not truncated floats: (7.9, 25) must not silently become (7, 25)
+    lo_h, hi_h = check_int(lo_h, "half_period[0]", 1), check_int(hi_h, "half_period[1]", 1)
+    if lo_h > hi_h:
+        raise ValueError(f"half_period must have lo <= hi, got {half_period!r}")
     rng = np.random.default_rng(seed)
     lo, hi = np.ravel(plant.action_space.low), np.ravel(plant.action_space.high)
     sign, pieces, n = rng.choice([-1, 1]), [], 0

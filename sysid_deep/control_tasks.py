@@ -12,9 +12,10 @@ import warnings
 
 import numpy as np
 
-from .checks import check_choice
+from .checks import check_choice, check_int, check_positive
 from .closedloop import (Replay, closed_loop, concatenate, learn_to_control, random_excitation,
                          square_wave_excitation)
+from .exceptions import DataError
 from .experiments import render_pendulum
 from .mpc import LQR, MPC, PixelModel, gym_pendulum_oracle, pendulum_oracle
 from .plants import GymPendulumPlant, PendulumPlant, wrap_angle
@@ -179,9 +180,21 @@ def servo_learning(deep, train, *, rounds=2, pairs=10, horizon=15, n_steps=60, b
     history : list of dict
         Per round: frames, the torque-step test's median error, the episodes'
         final errors (degrees).
+
+    Raises
+    ------
+    TypeError
+        ``deep`` not a fitted deep model, ``train`` not frames with inputs,
+        counts not ints, ``bounds`` not a pair of numbers.
+    ValueError
+        Counts below 1, a negative ``seed``, ``bounds`` not ``lo < 0 < hi``,
+        ``R < 0``, ``disturbance_gain`` outside ``[0, 1]``.
+    DataError
+        A model with other than one input.
     """
     from .api import identify
 
+    _check_servo_learning(deep, train, rounds, pairs, horizon, n_steps, bounds, R, disturbance_gain, seed)
     plant = PendulumPlant(max_torque=max(abs(bounds[0]), abs(bounds[1])))
     val = servo_data(max(train.N // 3, 60), seed + 1)
     history = []
@@ -208,6 +221,35 @@ def servo_learning(deep, train, *, rounds=2, pairs=10, horizon=15, n_steps=60, b
             print(f"servo learning round {k + 1}: {train.N} frames, episodes ended within 5 deg in "
                   f"{sum(e < TOLERANCE_DEG for e in errs)} of {pairs}; torque-step error {step:.1f} deg", flush=True)
     return deep, train, history
+
+
+def _check_servo_learning(deep, train, rounds, pairs, horizon, n_steps, bounds, R, disturbance_gain, seed):
+    """Refuse bad arguments of :func:`servo_learning` before its first episode (each round trains for minutes)."""
+    from sklearn.utils.validation import check_is_fitted
+
+    from .data import IdData
+    from .registry import is_deep
+
+    if not is_deep(deep):
+        raise TypeError(f"deep must be a fitted DeepDynamicalModel, got {type(deep).__name__}")
+    check_is_fitted(deep)
+    if deep.n_inputs_ != 1:
+        raise DataError(f"deep must have the pendulum's one input (torque), got a model with {deep.n_inputs_}")
+    if not isinstance(train, IdData) or not train.is_image or train.u is None:
+        raise TypeError(f"train must be the deep model's training IdData of frames with inputs, got "
+                        f"{type(train).__name__}")
+    for value, name in ((rounds, "rounds"), (pairs, "pairs"), (horizon, "horizon"), (n_steps, "n_steps")):
+        check_int(value, name, 1)
+    check_int(seed, "seed", 0)
+    try:
+        lo, hi = (float(b) for b in bounds)
+    except (TypeError, ValueError):
+        raise TypeError(f"bounds must be a pair of numbers (lo, hi), got {bounds!r}") from None
+    if not (np.isfinite(lo) and np.isfinite(hi) and lo < 0 < hi):
+        raise ValueError(f"bounds must be finite with lo < 0 < hi (the torque at rest inside), got {bounds!r}")
+    check_positive(R, "R", allow_zero=True)
+    if check_positive(disturbance_gain, "disturbance_gain", allow_zero=True) > 1:
+        raise ValueError(f"disturbance_gain must be in [0, 1], got {disturbance_gain!r}")
 
 
 def torque_step_test(deep, n_steps=8, torque=2.0, n_angles=12):

@@ -579,6 +579,54 @@ def test_square_wave_pumps_a_pendulum_that_a_held_torque_cannot_lift():
         > np.pi / 2
 
 
+@pytest.mark.parametrize("args, kwargs, exc, match", [
+    ((PendulumPlant(), 10), {"half_period": (7.9, 25)}, TypeError, r"half_period\[0\] must be an int >= 1, got 7.9"),
+    ((PendulumPlant(), 10), {"half_period": (8, 25.0)}, TypeError, r"half_period\[1\] must be an int >= 1"),
+    ((PendulumPlant(), 10), {"half_period": (0, 5)}, ValueError, r"half_period\[0\] must be an int >= 1, got 0"),
+    ((PendulumPlant(), 10), {"half_period": (5, 2)}, ValueError, r"half_period must have lo <= hi, got \(5, 2\)"),
+    ((PendulumPlant(), 10), {"half_period": 8}, TypeError, r"half_period must be a pair \(lo, hi\) of ints, got 8"),
+    ((PendulumPlant(), 10), {"half_period": (1, 2, 3)}, TypeError, r"half_period must be a pair"),
+    ((PendulumPlant(), 0), {}, ValueError, r"n_steps must be an int >= 1, got 0"),
+    ((PendulumPlant(), 10.0), {}, TypeError, r"n_steps must be an int >= 1, got 10.0"),
+    ((None, 10), {}, TypeError, r"plant must have the Gymnasium Env API"),
+])
+def test_square_wave_excitation_refuses_bad_arguments(args, kwargs, exc, match):
+    from sysid_deep.closedloop import square_wave_excitation
+
+    with pytest.raises(exc, match=match):
+        square_wave_excitation(*args, **kwargs)
+
+
+@pytest.mark.parametrize("kwargs, exc, match", [
+    ({"deep": "model"}, TypeError, r"deep must be a fitted DeepDynamicalModel, got str"),
+    ({"deep": sd.DeepDynamicalModel()}, sd.NotFittedError, r"not fitted"),
+    ({"train": np.zeros((5, 4, 4))}, TypeError, r"train must be the deep model's training IdData"),
+    ({"rounds": 0}, ValueError, r"rounds must be an int >= 1, got 0"),
+    ({"pairs": 2.5}, TypeError, r"pairs must be an int >= 1, got 2.5"),
+    ({"horizon": 0}, ValueError, r"horizon must be an int >= 1"),
+    ({"n_steps": -3}, ValueError, r"n_steps must be an int >= 1"),
+    ({"seed": -1}, ValueError, r"seed must be an int >= 0"),
+    ({"bounds": 2.0}, TypeError, r"bounds must be a pair of numbers \(lo, hi\), got 2.0"),
+    ({"bounds": (0.5, 2.0)}, ValueError, r"bounds must be finite with lo < 0 < hi"),
+    ({"bounds": (2.0, -2.0)}, ValueError, r"bounds must be finite with lo < 0 < hi"),
+    ({"bounds": (-np.inf, 2.0)}, ValueError, r"bounds must be finite"),
+    ({"R": -1e-3}, ValueError, r"R must be >= 0 and finite"),
+    ({"disturbance_gain": 1.5}, ValueError, r"disturbance_gain must be in \[0, 1\], got 1.5"),
+    ({"disturbance_gain": "0.5"}, TypeError, r"disturbance_gain must be a real number"),
+])
+def test_servo_learning_refuses_bad_arguments_before_any_work(kwargs, exc, match, small_deep, bar_data, monkeypatch):
+    from sysid_deep import control_tasks
+
+    def no_work(*args, **kw):
+        raise AssertionError("servo_learning started work before checking its arguments")
+
+    monkeypatch.setattr(control_tasks, "servo_data", no_work)
+    monkeypatch.setattr(control_tasks, "closed_loop", no_work)
+    args = {"deep": small_deep, "train": bar_data[0], **kwargs}
+    with pytest.raises(exc, match=match):
+        control_tasks.servo_learning(args.pop("deep"), args.pop("train"), verbose=0, **args)
+
+
 def test_learning_loop_refuses_a_bad_excitation(bar_plant):
     with pytest.raises(TypeError, match="excitation must be None or a callable"):
         learn_to_control(bar_plant, lambda m, d: None, goal=lambda s: True, excitation="square")
