@@ -350,7 +350,8 @@ def torque_gain(deep, n_steps=8, n_angles=24):
 
 
 def pendulum_servo(deep, n4sid=None, *, data, n_pairs=20, horizon=15, n_steps=60, bounds=(-2.0, 2.0),
-                   R=1e-3, disturbance_gain=0.5, terminal_weight=1.0, steady_target=True, seed=0, verbose=1):
+                   R=1e-3, disturbance_gain=0.5, terminal_weight=1.0, steady_target=True, method="ipopt",
+                   max_iter=None, seed=0, verbose=1):
     """Servo the paper's pendulum from pixels to target images; oracle, N4SID and LQR beside.
 
     For each of ``n_pairs`` random (start angle, target angle) pairs, the arm starts at
@@ -380,6 +381,12 @@ def pendulum_servo(deep, n4sid=None, *, data, n_pairs=20, horizon=15, n_steps=60
         The deep MPC's terminal weight (:class:`~sysid_deep.mpc.MPC`).
     steady_target : bool, default True
         The deep MPC's input cost from the steady-state input (offset-free MPC).
+    method : {"ipopt", "rti"}, default "ipopt"
+        The solver of the deep and N4SID MPCs (:class:`~sysid_deep.mpc.MPC`); the
+        oracle always solves with IPOPT to convergence (the reference of the
+        settling time and of the solve-time ratio).
+    max_iter : int, optional
+        As in :class:`~sysid_deep.mpc.MPC`.
     seed : int, default 0
         Seeds the pairs.
     verbose : int, default 1
@@ -401,10 +408,11 @@ def pendulum_servo(deep, n4sid=None, *, data, n_pairs=20, horizon=15, n_steps=60
         img = render_pendulum([tgt], plant.size, plant.length, plant.width)[0]
         ctrls = {"oracle": pendulum_oracle(plant, tgt, th0, horizon, bounds=bounds, R=R),
                  "deep": MPC(deep, img, horizon, bounds=bounds, data=data, R=R, disturbance_gain=disturbance_gain,
-                             terminal_weight=terminal_weight, steady_target=steady_target),
+                             terminal_weight=terminal_weight, steady_target=steady_target, method=method,
+                             max_iter=max_iter),
                  "lqr": LQR(deep, img, bounds=bounds, data=data, R=R)}
         if n4sid is not None:
-            ctrls["n4sid"] = MPC(n4sid, img, horizon, bounds=bounds, data=data, R=R)
+            ctrls["n4sid"] = MPC(n4sid, img, horizon, bounds=bounds, data=data, R=R, method=method, max_iter=max_iter)
         case = {"start_deg": float(np.rad2deg(th0)), "target_deg": float(np.rad2deg(tgt)),
                 "move_deg": float(np.rad2deg(wrap_angle(tgt - th0)))}
         for name, c in ctrls.items():
@@ -437,11 +445,11 @@ def pendulum_servo(deep, n4sid=None, *, data, n_pairs=20, horizon=15, n_steps=60
                      "oracle_median": 1e3 * float(np.median(t_or)), "oracle_max": 1e3 * float(t_or.max()),
                      "ratio_median": float(np.median(t_deep) / np.median(t_or)), "sample_ms": 1e3 * plant.Ts,
                      "deep_cpu_median": 1e3 * float(np.median(c_deep)), "deep_cpu_max": 1e3 * float(c_deep.max()),
-                     "oracle_cpu_median": 1e3 * float(np.median(c_or)),
+                     "oracle_cpu_median": 1e3 * float(np.median(c_or)), "oracle_cpu_max": 1e3 * float(c_or.max()),
                      "ratio_cpu_median": float(np.median(c_deep) / np.median(c_or))},
         "settings": {"horizon": horizon, "n_steps": n_steps, "bounds": list(bounds), "R": R,
                      "disturbance_gain": disturbance_gain, "terminal_weight": terminal_weight,
-                     "steady_target": steady_target, "seed": seed},
+                     "steady_target": steady_target, "method": method, "max_iter": max_iter, "seed": seed},
         "machine": machine(),
     }
 

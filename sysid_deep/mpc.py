@@ -43,7 +43,7 @@ import time
 import casadi as ca
 import numpy as np
 
-from .checks import check_flag, check_int, check_positive
+from .checks import check_choice, check_flag, check_int, check_positive
 from .exceptions import ConvergenceWarning, DataError, warn_external
 from .registry import is_deep as _is_deep
 
@@ -163,7 +163,8 @@ class _ShootingProblem:
     """The multiple-shooting NLP, built once; ``solve`` warm starts from the shifted last solution."""
 
     def __init__(self, f, h, nx, nu, ny, horizon, lo, hi, rate, Q, R, S, terminal_weight,
-                 decoder=None, pixel_weight=0.0, solver_options=None, state_terminal=False):
+                 decoder=None, pixel_weight=0.0, solver_options=None, state_terminal=False, method="ipopt",
+                 max_iter=None):
         H = horizon
         self.f, self.nx, self.nu, self.ny, self.H = f, nx, nu, ny, H
         self.lo, self.hi = lo, hi
@@ -186,21 +187,19 @@ class _ShootingProblem:
         rp = Sym.sym("r_pixels", npx, H)
         Qd, Rd, Sd = ca.DM(Q), ca.DM(R), ca.DM(S)
         P = ca.DM(terminal_weight * Q if np.ndim(terminal_weight) == 0 else terminal_weight)
-        J, g = 0, [X[:, 0] - x0]
+        # the cost is a sum of weighted squares e' W e, kept as terms: its Gauss-Newton Hessian
+        terms, g = [], [X[:, 0] - x0]
         lbg, ubg = [np.zeros(nx)], [np.zeros(nx)]
         up = u_prev
         for k in range(H):
             g.append(X[:, k + 1] - step(X[:, k], U[:, k]))
             lbg.append(np.zeros(nx))
             ubg.append(np.zeros(nx))
-            e = h(X[:, k + 1]) - r[:, k]
+            terms += [(P if k == H - 1 else Qd, h(X[:, k + 1]) - r[:, k]), (Rd, U[:, k] - u_ref), (Sd, U[:, k] - up)]
             du = U[:, k] - up
-            eu = U[:, k] - u_ref
-            J += ca.bilin(P if k == H - 1 else Qd, e, e) + ca.bilin(Rd, eu, eu) + ca.bilin(Sd, du, du)
             if pixel:
                 w = 1.0 if k < H - 1 or np.ndim(terminal_weight) else float(terminal_weight)
-                ep = decoder(h(X[:, k + 1])) - rp[:, k]
-                J += w * pixel_weight * ca.sumsqr(ep) / npx
+                terms.append((w * pixel_weight / npx, decoder(h(X[:, k + 1])) - rp[:, k]))
             if rate is not None:
                 g.append(du)
                 lbg.append(-rate)
@@ -211,15 +210,13 @@ class _ShootingProblem:
         self.state_terminal = bool(state_terminal)
         x_ref, P_state = Sym.sym("x_ref", nx if state_terminal else 0), Sym.sym("P", nx, nx if state_terminal else 0)
         if state_terminal:
-            ex = X[:, H] - x_ref
-            J += ca.bilin(P_state, ex, ex)
+            terms.append((P_state, X[:, H] - x_ref))
         self.x_ref, self.P_state = np.zeros(x_ref.numel()), np.zeros(P_state.numel())
         wvar = ca.vertcat(ca.vec(X), ca.vec(U))
         p = ca.vertcat(x0, u_prev, ca.vec(r), ca.vec(rp), d, u_ref, x_ref, ca.vec(P_state))
-        opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-8,
-                "ipopt.max_iter": 200}
-        opts.update(solver_options or {})
-        self.solver = ca.nlpsol("mpc", "ipopt", {"x": wvar, "p": p, "f": J, "g": ca.vertcat(*g)}, opts)
+        self.method, self.max_iter = method, max_iter
+        self.solver = _least_squares_nlpsol("mpc", wvar, p, terms, ca.vertcat(*g), method, max_iter, 1e-8,
+                                            solver_options)
         self.lbg, self.ubg = np.concatenate(lbg), np.concatenate(ubg)
         self.lbx = np.r_[np.full(nx * (H + 1), -np.inf), np.tile(lo, H)]
         self.ubx = np.r_[np.full(nx * (H + 1), np.inf), np.tile(hi, H)]
@@ -295,16 +292,14 @@ class _SteadyTarget:
     there and it is found exactly. ``eps`` (tiny) picks the smallest input among equal fits.
     """
 
-    def __init__(self, f, h, nx, nu, ny, nd, lo, hi, Q):
+    def __init__(self, f, h, nx, nu, ny, nd, lo, hi, Q, method="ipopt", max_iter=None):
         f, h = _expand(f), _expand(h)
         x, u, r, d = ca.SX.sym("x", nx), ca.SX.sym("u", nu), ca.SX.sym("r", ny), ca.SX.sym("d", nd)
-        e = h(x) - r
         rho = 1e4 * max(float(np.max(np.linalg.eigvalsh(Q))), 1e-12)
-        J = rho * ca.sumsqr(x - f(x, u, d)) + ca.bilin(ca.DM(Q), e, e) + 1e-9 * ca.sumsqr(u)
-        opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-10,
-                "ipopt.max_iter": 100}
-        self.solver = ca.nlpsol("steady_target", "ipopt", {"x": ca.vertcat(x, u), "p": ca.vertcat(r, d), "f": J},
-                                opts)
+        terms = [(rho, x - f(x, u, d)), (ca.DM(Q), h(x) - r), (1e-9, u)]
+        self.method = method
+        self.solver = _least_squares_nlpsol("steady_target", ca.vertcat(x, u), ca.vertcat(r, d), terms, None,
+                                            method, max_iter if method == "rti" else 100, 1e-10, None)
         self.nx, self.lbx = nx, np.r_[np.full(nx, -np.inf), lo]
         self.ubx = np.r_[np.full(nx, np.inf), hi]
         self.last = None
@@ -324,6 +319,85 @@ class _SteadyTarget:
             return None
         self.last = w
         return w[:self.nx], np.clip(w[self.nx:], self.lbx[self.nx:], self.ubx[self.nx:])
+
+
+def _least_squares_nlpsol(name, w, p, terms, g, method, max_iter, tol, options):
+    """A solver of ``min sum e' W e`` over ``w`` (parameters ``p``) subject to ``g``, bounds given at the call.
+
+    ``method="ipopt"``: a CasADi ``nlpsol`` (IPOPT, exact Hessian, to ``tol``).
+    ``method="rti"``: :class:`_GaussNewtonRTI`, ``max_iter`` Gauss-Newton SQP steps.
+    Both are called as ``solver(x0=, p=, lbx=, ubx=, lbg=, ubg=)`` with ``stats()``.
+    """
+    if method == "rti":
+        return _GaussNewtonRTI(name, w, p, terms, g, max_iter, options)
+    J = sum(W * ca.sumsqr(e) if np.ndim(W) == 0 else ca.bilin(W, e, e) for W, e in terms)
+    nlp = {"x": w, "p": p, "f": J}
+    if g is not None:
+        nlp["g"] = g
+    opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": tol,
+            "ipopt.max_iter": 200 if max_iter is None else max_iter}
+    opts.update(options or {})
+    return ca.nlpsol(name, "ipopt", nlp, opts)
+
+
+class _GaussNewtonRTI:
+    """A fixed number of full Gauss-Newton SQP steps: the real-time iteration (Diehl et al. 2005).
+
+    For ``min sum e' W e`` the Gauss-Newton Hessian ``2 sum J_e' W J_e`` is positive
+    semidefinite by construction, so every QP is convex; on a linear model with this
+    quadratic cost it is the exact Hessian and one step reaches the optimum. Each
+    step solves the QP of the constraints linearised at the current point with
+    ProxQP (through ``casadi.conic``, to 1e-10) and takes the full step (no line search: the
+    warm start from the shifted plan is close, which is what the scheme relies on).
+    Steps stop early once the step is below ``1e-10`` in the max norm. The QP's own
+    status is checked after every step: a failed QP ends the solve with its status.
+    """
+
+    def __init__(self, name, w, p, terms, g, max_iter, options):
+        self.max_iter = 1 if max_iter is None else max_iter
+        Sym = type(w)
+        J = sum(W * ca.sumsqr(e) if np.ndim(W) == 0 else ca.bilin(W, e, e) for W, e in terms)
+        Hgn = 0
+        for W, e in terms:
+            Je = ca.jacobian(e, w)
+            Hgn += 2 * (W * ca.mtimes(Je.T, Je) if np.ndim(W) == 0 else ca.mtimes([Je.T, W, Je]))
+        Hgn = Sym(Hgn)  # a structural zero stays a matrix of the right size
+        if Hgn.shape != (w.numel(), w.numel()):
+            Hgn = Sym.zeros(w.numel(), w.numel()) + Hgn
+        g = Sym.zeros(0, 1) if g is None else g
+        A = ca.jacobian(g, w)
+        self.ng = g.numel()
+        self.local = ca.Function(f"{name}_gauss_newton_qp", [w, p], [J, ca.gradient(J, w), Hgn, g, A],
+                                 ["w", "p"], ["f", "grad", "H", "g", "A"])
+        # proxqp, not CasADi's own qrqp: qrqp failed ("Failed to calculate search
+        # direction") on a linear plant whose bound and rate limit were active together
+        opts = {"error_on_fail": False, "proxqp": {"eps_abs": 1e-10}}
+        opts.update(options or {})
+        self.qp = ca.conic(f"{name}_qp", "proxqp", {"h": Hgn.sparsity(), "a": A.sparsity()}, opts)
+        self._stats = {}
+
+    def __call__(self, x0, p, lbx, ubx, lbg=None, ubg=None):
+        w = np.array(x0, dtype=float).ravel()
+        lbg = np.zeros(0) if lbg is None else lbg
+        ubg = np.zeros(0) if ubg is None else ubg
+        status, k = "Solve_Succeeded", 0
+        for k in range(1, self.max_iter + 1):
+            f, grad, H, gv, A = self.local(w, p)
+            gv = np.array(gv).ravel()
+            sol = self.qp(h=H, g=grad, a=A, lba=lbg - gv, uba=ubg - gv, lbx=lbx - w, ubx=ubx - w)
+            qs = self.qp.stats()
+            if not qs.get("success", False):
+                status = f"QP_Failed ({qs.get('return_status', 'unknown')})"
+                break
+            dw = np.array(sol["x"]).ravel()
+            w = w + dw
+            if np.max(np.abs(dw), initial=0.0) <= 1e-10:
+                break
+        self._stats = {"return_status": status, "iter_count": k, "success": status == "Solve_Succeeded"}
+        return {"x": ca.DM(w), "f": self.local(w, p)[0]}
+
+    def stats(self):
+        return dict(self._stats)
 
 
 def _expand(fun):
@@ -378,7 +452,8 @@ class Controller:
         self.steady_target = check_flag(steady_target, "steady_target")
         self._f_pred, self._nd = f_pred, nd if self.disturbance_gain else 0
         p = self.problem_
-        self.steady_ = (_SteadyTarget(p.f_num, self._h_num, self.nx, self.nu, self.ny, nd, *self.bounds_, self.Q_)
+        self.steady_ = (_SteadyTarget(p.f_num, self._h_num, self.nx, self.nu, self.ny, nd, *self.bounds_, self.Q_,
+                                      self.method, self.max_iter)
                         if self.disturbance_gain and self.steady_target else None)
 
     def _predict_measured(self, x, u):
@@ -418,7 +493,8 @@ class Controller:
 
     # -- the MPC part shared by MPC and StateMPC --
     def _setup_mpc(self, f, h, nx, ny, horizon, bounds, rate_limit, Q, R, S, terminal_weight, data,
-                   decoder=None, pixel_weight=0.0, solver_options=None, warm_start=True, state_terminal=False):
+                   decoder=None, pixel_weight=0.0, solver_options=None, warm_start=True, state_terminal=False,
+                   method="ipopt", max_iter=None):
         self.horizon = check_int(horizon, "horizon", 1)
         self.bounds_ = _check_bounds(bounds, self.nu, data)
         self.rate_limit_ = _check_rate(rate_limit, self.nu)
@@ -430,10 +506,13 @@ class Controller:
                                 else _check_weight(terminal_weight, ny, "terminal_weight"))
         self.pixel_weight = check_positive(pixel_weight, "pixel_weight", allow_zero=True)
         self.warm_start = check_flag(warm_start, "warm_start")
+        self.method = check_choice(method, "method", ("ipopt", "rti"))
+        self.max_iter = check_int(max_iter, "max_iter", 1, allow_none=True)
         self.nx, self.ny = nx, ny
         self.problem_ = _ShootingProblem(f, h, nx, self.nu, ny, self.horizon, *self.bounds_, self.rate_limit_,
                                          self.Q_, self.R_, self.S_, self.terminal_weight, decoder,
-                                         self.pixel_weight, solver_options, state_terminal)
+                                         self.pixel_weight, solver_options, state_terminal, self.method,
+                                         self.max_iter)
         if state_terminal:
             x, u, d = ca.MX.sym("x", nx), ca.MX.sym("u", self.nu), ca.MX.sym("d", self.problem_.nd)
             nxt = f(x, u, d) if self.problem_.nd else f(x, u)
@@ -780,7 +859,7 @@ class MPC(Controller):
 
     def __init__(self, model, target=None, horizon=10, *, bounds=None, rate_limit=None, Q=None, R=1e-3, S=0.0,
                  terminal_weight=1.0, pixel_weight=0.0, target_features=None, disturbance_gain=0.0,
-                 steady_target=True, data=None, solver_options=None, warm_start=True):
+                 steady_target=True, data=None, solver_options=None, warm_start=True, method="ipopt", max_iter=None):
         self.model = _check_pixel_model(model)
         self.pm_ = pm = PixelModel(model)
         self.nu, self.frame_shape = pm.nu, pm.frame_shape
@@ -796,7 +875,7 @@ class MPC(Controller):
         self._setup_mpc(pm.f, pm.h, pm.nx, pm.ny, horizon, bounds, rate_limit, Q, R, S,
                         0.0 if lqr_terminal else terminal_weight, data,
                         pm.decoder if pm.decoder is not None else None, pixel_weight, solver_options, warm_start,
-                        state_terminal=lqr_terminal)
+                        state_terminal=lqr_terminal, method=method, max_iter=max_iter)
         if lqr_terminal:
             self.terminal_weight = "lqr"
         self._h_num = pm.h
@@ -927,7 +1006,7 @@ class StateMPC(Controller):
 
     def __init__(self, dynamics, output, target, horizon=10, *, bounds, rate_limit=None, Q=1.0, R=1e-3, S=0.0,
                  terminal_weight=1.0, state=None, disturbance_gain=0.0, steady_target=True, solver_options=None,
-                 warm_start=True):
+                 warm_start=True, method="ipopt", max_iter=None):
         for f, name in ((dynamics, "dynamics"), (output, "output")):
             if not isinstance(f, ca.Function):
                 raise TypeError(f"{name} must be a casadi.Function, got {type(f).__name__}")
@@ -950,7 +1029,8 @@ class StateMPC(Controller):
                              f"steady_target, whose steady state it is built at), got {terminal_weight!r}")
         self._setup_mpc(f, output, nx, ny, horizon, bounds, rate_limit, Q, R, S,
                         0.0 if lqr_terminal else terminal_weight, None,
-                        solver_options=solver_options, warm_start=warm_start, state_terminal=lqr_terminal)
+                        solver_options=solver_options, warm_start=warm_start, state_terminal=lqr_terminal,
+                        method=method, max_iter=max_iter)
         if lqr_terminal:
             self.terminal_weight = "lqr"
         self._h_num = output

@@ -189,6 +189,102 @@ def test_failed_solve_falls_back_to_the_shifted_plan():
     assert mpc.steps_[-1].fallback and not mpc.steps_[-1].success
 
 
+def test_real_time_iteration_reaches_the_full_solution_on_a_linear_plant():
+    """On a linear model with a quadratic cost the Gauss-Newton Hessian is the exact one.
+
+    So one full SQP step from any start solves the QP that is the whole problem: the
+    real-time iteration (``method="rti"``, one step per sample) must give the inputs of
+    IPOPT solved to convergence (tol 1e-8) at every step of a closed loop in which the
+    bounds and the rate limit are active, and the same optimal cost.
+    """
+    f, h = linear_functions()
+    runs = {}
+    for method in ("ipopt", "rti"):
+        mpc = StateMPC(f, h, [0.0, 0.0], 8, bounds=(-0.5, 0.5), rate_limit=0.2, Q=np.diag([1.0, 0.1]), R=1e-3,
+                       method=method, max_iter=1 if method == "rti" else None)
+        rec = closed_loop(_Linear(), mpc, 30, options={"state": [2.0, 0.0]})
+        runs[method] = rec.u, np.array([s.cost for s in mpc.steps_])
+        assert all(s.success for s in mpc.steps_)
+    np.testing.assert_allclose(runs["rti"][0], runs["ipopt"][0], atol=1e-6)
+    np.testing.assert_allclose(runs["rti"][1], runs["ipopt"][1], rtol=1e-6, atol=1e-9)
+    assert runs["rti"][0].min() < -0.49  # the bound is active
+    assert np.abs(np.diff(runs["rti"][0][:, 0])).max() > 0.19  # and the rate limit
+
+
+@pytest.mark.parametrize("horizon", [1, 12])
+def test_real_time_iteration_with_riccati_terminal_weight_is_the_lqr(horizon):
+    Q, R = np.diag([1.0, 0.1]), np.array([[0.01]])
+    K, P, _ = control.dlqr(A2, B2, Q, R)
+    f, h = linear_functions()
+    mpc = StateMPC(f, h, [0.0, 0.0], horizon, bounds=(-1e3, 1e3), Q=Q, R=R, terminal_weight=P, method="rti")
+    for x0 in np.random.default_rng(0).standard_normal((5, 2)):
+        np.testing.assert_allclose(mpc(None, {"state": x0}), -K @ x0, rtol=1e-6, atol=1e-8)
+
+
+def test_real_time_iteration_fixed_point_is_the_nlp_solution():
+    """On a nonlinear model, repeated Gauss-Newton steps converge to IPOPT's solution.
+
+    Gauss-Newton changes only the Hessian of the QPs, not the gradient or the
+    constraints, so a fixed point of its steps is a KKT point of the NLP: from the
+    same start (the state at rest, zero input) the iterates end at IPOPT's plan.
+    A pendulum with gravity, Euler steps, from hanging 2 rad off the target.
+    """
+    dt, b = 0.1, 0.5
+    x, u = ca.MX.sym("x", 2), ca.MX.sym("u", 1)
+    f = ca.Function("f", [x, u], [ca.vertcat(x[0] + dt * x[1], x[1] + dt * (-ca.sin(x[0]) - b * x[1] + u))])
+    h = ca.Function("h", [x], [x[0]])
+    plans = {}
+    for method, it in (("ipopt", None), ("rti", 100)):
+        mpc = StateMPC(f, h, [1.0], 10, bounds=(-3, 3), Q=1.0, R=1e-2, method=method, max_iter=it)
+        mpc(None, {"state": [-1.0, 0.0]})
+        plans[method] = mpc.steps_[-1]
+    assert plans["rti"].iterations < 100  # it stopped on a vanishing step, not at the cap
+    np.testing.assert_allclose(plans["rti"].u_plan, plans["ipopt"].u_plan, atol=1e-6)
+    np.testing.assert_allclose(plans["rti"].cost, plans["ipopt"].cost, rtol=1e-8)
+    one = StateMPC(f, h, [1.0], 10, bounds=(-3, 3), Q=1.0, R=1e-2, method="rti", max_iter=1)
+    one(None, {"state": [-1.0, 0.0]})
+    # the test is not trivial: one step from rest is far from the solution
+    assert one.steps_[-1].iterations == 1 and np.abs(one.steps_[-1].u_plan - plans["ipopt"].u_plan).max() > 1e-2
+
+
+def test_real_time_iteration_removes_a_constant_input_disturbance():
+    """The offset-free MPC of the test above, its MPC and steady target solved by one Gauss-Newton step each."""
+    mpc, rec, x_end = _offset_free_run(disturbance_gain=0.5, method="rti")
+    np.testing.assert_allclose(mpc.problem_.u_ref, [-_InputDisturbed.w], atol=1e-7)
+    np.testing.assert_allclose(x_end, [1.0, 0.0], atol=1e-6)
+
+
+def test_failed_qp_of_the_real_time_iteration_falls_back():
+    f, h = linear_functions()
+    mpc = StateMPC(f, h, [0.0, 0.0], 6, bounds=(-1, 1), Q=np.diag([1.0, 0.1]), R=1e-3, method="rti")
+    mpc(None, {"state": np.array([1.0, 0.0])})
+    plan = mpc.steps_[-1].u_plan.copy()
+
+    class FailingQP:
+        def __call__(self, **kw):
+            return {"x": ca.DM.zeros(kw["g"].shape[0])}
+
+        def stats(self):
+            return {"success": False, "return_status": "Infeasible"}
+
+    mpc.problem_.solver.qp = FailingQP()
+    with pytest.warns(FallbackWarning, match=r"QP_Failed \(Infeasible\)"):
+        u = mpc(None, {"state": np.array([0.9, -0.1])})
+    np.testing.assert_array_equal(u, plan[1])
+    assert mpc.steps_[-1].fallback and mpc.steps_[-1].status == "QP_Failed (Infeasible)"
+
+
+@pytest.mark.parametrize("kwargs, exc, match", [
+    ({"method": "sqp"}, ValueError, r"method must be one of \('ipopt', 'rti'\), got 'sqp'"),
+    ({"max_iter": 0}, ValueError, r"max_iter must be an int >= 1 or None, got 0"),
+    ({"max_iter": 2.0}, TypeError, r"max_iter must be an int >= 1 or None, got 2.0"),
+])
+def test_mpc_refuses_a_bad_solver_method(kwargs, exc, match):
+    f, h = linear_functions()
+    with pytest.raises(exc, match=match):
+        StateMPC(f, h, [0.0, 0.0], 4, bounds=(-1, 1), **kwargs)
+
+
 class _Linear(PendulumPlant):
     """A plant of A2, B2 with the pendulum's frames (only the state matters here)."""
 
