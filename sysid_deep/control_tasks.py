@@ -141,8 +141,24 @@ def identify_servo_model(n_frames=2000, seed=0, verbose=0, **options):
     return deep, lin, train
 
 
+class _Dithered:
+    """A controller plus a held random torque, clipped to the bounds: excitation around where it rests."""
+
+    def __init__(self, controller, levels, bounds):
+        self.controller, self.levels, self.bounds = controller, levels, bounds
+
+    def reset(self):
+        self.controller.reset()
+        self.t = 0
+
+    def __call__(self, obs, info):
+        u = np.clip(self.controller(obs, info) + self.levels[min(self.t, len(self.levels) - 1)], *self.bounds)
+        self.t += 1
+        return u
+
+
 def servo_learning(deep, train, *, rounds=2, pairs=10, horizon=15, n_steps=60, bounds=(-2.0, 2.0), R=1e-3,
-                   disturbance_gain=0.5, seed=0, verbose=1, **options):
+                   disturbance_gain=0.5, dither=0.0, seed=0, verbose=1, **options):
     """Re-identify the servo's model on its own closed-loop records (the learning loop of the servo).
 
     Each round runs the deep-model MPC on ``pairs`` random (start, target) pairs
@@ -164,8 +180,12 @@ def servo_learning(deep, train, *, rounds=2, pairs=10, horizon=15, n_steps=60, b
         Torque bounds.
     R, disturbance_gain : float
         As in :func:`pendulum_servo`.
+    dither : float, default 0
+        A random torque, uniform in ``[-dither, dither]`` and held 5 samples, added
+        to the MPC's input in the episodes (clipped to the bounds), so the records
+        hold torque excitation where the servo rests.
     seed : int, default 0
-        Seeds the pairs, the validation record and the identification.
+        Seeds the pairs, the dither, the validation record and the identification.
     verbose : int, default 1
         0 silent; 1 a line per round.
     **options
@@ -188,13 +208,13 @@ def servo_learning(deep, train, *, rounds=2, pairs=10, horizon=15, n_steps=60, b
         counts not ints, ``bounds`` not a pair of numbers.
     ValueError
         Counts below 1, a negative ``seed``, ``bounds`` not ``lo < 0 < hi``,
-        ``R < 0``, ``disturbance_gain`` outside ``[0, 1]``.
+        ``R < 0`` or ``dither < 0``, ``disturbance_gain`` outside ``[0, 1]``.
     DataError
         A model with other than one input.
     """
     from .api import identify
 
-    _check_servo_learning(deep, train, rounds, pairs, horizon, n_steps, bounds, R, disturbance_gain, seed)
+    _check_servo_learning(deep, train, rounds, pairs, horizon, n_steps, bounds, R, disturbance_gain, dither, seed)
     plant = PendulumPlant(max_torque=max(abs(bounds[0]), abs(bounds[1])))
     val = servo_data(max(train.N // 3, 60), seed + 1)
     history = []
@@ -205,6 +225,9 @@ def servo_learning(deep, train, *, rounds=2, pairs=10, horizon=15, n_steps=60, b
             th0, tgt = rng.uniform(-np.pi, np.pi, 2)
             img = render_pendulum([tgt], plant.size, plant.length, plant.width)[0]
             ctrl = MPC(deep, img, horizon, bounds=bounds, data=train, R=R, disturbance_gain=disturbance_gain)
+            if dither:
+                levels = np.repeat(rng.uniform(-dither, dither, -(-n_steps // 5)), 5)[:n_steps, None]
+                ctrl = _Dithered(ctrl, levels, bounds)
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 rec, info = closed_loop(plant, ctrl, n_steps, options={"state": [th0, 0.0]}, return_info=True)
@@ -223,7 +246,7 @@ def servo_learning(deep, train, *, rounds=2, pairs=10, horizon=15, n_steps=60, b
     return deep, train, history
 
 
-def _check_servo_learning(deep, train, rounds, pairs, horizon, n_steps, bounds, R, disturbance_gain, seed):
+def _check_servo_learning(deep, train, rounds, pairs, horizon, n_steps, bounds, R, disturbance_gain, dither, seed):
     """Refuse bad arguments of :func:`servo_learning` before its first episode (each round trains for minutes)."""
     from sklearn.utils.validation import check_is_fitted
 
@@ -248,6 +271,7 @@ def _check_servo_learning(deep, train, rounds, pairs, horizon, n_steps, bounds, 
     if not (np.isfinite(lo) and np.isfinite(hi) and lo < 0 < hi):
         raise ValueError(f"bounds must be finite with lo < 0 < hi (the torque at rest inside), got {bounds!r}")
     check_positive(R, "R", allow_zero=True)
+    check_positive(dither, "dither", allow_zero=True)
     if check_positive(disturbance_gain, "disturbance_gain", allow_zero=True) > 1:
         raise ValueError(f"disturbance_gain must be in [0, 1], got {disturbance_gain!r}")
 

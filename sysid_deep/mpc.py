@@ -15,7 +15,8 @@ states are decision variables, tied by equality constraints), ``lo <= u_k <= hi`
 the terminal weight and ``w_k = 1`` otherwise. It is built once as a CasADi
 ``nlpsol`` with the state, the last input and the references as parameters, and
 solved by IPOPT at every step, warm started from the previous solution shifted by one
-step. The solver status is checked after every solve: a failed solve applies the
+step (``method="rti"``: a fixed number of Gauss-Newton SQP steps instead, the
+real-time iteration). The solver status is checked after every solve: a failed solve applies the
 next input of the previous plan and warns (:class:`FallbackWarning`).
 
 What ``f``, ``h`` and the state are depends on the model:
@@ -62,12 +63,12 @@ class FallbackWarning(ConvergenceWarning):
     message : str
         What failed.
     status : str, optional
-        IPOPT's return status.
+        The solver's return status.
 
     Attributes
     ----------
     status : str or None
-        IPOPT's return status.
+        The solver's return status.
     """
 
 
@@ -85,14 +86,14 @@ class MPCStep:
     x_plan : ndarray, shape (H + 1, nx)
         The predicted states.
     status : str
-        IPOPT's return status.
+        The solver's return status (IPOPT's, or ``"QP_Failed (...)"`` for ``method="rti"``).
     success : bool
         Whether the solve succeeded (``status`` in ``Solve_Succeeded``,
         ``Solved_To_Acceptable_Level`` and a finite solution).
     fallback : bool
         Whether the previous plan was applied.
     iterations : int
-        IPOPT's iterations.
+        The solver's iterations (IPOPT's, or Gauss-Newton steps).
     solve_time : float
         Wall-clock seconds of the solver calls (with the steady-state target's, in
         offset-free MPC).
@@ -830,9 +831,23 @@ class MPC(Controller):
     data : IdData, optional
         The training data: the default bounds and feature scale.
     solver_options : dict, optional
-        Passed to ``casadi.nlpsol`` (e.g. ``{"ipopt.max_iter": 50}``).
+        Passed to ``casadi.nlpsol`` (e.g. ``{"ipopt.tol": 1e-6}``), or with
+        ``method="rti"`` to the QP solver (``casadi.conic`` with ProxQP).
     warm_start : bool, default True
         Start each solve from the previous solution shifted by one step.
+    method : {"ipopt", "rti"}, default "ipopt"
+        ``"ipopt"``: every step is solved to convergence by IPOPT (exact Hessian,
+        tol 1e-8). ``"rti"``: the real-time iteration, ``max_iter`` full
+        Gauss-Newton SQP steps per sample from the shifted plan (the cost is a sum
+        of squares, so its Gauss-Newton Hessian is positive semidefinite and every
+        QP convex); the steady target too. It is exact in one step on a linear model
+        with this cost, and on a nonlinear one its fixed point is IPOPT's solution;
+        a step that does not converge is applied as it is (that is the scheme), a
+        QP that fails falls back as a failed IPOPT solve does.
+    max_iter : int, optional
+        IPOPT's iteration limit (default 200; reaching it is a failed solve), or
+        the Gauss-Newton steps per sample of ``"rti"`` (default 1; fewer when a
+        step is below 1e-10).
 
     Attributes
     ----------
@@ -996,6 +1011,10 @@ class StateMPC(Controller):
     solver_options : dict, optional
         As in :class:`MPC`.
     warm_start : bool, default True
+        As in :class:`MPC`.
+    method : {"ipopt", "rti"}, default "ipopt"
+        As in :class:`MPC`.
+    max_iter : int, optional
         As in :class:`MPC`.
 
     Raises

@@ -707,6 +707,7 @@ def test_square_wave_excitation_refuses_bad_arguments(args, kwargs, exc, match):
     ({"bounds": (2.0, -2.0)}, ValueError, r"bounds must be finite with lo < 0 < hi"),
     ({"bounds": (-np.inf, 2.0)}, ValueError, r"bounds must be finite"),
     ({"R": -1e-3}, ValueError, r"R must be >= 0 and finite"),
+    ({"dither": -0.5}, ValueError, r"dither must be >= 0 and finite"),
     ({"disturbance_gain": 1.5}, ValueError, r"disturbance_gain must be in \[0, 1\], got 1.5"),
     ({"disturbance_gain": "0.5"}, TypeError, r"disturbance_gain must be a real number"),
 ])

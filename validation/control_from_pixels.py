@@ -17,7 +17,7 @@ Named so as not to be ``control.py``: a script runs with its folder first on
    N4SID and naive.
 
 Usage: ``python validation/control_from_pixels.py [--quick] [--pairs 20] [--gym-seeds 5] [--servo-rounds 2]
-[--terminal 1.0 [lqr]] [--out results]``
+[--terminal 1.0 [lqr]] [--method ipopt [rti]] [--max-iter N] [--out results]``
 (the servo takes about 5 minutes of one core; each swing-up seed about 10-20 minutes).
 """
 
@@ -46,38 +46,50 @@ def servo(args):
     # every terminal weight asked for is measured on the same model and pairs
     runs = {}
     for terminal in args.terminal:
-        res = tasks.pendulum_servo(deep, lin, data=train, n_pairs=args.pairs, seed=args.seed, verbose=1,
-                                   terminal_weight=terminal)
-        res["torque_step_test"], res["torque_gain"], res["first_model"] = step, gain, first
-        runs[str(terminal)] = res
-        g0, g = first["torque_gain"], res["torque_gain"]
-        print(f"\nPendulum servo, {args.pairs} pairs (train: {train.N} frames: held random torques"
-              f"{f' + {args.servo_rounds} rounds of servo records' if args.servo_rounds else ''}); "
-              f"deep MPC terminal weight {terminal}")
-        print(f"torque gain at rest, model / true (median; median |ratio - 1|; wrong sign of 24): first model "
-              f"{g0['median_ratio']:.2f}; {g0['median_abs_error']:.2f}; {g0['wrong_sign']}, used "
-              f"{g['median_ratio']:.2f}; {g['median_abs_error']:.2f}; {g['wrong_sign']}")
-        print(f"{'controller':<12}{'success':>9}   failing moves (deg)")
-        for k, v in res["success"].items():
-            bad = [f"{c['move_deg']:.0f}" for c in res["cases"] if not c[f"{k}_ok"]]
-            print(f"{k:<12}{v:>5}/{args.pairs}   {', '.join(bad) or '-'}")
-        need = int(np.ceil(0.95 * args.pairs))
-        print(f"acceptance (deep >= {need}/{args.pairs}): {'met' if res['success']['deep'] >= need else 'NOT met'}")
-    res = runs[str(args.terminal[0])]
+        for method in args.method:
+            res = tasks.pendulum_servo(deep, lin, data=train, n_pairs=args.pairs, seed=args.seed, verbose=1,
+                                       terminal_weight=terminal, method=method,
+                                       max_iter=args.max_iter if method == "rti" else None)
+            res["torque_step_test"], res["torque_gain"], res["first_model"] = step, gain, first
+            runs[f"{terminal} {method}"] = res
+            report_servo(args, res, train, first, terminal, method)
+    res = runs[f"{args.terminal[0]} {args.method[0]}"]
     if len(runs) > 1:
-        res["by_terminal"] = {k: r["success"] for k, r in runs.items()}
+        res["by_setting"] = {k: r["success"] for k, r in runs.items()}
     print(f"torque-step test ({step['true_deg']:.1f} deg true after 8 steps of 2 N m from rest): median model error "
           f"{step['median_abs_error_deg']:.1f} deg, wrong direction {step['wrong_sign']} of 24")
-    t = res["solve_ms"]
-    m = res["machine"]
-    print(f"\nMPC solve per step ({m['cpu']}, {m['features']}, load {m['load']} on {m['cores']} cores):")
+    res["runs"] = {k: {"success": r["success"], "solve_ms": r["solve_ms"], "cases": r["cases"]} for k, r in runs.items()}
+    return res
+
+
+def report_servo(args, res, train, first, terminal, method):
+    """Print one servo run: successes with the failing moves, and its real-time figures."""
+    g0, g = first["torque_gain"], res["torque_gain"]
+    print(f"\nPendulum servo, {args.pairs} pairs (train: {train.N} frames: held random torques"
+          f"{f' + {args.servo_rounds} rounds of servo records' if args.servo_rounds else ''}); "
+          f"deep MPC terminal weight {terminal}, method {method}"
+          f"{f', {args.max_iter or 1} Gauss-Newton steps per sample' if method == 'rti' else ''}")
+    print(f"torque gain at rest, model / true (median; median |ratio - 1|; wrong sign of 24): first model "
+          f"{g0['median_ratio']:.2f}; {g0['median_abs_error']:.2f}; {g0['wrong_sign']}, used "
+          f"{g['median_ratio']:.2f}; {g['median_abs_error']:.2f}; {g['wrong_sign']}")
+    print(f"{'controller':<12}{'success':>9}   failing moves (deg)")
+    for k, v in res["success"].items():
+        bad = [f"{c['move_deg']:.0f}" for c in res["cases"] if not c[f"{k}_ok"]]
+        print(f"{k:<12}{v:>5}/{args.pairs}   {', '.join(bad) or '-'}")
+    need = int(np.ceil(0.95 * args.pairs))
+    print(f"acceptance (deep >= {need}/{args.pairs}): {'met' if res['success']['deep'] >= need else 'NOT met'}")
+    t, m = res["solve_ms"], res["machine"]
+    print(f"MPC solve per step, {method} ({m['cpu']}, {m['features']}, load {m['load']} on {m['cores']} cores):")
     print(f"  deep   wall median {t['deep_median']:.1f} ms, worst {t['deep_max']:.1f} ms; CPU median "
           f"{t['deep_cpu_median']:.1f} ms, worst {t['deep_cpu_max']:.1f} ms")
-    print(f"  oracle wall median {t['oracle_median']:.1f} ms, worst {t['oracle_max']:.1f} ms; CPU median "
-          f"{t['oracle_cpu_median']:.1f} ms")
+    print(f"  oracle (exact model, IPOPT) wall median {t['oracle_median']:.1f} ms, worst {t['oracle_max']:.1f} ms; "
+          f"CPU median {t['oracle_cpu_median']:.1f} ms, worst {t['oracle_cpu_max']:.1f} ms")
     print(f"  ratio deep / exact model: {t['ratio_median']:.2f} (wall), {t['ratio_cpu_median']:.2f} (CPU); "
           f"sample time {t['sample_ms']:.0f} ms")
-    return res
+    ok = {k: t[f"deep{c}_median"] <= 10 and t[f"deep{c}_max"] <= t["sample_ms"]
+          for k, c in (("CPU", "_cpu"), ("wall", ""))}
+    print(f"  real-time acceptance (median <= 10 ms, worst <= {t['sample_ms']:.0f} ms): "
+          + ", ".join(f"{k} {'met' if v else 'NOT met'}" for k, v in ok.items()))
 
 
 def gym(args):
@@ -105,6 +117,9 @@ def main(argv=None):
     p.add_argument("--servo-rounds", type=int, default=2, help="rounds of re-identification on servo records")
     p.add_argument("--terminal", default=[1.0], nargs="+", type=lambda v: v if v == "lqr" else float(v),
                    help="the deep MPC's terminal weight: 'lqr' or a number; several are measured on one model")
+    p.add_argument("--method", default=["ipopt"], nargs="+", choices=["ipopt", "rti"],
+                   help="the MPCs' solver (the oracle's is IPOPT); several are measured on one model")
+    p.add_argument("--max-iter", type=int, default=None, help="Gauss-Newton steps per sample of --method rti (default 1)")
     p.add_argument("--out", default="results")
     args = p.parse_args(argv)
     out = {"servo": servo(args)}
