@@ -158,7 +158,7 @@ class _Dithered:
 
 
 def servo_learning(deep, train, *, rounds=2, pairs=10, horizon=15, n_steps=60, bounds=(-2.0, 2.0), R=1e-3,
-                   disturbance_gain=0.5, dither=0.0, seed=0, verbose=1, **options):
+                   disturbance_gain=0.5, dither=1.0, seed=0, verbose=1, **options):
     """Re-identify the servo's model on its own closed-loop records (the learning loop of the servo).
 
     Each round runs the deep-model MPC on ``pairs`` random (start, target) pairs
@@ -180,10 +180,12 @@ def servo_learning(deep, train, *, rounds=2, pairs=10, horizon=15, n_steps=60, b
         Torque bounds.
     R, disturbance_gain : float
         As in :func:`pendulum_servo`.
-    dither : float, default 0
+    dither : float, default 1.0
         A random torque, uniform in ``[-dither, dither]`` and held 5 samples, added
         to the MPC's input in the episodes (clipped to the bounds), so the records
-        hold torque excitation where the servo rests.
+        hold torque excitation where the servo rests; 0 switches it off. Measured
+        (docs/control.md, seed 0, 20 pairs, 2 rounds): the deep MPC succeeds in 11
+        of 20 after dithered rounds, 6 without.
     seed : int, default 0
         Seeds the pairs, the dither, the validation record and the identification.
     verbose : int, default 1

@@ -17,7 +17,7 @@ Named so as not to be ``control.py``: a script runs with its folder first on
    N4SID and naive.
 
 Usage: ``python validation/control_from_pixels.py [--quick] [--pairs 20] [--gym-seeds 5] [--servo-rounds 2]
-[--dither 1.0] [--terminal 1.0 [lqr]] [--method ipopt [rti]] [--max-iter N] [--out results]``
+[--dither 1.0 (0: none)] [--terminal 1.0 [lqr]] [--method ipopt [rti]] [--max-iter N] [--out results]``
 (the servo takes about 5 minutes of one core; each swing-up seed about 10-20 minutes).
 """
 
@@ -115,7 +115,7 @@ def main(argv=None):
     p.add_argument("--gym-seeds", type=int, default=5, help="swing-up seeds (0 skips the swing-up)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--servo-rounds", type=int, default=2, help="rounds of re-identification on servo records")
-    p.add_argument("--dither", type=float, default=0.0,
+    p.add_argument("--dither", type=float, default=1.0,
                    help="servo_learning's held random torque added in its episodes, N m")
     p.add_argument("--terminal", default=[1.0], nargs="+", type=lambda v: v if v == "lqr" else float(v),
                    help="the deep MPC's terminal weight: 'lqr' or a number; several are measured on one model")
