@@ -843,7 +843,10 @@ class MPC(Controller):
         QP convex); the steady target too. It is exact in one step on a linear model
         with this cost, and on a nonlinear one its fixed point is IPOPT's solution;
         a step that does not converge is applied as it is (that is the scheme), a
-        QP that fails falls back as a failed IPOPT solve does.
+        QP that fails falls back as a failed IPOPT solve does. The steps are full
+        steps (no line search): they need a start near the solution, which the
+        shifted plan gives in closed loop; from a cold start on a strongly
+        nonlinear model they need not converge.
     max_iter : int, optional
         IPOPT's iteration limit (default 200; reaching it is a failed solve), or
         the Gauss-Newton steps per sample of ``"rti"`` (default 1; fewer when a
