@@ -18,7 +18,8 @@ from .closedloop import (Replay, closed_loop, concatenate, learn_to_control, ran
 from .exceptions import DataError
 from .experiments import render_pendulum
 from .mpc import LQR, MPC, PixelModel, gym_pendulum_oracle, pendulum_oracle
-from .plants import GymPendulumPlant, PendulumPlant, wrap_angle
+from .plants import GymPendulumPlant, PendulumPlant
+from .readout import wrap_angle
 
 __all__ = ["servo_data", "identify_servo_model", "servo_learning", "pendulum_servo", "torque_step_test", "torque_gain", "gym_swing_up",
            "settling_steps", "machine", "SERVO_MODEL"]

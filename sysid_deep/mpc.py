@@ -1169,7 +1169,7 @@ def pendulum_oracle(plant, target_angle, start_angle, horizon=10, *, bounds=None
     StateMPC
         The oracle controller.
     """
-    from .plants import wrap_angle
+    from .readout import wrap_angle
 
     A, B = plant.A, plant.B
     x, u = ca.MX.sym("x", 2), ca.MX.sym("u", 1)

@@ -22,24 +22,9 @@ import numpy as np
 
 from .checks import check_int, check_positive
 from .experiments import pendulum_zoh, render_pendulum, render_tile
+from .readout import wrap_angle
 
-__all__ = ["Box", "Plant", "PendulumPlant", "TilePlant", "GymPendulumPlant", "to_gymnasium", "wrap_angle"]
-
-
-def wrap_angle(angle):
-    """Angle(s) wrapped into ``[-pi, pi)``.
-
-    Parameters
-    ----------
-    angle : float or array_like
-        Angles in radians.
-
-    Returns
-    -------
-    float or ndarray
-        ``(angle + pi) mod 2 pi - pi``.
-    """
-    return np.mod(np.asarray(angle, dtype=float) + np.pi, 2.0 * np.pi) - np.pi
+__all__ = ["Box", "Plant", "PendulumPlant", "TilePlant", "GymPendulumPlant", "to_gymnasium"]
 
 
 class Box:

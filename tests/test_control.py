@@ -11,7 +11,8 @@ import sysid_deep as sd
 from sysid_deep.closedloop import closed_loop, learn_to_control
 from sysid_deep.experiments import moving_tile, pendulum, render_pendulum
 from sysid_deep.mpc import LQR, MPC, FallbackWarning, StateMPC, pendulum_oracle
-from sysid_deep.plants import PendulumPlant, TilePlant, to_gymnasium, wrap_angle
+from sysid_deep.plants import PendulumPlant, TilePlant, to_gymnasium
+from sysid_deep.readout import wrap_angle
 
 
 # -- plants ---------------------------------------------------------------------------------
