@@ -38,8 +38,8 @@ class JointObjective:
     """
 
     def __init__(self, net, X, U, residual, n_pixels, loss_horizon=1):
-        if getattr(net, "narx_linear", False):
-            raise NotImplementedError("the reference has no linear NARX term")
+        if getattr(net, "narx_linear", False) or getattr(net, "narx_bilinear", False):
+            raise NotImplementedError("the reference has no linear or bilinear NARX term")
         self.net = net
         self.n = n = int(net.order)
         self.k = k = int(loss_horizon)

@@ -33,8 +33,8 @@ class TorchJointObjective:
     """
 
     def __init__(self, net, X, U, residual, n_pixels, loss_horizon=1, dtype=torch.float64):
-        if getattr(net, "narx_linear", False):
-            raise NotImplementedError("the reference has no linear NARX term")
+        if getattr(net, "narx_linear", False) or getattr(net, "narx_bilinear", False):
+            raise NotImplementedError("the reference has no linear or bilinear NARX term")
         self.dtype = dtype
         self.k = int(loss_horizon)
         self.n = int(net.order)

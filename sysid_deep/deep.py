@@ -120,6 +120,13 @@ class DeepDynamicalModel(DynamicModel):
     narx_linear : bool, default False
         Add a linear term to the NARX network (``l(phi) = MLP(phi) + L phi``, the
         structure of MATLAB's nonlinear ARX models).
+    narx_bilinear : bool, default False
+        Add a term linear in the products ``u_{t-k} z_{t-j}`` of every input and
+        feature the NARX sees (``l(phi) = MLP(phi) + B (u (x) z)``, with
+        ``narx_linear`` also ``+ L phi``). Its weights start at zero, so training
+        starts from the model without it. Needs inputs. A pendulum seen on a circle
+        of features turns by an angle affine in the torque, a rotation these terms
+        hold with few parameters (measured in docs/state.md).
     refine_decoder : bool, default False
         After training, refit the decoder alone on the paper's one-step ``V_R + V_P``,
         the encoder and the NARX (every feature and predicted feature) held. The
@@ -216,7 +223,7 @@ class DeepDynamicalModel(DynamicModel):
                  training="joint", solver="bfgs", max_iter=3000, tol=1e-10, loss_horizon=4,
                  n_restarts=1, early_stopping=True, patience=500, plateau_window=PLATEAU_WINDOW,
                  plateau_tol="auto", hessian="limited-memory", pretraining="slow", narx_linear=False,
-                 refine_decoder=False, refine_narx=0, denoising=0.0, subsequence_length=None, n_subsequences=16,
+                 narx_bilinear=False, refine_decoder=False, refine_narx=0, denoising=0.0, subsequence_length=None, n_subsequences=16,
                  resample_every=100, n_jobs=None, random_state=None, verbose=1):
         self.order = order
         self.latent_dim = latent_dim
@@ -236,6 +243,7 @@ class DeepDynamicalModel(DynamicModel):
         self.hessian = hessian
         self.pretraining = pretraining
         self.narx_linear = narx_linear
+        self.narx_bilinear = narx_bilinear
         self.refine_decoder = refine_decoder
         self.refine_narx = refine_narx
         self.denoising = denoising
@@ -273,7 +281,7 @@ class DeepDynamicalModel(DynamicModel):
             raise ValueError("n_jobs must be None or a non-zero int, got 0")
         if not (isinstance(self.plateau_tol, str) and self.plateau_tol == "auto") and self.plateau_tol is not None:
             check_positive(self.plateau_tol, "plateau_tol", allow_zero=True)
-        check_flags(self, "early_stopping", "narx_linear", "refine_decoder")
+        check_flags(self, "early_stopping", "narx_linear", "narx_bilinear", "refine_decoder")
         check_positive(self.denoising, "denoising", allow_zero=True)
         check_positive(self.tol, "tol")
         return _check_widths(self.hidden, "hidden"), _check_widths(self.narx_hidden, "narx_hidden")
@@ -304,8 +312,11 @@ class DeepDynamicalModel(DynamicModel):
             self.u_mean_, self.u_scale_ = U.mean(axis=0), scale
         else:
             self.u_mean_, self.u_scale_ = np.zeros(0), np.ones(0)
+        if self.narx_bilinear and not self.n_inputs_:
+            raise DataError("narx_bilinear=True needs inputs: its regressors are products of inputs and "
+                            "features, and the data have no u")
         self.net_ = net = AutoencoderNARX(X.shape[1], self.latent_dim, hidden, narx_hidden, n, self.n_inputs_,
-                                          bool(self.narx_linear))
+                                          bool(self.narx_linear), bool(self.narx_bilinear))
         Us, Us_val = self._scale_u(U), self._scale_u(U_val)
         ae_blocks = pretrain_autoencoder(net, X, slow=self.pretraining == "slow")
         Z0 = net.encoder(net.layout.unpack(net.layout.pack(ae_blocks)), X.T)
@@ -730,6 +741,7 @@ class DeepDynamicalModel(DynamicModel):
         self.net_ = AutoencoderNARX(
             self._feature_dim(),
             self.latent_dim, hidden, narx_hidden, self.order, self.n_inputs_, bool(self.narx_linear),
+            bool(self.narx_bilinear),
         )
         self.stages_ = training_stages(self.training, int(self.loss_horizon), bool(self.refine_decoder),
                                       int(self.refine_narx))

@@ -208,13 +208,17 @@ class AutoencoderNARX:
         Number of inputs (0 for none).
     narx_linear : bool, default False
         Add a linear term to the NARX network (see :meth:`step`).
+    narx_bilinear : bool, default False
+        Add a linear term in the products ``u_{t-k} z_{t-j}`` of every input and
+        feature of the regressor (see :meth:`step`). Needs inputs (``nu > 0``).
 
     Attributes
     ----------
     encoder, decoder, narx : MLP
         The three networks (the decoder mirrors the encoder).
     layout : Layout
-        The blocks of all three (and ``narx.L`` with ``narx_linear``) in one flat vector.
+        The blocks of all three (and ``narx.L`` with ``narx_linear``, ``narx.B`` with
+        ``narx_bilinear``) in one flat vector.
 
     Notes
     -----
@@ -224,7 +228,7 @@ class AutoencoderNARX:
     the predicted features' pre-images are not bounded.
     """
 
-    def __init__(self, n_in, latent_dim, hidden, narx_hidden, order, nu, narx_linear=False):
+    def __init__(self, n_in, latent_dim, hidden, narx_hidden, order, nu, narx_linear=False, narx_bilinear=False):
         self.n_in, self.latent_dim, self.order, self.nu = int(n_in), int(latent_dim), int(order), int(nu)
         enc_sizes = [self.n_in, *hidden, self.latent_dim]
         self.encoder = MLP(enc_sizes, ["tanh"] * (len(enc_sizes) - 1), "enc")
@@ -235,12 +239,27 @@ class AutoencoderNARX:
         self.layout = self.encoder.layout + self.decoder.layout + self.narx.layout
         if self.narx_linear:
             self.layout = self.layout + Layout([("narx.L", (self.latent_dim, narx_sizes[0]))])
+        self.narx_bilinear = bool(narx_bilinear)
+        if self.narx_bilinear:
+            if self.nu == 0:
+                raise ValueError("narx_bilinear needs inputs (nu > 0), got nu=0")
+            block = self.latent_dim + self.nu
+            self._z_rows = [k * block + i for k in range(self.order) for i in range(self.latent_dim)]
+            self._u_rows = [k * block + self.latent_dim + i for k in range(self.order) for i in range(self.nu)]
+            n_products = len(self._z_rows) * len(self._u_rows)
+            self.layout = self.layout + Layout([("narx.B", (self.latent_dim, n_products))])
 
     def step(self, params, Phi):
         """Apply the one-step predictor ``l`` to the columns of a regressor matrix.
 
         With ``narx_linear`` it is ``MLP(Phi) + L Phi``, the linear-plus-nonlinear
         structure of MATLAB's nonlinear ARX models; otherwise the paper's MLP alone.
+        With ``narx_bilinear`` it adds ``B (u (x) z)``, the products of every input
+        and every feature of the regressor (:meth:`bilinear_regressors`). A planar
+        pendulum seen on a circle of features turns by an angle that is affine in the
+        torque, ``z_{t+1} ~ z_t + e (z_t - z_{t-1}) + b u_t J z_t`` (``J`` a quarter
+        turn): the linear and bilinear terms hold it with a few parameters, which a
+        small tanh network approximates poorly.
 
         Parameters
         ----------
@@ -255,12 +274,38 @@ class AutoencoderNARX:
             The predicted next features.
         """
         out = self.narx(params, Phi)
-        if not self.narx_linear:
-            return out
-        L = params["narx.L"]
-        return out + (L @ Phi if isinstance(Phi, np.ndarray) else ca.mtimes(L, Phi))
+        if self.narx_linear:
+            out = out + _matmul(params["narx.L"], Phi)
+        if self.narx_bilinear:
+            out = out + _matmul(params["narx.B"], self.bilinear_regressors(Phi))
+        return out
+
+    def bilinear_regressors(self, Phi):
+        """The products of every input and every feature of the regressors (``narx_bilinear``).
+
+        Parameters
+        ----------
+        Phi : ndarray or casadi.MX, shape (order * (latent_dim + nu), K)
+            Regressors ``[z_{t-1}; u_{t-1}; ...; z_{t-n}; u_{t-n}]``, one column per sample.
+
+        Returns
+        -------
+        ndarray or casadi.MX, shape (order * nu * order * latent_dim, K)
+            Row ``a * order * latent_dim + b`` is the product of the ``a``-th input
+            and the ``b``-th feature of ``Phi``, both counted in the regressor's order
+            (lag 1 first).
+        """
+        if isinstance(Phi, np.ndarray):
+            Zr, Ur = Phi[self._z_rows], Phi[self._u_rows]
+            return (Ur[:, None, :] * Zr[None, :, :]).reshape(-1, Phi.shape[1])
+        Zr = ca.vertcat(*[Phi[i, :] for i in self._z_rows])
+        return ca.vertcat(*[ca.repmat(Phi[a, :], len(self._z_rows), 1) * Zr for a in self._u_rows])
 
     @property
     def n_params(self):
         """Length of the flat parameter vector."""
         return self.layout.size
+
+
+def _matmul(A, B):
+    return A @ B if isinstance(B, np.ndarray) else ca.mtimes(A, B)

@@ -83,6 +83,9 @@ VARIANTS = {
     "rnarx8": {"refine_narx": 8},
     "rnarx8_order3": {"refine_narx": 8, "order": 3},
     "rnarx8_refine": {"refine_narx": 8, "refine_decoder": True},
+    # session 6: the NARX given the pendulum's structure on the ring (linear plus u x z terms)
+    "bilinear": {"narx_bilinear": True},
+    "linear_bilinear": {"narx_linear": True, "narx_bilinear": True},
 }
 
 HORIZONS = list(range(9))
