@@ -86,6 +86,9 @@ VARIANTS = {
     # session 6: the NARX given the pendulum's structure on the ring (linear plus u x z terms)
     "bilinear": {"narx_bilinear": True},
     "linear_bilinear": {"narx_linear": True, "narx_bilinear": True},
+    "linear_bilinear_rnarx8": {"narx_linear": True, "narx_bilinear": True, "refine_narx": 8},
+    "linear_bilinear_budget": {"narx_linear": True, "narx_bilinear": True, "plateau_tol": None},
+    "linear_bilinear_order3": {"narx_linear": True, "narx_bilinear": True, "order": 3},
 }
 
 HORIZONS = list(range(9))
