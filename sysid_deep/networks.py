@@ -220,6 +220,11 @@ class AutoencoderNARX:
         The blocks of all three (and ``narx.L`` with ``narx_linear``, ``narx.B`` with
         ``narx_bilinear``) in one flat vector.
 
+    Raises
+    ------
+    ValueError
+        ``narx_bilinear`` without inputs (``nu = 0``).
+
     Notes
     -----
     Hidden layers and the feature layer use ``tanh`` (the paper's squashing function;
