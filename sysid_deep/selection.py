@@ -189,8 +189,7 @@ def select(data, validation_data, method="joint", grid=None, *, horizons=(1,), n
     horizons = [check_horizon(p, "horizons") for p in horizons]
     if not horizons:
         raise DataError("horizons must hold at least one horizon")
-    if not (isinstance(tol, (int, float)) and not isinstance(tol, bool) and tol >= 0):
-        raise ValueError(f"tol must be a number >= 0, got {tol!r}")
+    _check_tol(tol)
     shared = set(grid) & set(options)
     if shared:
         raise TypeError(f"{', '.join(sorted(shared))} given both in grid and as an option")
@@ -218,7 +217,8 @@ def choose(score, tol=0.1):
     Parameters
     ----------
     score : array_like, shape (n_candidates,)
-        Each candidate's score (higher is better), simplest candidate first.
+        Each candidate's score (higher is better), simplest candidate first. A NaN
+        score (a candidate whose predictions diverged) is never chosen.
     tol : float, default 0.1
         How far below the best score the chosen one may be.
 
@@ -226,9 +226,29 @@ def choose(score, tol=0.1):
     -------
     int
         The chosen index.
+
+    Raises
+    ------
+    ValueError
+        ``score`` is not a non-empty 1-D array, or ``tol`` is not a number >= 0.
+    DataError
+        No candidate has a finite score.
     """
+    _check_tol(tol)
     score = np.asarray(score, dtype=float)
-    return int(np.flatnonzero(score >= score.max() - tol)[0])
+    if score.ndim != 1 or score.size == 0:
+        raise ValueError(f"score must be a 1-D array of at least one candidate's score, got shape {score.shape}")
+    # NaN compares false with everything: as the best it would leave no candidate within tol
+    valid = ~np.isnan(score)
+    if not valid.any():
+        raise DataError(f"no candidate has a finite score (got {score.tolist()}): every one diverged")
+    return int(np.flatnonzero(valid & (score >= score[valid].max() - tol))[0])
+
+
+def _check_tol(tol):
+    if not (isinstance(tol, (int, float, np.integer, np.floating)) and not isinstance(tol, bool)
+            and np.isfinite(tol) and tol >= 0):
+        raise ValueError(f"tol must be a number >= 0, got {tol!r}")
 
 
 class OrderSelection(Selection):

@@ -86,3 +86,19 @@ def test_choose_takes_the_first_candidate_within_tol_of_the_best(score, tol, exp
     from sysid_deep.selection import choose
 
     assert choose(score, tol) == expected
+
+
+def test_choose_passes_over_candidates_without_a_score_and_checks_its_arguments():
+    # a diverged candidate scores NaN (its FIT is undefined): it is never chosen, and it
+    # does not hide the others (NaN compares false with every score)
+    from sysid_deep.selection import choose
+
+    assert choose([np.nan, 90.0, 91.0], 2.0) == 1
+    assert choose([91.0, np.nan], 0.1) == 0
+    for score, tol, exc, match in (([np.nan, np.nan], 0.1, sd.DataError, "no candidate has a finite score"),
+                                   ([], 0.1, ValueError, "score must be a 1-D array of at least one"),
+                                   ([[1.0, 2.0]], 0.1, ValueError, "score must be a 1-D array of at least one"),
+                                   ([1.0], -1.0, ValueError, "tol must be a number >= 0"),
+                                   ([1.0], np.nan, ValueError, "tol must be a number >= 0")):
+        with pytest.raises(exc, match=match):
+            choose(score, tol)
