@@ -752,3 +752,21 @@ def test_data_fed_as_an_input_gives_the_values_of_embedded_constants():
     expected = NumpyFunction(ca.Function("c2", [W], [Jn, ca.gradient(Jn, W)]))(w)[1]
     np.testing.assert_array_equal(fed(w, other)[1], expected)
     np.testing.assert_allclose(fed(w, writeable)[1], expected, rtol=1e-13, atol=1e-15)
+
+
+def test_a_read_only_view_of_changing_data_is_never_served_a_stale_transpose():
+    # read-only is not unchanging: a read-only view (np.broadcast_to, a view with
+    # writeable=False) shows every change of its writeable base, so only an array that
+    # holds its own read-only data can keep its transpose between calls
+    rng = np.random.default_rng(1)
+    base = rng.standard_normal((5, 40))
+    W, D = ca.MX.sym("W", 3, 5), ca.MX.sym("D", 5, 40)
+    J = ca.sumsqr(ca.tanh(ca.mtimes(W, D)))
+    f = ca.Function("fed", [W, D], [ca.gradient(J, W)])
+    fed = NumpyFunction(f)
+    w = rng.standard_normal((3, 5))
+    view = base.view()
+    view.setflags(write=False)
+    fed(w, view)
+    base[:, 0] += 1.0  # the view changes with its base
+    np.testing.assert_allclose(fed(w, view)[0], np.array(f(w, base)), rtol=1e-12, atol=1e-14)

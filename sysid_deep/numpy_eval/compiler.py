@@ -230,14 +230,15 @@ class _TransposedOnce:
 
     A transposed constant is stored contiguous at compile time (BLAS multiplies by it
     faster than by a transposed view); data fed as an input gets the same once per
-    array. A writeable array may change between calls, so it gets the plain view.
+    array. An array that may change between calls gets the plain view: a writeable
+    one, and a read-only view of other memory (its base may be writeable).
     """
 
     def __init__(self):
         self._last = (None, None)
 
     def __call__(self, a):
-        if a.flags.writeable:
+        if a.flags.writeable or not a.flags.owndata:
             return a.T
         last, t = self._last
         if last is not a:
