@@ -291,15 +291,16 @@ class DeepDynamicalModel(DynamicModel):
         self.stages_ = training_stages(self.training, int(self.loss_horizon), bool(self.refine_decoder),
                                       int(self.refine_narx))
         n, N = int(self.order), X.shape[0]
-        need = n + max(s.loss_horizon for s in self.stages_) + 1
+        longest = max(self.stages_, key=lambda s: s.loss_horizon)
+        need = n + longest.loss_horizon + 1
+        # the setting that asks for the longest horizon, as the user gave it
+        setting = "refine_narx" if longest.name == "refine_narx" else "loss_horizon"
+        why = f"order={n} and {setting}={getattr(self, setting)}"
         if N < need:
-            raise DataError(
-                f"data has N={N} samples, too short for order={n} and loss_horizon={self.loss_horizon}: "
-                f"need at least {need}"
-            )
+            raise DataError(f"data has N={N} samples, too short for {why}: need at least {need}")
         if self.subsequence_length is not None and self.subsequence_length < need:
-            raise DataError(f"subsequence_length={self.subsequence_length} is too short for order={n} and "
-                            f"loss_horizon={self.loss_horizon}: need at least {need}")
+            raise DataError(f"subsequence_length={self.subsequence_length} is too short for {why}: "
+                            f"need at least {need}")
         if X_val is not None and X_val.shape[0] < need:
             raise DataError(f"validation_data has N={X_val.shape[0]} samples, need at least {need}")
         if U is not None:

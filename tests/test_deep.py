@@ -606,3 +606,14 @@ def test_cost_graph_feeds_its_own_copy_of_the_record(tiny):
     U *= 2.0
     assert all(np.array_equal(a, b) for a, b in zip(fast(w), before))
     assert all(not v.flags.writeable for v in g.data.values())
+
+
+@pytest.mark.parametrize("kw, match", [
+    ({}, r"data has N=10 samples, too short for order=2 and refine_narx=8: need at least 11"),
+    ({"subsequence_length": 9}, r"subsequence_length=9 is too short for order=2 and refine_narx=8: need at least 11"),
+])
+def test_a_record_too_short_for_refine_narx_names_it(bar_data, kw, match):
+    # the longest horizon of the stages sets the length needed: the error names that setting
+    train = bar_data[0][:10] if not kw else bar_data[0]
+    with pytest.raises(sd.DataError, match=match):
+        sd.DeepDynamicalModel(pca_components=6, hidden=(4,), verbose=0, refine_narx=8, **kw).fit(train)
