@@ -372,8 +372,9 @@ class _GaussNewtonRTI:
                                  ["w", "p"], ["f", "grad", "H", "g", "A"])
         # proxqp, not CasADi's own qrqp: qrqp failed ("Failed to calculate search
         # direction") on a linear plant whose bound and rate limit were active together
-        opts = {"error_on_fail": False, "proxqp": {"eps_abs": 1e-10}}
-        opts.update(options or {})
+        # the user's options add to these (a "proxqp" dict of theirs to the tolerance)
+        options = dict(options or {})
+        opts = {"error_on_fail": False, **options, "proxqp": {"eps_abs": 1e-10, **options.get("proxqp", {})}}
         self.qp = ca.conic(f"{name}_qp", "proxqp", {"h": Hgn.sparsity(), "a": A.sparsity()}, opts)
         self._stats = {}
 
@@ -832,7 +833,8 @@ class MPC(Controller):
         The training data: the default bounds and feature scale.
     solver_options : dict, optional
         Passed to ``casadi.nlpsol`` (e.g. ``{"ipopt.tol": 1e-6}``), or with
-        ``method="rti"`` to the QP solver (``casadi.conic`` with ProxQP).
+        ``method="rti"`` to the QP solver (``casadi.conic`` with ProxQP; a
+        ``"proxqp"`` dict adds to its tolerance ``eps_abs=1e-10``, which it may override).
     warm_start : bool, default True
         Start each solve from the previous solution shifted by one step.
     method : {"ipopt", "rti"}, default "ipopt"

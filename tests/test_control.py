@@ -212,6 +212,19 @@ def test_real_time_iteration_reaches_the_full_solution_on_a_linear_plant():
     assert np.abs(np.diff(runs["rti"][0][:, 0])).max() > 0.19  # and the rate limit
 
 
+def test_real_time_iteration_keeps_its_qp_tolerance_beside_the_users_proxqp_options():
+    """``solver_options={"proxqp": {...}}`` adds to the QP's settings: the 1e-10 tolerance
+    stays, so the linear plant's closed loop still matches IPOPT's as closely as without
+    (ProxQP's own default, 1e-5, would leave the inputs 4e-6 off)."""
+    f, h = linear_functions()
+    runs = []
+    for method, options in (("ipopt", None), ("rti", {"proxqp": {"max_iter": 10000}})):
+        mpc = StateMPC(f, h, [0.0, 0.0], 8, bounds=(-0.5, 0.5), rate_limit=0.2, Q=np.diag([1.0, 0.1]), R=1e-3,
+                       method=method, solver_options=options)
+        runs.append(closed_loop(_Linear(), mpc, 30, options={"state": [2.0, 0.0]}).u)
+    np.testing.assert_allclose(runs[1], runs[0], atol=1e-6)
+
+
 @pytest.mark.parametrize("horizon", [1, 12])
 def test_real_time_iteration_with_riccati_terminal_weight_is_the_lqr(horizon):
     Q, R = np.diag([1.0, 0.1]), np.array([[0.01]])
