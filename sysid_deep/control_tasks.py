@@ -147,6 +147,8 @@ class _Dithered:
 
     def __init__(self, controller, levels, bounds):
         self.controller, self.levels, self.bounds = controller, levels, bounds
+        # closed_loop checks the plant's frames against it
+        self.frame_shape = getattr(controller, "frame_shape", None)
 
     def reset(self):
         self.controller.reset()

@@ -797,3 +797,22 @@ def test_reset_leaves_the_last_episodes_disturbance_estimate_alone():
     np.testing.assert_array_equal(kept, before)
     assert np.abs(before).max() > 1e-3
     assert not np.any(mpc.disturbance_) and not np.any(mpc.problem_.d) and not np.any(mpc.problem_.u_ref)
+
+
+def test_dithered_controller_keeps_the_frame_check_of_the_one_it_wraps():
+    # servo_learning wraps its MPC to add the dither; closed_loop must still refuse a
+    # plant whose frames are not the model's (the MPC's frame_shape), not run blind
+    from sysid_deep.control_tasks import _Dithered
+
+    class Expects9x9:
+        frame_shape = (9, 9)
+
+        def reset(self):
+            pass
+
+        def __call__(self, obs, info):
+            return np.zeros(1)
+
+    dithered = _Dithered(Expects9x9(), np.zeros((5, 1)), (-2.0, 2.0))
+    with pytest.raises(sd.DataError, match=r"plant gives frames of shape \(51, 51\), the controller's model expects \(9, 9\)"):
+        closed_loop(PendulumPlant(), dithered, 5)
