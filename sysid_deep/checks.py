@@ -287,7 +287,9 @@ def check_labels(names, n, name="names"):
     Parameters
     ----------
     names : sequence of str
-        The labels, one per item (a bare string is refused: it is a sequence of characters).
+        The labels, one per item, in order: a list, tuple or 1-D array (a bare string
+        is refused: it is a sequence of characters; so are a set and a dict, whose
+        order is not the items').
     n : int
         How many items they name.
     name : str, default "names"
@@ -301,10 +303,15 @@ def check_labels(names, n, name="names"):
     Raises
     ------
     DataError
-        If ``names`` is a string, or does not hold ``n`` distinct labels.
+        If ``names`` is not a 1-D sequence of ``n`` distinct labels.
     """
     want = "1 label" if n == 1 else f"{n} distinct labels"
-    if isinstance(names, (str, bytes)) or not hasattr(names, "__len__"):
+    # np.ndim is 0 for a set, a dict and a 0-d array (and for a generator, which has no len)
+    try:
+        flat = not isinstance(names, (str, bytes)) and hasattr(names, "__len__") and np.ndim(names) == 1
+    except ValueError:  # ragged nesting
+        flat = False
+    if not flat:
         raise DataError(f"{name} must be a list of {want}, got {names!r}")
     labels = [str(x) for x in names]
     if len(labels) != n or len(set(labels)) != n:

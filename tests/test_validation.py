@@ -229,6 +229,13 @@ CASES = [
     ("compare names repeated", lambda c: sd.compare(c.sig, c.n4, c.naive, names=["a", "a"]), DataError,
      r"names must be a list of 2 distinct labels, got \['a', 'a'\]"),
     ("compare names str", lambda c: sd.compare(c.sig, c.n4, c.naive, names="ab"), DataError, r"names must be a list of 2 distinct labels"),
+    # a set or a dict has no order: which label names which model would change from run to run
+    ("compare names set", lambda c: sd.compare(c.sig, c.n4, c.naive, names={"a", "b"}), DataError,
+     r"names must be a list of 2 distinct labels, got \{"),
+    ("compare names dict", lambda c: sd.compare(c.sig, c.n4, c.naive, names={"a": 1, "b": 2}), DataError,
+     r"names must be a list of 2 distinct labels, got \{'a': 1"),
+    ("compare names 0-d array", lambda c: sd.compare(c.sig, c.n4, names=np.array("a")), DataError,
+     r"names must be a list of 1 label, got array\('a'"),
     ("compare record too short", lambda c: sd.compare(c.sig[:12], c.n4, horizons=range(9)), DataError,
      r"data has N=12 samples, too short to score horizons up to 8"),
     ("compare unknown keyword", lambda c: sd.compare(c.sig, c.n4, horizon=3), TypeError, r"unexpected keyword argument 'horizon'"),
