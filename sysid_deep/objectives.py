@@ -49,8 +49,9 @@ class CostGraph:
     kind : {"joint", "reconstruction", "prediction", "features"}
         ``V_R + V_P``, ``V_R`` alone, ``V_P`` alone, or ``V_F``: the log mean squared
         error of the 1..``loss_horizon``-step feature predictions against the encoded
-        features, over the features' variance (so that it does not depend on their
-        scale), scored in feature space instead of through the decoder.
+        features of ``X`` (the clean ones, with ``X_input``), over their variance (so
+        that it does not depend on their scale), scored in feature space instead of
+        through the decoder.
     loss_horizon : int, default 1
         ``k`` of the multi-step prediction term (1 is the paper's V_P).
     w_fixed : ndarray, optional
@@ -135,8 +136,11 @@ class CostGraph:
             res = sum(r[(n - 1 + j) * s :].sum() for j in range(1, horizon + 1))
             V_Pk = ca.log((ca.sumsqr(targets - dec) + res) / (2.0 * targets.shape[1] * n_pixels))
         if kind == "features":
-            Zt = ca.horzcat(*[Z[:, (n - 1 + j) * s :] for j in range(1, horizon + 1)])
-            spread = ca.sumsqr(Z - ca.repmat(ca.sum2(Z) / N, 1, N)) / N
+            # scored against the clean record, as every cost (a denoising encoder's
+            # rollouts start from its corrupted features)
+            Zc = Z if X_input is None else net.encoder(P, Xc)
+            Zt = ca.horzcat(*[Zc[:, (n - 1 + j) * s :] for j in range(1, horizon + 1)])
+            spread = ca.sumsqr(Zc - ca.repmat(ca.sum2(Zc) / N, 1, N)) / N
             J = ca.log(ca.sumsqr(Zt - ca.horzcat(*preds)) / Zt.shape[1] / spread)
         else:
             J = {"joint": V_R + V_Pk, "reconstruction": V_R, "prediction": V_Pk}[kind]

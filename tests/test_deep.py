@@ -73,18 +73,14 @@ def test_costs_equal_pixel_space_definition(tiny):
     assert vp == pytest.approx(sd.log_mse(Y[2:], Ypred), rel=1e-12)
 
 
-def test_feature_cost_is_the_explicit_multistep_feature_error(tiny):
-    """V_F: log of the mean squared 1..k-step feature error of an explicit loop over the
-    origins, divided by the features' variance (summed over the features)."""
-    net, X, U, r, w = tiny
-    k, n, N = 3, 2, X.shape[0]
-    P = net.layout.unpack(w)
-    Z = np.asarray(net.encoder(P, X.T))
-    # every horizon j over all the origins it has inside the record (more for short ones)
-    g = CostGraph(net, X, U, r, n_pixels=40, kind="features", loss_horizon=k)
+def _explicit_feature_cost(net, P, Z_in, Z, U, k, n=2):
+    """log of the mean squared 1..k-step error of the rollouts from the lags ``Z_in``
+    against the features ``Z``, over the variance of ``Z``: an explicit loop over the
+    origins, every horizon j over all the origins it has inside the record."""
+    N = Z.shape[1]
     per_h = {j: [] for j in range(1, k + 1)}
     for o in range(n - 1, N - 1):
-        lags = [Z[:, o - i] for i in range(n)]
+        lags = [Z_in[:, o - i] for i in range(n)]
         for j in range(1, min(k, N - 1 - o) + 1):
             t = o + j
             phi = np.concatenate([np.concatenate([lags[i], U[t - 1 - i]]) for i in range(n)])
@@ -92,8 +88,29 @@ def test_feature_cost_is_the_explicit_multistep_feature_error(tiny):
             per_h[j].append(np.sum((Z[:, t] - z) ** 2))
             lags = [z] + lags[:-1]
     sq = np.concatenate([per_h[j] for j in per_h])
-    spread = np.sum(Z.var(axis=1))
-    assert float(g.cost(w)) == pytest.approx(np.log(sq.mean() / spread), rel=1e-12)
+    return np.log(sq.mean() / np.sum(Z.var(axis=1)))
+
+
+def test_feature_cost_is_the_explicit_multistep_feature_error(tiny):
+    """V_F: log of the mean squared 1..k-step feature error of an explicit loop over the
+    origins, divided by the features' variance (summed over the features)."""
+    net, X, U, r, w = tiny
+    P = net.layout.unpack(w)
+    Z = np.asarray(net.encoder(P, X.T))
+    g = CostGraph(net, X, U, r, n_pixels=40, kind="features", loss_horizon=3)
+    assert float(g.cost(w)) == pytest.approx(_explicit_feature_cost(net, P, Z, Z, U, 3), rel=1e-12)
+
+
+def test_denoising_feature_cost_scores_against_the_clean_features(tiny):
+    """With corrupted encoder inputs (a denoising auto-encoder) V_F, as every cost, is
+    scored against the clean record: the rollouts start from the corrupted features
+    and are compared with (and normalised by) the features of the clean frames."""
+    net, X, U, r, w = tiny
+    P = net.layout.unpack(w)
+    X_in = X + 0.3 * np.random.default_rng(7).standard_normal(X.shape)
+    Z, Z_in = np.asarray(net.encoder(P, X.T)), np.asarray(net.encoder(P, X_in.T))
+    g = CostGraph(net, X, U, r, n_pixels=40, kind="features", loss_horizon=3, X_input=X_in)
+    assert float(g.cost(w)) == pytest.approx(_explicit_feature_cost(net, P, Z_in, Z, U, 3), rel=1e-12)
 
 
 def test_rollout_matches_explicit_loop(tiny):
