@@ -16,6 +16,7 @@ from scipy.linalg import eigh, qr
 from scipy.linalg.blas import dsyrk
 from sklearn.decomposition import PCA
 
+from .checks import check_positive
 from .data import IdData, as_float_array
 from .exceptions import DataError, DataWarning, NotFittedError, warn_external
 
@@ -375,13 +376,14 @@ def auto_pca(Y, ratio=AUTO_RESIDUAL_RATIO, max_components=AUTO_MAX_COMPONENTS, s
 
     Raises
     ------
+    TypeError
+        ``ratio`` is not a real number (a bool is not one).
     ValueError
-        ``ratio`` is not positive or ``max_components`` not a positive int.
+        ``ratio`` is not positive and finite or ``max_components`` not a positive int.
     DataError
         ``Y`` has fewer than two frames.
     """
-    if not (np.isscalar(ratio) and np.isreal(ratio) and np.isfinite(ratio) and ratio > 0):
-        raise ValueError(f"ratio must be a positive finite number, got {ratio!r}")
+    ratio = check_positive(ratio, "ratio")
     if isinstance(max_components, bool) or not isinstance(max_components, (int, np.integer)) or max_components < 1:
         raise ValueError(f"max_components must be a positive int, got {max_components!r}")
     if not isinstance(Y, IdData):

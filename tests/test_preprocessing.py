@@ -155,10 +155,13 @@ def test_auto_pca_takes_the_fewest_components_below_the_frames_motion(ratio, mon
 def test_auto_pca_stops_at_its_limit_and_checks_its_arguments():
     Y = _frames(40, 9, 9).reshape(40, -1)
     assert preprocessing.auto_pca(Y, ratio=1e-12, max_components=3).n_components == 3
-    for bad, match in (({"ratio": 0}, "ratio must be a positive"), ({"ratio": np.nan}, "ratio must be a positive"),
+    for bad, match in (({"ratio": 0}, "ratio must be > 0 and finite"), ({"ratio": np.nan}, "ratio must be > 0"),
                        ({"max_components": 0}, "max_components must be a positive int")):
         with pytest.raises(ValueError, match=match):
             preprocessing.auto_pca(Y, **bad)
+    # a bool is not a ratio (True would have been read as 1)
+    with pytest.raises(TypeError, match="ratio must be a real number, got bool"):
+        preprocessing.auto_pca(Y, ratio=True)
     with pytest.raises(sd.DataError, match="at least 2 frames"):
         preprocessing.auto_pca(Y[:1])
 
