@@ -850,9 +850,11 @@ class MPC(Controller):
         shifted plan gives in closed loop; from a cold start on a strongly
         nonlinear model they need not converge.
     max_iter : int, optional
-        IPOPT's iteration limit (default 200; reaching it is a failed solve), or
-        the Gauss-Newton steps per sample of ``"rti"`` (default 1; fewer when a
-        step is below 1e-10).
+        IPOPT's iteration limit for the control problem (default 200; reaching it
+        is a failed solve), or the Gauss-Newton steps per sample of ``"rti"``
+        (default 1; fewer when a step is below 1e-10). With ``"ipopt"`` the steady
+        target's own solve keeps its limit of 100 iterations whatever this is; with
+        ``"rti"`` it takes the same number of steps.
 
     Attributes
     ----------
