@@ -33,6 +33,7 @@ TRAININGS = ("joint", "separate")
 #: on the validation cost and on the training cost (measured: docs/performance.md)
 PLATEAU_WINDOW, PLATEAU_TOL_VALIDATION, PLATEAU_TOL_TRAINING = 200, 2e-3, 2e-2
 PRETRAININGS = ("pca", "slow")
+NARX_INITS = ("joint", "linear-first")
 
 
 def _check_widths(value, name):
@@ -127,6 +128,15 @@ class DeepDynamicalModel(DynamicModel):
         starts from the model without it. Needs inputs. A pendulum seen on a circle
         of features turns by an angle affine in the torque, a rotation these terms
         hold with few parameters (measured in docs/state.md).
+    narx_init : {"joint", "linear-first"}, default "joint"
+        How the NARX's output layer and structured terms start (and are refitted
+        after the auto-encoder stage of separate training), both by least squares on
+        the pre-trained features. ``"joint"``: the output layer and ``L`` in one
+        fit, ``B`` at zero. ``"linear-first"``: ``L`` and ``B`` are the least-squares
+        fit of the next features on the regressors and their ``u (x) z`` products,
+        and the output layer fits what they leave, so training starts from the best
+        linear (plus bilinear) predictor of the features. The same as ``"joint"``
+        without ``narx_linear`` or ``narx_bilinear``.
     refine_decoder : bool, default False
         After training, refit the decoder alone on the paper's one-step ``V_R + V_P``,
         the encoder and the NARX (every feature and predicted feature) held. The
@@ -223,7 +233,7 @@ class DeepDynamicalModel(DynamicModel):
                  training="joint", solver="bfgs", max_iter=3000, tol=1e-10, loss_horizon=4,
                  n_restarts=1, early_stopping=True, patience=500, plateau_window=PLATEAU_WINDOW,
                  plateau_tol="auto", hessian="limited-memory", pretraining="slow", narx_linear=False,
-                 narx_bilinear=False, refine_decoder=False, refine_narx=0, denoising=0.0, subsequence_length=None, n_subsequences=16,
+                 narx_bilinear=False, narx_init="joint", refine_decoder=False, refine_narx=0, denoising=0.0, subsequence_length=None, n_subsequences=16,
                  resample_every=100, n_jobs=None, random_state=None, verbose=1):
         self.order = order
         self.latent_dim = latent_dim
@@ -244,6 +254,7 @@ class DeepDynamicalModel(DynamicModel):
         self.pretraining = pretraining
         self.narx_linear = narx_linear
         self.narx_bilinear = narx_bilinear
+        self.narx_init = narx_init
         self.refine_decoder = refine_decoder
         self.refine_narx = refine_narx
         self.denoising = denoising
@@ -275,6 +286,7 @@ class DeepDynamicalModel(DynamicModel):
         check_choice(self.solver, "solver", SOLVERS)
         check_choice(self.pretraining, "pretraining", PRETRAININGS)
         check_choice(self.hessian, "hessian", HESSIANS)
+        check_choice(self.narx_init, "narx_init", NARX_INITS)
         check_random_state(self.random_state)
         check_int(self.verbose, "verbose", 0)
         if check_int(self.n_jobs, "n_jobs", allow_none=True) == 0:
@@ -357,7 +369,8 @@ class DeepDynamicalModel(DynamicModel):
         """
         net, Us = self.net_, data[1]
         rng = np.random.default_rng(int(seed))
-        w0 = net.layout.pack({**ae_blocks, **init_narx(net, Z0, None if Us is None else Us.T, rng)})
+        w0 = net.layout.pack({**ae_blocks, **init_narx(net, Z0, None if Us is None else Us.T, rng,
+                                                           self.narx_init == "linear-first")})
         label = f"{self.training}" + (f" {r + 1}/{n}" if n > 1 else "")
         # a generator of its own, so the NARX initialisation is the same with and without
         X_in = None if not self.denoising else (
@@ -486,8 +499,10 @@ class DeepDynamicalModel(DynamicModel):
         P = lay.unpack(w)
         last = net.narx.n_layers - 1
         hidden = {f"narx.{p}{k}": P[f"narx.{p}{k}"] for k in range(last) for p in "Wb"}
-        narx = narx_output_layer(net, hidden, net.encoder(P, X.T), None if U is None else U.T)
-        refit = [f"narx.W{last}", f"narx.b{last}"] + (["narx.L"] if net.narx_linear else [])
+        linear_first = self.narx_init == "linear-first"
+        narx = narx_output_layer(net, hidden, net.encoder(P, X.T), None if U is None else U.T, linear_first)
+        refit = [f"narx.W{last}", f"narx.b{last}"] + (["narx.L"] if net.narx_linear else []) + (
+            ["narx.B"] if net.narx_bilinear and linear_first else [])
         return lay.pack({**P, **{k: narx[k] for k in refit}})
 
     def _plateau(self, on_validation):

@@ -137,7 +137,7 @@ def pretrain_autoencoder(net, X, slow=False):
     return blocks
 
 
-def init_narx(net, Z, U, rng):
+def init_narx(net, Z, U, rng, linear_first=False):
     """Initialise the NARX blocks: random hidden layers, least-squares output layer.
 
     Parameters
@@ -150,13 +150,15 @@ def init_narx(net, Z, U, rng):
         The (scaled) inputs of the record; None without inputs.
     rng : numpy.random.Generator
         Draws the hidden weights.
+    linear_first : bool, default False
+        See :func:`narx_output_layer`.
 
     Returns
     -------
     dict
         Parameter blocks ``narx.*``.
     """
-    return narx_output_layer(net, narx_hidden_layers(net, rng), Z, U)
+    return narx_output_layer(net, narx_hidden_layers(net, rng), Z, U, linear_first)
 
 
 def narx_hidden_layers(net, rng):
@@ -183,11 +185,19 @@ def narx_hidden_layers(net, rng):
     return blocks
 
 
-def narx_output_layer(net, hidden, Z, U):
+def narx_output_layer(net, hidden, Z, U, linear_first=False):
     """Fit the NARX output layer (and linear term) by least squares.
 
     The output layer maps the hidden features of the regressors of ``Z`` (and ``U``)
     to the next features, ``Z[:, n:]``.
+
+    With ``linear_first`` the structured terms are fitted first: ``L`` (with
+    ``narx_linear``) and ``B`` (with ``narx_bilinear``) are the least-squares fit
+    of the next features on the regressors ``Phi`` and their products ``u (x) z``
+    (with an intercept, left to the output layer's bias), and the output layer is
+    then fitted to what they leave. Fitted together (the default), the output layer
+    and ``L`` share the linear part arbitrarily, since a tanh layer of small
+    weights is nearly linear in ``Phi``, and ``B`` starts at zero.
 
     Parameters
     ----------
@@ -200,12 +210,14 @@ def narx_output_layer(net, hidden, Z, U):
         Features of the training record (time along columns).
     U : ndarray, shape (nu, N) or None
         The (scaled) inputs; None without inputs.
+    linear_first : bool, default False
+        Fit ``L`` and ``B`` first, the output layer to their residual (above).
 
     Returns
     -------
     dict
         ``hidden`` (copied) with the output-layer blocks and, with ``narx_linear``,
-        ``narx.L``.
+        ``narx.L``; with ``linear_first`` and ``narx_bilinear``, ``narx.B``.
     """
     n = net.order
     N = Z.shape[1]
@@ -216,12 +228,24 @@ def narx_output_layer(net, hidden, Z, U):
     for k in range(net.narx.n_layers - 1):
         H = np.tanh(blocks[f"narx.W{k}"] @ H + blocks[f"narx.b{k}"])
     last = net.narx.n_layers - 1
-    if net.narx_linear:
+    target = Z[:, n:]
+    terms = ([("narx.L", Phi)] if net.narx_linear else []) + (
+        [("narx.B", net.bilinear_regressors(Phi))] if net.narx_bilinear and linear_first else [])
+    if linear_first and terms:
+        W, _ = _lstsq_affine(np.vstack([R for _, R in terms]).T, target.T)
+        start = 0
+        for name, R in terms:
+            blocks[name] = W[:, start : start + R.shape[0]]
+            start += R.shape[0]
+            target = target - blocks[name] @ R
+        W, b = _lstsq_affine(H.T, target.T)
+        blocks[f"narx.W{last}"] = W
+    elif net.narx_linear:
         # output layer and linear term together: one least-squares problem
-        W, b = _lstsq_affine(np.vstack([H, Phi]).T, Z[:, n:].T)
+        W, b = _lstsq_affine(np.vstack([H, Phi]).T, target.T)
         blocks[f"narx.W{last}"], blocks["narx.L"] = W[:, : H.shape[0]], W[:, H.shape[0]:]
     else:
-        W, b = _lstsq_affine(H.T, Z[:, n:].T)
+        W, b = _lstsq_affine(H.T, target.T)
         blocks[f"narx.W{last}"] = W
     blocks[f"narx.b{last}"] = b
     return blocks

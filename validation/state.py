@@ -89,6 +89,8 @@ VARIANTS = {
     "linear_bilinear_rnarx8": {"narx_linear": True, "narx_bilinear": True, "refine_narx": 8},
     "linear_bilinear_budget": {"narx_linear": True, "narx_bilinear": True, "plateau_tol": None},
     "linear_bilinear_order3": {"narx_linear": True, "narx_bilinear": True, "order": 3},
+    # L and B started from their least-squares fit on the pre-trained features
+    "linear_bilinear_lsinit": {"narx_linear": True, "narx_bilinear": True, "narx_init": "linear-first"},
 }
 
 HORIZONS = list(range(9))
