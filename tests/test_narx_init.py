@@ -148,3 +148,15 @@ def test_save_load_bit_identical(lsinit_model, bar_data, tmp_path):
     assert np.array_equal(m2.params_, model.params_)
     for p in (1, 4):
         assert np.array_equal(m2.predict(val, p), model.predict(val, p), equal_nan=True)
+
+
+def test_separate_trainings_refit_uses_the_same_start(lsinit_model):
+    # the refit before separate training's NARX stage: the same least squares on the
+    # features of the encoder then in w, B refitted with L
+    model, (_, X, U) = lsinit_model
+    net = model.net_
+    P = net.layout.unpack(model._refit_narx_output(model.params_, X, U))
+    L, B = _normal_equations(*_regressors(net, net.encoder(P, X.T), U.T))
+    np.testing.assert_allclose(P["narx.L"], L, rtol=1e-7, atol=1e-9)
+    np.testing.assert_allclose(P["narx.B"], B, rtol=1e-7, atol=1e-9)
+    assert np.abs(P["narx.B"] - model.net_.layout.unpack(model.params_)["narx.B"]).max() > 1e-6
