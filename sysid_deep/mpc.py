@@ -329,9 +329,9 @@ def _least_squares_nlpsol(name, w, p, terms, g, method, max_iter, tol, options):
     ``method="rti"``: :class:`_GaussNewtonRTI`, ``max_iter`` Gauss-Newton SQP steps.
     Both are called as ``solver(x0=, p=, lbx=, ubx=, lbg=, ubg=)`` with ``stats()``.
     """
-    if method == "rti":
-        return _GaussNewtonRTI(name, w, p, terms, g, max_iter, options)
     J = sum(W * ca.sumsqr(e) if np.ndim(W) == 0 else ca.bilin(W, e, e) for W, e in terms)
+    if method == "rti":
+        return _GaussNewtonRTI(name, w, p, J, terms, g, max_iter, options)
     nlp = {"x": w, "p": p, "f": J}
     if g is not None:
         nlp["g"] = g
@@ -354,10 +354,9 @@ class _GaussNewtonRTI:
     status is checked after every step: a failed QP ends the solve with its status.
     """
 
-    def __init__(self, name, w, p, terms, g, max_iter, options):
+    def __init__(self, name, w, p, J, terms, g, max_iter, options):
         self.max_iter = 1 if max_iter is None else max_iter
         Sym = type(w)
-        J = sum(W * ca.sumsqr(e) if np.ndim(W) == 0 else ca.bilin(W, e, e) for W, e in terms)
         Hgn = 0
         for W, e in terms:
             Je = ca.jacobian(e, w)
@@ -370,6 +369,8 @@ class _GaussNewtonRTI:
         self.ng = g.numel()
         self.local = ca.Function(f"{name}_gauss_newton_qp", [w, p], [J, ca.gradient(J, w), Hgn, g, A],
                                  ["w", "p"], ["f", "grad", "H", "g", "A"])
+        # the cost at the final point alone: the QP's matrices there are not needed
+        self.cost = ca.Function(f"{name}_cost", [w, p], [J], ["w", "p"], ["f"])
         # proxqp, not CasADi's own qrqp: qrqp failed ("Failed to calculate search
         # direction") on a linear plant whose bound and rate limit were active together
         # the user's options add to these (a "proxqp" dict of theirs to the tolerance)
@@ -396,7 +397,7 @@ class _GaussNewtonRTI:
             if np.max(np.abs(dw), initial=0.0) <= 1e-10:
                 break
         self._stats = {"return_status": status, "iter_count": k, "success": status == "Solve_Succeeded"}
-        return {"x": ca.DM(w), "f": self.local(w, p)[0]}
+        return {"x": ca.DM(w), "f": self.cost(w, p)}
 
     def stats(self):
         return dict(self._stats)
