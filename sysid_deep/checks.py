@@ -311,10 +311,8 @@ def check_labels(names, n, name="names"):
         flat = not isinstance(names, (str, bytes)) and hasattr(names, "__len__") and np.ndim(names) == 1
     except ValueError:  # ragged nesting
         flat = False
-    if not flat:
-        raise DataError(f"{name} must be a list of {want}, got {names!r}")
-    labels = [str(x) for x in names]
-    if len(labels) != n or len(set(labels)) != n:
+    labels = [str(x) for x in names] if flat else []
+    if not flat or len(labels) != n or len(set(labels)) != n:
         raise DataError(f"{name} must be a list of {want}, got {names!r}")
     return labels
 

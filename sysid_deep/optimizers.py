@@ -113,7 +113,7 @@ class Problem:
         self._fg = _numeric(cost_grad)
         # a cost_grad with the outputs (J, grad, V_P, V_R) gives the terms of every
         # evaluated point; the history asks for them at the last one
-        self._with_terms = (cost_grad.n_out() if isinstance(cost_grad, ca.Function) else cost_grad.n_out) == 4
+        self._with_terms = self._fg.n_out == 4
         self._last = None
         self.validation = validation
         self.nfev = 0

@@ -395,7 +395,8 @@ def auto_pca(Y, ratio=AUTO_RESIDUAL_RATIO, max_components=AUTO_MAX_COMPONENTS, s
     total = change = 0.0
     last = None
     for _, _, B in _blocks(Y):
-        total += float(np.einsum("ij,ij->", B - pca.mean_, B - pca.mean_))
+        C = B - pca.mean_
+        total += float(np.einsum("ij,ij->", C, C))
         D = np.diff(B, axis=0) if last is None else np.diff(np.vstack([last, B]), axis=0)
         change += float(np.einsum("ij,ij->", D, D))
         last = B[-1:]

@@ -739,7 +739,7 @@ def _file_sample_time(path, fps, durations):
             f"{d_used.min():g} to {d_used.max():g} ms, not multiples of one sample time): pass Ts "
             "if the frames are samples at a fixed rate"
         )
-    repeats = np.append(k.astype(int), 1)[: d.size]
+    repeats = np.append(k.astype(int), 1)  # the last, "hold" frame stands for one sample
     held = int(np.count_nonzero(repeats > 1))
     warn_external(
         f"{held} of the {d.size} frames of {path!r} last several sample times of {step:g} ms (up to "
