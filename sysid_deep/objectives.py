@@ -21,14 +21,25 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
-from .numpy_eval import numpy_or_casadi
+from .numpy_eval import CasadiFunction, NumpyFunction, UnsupportedOperation
 from .optimizers import Problem
 from .predictor import rollout
 
-__all__ = ["CostGraph", "KINDS"]
+__all__ = ["CostGraph", "KINDS", "BLOCKED_ABOVE", "BLOCK_SAMPLES"]
 
 #: The costs a training stage can minimise: ``V_R + V_P``, ``V_R``, ``V_P``, ``V_F``.
 KINDS = ("joint", "reconstruction", "prediction", "features")
+
+
+#: Records of more than this many samples (time steps times ``stride``) are evaluated a
+#: block of ``BLOCK_SAMPLES`` samples' origins at a time (docs/performance.md, "The
+#: record in blocks"): the graphs and the activations held at once are then a block's
+#: size, not the record's. Measured: at 1600 samples one graph and blocks of 800 cost
+#: the same, from 2400 up the blocks are cheaper (0.71x at 25600). The paper's records
+#: (400 and 601 frames) are one graph, as they always were.
+BLOCKED_ABOVE = 2000
+#: Samples (origins times ``stride``) per block of a blocked record.
+BLOCK_SAMPLES = 800
 
 
 class CostGraph:
@@ -67,6 +78,13 @@ class CostGraph:
         ``X_input``), time-major: row ``t * stride + w`` is time ``t`` of record ``w``
         (random subsequences of a long record). Each record is rolled out on its own,
         and the costs are the means over all of them; 1 is one record.
+    block : int, optional
+        Rollout origins (time steps) per block of the numeric evaluation
+        (:meth:`evaluator`): the sums of squared errors and their gradients are
+        evaluated a block at a time and combined outside the logarithms (equal to the
+        one-graph evaluation to rounding). 0 evaluates the record as one graph; the
+        default blocks records of more than ``BLOCKED_ABOVE`` samples into blocks of
+        ``BLOCK_SAMPLES`` samples.
 
     Attributes
     ----------
@@ -80,16 +98,24 @@ class CostGraph:
         ``x -> (J, dJ/dx, V_P, V_R)``.
     cost_terms : casadi.Function
         ``x -> (J, V_P)``.
+    block : int
+        Origins per block of the numeric evaluation (0: one graph).
 
     Raises
     ------
     ValueError
         ``kind`` is unknown, the record is too short for the order and
-        ``loss_horizon``, or ``free`` is not increasing.
+        ``loss_horizon``, ``free`` is not increasing, or ``block`` is negative.
+
+    Notes
+    -----
+    The CasADi Functions above are always graphs of the whole record (IPOPT's exact
+    Hessian and symbolic calls need them); they are built on first use, so a blocked
+    record that trains with BFGS never builds them.
     """
 
     def __init__(self, net, X, U, residual, n_pixels, kind="joint", loss_horizon=1, w_fixed=None, free=None,
-                 X_input=None, stride=1):
+                 X_input=None, stride=1, block=None):
         if kind not in KINDS:
             raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
         n, s = net.order, int(stride)
@@ -101,51 +127,71 @@ class CostGraph:
         free = np.arange(net.n_params) if free is None else np.asarray(free, dtype=int)
         self.free = free
         self.w_fixed = np.zeros(net.n_params) if w_fixed is None else np.array(w_fixed, dtype=float)
-        x = ca.MX.sym("x", len(free))
-        P = net.layout.unpack(_assemble(self.w_fixed, free, x))
-
-        # the record enters the graph as inputs fed at each evaluation, not as constants:
-        # building a CasADi constant from numpy costs 0.1-0.7 us per element, most of the
-        # setup of a long record (docs/performance.md)
-        data = {"X": X.T} if X_input is None else {"X": X.T, "X_input": X_input.T}
+        self._x = ca.MX.sym("x", len(free))
+        self._P = net.layout.unpack(_assemble(self.w_fixed, free, self._x))
+        self._net, self._kind, self._horizon, self._order, self._stride = net, kind, int(loss_horizon), n, s
+        self._N, self._n_pixels = N, n_pixels
+        # own read-only copies, time first: the compiled graphs may keep derived arrays of them
+        rows = {"X": X} if X_input is None else {"X": X, "X_input": X_input}
         if U is not None:
-            data["U"] = U.T
-        horizon = int(loss_horizon)
-        if horizon > 1:
-            data["targets"] = np.hstack([X.T[:, (n - 1 + j) * s :] for j in range(1, horizon + 1)])
-        # own read-only copies: the compiled graph may keep derived arrays of them
-        self.data = {k: np.array(v, dtype=float, order="C") for k, v in data.items()}
-        for v in self.data.values():
+            rows["U"] = U
+        self._rows = {k: np.array(v, dtype=float, order="C") for k, v in rows.items()}
+        for v in self._rows.values():
             v.setflags(write=False)
-        syms = {k: ca.MX.sym(k, *v.shape) for k, v in self.data.items()}
-        Xc, Uc = syms["X"], syms.get("U")
         r = np.asarray(residual, dtype=float)
-        Z = net.encoder(P, syms.get("X_input", Xc))
-        V_R = ca.log((ca.sumsqr(Xc - net.decoder(P, Z)) + r.sum()) / (2.0 * N * n_pixels))
+        # the constant residuals of the costs' sums (the graph of the whole record adds
+        # exactly these numbers, as it always has)
+        self._r = {"R": r.sum(), "P1": r[n * s :].sum(),
+                   "Pk": sum(r[(n - 1 + j) * s :].sum() for j in range(1, self._horizon + 1))}
+        if block is None:
+            block = 0 if N <= BLOCKED_ABOVE else max(BLOCK_SAMPLES // s, 1)
+        if int(block) < 0:
+            raise ValueError(f"block must be a non-negative number of origins, got {block!r}")
+        self.block = int(block)
+        self._layout = _block_layout(N // s, n, self._horizon, self.block) if self.block else []
+        if len(self._layout) < 2:
+            self.block, self._layout = 0, []
 
-        preds = rollout(lambda Phi: net.step(P, Phi), Z, Uc, n, horizon, s)
-        # one decoder call and one error sum for every horizon: one product per layer
-        # and one reduction instead of k (docs/performance.md)
-        dec = net.decoder(P, ca.horzcat(*preds))
-        K1 = preds[0].shape[1]
-        V_P = ca.log((ca.sumsqr(Xc[:, n * s :] - dec[:, :K1]) + r[n * s :].sum()) / (2.0 * K1 * n_pixels))
-        if horizon == 1:
-            V_Pk = V_P
+    @cached_property
+    def data(self):
+        """The record as the whole-record graph is fed it: name -> read-only (rows, N) array."""
+        n, s, k = self._order, self._stride, self._horizon
+        data = {k_: v.T for k_, v in self._rows.items()}
+        if k > 1 and self._kind in ("joint", "prediction"):
+            # the 1..k-step targets side by side: the error of every horizon is one
+            # subtraction and one reduction (docs/performance.md)
+            X = data["X"]
+            data["targets"] = np.hstack([X[:, (n - 1 + j) * s :] for j in range(1, k + 1)])
+        data = {k_: np.array(v, dtype=float, order="C") for k_, v in data.items()}
+        for v in data.values():
+            v.setflags(write=False)
+        return data
+
+    @cached_property
+    def _whole(self):
+        """The graph of the whole record: the record's symbols and ``{"J", "V_P", "V_R"}``."""
+        net, P, n, s, horizon = self._net, self._P, self._order, self._stride, self._horizon
+        N, M, r = self._N, self._n_pixels, self._r
+        syms = {k: ca.MX.sym(k, *v.shape) for k, v in self.data.items()}
+        w = _window(net, P, syms["X"], syms.get("X_input"), syms.get("U"), n, horizon, s)
+        V_R = ca.log((w["R"] + r["R"]) / (2.0 * N * M))
+        V_P = ca.log((w["P1"] + r["P1"]) / (2.0 * w["K1"] * M))
+        J = None
+        if self._kind in ("joint", "prediction"):
+            if horizon == 1:
+                V_Pk = V_P
+            else:
+                targets = syms["targets"]
+                V_Pk = ca.log((ca.sumsqr(targets - w["dec"]) + r["Pk"]) / (2.0 * targets.shape[1] * M))
+            J = V_R + V_Pk if self._kind == "joint" else V_Pk
+        elif self._kind == "reconstruction":
+            J = V_R
         else:
-            targets = syms["targets"]
-            res = sum(r[(n - 1 + j) * s :].sum() for j in range(1, horizon + 1))
-            V_Pk = ca.log((ca.sumsqr(targets - dec) + res) / (2.0 * targets.shape[1] * n_pixels))
-        if kind == "features":
-            # scored against the clean record, as every cost (a denoising encoder's
-            # rollouts start from its corrupted features)
-            Zc = Z if X_input is None else net.encoder(P, Xc)
+            Zc = w["Zc"]
             Zt = ca.horzcat(*[Zc[:, (n - 1 + j) * s :] for j in range(1, horizon + 1)])
             spread = ca.sumsqr(Zc - ca.repmat(ca.sum2(Zc) / N, 1, N)) / N
-            J = ca.log(ca.sumsqr(Zt - ca.horzcat(*preds)) / Zt.shape[1] / spread)
-        else:
-            J = {"joint": V_R + V_Pk, "reconstruction": V_R, "prediction": V_Pk}[kind]
-        self._x, self._J, self._VP, self._VR = x, J, V_P, V_R
-        self._syms = list(syms.values())
+            J = ca.log(ca.sumsqr(Zt - ca.horzcat(*w["preds"])) / Zt.shape[1] / spread)
+        return list(syms.values()), {"J": J, "V_P": V_P, "V_R": V_R}
 
     # the Functions are built on first use: a validation graph needs no gradient, and
     # building one costs about 50 ms of the setup of a pendulum run
@@ -156,17 +202,16 @@ class CostGraph:
 
     @cached_property
     def _grad(self):
-        return ca.gradient(self._J, self._x)
+        return ca.gradient(self._whole[1]["J"], self._x)
 
     def _function(self, name):
-        """``(x, *data) -> outputs``: the graph with the record as inputs."""
+        """``(x, *data) -> outputs``: the graph of the whole record, the record as inputs."""
         key = f"_fn_{name}"
         if key not in self.__dict__:
-            nodes = {"J": self._J, "V_P": self._VP, "V_R": self._VR}
+            syms, nodes = self._whole
             outs = self._OUTPUTS[name]
             exprs = [self._grad if o == "grad" else nodes[o] for o in outs]
-            self.__dict__[key] = ca.Function(f"{name}_graph", [self._x, *self._syms], exprs,
-                                             ["x", *self.data], outs)
+            self.__dict__[key] = ca.Function(f"{name}_graph", [self._x, *syms], exprs, ["x", *self.data], outs)
         return self.__dict__[key]
 
     def _embedded(self, name):
@@ -190,12 +235,22 @@ class CostGraph:
         callable
             ``f(x)`` returning the outputs as a tuple of 2-D float64 arrays; the graph is
             compiled once (:func:`sysid_deep.numpy_eval.numpy_or_casadi`) and fed the
-            record at each call. ``f.function`` is the CasADi Function of ``x`` alone.
+            record at each call, whole or a block at a time (``block``). ``f.function``
+            is the CasADi Function of ``x`` alone.
         """
         key = f"_ev_{name}"
         if key not in self.__dict__:
-            self.__dict__[key] = _Fed(numpy_or_casadi(self._function(name)), self.data.values(),
-                                      lambda: getattr(self, name))
+            function = lambda: getattr(self, name)  # noqa: E731
+            try:
+                if self.block:
+                    ev = _Blocked(self, self._OUTPUTS[name], function)
+                else:
+                    ev = _Fed(NumpyFunction(self._function(name)), self.data.values(), function)
+            except UnsupportedOperation:
+                # CasADi evaluates what the compiler cannot: its graph of x alone, the
+                # record embedded once (not converted to DM at every call)
+                ev = CasadiFunction(function())
+            self.__dict__[key] = ev
         return self.__dict__[key]
 
     @cached_property
@@ -260,6 +315,142 @@ class CostGraph:
         w[self.free] = np.asarray(x, dtype=float).ravel()
         return w
 
+    # -- the record in blocks ------------------------------------------------------
+
+    def _block_graph(self, last):
+        """The sums of one block's window, symbolic: ``(symbols, {name: sum})``.
+
+        ``last``: the record's last block (its own shape); every other block shares one.
+        """
+        key = f"_block_{int(last)}"
+        if key in self.__dict__:
+            return self.__dict__[key]
+        net, P, n, s, k = self._net, self._P, self._order, self._stride, self._horizon
+        first, stop, own, origins = self._layout[-1 if last else 0]
+        W = (stop - first) * s
+        syms = {name: ca.MX.sym(name, v.shape[1], W) for name, v in self._rows.items()}
+        if self._kind == "features":
+            syms["mu"] = ca.MX.sym("mu", net.latent_dim, 1)
+        w = _window(net, P, syms["X"], syms.get("X_input"), syms.get("U"), n, k, s, own, origins)
+        Xc, preds, dec = syms["X"], w["preds"], w["dec"]
+        sums = {"R": w["R"], "P1": w["P1"]}
+        # the j-step errors of the block's origins, horizon by horizon (views of the
+        # window; no stacked copy of the targets)
+        cols = np.cumsum([0] + [p.shape[1] for p in preds])
+        if k > 1:
+            sums["Pk"] = w["P1"] + sum(ca.sumsqr(Xc[:, (n - 1 + j) * s : (n - 1 + j) * s + preds[j - 1].shape[1]]
+                                                 - dec[:, cols[j - 1] : cols[j]]) for j in range(2, k + 1))
+        if self._kind == "features":
+            Zc = w["Zc"]
+            sums["F"] = sum(ca.sumsqr(Zc[:, (n - 1 + j) * s : (n - 1 + j) * s + preds[j - 1].shape[1]] - preds[j - 1])
+                            for j in range(1, k + 1))
+            # V_F's spread about the record's mean, fed: at the mean the sum's derivative
+            # in it is zero, so its gradient at a fixed mean is the exact one
+            sums["C"] = ca.sumsqr(Zc[:, : own * s] - ca.repmat(syms["mu"], 1, own * s))
+            sums["Zsum"] = ca.sum2(Zc[:, : own * s])
+        self.__dict__[key] = (list(syms.values()), sums)
+        return self.__dict__[key]
+
+    @cached_property
+    def _block_data(self):
+        """Per block, the window's views of the record: ``(d, columns)`` arrays, time along columns."""
+        s = self._stride
+        return [tuple(v[first * s : stop * s].T for v in self._rows.values()) for first, stop, _, _ in self._layout]
+
+    def _cost_sums(self):
+        """The sums the cost is made of, and the log terms: ``[(sum, weight sign)]``."""
+        pk = "Pk" if self._horizon > 1 else "P1"
+        return {"joint": ["R", pk], "reconstruction": ["R"], "prediction": [pk], "features": ["F", "C"]}[self._kind]
+
+    def _combine(self, values, outputs, grads=None):
+        """The outputs of one Function from the record's sums (and their gradients)."""
+        n, s, k, M = self._order, self._stride, self._horizon, self._n_pixels
+        T = self._N // s
+        count = {"R": T * s, "P1": (T - n) * s, "Pk": sum(T - n - j + 1 for j in range(1, k + 1)) * s}
+        # each of the paper's costs is the log of a mean over the record (its sum plus its
+        # constant residual): its gradient is the sum's gradient over the sum
+        total = {t: values[t] + self._r[t] for t in ("R", "P1", "Pk") if t in values}
+        logs = {t: np.log(v / (2.0 * count[t] * M)) for t, v in total.items()}
+        out = {"V_R": logs.get("R"), "V_P": logs.get("P1")}
+        terms = self._cost_sums()
+        if self._kind == "features":
+            out["J"] = np.log(values["F"] / count["Pk"] / (values["C"] / count["R"])) if "F" in values else None
+            inv = {"F": 1.0 / values["F"], "C": -1.0 / values["C"]} if grads is not None else {}
+        else:
+            out["J"] = sum(logs[t] for t in terms) if "J" in outputs else None
+            inv = {t: 1.0 / total[t] for t in terms} if grads is not None else {}
+        if grads is not None:
+            out["grad"] = sum(grads[t] * inv[t] for t in terms)
+        return tuple(np.asarray(out[o], dtype=float).reshape(-1, 1) for o in outputs)
+
+
+class _Blocked:
+    """A Function of a :class:`CostGraph` evaluated a block of the record at a time.
+
+    Each block's graph returns its sums of squared errors (and their gradients); the
+    record's are their totals, and the costs, logarithms of those, are formed here.
+    Only two graphs are compiled (every block but the last has one shape), so their
+    size and the activations held at once are a block's, whatever the record's length.
+    """
+
+    def __init__(self, graph, outputs, function):
+        self._graph, self._outputs, self._function = graph, outputs, function
+        need = set()
+        if "J" in outputs:
+            need.update(graph._cost_sums())
+        need.update("P1" for o in outputs if o == "V_P")
+        need.update("R" for o in outputs if o == "V_R")
+        self._sums = sorted(need)
+        self._grads = graph._cost_sums() if "grad" in outputs else []
+        self._compiled = [self._compile(last) for last in (False, True)]
+        if graph._kind == "features" and "J" in outputs:
+            self._mean = [self._compile(last, mean=True) for last in (False, True)]
+        n_x = graph._x.shape[0]
+        self.n_out = len(outputs)
+        self.shapes_in = [(n_x, 1)]
+        self.shapes_out = [(n_x, 1) if o == "grad" else (1, 1) for o in outputs]
+
+    def _compile(self, last, mean=False):
+        g = self._graph
+        syms, sums = g._block_graph(last)
+        x = g._x
+        if mean or "F" not in self._sums:
+            # V_F's mean is fed to the blocks that need it (from the features' sums over
+            # the blocks' own frames)
+            syms = [v for v in syms if v.name() != "mu"]
+        if mean:
+            exprs = [sums["Zsum"]]
+        else:
+            exprs = [ca.vertcat(*[sums[t] for t in self._sums])]
+            if self._grads:
+                exprs.append(ca.horzcat(*[ca.gradient(sums[t], x) for t in self._grads]))
+        return NumpyFunction(ca.Function("block_mean" if mean else "block_sums", [x, *syms], exprs))
+
+    @property
+    def function(self):
+        """The CasADi Function of ``x`` alone (the whole record embedded; built on first use)."""
+        return self._function()
+
+    def __call__(self, x):
+        g = self._graph
+        data = g._block_data
+        fns = [self._compiled[0]] * (len(data) - 1) + [self._compiled[1]]
+        extra = ()
+        if g._kind == "features" and "J" in self._outputs:
+            means = [self._mean[0]] * (len(data) - 1) + [self._mean[1]]
+            extra = (sum(f(x, *d)[0] for f, d in zip(means, data)) / g._N,)
+        values, grads = 0.0, 0.0
+        for f, d in zip(fns, data):
+            out = f(x, *d, *extra)
+            values = values + out[0]
+            if self._grads:
+                grads = grads + out[1]
+        values = dict(zip(self._sums, values[:, 0]))
+        if self._grads:
+            grads = {t: grads[:, i : i + 1] for i, t in enumerate(self._grads)}
+        return g._combine(values, self._outputs, grads if self._grads else None)
+
+
 
 class _Fed:
     """A compiled graph of ``(x, *data)`` called as a function of ``x``: the data fed at each call."""
@@ -276,6 +467,50 @@ class _Fed:
 
     def __call__(self, x):
         return self._compiled(x, *self._data)
+
+
+def _block_layout(T, n, k, B):
+    """The blocks of a record of ``T`` time steps: ``(first, stop, own, origins)`` of each.
+
+    A block takes ``B`` consecutive rollout origins; its window holds the ``n - 1`` lags
+    before them and the ``k`` targets after them (frames shared with its neighbours,
+    whose encodings it recomputes), and it owns the frames from its window's start up
+    to the next block's (the reconstruction error and V_F's spread count every frame
+    once). The last block runs to the record's end and keeps at least ``k`` origins
+    (fewer than ``B + k``), so every other block's targets lie in the record.
+    """
+    full = max((T - n - k) // B, 0)  # the last block's origins: k to k + B - 1
+    blocks = [(b * B, b * B + B + n - 1 + k, B, B) for b in range(full)]
+    blocks.append((full * B, T, T - full * B, None))
+    return blocks
+
+
+def _window(net, P, X, X_input, U, order, horizon, stride, own=None, origins=None):
+    """The auto-encoder and the rollouts on one window of a record, and its sums of squares.
+
+    ``own``: the window's first frames (time steps) whose reconstruction counts (None:
+    all); ``origins``: the rollout origins kept at every horizon (None: all the window
+    has). Returns the encodings ``Z``, the clean ones ``Zc``, the rollouts ``preds``
+    and their decoding ``dec``, the reconstruction error ``R`` and the one-step error
+    ``P1`` (sums of squares) and ``K1``, the one-step error's columns.
+    """
+    n, s = order, stride
+    Z = net.encoder(P, X if X_input is None else X_input)
+    Xo, Zo = (X, Z) if own is None else (X[:, : own * s], Z[:, : own * s])
+    R = ca.sumsqr(Xo - net.decoder(P, Zo))
+    preds = rollout(lambda Phi: net.step(P, Phi), Z, U, n, horizon, s)
+    if origins is not None:
+        preds = [p[:, : origins * s] if p.shape[1] > origins * s else p for p in preds]
+    # one decoder call and one error sum for every horizon: one product per layer
+    # and one reduction instead of k (docs/performance.md)
+    dec = net.decoder(P, ca.horzcat(*preds))
+    K1 = preds[0].shape[1]
+    target = X[:, n * s :] if origins is None else X[:, n * s : n * s + K1]
+    P1 = ca.sumsqr(target - dec[:, :K1])
+    # the clean features, what V_F scores against (a denoising encoder's rollouts start
+    # from its corrupted features)
+    Zc = Z if X_input is None else net.encoder(P, X)
+    return {"Z": Z, "Zc": Zc, "preds": preds, "dec": dec, "R": R, "P1": P1, "K1": K1}
 
 
 def _assemble(w_fixed, free, x):
