@@ -10,7 +10,9 @@ the frames as uint8 (as a video would arrive) and runs
   the plateau; validation on 400 frames of the same size, so the per-iteration time
   is the training record's); a size written ``FRAMESxPIXELS:sub`` trains on random
   subsequences instead (``SUBSEQUENCES``: 16 windows of 100 samples, 100 iterations a
-  round), to its plateau whatever ``--max-iter`` says;
+  round), to its plateau whatever ``--max-iter`` says; ``FRAMESxPIXELS:whole`` trains
+  the full batch as one graph of the whole record, as before the record was evaluated
+  in blocks (``objectives.BLOCKED_ABOVE`` raised past it), to compare in one run;
 
 and prints the setup time (and the PCA's part of it), the time per iteration, the
 iterations to the plateau, the peak of memory allocated during identify (Python's
@@ -54,16 +56,20 @@ def record(n_frames, size, seed):
     return sd.IdData(y8, d.u, d.Ts, name=d.name)
 
 
-def one(n_frames, size, max_iter=None, seed=0, subsequences=False):
+def one(n_frames, size, max_iter=None, seed=0, subsequences=False, whole=False):
     import sysid_deep as sd
-    from sysid_deep import preprocessing
+    from sysid_deep import objectives, preprocessing
+
+    if whole:
+        objectives.BLOCKED_ABOVE = float("inf")
     from sysid_deep.experiments import TEST_SEED_OFFSET, VALIDATION_SEED_OFFSET
 
     train = record(n_frames, size, seed)
     val = record(400, size, seed + VALIDATION_SEED_OFFSET)
     test = record(400, size, seed + TEST_SEED_OFFSET)
     rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    out = {"frames": n_frames, "size": size, "frames_MB": train.y_stored.nbytes / 2**20, "subsequences": subsequences}
+    out = {"frames": n_frames, "size": size, "frames_MB": train.y_stored.nbytes / 2**20, "subsequences": subsequences,
+           "whole": whole}
     opts = {} if max_iter is None or subsequences else {"max_iter": max_iter}
     if subsequences:
         opts.update(SUBSEQUENCES)
@@ -108,7 +114,7 @@ def figure(rows, path):
     keys = [("setup_cpu_s", "setup (CPU s)"), ("cpu_ms_per_it", "time per iteration (CPU ms)"),
             ("peak_MB", "peak memory allocated (MB)"), ("frames_MB", "frames as uint8 (MB)")]
     fig, ax = plt.subplots(figsize=(6.5, 4.2))
-    full = [r for r in rows if r["size"] == 51 and not r.get("subsequences")]
+    full = [r for r in rows if r["size"] == 51 and not r.get("subsequences") and not r.get("whole")]
     sub = [r for r in rows if r["size"] == 51 and r.get("subsequences")]
     colors = {}
     for key, label in keys:
@@ -144,7 +150,8 @@ def main(argv=None):
     if args.one:
         spec, _, how = args.one.partition(":")
         n, s = (int(v) for v in spec.split("x"))
-        print("ROW " + json.dumps(one(n, s, args.max_iter, subsequences=how == "sub")), flush=True)
+        print("ROW " + json.dumps(one(n, s, args.max_iter, subsequences=how == "sub", whole=how == "whole")),
+              flush=True)
         return
     from _machine import machine
 
@@ -171,7 +178,7 @@ def main(argv=None):
     for r in rows:
         its = f"{r['iterations']}" + (" (capped)" if r.get("capped") else " (plateau)" if "plateau" in r["message"]
                                       else "")
-        how = "subsequences" if r.get("subsequences") else "full batch"
+        how = "subsequences" if r.get("subsequences") else "full batch" + (", one graph" if r.get("whole") else "")
         print(f"| {r['frames']} | {r['size']} x {r['size']} | {how} | {r['frames_MB']:.1f} "
               f"| {r['pca_cpu_s']:.2f} ({r['pca_solver']}) | {r['setup_cpu_s']:.2f} "
               f"| {r['cpu_ms_per_it']:.1f} ({r['ms_per_it']:.1f}) | {its} "

@@ -131,13 +131,9 @@ class CostGraph:
         self._P = net.layout.unpack(_assemble(self.w_fixed, free, self._x))
         self._net, self._kind, self._horizon, self._order, self._stride = net, kind, int(loss_horizon), n, s
         self._N, self._n_pixels = N, n_pixels
-        # own read-only copies, time first: the compiled graphs may keep derived arrays of them
         rows = {"X": X} if X_input is None else {"X": X, "X_input": X_input}
         if U is not None:
             rows["U"] = U
-        self._rows = {k: np.array(v, dtype=float, order="C") for k, v in rows.items()}
-        for v in self._rows.values():
-            v.setflags(write=False)
         r = np.asarray(residual, dtype=float)
         # the constant residuals of the costs' sums (the graph of the whole record adds
         # exactly these numbers, as it always has)
@@ -151,21 +147,32 @@ class CostGraph:
         self._layout = _block_layout(N // s, n, self._horizon, self.block) if self.block else []
         if len(self._layout) < 2:
             self.block, self._layout = 0, []
+        # own read-only copies (the compiled graphs may keep derived arrays of them): the
+        # blocks read windows of the rows, time first; the whole-record graph is fed
+        # the record time along columns (built here, or on first use for a blocked one)
+        if self.block:
+            self._rows = _read_only({k: np.array(v, dtype=float, order="C") for k, v in rows.items()})
+        else:
+            self.data = self._whole_data(rows)
+
+    def _whole_data(self, rows):
+        n, s, k = self._order, self._stride, self._horizon
+        data = {name: v.T for name, v in rows.items()}
+        if k > 1 and self._kind in ("joint", "prediction"):
+            # the 1..k-step targets side by side: the error of every horizon is one
+            # subtraction and one reduction (docs/performance.md); the other costs do
+            # not use them
+            X = data["X"]
+            data["targets"] = np.hstack([X[:, (n - 1 + j) * s :] for j in range(1, k + 1)])
+        return _read_only({name: np.array(v, dtype=float, order="C") for name, v in data.items()})
 
     @cached_property
     def data(self):
-        """The record as the whole-record graph is fed it: name -> read-only (rows, N) array."""
-        n, s, k = self._order, self._stride, self._horizon
-        data = {k_: v.T for k_, v in self._rows.items()}
-        if k > 1 and self._kind in ("joint", "prediction"):
-            # the 1..k-step targets side by side: the error of every horizon is one
-            # subtraction and one reduction (docs/performance.md)
-            X = data["X"]
-            data["targets"] = np.hstack([X[:, (n - 1 + j) * s :] for j in range(1, k + 1)])
-        data = {k_: np.array(v, dtype=float, order="C") for k_, v in data.items()}
-        for v in data.values():
-            v.setflags(write=False)
-        return data
+        """The record as the whole-record graph is fed it: name -> read-only array, time along columns.
+
+        A blocked record builds it only when a CasADi Function of the whole record is asked for.
+        """
+        return self._whole_data(self._rows)
 
     @cached_property
     def _whole(self):
@@ -176,7 +183,6 @@ class CostGraph:
         w = _window(net, P, syms["X"], syms.get("X_input"), syms.get("U"), n, horizon, s)
         V_R = ca.log((w["R"] + r["R"]) / (2.0 * N * M))
         V_P = ca.log((w["P1"] + r["P1"]) / (2.0 * w["K1"] * M))
-        J = None
         if self._kind in ("joint", "prediction"):
             if horizon == 1:
                 V_Pk = V_P
@@ -245,7 +251,8 @@ class CostGraph:
                 if self.block:
                     ev = _Blocked(self, self._OUTPUTS[name], function)
                 else:
-                    ev = _Fed(NumpyFunction(self._function(name)), self.data.values(), function)
+                    bound = {i + 1: v for i, v in enumerate(self.data.values())}
+                    ev = _Fed(NumpyFunction(self._function(name), bound=bound), function)
             except UnsupportedOperation:
                 # CasADi evaluates what the compiler cannot: its graph of x alone, the
                 # record embedded once (not converted to DM at every call)
@@ -358,7 +365,7 @@ class CostGraph:
         return [tuple(v[first * s : stop * s].T for v in self._rows.values()) for first, stop, _, _ in self._layout]
 
     def _cost_sums(self):
-        """The sums the cost is made of, and the log terms: ``[(sum, weight sign)]``."""
+        """The sums (names of ``_block_graph``'s) whose logarithms make the training cost."""
         pk = "Pk" if self._horizon > 1 else "P1"
         return {"joint": ["R", pk], "reconstruction": ["R"], "prediction": [pk], "features": ["F", "C"]}[self._kind]
 
@@ -374,7 +381,7 @@ class CostGraph:
         out = {"V_R": logs.get("R"), "V_P": logs.get("P1")}
         terms = self._cost_sums()
         if self._kind == "features":
-            out["J"] = np.log(values["F"] / count["Pk"] / (values["C"] / count["R"])) if "F" in values else None
+            out["J"] = np.log(values["F"] / count["Pk"] / (values["C"] / count["R"])) if "J" in outputs else None
             inv = {"F": 1.0 / values["F"], "C": -1.0 / values["C"]} if grads is not None else {}
         else:
             out["J"] = sum(logs[t] for t in terms) if "J" in outputs else None
@@ -395,12 +402,8 @@ class _Blocked:
 
     def __init__(self, graph, outputs, function):
         self._graph, self._outputs, self._function = graph, outputs, function
-        need = set()
-        if "J" in outputs:
-            need.update(graph._cost_sums())
-        need.update("P1" for o in outputs if o == "V_P")
-        need.update("R" for o in outputs if o == "V_R")
-        self._sums = sorted(need)
+        of = {"J": graph._cost_sums(), "V_P": ["P1"], "V_R": ["R"], "grad": []}
+        self._sums = sorted({t for o in outputs for t in of[o]})
         self._grads = graph._cost_sums() if "grad" in outputs else []
         self._compiled = [self._compile(last) for last in (False, True)]
         if graph._kind == "features" and "J" in outputs:
@@ -453,12 +456,12 @@ class _Blocked:
 
 
 class _Fed:
-    """A compiled graph of ``(x, *data)`` called as a function of ``x``: the data fed at each call."""
+    """A graph compiled with the record bound, called as a function of ``x`` alone."""
 
-    def __init__(self, compiled, data, function):
-        self._compiled, self._data, self._function = compiled, tuple(data), function
+    def __init__(self, compiled, function):
+        self._compiled, self._function = compiled, function
         self.n_out = compiled.n_out
-        self.shapes_in, self.shapes_out = compiled.shapes_in[:1], compiled.shapes_out
+        self.shapes_in, self.shapes_out = compiled.shapes_in, compiled.shapes_out
 
     @property
     def function(self):
@@ -466,7 +469,13 @@ class _Fed:
         return self._function()
 
     def __call__(self, x):
-        return self._compiled(x, *self._data)
+        return self._compiled(x)
+
+
+def _read_only(arrays):
+    for v in arrays.values():
+        v.setflags(write=False)
+    return arrays
 
 
 def _block_layout(T, n, k, B):

@@ -722,51 +722,62 @@ def test_large_dense_constants_are_read_exactly_and_in_order():
     np.testing.assert_allclose(out, np.array(f(xv)), rtol=1e-12, atol=1e-12)
 
 
-def test_data_fed_as_an_input_gives_the_values_of_embedded_constants():
-    # a weight gradient multiplies by the data's transpose: embedded as a constant it
-    # is stored contiguous at compile time; fed as a read-only input it is made
-    # contiguous once per array, so the two graphs agree bit for bit; a writeable
-    # input (which may change between calls) gets the transposed view, equal to rounding
+def test_bound_data_gives_the_values_of_embedded_constants():
+    # a weight gradient multiplies by the data's transpose: embedded as a CasADi
+    # constant it is stored contiguous at compile time; bound at compilation (the
+    # record of a training graph) it is too, so the two agree bit for bit; fed as an
+    # argument (which may change between calls) it is the transposed view, equal to
+    # rounding
     rng = np.random.default_rng(0)
     data = rng.standard_normal((5, 40))
     W = ca.MX.sym("W", 3, 5)
     D = ca.MX.sym("D", 5, 40)
     J = ca.sumsqr(ca.tanh(ca.mtimes(W, D)))
-    fed = NumpyFunction(ca.Function("fed", [W, D], [J, ca.gradient(J, W)]))
+    f = ca.Function("fed", [W, D], [J, ca.gradient(J, W)])
     Jc = ca.sumsqr(ca.tanh(ca.mtimes(W, ca.DM(data))))
-    const = NumpyFunction(ca.Function("const", [W], [Jc, ca.gradient(Jc, W)]))
     w = rng.standard_normal((3, 5))
-    frozen = data.copy()
-    frozen.setflags(write=False)
-    ref = const(w)
-    for _ in range(2):  # the second call reuses the stored transpose
-        got = fed(w, frozen)
-        assert all(np.array_equal(a, b) for a, b in zip(got, ref))
-    writeable = data.copy()
-    np.testing.assert_allclose(fed(w, writeable)[1], ref[1], rtol=1e-13, atol=1e-15)
-    # a new array, or a writeable one changed between calls, is never served a stale transpose
-    writeable[:, 0] += 1.0
-    other = writeable.copy()
-    other.setflags(write=False)
-    Jn = ca.sumsqr(ca.tanh(ca.mtimes(W, ca.DM(other))))
-    expected = NumpyFunction(ca.Function("c2", [W], [Jn, ca.gradient(Jn, W)]))(w)[1]
-    np.testing.assert_array_equal(fed(w, other)[1], expected)
-    np.testing.assert_allclose(fed(w, writeable)[1], expected, rtol=1e-13, atol=1e-15)
+    ref = NumpyFunction(ca.Function("const", [W], [Jc, ca.gradient(Jc, W)]))(w)
+    given = data.copy()
+    bound = NumpyFunction(f, bound={1: given})
+    assert bound.n_in == 1 and bound.shapes_in == [(3, 5)]
+    for _ in range(2):
+        assert all(np.array_equal(a, b) for a, b in zip(bound(w), ref))
+    # the value was copied (it was writeable): changing the caller's array changes nothing
+    given[:, 0] += 1.0
+    assert all(np.array_equal(a, b) for a, b in zip(bound(w), ref))
+    # fed as an argument: the view of whatever is passed, at every call
+    fed = NumpyFunction(f)
+    np.testing.assert_allclose(fed(w, data)[1], ref[1], rtol=1e-13, atol=1e-15)
+    np.testing.assert_allclose(fed(w, given)[1], np.array(f(w, given)[1]), rtol=1e-12, atol=1e-14)
 
 
-def test_a_read_only_view_of_changing_data_is_never_served_a_stale_transpose():
-    # read-only is not unchanging: a read-only view (np.broadcast_to, a view with
-    # writeable=False) shows every change of its writeable base, so only an array that
-    # holds its own read-only data can keep its transpose between calls
+def test_a_bound_value_is_kept_only_when_it_cannot_change():
+    # read-only is not unchanging: a read-only view shows every change of its
+    # writeable base, so it is copied; an array holding its own read-only data is kept
     rng = np.random.default_rng(1)
     base = rng.standard_normal((5, 40))
     W, D = ca.MX.sym("W", 3, 5), ca.MX.sym("D", 5, 40)
-    J = ca.sumsqr(ca.tanh(ca.mtimes(W, D)))
-    f = ca.Function("fed", [W, D], [ca.gradient(J, W)])
-    fed = NumpyFunction(f)
+    f = ca.Function("fed", [W, D], [ca.gradient(ca.sumsqr(ca.tanh(ca.mtimes(W, D))), W)])
     w = rng.standard_normal((3, 5))
     view = base.view()
     view.setflags(write=False)
-    fed(w, view)
-    base[:, 0] += 1.0  # the view changes with its base
-    np.testing.assert_allclose(fed(w, view)[0], np.array(f(w, base)), rtol=1e-12, atol=1e-14)
+    bound = NumpyFunction(f, bound={1: view})
+    want = np.array(f(w, base))
+    base[:, 0] += 1.0  # the view changes with its base; the bound copy does not
+    np.testing.assert_allclose(bound(w)[0], want, rtol=1e-12, atol=1e-14)
+    frozen = base.copy()
+    frozen.setflags(write=False)
+    kept = NumpyFunction(f, bound={1: frozen})
+    assert kept._run.__globals__["a1"] is frozen
+
+
+@pytest.mark.parametrize("bound, match", [
+    ({2: np.zeros((5, 40))}, r"bound: 2 is not an input index of 'fed' \(0..1\)"),
+    ({"D": np.zeros((5, 40))}, r"bound: 'D' is not an input index"),
+    ({1: np.zeros((40, 5))}, r"bound: input 1 of 'fed' has shape \(5, 40\), got \(40, 5\)"),
+])
+def test_bad_bound_inputs_are_refused(bound, match):
+    W, D = ca.MX.sym("W", 3, 5), ca.MX.sym("D", 5, 40)
+    f = ca.Function("fed", [W, D], [ca.sumsqr(ca.mtimes(W, D))])
+    with pytest.raises(ValueError, match=match):
+        NumpyFunction(f, bound=bound)

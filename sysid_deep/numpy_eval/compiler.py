@@ -225,29 +225,6 @@ def _dot(a, b):
     return np.array([[np.vdot(a, b)]])
 
 
-class _TransposedOnce:
-    """``a.T`` of an input, made contiguous once per read-only array and then reused.
-
-    A transposed constant is stored contiguous at compile time (BLAS multiplies by it
-    faster than by a transposed view); data fed as an input gets the same once per
-    array. An array that may change between calls gets the plain view: a writeable
-    one, and a read-only view of other memory (its base may be writeable).
-    """
-
-    def __init__(self):
-        self._last = (None, None)
-
-    def __call__(self, a):
-        if a.flags.writeable or not a.flags.owndata:
-            return a.T
-        last, t = self._last
-        if last is not a:
-            t = np.ascontiguousarray(a.T)
-            t.setflags(write=False)
-            self._last = (a, t)
-        return t
-
-
 def _bilin(A, x, y):
     return _dot(x, A @ y)
 
@@ -442,8 +419,11 @@ def _block(R, C, src_shape):
 class _Compiler:
     """Translate the algorithm of an MXFunction into Python source."""
 
-    def __init__(self, f, check, max_dense, callable_for):
+    def __init__(self, f, check, max_dense, callable_for, bound=None):
         self.f = f
+        # inputs fixed at compile time (index -> read-only float64 array): constants of
+        # the generated code, not arguments
+        self.bound = dict(bound or {})
         self.check = check
         self.max_dense = max_dense
         # numpy-in/numpy-out callable of a function called inside the graph (the
@@ -457,8 +437,6 @@ class _Compiler:
         self.root_members = {}
         self._const_cache = {}
         self.used_ops = set()
-        # values that are a whole input as given: vid -> input index
-        self.whole_inputs = {}
 
     # -- bookkeeping -------------------------------------------------------
     def emit(self, line):
@@ -596,9 +574,13 @@ class _Compiler:
     def _prologue(self):
         """The generated function's signature, input conversions and output buffers."""
         n_in, n_out = self.f.n_in(), self.f.n_out()
-        args = ", ".join(f"a{i}" for i in range(n_in))
+        args = ", ".join(f"a{i}" for i in range(n_in) if i not in self.bound)
         self.lines.append(f"def _run({args}):")
+        for i, val in self.bound.items():
+            self.env[f"a{i}"] = val
         for i in range(n_in):
+            if i in self.bound:
+                continue
             shape = self.in_shapes[i]
             self.env["_conv"] = _convert_input
             if self.in_masks[i] is None:
@@ -830,7 +812,10 @@ class _Compiler:
         if offset == 0 and v.sp == full_sp:
             self.emit(f"{v.var} = a{i}")
             self.set_roots(v, [self.input_roots[i]])
-            self.whole_inputs[v.vid] = i
+            if i in self.bound:
+                # a bound input is a constant of the generated code (its transpose,
+                # e.g. the data of a weight gradient, is stored contiguous once)
+                v.const = self.bound[i]
             return
         src = _Value(-1, f"a{i}")
         src.sp, src.shape = full_sp, (full_sp.size1(), full_sp.size2())
@@ -1105,12 +1090,6 @@ class _Compiler:
             val.setflags(write=False)
             v.const = val
             self.emit(f"{v.var} = {self.const(val)}")
-            self.set_roots(v, [self.new_root(external=True)])
-            return
-        if x.vid in self.whole_inputs and x.shape[0] > 1 and x.shape[1] > 1:
-            # the same for data fed as an input (a long record): stored contiguous once
-            # per array, as long as the array cannot change (read-only)
-            self.emit(f"{v.var} = {self.const(_TransposedOnce(), '_tr')}({x.var})")
             self.set_roots(v, [self.new_root(external=True)])
             return
         self.emit(f"{v.var} = {x.var}.T")

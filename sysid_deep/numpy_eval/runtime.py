@@ -75,15 +75,21 @@ class NumpyFunction:
         Largest number of elements of a *sparse* node that is accepted in
         the dense representation; larger graphs raise
         :class:`UnsupportedOperation` so callers fall back to CasADi.
+    bound : dict of int to array_like, optional
+        Inputs fixed at compilation (input index -> value, e.g. a record's data):
+        compiled as constants, so they are not arguments of the call, and what the
+        graph derives from them alone (a transpose of the data) is stored once. The
+        values are copied unless they are read-only float64 arrays that own their
+        memory (which cannot change).
 
     Attributes
     ----------
     name : str
         Name of the wrapped function.
     n_in, n_out : int
-        Number of inputs and outputs.
+        Number of inputs (not counting the bound ones) and outputs.
     shapes_in, shapes_out : list of tuple of int
-        Shapes of the inputs and outputs.
+        Shapes of the inputs (not the bound ones) and outputs.
     source : str
         The generated Python source (for inspection).
     ops : set of str
@@ -93,6 +99,8 @@ class NumpyFunction:
     ------
     TypeError
         If ``f`` is not a ``casadi.Function``.
+    ValueError
+        A bound input is not an input index of ``f`` or its value has the wrong shape.
     UnsupportedOperation
         If ``f`` is not an ``MXFunction`` or contains an instruction that is
         not supported; the message and ``op_name`` attribute name the
@@ -107,20 +115,34 @@ class NumpyFunction:
     views of inputs, constants, or of each other).
     """
 
-    def __init__(self, f, *, check=False, max_dense=1 << 24):
+    def __init__(self, f, *, check=False, max_dense=1 << 24, bound=None):
         if not isinstance(f, ca.Function):
             raise TypeError(f"expected a casadi.Function, got {type(f).__name__}")
         if f.class_name() != "MXFunction":
             raise UnsupportedOperation(
                 None, f"NumpyFunction needs an MXFunction, got {f.class_name()} '{f.name()}'"
             )
-        comp = _Compiler(f, check, max_dense, _callable_for)
+        fixed = {}
+        for i, value in (bound or {}).items():
+            if not (isinstance(i, (int, np.integer)) and 0 <= i < f.n_in()):
+                raise ValueError(f"bound: {i!r} is not an input index of '{f.name()}' (0..{f.n_in() - 1})")
+            shape = (f.size1_in(i), f.size2_in(i))
+            a = np.asarray(value)
+            if a.shape != shape:
+                raise ValueError(f"bound: input {i} of '{f.name()}' has shape {shape}, got {a.shape}")
+            if not f.sparsity_in(i).is_dense():
+                raise ValueError(f"bound: input {i} of '{f.name()}' is sparse; only dense inputs can be bound")
+            if a.dtype != np.float64 or a.flags.writeable or not a.flags.owndata:
+                a = np.array(a, dtype=np.float64)
+                a.setflags(write=False)
+            fixed[int(i)] = a
+        comp = _Compiler(f, check, max_dense, _callable_for, fixed)
         self._run, self.source = comp.compile()
         self.function = f
         self.name = f.name()
-        self.n_in = f.n_in()
+        self.n_in = f.n_in() - len(fixed)
         self.n_out = f.n_out()
-        self.shapes_in = comp.in_shapes
+        self.shapes_in = [s for i, s in enumerate(comp.in_shapes) if i not in fixed]
         self.shapes_out = comp.out_shapes
         self.ops = {_OP_NAMES.get(op, str(op)) for op in comp.used_ops}
 
