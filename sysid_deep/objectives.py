@@ -177,27 +177,18 @@ class CostGraph:
     @cached_property
     def _whole(self):
         """The graph of the whole record: the record's symbols and ``{"J", "V_P", "V_R"}``."""
-        net, P, n, s, horizon = self._net, self._P, self._order, self._stride, self._horizon
-        N, M, r = self._N, self._n_pixels, self._r
+        net, P, n, s, horizon, N = self._net, self._P, self._order, self._stride, self._horizon, self._N
         syms = {k: ca.MX.sym(k, *v.shape) for k, v in self.data.items()}
         w = _window(net, P, syms["X"], syms.get("X_input"), syms.get("U"), n, horizon, s)
-        V_R = ca.log((w["R"] + r["R"]) / (2.0 * N * M))
-        V_P = ca.log((w["P1"] + r["P1"]) / (2.0 * w["K1"] * M))
-        if self._kind in ("joint", "prediction"):
-            if horizon == 1:
-                V_Pk = V_P
-            else:
-                targets = syms["targets"]
-                V_Pk = ca.log((ca.sumsqr(targets - w["dec"]) + r["Pk"]) / (2.0 * targets.shape[1] * M))
-            J = V_R + V_Pk if self._kind == "joint" else V_Pk
-        elif self._kind == "reconstruction":
-            J = V_R
-        else:
+        sums = {"R": w["R"], "P1": w["P1"]}
+        if "targets" in syms:
+            sums["Pk"] = ca.sumsqr(syms["targets"] - w["dec"])
+        if self._kind == "features":
             Zc = w["Zc"]
             Zt = ca.horzcat(*[Zc[:, (n - 1 + j) * s :] for j in range(1, horizon + 1)])
-            spread = ca.sumsqr(Zc - ca.repmat(ca.sum2(Zc) / N, 1, N)) / N
-            J = ca.log(ca.sumsqr(Zt - ca.horzcat(*w["preds"])) / Zt.shape[1] / spread)
-        return list(syms.values()), {"J": J, "V_P": V_P, "V_R": V_R}
+            sums["F"] = ca.sumsqr(Zt - ca.horzcat(*w["preds"]))
+            sums["C"] = ca.sumsqr(Zc - ca.repmat(ca.sum2(Zc) / N, 1, N))
+        return list(syms.values()), self._costs(sums, ca.log)[0]
 
     # the Functions are built on first use: a validation graph needs no gradient, and
     # building one costs about 50 ms of the setup of a pendulum run
@@ -339,18 +330,21 @@ class CostGraph:
         if self._kind == "features":
             syms["mu"] = ca.MX.sym("mu", net.latent_dim, 1)
         w = _window(net, P, syms["X"], syms.get("X_input"), syms.get("U"), n, k, s, own, origins)
-        Xc, preds, dec = syms["X"], w["preds"], w["dec"]
-        sums = {"R": w["R"], "P1": w["P1"]}
-        # the j-step errors of the block's origins, horizon by horizon (views of the
-        # window; no stacked copy of the targets)
+        preds, dec = w["preds"], w["dec"]
         cols = np.cumsum([0] + [p.shape[1] for p in preds])
+
+        def ahead(M, j):
+            # what the block's j-step predictions are scored against: a view of the
+            # window (the errors are summed horizon by horizon, no stacked copy)
+            return M[:, (n - 1 + j) * s : (n - 1 + j) * s + preds[j - 1].shape[1]]
+
+        sums = {"R": w["R"], "P1": w["P1"]}
         if k > 1:
-            sums["Pk"] = w["P1"] + sum(ca.sumsqr(Xc[:, (n - 1 + j) * s : (n - 1 + j) * s + preds[j - 1].shape[1]]
-                                                 - dec[:, cols[j - 1] : cols[j]]) for j in range(2, k + 1))
+            sums["Pk"] = w["P1"] + sum(ca.sumsqr(ahead(syms["X"], j) - dec[:, cols[j - 1] : cols[j]])
+                                       for j in range(2, k + 1))
         if self._kind == "features":
             Zc = w["Zc"]
-            sums["F"] = sum(ca.sumsqr(Zc[:, (n - 1 + j) * s : (n - 1 + j) * s + preds[j - 1].shape[1]] - preds[j - 1])
-                            for j in range(1, k + 1))
+            sums["F"] = sum(ca.sumsqr(ahead(Zc, j) - preds[j - 1]) for j in range(1, k + 1))
             # V_F's spread about the record's mean, fed: at the mean the sum's derivative
             # in it is zero, so its gradient at a fixed mean is the exact one
             sums["C"] = ca.sumsqr(Zc[:, : own * s] - ca.repmat(syms["mu"], 1, own * s))
@@ -369,24 +363,36 @@ class CostGraph:
         pk = "Pk" if self._horizon > 1 else "P1"
         return {"joint": ["R", pk], "reconstruction": ["R"], "prediction": [pk], "features": ["F", "C"]}[self._kind]
 
-    def _combine(self, values, outputs, grads=None):
-        """The outputs of one Function from the record's sums (and their gradients)."""
-        n, s, k, M = self._order, self._stride, self._horizon, self._n_pixels
-        T = self._N // s
+    def _costs(self, sums, log):
+        """The costs from the record's sums of squares: ``({"J", "V_P", "V_R"}, totals)``.
+
+        ``sums`` holds CasADi expressions (the whole-record graph) or numbers (the
+        blocks' totals), ``log`` the logarithm for them; a cost whose sums are missing
+        is None. ``totals`` are the sums with their constant residuals.
+        """
+        n, s, k, M, T = self._order, self._stride, self._horizon, self._n_pixels, self._N // self._stride
+        # the terms of each sum: frames, one-step and 1..k-step predictions (V_F's too)
         count = {"R": T * s, "P1": (T - n) * s, "Pk": sum(T - n - j + 1 for j in range(1, k + 1)) * s}
-        # each of the paper's costs is the log of a mean over the record (its sum plus its
-        # constant residual): its gradient is the sum's gradient over the sum
-        total = {t: values[t] + self._r[t] for t in ("R", "P1", "Pk") if t in values}
-        logs = {t: np.log(v / (2.0 * count[t] * M)) for t, v in total.items()}
-        out = {"V_R": logs.get("R"), "V_P": logs.get("P1")}
+        # each of the paper's costs is the log of a mean over the record: its sum plus
+        # its constant residual over the number of terms
+        total = {t: sums[t] + self._r[t] for t in ("R", "P1", "Pk") if t in sums}
+        logs = {t: log(v / (2.0 * count[t] * M)) for t, v in total.items()}
         terms = self._cost_sums()
-        if self._kind == "features":
-            out["J"] = np.log(values["F"] / count["Pk"] / (values["C"] / count["R"])) if "J" in outputs else None
-            inv = {"F": 1.0 / values["F"], "C": -1.0 / values["C"]} if grads is not None else {}
-        else:
-            out["J"] = sum(logs[t] for t in terms) if "J" in outputs else None
-            inv = {t: 1.0 / total[t] for t in terms} if grads is not None else {}
+        J = None
+        if self._kind == "features" and "F" in sums:
+            J = log(sums["F"] / count["Pk"] / (sums["C"] / count["R"]))
+        elif self._kind != "features" and all(t in logs for t in terms):
+            J = logs[terms[0]] if len(terms) == 1 else logs[terms[0]] + logs[terms[1]]
+        return {"J": J, "V_P": logs.get("P1"), "V_R": logs.get("R")}, total
+
+    def _combine(self, sums, outputs, grads=None):
+        """The outputs of one Function from the record's sums (and their gradients)."""
+        out, total = self._costs(sums, np.log)
         if grads is not None:
+            # the gradient of the log of a sum is the sum's gradient over the sum
+            terms = self._cost_sums()
+            inv = {"F": 1.0 / sums["F"], "C": -1.0 / sums["C"]} if self._kind == "features" else \
+                {t: 1.0 / total[t] for t in terms}
             out["grad"] = sum(grads[t] * inv[t] for t in terms)
         return tuple(np.asarray(out[o], dtype=float).reshape(-1, 1) for o in outputs)
 
