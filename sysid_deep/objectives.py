@@ -230,10 +230,13 @@ class CostGraph:
         Returns
         -------
         callable
-            ``f(x)`` returning the outputs as a tuple of 2-D float64 arrays; the graph is
-            compiled once (:func:`sysid_deep.numpy_eval.numpy_or_casadi`) and fed the
-            record at each call, whole or a block at a time (``block``). ``f.function``
-            is the CasADi Function of ``x`` alone.
+            ``f(x)`` returning the outputs as a tuple of 2-D float64 arrays. The graph
+            is compiled once for numpy (:class:`sysid_deep.numpy_eval.NumpyFunction`):
+            the whole record's, with the record bound as its constants, or, with
+            ``block``, the two graphs of a block, fed each block's window at every
+            call. What the compiler cannot take is evaluated by CasADi, as its
+            Function of ``x`` alone. ``f.function`` is that Function (the record
+            embedded; built on first use).
         """
         key = f"_ev_{name}"
         if key not in self.__dict__:
@@ -411,8 +414,10 @@ class _Blocked:
         of = {"J": graph._cost_sums(), "V_P": ["P1"], "V_R": ["R"], "grad": []}
         self._sums = sorted({t for o in outputs for t in of[o]})
         self._grads = graph._cost_sums() if "grad" in outputs else []
+        # V_F's mean, fed to the blocks (from the features' sums over the blocks' own frames)
+        self._fed_mean = graph._kind == "features" and "J" in outputs
         self._compiled = [self._compile(last) for last in (False, True)]
-        if graph._kind == "features" and "J" in outputs:
+        if self._fed_mean:
             self._mean = [self._compile(last, mean=True) for last in (False, True)]
         n_x = graph._x.shape[0]
         self.n_out = len(outputs)
@@ -423,9 +428,7 @@ class _Blocked:
         g = self._graph
         syms, sums = g._block_graph(last)
         x = g._x
-        if mean or "F" not in self._sums:
-            # V_F's mean is fed to the blocks that need it (from the features' sums over
-            # the blocks' own frames)
+        if mean or not self._fed_mean:
             syms = [v for v in syms if v.name() != "mu"]
         if mean:
             exprs = [sums["Zsum"]]
@@ -445,7 +448,7 @@ class _Blocked:
         data = g._block_data
         fns = [self._compiled[0]] * (len(data) - 1) + [self._compiled[1]]
         extra = ()
-        if g._kind == "features" and "J" in self._outputs:
+        if self._fed_mean:
             means = [self._mean[0]] * (len(data) - 1) + [self._mean[1]]
             extra = (sum(f(x, *d)[0] for f, d in zip(means, data)) / g._N,)
         values, grads = 0.0, 0.0
@@ -458,7 +461,6 @@ class _Blocked:
         if self._grads:
             grads = {t: grads[:, i : i + 1] for i, t in enumerate(self._grads)}
         return g._combine(values, self._outputs, grads if self._grads else None)
-
 
 
 class _Fed:
