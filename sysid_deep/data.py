@@ -171,28 +171,43 @@ def _check_layout(y, u):
         )
 
 
+def integer_scale(dtype, lo=0, hi=0):
+    """``(0, full scale)`` of integer frames of ``dtype`` with values in ``[lo, hi]``, or None.
+
+    The one rule for integer frames, shared by :class:`IdData` and
+    :mod:`sysid_deep.sources`: unsigned integers are scaled from their dtype's full
+    scale (``uint8`` / 255, ``uint16`` / 65535, as MATLAB's ``im2double``; ``lo`` and
+    ``hi`` are not used); signed integers within [0, 255] are taken as 8-bit values.
+    Signed values off [0, 255] give None: their dtype's range would put the frames near
+    0.5 at a contrast that float64 cannot hold (int64 0..255 became constant), so the
+    caller refuses them or scales by the values found.
+    """
+    if dtype.kind == "u":
+        return 0, int(np.iinfo(dtype).max)
+    if dtype.kind == "i" and lo >= 0 and hi <= 255:
+        return 0, 255
+    return None
+
+
 def _integer_frames(y):
     """``(copy, (low, high))`` for integer frames (3-D), else ``(y, None)``.
 
     Integer frames are kept in their dtype (a uint8 video stays one byte per pixel)
-    and scaled to [0, 1] when read: unsigned ones from their dtype's full scale, signed
-    ones within [0, 255] as 8-bit values (the rule of :mod:`sysid_deep.sources`).
-    Signed frames off [0, 255] are refused: their dtype's range would put the frames
-    near 0.5 at a contrast that float64 cannot hold (int64 0..255 became constant).
+    and scaled to [0, 1] when read, by :func:`integer_scale`; signed frames off
+    [0, 255] are refused.
     """
     if not isinstance(y, np.ndarray) or y.dtype.kind not in "ui" or y.ndim != 3:
         return y, None
-    if y.dtype.kind == "u":
-        return np.array(y, copy=True), (0, int(np.iinfo(y.dtype).max))
-    lo, hi = (int(y.min()), int(y.max())) if y.size else (0, 0)
-    if lo < 0 or hi > 255:
+    lo, hi = (int(y.min()), int(y.max())) if y.dtype.kind == "i" and y.size else (0, 0)
+    scale = integer_scale(y.dtype, lo, hi)
+    if scale is None:
         raise DataError(
             f"y frames of dtype {y.dtype.name} must be 8-bit gray values in [0, 255], found values in "
             f"[{lo}, {hi}]; cast them to an unsigned dtype (uint8, uint16: scaled from its full range), "
             "scale them to floats in [0, 1], or build the data with sysid_deep.sources.from_frames(frames, "
             "u, Ts, value_range=(lo, hi))"
         )
-    return np.array(y, copy=True), (0, 255)
+    return np.array(y, copy=True), scale
 
 
 def _check_names(names, n, default_prefix, argname):

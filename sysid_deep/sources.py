@@ -41,7 +41,7 @@ import warnings
 
 import numpy as np
 
-from .data import IdData
+from .data import IdData, integer_scale
 from .exceptions import DataError, DataWarning, warn_external
 
 __all__ = ["from_frames", "from_image_folder", "from_video", "from_gymnasium", "to_gray", "resize_frames",
@@ -375,10 +375,10 @@ class _Frames:
             return self.value_range
         if self.kind == "bool":
             return 0.0, 1.0
-        if self.kind == "u":
-            return 0.0, float(np.iinfo(self.dtype).max)
-        if self.kind == "i" and self.lo >= 0 and self.hi <= 255:
-            return 0.0, 255.0
+        if self.kind in "ui":
+            scale = integer_scale(self.dtype, self.lo, self.hi)
+            if scale is not None:
+                return scale
         if self.kind == "f" and self.lo >= 0 and self.hi <= 1:
             return 0.0, 1.0
         return self.lo, self.hi
