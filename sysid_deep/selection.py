@@ -17,7 +17,7 @@ import itertools
 import numpy as np
 
 from .api import fit_table_rows
-from .checks import check_horizon
+from .checks import check_horizon, check_positive
 from .data import IdData
 from .exceptions import DataError
 from .registry import accepts, make_estimator
@@ -165,10 +165,10 @@ def select(data, validation_data, method="joint", grid=None, *, horizons=(1,), n
     ------
     TypeError
         ``data`` or ``validation_data`` is not an :class:`~sysid_deep.IdData`,
-        ``horizons`` is not an iterable of ints, or a setting is given both in ``grid``
-        and as an option.
+        ``horizons`` is not an iterable of ints, ``tol`` is not a real number, or a
+        setting is given both in ``grid`` and as an option.
     ValueError
-        ``tol`` is negative.
+        ``tol`` is negative or not finite.
     DataError
         ``horizons`` is empty, or ``validation_data`` is too short to score them.
 
@@ -189,7 +189,7 @@ def select(data, validation_data, method="joint", grid=None, *, horizons=(1,), n
     horizons = [check_horizon(p, "horizons") for p in horizons]
     if not horizons:
         raise DataError("horizons must hold at least one horizon")
-    _check_tol(tol)
+    tol = check_positive(tol, "tol", allow_zero=True)
     shared = set(grid) & set(options)
     if shared:
         raise TypeError(f"{', '.join(sorted(shared))} given both in grid and as an option")
@@ -229,12 +229,14 @@ def choose(score, tol=0.1):
 
     Raises
     ------
+    TypeError
+        ``tol`` is not a real number.
     ValueError
-        ``score`` is not a non-empty 1-D array, or ``tol`` is not a number >= 0.
+        ``score`` is not a non-empty 1-D array, or ``tol`` is negative or not finite.
     DataError
         No candidate has a finite score.
     """
-    _check_tol(tol)
+    tol = check_positive(tol, "tol", allow_zero=True)
     score = np.asarray(score, dtype=float)
     if score.ndim != 1 or score.size == 0:
         raise ValueError(f"score must be a 1-D array of at least one candidate's score, got shape {score.shape}")
@@ -243,12 +245,6 @@ def choose(score, tol=0.1):
     if not valid.any():
         raise DataError(f"no candidate has a finite score (got {score.tolist()}): every one diverged")
     return int(np.flatnonzero(valid & (score >= score[valid].max() - tol))[0])
-
-
-def _check_tol(tol):
-    if not (isinstance(tol, (int, float, np.integer, np.floating)) and not isinstance(tol, bool)
-            and np.isfinite(tol) and tol >= 0):
-        raise ValueError(f"tol must be a number >= 0, got {tol!r}")
 
 
 class OrderSelection(Selection):
@@ -335,10 +331,10 @@ def select_order(data, validation_data, method="n4sid", orders=range(1, 11), *, 
     Raises
     ------
     TypeError
-        ``data`` or ``validation_data`` is not an :class:`~sysid_deep.IdData`, or an
-        option is unknown to the method.
+        ``data`` or ``validation_data`` is not an :class:`~sysid_deep.IdData`, ``tol``
+        is not a real number, or an option is unknown to the method.
     ValueError
-        ``tol`` is negative, or ``method`` is unknown.
+        ``tol`` is negative or not finite, or ``method`` is unknown.
     DataError
         ``orders`` is empty, ``horizon`` negative, or ``validation_data`` too short to
         score ``horizon``.

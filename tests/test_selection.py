@@ -29,7 +29,7 @@ def test_selects_the_true_order_and_refits(records):
 
 @pytest.mark.parametrize("kwargs, exc, match", [
     ({"orders": []}, sd.DataError, "orders must hold"),
-    ({"tol": -1}, ValueError, "tol must be"),
+    ({"tol": -1}, ValueError, "tol must be >= 0 and finite, got -1"),
     ({"horizon": -1}, sd.DataError, "horizon must be >= 0"),
     ({"blocks": 3}, TypeError, "unknown option"),
     ({"method": "naive"}, TypeError, "takes no order"),
@@ -98,7 +98,9 @@ def test_choose_passes_over_candidates_without_a_score_and_checks_its_arguments(
     for score, tol, exc, match in (([np.nan, np.nan], 0.1, sd.DataError, "no candidate has a finite score"),
                                    ([], 0.1, ValueError, "score must be a 1-D array of at least one"),
                                    ([[1.0, 2.0]], 0.1, ValueError, "score must be a 1-D array of at least one"),
-                                   ([1.0], -1.0, ValueError, "tol must be a number >= 0"),
-                                   ([1.0], np.nan, ValueError, "tol must be a number >= 0")):
+                                   ([1.0], -1.0, ValueError, "tol must be >= 0 and finite, got -1"),
+                                   ([1.0], np.nan, ValueError, "tol must be >= 0 and finite, got nan"),
+                                   ([1.0], "0.1", TypeError, "tol must be a real number, got str"),
+                                   ([1.0], True, TypeError, "tol must be a real number, got bool")):
         with pytest.raises(exc, match=match):
             choose(score, tol)
