@@ -10,12 +10,12 @@ once, when they load, so this must happen before numpy is imported; threadpoolct
 in the benchmarks is the run-time guard for libraries that ignore them), and puts
 the repository root and ``benchmarks/`` first on ``sys.path``, so a script run from
 anywhere times this checkout. It imports nothing heavy itself: :func:`machine`
-describes what a benchmark ran on (CPU, its SIMD features as numpy sees them, BLAS,
-load) and loads numpy when called.
+describes what a benchmark ran on (the library's :func:`sysid_deep.machine.describe`:
+CPU, its SIMD features as numpy sees them, BLAS, load; with torch and the tanh kernels)
+and loads numpy when called.
 """
 
 import os
-import platform
 import sys
 import time
 from pathlib import Path
@@ -28,16 +28,6 @@ for _path in (HERE, HERE.parent):
     if str(_path) not in sys.path[:2]:
         sys.path.insert(0, str(_path))
 del _var, _path
-
-
-def cpu_features():
-    """numpy's detected CPU features (the ones its SIMD kernels dispatch on)."""
-    try:
-        from numpy._core import _multiarray_umath as umath
-    except ImportError:  # pragma: no cover - numpy < 2
-        from numpy.core import _multiarray_umath as umath
-    feats = getattr(umath, "__cpu_features__", {})
-    return [k for k, v in feats.items() if v]
 
 
 def tanh_kernels(shape=(25, 1600), rounds=15, number=20):
@@ -60,30 +50,20 @@ def tanh_kernels(shape=(25, 1600), rounds=15, number=20):
 
 
 def machine(torch=None):
-    """A few lines describing the machine, for the top of a benchmark's output."""
-    import casadi as ca
-    import numpy as np
-    import scipy
-    from threadpoolctl import threadpool_info
+    """A few lines describing the machine, for the top of a benchmark's output.
 
+    The library's :func:`sysid_deep.machine.describe` (CPU, SIMD features, BLAS, load),
+    with the torch version and the timing of each tanh kernel of the numpy evaluator.
+    """
+    from sysid_deep.machine import describe
     from sysid_deep.numpy_eval import compiler as _mxeval
 
-    cpu = "unknown"
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    blas = "; ".join(f"{i.get('internal_api')} {i.get('version')} {i.get('architecture')} threads={i.get('num_threads')}"
-                     for i in threadpool_info())
-    load = os.getloadavg() if hasattr(os, "getloadavg") else ("?",)
-    simd = [f for f in cpu_features() if f.startswith(("AVX", "FMA", "SSE4", "X86_V", "NEON", "ASIMD", "SVE"))]
+    m = describe()
     k = tanh_kernels()
-    return (f"{os.cpu_count()} CPUs ({cpu}), python {platform.python_version()}, numpy {np.__version__}, "
-            f"scipy {scipy.__version__}, casadi {ca.__version__}, torch {getattr(torch, '__version__', 'absent')}\n"
-            f"CPU features (numpy): {' '.join(simd)}\n"
+    load = "?" if m["load"] is None else f"{m['load']:.2f}"
+    return (f"{m['cores']} CPUs ({m['cpu']}), python {m['python']}, numpy {m['numpy']}, "
+            f"scipy {m['scipy']}, casadi {m['casadi']}, torch {getattr(torch, '__version__', 'absent')}\n"
+            f"CPU features (numpy): {' '.join(m['features'])}\n"
             f"numpy float64 tanh target: {_mxeval._numpy_tanh_target()}; tanh kernel in use: {_mxeval.tanh_kernel()} "
             f"(25 x 1600 block: " + ", ".join(f"{n} {t:.0f} us" for n, t in k.items()) + ")\n"
-            f"BLAS: {blas}\nload average at start: {load[0]:.2f}")
+            f"BLAS: {'; '.join(m['blas'])}\nload average at start: {load}")

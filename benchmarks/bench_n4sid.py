@@ -16,7 +16,6 @@ import _machine  # noqa: F401  (first: one BLAS thread, the repository importabl
 import argparse  # noqa: E402
 import contextlib  # noqa: E402
 import io  # noqa: E402
-import platform  # noqa: E402
 import time  # noqa: E402
 import warnings  # noqa: E402
 
@@ -147,8 +146,8 @@ def main(argv=None):
     ap.add_argument("--repeats", type=int, default=15)
     ap.add_argument("--slow-repeats", type=int, default=3)
     args = ap.parse_args(argv)
-    print(f"python {platform.python_version()}, numpy {np.__version__}, one BLAS thread, "
-          f"{platform.machine()}; median of {args.repeats} runs ({args.slow_repeats} for SIPPY, nfoursid)")
+    print(_machine.machine())
+    print(f"median of {args.repeats} runs ({args.slow_repeats} for SIPPY, nfoursid)")
     G, u, y = make_case(4, 2, 2, 2000, 0.01, seed=1)
     bench_case("drss, 1% output noise", G, u, y, 4, 10, args.repeats, args.slow_repeats)
     G, u, y = make_case(4, 50, 1, 2000, 0.01, seed=2, dense_c=True)

@@ -277,7 +277,8 @@ def _summary(metrics, notes=None):
     run = metrics.get("run")
     if run:
         # the CPU time is the work; on a machine shared with other jobs the wall time is not
-        load = "" if run.get("load_average") is None else f", load average {run['load_average'][0]:.1f}"
+        load = (run.get("machine") or {}).get("load")
+        load = "" if load is None else f", load average {load:.1f}"
         lines += ["", f"time: {run['wall_s'] / 60:.1f} min wall on {run['n_jobs']} worker(s), "
                       f"{run['cpu_s'] / 60:.1f} CPU-minutes of identification and scoring{load}"]
     return lines

@@ -5,8 +5,6 @@ Each returns plain dicts of measured numbers (JSON-able), so the command line
 same code. See ``docs/control.md`` for the method and the results.
 """
 
-import os
-import platform
 import time
 import warnings
 
@@ -17,12 +15,13 @@ from .closedloop import (Replay, closed_loop, concatenate, learn_to_control, ran
                          square_wave_excitation)
 from .exceptions import DataError
 from .experiments import render_pendulum
+from .machine import describe
 from .mpc import LQR, MPC, PixelModel, gym_pendulum_oracle, pendulum_oracle
 from .plants import GymPendulumPlant, PendulumPlant
 from .readout import wrap_angle
 
 __all__ = ["servo_data", "identify_servo_model", "servo_learning", "pendulum_servo", "torque_step_test", "torque_gain", "gym_swing_up",
-           "settling_steps", "machine", "SERVO_MODEL"]
+           "settling_steps", "SERVO_MODEL"]
 
 #: a servo succeeds when the arm is and stays within this angle of the target
 TOLERANCE_DEG = 5.0
@@ -30,30 +29,6 @@ TOLERANCE_DEG = 5.0
 #: settings of the deep model for the servo (docs/control.md: the paper's 4 NARX units
 #: and 400 drifting frames predict frames well but the response to torque badly)
 SERVO_MODEL = {"narx_hidden": (24,), "max_iter": 2000}
-
-
-def machine():
-    """The CPU and its load, printed beside timing figures.
-
-    Returns
-    -------
-    dict
-        ``"cpu"``, ``"features"`` (the SIMD flags of interest), ``"load"``.
-    """
-    flags, cpu = [], platform.processor()
-    try:
-        with open("/proc/cpuinfo") as fh:
-            for line in fh:
-                if line.startswith("model name") and not cpu:
-                    cpu = line.split(":", 1)[1].strip()
-                if line.startswith("flags"):
-                    have = set(line.split(":", 1)[1].split())
-                    flags = [f for f in ("avx2", "fma", "avx512f") if f in have]
-                    break
-    except OSError:
-        pass
-    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-    return {"cpu": cpu, "features": flags, "load": round(load, 2), "cores": os.cpu_count()}
 
 
 def settling_steps(angles, target, tol_deg=TOLERANCE_DEG):
@@ -479,7 +454,7 @@ def pendulum_servo(deep, n4sid=None, *, data, n_pairs=20, horizon=15, n_steps=60
         "settings": {"horizon": horizon, "n_steps": n_steps, "bounds": list(bounds), "R": R,
                      "disturbance_gain": disturbance_gain, "terminal_weight": terminal_weight,
                      "steady_target": steady_target, "method": method, "max_iter": max_iter, "seed": seed},
-        "machine": machine(),
+        "machine": describe(),
     }
 
 
@@ -573,4 +548,4 @@ def gym_swing_up(seed=0, *, horizon=30, n_episodes=7, episode_steps=200, excitat
             "best_ratio": best / oracle_goal if oracle_goal else float("nan"),
             "last_ratio": (eps[-1]["goal_fraction"] / oracle_goal) if eps and oracle_goal else float("nan"),
             "frames_total": res.data.N + res.validation.N + (res.episodes[-1].data.N if res.episodes else 0),
-            "seconds": time.perf_counter() - t0, "machine": machine()}
+            "seconds": time.perf_counter() - t0, "machine": describe()}

@@ -24,7 +24,6 @@ test features explains (``feature_r2``).
 import collections
 import json
 import os
-import platform
 import time
 import warnings
 
@@ -34,6 +33,7 @@ from threadpoolctl import threadpool_limits
 from . import experiments, readout
 from .api import compare, costs, identify
 from .exceptions import ConvergenceWarning, warn_external
+from .machine import describe
 from .paper import DEEP_VARIANTS, EXPERIMENTS, HORIZONS, PAPER_TO_METHOD, VARIANTS, published_results
 
 __all__ = ["run"]
@@ -192,7 +192,6 @@ def _run(experiment, seeds, quick, out, n_restarts, max_iter, figures, n_jobs, v
             "n_frames": n_frames, "model": _jsonable(cfg["model"]), "training": training,
             "variants": {k: {"method": m, **o} for k, (m, o) in VARIANTS.items()},
             "records": "train seed s, validation seed s+1000 (early stopping, restarts), test seed s+2000 (scores)",
-            "python": platform.python_version(),
         },
         "fit_percent": fits,
         "state_error": {
@@ -205,9 +204,8 @@ def _run(experiment, seeds, quick, out, n_restarts, max_iter, figures, n_jobs, v
         "wall_time_s": _summary([[r["wall_time_s"][m] for m in methods] for r in per_seed]) | {"methods": list(methods)},
         "cpu_time_s": _summary([[r["cpu_time_s"][m] for m in methods] for r in per_seed]) | {"methods": list(methods)},
         # the jobs' CPU time (identifications and scores) beside the wall time they took,
-        # with the machine's load: on a shared machine the wall time says little alone
-        "run": {"wall_s": wall, "cpu_s": cpu, "n_jobs": n_jobs,
-                "load_average": list(os.getloadavg()) if hasattr(os, "getloadavg") else None},
+        # with the machine and its load: on a shared machine the wall time says little alone
+        "run": {"wall_s": wall, "cpu_s": cpu, "n_jobs": n_jobs, "machine": describe()},
         "per_seed": per_seed,
         "paper": paper,
     }

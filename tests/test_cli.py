@@ -248,7 +248,7 @@ def test_reproduce_calls_run_and_prints_summary(tmp_path, monkeypatch, capsys):
                                            {"V_P_train": -6.5, "V_R_train": -6.25, "V_P_test": -6.125, "V_R_test": -6.0}.items()}},
                 "paper": {"fit_percent_by_horizon_p0_to_p8": {"joint": [94.1555, 94.0422]},
                           "table1": {"joint": {"V_P": -6.91, "V_R": -6.92}}},
-                "run": {"wall_s": 150.0, "cpu_s": 270.0, "n_jobs": 2, "load_average": [1.5, 1.0, 1.0]}}
+                "run": {"wall_s": 150.0, "cpu_s": 270.0, "n_jobs": 2, "machine": {"load": 1.5}}}
 
     import sysid_deep.reproduction as real
 

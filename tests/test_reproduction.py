@@ -2,11 +2,13 @@
 
 import collections
 import operator
+import os
 import sys
 
 import pytest
 
 from sysid_deep import reproduction
+from sysid_deep.machine import describe
 from sysid_deep.paper import VARIANTS
 
 
@@ -29,6 +31,8 @@ def test_parallel_jobs_give_the_serial_results(tmp_path):
     assert [r["seed"] for r in serial["per_seed"]] == [0, 1, 2]
     for metrics, n_jobs in ((serial, 1), (parallel, 2)):
         assert metrics["run"]["n_jobs"] == n_jobs
+        # recorded by the library's one description of the machine
+        assert set(metrics["run"]["machine"]) == set(describe()) and metrics["run"]["machine"]["cores"] == os.cpu_count()
         assert metrics["cpu_time_s"]["methods"] == list(VARIANTS)
         # the run's CPU time counts every identification and every seed's scoring
         seeds = metrics["per_seed"]

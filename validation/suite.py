@@ -34,7 +34,6 @@ added noise's standard deviation (a user who knows the camera's noise).
 import argparse
 import json
 import os
-import platform
 import sys
 import time
 import warnings
@@ -45,6 +44,7 @@ import numpy as np  # noqa: E402
 from threadpoolctl import threadpool_limits  # noqa: E402
 
 import sysid_deep as sd  # noqa: E402
+from sysid_deep.machine import describe  # noqa: E402
 from sysid_deep.metrics import fit_percent  # noqa: E402
 from sysid_deep.suite import SYSTEMS, load_system  # noqa: E402
 
@@ -1082,8 +1082,7 @@ def main(argv=None):
         if os.path.exists(path):
             with open(path) as fh:
                 result["deepsi"].append(json.load(fh))
-    result["machine"] = {"python": platform.python_version(), "cpu": platform.processor() or platform.machine(),
-                         "quick": a.quick}
+    result["machine"] = describe() | {"quick": a.quick}
     command = "python validation/suite.py " + " ".join(argv if argv is not None else sys.argv[1:])
     page = markdown(result, command.strip())
     result.pop("_table_rows")
