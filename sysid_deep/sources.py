@@ -627,7 +627,8 @@ def from_video(path, u=None, Ts=None, size=(51, 51), max_frames=None, *, crop=No
     size : int or (int, int) or None, default (51, 51)
         Frame size ``(H, W)`` after resizing; None keeps the video's size.
     max_frames : int, optional
-        Read at most this many frames from the start.
+        Read at most this many samples from the start. The sample time read from the
+        file is still the whole file's (a GIF's frame durations are read to its end).
     crop : (int, int, int, int), optional
         ``(top, left, height, width)`` applied before resizing, as in :func:`from_frames`.
     value_range : (float, float), optional
@@ -702,6 +703,10 @@ def from_video(path, u=None, Ts=None, size=(51, 51), max_frames=None, *, crop=No
                 raise DataError(f"frame {count} of {path!r} has shape {frame.shape}, expected (H, W) or (H, W, C)")
             acc.add(frame[None], frame.ndim == 3, where=f"frame {count} of {path!r}")
             count += 1
+        if per_frame and count == max_frames:
+            # the sample time is the whole file's: the frames before the cut may all be
+            # merged ones, lasting several sample times, and the last one read is no hold frame
+            durations += _durations_after(reader, count)
     if count == 0:
         raise DataError(f"video {path!r} holds no frames")
     repeats = None
@@ -709,9 +714,21 @@ def from_video(path, u=None, Ts=None, size=(51, 51), max_frames=None, *, crop=No
         Ts, repeats = _file_sample_time(path, fps, durations)
     Y = acc.result()
     if repeats is not None:
-        Y = np.repeat(Y, repeats, axis=0)[:max_frames]
+        Y = np.repeat(Y, repeats[:count], axis=0)[:max_frames]
     U = _check_u(u, Y.shape[0], cut=max_frames is not None)
     return IdData(Y, U, Ts, u_names=u_names, name=name or os.path.basename(path))
+
+
+def _durations_after(reader, start):
+    """The frame durations of a video's frames from ``start`` to its end (metadata only)."""
+    out = []
+    while True:
+        try:
+            out.append(reader.metadata(index=start + len(out)).get("duration"))
+        except (EOFError, IndexError):
+            return out
+        except Exception as exc:  # noqa: BLE001 - a corrupt file fails inside the reader
+            raise DataError(f"cannot read the duration of frame {start + len(out)}: {exc}") from None
 
 
 def _file_sample_time(path, fps, durations):

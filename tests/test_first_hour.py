@@ -226,3 +226,24 @@ def test_gif_with_merged_identical_frames_reads_back_one_frame_per_sample(tmp_pa
         assert sources.from_video(path, u=u, size=None, max_frames=3).N == 3
     # with Ts given, the frames are read as stored
     assert sources.from_video(path, Ts=0.05, size=None).N == 5
+
+
+def test_gif_cut_after_merged_frames_keeps_the_files_sample_time(tmp_path):
+    # the first four samples are two pairs of identical frames, stored as two frames of
+    # 100 ms: a cut after them must still read the file's 50 ms, not 100 ms
+    iio = pytest.importorskip("imageio.v3")
+    pytest.importorskip("PIL")
+    frames = np.stack([np.full((8, 8), 30 * k, dtype=np.uint8) for k in (0, 0, 1, 1, 2, 3)])
+    frames[:, :2, :2] = 255
+    path = tmp_path / "clip.gif"
+    iio.imwrite(path, frames, duration=50, loop=0)
+    assert iio.imread(path).shape[0] == 4
+    with pytest.warns(sd.DataWarning, match="2 of the 4 frames"):
+        whole = sources.from_video(path, size=None)
+    assert whole.Ts == pytest.approx(0.05) and whole.N == 6
+    for cut in (1, 2, 3, 4, 5):
+        with pytest.warns(sd.DataWarning, match="2 of the 4 frames"):
+            d = sources.from_video(path, u=np.arange(6.0), size=None, max_frames=cut)
+        assert d.Ts == pytest.approx(0.05) and d.N == cut
+        np.testing.assert_array_equal(d.frames, whole.frames[:cut])
+        np.testing.assert_array_equal(d.u.ravel(), np.arange(cut))
