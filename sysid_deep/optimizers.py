@@ -19,6 +19,7 @@ import ctypes
 import ctypes.util
 import os
 import platform
+import re
 import time
 from bisect import bisect_right
 from contextlib import contextmanager
@@ -467,22 +468,29 @@ _MALLOC_ENV = {_M_MMAP_THRESHOLD: ("glibc.malloc.mmap_threshold", "MALLOC_MMAP_T
                _M_TRIM_THRESHOLD: ("glibc.malloc.trim_threshold", "MALLOC_TRIM_THRESHOLD_")}
 
 
+# the numbers glibc's tunables reader takes (checked against glibc 2.36's malloc):
+# Python's int(value, 0) refuses octal "010", which glibc reads as 8
+_GLIBC_NUMBER = re.compile(r"[ \t]*\+?(0[xX][0-9a-fA-F]+|0[0-7]*|[1-9][0-9]*)")
+
+
 def _malloc_thresholds_set(environ=None):
     """The malloc thresholds the environment sets, ``{mallopt parameter: bytes}``.
 
     glibc reads them at start-up from ``GLIBC_TUNABLES`` (``glibc.malloc.mmap_threshold``,
     ``glibc.malloc.trim_threshold``) or, failing that, from ``MALLOC_MMAP_THRESHOLD_``
-    and ``MALLOC_TRIM_THRESHOLD_``; a value glibc would not parse is left out.
+    and ``MALLOC_TRIM_THRESHOLD_``, both through its ``strtoul``-like reader: leading
+    blanks and a ``+`` allowed, ``0x`` hexadecimal, a leading ``0`` octal (``010`` is
+    8), else decimal. A value that is not one such number is left out (glibc 2.36 reads
+    its leading digits, or 0; it is an error in the environment, not a threshold).
     """
     environ = os.environ if environ is None else environ
     tunables = dict(item.split("=", 1) for item in environ.get("GLIBC_TUNABLES", "").split(":") if "=" in item)
     found = {}
     for param, (tunable, legacy) in _MALLOC_ENV.items():
-        value = tunables.get(tunable, environ.get(legacy))
-        try:
-            found[param] = int(value, 0)
-        except (TypeError, ValueError):
-            pass
+        match = _GLIBC_NUMBER.fullmatch(tunables.get(tunable, environ.get(legacy)) or "")
+        if match:
+            digits = match.group(1)
+            found[param] = int(digits, 16 if digits[:2] in ("0x", "0X") else 8 if digits[0] == "0" else 10)
     return found
 
 

@@ -193,6 +193,13 @@ def test_raised_malloc_thresholds_are_set_back_even_when_one_is_refused(monkeypa
     # the tunable wins over the legacy variable, as in glibc
     ({"GLIBC_TUNABLES": "glibc.malloc.trim_threshold=10", "MALLOC_TRIM_THRESHOLD_": "20"}, {-1: 10}),
     ({"GLIBC_TUNABLES": "glibc.malloc.mmap_threshold=1:bogus"}, {-3: 1}),
+    # glibc's reader (measured on glibc 2.36): a leading 0 is octal, blanks and + are taken
+    ({"MALLOC_MMAP_THRESHOLD_": "0200000"}, {-3: 65536}),
+    ({"GLIBC_TUNABLES": "glibc.malloc.trim_threshold=010"}, {-1: 8}),
+    ({"MALLOC_MMAP_THRESHOLD_": "0", "MALLOC_TRIM_THRESHOLD_": " +0X1F"}, {-3: 0, -1: 31}),
+    # not one number: left out
+    ({"MALLOC_MMAP_THRESHOLD_": "08", "MALLOC_TRIM_THRESHOLD_": "-1"}, {}),
+    ({"MALLOC_MMAP_THRESHOLD_": "65536x", "MALLOC_TRIM_THRESHOLD_": ""}, {}),
 ])
 def test_malloc_thresholds_from_the_environment(environ, expected):
     from sysid_deep.optimizers import _malloc_thresholds_set
