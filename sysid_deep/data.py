@@ -171,16 +171,57 @@ def _check_layout(y, u):
         )
 
 
-def integer_scale(dtype, lo=0, hi=0):
-    """``(0, full scale)`` of integer frames of ``dtype`` with values in ``[lo, hi]``, or None.
+def npz_kind(names):
+    """What a ``.npz`` archive of the package holds, from its array names.
 
-    The one rule for integer frames, shared by :class:`IdData` and
-    :mod:`sysid_deep.sources`: unsigned integers are scaled from their dtype's full
-    scale (``uint8`` / 255, ``uint16`` / 65535, as MATLAB's ``im2double``; ``lo`` and
-    ``hi`` are not used); signed integers within [0, 255] are taken as 8-bit values.
-    Signed values off [0, 255] give None: their dtype's range would put the frames near
-    0.5 at a contrast that float64 cannot hold (int64 0..255 became constant), so the
-    caller refuses them or scales by the values found.
+    Parameters
+    ----------
+    names : iterable of str
+        The archive's array names (``np.load(path).files``).
+
+    Returns
+    -------
+    {"model", "data"} or None
+        ``"model"`` for what a model's ``save`` writes (its ``__meta__`` array),
+        ``"data"`` for what :meth:`IdData.save` writes (an array ``y``), None for
+        anything else.
+
+    Examples
+    --------
+    >>> npz_kind(["y", "u", "meta"]), npz_kind(["__meta__", "a:W"]), npz_kind(["x"])
+    ('data', 'model', None)
+    """
+    names = set(names)
+    return "model" if "__meta__" in names else "data" if "y" in names else None
+
+
+def integer_scale(dtype, lo=0, hi=0):
+    """The values of integer frames mapped to 0 and 1: the one rule for integer frames.
+
+    Shared by :class:`IdData` and :mod:`sysid_deep.sources`: unsigned integers are
+    scaled from their dtype's full scale (``uint8`` / 255, ``uint16`` / 65535, as
+    MATLAB's ``im2double``); signed integers within [0, 255] are taken as 8-bit values.
+    Signed values off [0, 255] have no scale: their dtype's range would put the frames
+    near 0.5 at a contrast that float64 cannot hold (int64 0..255 became constant), so
+    the caller refuses them or scales by the values found.
+
+    Parameters
+    ----------
+    dtype : numpy.dtype
+        The frames' integer dtype.
+    lo, hi : int, default 0
+        The smallest and largest value of the frames (not used for unsigned dtypes).
+
+    Returns
+    -------
+    (int, int) or None
+        ``(0, full scale)``, or None for signed frames off [0, 255] (and non-integer dtypes).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> integer_scale(np.dtype(np.uint16)), integer_scale(np.dtype(np.int64), 0, 200)
+    ((0, 65535), (0, 255))
     """
     if dtype.kind == "u":
         return 0, int(np.iinfo(dtype).max)
@@ -603,10 +644,11 @@ class IdData:
         try:
             with np.load(os.fspath(path), allow_pickle=False) as f:
                 files = set(f.files)
-                if "y" not in files and "__meta__" in files:  # what a model's save writes
+                kind = npz_kind(files)
+                if kind == "model":
                     raise DataError(
                         f"{path} is a sysid_deep model file, not data: read it with sysid_deep.load")
-                if "y" not in files:
+                if kind is None:
                     raise DataError(f"{path} holds no array 'y' (found {sorted(files)})")
                 meta = json.loads(str(f["meta"])) if "meta" in files else {}
                 y, u = f["y"], (f["u"] if "u" in files else None)

@@ -17,7 +17,7 @@ import numpy as np
 from sklearn.utils.validation import check_is_fitted
 
 from .checks import check_path, check_save_path
-from .data import write_npz_atomic
+from .data import npz_kind, write_npz_atomic
 from .exceptions import ModelFormatError
 from .registry import METHODS, class_from_key, class_key
 
@@ -129,8 +129,9 @@ def load(path):
         raise ModelFormatError(f"{path} is not a sysid_deep model file (not an .npz archive, or truncated)")
     try:
         with np.load(path, allow_pickle=False) as f:
-            if "__meta__" not in f.files:
-                if "y" in f.files:  # what IdData.save writes: the arguments swapped, as a rule
+            kind = npz_kind(f.files)
+            if kind != "model":
+                if kind == "data":  # what IdData.save writes: the arguments swapped, as a rule
                     raise ModelFormatError(
                         f"{path} is a data file (arrays {sorted(f.files)}), not a model: read it with "
                         "sysid_deep.IdData.load, or identify a model from it first")

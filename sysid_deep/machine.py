@@ -16,7 +16,7 @@ SIMD_PREFIXES = ("AVX", "FMA", "SSE4", "X86_V", "NEON", "ASIMD", "SVE")
 
 
 def simd_features():
-    """numpy's detected SIMD features (the ones its kernels dispatch on).
+    """The SIMD features numpy detected (the ones its kernels dispatch on).
 
     Returns
     -------
