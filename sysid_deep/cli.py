@@ -12,11 +12,17 @@ same lines close ``sysid-deep --help``:
     $ sysid-deep simulate pendulum -o val.npz --seed 1000
     $ sysid-deep simulate pendulum -o test.npz --seed 2000 --video test.gif
     $ sysid-deep identify train.npz --validation val.npz -o joint.npz --seed 0 --restarts 4
-    $ sysid-deep identify train.npz --method n4sid -o n4sid.npz
+    $ sysid-deep identify train.npz --method n4sid --order 1:8 --validation val.npz -o n4sid.npz
     $ sysid-deep identify train.npz --method naive -o naive.npz
     $ sysid-deep compare test.npz joint.npz n4sid.npz naive.npz --plot fit.png
-    $ sysid-deep show joint.npz test.npz -o joint.png --t 100
+    $ sysid-deep show test.npz joint.npz -o joint.png --t 100
     $ sysid-deep reproduce pendulum --quick
+
+``--order 1:8`` (MATLAB's ``n4sid(data, 1:8)``) trains every order and keeps the one
+best on the validation record (:func:`sysid_deep.select_order`), printing the table;
+``--pca-components N|auto|none`` sets the output map. ``compare`` and ``show`` take
+the data file first, then the models (MATLAB's ``compare(data, sys)``); each file says
+what it is, so the other order works too.
 
 Errors in the input (a missing file, an unknown method, data that do not fit the
 model) are reported as one line ``sysid-deep: error: <message>`` with exit status 2.
@@ -63,7 +69,7 @@ def _show_warning(message, category, filename, lineno, file=None, line=None):
 
 
 def parse_horizons(text):
-    """Parse a horizon list: ``"0-8"``, ``"1,2,5"`` or a mix such as ``"0-3,8"``.
+    """Parse a horizon list: ``"0-8"``, ``"1,2,5"``, MATLAB's ``"0:8"`` or a mix such as ``"0-3,8"``.
 
     Parameters
     ----------
@@ -80,24 +86,49 @@ def parse_horizons(text):
     argparse.ArgumentTypeError
         For anything else (negative numbers, empty parts, reversed ranges).
     """
+    return _int_list(text, "horizons", 0)
+
+
+def _int_list(text, what, low):
+    """Integers ``>= low`` from ``"0-8"``, ``"1,2,5"``, MATLAB's ``"1:4"`` and ``"0:2:8"``, or a mix.
+
+    One grammar for every list of the command line, so ``--horizons`` and ``--order``
+    read alike; in the order given, without repeats.
+    """
     out = []
-    parts = str(text).replace(" ", "").split(",")
-    for part in parts:
-        lo, sep, hi = part.partition("-")
-        try:
-            if not lo.isdigit() or (sep and not hi.isdigit()):
-                raise ValueError
-            a = int(lo)
-            b = int(hi) if sep else a
-        except ValueError:
+    for part in str(text).replace(" ", "").split(","):
+        bounds = part.split(":") if ":" in part else part.split("-", 1) if "-" in part else [part]
+        if len(bounds) > 3 or not all(b.isdigit() for b in bounds):
             raise argparse.ArgumentTypeError(
-                f"invalid horizons {text!r}: use a range such as 0-8 or a list such as 1,2,5 "
-                "(non-negative integers)"
-            ) from None
-        if b < a:
-            raise argparse.ArgumentTypeError(f"invalid horizons {text!r}: range {part} runs backwards")
-        out.extend(p for p in range(a, b + 1) if p not in out)
+                f"invalid {what} {text!r}: use a range such as {low}-8 or {low}:8 (MATLAB's, also "
+                f"{low}:2:8 with a step), a list such as {low + 1},{low + 2},5, or a mix "
+                f"({'non-negative' if low == 0 else 'positive'} integers)"
+            )
+        a, b = int(bounds[0]), int(bounds[-1])
+        step = int(bounds[1]) if len(bounds) == 3 else 1
+        if step == 0 or b < a:
+            raise argparse.ArgumentTypeError(
+                f"invalid {what} {text!r}: range {part} " + ("has a zero step" if step == 0 else "runs backwards"))
+        if a < low:
+            raise argparse.ArgumentTypeError(f"invalid {what} {text!r}: {what} start at {low}, got {a}")
+        out.extend(p for p in range(a, b + 1, step) if p not in out)
     return out
+
+
+def _orders(text):
+    """``--order``: one order, or the candidates of an order selection."""
+    return _int_list(text, "orders", 1)
+
+
+def _pca_components(text):
+    """``--pca-components``: a positive int, ``auto`` or ``none`` (checked as the estimators check it)."""
+    word = text.strip().lower()
+    if word in ("auto", "none"):
+        return None if word == "none" else "auto"
+    try:
+        return _positive_int(text)
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, 'auto' or 'none', got {text!r}") from None
 
 
 def _int_at_least(low, what):
@@ -322,29 +353,54 @@ def _cmd_simulate(args):
     return 0
 
 
+_IDENTIFY_OPTIONS = (("max_iter", "max_iter"), ("seed", "random_state"), ("latent_dim", "latent_dim"),
+                     ("restarts", "n_restarts"), ("pca_components", "pca_components"))
+
+
 def _cmd_identify(args):
     from .api import identify
     from .registry import accepts
 
+    orders = args.order or []
+    selecting = len(orders) > 1
+    if selecting and not args.validation:
+        raise ValueError(f"--order with {len(orders)} candidates ({_int_text(orders)}) chooses one by its FIT on "
+                         "validation data: give --validation VAL.npz (an independent record)")
+    for flag, value in (("jobs", args.jobs), ("select_horizon", args.select_horizon)):
+        if value is not None and not selecting:
+            raise ValueError(f"--{flag.replace('_', '-')} applies to an order selection: give --order a range "
+                             "such as 1:4")
     data = _load_data(args.data)
     val = _load_data(args.validation) if args.validation else None
+    given = vars(args)
     options = {}
-    for flag, name in (("order", "order"), ("max_iter", "max_iter"), ("seed", "random_state"),
-                       ("latent_dim", "latent_dim"), ("restarts", "n_restarts")):
-        value = getattr(args, flag)
-        if value is None:
+    for flag, name in (("order", "order"), *_IDENTIFY_OPTIONS):
+        # --pca-components none is a value (None): not given means absent
+        if given.get(flag) is None and not (flag == "pca_components" and flag in given):
             continue  # not given: the method's own default
         if not accepts(args.method, name):
             raise ValueError(f"--{flag.replace('_', '-')} does not apply to --method {args.method}")
-        options[name] = value
+        options[name] = given[flag]
     if accepts(args.method, "verbose"):
         options["verbose"] = 0 if args.quiet else 1
-    model = identify(data, args.method, validation_data=val, **options)
-    path = model.save(args.output)
     facts = []
+    if selecting:
+        from .selection import select_order
+
+        del options["order"]
+        sel = select_order(data, val, args.method, orders, horizon=args.select_horizon or 1, n_jobs=args.jobs,
+                           **options)
+        print(sel)
+        model = sel.model
+        facts.append(f"order {sel.best_order} chosen by validation FIT_{sel.horizon}")
+    else:
+        if orders:
+            options["order"] = orders[0]
+        model = identify(data, args.method, validation_data=val, **options)
+    path = model.save(args.output)
     if hasattr(model, "V_P_"):
         facts.append(f"training V_P {model.V_P_:.3f}, V_R {model.V_R_:.3f}")
-    if hasattr(model, "order_"):
+    if hasattr(model, "order_") and not selecting:
         facts.append(f"order {model.order_}")
     if val is not None:
         from .api import compare
@@ -354,17 +410,63 @@ def _cmd_identify(args):
     return 0
 
 
+def _int_text(values):
+    """``[1, 2, 3, 4]`` as ``1:4``, other lists as ``1,2,5``."""
+    if len(values) > 2 and values == list(range(values[0], values[-1] + 1)):
+        return f"{values[0]}:{values[-1]}"
+    return ",".join(map(str, values))
+
+
 def _label(model):
     from .api import model_label
 
     return model_label(model)
 
 
+def _file_kind(path):
+    """``"data"``, ``"model"`` or None (not a file of the package, or unreadable)."""
+    import zipfile
+
+    import numpy as np
+
+    from .data import npz_kind
+
+    try:
+        if not zipfile.is_zipfile(path):
+            return None
+        with np.load(path, allow_pickle=False) as f:
+            return npz_kind(f.files)
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile):
+        return None
+
+
+def _data_and_models(command, paths, n_models):
+    """The data file and the model files among ``paths``, in whatever order they were given.
+
+    Each file says what it is (:func:`sysid_deep.data.npz_kind`), so ``compare`` and
+    ``show`` take the data file and the model files in either order. ``n_models`` is
+    the number of models the command takes (None: one or more).
+    """
+    kinds = [_file_kind(p) for p in paths]
+    for i, kind in enumerate(kinds):
+        if kind is None:  # missing or not a file of ours: read in the role still open, whose loader says why
+            kinds[i] = "model" if "data" in kinds else "data"
+    data = [p for p, k in zip(paths, kinds) if k == "data"]
+    models = [p for p, k in zip(paths, kinds) if k == "model"]
+    wanted = "one data file and one model file" if n_models == 1 else "one data file and one or more model files"
+    usage = f"sysid-deep {command} DATA.npz MODEL.npz{' [MODEL.npz ...]' if n_models is None else ''}"
+    problems = [f"{' and '.join(ps)} are {kind} files" for kind, ps, most in
+                (("data", data, 1), ("model", models, n_models)) if most is not None and len(ps) > most]
+    problems += [f"none is a {kind} file" for kind, ps in (("data", data), ("model", models)) if not ps]
+    if problems:
+        raise ValueError(f"{command} takes {wanted} ({usage}): {'; '.join(problems)}")
+    return _load_data(data[0]), [_load_model(p) for p in models], data[0]
+
+
 def _cmd_compare(args):
     from .api import compare
 
-    data = _load_data(args.data)
-    models = [_load_model(p) for p in args.models]
+    data, models, data_path = _data_and_models("compare", [args.data, *args.models], None)
     names = None
     if args.names is not None:
         names = [s.strip() for s in args.names.split(",")]
@@ -381,7 +483,7 @@ def _cmd_compare(args):
 
         plt = _pyplot()
         fig = plot.fit_vs_horizon(res, published=args.published,
-                                  title=f"FIT_p on {os.path.basename(args.data)}")
+                                  title=f"FIT_p on {os.path.basename(data_path)}")
         fig.savefig(args.plot, dpi=120)
         plt.close(fig)
         print(f"wrote {args.plot}")
@@ -392,8 +494,9 @@ def _cmd_show(args):
     from . import plot
     from .registry import is_deep
 
-    model = _load_model(args.model)
-    data = _load_data(args.data)
+    files = [args.data, args.model]
+    data, (model,), data_path = _data_and_models("show", files, 1)
+    model_path = files[1] if files[0] == data_path else files[0]
     plt = _pyplot(interactive=args.output is None)
     if args.output is None and plt.get_backend().lower() in _FILE_BACKENDS:
         raise ValueError(f"no display to show the figure on (matplotlib backend {plt.get_backend()!r}); "
@@ -413,8 +516,8 @@ def _cmd_show(args):
         plot.frames(data, {name: model}, args.t, fig=top)
         if deep:
             ax = bottom.subplots()
-            plot.latent(model, data, ax=ax, labels=(os.path.basename(args.data), None),
-                        title=f"feature space of {os.path.basename(args.model)}")
+            plot.latent(model, data, ax=ax, labels=(os.path.basename(data_path), None),
+                        title=f"feature space of {os.path.basename(model_path)}")
     else:
         fig = plot.compare(data, model, horizon=1)
     if args.output is None:
@@ -433,6 +536,8 @@ def _epilog():
     lines = [line.strip()[2:] for line in __doc__.splitlines() if line.strip().startswith("$ ")]
     return ("example: training, validation and test records, three models, one comparison\n  "
             + "\n  ".join(lines)
+            + "\n\n--order 1:8 chooses the order by validation FIT (select_order); compare and show take "
+              "DATA.npz first, then the models (either order works)"
             + "\n\nyour own video or images: read them with sysid_deep.sources (from_video, "
               "from_image_folder) and save the IdData")
 
@@ -497,8 +602,11 @@ def _build_parser():
     p.add_argument("--method", default="joint", choices=sorted(METHODS),
                    help="joint or separate: the paper's deep model, trained jointly or in two stages; "
                         "n4sid: linear subspace identification; naive: the previous frame (default: joint)")
-    p.add_argument("--order", type=_positive_int,
-                   help="NARX order (deep models, default 2) or state dimension (n4sid, default: from the singular values)")
+    p.add_argument("--order", type=_orders, metavar="N|LIST",
+                   help="NARX order (deep models, default 2) or state dimension (n4sid, default: from the "
+                        "singular values); several, e.g. 1:4 or 1,2,5 (as --horizons), choose one by "
+                        "validation FIT (select_order: each candidate trained on DATA, the first within "
+                        "0.1 points of the best kept and retrained), which needs --validation")
     p.add_argument("-o", "--output", required=True, metavar="MODEL.npz", help="the model file to write")
     p.add_argument("--validation", metavar="VAL.npz",
                    help="validation data: an independent record for early stopping and the choice among restarts")
@@ -510,12 +618,21 @@ def _build_parser():
                    help="trainings from different initialisations, the best on validation data kept "
                         "(deep models, default 1; single trainings differ, the reproduction keeps the best of 2)")
     p.add_argument("--latent-dim", type=_positive_int, metavar="M", help="feature dimension (deep models, default 2)")
+    p.add_argument("--pca-components", type=_pca_components, default=argparse.SUPPRESS, metavar="N|auto|none",
+                   help="principal components the frames are reduced to before the model (deep models: "
+                        "default 50, auto chooses from the frames' motion; n4sid: default 10); none keeps "
+                        "every pixel")
+    p.add_argument("--select-horizon", type=_positive_int, metavar="P",
+                   help="with several --order values: the horizon p of the validation FIT_p that chooses (default 1)")
+    p.add_argument("--jobs", type=_positive_int, metavar="N",
+                   help="with several --order values: candidates trained at once, in worker processes (default 1)")
     p.add_argument("-q", "--quiet", action="store_true", help="no training progress")
     p.set_defaults(func=_cmd_identify)
 
+    either = " (the data and model files may come in either order: each file says what it is)"
     p = sub.add_parser("compare", help="FIT_p of models on data (MATLAB's compare)",
                        description="Print the paper's FIT_p of every model at every horizon, scored on the "
-                                   "same time steps; optionally plot it.")
+                                   "same time steps; optionally plot it." + either)
     p.add_argument("data", metavar="DATA.npz", help="data to score on (a test record, not used in training)")
     p.add_argument("models", nargs="+", metavar="MODEL.npz", help="model files from identify")
     p.add_argument("--horizons", type=parse_horizons, default=list(range(9)),
@@ -528,9 +645,10 @@ def _build_parser():
 
     p = sub.add_parser("show", help="predicted frames (and the feature space) of a model",
                        description="Draw the true and predicted frames t..t+8 and, for a deep model with "
-                                   "2 features, its decoded feature space; signal data get MATLAB's compare plot.")
-    p.add_argument("model", metavar="MODEL.npz", help="a model file from identify")
+                                   "2 features, its decoded feature space; signal data get MATLAB's compare "
+                                   "plot." + either)
     p.add_argument("data", metavar="DATA.npz", help="the data whose frames are predicted")
+    p.add_argument("model", metavar="MODEL.npz", help="a model file from identify")
     p.add_argument("-o", "--output", metavar="OUT.png", help="write to a file (default: open a window)")
     p.add_argument("--t", type=_nonnegative_int, default=10, metavar="T",
                    help="the last frame the predictions may use: column p shows frame T+p and its p-step "

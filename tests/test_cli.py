@@ -392,3 +392,86 @@ def test_output_files_follow_the_umask(tmp_path, capsys):
         os.umask(old)
     for name in ("t.npz", "m.npz"):
         assert (os.stat(tmp_path / name).st_mode & 0o777) == 0o644
+
+
+# -- what a MATLAB user expects: order selection, PCA, files in either order --------------
+
+def test_identify_selects_the_order_on_validation_data(work, capsys):
+    assert cli.main(["identify", str(work / "train.npz"), "--method", "n4sid", "--order", "1:3",
+                     "--validation", str(work / "val.npz"), "-o", str(work / "sel.npz")]) == 0
+    out = capsys.readouterr().out
+    train, val = sd.IdData.load(work / "train.npz"), sd.IdData.load(work / "val.npz")
+    expected = sd.select_order(train, val, "n4sid", range(1, 4), n_jobs=1)
+    assert str(expected) in out  # the table of every order's validation FIT, the chosen one marked
+    assert f"order {expected.best_order} chosen by validation FIT_1" in out
+    assert sd.load(work / "sel.npz").order_ == expected.best_order
+    # the scoring horizon and a list of candidates
+    assert cli.main(["identify", str(work / "train.npz"), "--method", "n4sid", "--order", "1,3",
+                     "--select-horizon", "4", "--validation", str(work / "val.npz"), "-o", str(work / "sel4.npz")]) == 0
+    out = capsys.readouterr().out
+    expected = sd.select_order(train, val, "n4sid", [1, 3], horizon=4, n_jobs=1)
+    assert str(expected) in out and "FIT_4" in out
+    assert sd.load(work / "sel4.npz").order_ == expected.best_order
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["--order", "1:3"], ["--order with 3 candidates (1:3)", "--validation VAL.npz"]),
+    (["--order", "3:1"], ["argument --order", "3:1 runs backwards"]),
+    (["--order", "0:2"], ["argument --order", "orders start at 1, got 0"]),
+    (["--order", "1:0:4"], ["argument --order", "zero step"]),
+    (["--order", "two"], ["argument --order", "1:8 (MATLAB's"]),
+    (["--jobs", "2"], ["--jobs applies to an order selection"]),
+    (["--select-horizon", "8"], ["--select-horizon applies to an order selection"]),
+    (["--method", "naive", "--order", "1:2", "--validation", "val.npz"], ["--order does not apply to --method naive"]),
+    (["--method", "naive", "--pca-components", "3"], ["--pca-components does not apply to --method naive"]),
+    (["--pca-components", "0"], ["argument --pca-components", "positive integer, 'auto' or 'none', got '0'"]),
+    # the estimator's own check: n4sid has no "auto"
+    (["--method", "n4sid", "--pca-components", "auto"], ["pca_components must be an int >= 1 or None"]),
+])
+def test_identify_selection_and_pca_errors(work, capsys, argv, words):
+    argv = [str(work / a) if a.endswith(".npz") else a for a in argv]
+    err = main_err(capsys, "identify", work / "train.npz", *argv, "-o", work / "x.npz")
+    for w in words:
+        assert w in err
+    assert not (work / "x.npz").exists()
+
+
+@pytest.mark.parametrize("text, pca", [("4", 4), ("auto", "auto"), ("none", None)])
+def test_identify_pca_components(work, capsys, text, pca):
+    assert cli.main(["identify", str(work / "train.npz"), "--pca-components", text, "--max-iter", "1",
+                     "--seed", "0", "-q", "-o", str(work / "pca.npz")]) == 0
+    model = sd.load(work / "pca.npz")
+    assert model.pca_components == pca
+    # "auto" chooses from the frames (auto_pca); none keeps every pixel
+    expected = {"4": 4, "auto": sd.preprocessing.auto_pca(sd.IdData.load(work / "train.npz")).n_components}
+    assert (model.pca_ is None) if pca is None else model.pca_.n_components == expected[text]
+
+
+@pytest.mark.parametrize("text, expected", [("0:8", list(range(9))), ("0:2:8", [0, 2, 4, 6, 8]),
+                                            ("1:3,8", [1, 2, 3, 8]), ("1-2,2:3", [1, 2, 3])])
+def test_parse_horizons_takes_matlab_ranges(text, expected):
+    assert cli.parse_horizons(text) == expected
+
+
+def test_compare_and_show_take_the_files_in_either_order(work, identified, capsys):
+    val, naive, joint = (str(work / n) for n in ("val.npz", "naive.npz", "joint.npz"))
+    assert cli.main(["compare", val, naive, joint, "--horizons", "0-2"]) == 0
+    canonical = capsys.readouterr().out
+    assert cli.main(["compare", naive, joint, val, "--horizons", "0-2"]) == 0
+    assert capsys.readouterr().out == canonical
+    # show: DATA MODEL (as compare) and the former MODEL DATA draw the same figure
+    for i, files in enumerate(([val, naive], [naive, val])):
+        assert cli.main(["show", *files, "-o", str(work / f"either{i}.png")]) == 0
+    assert (work / "either0.png").read_bytes() == (work / "either1.png").read_bytes()
+    capsys.readouterr()
+    # an ambiguous call says what each file is
+    err = main_err(capsys, "show", val, work / "train.npz", "-o", work / "x.png")
+    assert "show takes one data file and one model file (sysid-deep show DATA.npz MODEL.npz)" in err
+    assert f"{val} and {work / 'train.npz'} are data files; none is a model file" in err
+    err = main_err(capsys, "compare", naive, joint)
+    assert "compare takes one data file and one or more model files" in err and "none is a data file" in err
+    assert "are model files" in main_err(capsys, "show", naive, joint, "-o", work / "x.png")
+    # a file that is neither is read in the role still open, whose loader says what is wrong
+    assert "no such data file" in main_err(capsys, "show", naive, work / "nothing.npz", "-o", work / "x.png")
+    assert "no such model file" in main_err(capsys, "compare", val, work / "nothing.npz")
+    assert not (work / "x.png").exists()
