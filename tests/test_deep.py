@@ -525,6 +525,7 @@ def test_subsequence_rounds_count_iterations_and_keep_the_best_on_validation(bar
     np.testing.assert_array_equal(again.params_, m.params_)
 
 
+@pytest.mark.filterwarnings("ignore::sysid_deep.ConvergenceWarning")  # 60 iterations: a short training on purpose
 def test_subsequence_result_reports_the_cost_of_the_round_it_keeps(bar_data, monkeypatch):
     """``fun`` belongs to the parameters returned: the best round's on validation data."""
     import sysid_deep.deep as deep_module

@@ -59,6 +59,9 @@ def test_fresh_fit_reproduces_the_old_file(name, stored):
     d = data[s["data"]]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", sd.ConvergenceWarning)
+        # the stored N4SID model went through the stability re-estimation too: its
+        # predictions, not the warning, are what this test checks
+        warnings.filterwarnings("ignore", "the estimated A was unstable", RuntimeWarning)
         model = sd.identify(d, s["method"], **opts)
     kept = CHANGED.get(name, (HORIZONS,))[0]
     for p in HORIZONS:

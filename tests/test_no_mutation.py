@@ -33,6 +33,7 @@ def _user_arrays(N=60, H=4, W=4, seed=0):
     rng = np.random.default_rng(seed)
     theta = np.cumsum(0.3 * rng.standard_normal(N))
     frames = np.asfortranarray(experiments.render_pendulum(theta, size=H, length=1.5, width=1.0))
+    frames *= 0.99  # room for the noise below within [0, 1] (frames off it warn)
     frames += 0.01 * rng.random(frames.shape)  # keep every pixel varying
     wide = rng.standard_normal((N, 3))
     u = wide[:, ::3]  # a strided, non-contiguous view

@@ -18,8 +18,12 @@ def _numbers(metrics):
 
 
 KW = {"seeds": [0, 1], "quick": True, "max_iter": 5, "verbose": 0}
+# at the quick scale (80 frames) N4SID's first estimate of A can be unstable and is
+# re-estimated, with a warning for the user; here the runs' numbers are what is checked
+QUICK_N4SID = pytest.mark.filterwarnings("ignore:the estimated A was unstable:RuntimeWarning")
 
 
+@QUICK_N4SID
 def test_parallel_jobs_give_the_serial_results(tmp_path):
     # each identification is a job of its own, in another order and another process than
     # in the serial run; three seeds on two workers, so the jobs of a seed are split
@@ -69,6 +73,7 @@ def test_parallel_run_draws_the_figures_from_a_workers_models(tmp_path):
         assert (tmp_path / "pendulum" / name).stat().st_size > 1000
 
 
+@QUICK_N4SID
 def test_state_error_of_the_reproduction(tmp_path):
     metrics = reproduction.run("tile", out=tmp_path, n_jobs=1, figures=False, **KW)
     assert metrics["state_unit"] == "px"
