@@ -12,13 +12,13 @@ same lines close ``sysid-deep --help``:
     $ sysid-deep simulate pendulum -o val.npz --seed 1000
     $ sysid-deep simulate pendulum -o test.npz --seed 2000 --video test.gif
     $ sysid-deep identify train.npz --validation val.npz -o joint.npz --seed 0 --restarts 4
-    $ sysid-deep identify train.npz --method n4sid --order 1:8 --validation val.npz -o n4sid.npz
+    $ sysid-deep identify train.npz --method n4sid --order 1:10 --validation val.npz -o n4sid.npz
     $ sysid-deep identify train.npz --method naive -o naive.npz
     $ sysid-deep compare test.npz joint.npz n4sid.npz naive.npz --plot fit.png
     $ sysid-deep show test.npz joint.npz -o joint.png --t 100
     $ sysid-deep reproduce pendulum --quick
 
-``--order 1:8`` (MATLAB's ``n4sid(data, 1:8)``) trains every order and keeps the one
+``--order 1:10`` (MATLAB's ``n4sid(data, 1:10)``) trains every order and keeps the one
 best on the validation record (:func:`sysid_deep.select_order`), printing the table;
 ``--pca-components N|auto|none`` sets the output map. ``compare`` and ``show`` take
 the data file first, then the models (MATLAB's ``compare(data, sys)``); each file says
@@ -536,7 +536,7 @@ def _epilog():
     lines = [line.strip()[2:] for line in __doc__.splitlines() if line.strip().startswith("$ ")]
     return ("example: training, validation and test records, three models, one comparison\n  "
             + "\n  ".join(lines)
-            + "\n\n--order 1:8 chooses the order by validation FIT (select_order); compare and show take "
+            + "\n\n--order 1:10 chooses the order by validation FIT (select_order); compare and show take "
               "DATA.npz first, then the models (either order works)"
             + "\n\nyour own video or images: read them with sysid_deep.sources (from_video, "
               "from_image_folder) and save the IdData")
@@ -629,14 +629,14 @@ def _build_parser():
     p.add_argument("-q", "--quiet", action="store_true", help="no training progress")
     p.set_defaults(func=_cmd_identify)
 
-    either = " (the data and model files may come in either order: each file says what it is)"
+    either = " The data and model files may come in either order: each file says what it is."
     p = sub.add_parser("compare", help="FIT_p of models on data (MATLAB's compare)",
                        description="Print the paper's FIT_p of every model at every horizon, scored on the "
                                    "same time steps; optionally plot it." + either)
     p.add_argument("data", metavar="DATA.npz", help="data to score on (a test record, not used in training)")
     p.add_argument("models", nargs="+", metavar="MODEL.npz", help="model files from identify")
     p.add_argument("--horizons", type=parse_horizons, default=list(range(9)),
-                   help="e.g. 0-8 (default) or 1,2,5")
+                   help="e.g. 0-8 (default), MATLAB's 0:8, or 1,2,5")
     p.add_argument("--names", help="comma-separated labels of the models (default: their methods)")
     p.add_argument("--plot", metavar="FIT.png", help="write the FIT-against-horizon figure")
     p.add_argument("--published", choices=["pendulum", "tile"], help="add the paper's curves to the plot")
