@@ -353,15 +353,12 @@ def _cmd_simulate(args):
     return 0
 
 
-_IDENTIFY_OPTIONS = (("max_iter", "max_iter"), ("seed", "random_state"), ("latent_dim", "latent_dim"),
-                     ("restarts", "n_restarts"), ("pca_components", "pca_components"))
-
-
 def _cmd_identify(args):
     from .api import identify
     from .registry import accepts
 
-    orders = args.order or []
+    given = vars(args)  # the method's settings are absent when not given (the method's default)
+    orders = given.get("order", [])
     selecting = len(orders) > 1
     if selecting and not args.validation:
         raise ValueError(f"--order with {len(orders)} candidates ({_int_text(orders)}) chooses one by its FIT on "
@@ -372,22 +369,20 @@ def _cmd_identify(args):
                              "such as 1:4")
     data = _load_data(args.data)
     val = _load_data(args.validation) if args.validation else None
-    given = vars(args)
     options = {}
-    for flag, name in (("order", "order"), *_IDENTIFY_OPTIONS):
-        # --pca-components none is a value (None): not given means absent
-        if given.get(flag) is None and not (flag == "pca_components" and flag in given):
-            continue  # not given: the method's own default
-        if not accepts(args.method, name):
-            raise ValueError(f"--{flag.replace('_', '-')} does not apply to --method {args.method}")
-        options[name] = given[flag]
+    for flag, name in (("order", "order"), ("max_iter", "max_iter"), ("seed", "random_state"),
+                       ("latent_dim", "latent_dim"), ("restarts", "n_restarts"), ("pca_components", "pca_components")):
+        if flag in given:
+            if not accepts(args.method, name):
+                raise ValueError(f"--{flag.replace('_', '-')} does not apply to --method {args.method}")
+            options[name] = given[flag]
+    options.pop("order", None)  # the candidates: one is passed on below, several are selected among
     if accepts(args.method, "verbose"):
         options["verbose"] = 0 if args.quiet else 1
     facts = []
     if selecting:
         from .selection import select_order
 
-        del options["order"]
         sel = select_order(data, val, args.method, orders, horizon=args.select_horizon or 1, n_jobs=args.jobs,
                            **options)
         print(sel)
@@ -602,7 +597,7 @@ def _build_parser():
     p.add_argument("--method", default="joint", choices=sorted(METHODS),
                    help="joint or separate: the paper's deep model, trained jointly or in two stages; "
                         "n4sid: linear subspace identification; naive: the previous frame (default: joint)")
-    p.add_argument("--order", type=_orders, metavar="N|LIST",
+    p.add_argument("--order", type=_orders, default=argparse.SUPPRESS, metavar="N|LIST",
                    help="NARX order (deep models, default 2) or state dimension (n4sid, default: from the "
                         "singular values); several, e.g. 1:4 or 1,2,5 (as --horizons), choose one by "
                         "validation FIT (select_order: each candidate trained on DATA, the first within "
@@ -610,14 +605,14 @@ def _build_parser():
     p.add_argument("-o", "--output", required=True, metavar="MODEL.npz", help="the model file to write")
     p.add_argument("--validation", metavar="VAL.npz",
                    help="validation data: an independent record for early stopping and the choice among restarts")
-    p.add_argument("--max-iter", type=_nonnegative_int, metavar="N",
+    p.add_argument("--max-iter", type=_nonnegative_int, default=argparse.SUPPRESS, metavar="N",
                    help="training iterations per stage (deep models, default 3000)")
-    p.add_argument("--seed", type=_nonnegative_int, metavar="S",
+    p.add_argument("--seed", type=_nonnegative_int, default=argparse.SUPPRESS, metavar="S",
                    help="random_state of the deep models (default: none, so two runs differ; give one to repeat a run)")
-    p.add_argument("--restarts", type=_positive_int, metavar="N",
+    p.add_argument("--restarts", type=_positive_int, default=argparse.SUPPRESS, metavar="N",
                    help="trainings from different initialisations, the best on validation data kept "
                         "(deep models, default 1; single trainings differ, the reproduction keeps the best of 2)")
-    p.add_argument("--latent-dim", type=_positive_int, metavar="M", help="feature dimension (deep models, default 2)")
+    p.add_argument("--latent-dim", type=_positive_int, default=argparse.SUPPRESS, metavar="M", help="feature dimension (deep models, default 2)")
     p.add_argument("--pca-components", type=_pca_components, default=argparse.SUPPRESS, metavar="N|auto|none",
                    help="principal components the frames are reduced to before the model (deep models: "
                         "default 50, auto chooses from the frames' motion; n4sid: default 10); none keeps "
