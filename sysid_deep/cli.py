@@ -111,8 +111,8 @@ def _int_list(text, what, low):
                 f"invalid {what} {text!r}: range {part} " + ("has a zero step" if step == 0 else "runs backwards"))
         if a < low:
             raise argparse.ArgumentTypeError(f"invalid {what} {text!r}: {what} start at {low}, got {a}")
-        out.extend(p for p in range(a, b + 1, step) if p not in out)
-    return out
+        out.extend(range(a, b + 1, step))
+    return list(dict.fromkeys(out))  # in order, once each (a set test per item, not a list scan)
 
 
 def _orders(text):
@@ -600,7 +600,7 @@ def _build_parser():
     p.add_argument("--order", type=_orders, default=argparse.SUPPRESS, metavar="N|LIST",
                    help="NARX order (deep models, default 2) or state dimension (n4sid, default: from the "
                         "singular values); several, e.g. 1:4 or 1,2,5 (as --horizons), choose one by "
-                        "validation FIT (select_order: each candidate trained on DATA, the first within "
+                        "validation FIT (select_order: each candidate trained on DATA, the smallest order within "
                         "0.1 points of the best kept and retrained), which needs --validation")
     p.add_argument("-o", "--output", required=True, metavar="MODEL.npz", help="the model file to write")
     p.add_argument("--validation", metavar="VAL.npz",

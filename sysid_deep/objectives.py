@@ -21,6 +21,7 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
+from .checks import check_int
 from .numpy_eval import CasadiFunction, NumpyFunction, UnsupportedOperation
 from .optimizers import Problem
 from .predictor import rollout
@@ -141,9 +142,7 @@ class CostGraph:
                    "Pk": sum(r[(n - 1 + j) * s :].sum() for j in range(1, self._horizon + 1))}
         if block is None:
             block = 0 if N <= BLOCKED_ABOVE else max(BLOCK_SAMPLES // s, 1)
-        if int(block) < 0:
-            raise ValueError(f"block must be a non-negative number of origins, got {block!r}")
-        self.block = int(block)
+        self.block = check_int(block, "block", 0)
         self._layout = _block_layout(N // s, n, self._horizon, self.block) if self.block else []
         if len(self._layout) < 2:
             self.block, self._layout = 0, []

@@ -759,7 +759,7 @@ def _file_sample_time(path, fps, durations):
     repeats = np.append(k.astype(int), 1)  # the last, "hold" frame stands for one sample
     held = int(np.count_nonzero(repeats > 1))
     warn_external(
-        f"{held} of the {d.size} frames of {path!r} last several sample times of {step:g} ms (up to "
+        f"{held} of the {d.size} frames in the whole of {path!r} last several sample times of {step:g} ms (up to "
         f"{int(k.max())}): GIF writers merge identical consecutive frames, so each is repeated for every "
         f"sample time it lasts ({int(repeats.sum())} frames); pass Ts to read the frames as stored",
         DataWarning,

@@ -124,8 +124,11 @@ def test_long_records_are_blocked_and_the_papers_are_not(record):
     assert strided.block == objectives.BLOCK_SAMPLES // 10
     # a block as long as the record is the one graph
     assert CostGraph(net, X, U, r, 40, block=len(X)).block == 0
-    with pytest.raises(ValueError, match="block must be a non-negative number of origins, got -1"):
+    with pytest.raises(ValueError, match=r"block must be an int >= 0, got -1"):
         CostGraph(net, X, U, r, 40, block=-1)
+    for bad in (2.7, True, "abc"):  # int() would take the first two and misname the third
+        with pytest.raises(TypeError, match=r"block must be an int >= 0"):
+            CostGraph(net, X, U, r, 40, block=bad)
 
 
 def test_blocked_training_follows_the_whole_record(record, monkeypatch):

@@ -214,7 +214,7 @@ def test_gif_with_merged_identical_frames_reads_back_one_frame_per_sample(tmp_pa
     iio.imwrite(path, frames, duration=50, loop=0)
     assert iio.imread(path).shape[0] == 5  # Pillow stored 1 1 1 and 3 3 as one frame each
     u = np.arange(8.0)
-    with pytest.warns(sd.DataWarning, match=r"2 of the 5 frames of .*clip\.gif.* last several sample times of "
+    with pytest.warns(sd.DataWarning, match=r"2 of the 5 frames in the whole of .*clip\.gif.* last several sample times of "
                                             r"50 ms \(up to 3\).*8 frames\); pass Ts") as record:
         d = sources.from_video(path, u=u, size=None)
     assert record[0].filename == __file__

@@ -751,24 +751,28 @@ def test_bound_data_gives_the_values_of_embedded_constants():
     np.testing.assert_allclose(fed(w, given)[1], np.array(f(w, given)[1]), rtol=1e-12, atol=1e-14)
 
 
-def test_a_bound_value_is_kept_only_when_it_cannot_change():
+def test_a_bound_value_is_copied_so_later_changes_do_not_reach_the_graph():
     # read-only is not unchanging: a read-only view shows every change of its
-    # writeable base, so it is copied; an array holding its own read-only data is kept
+    # writeable base, and the owner of read-only data can turn writing back on; the
+    # graph stores the value's transpose at compilation, so a kept array that changed
+    # would make the gradient disagree with the value
     rng = np.random.default_rng(1)
     base = rng.standard_normal((5, 40))
     W, D = ca.MX.sym("W", 3, 5), ca.MX.sym("D", 5, 40)
     f = ca.Function("fed", [W, D], [ca.gradient(ca.sumsqr(ca.tanh(ca.mtimes(W, D))), W)])
     w = rng.standard_normal((3, 5))
+    want = np.array(f(w, base))
     view = base.view()
     view.setflags(write=False)
-    bound = NumpyFunction(f, bound={1: view})
-    want = np.array(f(w, base))
-    base[:, 0] += 1.0  # the view changes with its base; the bound copy does not
-    np.testing.assert_allclose(bound(w)[0], want, rtol=1e-12, atol=1e-14)
     frozen = base.copy()
     frozen.setflags(write=False)
-    kept = NumpyFunction(f, bound={1: frozen})
-    assert kept._run.__globals__["a1"] is frozen
+    from_view = NumpyFunction(f, bound={1: view})
+    from_frozen = NumpyFunction(f, bound={1: frozen})
+    base[:, 0] += 1.0  # the view changes with its base
+    frozen.setflags(write=True)
+    frozen *= 2.0  # the owner writes again
+    np.testing.assert_allclose(from_view(w)[0], want, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(from_frozen(w)[0], want, rtol=1e-12, atol=1e-14)
 
 
 @pytest.mark.parametrize("bound, match", [

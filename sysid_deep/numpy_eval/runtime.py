@@ -79,8 +79,9 @@ class NumpyFunction:
         Inputs fixed at compilation (input index -> value, e.g. a record's data):
         compiled as constants, so they are not arguments of the call, and what the
         graph derives from them alone (a transpose of the data) is stored once. The
-        values are copied unless they are read-only float64 arrays that own their
-        memory (which cannot change).
+        values are copied, so later changes to the arrays given (even to a read-only
+        one whose owner turns writing back on) cannot make the stored transpose
+        disagree with the value.
 
     Attributes
     ----------
@@ -132,9 +133,8 @@ class NumpyFunction:
                 raise ValueError(f"bound: input {i} of '{f.name()}' has shape {shape}, got {a.shape}")
             if not f.sparsity_in(i).is_dense():
                 raise ValueError(f"bound: input {i} of '{f.name()}' is sparse; only dense inputs can be bound")
-            if a.dtype != np.float64 or a.flags.writeable or not a.flags.owndata:
-                a = np.array(a, dtype=np.float64)
-                a.setflags(write=False)
+            a = np.array(a, dtype=np.float64)
+            a.setflags(write=False)
             fixed[int(i)] = a
         comp = _Compiler(f, check, max_dense, _callable_for, fixed)
         self._run, self.source = comp.compile()
