@@ -91,6 +91,23 @@ VARIANTS = {
     "linear_bilinear_order3": {"narx_linear": True, "narx_bilinear": True, "order": 3},
     # L and B started from their least-squares fit on the pre-trained features
     "linear_bilinear_lsinit": {"narx_linear": True, "narx_bilinear": True, "narx_init": "linear-first"},
+    # session 6: capacity, horizon and restarts on top of it ("lbl": linear + bilinear, linear-first)
+    "lbl_n8": {"narx_linear": True, "narx_bilinear": True, "narx_init": "linear-first", "narx_hidden": (8,)},
+    "lbl_n16": {"narx_linear": True, "narx_bilinear": True, "narx_init": "linear-first", "narx_hidden": (16,)},
+    "lbl_n16x16": {"narx_linear": True, "narx_bilinear": True, "narx_init": "linear-first", "narx_hidden": (16, 16)},
+    "lbl_rnarx8": {"narx_linear": True, "narx_bilinear": True, "narx_init": "linear-first", "refine_narx": 8},
+    "lbl_n16_rnarx8": {"narx_linear": True, "narx_bilinear": True, "narx_init": "linear-first", "narx_hidden": (16,),
+                       "refine_narx": 8},
+    "lbl_h8": {"narx_linear": True, "narx_bilinear": True, "narx_init": "linear-first", "loss_horizon": 8},
+    "lbl_n16_h8": {"narx_linear": True, "narx_bilinear": True, "narx_init": "linear-first", "narx_hidden": (16,),
+                   "loss_horizon": 8},
+    "lbl_restarts4": {"narx_linear": True, "narx_bilinear": True, "narx_init": "linear-first", "n_restarts": 4},
+    # restarts compared on the refit's validation V_F (8 steps, feature space)
+    "lbl_rnarx8_restarts4": {"narx_linear": True, "narx_bilinear": True, "narx_init": "linear-first",
+                             "refine_narx": 8, "n_restarts": 4},
+    "lbl_order3": {"narx_linear": True, "narx_bilinear": True, "narx_init": "linear-first", "order": 3},
+    "lbl_h8_rnarx8": {"narx_linear": True, "narx_bilinear": True, "narx_init": "linear-first", "loss_horizon": 8,
+                      "refine_narx": 8},
 }
 
 HORIZONS = list(range(9))

@@ -43,6 +43,9 @@ where each model file is ``model.save(...)`` of ``identify(pendulum(seed=s), ...
 validation_data=pendulum(seed=s + 1000), random_state=s)``, named ``*_<s>.npz`` (the
 seed is read from the name). Scores are on the test record ``s + 2000``.
 
+``--no-refit``: only the encoder's error and fold, T, E and F (no NARX is refitted).
+``--tile-models``: the tile's stages instead (:func:`tile_decompose`).
+
 ``--noise 0.5 1 2 --seeds 0 1 2 [--narx-hidden 16 16]``: stage A with white angle
 noise of those standard deviations (degrees) on both records, no model: how precise
 the features must be for a NARX of that size.
@@ -87,6 +90,17 @@ class Loop:
     def angle(self, Z):
         d = ((Z.T[:, None, :] - self.curve[None]) ** 2).sum(axis=2)
         return GRID[np.argmin(d, axis=1)]
+
+    def closest_approach(self, apart=30.0):
+        """How near the loop comes to itself: the least distance between two of its points
+        at least ``apart`` degrees apart, and their angles (degrees). Near zero the loop
+        (nearly) crosses itself, a fold: frames of both angles get the same features."""
+        c, n = self.curve, len(self.curve)
+        d = np.sqrt(((c[:, None] - c[None]) ** 2).sum(axis=2))
+        i = np.arange(n)
+        gap = np.abs((i[:, None] - i[None] + n // 2) % n - n // 2) * (360.0 / n)
+        a, b = np.unravel_index(np.argmin(np.where(gap >= apart, d, np.inf)), d.shape)
+        return float(d[a, b]), float(np.degrees(GRID[a])), float(np.degrees(GRID[b]))
 
 
 def circle(theta):
@@ -135,8 +149,12 @@ def true_dynamics(theta_measured, u, order, horizon=HORIZON):
     return [np.array(o) for o in out]
 
 
-def decompose(model, seed, hidden=None, restarts=2):
-    """The stages A-F for one model (its training record ``seed``); angle errors in degrees."""
+def decompose(model, seed, hidden=None, restarts=2, refit=True):
+    """The stages A-G and T for one model (its training record ``seed``); angle errors in degrees.
+
+    ``refit=False`` skips the stages that fit a NARX (A-D, G): the encoder's error, its
+    loop's closest approach to itself, T, E and F only (seconds instead of minutes).
+    """
     train, st = experiments.pendulum(seed=seed, return_state=True)
     test, stt = experiments.pendulum(seed=seed + experiments.TEST_SEED_OFFSET, return_state=True)
     th, tht = st[:, 0], stt[:, 0]
@@ -159,7 +177,11 @@ def decompose(model, seed, hidden=None, restarts=2):
               "C model's loop": (loop(th), loop(tht), loop.angle, tht),
               "D model's features": (Z, Zt, loop.angle, loop.angle(Zt))}
     out = {"order": n, "narx_hidden": list(hidden), "seed": seed,
-           "feature error p=0": summary([degrees(loop.angle(Zt), tht)])}
+           "feature error p=0": summary([degrees(loop.angle(Zt), tht)]),
+           "share of test frames > 10 deg off": float(np.mean(np.degrees(np.abs(delta_t)) > 10)),
+           "loop's closest approach (distance, angles)": loop.closest_approach()}
+    if not refit:
+        stages = {}
     for k in sorted({2, n, 4}):
         out[f"T true dynamics, encoder's angles, {k} lags"] = summary(
             [degrees(a, tht[k - 1 + p:]) for p, a in enumerate(true_dynamics(tht + delta_t, test.u, k))])
@@ -210,6 +232,84 @@ def noise_floor(seed, sigmas, hidden, restarts=2, order=2):
     return out
 
 
+def knn_map(Z, target, Zq, k=5):
+    """The mean target of the ``k`` training features nearest to each query (rows are samples).
+
+    A map from features to the state that assumes nothing of its form: where it fails,
+    the features do not determine the state (a fold), whatever map one fits.
+    """
+    d = ((Zq[:, None, :] - Z[None]) ** 2).sum(axis=2)
+    return target[np.argsort(d, axis=1)[:, :k]].mean(axis=1)
+
+
+def tile_decompose(model, seed):
+    """Where the tile's position error comes from: the stages of the tile (docs/state.md), in pixels.
+
+    The tile is an integrator driven by its own increments (``p[k+1] = p[k] + u[k]``
+    exactly), so exact dynamics run from any position estimate carry its error
+    unchanged to every horizon: the floor at every ``p`` is the error at ``p = 0``.
+    Stages, each on the test record ``seed + 2000``:
+
+    - ``PCA-k projection``: the test frames reconstructed by the PCA alone (``k`` the
+      model's components, and the decoder's width, which bounds what it can draw);
+    - ``reconstruction``: decoder(encoder(frame)), read back (the auto-encoder's p = 0);
+    - ``features -> position``: the true position predicted from the test features by
+      the 5 nearest training features (no decoder, no assumed form), and by the
+      quadratic map fitted on the training record (the structure the issue asks for);
+      the in-sample quadratic and quintic R^2 on the test record;
+    - ``T exact dynamics``: the reconstruction's read-back position plus the known
+      increments, ``p = 8`` (equal to the reconstruction's error, shifted);
+    - ``E own NARX``: the model's feature predictions at ``p = 8`` mapped to positions
+      by the nearest training features (feature space, no decoder);
+    - ``F frames``: what ``compare`` reports (decoded predictions, read back).
+
+    Returns the RMS / median error (px), the share of frames more than 5 px off, the
+    peak ratio where there is a frame, and the R^2 values.
+    """
+    from sysid_deep.preprocessing import PixelPCA
+    from sysid_deep.readout import feature_r2, tile_readout
+
+    train, st = experiments.moving_tile(seed=seed, return_state=True)
+    test, stt = experiments.moving_tile(seed=seed + experiments.TEST_SEED_OFFSET, return_state=True)
+    reader, n = tile_readout(), model.net_.order
+    peak_true = test.frames.max(axis=(1, 2)).mean()
+
+    def score(est, true, frames=None):
+        e = np.linalg.norm(np.asarray(est) - true, axis=1)
+        out = {"rms": float(np.sqrt(np.mean(e**2))), "median": float(np.median(e)), "off_5px": float(np.mean(e > 5))}
+        if frames is not None:
+            out["peak_ratio"] = float(frames.max(axis=(1, 2)).mean() / peak_true)
+        return out
+
+    out = {"seed": seed}
+    width = min(int(np.atleast_1d(model.hidden)[0]), model.pca_.n_components)  # the decoder's last hidden layer
+    for k in sorted({model.pca_.n_components, width}):
+        pca = PixelPCA(k).fit(train.Y)
+        R = pca.inverse_transform(pca.transform(test.Y)).reshape(test.frames.shape)
+        out[f"PCA-{k} projection"] = score(reader(R), stt, R)
+    Z, Zt = model.encode(train), model.encode(test)
+    rec = model.decode(Zt).reshape(test.frames.shape)
+    pos0 = reader(rec)
+    out["reconstruction"] = score(pos0, stt, rec)
+    out["features -> position, 5 nearest"] = score(knn_map(Z, st, Zt), stt)
+    quad = np.column_stack([np.ones(len(Z)), Z, Z**2, Z[:, :1] * Z[:, 1:2]])
+    quad_t = np.column_stack([np.ones(len(Zt)), Zt, Zt**2, Zt[:, :1] * Zt[:, 1:2]])
+    out["features -> position, quadratic (fitted on training)"] = score(
+        quad_t @ np.linalg.lstsq(quad, st, rcond=None)[0], stt)
+    out["R^2 quadratic / quintic (test, in-sample)"] = [feature_r2(Zt, stt, 2), feature_r2(Zt, stt, 5)]
+    p = HORIZON
+    shift = np.cumsum(test.u, axis=0)  # p[t + p] = p[t] + u[t] + ... + u[t + p - 1]
+    moved = pos0[:-p] + (shift[p - 1:-1] - np.vstack([np.zeros((1, 2)), shift[:-p - 1]]))
+    out["T exact dynamics from the reconstruction, p=8"] = score(moved, stt[p:])
+    P, net = model._blocks(), model.net_
+    own = rollout(lambda Phi: net.step(P, Phi), Zt.T, model._scale_u(test.u).T, n, p)
+    zp = np.asarray(own[p - 1]).T
+    out["E own NARX, p=8, 5 nearest"] = score(knn_map(Z, st, zp), stt[n - 1 + p:])
+    frames = model.decode(zp).reshape((-1,) + test.frames.shape[1:])
+    out["F frames, p=8"] = score(reader(frames), stt[n - 1 + p:], frames)
+    return out
+
+
 def report(rows):
     """Median over the models of every stage, printed: RMS / median (deg) at p in SHOWN."""
     stages = [k for k in rows[0] if k[:2] in ("T ", "A ", "B ", "C ", "D ", "E ", "F ", "G ") or k == "feature error p=0"]
@@ -223,6 +323,30 @@ def report(rows):
         med[k] = {"rms": rms.tolist(), "median": md.tolist()}
         cols = SHOWN if len(rms) > 1 else (0,)
         print(f"{k:34s}" + "".join(f"{rms[p]:6.1f} /{md[p]:5.1f}" for p in cols))
+    for r in rows:
+        d, a, b = r["loop's closest approach (distance, angles)"]
+        print(f"seed {r['seed']}: {100 * r['share of test frames > 10 deg off']:.1f} % of the test frames more than "
+              f"10 deg off; the loop comes within {d:.4f} of itself (at {a:.0f} and {b:.0f} deg)")
+    return med
+
+
+def tile_report(rows):
+    """Median over the models of every tile stage, printed."""
+    print(f"\ntile: position error RMS / median (px), share > 5 px, peak ratio; median over seeds "
+          f"{[r['seed'] for r in rows]}")
+    med = {}
+    for k in rows[0]:
+        if k == "seed":
+            continue
+        if isinstance(rows[0][k], list):
+            med[k] = np.median([r[k] for r in rows], axis=0).tolist()
+            print(f"  {k:55s}" + " / ".join(f"{v:.3f}" for v in med[k]))
+            continue
+        med[k] = {f: float(np.median([r[k][f] for r in rows])) for f in rows[0][k]}
+        m = med[k]
+        print(f"  {k:55s}{m['rms']:6.2f} /{m['median']:5.2f}  {100 * m['off_5px']:5.1f} %"
+              + (f"  peak {m['peak_ratio']:.2f}" if "peak_ratio" in m else ""))
+        print("     per seed: " + ", ".join(f"{r[k]['rms']:.1f}/{r[k]['median']:.1f}" for r in rows))
     return med
 
 
@@ -236,8 +360,20 @@ def main(argv=None):
     p.add_argument("--narx-hidden", type=int, nargs="+", default=None,
                    help="hidden widths of the refitted NARXs (default: the model's)")
     p.add_argument("--restarts", type=int, default=2, help="BFGS fits per refitted NARX (best kept)")
+    p.add_argument("--no-refit", action="store_true",
+                   help="skip the stages that refit a NARX (A-D, G): the encoder, its loop, T, E and F only")
+    p.add_argument("--tile-models", nargs="+", default=[], help="instead: saved tile models, named *_<seed>.npz")
     p.add_argument("--out", default="results/state_decompose.json")
     a = p.parse_args(argv)
+    if a.tile_models:
+        with threadpool_limits(limits=1, user_api="blas"), warnings.catch_warnings():
+            warnings.simplefilter("ignore", sd.ConvergenceWarning)
+            rows = [tile_decompose(sd.load(f), int(re.search(r"_(\d+)\.npz$", f).group(1))) for f in a.tile_models]
+        med = tile_report(rows)
+        os.makedirs(os.path.dirname(a.out) or ".", exist_ok=True)
+        with open(a.out, "w") as fh:
+            json.dump({"settings": vars(a), "per_model": rows, "median": med}, fh, indent=1)
+        return 0
     if a.noise:
         hidden = (4,) if a.narx_hidden is None else tuple(a.narx_hidden)
         with threadpool_limits(limits=1, user_api="blas"):
@@ -253,7 +389,7 @@ def main(argv=None):
         for path in a.models:
             seed = int(re.search(r"_(\d+)\.npz$", path).group(1))
             rows.append(decompose(sd.load(path), seed, None if a.narx_hidden is None else tuple(a.narx_hidden),
-                                  a.restarts))
+                                  a.restarts, refit=not a.no_refit))
             print(f"{path}: done", flush=True)
     out = {"settings": vars(a), "per_model": rows, "median": report(rows)}
     os.makedirs(os.path.dirname(a.out) or ".", exist_ok=True)
