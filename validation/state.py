@@ -130,11 +130,15 @@ def pca_floor(experiment, components=(12, 25, 50, 100, 200), seed=0):
     return out
 
 
-def one_seed(experiment, seed, variants, max_iter=None):
-    """Fit every variant, N4SID and naive on one seed; their scores on its test record."""
+def one_seed(experiment, seed, variants, max_iter=None, train_frames=None):
+    """Fit every variant, N4SID and naive on one seed; their scores on its test record.
+
+    ``train_frames``: the length of the training record (None: the experiment's own);
+    the validation and test records keep theirs.
+    """
     simulate, make = SYSTEMS[experiment]
     reader = make()
-    train = simulate(seed=seed)
+    train = simulate(seed=seed) if train_frames is None else simulate(seed=seed, n_frames=train_frames)
     val = simulate(seed=seed + experiments.VALIDATION_SEED_OFFSET)
     test, state = simulate(seed=seed + experiments.TEST_SEED_OFFSET, return_state=True)
     models, times = {}, {}
@@ -279,6 +283,8 @@ def main(argv=None):
     p.add_argument("--figures", metavar="DIR",
                    help="draw <experiment>_frames_state.png of the first seed's models into DIR")
     p.add_argument("--max-iter", type=int, default=None, help="training budget (default: the library's)")
+    p.add_argument("--train-frames", type=int, default=None,
+                   help="length of the training records (default: the experiment's, 400 / 601)")
     p.add_argument("--merge", nargs="+", metavar="JSON",
                    help="no training: merge the per-seed rows of earlier runs' files and report them")
     p.add_argument("--out", default="results/state.json", help="JSON file of every number printed")
@@ -301,7 +307,7 @@ def main(argv=None):
                           f"error RMS {v['rms']:.2f} / median {v['median']:.2f} {unit}")
             res["per_seed"] = []
             for seed in seeds:
-                row, models = one_seed(exp, seed, a.variants, a.max_iter)
+                row, models = one_seed(exp, seed, a.variants, a.max_iter, a.train_frames)
                 res["per_seed"].append(row)
                 _write(out, a.out, quiet=True)  # what is done survives an interrupted run
                 if a.figures and seed == seeds[0]:
