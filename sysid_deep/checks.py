@@ -20,6 +20,7 @@ __all__ = [
     "check_int",
     "check_positive",
     "check_choice",
+    "check_bounds",
     "check_flag",
     "check_flags",
     "check_horizon",
@@ -123,6 +124,45 @@ def check_choice(value, name, choices):
     if value not in choices:
         raise ValueError(f"{name} must be one of {tuple(choices)}, got {value!r}")
     return value
+
+
+def check_bounds(bounds, n, name="bounds"):
+    """Check input bounds ``(lo, hi)``: finite, ``lo < hi`` and 0 (the input at rest) inside.
+
+    Parameters
+    ----------
+    bounds : (lo, hi)
+        Scalars or one value per input each.
+    n : int
+        Number of inputs; scalars are broadcast to it.
+    name : str, default "bounds"
+        The argument's name, for the message.
+
+    Returns
+    -------
+    lo, hi : ndarray, shape (n,)
+        New float arrays.
+
+    Raises
+    ------
+    TypeError
+        ``bounds`` is not a pair of numbers (or of ``n`` numbers each).
+    ValueError
+        Non-finite bounds, ``lo >= hi`` for an input, or 0 outside ``[lo, hi]``.
+    """
+    try:
+        lo, hi = bounds
+        lo = np.broadcast_to(np.asarray(lo, dtype=float), (n,)).copy()
+        hi = np.broadcast_to(np.asarray(hi, dtype=float), (n,)).copy()
+    except (TypeError, ValueError):
+        raise TypeError(f"{name} must be a pair (lo, hi) of numbers or of {n} numbers each, got {bounds!r}") from None
+    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+        raise ValueError(f"{name} must be finite, got lo={lo}, hi={hi}")
+    if np.any(lo >= hi):
+        raise ValueError(f"{name} must have lo < hi for every input, got lo={lo}, hi={hi} (inverted or empty)")
+    if np.any(lo > 0) or np.any(hi < 0):
+        raise ValueError(f"{name} must contain 0 (the input at rest), got lo={lo}, hi={hi}")
+    return lo, hi
 
 
 def check_flag(value, name):

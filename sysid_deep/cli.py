@@ -742,9 +742,10 @@ def _control_pendulum(tasks, args, verbose):
     from sysid_deep.plants import PendulumPlant
 
     opts = {"n_frames": 300, "max_iter": 100, "narx_hidden": (8,)} if args.quick else {}
-    deep, lin, train = tasks.identify_servo_model(seed=args.seed, verbose=verbose, **opts)
     pairs = args.pairs or (3 if args.quick else 20)
     rounds = args.servo_rounds if args.servo_rounds is not None else (0 if args.quick else 2)
+    # with rounds, N4SID is fitted on the data of the last round
+    deep, lin, train = tasks.identify_servo_model(seed=args.seed, verbose=verbose, n4sid=not rounds, **opts)
     if rounds:
         deep, train, _ = tasks.servo_learning(deep, train, rounds=rounds, pairs=2 if args.quick else 10,
                                               seed=args.seed, verbose=verbose,

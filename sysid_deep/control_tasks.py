@@ -10,7 +10,7 @@ import warnings
 
 import numpy as np
 
-from .checks import check_choice, check_int, check_positive
+from .checks import check_bounds, check_choice, check_flag, check_int, check_positive
 from .closedloop import (Replay, closed_loop, concatenate, learn_to_control, random_excitation,
                          square_wave_excitation)
 from .exceptions import DataError
@@ -83,7 +83,7 @@ def servo_data(n_frames=2000, seed=0, hold=5, max_torque=2.0):
     return closed_loop(plant, Replay(u), n_frames, seed=seed, name="pendulum servo excitation")
 
 
-def identify_servo_model(n_frames=2000, seed=0, verbose=0, **options):
+def identify_servo_model(n_frames=2000, seed=0, verbose=0, n4sid=True, **options):
     """The servo's models: the deep model and N4SID on :func:`servo_data`.
 
     Parameters
@@ -94,6 +94,8 @@ def identify_servo_model(n_frames=2000, seed=0, verbose=0, **options):
         Seeds the data and the deep model's training.
     verbose : int, default 0
         The deep model's ``verbose``.
+    n4sid : bool, default True
+        Fit N4SID too (False: a caller that re-identifies on more data fits it there).
     **options
         Override :data:`SERVO_MODEL`.
 
@@ -101,8 +103,8 @@ def identify_servo_model(n_frames=2000, seed=0, verbose=0, **options):
     -------
     deep : DeepDynamicalModel
         The deep model, fitted.
-    n4sid : N4SID
-        N4SID, fitted on the same data.
+    n4sid : N4SID or None
+        N4SID, fitted on the same data (None with ``n4sid=False``).
     train : IdData
         The training data.
     """
@@ -113,7 +115,7 @@ def identify_servo_model(n_frames=2000, seed=0, verbose=0, **options):
         warnings.simplefilter("ignore")
         deep = identify(train, method="joint", validation_data=val, random_state=seed, verbose=verbose,
                         **{**SERVO_MODEL, **options})
-        lin = identify(train, method="n4sid")
+        lin = identify(train, method="n4sid") if check_flag(n4sid, "n4sid") else None
     return deep, lin, train
 
 
@@ -165,7 +167,8 @@ def servo_learning(deep, train, *, rounds=2, pairs=10, horizon=15, n_steps=60, b
         (docs/control.md, seed 0, 20 pairs, 2 rounds): the deep MPC succeeds in 11
         of 20 after dithered rounds, 6 without.
     seed : int, default 0
-        Seeds the pairs, the dither, the validation record and the identification.
+        Seeds the pairs, the dither (a stream of its own, so ``dither=0`` leaves
+        the pairs as they are), the validation record and the identification.
     verbose : int, default 1
         0 silent; 1 a line per round.
     **options
@@ -199,14 +202,15 @@ def servo_learning(deep, train, *, rounds=2, pairs=10, horizon=15, n_steps=60, b
     val = servo_data(max(train.N // 3, 60), seed + 1)
     history = []
     for k in range(rounds):
-        rng = np.random.default_rng(seed + 1000 + k)
+        # the dither has a stream of its own: switching it off leaves the pairs as they are
+        rng, rng_dither = np.random.default_rng(seed + 1000 + k), np.random.default_rng([seed, 1000 + k, 1])
         records, errs = [], []
         for _ in range(pairs):
             th0, tgt = rng.uniform(-np.pi, np.pi, 2)
             img = render_pendulum([tgt], plant.size, plant.length, plant.width)[0]
             ctrl = MPC(deep, img, horizon, bounds=bounds, data=train, R=R, disturbance_gain=disturbance_gain)
             if dither:
-                levels = np.repeat(rng.uniform(-dither, dither, -(-n_steps // 5)), 5)[:n_steps, None]
+                levels = np.repeat(rng_dither.uniform(-dither, dither, -(-n_steps // 5)), 5)[:n_steps, None]
                 ctrl = _Dithered(ctrl, levels, bounds)
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
@@ -244,12 +248,7 @@ def _check_servo_learning(deep, train, rounds, pairs, horizon, n_steps, bounds, 
     for value, name in ((rounds, "rounds"), (pairs, "pairs"), (horizon, "horizon"), (n_steps, "n_steps")):
         check_int(value, name, 1)
     check_int(seed, "seed", 0)
-    try:
-        lo, hi = (float(b) for b in bounds)
-    except (TypeError, ValueError):
-        raise TypeError(f"bounds must be a pair of numbers (lo, hi), got {bounds!r}") from None
-    if not (np.isfinite(lo) and np.isfinite(hi) and lo < 0 < hi):
-        raise ValueError(f"bounds must be finite with lo < 0 < hi (the torque at rest inside), got {bounds!r}")
+    check_bounds(bounds, 1)
     check_positive(R, "R", allow_zero=True)
     check_positive(dither, "dither", allow_zero=True)
     if check_positive(disturbance_gain, "disturbance_gain", allow_zero=True) > 1:

@@ -44,7 +44,7 @@ import time
 import casadi as ca
 import numpy as np
 
-from .checks import check_choice, check_flag, check_int, check_positive
+from .checks import check_bounds, check_choice, check_flag, check_int, check_positive
 from .exceptions import ConvergenceWarning, DataError, warn_external
 from .registry import is_deep as _is_deep
 
@@ -120,21 +120,8 @@ def _check_bounds(bounds, nu, data):
         if data is None or data.u is None:
             raise ValueError("bounds=None takes the training inputs' range from data: pass data=<the training "
                              "IdData> or bounds=(lo, hi)")
-        lo, hi = data.u.min(axis=0), data.u.max(axis=0)
-    else:
-        try:
-            lo, hi = bounds
-        except (TypeError, ValueError):
-            raise ValueError(f"bounds must be a pair (lo, hi), got {bounds!r}") from None
-    lo = np.broadcast_to(np.asarray(lo, dtype=float), (nu,)).copy()
-    hi = np.broadcast_to(np.asarray(hi, dtype=float), (nu,)).copy()
-    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
-        raise ValueError(f"bounds must be finite, got lo={lo}, hi={hi}")
-    if np.any(lo >= hi):
-        raise ValueError(f"bounds must have lo < hi for every input, got lo={lo}, hi={hi} (inverted or empty)")
-    if np.any(lo > 0) or np.any(hi < 0):
-        raise ValueError(f"bounds must contain 0 (the input at rest), got lo={lo}, hi={hi}")
-    return lo, hi
+        bounds = data.u.min(axis=0), data.u.max(axis=0)
+    return check_bounds(bounds, nu)
 
 
 def _check_rate(rate_limit, nu):
@@ -322,6 +309,11 @@ class _SteadyTarget:
         return w[:self.nx], np.clip(w[self.nx:], self.lbx[self.nx:], self.ubx[self.nx:])
 
 
+def _scalar(W):
+    # a weight is a number or a casadi.DM matrix; np.ndim on a DM warns (casadi's numpy dispatch)
+    return not isinstance(W, (ca.DM, ca.SX, ca.MX))
+
+
 def _least_squares_nlpsol(name, w, p, terms, g, method, max_iter, tol, options):
     """A solver of ``min sum e' W e`` over ``w`` (parameters ``p``) subject to ``g``, bounds given at the call.
 
@@ -329,7 +321,7 @@ def _least_squares_nlpsol(name, w, p, terms, g, method, max_iter, tol, options):
     ``method="rti"``: :class:`_GaussNewtonRTI`, ``max_iter`` Gauss-Newton SQP steps.
     Both are called as ``solver(x0=, p=, lbx=, ubx=, lbg=, ubg=)`` with ``stats()``.
     """
-    J = sum(W * ca.sumsqr(e) if np.ndim(W) == 0 else ca.bilin(W, e, e) for W, e in terms)
+    J = sum(W * ca.sumsqr(e) if _scalar(W) else ca.bilin(W, e, e) for W, e in terms)
     if method == "rti":
         return _GaussNewtonRTI(name, w, p, J, terms, g, max_iter, options)
     nlp = {"x": w, "p": p, "f": J}
@@ -360,7 +352,7 @@ class _GaussNewtonRTI:
         Hgn = 0
         for W, e in terms:
             Je = ca.jacobian(e, w)
-            Hgn += 2 * (W * ca.mtimes(Je.T, Je) if np.ndim(W) == 0 else ca.mtimes([Je.T, W, Je]))
+            Hgn += 2 * (W * ca.mtimes(Je.T, Je) if _scalar(W) else ca.mtimes([Je.T, W, Je]))
         Hgn = Sym(Hgn)  # a structural zero stays a matrix of the right size
         if Hgn.shape != (w.numel(), w.numel()):
             Hgn = Sym.zeros(w.numel(), w.numel()) + Hgn
@@ -440,8 +432,13 @@ class Controller:
         if getattr(self, "steady_", None) is not None:
             self.steady_.last = None
         self._pred = None
-        self.disturbance_ = np.zeros(getattr(self, "_nd", 0))
         self._reset_observer()
+
+    @property
+    def disturbance_(self):
+        """The disturbance estimate of offset-free MPC (zeros without it), ndarray."""
+        problem = getattr(self, "problem_", None)
+        return problem.d if problem is not None else np.zeros(0)
 
     def _reset_observer(self):
         pass
@@ -453,7 +450,7 @@ class Controller:
         if self.disturbance_gain > 1:
             raise ValueError(f"disturbance_gain must be in [0, 1], got {gain!r}")
         self.steady_target = check_flag(steady_target, "steady_target")
-        self._f_pred, self._nd = f_pred, nd if self.disturbance_gain else 0
+        self._f_pred = f_pred
         p = self.problem_
         self.steady_ = (_SteadyTarget(p.f_num, self._h_num, self.nx, self.nu, self.ny, nd, *self.bounds_, self.Q_,
                                       self.method, self.max_iter)
@@ -467,8 +464,8 @@ class Controller:
         # the one-step error of the model, low-passed: a constant disturbance that the
         # predictions carry over the horizon (an integrating disturbance model)
         if getattr(self, "disturbance_gain", 0.0) and self._pred is not None:
-            self.disturbance_ = self.disturbance_ + self.disturbance_gain * (measured - self._pred - self.disturbance_)
-            self.problem_.d = self.disturbance_
+            d = self.problem_.d
+            self.problem_.d = d + self.disturbance_gain * (measured - self._pred - d)
 
     def __call__(self, observation, info=None):
         """The input to apply after seeing ``observation``.
@@ -496,15 +493,22 @@ class Controller:
 
     # -- the MPC part shared by MPC and StateMPC --
     def _setup_mpc(self, f, h, nx, ny, horizon, bounds, rate_limit, Q, R, S, terminal_weight, data,
-                   decoder=None, pixel_weight=0.0, solver_options=None, warm_start=True, state_terminal=False,
+                   decoder=None, pixel_weight=0.0, solver_options=None, warm_start=True, lqr_terminal=None,
                    method="ipopt", max_iter=None):
+        """Check the settings and build the problem; ``lqr_terminal`` says where ``"lqr"`` is refused and why."""
         self.horizon = check_int(horizon, "horizon", 1)
         self.bounds_ = _check_bounds(bounds, self.nu, data)
         self.rate_limit_ = _check_rate(rate_limit, self.nu)
         self.Q_ = _check_weight(Q, ny, "Q")
         self.R_ = _check_weight(R, self.nu, "R")
         self.S_ = _check_weight(S, self.nu, "S")
-        self.terminal_weight = (check_positive(terminal_weight, "terminal_weight", allow_zero=True)
+        # "lqr": a terminal cost on the whole state, set with the target (_set_terminal)
+        state_terminal = isinstance(terminal_weight, str)
+        if state_terminal and (terminal_weight != "lqr" or lqr_terminal is not None):
+            raise ValueError(f"terminal_weight must be a number, a matrix or 'lqr'"
+                             f"{f' ({lqr_terminal})' if lqr_terminal else ''}, got {terminal_weight!r}")
+        self.terminal_weight = ("lqr" if state_terminal
+                                else check_positive(terminal_weight, "terminal_weight", allow_zero=True)
                                 if np.ndim(terminal_weight) == 0
                                 else _check_weight(terminal_weight, ny, "terminal_weight"))
         self.pixel_weight = check_positive(pixel_weight, "pixel_weight", allow_zero=True)
@@ -513,7 +517,8 @@ class Controller:
         self.max_iter = check_int(max_iter, "max_iter", 1, allow_none=True)
         self.nx, self.ny = nx, ny
         self.problem_ = _ShootingProblem(f, h, nx, self.nu, ny, self.horizon, *self.bounds_, self.rate_limit_,
-                                         self.Q_, self.R_, self.S_, self.terminal_weight, decoder,
+                                         self.Q_, self.R_, self.S_, 0.0 if state_terminal else self.terminal_weight,
+                                         decoder,
                                          self.pixel_weight, solver_options, state_terminal, self.method,
                                          self.max_iter)
         if state_terminal:
@@ -870,6 +875,8 @@ class MPC(Controller):
     ------
     DataError
         A model without inputs, a target of the wrong shape.
+    TypeError
+        ``bounds`` not a pair of numbers.
     ValueError
         A horizon < 1, bounds inverted or excluding 0, bad weights.
 
@@ -891,16 +898,10 @@ class MPC(Controller):
                              f"got {disturbance_gain!r}")
         if Q is None:
             Q = pm.feature_weight(data)
-        lqr_terminal = isinstance(terminal_weight, str)
-        if lqr_terminal and (terminal_weight != "lqr" or not _is_deep(model)):
-            raise ValueError(f"terminal_weight must be a number, a matrix or 'lqr' (deep model only), "
-                             f"got {terminal_weight!r}")
-        self._setup_mpc(pm.f, pm.h, pm.nx, pm.ny, horizon, bounds, rate_limit, Q, R, S,
-                        0.0 if lqr_terminal else terminal_weight, data,
-                        pm.decoder if pm.decoder is not None else None, pixel_weight, solver_options, warm_start,
-                        state_terminal=lqr_terminal, method=method, max_iter=max_iter)
-        if lqr_terminal:
-            self.terminal_weight = "lqr"
+        self._setup_mpc(pm.f, pm.h, pm.nx, pm.ny, horizon, bounds, rate_limit, Q, R, S, terminal_weight, data,
+                        pm.decoder, pixel_weight, solver_options, warm_start,
+                        lqr_terminal=None if _is_deep(model) else "deep model only", method=method,
+                        max_iter=max_iter)
         self._h_num = pm.h
         self._setup_disturbance(disturbance_gain, getattr(pm, "predict_z", None), pm.ny, steady_target)
         self.set_target(target, target_features)
@@ -1050,16 +1051,11 @@ class StateMPC(Controller):
         if disturbance_gain:
             x, u, d = ca.MX.sym("x", nx), ca.MX.sym("u", self.nu), ca.MX.sym("d", nx)
             f = ca.Function("disturbed", [x, u, d], [dynamics(x, u) + d], ["x", "u", "d"], ["x_next"])
-        lqr_terminal = isinstance(terminal_weight, str)
-        if lqr_terminal and (terminal_weight != "lqr" or not disturbance_gain or not steady_target):
-            raise ValueError(f"terminal_weight must be a number, a matrix or 'lqr' (with disturbance_gain > 0 and "
-                             f"steady_target, whose steady state it is built at), got {terminal_weight!r}")
-        self._setup_mpc(f, output, nx, ny, horizon, bounds, rate_limit, Q, R, S,
-                        0.0 if lqr_terminal else terminal_weight, None,
-                        solver_options=solver_options, warm_start=warm_start, state_terminal=lqr_terminal,
+        needs = None if disturbance_gain and steady_target else \
+            "with disturbance_gain > 0 and steady_target, whose steady state it is built at"
+        self._setup_mpc(f, output, nx, ny, horizon, bounds, rate_limit, Q, R, S, terminal_weight, None,
+                        solver_options=solver_options, warm_start=warm_start, lqr_terminal=needs,
                         method=method, max_iter=max_iter)
-        if lqr_terminal:
-            self.terminal_weight = "lqr"
         self._h_num = output
         self._setup_disturbance(disturbance_gain, dynamics, nx, steady_target)
         r = np.asarray(target, dtype=float)

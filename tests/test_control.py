@@ -496,6 +496,8 @@ def test_n4sid_mpc_and_lqr_run_on_frames(small_deep, bar_data, bar_plant):
         rec = closed_loop(bar_plant, ctrl, 5, options={"state": [0.3, 0.0]})
         assert rec.N == 5 and np.all(np.abs(rec.u) <= 1.0)
     assert np.all(np.abs(ctrl.poles_) < 1)  # the LQR stabilises its linearised model
+    with pytest.raises(ValueError, match=r"'lqr' \(deep model only\), got 'lqr'"):
+        MPC(n4, target, 5, bounds=(-1, 1), terminal_weight="lqr")
 
 
 def test_offset_free_mpc_estimates_the_models_drift(small_deep, bar_data):
@@ -551,11 +553,16 @@ def test_lqr_terminal_with_the_steady_target_is_linearised_there(small_deep, bar
     (dict(target_features=np.zeros(3)), sd.DataError, r"target_features must have shape \(2,\)"),
     (dict(bounds=(1.0, -1.0)), ValueError, "lo < hi"),
     (dict(bounds=(0.5, 1.0)), ValueError, "must contain 0"),
+    (dict(bounds=(-1.0, "a")), TypeError, r"bounds must be a pair \(lo, hi\)"),
+    (dict(bounds=((-1, -1), (1, 1))), TypeError, r"of 1 numbers each"),
     (dict(bounds=None), ValueError, "pass data="),
     (dict(horizon=0), ValueError, "horizon must be an int >= 1"),
     (dict(rate_limit=-1.0), ValueError, "rate_limit"),
     (dict(R=-1.0), ValueError, "positive semidefinite"),
     (dict(disturbance_gain=2.0), ValueError, "disturbance_gain"),
+    (dict(terminal_weight="LQR"), ValueError, r"terminal_weight must be a number, a matrix or 'lqr', got 'LQR'"),
+    (dict(terminal_weight=-1.0), ValueError, "terminal_weight must be >= 0"),
+    (dict(terminal_weight=np.eye(3)), ValueError, r"terminal_weight must be a number, a vector of 2"),
 ])
 def test_mpc_bad_arguments(small_deep, kwargs, error, match):
     args = dict(target=np.zeros((15, 15)), horizon=3, bounds=(-1, 1))
@@ -716,9 +723,10 @@ def test_square_wave_excitation_refuses_bad_arguments(args, kwargs, exc, match):
     ({"horizon": 0}, ValueError, r"horizon must be an int >= 1"),
     ({"n_steps": -3}, ValueError, r"n_steps must be an int >= 1"),
     ({"seed": -1}, ValueError, r"seed must be an int >= 0"),
-    ({"bounds": 2.0}, TypeError, r"bounds must be a pair of numbers \(lo, hi\), got 2.0"),
-    ({"bounds": (0.5, 2.0)}, ValueError, r"bounds must be finite with lo < 0 < hi"),
-    ({"bounds": (2.0, -2.0)}, ValueError, r"bounds must be finite with lo < 0 < hi"),
+    ({"bounds": 2.0}, TypeError, r"bounds must be a pair \(lo, hi\) of numbers or of 1 numbers each, got 2.0"),
+    ({"bounds": (-1.0, 1.0, 2.0)}, TypeError, r"bounds must be a pair \(lo, hi\)"),
+    ({"bounds": (0.5, 2.0)}, ValueError, r"bounds must contain 0 \(the input at rest\)"),
+    ({"bounds": (2.0, -2.0)}, ValueError, r"bounds must have lo < hi"),
     ({"bounds": (-np.inf, 2.0)}, ValueError, r"bounds must be finite"),
     ({"R": -1e-3}, ValueError, r"R must be >= 0 and finite"),
     ({"dither": -0.5}, ValueError, r"dither must be >= 0 and finite"),
@@ -816,3 +824,38 @@ def test_dithered_controller_keeps_the_frame_check_of_the_one_it_wraps():
     dithered = _Dithered(Expects9x9(), np.zeros((5, 1)), (-2.0, 2.0))
     with pytest.raises(sd.DataError, match=r"plant gives frames of shape \(51, 51\), the controller's model expects \(9, 9\)"):
         closed_loop(PendulumPlant(), dithered, 5)
+
+
+def test_servo_learning_dither_has_its_own_random_stream(small_deep, bar_data, monkeypatch):
+    # dither on/off is a clean ablation: the (start, target) pairs of every round are the
+    # same either way, and the dither's torques are held levels within [-dither, dither]
+    import sysid_deep.api
+    from sysid_deep import control_tasks
+
+    train = bar_data[0]
+    seen = []
+
+    class Stub:
+        def reset(self):
+            pass
+
+    def fake_loop(plant, ctrl, n, options, return_info):
+        levels = getattr(ctrl, "levels", None)
+        seen[-1].append((options["state"][0], None if levels is None else levels[:, 0].copy()))
+        return train[:n], {"state": np.zeros((n, 2))}
+
+    monkeypatch.setattr(control_tasks, "servo_data", lambda n, seed: train)
+    monkeypatch.setattr(control_tasks, "MPC", lambda *a, **k: Stub())
+    monkeypatch.setattr(control_tasks, "closed_loop", fake_loop)
+    monkeypatch.setattr(control_tasks, "torque_step_test", lambda deep: {"median_abs_error_deg": 0.0})
+    monkeypatch.setattr(sysid_deep.api, "identify", lambda *a, **k: small_deep)
+    for dither in (0.0, 0.7, 0.0):
+        seen.append([])
+        control_tasks.servo_learning(small_deep, train, rounds=2, pairs=3, n_steps=12, dither=dither, verbose=0)
+    starts = [[s for s, _ in run] for run in seen]
+    assert len(starts[0]) == 6 and len(set(starts[0])) == 6
+    assert starts[0] == starts[1] == starts[2]
+    levels = np.array([lv for _, lv in seen[1]])
+    assert levels.shape == (6, 12) and np.abs(levels).max() <= 0.7 and np.abs(levels).max() > 0.3
+    np.testing.assert_array_equal(levels[:, :5], levels[:, :1].repeat(5, axis=1))  # held 5 samples
+    assert all(lv is None for _, lv in seen[0])

@@ -34,7 +34,7 @@ from sysid_deep import control_tasks as tasks
 
 def servo(args):
     opts = {"n_frames": 300, "max_iter": 100, "narx_hidden": (8,)} if args.quick else {}
-    deep, lin, train = tasks.identify_servo_model(seed=args.seed, **opts)
+    deep, lin, train = tasks.identify_servo_model(seed=args.seed, n4sid=not args.servo_rounds, **opts)
     first = {"torque_step_test": tasks.torque_step_test(deep), "torque_gain": tasks.torque_gain(deep)}
     if args.servo_rounds:
         # re-identification on the servo's own closed-loop records (pairs never measured below)
