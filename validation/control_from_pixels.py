@@ -76,6 +76,21 @@ def report_servo(args, res, train, first, terminal, method):
     for k, v in res["success"].items():
         bad = [f"{c['move_deg']:.0f}" for c in res["cases"] if not c[f"{k}_ok"]]
         print(f"{k:<12}{v:>5}/{args.pairs}   {', '.join(bad) or '-'}")
+    ang, ratio = np.array(g["angle_deg"]), np.array(g["ratio"])
+
+    def gain_at(c):  # the model's torque gain over the true one at rest at the nearest of 24 angles to the target
+        return ratio[np.argmin(np.abs((ang - c["target_deg"] + 180) % 360 - 180))]
+
+    print("deep MPC failures, target (deg) : the model's torque gain / true there: " + (", ".join(
+        f"{c['target_deg']:.0f}: {gain_at(c):.2f}" for c in res["cases"] if not c["deep_ok"]) or "-")
+          + f"; median over the successes' targets {np.median([gain_at(c) for c in res['cases'] if c['deep_ok']] or [np.nan]):.2f}")
+    for k in res["success"]:
+        # a failure either ends off the target or settles there too slowly: which, per case
+        off = [f"{c['move_deg']:.0f} ({c[f'{k}_final_err_deg']:.0f} deg off)" for c in res["cases"]
+               if not c[f"{k}_ok"] and c[f"{k}_final_err_deg"] > tasks.TOLERANCE_DEG]
+        slow = [f"{c['move_deg']:.0f} ({c[f'{k}_settle']} > {1.5 * max(c['oracle_settle'], 1):.1f})" for c in res["cases"]
+                if not c[f"{k}_ok"] and c[f"{k}_final_err_deg"] <= tasks.TOLERANCE_DEG]
+        print(f"{k:<12}ends off: {', '.join(off) or '-'}; too slow (samples > 1.5x oracle's): {', '.join(slow) or '-'}")
     need = int(np.ceil(0.95 * args.pairs))
     print(f"acceptance (deep >= {need}/{args.pairs}): {'met' if res['success']['deep'] >= need else 'NOT met'}")
     t, m = res["solve_ms"], res["machine"]
