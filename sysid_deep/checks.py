@@ -140,8 +140,10 @@ def check_bounds(bounds, n, name="bounds"):
 
     Returns
     -------
-    lo, hi : ndarray, shape (n,)
-        New float arrays.
+    lo : ndarray, shape (n,)
+        The lower bounds, a new float array.
+    hi : ndarray, shape (n,)
+        The upper bounds, a new float array.
 
     Raises
     ------
