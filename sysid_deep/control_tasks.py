@@ -164,8 +164,9 @@ def servo_learning(deep, train, *, rounds=2, pairs=10, horizon=15, n_steps=60, b
         A random torque, uniform in ``[-dither, dither]`` and held 5 samples, added
         to the MPC's input in the episodes (clipped to the bounds), so the records
         hold torque excitation where the servo rests; 0 switches it off. Measured
-        (docs/control.md, seed 0, 20 pairs, 2 rounds): the deep MPC succeeds in 11
-        of 20 after dithered rounds, 6 without.
+        (docs/control.md, seed 0, 20 pairs, 2 rounds): the deep MPC succeeds in 6
+        of 20 without it, 11 and 5 with two draws of it (3 rounds: 11 and 11), so
+        the count after learning varies by several cases with the records drawn.
     seed : int, default 0
         Seeds the pairs, the dither (a stream of its own, so ``dither=0`` leaves
         the pairs as they are), the validation record and the identification.
