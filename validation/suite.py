@@ -888,24 +888,32 @@ With validation data a user can choose per system instead of per package:
 (the last row of each table, where measured)."""
 
 #: what the peer comparison shows
-DEEPSI_TEXT = """Where the goal is not met: **no fair budget for deepSI on this machine today.** The
-issue measured CNN_SUBNET at about 1.3 s an iteration (batch 64, T = 20, 51 x 51
-frames) and found 300 iterations reach only the mean-image level. Run at `nice -n 15`
-beside five other agents' jobs (load average 25-31 on 2 cores), it took 40-67 s an
-iteration on the ball's 25 x 25 frames, so its 88-minute cap bought 150 iterations:
-its validation NRMS was still falling fast (1.02 at the start, 0.92 after 50, 0.81
-after 100, 0.59 after 150 iterations) when the cap ended it (FIT_8 84.5 against our
-94.4), far from a trained model. SUBNET on
-PCA scores trains faster per iteration, but its validation NRMS, a free-run simulation
-over the 600-step validation record, first rises while the training NRMS falls (50
-scores: 1.01 to 1.18 over 1900 iterations; 10 scores: above 1 for 400 iterations, then
-falling to 0.73 after 1300, when its 25 minutes ended) and needs thousands of
-iterations to come down: the previous
-session's 12-minute run on 10 scores (10 325 iterations) reached 0.55 and FIT_8 91.3
-against our 94.4, still improving. So deepSI wins at no horizon in these runs, and
-none of them shows its best; ours trained in 4-18 minutes beside them (same load). A fair
-comparison needs an idle machine and hours: the commands above with
-`--budget-minutes 240`.
+DEEPSI_TEXT = """Where the goal is not met: **on the ball, CNN_SUBNET given a fair budget beats ours at
+every horizon**, by 0.4 points at p = 1 to 2.0 at p = 8 (95.4-96.3 against 95.0-94.3),
+after 110 minutes of training against our 10 seconds (about 680 times as long). That
+run (seed 0, its documented settings: batch 64, T = 20, state dimension 4, encoder
+window 5; validation every 50 iterations; its result file is
+`docs/figures/deepsi_cnn_ball_seed0.json`) ran at `nice -n 5` beside three helpers'
+jobs (load 5-10 on the 2 cores): 1.0-1.9 s an iteration (0.66 s in a 2-minute probe on
+the idle machine), 5000 iterations in the 110-minute cap. Its validation NRMS fell from 1.02 to 0.30 in the first 500
+iterations and then slowly (0.27 after 1500, 0.23 after 3000, 0.213 at 5000, its best
+at the last check), so the cap ended it near, not at, its plateau; more time would
+widen its lead. Why it wins: our one-step FIT is capped by the auto-encoder's
+reconstruction through 50 PCA components and a 2-feature bottleneck (FIT_0 95.0
+against the PCA projection's 97.7, the floors section above), while CNN_SUBNET decodes
+pixels from a 4-dimensional state with a convolutional decoder and no PCA, trained on
+20-step simulation errors (its FIT rises with p up to p = 6: its encoder reads a
+window of past frames, and its one-step prediction is its least accurate). The 88-minute run of the previous session
+bought only 150 iterations at load 25-31 (FIT_8 84.5) and is replaced by this one.
+CNN_SUBNET was not run on the other five systems: at 51 x 51 pixels an iteration costs
+about 1.3 s idle, and a run of this length per system and seed is hours of machine
+time. SUBNET on PCA scores trains faster per iteration, but its validation NRMS, a
+free-run simulation over the 600-step validation record, first rises while the training
+NRMS falls (50 scores: 1.01 to 1.18 over 1900 iterations; 10 scores: above 1 for 400
+iterations, then falling to 0.73 after 1300, when its 25 minutes ended) and needs
+thousands of iterations to come down: the previous session's 12-minute run on 10
+scores (10 325 iterations) reached 0.55 and FIT_8 91.3 against our 94.4, still
+improving.
 
 **SUBNET on 10 PCA scores of all six systems** (seed 0, 10 minutes each, two runs beside
 four other agents' jobs, load average 10-18; the last tables of this section): it wins
@@ -1005,7 +1013,7 @@ nice -n 10 python validation/suite.py --seeds 3 --part floors --noise-systems ba
 nice -n 10 python validation/suite.py --seeds 3 --part components --systems ball mountain-car pendulum --jobs 2
 nice -n 10 python validation/suite.py --seeds 1 --part components --systems tile
 nice -n 10 python validation/suite.py --seeds 3 --part noise-components --noise-systems ball --jobs 2
-nice -n 15 python benchmarks/bench_deepsi.py --systems ball --models cnn --budget-minutes 88 --val-freq 50 \
+nice -n 5 python benchmarks/bench_deepsi.py --systems ball --models cnn --budget-minutes 110 --val-freq 50 \
     --patience 20 --out results/bench_deepsi_cnn_fair.json
 nice -n 15 python benchmarks/bench_deepsi.py --systems ball --models subnet --pca 50 --budget-minutes 30 \
     --val-freq 100 --patience 40 --out results/bench_deepsi_pca50_fair.json
