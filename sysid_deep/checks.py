@@ -154,6 +154,8 @@ def check_bounds(bounds, n, name="bounds"):
     """
     try:
         lo, hi = bounds
+        if lo is None or hi is None:  # np.asarray(None, float) would be NaN: "not finite" misleads
+            raise TypeError
         lo = np.broadcast_to(np.asarray(lo, dtype=float), (n,)).copy()
         hi = np.broadcast_to(np.asarray(hi, dtype=float), (n,)).copy()
     except (TypeError, ValueError):

@@ -111,11 +111,12 @@ def identify_servo_model(n_frames=2000, seed=0, verbose=0, n4sid=True, **options
     from .api import identify
 
     train, val = servo_data(n_frames, seed), servo_data(max(n_frames // 3, 60), seed + 1)
+    check_flag(n4sid, "n4sid")  # before the minutes of training, not after
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         deep = identify(train, method="joint", validation_data=val, random_state=seed, verbose=verbose,
                         **{**SERVO_MODEL, **options})
-        lin = identify(train, method="n4sid") if check_flag(n4sid, "n4sid") else None
+        lin = identify(train, method="n4sid") if n4sid else None
     return deep, lin, train
 
 
@@ -164,9 +165,11 @@ def servo_learning(deep, train, *, rounds=2, pairs=10, horizon=15, n_steps=60, b
         A random torque, uniform in ``[-dither, dither]`` and held 5 samples, added
         to the MPC's input in the episodes (clipped to the bounds), so the records
         hold torque excitation where the servo rests; 0 switches it off. Measured
-        (docs/control.md, seed 0, 20 pairs, 2 rounds): the deep MPC succeeds in 6
-        of 20 without it, 11 and 5 with two draws of it (3 rounds: 11 and 11), so
-        the count after learning varies by several cases with the records drawn.
+        (docs/control.md, seed 0, 20 pairs, 2 rounds, before the blocked
+        evaluation of long records): the deep MPC succeeded in 6 of 20 without it,
+        11 and 5 with two draws of it (3 rounds: 11 and 11); at the current code,
+        6 with it (2 rounds). The count after learning varies by several cases with
+        the records drawn.
     seed : int, default 0
         Seeds the pairs, the dither (a stream of its own, so ``dither=0`` leaves
         the pairs as they are), the validation record and the identification.
@@ -191,15 +194,16 @@ def servo_learning(deep, train, *, rounds=2, pairs=10, horizon=15, n_steps=60, b
         ``deep`` not a fitted deep model, ``train`` not frames with inputs,
         counts not ints, ``bounds`` not a pair of numbers.
     ValueError
-        Counts below 1, a negative ``seed``, ``bounds`` not ``lo < 0 < hi``,
+        Counts below 1, a negative ``seed``, ``bounds`` not ``lo < hi`` with 0 in ``[lo, hi]``,
         ``R < 0`` or ``dither < 0``, ``disturbance_gain`` outside ``[0, 1]``.
     DataError
         A model with other than one input.
     """
     from .api import identify
 
-    _check_servo_learning(deep, train, rounds, pairs, horizon, n_steps, bounds, R, disturbance_gain, dither, seed)
-    plant = PendulumPlant(max_torque=max(abs(bounds[0]), abs(bounds[1])))
+    lo, hi = _check_servo_learning(deep, train, rounds, pairs, horizon, n_steps, bounds, R, disturbance_gain,
+                                   dither, seed)
+    plant = PendulumPlant(max_torque=max(abs(lo[0]), abs(hi[0])))
     val = servo_data(max(train.N // 3, 60), seed + 1)
     history = []
     for k in range(rounds):
@@ -232,7 +236,10 @@ def servo_learning(deep, train, *, rounds=2, pairs=10, horizon=15, n_steps=60, b
 
 
 def _check_servo_learning(deep, train, rounds, pairs, horizon, n_steps, bounds, R, disturbance_gain, dither, seed):
-    """Refuse bad arguments of :func:`servo_learning` before its first episode (each round trains for minutes)."""
+    """Refuse bad arguments of :func:`servo_learning` before its first episode (each round trains for minutes).
+
+    Returns the checked ``(lo, hi)`` torque bounds.
+    """
     from sklearn.utils.validation import check_is_fitted
 
     from .data import IdData
@@ -249,11 +256,11 @@ def _check_servo_learning(deep, train, rounds, pairs, horizon, n_steps, bounds, 
     for value, name in ((rounds, "rounds"), (pairs, "pairs"), (horizon, "horizon"), (n_steps, "n_steps")):
         check_int(value, name, 1)
     check_int(seed, "seed", 0)
-    check_bounds(bounds, 1)
     check_positive(R, "R", allow_zero=True)
     check_positive(dither, "dither", allow_zero=True)
     if check_positive(disturbance_gain, "disturbance_gain", allow_zero=True) > 1:
         raise ValueError(f"disturbance_gain must be in [0, 1], got {disturbance_gain!r}")
+    return check_bounds(bounds, 1)
 
 
 def torque_step_test(deep, n_steps=8, torque=2.0, n_angles=12):

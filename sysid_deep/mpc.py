@@ -425,8 +425,6 @@ class Controller:
         problem = getattr(self, "problem_", None)
         if problem is not None:
             problem.last = None
-            # new arrays, not zeroed in place: problem.d is the disturbance_ a caller may
-            # have kept from the last episode
             problem.d = np.zeros_like(problem.d)
             problem.u_ref = np.zeros_like(problem.u_ref)
         if getattr(self, "steady_", None) is not None:
@@ -438,7 +436,8 @@ class Controller:
     def disturbance_(self):
         """The disturbance estimate of offset-free MPC (zeros without it), ndarray."""
         problem = getattr(self, "problem_", None)
-        return problem.d if problem is not None else np.zeros(0)
+        # a copy: the estimate is the controller's state, changed only by its steps
+        return problem.d.copy() if problem is not None else np.zeros(0)
 
     def _reset_observer(self):
         pass
@@ -502,6 +501,8 @@ class Controller:
         self.Q_ = _check_weight(Q, ny, "Q")
         self.R_ = _check_weight(R, self.nu, "R")
         self.S_ = _check_weight(S, self.nu, "S")
+        if isinstance(terminal_weight, ca.DM):  # np.ndim on a DM warns (casadi's numpy dispatch)
+            terminal_weight = terminal_weight.full()
         # "lqr": a terminal cost on the whole state, set with the target (_set_terminal)
         state_terminal = isinstance(terminal_weight, str)
         if state_terminal and (terminal_weight != "lqr" or lqr_terminal is not None):

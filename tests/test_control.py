@@ -510,6 +510,19 @@ def test_offset_free_mpc_estimates_the_models_drift(small_deep, bar_data):
     z = mpc.pm_.features(frame[None])[0]
     drift = np.array(mpc.pm_.predict_z(np.r_[z, z, 0.0], [0.0])).ravel() - z
     np.testing.assert_allclose(mpc.disturbance_, -drift, atol=1e-6)
+    # the estimate is the controller's state: what a caller does to the array it got
+    # does not change it
+    seen = mpc.disturbance_
+    seen += 1.0
+    np.testing.assert_allclose(mpc.disturbance_, -drift, atol=1e-6)
+
+
+@pytest.mark.parametrize("bounds", [(-1, None), (None, 1)])
+def test_bounds_with_a_missing_side_are_not_a_pair_of_numbers(bounds):
+    # np.asarray(None, float) is NaN, which would have read "must be finite"
+    from sysid_deep.checks import check_bounds
+    with pytest.raises(TypeError, match=r"bounds must be a pair \(lo, hi\) of numbers"):
+        check_bounds(bounds, 1)
 
 
 def test_lqr_terminal_is_the_riccati_solution_of_the_linearised_model(small_deep, bar_data):
@@ -859,3 +872,18 @@ def test_servo_learning_dither_has_its_own_random_stream(small_deep, bar_data, m
     assert levels.shape == (6, 12) and np.abs(levels).max() <= 0.7 and np.abs(levels).max() > 0.3
     np.testing.assert_array_equal(levels[:, :5], levels[:, :1].repeat(5, axis=1))  # held 5 samples
     assert all(lv is None for _, lv in seen[0])
+
+
+def test_a_casadi_terminal_weight_is_the_number_it_holds():
+    # a DM weight went through np.ndim, which warns (casadi's numpy dispatch); it is the
+    # same weight as the float
+    x, u = ca.MX.sym("x", 2), ca.MX.sym("u", 1)
+    f = ca.Function("f", [x, u], [ca.vertcat(x[0] + 0.1 * x[1], x[1] + 0.1 * u)])
+    h = ca.Function("h", [x], [x[0]])
+    first = []
+    for weight in (3.0, ca.DM(3.0)):
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            mpc = StateMPC(f, h, [1.0], 5, bounds=(-2, 2), Q=1.0, R=1e-2, terminal_weight=weight)
+            first.append(mpc(None, {"state": [0.0, 0.0]}))
+    np.testing.assert_array_equal(first[0], first[1])

@@ -58,6 +58,9 @@ from tradeoff import fit_narx  # validation/ is on the path of a script run from
 SYSTEMS = {"pendulum": (experiments.pendulum, pendulum_readout), "tile": (experiments.moving_tile, tile_readout)}
 
 #: variant name -> identify options beyond the defaults (per experiment where they differ)
+#: the NARX given the ring's structure: linear plus u x z terms, L and B started by least squares
+LBL = {"narx_linear": True, "narx_bilinear": True, "narx_init": "linear-first"}
+
 VARIANTS = {
     "joint": {},
     "refine": {"refine_decoder": True},
@@ -90,24 +93,22 @@ VARIANTS = {
     "linear_bilinear_budget": {"narx_linear": True, "narx_bilinear": True, "plateau_tol": None},
     "linear_bilinear_order3": {"narx_linear": True, "narx_bilinear": True, "order": 3},
     # L and B started from their least-squares fit on the pre-trained features
-    "linear_bilinear_lsinit": {"narx_linear": True, "narx_bilinear": True, "narx_init": "linear-first"},
+    "linear_bilinear_lsinit": LBL,
     # session 6: capacity, horizon and restarts on top of it ("lbl": linear + bilinear, linear-first)
-    "lbl_n8": {"narx_linear": True, "narx_bilinear": True, "narx_init": "linear-first", "narx_hidden": (8,)},
-    "lbl_n16": {"narx_linear": True, "narx_bilinear": True, "narx_init": "linear-first", "narx_hidden": (16,)},
-    "lbl_n16x16": {"narx_linear": True, "narx_bilinear": True, "narx_init": "linear-first", "narx_hidden": (16, 16)},
-    "lbl_rnarx8": {"narx_linear": True, "narx_bilinear": True, "narx_init": "linear-first", "refine_narx": 8},
-    "lbl_n16_rnarx8": {"narx_linear": True, "narx_bilinear": True, "narx_init": "linear-first", "narx_hidden": (16,),
-                       "refine_narx": 8},
-    "lbl_h8": {"narx_linear": True, "narx_bilinear": True, "narx_init": "linear-first", "loss_horizon": 8},
-    "lbl_n16_h8": {"narx_linear": True, "narx_bilinear": True, "narx_init": "linear-first", "narx_hidden": (16,),
-                   "loss_horizon": 8},
-    "lbl_restarts4": {"narx_linear": True, "narx_bilinear": True, "narx_init": "linear-first", "n_restarts": 4},
-    # restarts compared on the refit's validation V_F (8 steps, feature space)
-    "lbl_rnarx8_restarts4": {"narx_linear": True, "narx_bilinear": True, "narx_init": "linear-first",
-                             "refine_narx": 8, "n_restarts": 4},
-    "lbl_order3": {"narx_linear": True, "narx_bilinear": True, "narx_init": "linear-first", "order": 3},
-    "lbl_h8_rnarx8": {"narx_linear": True, "narx_bilinear": True, "narx_init": "linear-first", "loss_horizon": 8,
-                      "refine_narx": 8},
+    **{f"lbl{suffix}": {**LBL, **extra} for suffix, extra in {
+        "_n8": {"narx_hidden": (8,)},
+        "_n16": {"narx_hidden": (16,)},
+        "_n16x16": {"narx_hidden": (16, 16)},
+        "_rnarx8": {"refine_narx": 8},
+        "_n16_rnarx8": {"narx_hidden": (16,), "refine_narx": 8},
+        "_h8": {"loss_horizon": 8},
+        "_n16_h8": {"narx_hidden": (16,), "loss_horizon": 8},
+        "_restarts4": {"n_restarts": 4},
+        # restarts compared on the refit's validation V_F (8 steps, feature space)
+        "_rnarx8_restarts4": {"refine_narx": 8, "n_restarts": 4},
+        "_order3": {"order": 3},
+        "_h8_rnarx8": {"loss_horizon": 8, "refine_narx": 8},
+    }.items()},
 }
 
 HORIZONS = list(range(9))
