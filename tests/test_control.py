@@ -862,12 +862,14 @@ def test_servo_learning_dither_has_its_own_random_stream(small_deep, bar_data, m
     monkeypatch.setattr(control_tasks, "closed_loop", fake_loop)
     monkeypatch.setattr(control_tasks, "torque_step_test", lambda deep: {"median_abs_error_deg": 0.0})
     monkeypatch.setattr(sysid_deep.api, "identify", lambda *a, **k: small_deep)
-    for dither in (0.0, 0.7, 0.0):
+    for dither in (0.0, 0.7, 0.0, 0.7):
         seen.append([])
         control_tasks.servo_learning(small_deep, train, rounds=2, pairs=3, n_steps=12, dither=dither, verbose=0)
     starts = [[s for s, _ in run] for run in seen]
     assert len(starts[0]) == 6 and len(set(starts[0])) == 6
-    assert starts[0] == starts[1] == starts[2]
+    assert starts[0] == starts[1] == starts[2] == starts[3]
+    for (_, a), (_, b) in zip(seen[1], seen[3]):  # the same seed draws the same dither
+        np.testing.assert_array_equal(a, b)
     levels = np.array([lv for _, lv in seen[1]])
     assert levels.shape == (6, 12) and np.abs(levels).max() <= 0.7 and np.abs(levels).max() > 0.3
     np.testing.assert_array_equal(levels[:, :5], levels[:, :1].repeat(5, axis=1))  # held 5 samples
@@ -887,3 +889,15 @@ def test_a_casadi_terminal_weight_is_the_number_it_holds():
             mpc = StateMPC(f, h, [1.0], 5, bounds=(-2, 2), Q=1.0, R=1e-2, terminal_weight=weight)
             first.append(mpc(None, {"state": [0.0, 0.0]}))
     np.testing.assert_array_equal(first[0], first[1])
+
+
+@pytest.mark.parametrize("options", [dict(disturbance_gain=0.0), dict(disturbance_gain=0.5, steady_target=False)])
+def test_state_mpc_refuses_an_lqr_terminal_without_its_steady_state(options):
+    # the Riccati terminal is built at the offset-free steady state: without the
+    # disturbance estimate or the steady target there is none to build it at
+    x, u = ca.MX.sym("x", 2), ca.MX.sym("u", 1)
+    f = ca.Function("f", [x, u], [ca.vertcat(x[0] + 0.1 * x[1], x[1] + 0.1 * u)])
+    h = ca.Function("h", [x], [x[0]])
+    with pytest.raises(ValueError, match=r"terminal_weight must be a number, a matrix or 'lqr' \(with "
+                                         r"disturbance_gain > 0 and steady_target, whose steady state it is built at\)"):
+        StateMPC(f, h, [1.0], 5, bounds=(-2, 2), terminal_weight="lqr", **options)
