@@ -440,7 +440,8 @@ def _data_and_models(command, paths, n_models):
 
     Each file says what it is (:func:`sysid_deep.data.npz_kind`), so ``compare`` and
     ``show`` take the data file and the model files in either order. ``n_models`` is
-    the number of models the command takes (None: one or more).
+    the number of models the command takes (None: one or more). Returns the data, the
+    models, and the paths of both.
     """
     kinds = [_file_kind(p) for p in paths]
     for i, kind in enumerate(kinds):
@@ -455,13 +456,13 @@ def _data_and_models(command, paths, n_models):
     problems += [f"none is a {kind} file" for kind, ps in (("data", data), ("model", models)) if not ps]
     if problems:
         raise ValueError(f"{command} takes {wanted} ({usage}): {'; '.join(problems)}")
-    return _load_data(data[0]), [_load_model(p) for p in models], data[0]
+    return _load_data(data[0]), [_load_model(p) for p in models], data[0], models
 
 
 def _cmd_compare(args):
     from .api import compare
 
-    data, models, data_path = _data_and_models("compare", [args.data, *args.models], None)
+    data, models, data_path, _ = _data_and_models("compare", [args.data, *args.models], None)
     names = None
     if args.names is not None:
         names = [s.strip() for s in args.names.split(",")]
@@ -489,9 +490,7 @@ def _cmd_show(args):
     from . import plot
     from .registry import is_deep
 
-    files = [args.data, args.model]
-    data, (model,), data_path = _data_and_models("show", files, 1)
-    model_path = files[1] if files[0] == data_path else files[0]
+    data, (model,), data_path, (model_path,) = _data_and_models("show", [args.data, args.model], 1)
     plt = _pyplot(interactive=args.output is None)
     if args.output is None and plt.get_backend().lower() in _FILE_BACKENDS:
         raise ValueError(f"no display to show the figure on (matplotlib backend {plt.get_backend()!r}); "

@@ -124,18 +124,21 @@ class _Dithered:
     """A controller plus a held random torque, clipped to the bounds: excitation around where it rests."""
 
     def __init__(self, controller, levels, bounds):
-        self.controller, self.levels, self.bounds = controller, levels, bounds
+        self.controller, self.dither, self.bounds = controller, Replay(levels), bounds
         # closed_loop checks the plant's frames against it
         self.frame_shape = getattr(controller, "frame_shape", None)
 
+    @property
+    def levels(self):
+        """The held torques, one row per step."""
+        return self.dither.inputs
+
     def reset(self):
         self.controller.reset()
-        self.t = 0
+        self.dither.reset()
 
     def __call__(self, obs, info):
-        u = np.clip(self.controller(obs, info) + self.levels[min(self.t, len(self.levels) - 1)], *self.bounds)
-        self.t += 1
-        return u
+        return np.clip(self.controller(obs, info) + self.dither(obs, info), *self.bounds)
 
 
 def servo_learning(deep, train, *, rounds=2, pairs=10, horizon=15, n_steps=60, bounds=(-2.0, 2.0), R=1e-3,

@@ -377,7 +377,7 @@ class _GaussNewtonRTI:
         ubg = np.zeros(0) if ubg is None else ubg
         status, k = "Solve_Succeeded", 0
         for k in range(1, self.max_iter + 1):
-            f, grad, H, gv, A = self.local(w, p)
+            _, grad, H, gv, A = self.local(w, p)
             gv = np.array(gv).ravel()
             sol = self.qp(h=H, g=grad, a=A, lba=lbg - gv, uba=ubg - gv, lbx=lbx - w, ubx=ubx - w)
             qs = self.qp.stats()

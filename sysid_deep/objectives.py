@@ -506,9 +506,9 @@ def _window(net, P, X, X_input, U, order, horizon, stride, own=None, origins=Non
 
     ``own``: the window's first frames (time steps) whose reconstruction counts (None:
     all); ``origins``: the rollout origins kept at every horizon (None: all the window
-    has). Returns the encodings ``Z``, the clean ones ``Zc``, the rollouts ``preds``
-    and their decoding ``dec``, the reconstruction error ``R`` and the one-step error
-    ``P1`` (sums of squares) and ``K1``, the one-step error's columns.
+    has). Returns the clean encodings ``Zc``, the rollouts ``preds`` and their
+    decoding ``dec``, the reconstruction error ``R`` and the one-step error ``P1``
+    (sums of squares).
     """
     n, s = order, stride
     Z = net.encoder(P, X if X_input is None else X_input)
@@ -526,7 +526,7 @@ def _window(net, P, X, X_input, U, order, horizon, stride, own=None, origins=Non
     # the clean features, what V_F scores against (a denoising encoder's rollouts start
     # from its corrupted features)
     Zc = Z if X_input is None else net.encoder(P, X)
-    return {"Z": Z, "Zc": Zc, "preds": preds, "dec": dec, "R": R, "P1": P1, "K1": K1}
+    return {"Zc": Zc, "preds": preds, "dec": dec, "R": R, "P1": P1}
 
 
 def _assemble(w_fixed, free, x):

@@ -375,10 +375,9 @@ class _Frames:
             return self.value_range
         if self.kind == "bool":
             return 0.0, 1.0
-        if self.kind in "ui":
-            scale = integer_scale(self.dtype, self.lo, self.hi)
-            if scale is not None:
-                return scale
+        scale = integer_scale(self.dtype, self.lo, self.hi)  # None unless integer frames
+        if scale is not None:
+            return scale
         if self.kind == "f" and self.lo >= 0 and self.hi <= 1:
             return 0.0, 1.0
         return self.lo, self.hi
