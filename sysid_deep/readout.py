@@ -324,46 +324,70 @@ def tile_readout(**settings):
                         periodic=False, unit="px", name="position", render=lambda v: render_tile(v, **look))
 
 
-def feature_r2(features, target, degree=2):
+def feature_r2(features, target, degree=2, *, train_features=None, train_target=None):
     """Share of the target's variance a polynomial map of the features explains.
 
     The least-squares fit of every monomial of the features up to ``degree`` (with a
-    constant) to ``target``, and ``R^2 = 1 - SS_res / SS_tot`` pooled over the
+    constant) to the target, and ``R^2 = 1 - SS_res / SS_tot`` pooled over the
     target's columns. For the tile, ``degree=2`` with the joint model's two features
     and the true centre checks the paper's picture of the feature space (the image's
     corners at the corners of the feature region) by a number.
 
+    With ``train_features`` and ``train_target`` the map is fitted on them (a training
+    record) and scored on ``features`` and ``target`` (a test record): the map a user
+    would have, not one fitted to the very frames it is scored on. Without them it is
+    fitted and scored on the same data (in-sample).
+
     Parameters
     ----------
     features : array_like, shape (N, m)
-        A model's features, one row per sample.
+        A model's features, one row per sample: the data scored.
     target : array_like, shape (N, k) or (N,)
         The quantity to explain (for example :meth:`StateReadout.structure_target`).
     degree : int, default 2
         The highest degree of the monomials.
+    train_features : array_like, shape (M, m), optional
+        Features to fit the map on (with ``train_target``); default ``features``.
+    train_target : array_like, shape (M, k) or (M,), optional
+        The target of ``train_features``; default ``target``.
 
     Returns
     -------
     float
-        In ``(-inf, 1]``, 1 for an exact polynomial relation; on the data fitted, so
-        at least 0.
+        At most 1, 1 for an exact polynomial relation; at least 0 in-sample, possibly
+        negative out of sample (a map worse than the test target's mean).
 
     Raises
     ------
     DataError
-        If the arrays disagree in length or hold too few samples for the fit.
+        If the arrays disagree in length or in columns, the fitted data hold too few
+        samples for the fit, or only one of ``train_features`` and ``train_target``
+        is given.
     """
     degree = check_int(degree, "degree", 1)
-    Z = np.asarray(features, dtype=float)
-    Y = np.asarray(target, dtype=float)
-    Z, Y = Z.reshape(Z.shape[0], -1), Y.reshape(Y.shape[0], -1)
-    if Z.shape[0] != Y.shape[0]:
-        raise DataError(f"features and target must have the same length, got {Z.shape[0]} and {Y.shape[0]}")
+    if (train_features is None) != (train_target is None):
+        raise DataError("train_features and train_target must be given together, got only "
+                        + ("train_features" if train_target is None else "train_target"))
+
+    def pair(Z, Y, names):
+        Z, Y = np.asarray(Z, dtype=float), np.asarray(Y, dtype=float)
+        Z, Y = Z.reshape(Z.shape[0], -1), Y.reshape(Y.shape[0], -1)
+        if Z.shape[0] != Y.shape[0]:
+            raise DataError(f"{names[0]} and {names[1]} must have the same length, got {Z.shape[0]} and {Y.shape[0]}")
+        return Z, Y
+
+    Z, Y = pair(features, target, ("features", "target"))
+    Zf, Yf = (Z, Y) if train_features is None else pair(train_features, train_target,
+                                                       ("train_features", "train_target"))
+    if Zf.shape[1] != Z.shape[1] or Yf.shape[1] != Y.shape[1]:
+        raise DataError(f"train_features and train_target must have the columns of features and target "
+                        f"({Z.shape[1]} and {Y.shape[1]}), got {Zf.shape[1]} and {Yf.shape[1]}")
     from sklearn.preprocessing import PolynomialFeatures
 
-    A = PolynomialFeatures(degree).fit_transform(Z)
-    if Z.shape[0] <= A.shape[1]:
-        raise DataError(f"need more than {A.shape[1]} samples for a degree-{degree} fit, got {Z.shape[0]}")
-    coef, *_ = np.linalg.lstsq(A, Y, rcond=None)
-    res = Y - A @ coef
+    poly = PolynomialFeatures(degree).fit(Zf)
+    A = poly.transform(Zf)
+    if Zf.shape[0] <= A.shape[1]:
+        raise DataError(f"need more than {A.shape[1]} samples for a degree-{degree} fit, got {Zf.shape[0]}")
+    coef, *_ = np.linalg.lstsq(A, Yf, rcond=None)
+    res = Y - poly.transform(Z) @ coef
     return float(1.0 - np.sum(res**2) / np.sum((Y - Y.mean(axis=0)) ** 2))

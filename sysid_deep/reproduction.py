@@ -17,8 +17,8 @@ Beside FIT_p, the state each predicted frame shows is read back
 (:mod:`sysid_deep.readout`) and compared with the simulator's true state: the angle
 error (pendulum, degrees) or position error (tile, pixels) per horizon, RMS and
 median, with the predicted frames' peak intensity relative to the true frames', and
-for the deep models the share of the true state's variance a quadratic map of the
-test features explains (``feature_r2``).
+for the deep models the share of the true state's test variance a quadratic map of the
+features, fitted on the training record, explains (``feature_r2``).
 """
 
 import collections
@@ -252,7 +252,7 @@ def _score(experiment, n_frames, seed, models):
     """The record of one seed for ``metrics.json``: every model scored on its test record."""
     c0 = time.process_time()
     with threadpool_limits(limits=1, user_api="blas"):
-        train = _record(experiment, n_frames, seed, "train")
+        train, train_state = _record(experiment, n_frames, seed, "train", return_state=True)
         test, state = _record(experiment, n_frames, seed, "test", return_state=True)
         reader = getattr(readout, READOUTS[experiment])()
         cmp = compare(test, *models.values(), horizons=HORIZONS, names=list(models), state=state, readout=reader)
@@ -261,7 +261,10 @@ def _score(experiment, n_frames, seed, models):
             "seed": seed, "fit_percent": scores["fit_percent"],
             "state_error": scores["state_error"], "state_unit": scores["state_unit"],
             "peak_ratio": scores["peak_ratio"],
-            "feature_r2": {k: readout.feature_r2(models[k].encode(test), reader.structure_target(state))
+            # the quadratic map is fitted on the training record and scored on the test record
+            "feature_r2": {k: readout.feature_r2(models[k].encode(test), reader.structure_target(state),
+                                                 train_features=models[k].encode(train),
+                                                 train_target=reader.structure_target(train_state))
                            for k in DEEP_VARIANTS},
             "scored_t0": cmp.t0, "n_scored": cmp.n_scored,
             "costs": {},

@@ -196,6 +196,29 @@ def test_feature_r2_exact_quadratic_and_unrelated():
         feature_r2(Z[:5], Y[:5])
 
 
+
+def test_feature_r2_fitted_on_training_scored_on_test():
+    rng = np.random.default_rng(9)
+
+    def quadratic(Z):
+        return np.column_stack([1 + Z[:, 0] ** 2 - 2 * Z[:, 0] * Z[:, 1], 3 * Z[:, 1]])
+
+    Z, Zt = rng.standard_normal((50, 2)), rng.standard_normal((400, 2))
+    # an exact relation learnt on one record holds on another
+    assert feature_r2(Zt, quadratic(Zt), train_features=Z, train_target=quadratic(Z)) == pytest.approx(1.0, abs=1e-12)
+    # noise fitted with 6 monomials on 20 samples: in-sample about 5 / 19 of the variance is
+    # "explained", out of sample the map is worse than the mean (expected test error
+    # 1 + 6 / 13 of the variance, so R^2 near -0.46)
+    noise, noise_t = rng.standard_normal((20, 1)), rng.standard_normal((400, 1))
+    assert feature_r2(Z[:20], noise) > 0.0
+    assert feature_r2(Zt, noise_t, train_features=Z[:20], train_target=noise) < 0.0
+    with pytest.raises(sd.DataError, match="given together, got only train_features"):
+        feature_r2(Zt, quadratic(Zt), train_features=Z)
+    with pytest.raises(sd.DataError, match="train_features and train_target must have the same length"):
+        feature_r2(Zt, quadratic(Zt), train_features=Z, train_target=quadratic(Z)[:-1])
+    with pytest.raises(sd.DataError, match="must have the columns of features and target"):
+        feature_r2(Zt, quadratic(Zt), train_features=Z[:, :1], train_target=quadratic(Z))
+
 def test_structure_target_of_an_angle_is_its_cosine_and_sine():
     state = np.column_stack([[0.0, np.pi / 2, 2 * np.pi + np.pi], [1.0, 2.0, 3.0]])
     np.testing.assert_allclose(pendulum_readout().structure_target(state), [[1, 0], [0, 1], [-1, 0]], atol=1e-12)

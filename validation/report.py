@@ -43,7 +43,8 @@ def state_table(m):
         cells = [f"{r:.1f} / {md:.1f}" for r, md in zip(s["rms"]["median"], s["median"]["median"])]
         rows.append(f"| {name} | " + " | ".join(cells) + f" | {m['peak_ratio'][name]['median'][-1]:.2f} |")
     r2 = ", ".join(f"{k} {v['median']:.3f} [{v['min']:.3f}, {v['max']:.3f}]" for k, v in m["feature_r2"].items())
-    return "\n".join(rows) + f"\n\nQuadratic map from the test features to the true state, R^2: {r2}"
+    return "\n".join(rows) + f"\n\nQuadratic map from the features to the true state (fitted on the training record, "
+                                   f"scored on the test record), R^2: {r2}"
 
 
 def times(m, key="wall_time_s"):

@@ -4,8 +4,9 @@ FIT_p rewards a dim blur near the likely place. This script reads the state back
 every predicted frame (:mod:`sysid_deep.readout`: the pendulum's angle, the tile's
 centre) and reports, per horizon, the RMS and median error against the simulator's
 true state, the predicted frames' peak intensity relative to the true frames', FIT_p,
-and for the deep models the R^2 of a quadratic map from the test features to the true
-state (``(cos, sin)`` of the angle for the pendulum).
+and for the deep models the R^2 on the test record of a quadratic map from the features
+to the true state (``(cos, sin)`` of the angle for the pendulum), fitted on the
+training record.
 
 Protocol: for every seed ``s`` the training record is seed ``s``, validation
 ``s + 1000``, test ``s + 2000`` (every number); each deep model is
@@ -139,7 +140,8 @@ def one_seed(experiment, seed, variants, max_iter=None, train_frames=None):
     """
     simulate, make = SYSTEMS[experiment]
     reader = make()
-    train = simulate(seed=seed) if train_frames is None else simulate(seed=seed, n_frames=train_frames)
+    length = {} if train_frames is None else {"n_frames": train_frames}
+    train, train_state = simulate(seed=seed, return_state=True, **length)
     val = simulate(seed=seed + experiments.VALIDATION_SEED_OFFSET)
     test, state = simulate(seed=seed + experiments.TEST_SEED_OFFSET, return_state=True)
     models, times = {}, {}
@@ -157,8 +159,9 @@ def one_seed(experiment, seed, variants, max_iter=None, train_frames=None):
     for name, m in models.items():
         row[name] = {"fit_percent": res["fit_percent"][name], "rms": res["state_error"][name]["rms"],
                      "median": res["state_error"][name]["median"], "peak_ratio": res["peak_ratio"][name]}
-        if name in variants:
-            row[name]["feature_r2"] = feature_r2(m.encode(test), target)
+        if name in variants:  # the quadratic map fitted on the training record, scored on the test record
+            row[name]["feature_r2"] = feature_r2(m.encode(test), target, train_features=m.encode(train),
+                                                 train_target=reader.structure_target(train_state))
     return row, {k: models[k] for k in variants}
 
 

@@ -91,16 +91,26 @@ class Loop:
         d = ((Z.T[:, None, :] - self.curve[None]) ** 2).sum(axis=2)
         return GRID[np.argmin(d, axis=1)]
 
-    def closest_approach(self, apart=30.0):
+    def closest_approach(self, apart=30.0, block=256):
         """How near the loop comes to itself: the least distance between two of its points
         at least ``apart`` degrees apart, and their angles (degrees). Near zero the loop
-        (nearly) crosses itself, a fold: frames of both angles get the same features."""
+        (nearly) crosses itself, a fold: frames of both angles get the same features.
+
+        Computed ``block`` rows of the distance matrix at a time (``block x 3600``
+        instead of the whole ``3600 x 3600 x 2`` differences, 200 MB), with the same result.
+        """
         c, n = self.curve, len(self.curve)
-        d = np.sqrt(((c[:, None] - c[None]) ** 2).sum(axis=2))
-        i = np.arange(n)
-        gap = np.abs((i[:, None] - i[None] + n // 2) % n - n // 2) * (360.0 / n)
-        a, b = np.unravel_index(np.argmin(np.where(gap >= apart, d, np.inf)), d.shape)
-        return float(d[a, b]), float(np.degrees(GRID[a])), float(np.degrees(GRID[b]))
+        j = np.arange(n)
+        best = (np.inf, 0, 0)
+        for start in range(0, n, block):
+            i = np.arange(start, min(start + block, n))
+            d = np.sqrt(((c[i, None] - c[None]) ** 2).sum(axis=2))
+            gap = np.abs((i[:, None] - j[None] + n // 2) % n - n // 2) * (360.0 / n)
+            d[gap < apart] = np.inf
+            a, b = np.unravel_index(np.argmin(d), d.shape)
+            if d[a, b] < best[0]:
+                best = (d[a, b], i[a], b)
+        return float(best[0]), float(np.degrees(GRID[best[1]])), float(np.degrees(GRID[best[2]]))
 
 
 def circle(theta):
@@ -256,7 +266,7 @@ def tile_decompose(model, seed):
     - ``features -> position``: the true position predicted from the test features by
       the 5 nearest training features (no decoder, no assumed form), and by the
       quadratic map fitted on the training record (the structure the issue asks for);
-      the in-sample quadratic and quintic R^2 on the test record;
+      the quadratic and quintic R^2 on the test record, fitted on the training record;
     - ``T exact dynamics``: the reconstruction's read-back position plus the known
       increments, ``p = 8`` (equal to the reconstruction's error, shifted);
     - ``E own NARX``: the model's feature predictions at ``p = 8`` mapped to positions
@@ -266,6 +276,8 @@ def tile_decompose(model, seed):
     Returns the RMS / median error (px), the share of frames more than 5 px off, the
     peak ratio where there is a frame, and the R^2 values.
     """
+    from sklearn.preprocessing import PolynomialFeatures
+
     from sysid_deep.preprocessing import PixelPCA
     from sysid_deep.readout import feature_r2, tile_readout
 
@@ -292,11 +304,11 @@ def tile_decompose(model, seed):
     pos0 = reader(rec)
     out["reconstruction"] = score(pos0, stt, rec)
     out["features -> position, 5 nearest"] = score(knn_map(Z, st, Zt), stt)
-    quad = np.column_stack([np.ones(len(Z)), Z, Z**2, Z[:, :1] * Z[:, 1:2]])
-    quad_t = np.column_stack([np.ones(len(Zt)), Zt, Zt**2, Zt[:, :1] * Zt[:, 1:2]])
+    quad = PolynomialFeatures(2).fit(Z)
     out["features -> position, quadratic (fitted on training)"] = score(
-        quad_t @ np.linalg.lstsq(quad, st, rcond=None)[0], stt)
-    out["R^2 quadratic / quintic (test, in-sample)"] = [feature_r2(Zt, stt, 2), feature_r2(Zt, stt, 5)]
+        quad.transform(Zt) @ np.linalg.lstsq(quad.transform(Z), st, rcond=None)[0], stt)
+    out["R^2 quadratic / quintic (fitted on training, scored on test)"] = [
+        feature_r2(Zt, stt, k, train_features=Z, train_target=st) for k in (2, 5)]
     p = HORIZON
     shift = np.cumsum(test.u, axis=0)  # p[t + p] = p[t] + u[t] + ... + u[t + p - 1]
     moved = pos0[:-p] + (shift[p - 1:-1] - np.vstack([np.zeros((1, 2)), shift[:-p - 1]]))
