@@ -48,18 +48,18 @@ def test_true_dynamics_are_exact_on_exact_angles():
 
 def test_symmetric_records_are_frames_of_the_turned_and_mirrored_arm():
     data, state = experiments.pendulum(n_frames=40, seed=5, return_state=True)
-    records = state_narx.symmetric_records(data)
+    records = state_narx.symmetric_records(data, state)
     assert len(records) == 8
     reader = pendulum_readout()
     A, B = experiments.pendulum_zoh()
-    for k, rec in enumerate(records):
+    for k, (rec, x) in enumerate(records):
         sign = -1.0 if k >= 4 else 1.0
-        theta = sign * state[:, 0] + (k % 4) * np.pi / 2
+        np.testing.assert_allclose(x[:, 0], sign * state[:, 0] + (k % 4) * np.pi / 2, atol=1e-15)
         # the renderer's pivot is the centre pixel: the turned frames are rendered frames
         # of the turned angle, read back to the readout's own precision (0.05 degrees)
-        err = np.degrees(np.abs(wrap_angle(reader(rec.frames)[:, 0] - theta)))
+        err = np.degrees(np.abs(wrap_angle(reader(rec.frames)[:, 0] - x[:, 0])))
         assert err.max() < 0.05
-        # and the turned (mirrored: torque negated) angles obey the same ZOH dynamics
-        x = np.column_stack([theta, sign * state[:, 1]])
+        # and the turned (mirrored: torque negated) states obey the same ZOH dynamics
         np.testing.assert_allclose(x[1:], x[:-1] @ A.T + np.outer(rec.u[:-1, 0], B), atol=1e-12)
-    np.testing.assert_array_equal(records[0].frames, data.frames)
+    np.testing.assert_array_equal(records[0][0].frames, data.frames)
+    assert len(state_narx.symmetric_records(data)) == 8

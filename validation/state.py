@@ -53,7 +53,8 @@ import sysid_deep as sd
 from sysid_deep import experiments
 from sysid_deep.preprocessing import PixelPCA
 from sysid_deep.readout import feature_r2, pendulum_readout, tile_readout, wrap_angle
-from tradeoff import fit_narx  # validation/ is on the path of a script run from anywhere
+from state_narx import symmetric_records  # validation/ is on the path of a script run from anywhere
+from tradeoff import fit_narx
 
 #: experiment -> (simulator, readout factory)
 SYSTEMS = {"pendulum": (experiments.pendulum, pendulum_readout), "tile": (experiments.moving_tile, tile_readout)}
@@ -132,16 +133,24 @@ def pca_floor(experiment, components=(12, 25, 50, 100, 200), seed=0):
     return out
 
 
-def one_seed(experiment, seed, variants, max_iter=None, train_frames=None):
+def one_seed(experiment, seed, variants, max_iter=None, train_frames=None, symmetry=False):
     """Fit every variant, N4SID and naive on one seed; their scores on its test record.
 
     ``train_frames``: the length of the training record (None: the experiment's own);
-    the validation and test records keep theirs.
+    the validation and test records keep theirs. ``symmetry`` (pendulum): train on the
+    record's 8 copies under the symmetries of the square (``state_narx.symmetric_records``),
+    end to end.
     """
     simulate, make = SYSTEMS[experiment]
     reader = make()
     length = {} if train_frames is None else {"n_frames": train_frames}
     train, train_state = simulate(seed=seed, return_state=True, **length)
+    if symmetry:
+        # the 8 symmetric copies of the record end to end (7 joins: 2 % of the windows straddle one)
+        copies = symmetric_records(train, train_state)
+        train = sd.IdData(np.concatenate([c.frames for c, _ in copies]), np.concatenate([c.u for c, _ in copies]),
+                          Ts=train.Ts)
+        train_state = np.concatenate([st for _, st in copies])
     val = simulate(seed=seed + experiments.VALIDATION_SEED_OFFSET)
     test, state = simulate(seed=seed + experiments.TEST_SEED_OFFSET, return_state=True)
     models, times = {}, {}
@@ -289,6 +298,8 @@ def main(argv=None):
     p.add_argument("--max-iter", type=int, default=None, help="training budget (default: the library's)")
     p.add_argument("--train-frames", type=int, default=None,
                    help="length of the training records (default: the experiment's, 400 / 601)")
+    p.add_argument("--symmetry", action="store_true",
+                   help="pendulum: train on the record's 8 turned and mirrored copies, end to end")
     p.add_argument("--merge", nargs="+", metavar="JSON",
                    help="no training: merge the per-seed rows of earlier runs' files and report them")
     p.add_argument("--out", default="results/state.json", help="JSON file of every number printed")
@@ -311,7 +322,7 @@ def main(argv=None):
                           f"error RMS {v['rms']:.2f} / median {v['median']:.2f} {unit}")
             res["per_seed"] = []
             for seed in seeds:
-                row, models = one_seed(exp, seed, a.variants, a.max_iter, a.train_frames)
+                row, models = one_seed(exp, seed, a.variants, a.max_iter, a.train_frames, a.symmetry)
                 res["per_seed"].append(row)
                 _write(out, a.out, quiet=True)  # what is done survives an interrupted run
                 if a.figures and seed == seeds[0]:

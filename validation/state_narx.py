@@ -32,7 +32,11 @@ Angles are read from the features by the nearest point of the model's loop
 ``s + 2000``. Usage::
 
     python validation/state_narx.py --models results/models/pendulum_lbl_{0,1,2,3,4}.npz \\
-        --out results/state_narx.json
+        --out results/state_narx.json [--no-decay]
+
+where each model is ``identify(pendulum(seed=s), order=2, validation_data=pendulum(seed=s
++ 1000), random_state=s, narx_linear=True, narx_bilinear=True,
+narx_init="linear-first")``, saved with ``model.save``.
 """
 
 import argparse
@@ -52,20 +56,26 @@ from sysid_deep.optimizers import Problem, minimize
 from sysid_deep.predictor import rollout
 from state_decompose import HORIZON, Loop, degrees, summary  # validation/ is on the path
 
-DECAYS = (1e-4, 1e-3, 1e-2, 1e-1)
+DECAYS = (1e-3, 1e-2, 1e-1)
 
 
-def symmetric_records(data):
+def symmetric_records(data, state=None):
     """The record's frames under the 8 symmetries of the square, with the torque of each.
 
-    Rotations keep the torque, mirrors negate it (a mirror reverses the sense of
-    rotation). Exact for the pendulum's renderer: the pivot is the centre pixel.
+    Rotations by ``k`` quarter turns (``k = 0..3``) keep the torque, mirrors (the next
+    four, then turned) negate it: a mirror reverses the sense of rotation. Exact for
+    the pendulum's renderer, whose pivot is the centre pixel. With the true ``state``
+    ``(N, 2)`` (angle, rate) returns ``(record, state)`` pairs, the state of each copy:
+    ``(s theta + k pi / 2, s omega)``, ``s = -1`` for the mirrors.
     """
     out = []
     for flip in (False, True):
         F = data.frames[:, ::-1, :] if flip else data.frames  # mirror about the horizontal axis: theta -> -theta
+        sign = -1.0 if flip else 1.0
         for k in range(4):
-            out.append(sd.IdData(np.rot90(F, k, axes=(1, 2)).copy(), -data.u if flip else data.u, Ts=data.Ts))
+            rec = sd.IdData(np.rot90(F, k, axes=(1, 2)).copy(), sign * data.u, Ts=data.Ts)
+            out.append(rec if state is None else
+                       (rec, np.column_stack([sign * state[:, 0] + k * np.pi / 2, sign * state[:, 1]])))
     return out
 
 
@@ -116,8 +126,11 @@ class NarxFit:
         return float(np.log(np.mean(err**2) / Z.var(axis=1).sum() * Z.shape[0]))
 
 
-def study(model, seed, decays=DECAYS):
-    """Angle errors (degrees) at p = 0..8 on the test record of every NARX fit above."""
+def study(model, seed, decays=DECAYS, decay=True):
+    """Angle errors (degrees) at p = 0..8 on the test record of every NARX fit above.
+
+    ``decay=False`` skips the ``decay`` and ``residual`` grids (8 of the fits).
+    """
     train, st = experiments.pendulum(seed=seed, return_state=True)
     long_ = experiments.pendulum(seed=seed, n_frames=1600)
     val = experiments.pendulum(seed=seed + experiments.VALIDATION_SEED_OFFSET)
@@ -143,13 +156,19 @@ def study(model, seed, decays=DECAYS):
         s["val_V_F"] = fit.v_f(w, *Rv, residual)
         return s
 
-    out = {"seed": seed, "own": score(fit.w_own)}
-    out["refit"] = score(fit.fit([R], fit.w_own))
-    out["frames=1600"] = score(fit.fit([Rl], fit.w_own))
-    out["train+val"] = score(fit.fit([R, Rv], fit.w_own))
-    out["symmetry"] = score(fit.fit([rec(d) for d in symmetric_records(train)], fit.w_own))
-    for residual, w0, label in ((False, fit.w_own, "decay"), (True, w_zero, "residual")):
-        runs = {lam: score(fit.fit([R], w0, residual, lam), residual) for lam in (0.0, *decays)}
+    def show(name, s):
+        print(f"  seed {seed} {name}: p = 8 {s['rms'][HORIZON]:.1f} / {s['median'][HORIZON]:.1f}, "
+              f"validation V_F {s['val_V_F']:.3f}", flush=True)
+        return s
+
+    out = {"seed": seed, "own": show("own", score(fit.w_own))}
+    out["refit"] = show("refit", score(fit.fit([R], fit.w_own)))
+    out["frames=1600"] = show("frames=1600", score(fit.fit([Rl], fit.w_own)))
+    out["symmetry"] = show("symmetry", score(fit.fit([rec(d) for d in symmetric_records(train)], fit.w_own)))
+    out["train+val"] = show("train+val", score(fit.fit([R, Rv], fit.w_own)))
+    for residual, w0, label in ((False, fit.w_own, "decay"), (True, w_zero, "residual")) if decay else ():
+        runs = {lam: show(f"{label} {lam:g}", score(fit.fit([R], w0, residual, lam), residual))
+                for lam in (0.0, *decays)}
         out[f"{label}, lambda per value"] = {f"{lam:g}": r for lam, r in runs.items()}
         best = min(runs, key=lambda lam: runs[lam]["val_V_F"])
         out[label] = dict(runs[best], chosen=best)
@@ -174,19 +193,18 @@ def report(rows):
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--models", nargs="+", required=True, help="saved pendulum models, named *_<seed>.npz")
+    p.add_argument("--no-decay", action="store_true", help="skip the decay and residual grids")
     p.add_argument("--out", default="results/state_narx.json")
     a = p.parse_args(argv)
     rows = []
+    os.makedirs(os.path.dirname(a.out) or ".", exist_ok=True)
     with threadpool_limits(limits=1, user_api="blas"), warnings.catch_warnings():
         warnings.simplefilter("ignore", sd.ConvergenceWarning)
         for path in a.models:
-            rows.append(study(sd.load(path), int(re.search(r"_(\d+)\.npz$", path).group(1))))
+            rows.append(study(sd.load(path), int(re.search(r"_(\d+)\.npz$", path).group(1)), decay=not a.no_decay))
             print(f"{path}: done", flush=True)
-            report(rows)
-    out = {"settings": vars(a), "per_model": rows, "median": report(rows)}
-    os.makedirs(os.path.dirname(a.out) or ".", exist_ok=True)
-    with open(a.out, "w") as fh:
-        json.dump(out, fh, indent=1)
+            with open(a.out, "w") as fh:  # what is done survives an interrupted run
+                json.dump({"settings": vars(a), "per_model": rows, "median": report(rows)}, fh, indent=1)
     print(f"written to {a.out}")
     return 0
 
