@@ -14,7 +14,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "validation"))
 import state_decompose  # noqa: E402
 import state_narx  # noqa: E402
 from sysid_deep import experiments  # noqa: E402
-from sysid_deep.readout import pendulum_readout, wrap_angle  # noqa: E402
+from sysid_deep.readout import pendulum_readout, tile_readout, wrap_angle  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -63,3 +63,19 @@ def test_symmetric_records_are_frames_of_the_turned_and_mirrored_arm():
         np.testing.assert_allclose(x[1:], x[:-1] @ A.T + np.outer(rec.u[:-1, 0], B), atol=1e-12)
     np.testing.assert_array_equal(records[0][0].frames, data.frames)
     assert len(state_narx.symmetric_records(data)) == 8
+
+
+def test_symmetric_records_of_the_tile_turn_its_centre_and_increments():
+    data, state = experiments.moving_tile(n_frames=30, seed=1, return_state=True)
+    records = state_narx.symmetric_records(data, state, "tile")
+    reader = tile_readout()
+    centre = np.full(2, (data.frames.shape[1] - 1) / 2)
+    for rec, x in records:
+        # within the readout's precision on rendered frames (0.22 px)
+        assert np.linalg.norm(reader(rec.frames) - x, axis=1).max() < 0.22
+        # the integrator p[k+1] = p[k] + u[k] holds for the turned centres and increments,
+        # and every map keeps the distance to the frame centre
+        np.testing.assert_allclose(x[1:], x[:-1] + rec.u[:-1], atol=1e-12)
+        np.testing.assert_allclose(np.linalg.norm(x - centre, axis=1), np.linalg.norm(state - centre, axis=1))
+    # the 8 maps are distinct: the first frame's centre lands in 8 different places
+    assert len({tuple(np.round(x[0], 6)) for _, x in records}) == 8

@@ -137,9 +137,9 @@ def one_seed(experiment, seed, variants, max_iter=None, train_frames=None, symme
     """Fit every variant, N4SID and naive on one seed; their scores on its test record.
 
     ``train_frames``: the length of the training record (None: the experiment's own);
-    the validation and test records keep theirs. ``symmetry`` (pendulum): train on the
-    record's 8 copies under the symmetries of the square (``state_narx.symmetric_records``),
-    end to end.
+    the validation and test records keep theirs. ``symmetry``: train on the record's 8
+    copies under the symmetries of the square (``state_narx.symmetric_records``), end to
+    end.
     """
     simulate, make = SYSTEMS[experiment]
     reader = make()
@@ -147,7 +147,7 @@ def one_seed(experiment, seed, variants, max_iter=None, train_frames=None, symme
     train, train_state = simulate(seed=seed, return_state=True, **length)
     if symmetry:
         # the 8 symmetric copies of the record end to end (7 joins: 2 % of the windows straddle one)
-        copies = symmetric_records(train, train_state)
+        copies = symmetric_records(train, train_state, experiment)
         train = sd.IdData(np.concatenate([c.frames for c, _ in copies]), np.concatenate([c.u for c, _ in copies]),
                           Ts=train.Ts)
         train_state = np.concatenate([st for _, st in copies])
@@ -299,7 +299,7 @@ def main(argv=None):
     p.add_argument("--train-frames", type=int, default=None,
                    help="length of the training records (default: the experiment's, 400 / 601)")
     p.add_argument("--symmetry", action="store_true",
-                   help="pendulum: train on the record's 8 turned and mirrored copies, end to end")
+                   help="train on the record's 8 turned and mirrored copies, end to end")
     p.add_argument("--merge", nargs="+", metavar="JSON",
                    help="no training: merge the per-seed rows of earlier runs' files and report them")
     p.add_argument("--out", default="results/state.json", help="JSON file of every number printed")

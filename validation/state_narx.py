@@ -59,23 +59,47 @@ from state_decompose import HORIZON, Loop, degrees, summary  # validation/ is on
 DECAYS = (1e-3, 1e-2, 1e-1)
 
 
-def symmetric_records(data, state=None):
-    """The record's frames under the 8 symmetries of the square, with the torque of each.
+def _turn(flip, k, size):
+    """The affine map of tile centres ``(x, y)`` (column, row) under a row mirror and then ``k`` quarter turns."""
+    M, c = np.eye(2), np.zeros(2)
+    if flip:  # rows reversed: y -> size - 1 - y
+        M, c = np.diag([1.0, -1.0]), np.array([0.0, size - 1.0])
+    R = np.array([[0.0, 1.0], [-1.0, 0.0]])  # np.rot90 once: (x, y) -> (y, size - 1 - x)
+    for _ in range(k):
+        M, c = R @ M, R @ c + np.array([0.0, size - 1.0])
+    return M, c
 
-    Rotations by ``k`` quarter turns (``k = 0..3``) keep the torque, mirrors (the next
-    four, then turned) negate it: a mirror reverses the sense of rotation. Exact for
-    the pendulum's renderer, whose pivot is the centre pixel. With the true ``state``
-    ``(N, 2)`` (angle, rate) returns ``(record, state)`` pairs, the state of each copy:
-    ``(s theta + k pi / 2, s omega)``, ``s = -1`` for the mirrors.
+
+def symmetric_records(data, state=None, system="pendulum"):
+    """The record's frames under the 8 symmetries of the square, with the input of each.
+
+    Quarter turns ``k = 0..3`` of the frames, then the same after a mirror (rows
+    reversed). Both simulators are invariant under them, and their renderers exactly
+    so (the pendulum's pivot is the centre pixel; the tile's range is centred):
+
+    - ``"pendulum"``: a turn adds ``k pi / 2`` to the angle and keeps the torque; a
+      mirror negates the angle, the rate and the torque (it reverses the sense of
+      rotation);
+    - ``"tile"``: centres and increments turn with the frame (the increments by the
+      linear part of the map).
+
+    With the true ``state`` returns ``(record, state)`` pairs, the state of each copy.
     """
+    size = data.frames.shape[1]
     out = []
     for flip in (False, True):
-        F = data.frames[:, ::-1, :] if flip else data.frames  # mirror about the horizontal axis: theta -> -theta
-        sign = -1.0 if flip else 1.0
+        F = data.frames[:, ::-1, :] if flip else data.frames
         for k in range(4):
-            rec = sd.IdData(np.rot90(F, k, axes=(1, 2)).copy(), sign * data.u, Ts=data.Ts)
-            out.append(rec if state is None else
-                       (rec, np.column_stack([sign * state[:, 0] + k * np.pi / 2, sign * state[:, 1]])))
+            if system == "pendulum":
+                sign = -1.0 if flip else 1.0
+                u = sign * data.u
+                x = None if state is None else np.column_stack([sign * state[:, 0] + k * np.pi / 2, sign * state[:, 1]])
+            else:
+                M, c = _turn(flip, k, size)
+                u = data.u @ M.T
+                x = None if state is None else state @ M.T + c
+            rec = sd.IdData(np.rot90(F, k, axes=(1, 2)).copy(), u, Ts=data.Ts)
+            out.append(rec if state is None else (rec, x))
     return out
 
 
