@@ -5,6 +5,7 @@ import operator
 import os
 import sys
 
+import numpy as np
 import pytest
 
 from sysid_deep import reproduction
@@ -84,7 +85,9 @@ def test_state_error_of_the_reproduction(tmp_path):
         # the naive p-step prediction is the frame p steps back: the tile moves about 4 px a step
         assert naive["median"][1] > 2.0
         assert seed["peak_ratio"]["naive"] == [1.0] * 9
-        assert all(0.0 <= v <= 1.0 for v in seed["feature_r2"].values())
+        # fitted on the training record, scored on the test record: at most 1, and below 0
+        # where the quick scale's features generalise worse than the test record's mean
+        assert all(np.isfinite(v) and v <= 1.0 for v in seed["feature_r2"].values())
     summary = metrics["state_error"]["joint"]["rms"]
     assert len(summary["median"]) == 9 and summary["min"] <= summary["median"] <= summary["max"]
 
