@@ -30,7 +30,7 @@ def test_closest_approach_of_a_circle_is_the_chord_of_the_gap(angles):
     assert abs(wrap_angle(np.radians(a - b))) == pytest.approx(np.radians(30.0), abs=1e-9)
 
 
-@pytest.mark.parametrize("block", [97, 3600])
+@pytest.mark.parametrize("block", [97, 500])
 def test_closest_approach_finds_the_crossing_of_a_figure_eight(angles, block):
     # (cos t, sin 2t) crosses itself at t = 90 and 270 degrees (both at (0, 0))
     loop = state_decompose.Loop(angles, np.vstack([np.cos(angles), np.sin(2 * angles)]))
