@@ -158,7 +158,8 @@ def init_narx(net, Z, U, rng, linear_first=False):
     dict
         Parameter blocks ``narx.*``.
     """
-    return narx_output_layer(net, narx_hidden_layers(net, rng), Z, U, linear_first)
+    hidden = narx_hidden_layers(net, rng)
+    return {**hidden, **narx_output_layer(net, hidden, Z, U, linear_first)}
 
 
 def narx_hidden_layers(net, rng):
@@ -216,7 +217,8 @@ def narx_output_layer(net, hidden, Z, U, linear_first=False):
     Returns
     -------
     dict
-        ``hidden`` (copied) with the output-layer blocks and, with ``narx_linear``,
+        The blocks it fitted, and only those (a refit replaces exactly these): the
+        output layer ``narx.W{last}``, ``narx.b{last}`` and, with ``narx_linear``,
         ``narx.L``; with ``linear_first`` and ``narx_bilinear``, ``narx.B``.
     """
     n = net.order
@@ -224,28 +226,35 @@ def narx_output_layer(net, hidden, Z, U, linear_first=False):
     z_lags = [Z[:, n - 1 - k : N - 1 - k] for k in range(n)]
     u_lags = None if U is None else [U[:, n - 1 - k : N - 1 - k] for k in range(n)]
     H = Phi = regressor(z_lags, u_lags)
-    blocks = dict(hidden)
     for k in range(net.narx.n_layers - 1):
-        H = np.tanh(blocks[f"narx.W{k}"] @ H + blocks[f"narx.b{k}"])
+        H = np.tanh(hidden[f"narx.W{k}"] @ H + hidden[f"narx.b{k}"])
     last = net.narx.n_layers - 1
     target = Z[:, n:]
     terms = ([("narx.L", Phi)] if net.narx_linear else []) + (
         [("narx.B", net.bilinear_regressors(Phi))] if net.narx_bilinear and linear_first else [])
+    blocks = {}
     if linear_first and terms:
-        W, _ = _lstsq_affine(np.vstack([R for _, R in terms]).T, target.T)
-        start = 0
+        blocks = _lstsq_blocks(terms, target)
         for name, R in terms:
-            blocks[name] = W[:, start : start + R.shape[0]]
-            start += R.shape[0]
             target = target - blocks[name] @ R
-        W, b = _lstsq_affine(H.T, target.T)
-        blocks[f"narx.W{last}"] = W
-    elif net.narx_linear:
-        # output layer and linear term together: one least-squares problem
-        W, b = _lstsq_affine(np.vstack([H, Phi]).T, target.T)
-        blocks[f"narx.W{last}"], blocks["narx.L"] = W[:, : H.shape[0]], W[:, H.shape[0]:]
-    else:
-        W, b = _lstsq_affine(H.T, target.T)
-        blocks[f"narx.W{last}"] = W
-    blocks[f"narx.b{last}"] = b
+        terms = []
+    # the output layer, with the linear term when it is not fitted first: one problem
+    output = _lstsq_blocks([(f"narx.W{last}", H)] + terms, target, bias=f"narx.b{last}")
+    return {**blocks, **output}
+
+
+def _lstsq_blocks(terms, target, bias=None):
+    """The least-squares fit of ``target`` on the stacked regressors of ``terms``, by block.
+
+    ``terms``: ``(name, R)`` pairs, ``R`` of shape ``(k, N)``; returns ``{name: W}`` with
+    ``W`` of shape ``(m, k)``, and with ``bias`` the intercept under that name (an
+    intercept is fitted either way).
+    """
+    W, b = _lstsq_affine(np.vstack([R for _, R in terms]).T, target.T)
+    blocks, start = {}, 0
+    for name, R in terms:
+        blocks[name] = W[:, start : start + R.shape[0]]
+        start += R.shape[0]
+    if bias is not None:
+        blocks[bias] = b
     return blocks

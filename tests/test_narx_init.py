@@ -56,7 +56,8 @@ def test_a_bilinear_record_is_recovered_exactly_and_leaves_the_mlp_nothing():
     L, B = _true_terms(net)
     Z, U = _bilinear_record(net, L, B)
     assert np.abs(Z).max() < 10 and np.abs(Z[:, -50:]).max() > 1e-2  # bounded and still moving
-    blocks = narx_output_layer(net, narx_hidden_layers(net, np.random.default_rng(2)), Z, U, linear_first=True)
+    hidden = narx_hidden_layers(net, np.random.default_rng(2))
+    blocks = {**hidden, **narx_output_layer(net, hidden, Z, U, linear_first=True)}
     # the fit is exact up to the conditioning of a 25-column least-squares problem
     np.testing.assert_allclose(blocks["narx.L"], L, atol=1e-10)
     np.testing.assert_allclose(blocks["narx.B"], B, atol=1e-10)
@@ -93,6 +94,26 @@ def test_terms_are_the_normal_equations_solution_and_the_mlp_fits_the_residual(l
     # and it differs from the default start, which fits the output layer and L together
     joint = narx_output_layer(net, hidden, Z, U)
     assert np.abs(joint["narx.W1"] - blocks["narx.W1"]).max() > 1e-3
+
+
+@pytest.mark.parametrize("linear, bilinear, linear_first",
+                         [(a, b, c) for a in (False, True) for b in (False, True) for c in (False, True)])
+def test_the_output_fit_returns_the_blocks_it_fits_and_a_refit_changes_only_those(linear, bilinear, linear_first):
+    net = _net(linear, bilinear)
+    rng = np.random.default_rng(6)
+    Z, U = rng.standard_normal((M, 40)), rng.standard_normal((NU, 40))
+    hidden = narx_hidden_layers(net, rng)
+    fitted = {"narx.W1", "narx.b1"} | ({"narx.L"} if linear else set()) | (
+        {"narx.B"} if bilinear and linear_first else set())
+    assert set(narx_output_layer(net, hidden, Z, U, linear_first)) == fitted
+    # the refit of separate training: every other block of w as it was
+    model = sd.DeepDynamicalModel(narx_init="linear-first" if linear_first else "joint")
+    model.net_ = net
+    w = rng.standard_normal(net.layout.size)
+    X = rng.standard_normal((40, D))
+    changed = {k for k, v in net.layout.unpack(model._refit_narx_output(w, X, U.T)).items()
+               if not np.array_equal(v, net.layout.unpack(w)[k])}
+    assert changed == fitted
 
 
 def test_without_structured_terms_it_is_the_default_start():
