@@ -18,8 +18,10 @@ implement three methods on those *features* (PCA scores or raw outputs):
     the initial samples ``X0``, ``U0`` (None when no history is given).
 
 and the two ints ``n_initial_`` (samples of history needed before a prediction) and
-``first_defined(horizon)``. The base class does validation, the output map, shapes
-and the conversion back to pixels, once for all models.
+``first_defined(horizon)``. A model with settings overrides ``_check_settings()``,
+which :meth:`DynamicModel.fit` calls before any work. The base class does
+validation, the output map, shapes and the conversion back to pixels, once for all
+models.
 """
 
 import numbers
@@ -73,6 +75,12 @@ class DynamicModel(BaseEstimator):
     _requires_varying_outputs = True
 
     # -- what subclasses provide ------------------------------------------------------
+    def _check_settings(self):
+        """Validate the settings; :meth:`fit` calls it before any work (the PCA included).
+
+        Raises TypeError or ValueError naming the setting and what it accepts.
+        """
+
     def _fit_features(self, X, U, X_val, U_val, residual, residual_val):  # pragma: no cover - abstract
         raise NotImplementedError
 
@@ -124,12 +132,17 @@ class DynamicModel(BaseEstimator):
 
         Raises
         ------
+        TypeError, ValueError
+            A setting has the wrong type or is out of range (the message names it and
+            what it accepts); checked before any work.
         TypeError
             ``data`` or ``validation_data`` is not an :class:`~sysid_deep.IdData`.
         DataError
             The outputs never change, or ``validation_data`` does not match ``data``
             (outputs, frame shape, inputs).
         """
+        # settings first: a typo such as pca_components="Auto" must not cost a PCA
+        self._check_settings()
         data = _check_iddata(data, "data")
         if data.N < 2:
             raise DataError(f"data has N={data.N} sample, too short to identify dynamics from")
@@ -152,7 +165,7 @@ class DynamicModel(BaseEstimator):
                     "of the simulator, or another part of the recording)", DataWarning,
                 )
         n_pca = self.pca_components
-        if isinstance(n_pca, str):  # "auto" (validated by the subclass): frames only
+        if isinstance(n_pca, str):  # "auto", the one string _check_settings lets through: frames only
             self.pca_ = auto_pca(data) if data.frame_shape is not None else None
         elif n_pca is not None and data.ny > n_pca:
             self.pca_ = PixelPCA(n_pca).fit(data)

@@ -272,7 +272,7 @@ class DeepDynamicalModel(DynamicModel):
 
     # -- fitting --------------------------------------------------------------------
     def _check_settings(self):
-        """Validate the settings; returns the encoder and NARX hidden widths as tuples."""
+        """Validate the settings (before any work: :meth:`DynamicModel.fit` calls it first)."""
         for name, low in (("order", 1), ("latent_dim", 1), ("max_iter", 0), ("loss_horizon", 1),
                           ("n_restarts", 1), ("patience", 1), ("plateau_window", 1), ("n_subsequences", 1),
                           ("resample_every", 1), ("refine_narx", 0)):
@@ -297,13 +297,25 @@ class DeepDynamicalModel(DynamicModel):
         check_flags(self, "early_stopping", "narx_linear", "narx_bilinear", "refine_decoder")
         check_positive(self.denoising, "denoising", allow_zero=True)
         check_positive(self.tol, "tol")
-        return _check_widths(self.hidden, "hidden"), _check_widths(self.narx_hidden, "narx_hidden")
+        for name in ("hidden", "narx_hidden"):
+            _check_widths(getattr(self, name), name)
+
+    def _build(self, n_features):
+        """``(net_, stages_)``: the architecture and the training stages of the (checked)
+        settings, for ``n_features`` encoder inputs; the one builder of fit and load."""
+        if self.narx_bilinear and not self.n_inputs_:
+            raise DataError("narx_bilinear=True needs inputs: its regressors are products of inputs and "
+                            "features, and the data have no u")
+        net = AutoencoderNARX(n_features, self.latent_dim, _check_widths(self.hidden, "hidden"),
+                              _check_widths(self.narx_hidden, "narx_hidden"), int(self.order), self.n_inputs_,
+                              bool(self.narx_linear), bool(self.narx_bilinear))
+        stages = training_stages(self.training, int(self.loss_horizon), bool(self.refine_decoder),
+                                 int(self.refine_narx))
+        return net, stages
 
     def _fit_features(self, X, U, X_val, U_val, residual, residual_val):
-        hidden, narx_hidden = self._check_settings()
-        self.stages_ = training_stages(self.training, int(self.loss_horizon), bool(self.refine_decoder),
-                                      int(self.refine_narx))
-        n, N = int(self.order), X.shape[0]
+        self.net_, self.stages_ = self._build(X.shape[1])
+        net, n, N = self.net_, int(self.order), X.shape[0]
         longest = max(self.stages_, key=lambda s: s.loss_horizon)
         need = n + longest.loss_horizon + 1
         # the setting that asks for the longest horizon, as the user gave it
@@ -326,11 +338,6 @@ class DeepDynamicalModel(DynamicModel):
             self.u_mean_, self.u_scale_ = U.mean(axis=0), scale
         else:
             self.u_mean_, self.u_scale_ = np.zeros(0), np.ones(0)
-        if self.narx_bilinear and not self.n_inputs_:
-            raise DataError("narx_bilinear=True needs inputs: its regressors are products of inputs and "
-                            "features, and the data have no u")
-        self.net_ = net = AutoencoderNARX(X.shape[1], self.latent_dim, hidden, narx_hidden, n, self.n_inputs_,
-                                          bool(self.narx_linear), bool(self.narx_bilinear))
         Us, Us_val = self._scale_u(U), self._scale_u(U_val)
         ae_blocks = pretrain_autoencoder(net, X, slow=self.pretraining == "slow")
         Z0 = net.encoder(net.layout.unpack(net.layout.pack(ae_blocks)), X.T)
@@ -500,11 +507,9 @@ class DeepDynamicalModel(DynamicModel):
         P = lay.unpack(w)
         last = net.narx.n_layers - 1
         hidden = {f"narx.{p}{k}": P[f"narx.{p}{k}"] for k in range(last) for p in "Wb"}
-        linear_first = self.narx_init == "linear-first"
-        narx = narx_output_layer(net, hidden, net.encoder(P, X.T), None if U is None else U.T, linear_first)
-        refit = [f"narx.W{last}", f"narx.b{last}"] + (["narx.L"] if net.narx_linear else []) + (
-            ["narx.B"] if net.narx_bilinear and linear_first else [])
-        return lay.pack({**P, **{k: narx[k] for k in refit}})
+        refit = narx_output_layer(net, hidden, net.encoder(P, X.T), None if U is None else U.T,
+                                  self.narx_init == "linear-first")
+        return lay.pack({**P, **refit})
 
     def _plateau(self, on_validation):
         """``(window, tol)`` of the stopping rule for ``minimize``, or None when it is off."""
@@ -754,14 +759,8 @@ class DeepDynamicalModel(DynamicModel):
         attrs.pop("n_initial_", None)
         attrs["__kinds__"].pop("n_initial_", None)
         super()._set_state(arrays, attrs)
-        hidden, narx_hidden = self._check_settings()
-        self.net_ = AutoencoderNARX(
-            self._feature_dim(),
-            self.latent_dim, hidden, narx_hidden, self.order, self.n_inputs_, bool(self.narx_linear),
-            bool(self.narx_bilinear),
-        )
-        self.stages_ = training_stages(self.training, int(self.loss_horizon), bool(self.refine_decoder),
-                                      int(self.refine_narx))
+        self._check_settings()
+        self.net_, self.stages_ = self._build(self._feature_dim())
         self.stage_results_ = [TrainingResult(**r, stage=st) for r, st in zip(stages, self.stages_)]
         self.training_result_ = self.stage_results_[-1]
 

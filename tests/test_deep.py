@@ -635,3 +635,20 @@ def test_a_record_too_short_for_refine_narx_names_it(bar_data, kw, match):
     train = bar_data[0][:10] if not kw else bar_data[0]
     with pytest.raises(sd.DataError, match=match):
         sd.DeepDynamicalModel(pca_components=6, hidden=(4,), verbose=0, refine_narx=8, **kw).fit(train)
+
+
+@pytest.mark.parametrize("kwargs, exc, match", [
+    ({"pca_components": "Auto"}, ValueError, r"pca_components must be an int >= 1, 'auto' or None, got 'Auto'"),
+    ({"pca_components": 0}, ValueError, "pca_components must be"),
+    ({"pca_components": 6, "max_iter": -1}, ValueError, "max_iter must be"),
+    ({"pca_components": 6, "hidden": "wide"}, TypeError, "hidden entries must be"),
+    ({"pca_components": "auto", "training": "Joint"}, ValueError, r"training must be one of \('joint', 'separate'\)"),
+])
+def test_settings_are_refused_before_the_pca_is_fitted(bar_data, monkeypatch, kwargs, exc, match):
+    def fitted(*args, **kw):
+        raise AssertionError("the PCA was fitted before the settings were checked")
+
+    monkeypatch.setattr(sd.base, "auto_pca", fitted)
+    monkeypatch.setattr(sd.base.PixelPCA, "fit", fitted)
+    with pytest.raises(exc, match=match):
+        sd.DeepDynamicalModel(verbose=0, **kwargs).fit(bar_data[0])

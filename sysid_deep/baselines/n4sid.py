@@ -243,9 +243,6 @@ class N4SID(DynamicModel):
             The data cannot be identified (constant outputs, too few samples for the
             block rows, ``validation_data`` not matching ``data``).
         """
-        # Settings are checked before the base class fits the PCA, so a bad
-        # pca_components is reported under its own name.
-        self._check_settings()
         return super().fit(data, validation_data)
 
     def _expected_shapes(self):
