@@ -38,7 +38,7 @@ from .preprocessing import PixelPCA, auto_pca
 __all__ = ["DynamicModel"]
 
 # a fitted PixelPCA's settings and scalars, saved beside its arrays (JSON)
-_PCA_SCALARS = ("n_components", "svd_solver", "solver_", "n_passes_")
+_PCA_SCALARS = ("n_components", "svd_solver", "solver_", "n_passes_", "total_variance_")
 
 
 class DynamicModel(BaseEstimator):

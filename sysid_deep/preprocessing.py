@@ -94,6 +94,11 @@ class PixelPCA:
     components_ : ndarray, shape (n_components, M)
         Orthonormal principal directions (rows).
     explained_variance_ratio_ : ndarray, shape (n_components,)
+    total_variance_ : float
+        The training outputs' mean squared distance from ``mean_`` (the trace of their
+        covariance, normalised by ``N``): the mean squared truncation residual of the
+        first ``k`` components is ``(1 - explained_variance_ratio_[:k].sum()) *
+        total_variance_``. NaN when rebuilt by :meth:`from_arrays`.
     solver_ : str
         The solver used (``"full"``, ``"gram"`` or ``"subspace"``; ``"auto"`` resolved).
     n_passes_ : int or None
@@ -151,6 +156,9 @@ class PixelPCA:
             self.mean_ = pca.mean_.copy()
             self.components_ = pca.components_.copy()
             self.explained_variance_ratio_ = pca.explained_variance_ratio_.copy()
+            # scikit-learn keeps its total to itself
+            self.total_variance_ = sum(float(np.einsum("ij,ij->", B - self.mean_, B - self.mean_))
+                                       for _, _, B in _blocks(Y)) / shape[0]
         elif solver == "gram":
             self._fit_gram(Y, shape, int(n))
         else:
@@ -198,6 +206,7 @@ class PixelPCA:
         self.mean_ = mean
         self.components_ = np.ascontiguousarray(_sign_fix(V).T)
         self.explained_variance_ratio_ = lam / total
+        self.total_variance_ = float(total) / N
         self.n_passes_ = passes
 
     def _fit_gram(self, Y, shape, k):
@@ -240,6 +249,7 @@ class PixelPCA:
         self.mean_ = mean
         self.components_ = np.ascontiguousarray(V.T)
         self.explained_variance_ratio_ = lam / total
+        self.total_variance_ = float(total) / N
 
     @classmethod
     def from_arrays(cls, mean, components):
@@ -255,12 +265,14 @@ class PixelPCA:
         Returns
         -------
         PixelPCA
-            A fitted PCA; its ``explained_variance_ratio_`` is unknown (NaN).
+            A fitted PCA; its ``explained_variance_ratio_`` and ``total_variance_``
+            are unknown (NaN).
         """
         obj = cls(n_components=int(components.shape[0]))
         obj.mean_ = np.array(mean, dtype=float)
         obj.components_ = np.array(components, dtype=float)
         obj.explained_variance_ratio_ = np.full(obj.n_components, np.nan)
+        obj.total_variance_ = np.nan
         return obj
 
     def _check_fitted(self):
@@ -392,17 +404,14 @@ def auto_pca(Y, ratio=AUTO_RESIDUAL_RATIO, max_components=AUTO_MAX_COMPONENTS, s
     if N < 2:
         raise DataError(f"pca_components='auto' needs at least 2 frames to measure their motion, got N={N}")
     pca = PixelPCA(min(int(max_components), N, M), svd_solver=svd_solver).fit(Y)
-    total = change = 0.0
-    last = None
+    change, last = 0.0, None
     for _, _, B in _blocks(Y):
-        C = B - pca.mean_
-        total += float(np.einsum("ij,ij->", C, C))
         D = np.diff(B, axis=0) if last is None else np.diff(np.vstack([last, B]), axis=0)
         change += float(np.einsum("ij,ij->", D, D))
         last = B[-1:]
     # explained_variance_ratio_ is each direction's share of the total variance, so the
-    # mean residual of k components is (1 - its cumulative sum) * total / N
-    residual = np.maximum(1.0 - np.cumsum(pca.explained_variance_ratio_), 0.0) * total / N
+    # mean residual of k components is (1 - its cumulative sum) * total_variance_
+    residual = np.maximum(1.0 - np.cumsum(pca.explained_variance_ratio_), 0.0) * pca.total_variance_
     ok = np.flatnonzero(residual <= ratio * change / (N - 1))
     k = int(ok[0]) + 1 if ok.size else pca.n_components
     pca.n_components = k

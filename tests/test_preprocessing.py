@@ -46,6 +46,25 @@ def test_streaming_solvers_agree_with_the_exact_svd(N, H, W, solver, monkeypatch
     np.testing.assert_allclose(b.residual(Y), np.sum(R * R, axis=1), atol=1e-13)
 
 
+@pytest.mark.parametrize("solver", ["full", "gram", "subspace"])
+@pytest.mark.parametrize("N, H, W", [(60, 6, 5), (40, 9, 9)])
+def test_the_total_variance_is_the_mean_squared_distance_and_gives_every_truncation_residual(N, H, W, solver,
+                                                                                             monkeypatch, tmp_path):
+    monkeypatch.setattr(preprocessing, "_BLOCK", 7 * H * W)
+    Y = _frames(N, H, W).reshape(N, -1)
+    pca = PixelPCA(8, solver).fit(Y)
+    C = Y - Y.mean(axis=0)
+    assert pca.total_variance_ == pytest.approx(np.sum(C * C) / N, rel=1e-12)
+    # the mean residual of the first k components, from the ratios and the total alone
+    for k in (1, 4, 8):
+        direct = PixelPCA(k, "full").fit(Y).residual(Y).mean()
+        assert (1 - pca.explained_variance_ratio_[:k].sum()) * pca.total_variance_ == pytest.approx(direct, rel=1e-8)
+    # a model saves it with its PCA
+    data = sd.IdData(Y.reshape(N, H, W), np.random.default_rng(0).standard_normal(N), 0.1)
+    model = sd.identify(data, "n4sid", order=1, pca_components=3)
+    assert sd.load(model.save(tmp_path / "m.npz")).pca_.total_variance_ == model.pca_.total_variance_
+
+
 def test_auto_solver_is_exact_for_small_records_and_streams_large_ones(monkeypatch):
     Y = _frames(30, 5, 5).reshape(30, -1)
     assert PixelPCA(4).fit(Y).solver_ == "full"
