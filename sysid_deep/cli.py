@@ -353,9 +353,14 @@ def _cmd_simulate(args):
     return 0
 
 
+#: identify's flags that are settings of the estimator: (flag, setting)
+_SETTINGS = (("max_iter", "max_iter"), ("seed", "random_state"), ("latent_dim", "latent_dim"),
+             ("restarts", "n_restarts"), ("pca_components", "pca_components"))
+
+
 def _cmd_identify(args):
     from .api import identify
-    from .registry import accepts
+    from .registry import DEFAULT, accepts
 
     given = vars(args)  # the method's settings are absent when not given (the method's default)
     orders = given.get("order", [])
@@ -367,31 +372,27 @@ def _cmd_identify(args):
         if value is not None and not selecting:
             raise ValueError(f"--{flag.replace('_', '-')} applies to an order selection: give --order a range "
                              "such as 1:4")
+    for flag, name in (("order", "order"), *_SETTINGS):
+        if flag in given and not accepts(args.method, name):
+            raise ValueError(f"--{flag.replace('_', '-')} does not apply to --method {args.method}")
     data = _load_data(args.data)
     val = _load_data(args.validation) if args.validation else None
-    options = {}
-    for flag, name in (("order", "order"), ("max_iter", "max_iter"), ("seed", "random_state"),
-                       ("latent_dim", "latent_dim"), ("restarts", "n_restarts"), ("pca_components", "pca_components")):
-        if flag in given:
-            if not accepts(args.method, name):
-                raise ValueError(f"--{flag.replace('_', '-')} does not apply to --method {args.method}")
-            options[name] = given[flag]
-    options.pop("order", None)  # the candidates: one is passed on below, several are selected among
+    options = {name: given[flag] for flag, name in _SETTINGS if flag in given}
     if accepts(args.method, "verbose"):
         options["verbose"] = 0 if args.quiet else 1
     facts = []
     if selecting:
         from .selection import select_order
 
+        # every candidate trains as the single identify below would, VAL for early
+        # stopping and the choice among restarts; VAL also scores them
         sel = select_order(data, val, args.method, orders, horizon=args.select_horizon or 1, n_jobs=args.jobs,
-                           **options)
+                           fit_validation_data=val, **options)
         print(sel)
         model = sel.model
         facts.append(f"order {sel.best_order} chosen by validation FIT_{sel.horizon}")
     else:
-        if orders:
-            options["order"] = orders[0]
-        model = identify(data, args.method, validation_data=val, **options)
+        model = identify(data, args.method, orders[0] if orders else DEFAULT, validation_data=val, **options)
     path = model.save(args.output)
     if hasattr(model, "V_P_"):
         facts.append(f"training V_P {model.V_P_:.3f}, V_R {model.V_R_:.3f}")
@@ -418,32 +419,34 @@ def _label(model):
     return model_label(model)
 
 
-def _file_kind(path):
-    """``"data"``, ``"model"`` or None (not a file of the package, or unreadable)."""
+def _read(path):
+    """``(kind, arrays)`` of a file of the package (:func:`sysid_deep.data.read_npz`), or
+    ``(None, None)`` for anything else: missing, not an archive, unreadable."""
     import zipfile
 
-    import numpy as np
-
-    from .data import npz_kind
+    from .data import read_npz
 
     try:
-        if not zipfile.is_zipfile(path):
-            return None
-        with np.load(path, allow_pickle=False) as f:
-            return npz_kind(f.files)
+        if os.path.isfile(path) and zipfile.is_zipfile(path):
+            return read_npz(path)
     except (OSError, ValueError, EOFError, zipfile.BadZipFile):
-        return None
+        pass
+    return None, None
 
 
 def _data_and_models(command, paths, n_models):
     """The data file and the model files among ``paths``, in whatever order they were given.
 
     Each file says what it is (:func:`sysid_deep.data.npz_kind`), so ``compare`` and
-    ``show`` take the data file and the model files in either order. ``n_models`` is
-    the number of models the command takes (None: one or more). Returns the data, the
-    models, and the paths of both.
+    ``show`` take the data file and the model files in either order; each is read
+    once. ``n_models`` is the number of models the command takes (None: one or more).
+    Returns the data, the models, and the paths of both.
     """
-    kinds = [_file_kind(p) for p in paths]
+    from . import io
+    from .data import IdData
+
+    read = {p: _read(p) for p in paths}
+    kinds = [read[p][0] for p in paths]
     for i, kind in enumerate(kinds):
         if kind is None:  # missing or not a file of ours: read in the role still open, whose loader says why
             kinds[i] = "model" if "data" in kinds else "data"
@@ -456,7 +459,13 @@ def _data_and_models(command, paths, n_models):
     problems += [f"none is a {kind} file" for kind, ps in (("data", data), ("model", models)) if not ps]
     if problems:
         raise ValueError(f"{command} takes {wanted} ({usage}): {'; '.join(problems)}")
-    return _load_data(data[0]), [_load_model(p) for p in models], data[0], models
+
+    def built(path, load, build):
+        kind, arrays = read[path]
+        return load(path) if kind is None else build(kind, arrays, path)
+
+    return (built(data[0], _load_data, IdData._from_npz), [built(p, _load_model, io._from_npz) for p in models],
+            data[0], models)
 
 
 def _cmd_compare(args):
@@ -599,11 +608,14 @@ def _build_parser():
     p.add_argument("--order", type=_orders, default=argparse.SUPPRESS, metavar="N|LIST",
                    help="NARX order (deep models, default 2) or state dimension (n4sid, default: from the "
                         "singular values); several, e.g. 1:4 or 1,2,5 (as --horizons), choose one by "
-                        "validation FIT (select_order: each candidate trained on DATA, the smallest order within "
+                        "validation FIT (select_order: each candidate trained on DATA with VAL for early "
+                        "stopping and the choice among restarts, as one identify; the smallest order within "
                         "0.1 points of the best kept and retrained), which needs --validation")
     p.add_argument("-o", "--output", required=True, metavar="MODEL.npz", help="the model file to write")
     p.add_argument("--validation", metavar="VAL.npz",
-                   help="validation data: an independent record for early stopping and the choice among restarts")
+                   help="validation data: an independent record for early stopping and the choice among "
+                        "restarts (without it a deep model trains until its training cost levels off, or "
+                        "--max-iter, and keeps the restart best on the training cost)")
     p.add_argument("--max-iter", type=_nonnegative_int, default=argparse.SUPPRESS, metavar="N",
                    help="training iterations per stage (deep models, default 3000)")
     p.add_argument("--seed", type=_nonnegative_int, default=argparse.SUPPRESS, metavar="S",

@@ -195,6 +195,34 @@ def npz_kind(names):
     return "model" if "__meta__" in names else "data" if "y" in names else None
 
 
+def read_npz(path):
+    """Open a ``.npz`` archive once: what it holds (:func:`npz_kind`) and every array.
+
+    The one reader of the package's files, shared by :meth:`IdData.load`,
+    :func:`sysid_deep.load` and the command line (which learns a file's kind and
+    builds it from the same read).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        A zip archive (the callers check that first, each with its own message).
+
+    Returns
+    -------
+    kind : {"model", "data"} or None
+        As :func:`npz_kind`.
+    arrays : dict of str -> ndarray
+        Every array, read with ``allow_pickle=False``; the file is closed.
+
+    Raises
+    ------
+    OSError, ValueError, EOFError, zipfile.BadZipFile
+        As ``numpy.load`` raises them for an unreadable, truncated or pickled file.
+    """
+    with np.load(os.fspath(path), allow_pickle=False) as f:
+        return npz_kind(f.files), {k: f[k] for k in f.files}
+
+
 def integer_scale(dtype, lo=0, hi=0):
     """The values of integer frames mapped to 0 and 1: the one rule for integer frames.
 
@@ -642,20 +670,23 @@ class IdData:
                 "from_image_folder, from_frames) and save the IdData they return"
             )
         try:
-            with np.load(os.fspath(path), allow_pickle=False) as f:
-                files = set(f.files)
-                kind = npz_kind(files)
-                if kind == "model":
-                    raise DataError(
-                        f"{path} is a sysid_deep model file, not data: read it with sysid_deep.load")
-                if kind is None:
-                    raise DataError(f"{path} holds no array 'y' (found {sorted(files)})")
-                meta = json.loads(str(f["meta"])) if "meta" in files else {}
-                y, u = f["y"], (f["u"] if "u" in files else None)
+            kind, arrays = read_npz(path)
         except (OSError, ValueError, EOFError) as exc:
-            if isinstance(exc, DataError):
-                raise
             raise DataError(f"cannot read data file {path}: {exc}") from None
+        return cls._from_npz(kind, arrays, path)
+
+    @classmethod
+    def _from_npz(cls, kind, arrays, path):
+        """The data of a :func:`read_npz` result (``path`` names the file in errors)."""
+        if kind == "model":
+            raise DataError(f"{path} is a sysid_deep model file, not data: read it with sysid_deep.load")
+        if kind is None:
+            raise DataError(f"{path} holds no array 'y' (found {sorted(arrays)})")
+        try:
+            meta = json.loads(str(arrays["meta"])) if "meta" in arrays else {}
+        except ValueError as exc:
+            raise DataError(f"cannot read data file {path}: {exc}") from None
+        y, u = arrays["y"], arrays.get("u")
         if "Ts" not in meta and np.ndim(y) == 3:
             raise DataError(
                 f"{path} holds frames but no sample time (no sysid_deep metadata): build the data "

@@ -17,7 +17,7 @@ import numpy as np
 from sklearn.utils.validation import check_is_fitted
 
 from .checks import check_path, check_save_path
-from .data import npz_kind, write_npz_atomic
+from .data import read_npz, write_npz_atomic
 from .exceptions import ModelFormatError
 from .registry import METHODS, class_from_key, class_key
 
@@ -128,20 +128,25 @@ def load(path):
     if not zipfile.is_zipfile(path):
         raise ModelFormatError(f"{path} is not a sysid_deep model file (not an .npz archive, or truncated)")
     try:
-        with np.load(path, allow_pickle=False) as f:
-            kind = npz_kind(f.files)
-            if kind != "model":
-                if kind == "data":  # what IdData.save writes: the arguments swapped, as a rule
-                    raise ModelFormatError(
-                        f"{path} is a data file (arrays {sorted(f.files)}), not a model: read it with "
-                        "sysid_deep.IdData.load, or identify a model from it first")
-                raise ModelFormatError(f"{path} is not a sysid_deep model file (no metadata)")
-            meta = json.loads(str(f["__meta__"]))
-            arrays = {k[2:]: f[k] for k in f.files if k.startswith("a:")}
-    except ModelFormatError:
-        raise
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile, json.JSONDecodeError, KeyError) as exc:
+        kind, arrays = read_npz(path)
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
         raise ModelFormatError(f"{path} is not a readable sysid_deep model file: {exc}") from None
+    return _from_npz(kind, arrays, path)
+
+
+def _from_npz(kind, arrays, path):
+    """The model of a :func:`~sysid_deep.data.read_npz` result (``path`` names the file in errors)."""
+    if kind != "model":
+        if kind == "data":  # what IdData.save writes: the arguments swapped, as a rule
+            raise ModelFormatError(
+                f"{path} is a data file (arrays {sorted(arrays)}), not a model: read it with "
+                "sysid_deep.IdData.load, or identify a model from it first")
+        raise ModelFormatError(f"{path} is not a sysid_deep model file (no metadata)")
+    try:
+        meta = json.loads(str(arrays["__meta__"]))
+    except ValueError as exc:
+        raise ModelFormatError(f"{path} is not a readable sysid_deep model file: {exc}") from None
+    arrays = {k[2:]: v for k, v in arrays.items() if k.startswith("a:")}
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         fmt = meta.get("format") if isinstance(meta, dict) else None
         raise ModelFormatError(f"{path} is not a sysid_deep model file (format {fmt!r})")

@@ -115,10 +115,10 @@ def _check_grid(grid):
     return out
 
 
-def _squared_errors(method, params, options, train, val, horizons):
+def _squared_errors(method, params, options, train, fit_val, val, horizons):
     # runs in a worker: returns the fitted model's first scored step and the squared
     # error of every validation step at every horizon, cheap to send back
-    model = make_estimator(method, **params, **options).fit(train)
+    model = make_estimator(method, **params, **options).fit(train, validation_data=fit_val)
     first = max(model.first_defined(p) for p in horizons)
     err = np.full((val.N, len(horizons)), np.nan)
     for j, p in enumerate(horizons):
@@ -128,7 +128,7 @@ def _squared_errors(method, params, options, train, val, horizons):
 
 
 def select(data, validation_data, method="joint", grid=None, *, horizons=(1,), n_jobs=None, tol=0.1,
-           refit=True, **options):
+           refit=True, fit_validation_data=None, **options):
     """Choose a method's settings by validation FIT, fitting a grid of candidates in parallel.
 
     Parameters
@@ -152,6 +152,15 @@ def select(data, validation_data, method="joint", grid=None, *, horizons=(1,), n
         candidate often gains only hundredths of a point by fitting noise.
     refit : bool, default True
         Refit the chosen candidate on ``data`` and return it as ``model``.
+    fit_validation_data : IdData, optional
+        Handed to every candidate's fit and to the refit as
+        :func:`~sysid_deep.identify`'s ``validation_data``: the deep models stop early
+        on it and choose among their restarts by it, each candidate trained as one
+        ``identify(data, validation_data=...)`` would be (``validation_data`` itself
+        is a natural choice: the CLI's ``--order`` range passes it). None (default):
+        the candidates are fitted on ``data`` alone, so a deep candidate trains to the
+        plateau of its training cost (or ``max_iter``) and keeps the restart best on
+        the training cost; ``validation_data`` then only scores them.
     **options
         Settings shared by every candidate (e.g. ``max_iter``, ``random_state``,
         ``verbose``, ``pca_components``).
@@ -164,8 +173,8 @@ def select(data, validation_data, method="joint", grid=None, *, horizons=(1,), n
     Raises
     ------
     TypeError
-        ``data`` or ``validation_data`` is not an :class:`~sysid_deep.IdData`,
-        ``horizons`` is not an iterable of ints, ``tol`` is not a real number, or a
+        ``data``, ``validation_data`` or ``fit_validation_data`` is not an
+        :class:`~sysid_deep.IdData`, ``horizons`` is not an iterable of ints, ``tol`` is not a real number, or a
         setting is given both in ``grid`` and as an option.
     ValueError
         ``tol`` is negative or not finite.
@@ -180,7 +189,10 @@ def select(data, validation_data, method="joint", grid=None, *, horizons=(1,), n
     """
     from joblib import Parallel, delayed
 
-    for name, d in (("data", data), ("validation_data", validation_data)):
+    records = [("data", data), ("validation_data", validation_data)]
+    if fit_validation_data is not None:
+        records.append(("fit_validation_data", fit_validation_data))
+    for name, d in records:
         if not isinstance(d, IdData):
             raise TypeError(f"{name} must be a sysid_deep.IdData, got {type(d).__name__}")
     grid = _check_grid(grid)
@@ -197,7 +209,8 @@ def select(data, validation_data, method="joint", grid=None, *, horizons=(1,), n
     for c in candidates:  # unknown or invalid settings fail here, not in a worker
         make_estimator(method, **c, **options)
     results = Parallel(n_jobs=n_jobs)(
-        delayed(_squared_errors)(method, c, options, data, validation_data, horizons) for c in candidates
+        delayed(_squared_errors)(method, c, options, data, fit_validation_data, validation_data, horizons)
+        for c in candidates
     )
     t0 = max(first for first, _ in results)
     if t0 >= validation_data.N:
@@ -207,7 +220,8 @@ def select(data, validation_data, method="joint", grid=None, *, horizons=(1,), n
     # FIT_p = 100 (1 - RMS error) over the common steps t0.., as metrics.fit_percent
     fit = np.array([100.0 * (1.0 - np.sqrt(err[t0:].sum(axis=0) / (err[t0:].shape[0] * M))) for _, err in results])
     best = choose(fit.mean(axis=1), tol)
-    model = make_estimator(method, **candidates[best], **options).fit(data) if refit else None
+    model = (make_estimator(method, **candidates[best], **options).fit(data, validation_data=fit_validation_data)
+             if refit else None)
     return Selection(candidates, fit, best, horizons, t0, model)
 
 
@@ -297,7 +311,7 @@ class OrderSelection(Selection):
 
 
 def select_order(data, validation_data, method="n4sid", orders=range(1, 11), *, horizon=1, n_jobs=None,
-                 tol=0.1, refit=True, **options):
+                 tol=0.1, refit=True, fit_validation_data=None, **options):
     """Choose a model order by validation FIT, fitting the candidates in parallel.
 
     The one-setting case of :func:`select`: ``select(data, validation_data, method,
@@ -320,6 +334,10 @@ def select_order(data, validation_data, method="n4sid", orders=range(1, 11), *, 
         orders often gain only hundredths of a point by fitting noise.
     refit : bool, default True
         Refit the chosen order on ``data`` and return it as ``model``.
+    fit_validation_data : IdData, optional
+        Handed to every fit as ``validation_data`` (early stopping and the choice
+        among restarts of the deep models); None fits on ``data`` alone (as in
+        :func:`select`).
     **options
         Other settings of the estimator (e.g. ``pca_components``, ``max_iter``).
 
@@ -347,4 +365,5 @@ def select_order(data, validation_data, method="n4sid", orders=range(1, 11), *, 
     if not accepts(method, "order"):
         raise TypeError(f"method={method!r} takes no order (it has no model order)")
     return OrderSelection(select(data, validation_data, method, {"order": orders}, horizons=(horizon,),
-                                 n_jobs=n_jobs, tol=tol, refit=refit, **options))
+                                 n_jobs=n_jobs, tol=tol, refit=refit, fit_validation_data=fit_validation_data,
+                                 **options))

@@ -414,6 +414,30 @@ def test_identify_selects_the_order_on_validation_data(work, capsys):
     assert sd.load(work / "sel4.npz").order_ == expected.best_order
 
 
+@pytest.mark.filterwarnings("ignore::sysid_deep.ConvergenceWarning")
+def test_an_order_range_trains_deep_candidates_with_the_validation_record(work, capsys):
+    assert cli.main(["identify", str(work / "train.npz"), "--order", "1:2", "--validation", str(work / "val.npz"),
+                     "--max-iter", "10", "--restarts", "2", "--seed", "0", "-q", "-o", str(work / "dsel.npz")]) == 0
+    model = sd.load(work / "dsel.npz")
+    # early stopping and the choice among restarts saw the validation record, as a single identify's
+    assert np.isfinite(model.training_result_.validation_cost)
+    train, val = sd.IdData.load(work / "train.npz"), sd.IdData.load(work / "val.npz")
+    direct = sd.identify(train, "joint", order=model.order, validation_data=val, max_iter=10, n_restarts=2,
+                         random_state=0, verbose=0)
+    assert np.array_equal(model.params_, direct.params_)
+    capsys.readouterr()
+
+
+def test_compare_reads_each_file_once(work, identified, capsys, monkeypatch):
+    opened = []
+    load = np.load
+    monkeypatch.setattr(np, "load", lambda path, *a, **k: opened.append(os.fspath(path)) or load(path, *a, **k))
+    files = [str(work / n) for n in ("val.npz", "naive.npz", "joint.npz")]
+    assert cli.main(["compare", *files, "--horizons", "1"]) == 0
+    assert sorted(opened) == sorted(files)
+    capsys.readouterr()
+
+
 @pytest.mark.parametrize("argv, words", [
     (["--order", "1:3"], ["--order with 3 candidates (1:3)", "--validation VAL.npz"]),
     (["--order", "3:1"], ["argument --order", "3:1 runs backwards"]),

@@ -66,6 +66,27 @@ def test_select_searches_every_combination_of_a_deep_grid(bar_data):
     assert sel.best_index == 0 and sel.model is None and np.all(np.isfinite(sel.fit))
 
 
+@pytest.mark.filterwarnings("ignore::sysid_deep.ConvergenceWarning")
+def test_deep_candidates_train_with_the_fit_validation_record_as_identify_would(bar_data):
+    train, val = bar_data
+    kw = dict(pca_components=8, hidden=(6,), narx_hidden=(4,), max_iter=40, n_restarts=2, patience=3,
+              random_state=0, verbose=0)
+    sel = sd.select_order(train, val, "joint", [1, 2], n_jobs=1, tol=1e9, fit_validation_data=val, **kw)
+    # each candidate is the model identify trains with validation_data (early stopping, restarts)
+    for j, n in enumerate([1, 2]):
+        direct = sd.identify(train, "joint", order=n, validation_data=val, **kw)
+        P = direct.predict(val, 1).reshape(val.N, -1)[sel.t0:]
+        assert sel.fit[j] == pytest.approx(sd.fit_percent(val.Y[sel.t0:], P), abs=1e-10)
+        if n == sel.best_order:  # and so is the refit
+            assert np.array_equal(sel.model.params_, direct.params_)
+    assert np.isfinite(sel.model.training_result_.validation_cost)
+    # without it the candidates are fitted on the training record alone
+    plain = sd.select_order(train, val, "joint", [1], n_jobs=1, **kw)
+    assert np.isnan(plain.model.training_result_.validation_cost)
+    with pytest.raises(TypeError, match="fit_validation_data must be a sysid_deep.IdData, got ndarray"):
+        sd.select_order(train, val, "joint", [1], fit_validation_data=val.Y, **kw)
+
+
 @pytest.mark.parametrize("kwargs, exc, match", [
     ({"grid": {}}, TypeError, "grid must be a non-empty dict"),
     ({"grid": {"order": []}}, sd.DataError, r"grid\['order'\] must hold"),
