@@ -300,7 +300,8 @@ class DynamicModel(BaseEstimator):
 
         See Also
         --------
-        sysid_deep.load : Read the file back.
+        sysid_deep.load : Read the file back (in this version or a later one; an
+            earlier version without one of the model's settings refuses the file).
         """
         from .io import save
 

@@ -419,36 +419,26 @@ def _label(model):
     return model_label(model)
 
 
-def _read(path):
-    """``(kind, arrays)`` of a file of the package (:func:`sysid_deep.data.read_npz`), or
-    ``(None, None)`` for anything else: missing, not an archive, unreadable."""
-    import zipfile
-
-    from .data import read_npz
-
-    try:
-        if os.path.isfile(path) and zipfile.is_zipfile(path):
-            return read_npz(path)
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile):
-        pass
-    return None, None
-
-
 def _data_and_models(command, paths, n_models):
     """The data file and the model files among ``paths``, in whatever order they were given.
 
-    Each file says what it is (:func:`sysid_deep.data.npz_kind`), so ``compare`` and
-    ``show`` take the data file and the model files in either order; each is read
-    once. ``n_models`` is the number of models the command takes (None: one or more).
+    Each file says what it is (:func:`sysid_deep.io.read`, which opens it once), so
+    ``compare`` and ``show`` take the data file and the model files in either order.
+    ``n_models`` is the number of models the command takes (None: one or more).
     Returns the data, the models, and the paths of both.
     """
-    from . import io
     from .data import IdData
+    from .io import read
 
-    read = {p: _read(p) for p in paths}
-    kinds = [read[p][0] for p in paths]
+    read_ = {}
+    for p in paths:
+        try:
+            read_[p] = read(p)
+        except _USER_ERRORS:  # missing or not a file of ours: given the role still open below
+            read_[p] = None
+    kinds = [None if read_[p] is None else "data" if isinstance(read_[p], IdData) else "model" for p in paths]
     for i, kind in enumerate(kinds):
-        if kind is None:  # missing or not a file of ours: read in the role still open, whose loader says why
+        if kind is None:
             kinds[i] = "model" if "data" in kinds else "data"
     data = [p for p, k in zip(paths, kinds) if k == "data"]
     models = [p for p, k in zip(paths, kinds) if k == "model"]
@@ -460,12 +450,10 @@ def _data_and_models(command, paths, n_models):
     if problems:
         raise ValueError(f"{command} takes {wanted} ({usage}): {'; '.join(problems)}")
 
-    def built(path, load, build):
-        kind, arrays = read[path]
-        return load(path) if kind is None else build(kind, arrays, path)
+    def loaded(path, load):  # a file that did not read is read again by its role's loader, which says why
+        return read_[path] if read_[path] is not None else load(path)
 
-    return (built(data[0], _load_data, IdData._from_npz), [built(p, _load_model, io._from_npz) for p in models],
-            data[0], models)
+    return loaded(data[0], _load_data), [loaded(p, _load_model) for p in models], data[0], models
 
 
 def _cmd_compare(args):

@@ -196,11 +196,11 @@ def npz_kind(names):
 
 
 def read_npz(path):
-    """Open a ``.npz`` archive once: what it holds (:func:`npz_kind`) and every array.
+    """Read every array of a ``.npz`` archive at once, and close it.
 
-    The one reader of the package's files, shared by :meth:`IdData.load`,
-    :func:`sysid_deep.load` and the command line (which learns a file's kind and
-    builds it from the same read).
+    The one reader of the package's files: :meth:`IdData.load`,
+    :func:`sysid_deep.load` and :func:`sysid_deep.io.read` build from what it
+    returns, and :func:`npz_kind` says which of them it is.
 
     Parameters
     ----------
@@ -209,10 +209,8 @@ def read_npz(path):
 
     Returns
     -------
-    kind : {"model", "data"} or None
-        As :func:`npz_kind`.
-    arrays : dict of str -> ndarray
-        Every array, read with ``allow_pickle=False``; the file is closed.
+    dict of str -> ndarray
+        Every array, read with ``allow_pickle=False``.
 
     Raises
     ------
@@ -220,7 +218,7 @@ def read_npz(path):
         As ``numpy.load`` raises them for an unreadable, truncated or pickled file.
     """
     with np.load(os.fspath(path), allow_pickle=False) as f:
-        return npz_kind(f.files), {k: f[k] for k in f.files}
+        return {k: f[k] for k in f.files}
 
 
 def integer_scale(dtype, lo=0, hi=0):
@@ -670,14 +668,35 @@ class IdData:
                 "from_image_folder, from_frames) and save the IdData they return"
             )
         try:
-            kind, arrays = read_npz(path)
+            arrays = read_npz(path)
         except (OSError, ValueError, EOFError) as exc:
             raise DataError(f"cannot read data file {path}: {exc}") from None
-        return cls._from_npz(kind, arrays, path)
+        return cls.from_npz(arrays, path)
 
     @classmethod
-    def _from_npz(cls, kind, arrays, path):
-        """The data of a :func:`read_npz` result (``path`` names the file in errors)."""
+    def from_npz(cls, arrays, path="the arrays"):
+        """Build the data from the arrays of a data file, as :meth:`load` does.
+
+        Parameters
+        ----------
+        arrays : mapping of str -> ndarray
+            What :func:`read_npz` returns for a file written by :meth:`save`: ``y``,
+            optionally ``u`` and ``meta`` (JSON: ``Ts``, names).
+        path : str, optional
+            Names the file in error messages.
+
+        Returns
+        -------
+        IdData
+            The data.
+
+        Raises
+        ------
+        DataError
+            The arrays are a model's, have no ``y``, unreadable metadata, or frames
+            without a sample time.
+        """
+        kind = npz_kind(arrays)
         if kind == "model":
             raise DataError(f"{path} is a sysid_deep model file, not data: read it with sysid_deep.load")
         if kind is None:

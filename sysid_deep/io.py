@@ -4,11 +4,17 @@ Loading never executes code from the file: the class is looked up in the fixed t
 :data:`sysid_deep.registry.METHODS`, settings and fitted scalars come from JSON, arrays are
 read with ``allow_pickle=False``. Files are versioned; a file from another format
 version, a truncated or corrupt file, or a file that is not a model raises
-:class:`~sysid_deep.exceptions.ModelFormatError`. Writing is atomic: the file is
+:class:`~sysid_deep.exceptions.ModelFormatError`. Compatibility runs one way: a
+file loads in the version that wrote it and in every later one (settings and fitted
+attributes added since take the values that reproduce the older model), never in an
+earlier version that lacks one of its settings, which is refused by name rather than
+dropped, since a setting changes what the model computes (docs/design.md, "Model
+files"). Writing is atomic: the file is
 written under a temporary name in the target folder and renamed, so an interrupted
 save never leaves a half-written file under the final name.
 """
 
+import inspect
 import json
 import os
 import zipfile
@@ -17,11 +23,11 @@ import numpy as np
 from sklearn.utils.validation import check_is_fitted
 
 from .checks import check_path, check_save_path
-from .data import read_npz, write_npz_atomic
+from .data import IdData, npz_kind, read_npz, write_npz_atomic
 from .exceptions import ModelFormatError
 from .registry import METHODS, class_from_key, class_key
 
-__all__ = ["save", "load", "FORMAT", "FORMAT_VERSION"]
+__all__ = ["save", "load", "read", "FORMAT", "FORMAT_VERSION"]
 
 #: The ``format`` field of a model file's metadata.
 FORMAT = "sysid_deep.model"
@@ -79,6 +85,11 @@ def save(model, path):
         ``model`` is not one of the package's estimators, or ``path`` is not a path.
     FileNotFoundError
         The folder of ``path`` does not exist.
+
+    Notes
+    -----
+    The file loads in this version and every later one; an earlier version that
+    lacks one of the model's settings refuses it (see :func:`load`).
     """
     check_is_fitted(model)
     path = check_save_path(path, "the model ")
@@ -114,28 +125,75 @@ def load(path):
     Raises
     ------
     ModelFormatError
-        Not a model file, another format version, or a truncated or corrupt file.
+        Not a model file, another format version, a truncated or corrupt file, or a
+        file written by a later version with a setting this version does not have.
+    FileNotFoundError
+        No such file.
+    TypeError
+        ``path`` is not a path.
+
+    Notes
+    -----
+    Files of earlier versions load (their predictions unchanged: the test suite
+    keeps such files); files of later versions load only while every setting they
+    hold exists here. A setting this version lacks is refused by name, not
+    dropped: the model it describes may compute something this version cannot.
+    """
+    path = check_path(path)
+    return _from_npz(_read_archive(path, "model"), path)
+
+
+def read(path):
+    """Read a file of the package, whatever it holds: data or a fitted model.
+
+    The file is opened once; :func:`~sysid_deep.data.npz_kind` of its arrays says
+    which it is (the command line's ``compare`` and ``show`` take their files in
+    either order this way).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        A file written by :meth:`IdData.save <sysid_deep.IdData.save>` or :func:`save`.
+
+    Returns
+    -------
+    IdData or DynamicModel
+        The data, or the fitted model (as :func:`load` returns it).
+
+    Raises
+    ------
+    ModelFormatError
+        Neither (as :func:`load` says it), or a model file that does not load.
+    DataError
+        A data file that does not load (as :meth:`IdData.load <sysid_deep.IdData.load>`).
     FileNotFoundError
         No such file.
     TypeError
         ``path`` is not a path.
     """
     path = check_path(path)
+    arrays = _read_archive(path, "data or model")
+    return IdData.from_npz(arrays, path) if npz_kind(arrays) == "data" else _from_npz(arrays, path)
+
+
+def _read_archive(path, what):
+    """The arrays of the archive at ``path`` (:func:`~sysid_deep.data.read_npz`), or an
+    error naming the ``what`` file expected."""
     if not os.path.exists(path):
-        raise FileNotFoundError(f"no model file at {path!r}")
+        raise FileNotFoundError(f"no {what} file at {path!r}")
     if os.path.isdir(path):
-        raise ModelFormatError(f"{path} is a folder, not a sysid_deep model file")
+        raise ModelFormatError(f"{path} is a folder, not a sysid_deep {what} file")
     if not zipfile.is_zipfile(path):
-        raise ModelFormatError(f"{path} is not a sysid_deep model file (not an .npz archive, or truncated)")
+        raise ModelFormatError(f"{path} is not a sysid_deep {what} file (not an .npz archive, or truncated)")
     try:
-        kind, arrays = read_npz(path)
+        return read_npz(path)
     except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
-        raise ModelFormatError(f"{path} is not a readable sysid_deep model file: {exc}") from None
-    return _from_npz(kind, arrays, path)
+        raise ModelFormatError(f"{path} is not a readable sysid_deep {what} file: {exc}") from None
 
 
-def _from_npz(kind, arrays, path):
-    """The model of a :func:`~sysid_deep.data.read_npz` result (``path`` names the file in errors)."""
+def _from_npz(arrays, path):
+    """The model of the arrays of a model file (``path`` names the file in errors)."""
+    kind = npz_kind(arrays)
     if kind != "model":
         if kind == "data":  # what IdData.save writes: the arguments swapped, as a rule
             raise ModelFormatError(
@@ -164,6 +222,13 @@ def _from_npz(kind, arrays, path):
         params = _from_json(meta["params"])
         if not isinstance(params, dict):
             raise TypeError(f"settings must be a mapping, got {type(params).__name__}")
+        unknown = sorted(set(params) - set(inspect.signature(cls).parameters))
+        if unknown:
+            # not dropped: a setting this version lacks changes what the model computes
+            raise ModelFormatError(
+                f"{path} holds {name} settings this version of sysid_deep does not have: {', '.join(unknown)}. "
+                "A model file loads in the version that wrote it and in later ones, not in earlier ones "
+                "(a file of a later version that added a setting); load it with that version or a later one")
         model = cls(**params)
     except (KeyError, TypeError) as exc:
         raise ModelFormatError(f"{path} holds unusable {name} settings: {exc}") from None

@@ -311,7 +311,8 @@ def _rewrite(path, out, meta=None, drop=()):
 
 def test_damaged_files_give_clear_errors(models, tmp_path):
     path = models["joint"].save(tmp_path / "m.npz")
-    raw = open(path, "rb").read()
+    with open(path, "rb") as f:
+        raw = f.read()
     with np.load(path) as f:
         meta = json.loads(str(f["__meta__"]))
     cases = {}
@@ -337,7 +338,14 @@ def test_damaged_files_give_clear_errors(models, tmp_path):
     _rewrite(path, tmp_path / "noparams.npz", drop=("a:params_",))
     cases["noparams.npz"] = r"holds an incomplete DeepDynamicalModel: 'params_'"
     _rewrite(path, tmp_path / "settings.npz", {**meta, "params": {"__dict__": [["hiddn", 3]]}})
-    cases["settings.npz"] = r"holds unusable DeepDynamicalModel settings"
+    cases["settings.npz"] = r"holds DeepDynamicalModel settings this version of sysid_deep does not have: hiddn\."
+    # a file of a later version that added a setting: refused, not loaded without it (docs/design.md)
+    later = meta["params"]["__dict__"] + [["narx_trilinear", False], ["annealing", 0.5]]
+    _rewrite(path, tmp_path / "later.npz", {**meta, "params": {"__dict__": later}})
+    cases["later.npz"] = (r"settings this version of sysid_deep does not have: annealing, narx_trilinear\. A model "
+                          r"file loads in the version that wrote it and in later ones, not in earlier ones")
+    _rewrite(path, tmp_path / "badparams.npz", {**meta, "params": [1, 2]})
+    cases["badparams.npz"] = r"holds unusable DeepDynamicalModel settings: settings must be a mapping, got list"
     np.savez(tmp_path / "short.npz", __meta__=np.array(json.dumps(meta)),
              **{"a:params_": np.zeros(3)})
     cases["short.npz"] = r"holds an incomplete DeepDynamicalModel"
