@@ -25,6 +25,7 @@ __all__ = [
     "check_flags",
     "check_horizon",
     "check_random_state",
+    "check_real_array",
     "check_path",
     "check_save_path",
     "numbered_labels",
@@ -267,6 +268,43 @@ def check_random_state(value, name="random_state"):
     if not ok:
         raise TypeError(f"{name} must be None, a non-negative int or a numpy Generator, got {value!r}")
     return value
+
+
+def check_real_array(value, name, copy=False):
+    """Check an array of real numbers and return it as float64.
+
+    Complex values would lose their imaginary part, strings and dates would be parsed
+    or reinterpreted: they are refused rather than converted silently. Shape and
+    finiteness are the caller's to check (each says what to do about a NaN).
+
+    Parameters
+    ----------
+    value : array_like
+        The values to check.
+    name : str
+        The argument's name, for the message.
+    copy : bool, default False
+        Always return a new array (else ``value`` itself when it is a float64 array).
+
+    Returns
+    -------
+    ndarray
+        ``value`` as float64.
+
+    Raises
+    ------
+    TypeError
+        ``value`` is None, a string, a mapping, or not numeric real values.
+    """
+    if value is None or isinstance(value, (str, bytes, dict)):
+        raise TypeError(f"{name} must be a numeric array, got {type(value).__name__}")
+    try:
+        raw = np.asarray(value)
+        if raw.dtype.kind in "cUSMmV":
+            raise TypeError(f"dtype {raw.dtype}")
+        return np.array(raw, dtype=np.float64, copy=True) if copy else np.asarray(raw, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise TypeError(f"{name} must be a numeric array of real values: {exc}") from None
 
 
 def check_path(path, name="path", what="file name"):

@@ -13,7 +13,7 @@ import zipfile
 
 import numpy as np
 
-from .checks import check_path, check_save_path
+from .checks import check_path, check_real_array, check_save_path
 from .exceptions import DataError, DataWarning, warn_external
 
 __all__ = ["IdData", "as_float_array", "write_npz_atomic"]
@@ -51,17 +51,7 @@ def as_float_array(x, name, ndim=None, allow_none=False):
         if allow_none:
             return None
         raise TypeError(f"{name} must be an array, got None")
-    if isinstance(x, (str, bytes, dict)):
-        raise TypeError(f"{name} must be a numeric array, got {type(x).__name__}")
-    try:
-        raw = np.asarray(x)
-        # complex values would lose their imaginary part, strings and dates would be
-        # parsed or reinterpreted: refuse them rather than convert silently
-        if raw.dtype.kind in "cUSMmV":
-            raise TypeError(f"dtype {raw.dtype}")
-        arr = np.array(raw, dtype=np.float64, copy=True)
-    except (TypeError, ValueError) as exc:
-        raise TypeError(f"{name} must be a numeric array of real values: {exc}") from None
+    arr = check_real_array(x, name, copy=True)
     if ndim is not None:
         allowed = (ndim,) if isinstance(ndim, int) else tuple(ndim)
         if arr.ndim not in allowed:

@@ -7,26 +7,15 @@ choose the time indices explicitly and every model is scored on the same ones.
 
 import numpy as np
 
+from .checks import check_real_array
 from .exceptions import DataError
 
 __all__ = ["fit_percent", "nrmse_fit", "log_mse"]
 
 
-def _real(x, name):
-    if x is None or isinstance(x, (str, bytes, dict)):
-        raise TypeError(f"{name} must be a numeric array, got {type(x).__name__}")
-    try:
-        raw = np.asarray(x)
-        if raw.dtype.kind in "cUSMmV":
-            raise TypeError(f"dtype {raw.dtype}")
-        return np.asarray(raw, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise TypeError(f"{name} must be a numeric array of real values: {exc}") from None
-
-
 def _pair(y, yhat):
-    y = _real(y, "y")
-    yhat = _real(yhat, "yhat")
+    y = check_real_array(y, "y")
+    yhat = check_real_array(yhat, "yhat")
     if y.shape != yhat.shape:
         raise DataError(f"y and yhat must have the same shape, got {y.shape} and {yhat.shape}")
     if y.ndim == 0 or y.shape[0] == 0:

@@ -340,3 +340,26 @@ def test_no_assert_statements_in_the_package():
                     tree = ast.parse(fh.read(), path)
                 found += [f"{os.path.relpath(path, root)}:{n.lineno}" for n in ast.walk(tree) if isinstance(n, ast.Assert)]
     assert not found, f"assert statements in the package: {found}"
+
+
+@pytest.mark.parametrize("bad, match", [
+    (None, "x must be a numeric array, got NoneType"), ("1.5", "x must be a numeric array, got str"),
+    ({"a": 1}, "x must be a numeric array, got dict"), (np.ones(2) * 1j, "real values: dtype complex128"),
+    (np.array(["a"]), "real values: dtype <U1"), (np.array(["2020-01-01"], dtype="datetime64[D]"), "datetime64"),
+    ([[1, 2], [3]], "x must be a numeric array of real values"),
+])
+def test_check_real_array_refuses_what_would_be_converted_silently(bad, match):
+    from sysid_deep.checks import check_real_array
+
+    with pytest.raises(TypeError, match=re.escape(match) if "<" in match else match):
+        check_real_array(bad, "x")
+
+
+def test_check_real_array_copies_only_when_asked():
+    from sysid_deep.checks import check_real_array
+
+    x, ints = np.arange(4.0), np.arange(4)
+    assert check_real_array(x, "x") is x
+    assert not np.shares_memory(check_real_array(x, "x", copy=True), x)
+    out = check_real_array(ints, "x")
+    assert out.dtype == np.float64 and np.array_equal(out, ints)
