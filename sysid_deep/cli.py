@@ -18,8 +18,10 @@ same lines close ``sysid-deep --help``:
     $ sysid-deep show test.npz joint.npz -o joint.png --t 100
     $ sysid-deep reproduce pendulum --quick
 
-``--order 1:10`` (MATLAB's ``n4sid(data, 1:10)``) trains every order and keeps the one
-best on the validation record (:func:`sysid_deep.select_order`), printing the table;
+``--order 1:10`` (MATLAB's ``n4sid(data, 1:10)``) trains every order, with the
+validation record for early stopping and the choice among restarts as a single
+``identify --validation`` would, and keeps the one best on that record
+(:func:`sysid_deep.select_order`), printing the table;
 ``--pca-components N|auto|none`` sets the output map. ``compare`` and ``show`` take
 the data file first, then the models (MATLAB's ``compare(data, sys)``); each file says
 what it is, so the other order works too.
