@@ -28,9 +28,14 @@ PKG = "sysid_deep"
 DESIGN = os.path.join(os.path.dirname(ROOT), "docs", "design.md")
 
 
+def _read(path):
+    with open(path, encoding="utf-8") as f:
+        return f.read()
+
+
 def _layers():
     """``{module: layer number}`` from the layer table of docs/design.md."""
-    text = open(DESIGN, encoding="utf-8").read()
+    text = _read(DESIGN)
     section = text.split("\n## Layers\n", 1)[1].split("\n## ", 1)[0]
     layers = {}
     for row in re.findall(r"^\| (\d+) [^|]*\| ([^|]*) \|", section, flags=re.M):
@@ -84,7 +89,7 @@ def _resolve(target, names):
 def _imports(name):
     path, is_pkg = MODULES[name]
     package = name if is_pkg else name.rpartition(".")[0]
-    tree = ast.parse(open(path, encoding="utf-8").read(), path)
+    tree = ast.parse(_read(path), path)
     deps = set()
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
@@ -185,7 +190,7 @@ def _private_imports(name):
     path, is_pkg = MODULES[name]
     package = name if is_pkg else name.rpartition(".")[0]
     out = []
-    for node in ast.walk(ast.parse(open(path, encoding="utf-8").read(), path)):
+    for node in ast.walk(ast.parse(_read(path), path)):
         if isinstance(node, ast.ImportFrom) and node.level:
             base = package.split(".")
             target = ".".join(base[: len(base) - (node.level - 1)] + ([node.module] if node.module else []))

@@ -70,7 +70,8 @@ MODULES = CONF["public_modules"]()
 
 def _api_entries():
     """The names listed in docs/api.rst's autosummary tables (relative to ``sysid_deep``)."""
-    text = open(os.path.join(ROOT, "docs", "api.rst"), encoding="utf-8").read()
+    with open(os.path.join(ROOT, "docs", "api.rst"), encoding="utf-8") as f:
+        text = f.read()
     entries = set()
     for block in re.findall(r"^\.\. autosummary::\n((?:   .*\n|\n)+)", text, flags=re.M):
         entries.update(line.strip() for line in block.splitlines()
