@@ -165,7 +165,7 @@ class DynamicModel(BaseEstimator):
                     "of the simulator, or another part of the recording)", DataWarning,
                 )
         n_pca = self.pca_components
-        if isinstance(n_pca, str):  # "auto", the one string _check_settings lets through: frames only
+        if isinstance(n_pca, str) and n_pca == "auto":  # checked above: frames only
             self.pca_ = auto_pca(data) if data.frame_shape is not None else None
         elif n_pca is not None and data.ny > n_pca:
             self.pca_ = PixelPCA(n_pca).fit(data)
