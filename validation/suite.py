@@ -32,6 +32,7 @@ added noise's standard deviation (a user who knows the camera's noise).
 """
 
 import argparse
+import glob
 import json
 import os
 import sys
@@ -399,12 +400,12 @@ SELECT_ROWS = ("joint", "joint refine_decoder")
 SELECT_LABEL = "joint, refine_decoder chosen on validation"
 
 
-def _selected_rows(cache):
+def _selected_rows(records):
     """(system, seed, chosen label, test FIT_p) of every select task whose candidates' records exist."""
-    fits = {(r["system"], r["seed"], k): v for prefix in ("table_", "defaults_") for r in _load(cache, prefix)
+    fits = {(r["system"], r["seed"], k): v for kind in ("table", "defaults") for r in records.get(kind, [])
             for k, v in r["fit_percent"].items()}
     out = []
-    for r in _load(cache, "select_"):
+    for r in records.get("select", []):
         label = SELECT_ROWS[r["chosen"]]
         if (r["system"], r["seed"], label) in fits:
             out.append((r["system"], r["seed"], label, fits[(r["system"], r["seed"], label)]))
@@ -448,12 +449,21 @@ def _frames(name, quick):
     return 100 if quick else None
 
 
-def _load(cache, prefix):
-    out = []
+#: the kinds of per-seed records: the prefix of their cache files (``table_pendulum_0.json``)
+KINDS = ("table", "floors", "defaults", "select", "components", "noisecomp", "noise", "noisefloors")
+#: fields of a cache record that no section of the page reads: kept in the cache (tests read
+#: them there), left out of the committed records
+UNREAD = ("train_residual_over_previous_curve",)
+
+
+def load_cache(cache):
+    """``{kind: [record, ...]}``: every per-seed record in the cache folder, in file-name order."""
+    out = {}
     for f in sorted(os.listdir(cache)):
-        if f.startswith(prefix) and f.endswith(".json"):
+        kind = f.split("_", 1)[0]
+        if kind in KINDS and f.endswith(".json"):
             with open(os.path.join(cache, f)) as fh:
-                out.append(json.load(fh))
+                out.setdefault(kind, []).append(json.load(fh))
     return out
 
 
@@ -479,11 +489,16 @@ def _per_system(records):
             for name in SYSTEMS if name in acc}
 
 
-def aggregate(cache):
-    result = {"table": _per_system(_load(cache, "table_")), "noise": {},
-              "defaults": _per_system(_load(cache, "defaults_"))}
-    times = {(r["system"], r["seed"]): r["wall_time_s"] for r in _load(cache, "select_")}
-    for name, seed, label, fit in _selected_rows(cache):
+def aggregate(records, summaries=None):
+    """The page's sections (medians and ranges over seeds) from per-seed ``records`` (:func:`load_cache`).
+
+    ``summaries``: sections without per-seed records, ``{section: aggregated}`` (see
+    :data:`SECTION_KINDS`).
+    """
+    result = {"table": _per_system(records.get("table", [])), "noise": {},
+              "defaults": _per_system(records.get("defaults", []))}
+    times = {(r["system"], r["seed"]): r["wall_time_s"] for r in records.get("select", [])}
+    for name, seed, label, fit in _selected_rows(records):
         t = result.setdefault("select", {}).setdefault(name, {"seeds": [], "chosen": [], "fit": [], "time": []})
         t["seeds"].append(seed)
         t["chosen"].append(label)
@@ -492,7 +507,7 @@ def aggregate(cache):
     for t in result.get("select", {}).values():
         t["fit_percent"] = _summary(t.pop("fit"))
         t["wall_time_s"] = float(np.median(t.pop("time")))
-    for r in _load(cache, "floors_"):
+    for r in records.get("floors", []):
         f = result.setdefault("floors", {}).setdefault(r["system"], {"seeds": []})
         f["seeds"].append(r["seed"])
         for k in ("pca", "mean_frame", "naive_1"):
@@ -508,9 +523,9 @@ def aggregate(cache):
         for key in ("pca_k", "train_residual_over_previous"):
             if key in f:
                 f[key] = {k: float(np.median(v)) for k, v in f[key].items()}
-    result["components"] = _per_system(_load(cache, "components_"))
+    result["components"] = _per_system(records.get("components", []))
     nc = {}
-    for r in _load(cache, "noisecomp_"):
+    for r in records.get("noisecomp", []):
         n = nc.setdefault(r["system"], {}).setdefault(f"{r['level']:g}", {"seeds": [], "chosen": []})
         n["seeds"].append(r["seed"])
         n["chosen"].append(r["chosen"])
@@ -525,12 +540,12 @@ def aggregate(cache):
             n["fit_clean"][NOISE_CHOSEN] = _summary(n.pop("chosen_fit_clean"))
     result["noise_components"] = nc
     noise = {}
-    for r in _load(cache, "noise_"):
+    for r in records.get("noise", []):
         n = noise.setdefault(r["system"], {})
         for kind in ("fit_noisy", "fit_clean"):
             for k, v in r[kind].items():
                 n.setdefault(kind, {}).setdefault(k, {}).setdefault(r["level"], {})[r["seed"]] = v
-    for r in _load(cache, "noisefloors_"):  # horizon-free references, beside the models against clean frames
+    for r in records.get("noisefloors", []):  # horizon-free references, beside the models against clean frames
         by_level = noise.setdefault(r["system"], {}).setdefault("fit_clean", {})
         for k, label in NOISE_FLOORS.items():
             by_level.setdefault(label, {}).setdefault(r["level"], {})[r["seed"]] = [r[k]] * len(HORIZONS)
@@ -540,7 +555,59 @@ def aggregate(cache):
                    for k, levels in methods.items()}
             for kind, methods in n.items()
         }
+    for section, summary in (summaries or {}).items():
+        if not records.get(SECTION_KINDS[section]):
+            result[section] = summary
+            result.setdefault("_summaries", []).append(section)
     return result
+
+
+#: sections of the page built from one kind of per-seed record each (besides the table and its
+#: floors); a section without records of its kind is taken from the records file's
+#: summaries, where it has them (sections whose per-seed records were not kept)
+SECTION_KINDS = {"defaults": "defaults", "select": "select", "components": "components",
+                 "noise_components": "noisecomp", "noise": "noise"}
+#: how the page names the sections of SECTION_KINDS
+SUMMARY_TITLES = {"defaults": "the candidate fixes of the defaults", "select": "the choice on validation",
+                  "components": "the plain default at 50 and 100 components",
+                  "noise_components": "fewer components against pixel noise", "noise": "the noise curves"}
+#: the committed records, from which docs/suite.md and its figures are rebuilt
+RECORDS = os.path.join(ROOT, "docs", "figures", "suite_records.json")
+RECORDS_ABOUT = ("Per-seed records of validation/suite.py (one record per system, seed and part, as its cache "
+                 "holds them, less fields no section reads), the runs that computed them (command, commit, "
+                 "machine), and summaries (medians over seeds) of the sections whose per-seed records were not "
+                 "kept. `python validation/suite.py --from-records` rebuilds docs/suite.md and its figures from "
+                 "this file and docs/figures/deepsi_*.json, without training.")
+
+
+def write_records(path, records, runs, summaries=None):
+    """Write ``records`` (compacted), ``runs`` and ``summaries`` to ``path``, one record a line.
+
+    ``summaries``: ``{"source": str, "sections": {section: aggregated}}`` for sections
+    without per-seed records (:data:`SECTION_KINDS`); sections the records now cover
+    are dropped from it.
+    """
+    sections = {k: v for k, v in (summaries or {}).get("sections", {}).items()
+                if not records.get(SECTION_KINDS[k])}
+    lines = ["{" + f'"about": {json.dumps(RECORDS_ABOUT)},',
+             ' "runs": [' + ",\n  ".join(json.dumps(r) for r in runs) + "],"]
+    if sections:
+        lines.append(f' "summaries": {json.dumps({"source": summaries["source"], "sections": sections})},')
+    kinds = [f' "{kind}": [\n  ' + ",\n  ".join(json.dumps({k: v for k, v in r.items() if k not in UNREAD})
+                                                for r in records[kind]) + "]"
+             for kind in KINDS if records.get(kind)]
+    lines.append(' "records": {\n' + ",\n".join(kinds) + "}}")
+    tmp = path + ".tmp"
+    with open(tmp, "w") as fh:
+        fh.write("\n".join(lines) + "\n")
+    os.replace(tmp, path)
+
+
+def read_records(path):
+    """``(records, runs, summaries)`` of a file written by :func:`write_records`."""
+    with open(path) as fh:
+        d = json.load(fh)
+    return d["records"], d["runs"], d.get("summaries")
 
 
 def _beats(fit, method, rivals):
@@ -559,6 +626,16 @@ def markdown(result, command):
             f"Seeds behind this page: the table {'/'.join(map(str, counts['table'])) or 'none'} per system "
             f"(the issue asks for 5), the noise curves {'/'.join(map(str, noise_seeds)) or 'none'}, the candidate "
             f"fixes of the defaults {'/'.join(map(str, counts['defaults'])) or 'none'}; each section names its seeds.", ""]
+    if result.get("_runs"):
+        rows += ["Runs behind these numbers (UTC; the load is the 1-minute load average of the machine, "
+                 "whose other jobs share its cores: times compare within one run only):", ""]
+        rows += [f"- {r['started']} - {r['finished']}, commit {r['commit']}, {r['computed']} records: "
+                 f"`{r['command']}` ({r['machine']['cores']} cores, {r['machine']['cpu']}, load "
+                 f"{r['machine']['load']} at the start, {r['load_at_end']} at the end)" for r in result["_runs"]]
+        rows.append("")
+    if result.get("_summaries_source"):
+        rows += [f"Sections without per-seed records ({', '.join(SUMMARY_TITLES[k] for k in result['_summaries'])}) "
+                 f"are the medians of {result['_summaries_source']}.", ""]
     if result["table"]:
         rows += ["## FIT_p on the test records", "",
                  "Median over seeds (min - max in brackets); FIT in percent, p = 0..8.", ""]
@@ -612,7 +689,8 @@ def markdown(result, command):
                     per = [r for r in _load_rows(result, name, k) if r[0] in seeds]
                     if per:
                         fits[k] = _summary([v for _, v in per])
-                        times[k] = result["table"][name]["wall_time_s"][k]
+                        # the table's time unless the study timed its own run (a summary does)
+                        times.setdefault(k, result["table"][name]["wall_time_s"][k])
             rows += [f"### `{name}` (seeds {', '.join(map(str, d['seeds']))})", "",
                      "| method | " + " | ".join(f"p={p}" for p in HORIZONS[1:]) + " | time (s) |",
                      "| --- " * (len(HORIZONS) + 1) + "|"]
@@ -1034,6 +1112,80 @@ system, seed and part), so the same commands with more seeds complete the page, 
 takes them under `joblib.parallel_config(backend="dask")`)."""
 
 
+def _commit():
+    """The checkout's commit (with ``+dirty`` when tracked files differ from it), or None outside git."""
+    import subprocess
+
+    try:
+        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True,
+                              check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT,
+                               capture_output=True, text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    return head + ("+dirty" if dirty else "")
+
+
+def _read_runs(cache):
+    path = os.path.join(cache, "runs.json")
+    if not os.path.exists(path):
+        return []
+    with open(path) as fh:
+        return json.load(fh)
+
+
+def run_logged(tasks, jobs, log, cache, command):
+    """:func:`run` the tasks, and add a run block to ``cache/runs.json`` if any record was computed.
+
+    The block says what computed the new records: the command, the commit, the start
+    and end (UTC), how many records were computed, and the machine at the start
+    (:func:`sysid_deep.machine.describe`, with its load) and its load at the end.
+    """
+    before = set(os.listdir(cache))
+    block = {"command": command, "commit": _commit(), "started": time.strftime("%Y-%m-%d %H:%M", time.gmtime()),
+             "machine": describe()}
+    run(tasks, jobs, log)
+    computed = len(set(os.listdir(cache)) - before)
+    if computed:
+        block.update(finished=time.strftime("%Y-%m-%d %H:%M", time.gmtime()), computed=computed,
+                     load_at_end=round(os.getloadavg()[0], 2) if hasattr(os, "getloadavg") else None)
+        runs = _read_runs(cache) + [block]
+        with open(os.path.join(cache, "runs.json"), "w") as fh:
+            json.dump(runs, fh, indent=1)
+
+
+def page(records, runs, summaries, deepsi, command, out, machine=None):
+    """Write ``suite.md`` and its figures (``out/figures``) from per-seed records; return the sections.
+
+    ``deepsi``: paths of ``benchmarks/bench_deepsi.py`` results, in page order (those
+    that exist). ``machine``: when given, the sections are also written to
+    ``out/suite.json`` with it (a run from the cache; the committed records carry
+    their runs' machines themselves).
+    """
+    result = aggregate(records, (summaries or {}).get("sections"))
+    result["_table_rows"] = records.get("table", [])
+    result["_runs"] = runs
+    result["_summaries_source"] = (summaries or {}).get("source")
+    result["deepsi"] = []
+    for path in deepsi:
+        if os.path.exists(path):
+            with open(path) as fh:
+                result["deepsi"].append(json.load(fh))
+    text = markdown(result, command)
+    for k in ("_table_rows", "_runs", "_summaries_source", "_summaries"):
+        result.pop(k, None)
+    figs = os.path.join(out, "figures")
+    os.makedirs(figs, exist_ok=True)
+    if machine is not None:
+        result["machine"] = machine
+        with open(os.path.join(out, "suite.json"), "w") as fh:
+            json.dump(result, fh, indent=1)
+    with open(os.path.join(out, "suite.md"), "w") as fh:
+        fh.write(text)
+    figures(result, figs)
+    return result
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--quick", action="store_true", help="CI-sized smoke run")
@@ -1044,22 +1196,34 @@ def main(argv=None):
                                        "page"), default="all",
                    help="what to compute before writing the page (page: only rebuild it from the cache)")
     p.add_argument("--noise-systems", nargs="+", default=["ball", "pendulum"], choices=list(SYSTEMS))
-    p.add_argument("--out", default=None, help="folder of suite.md and suite.json (default docs/, "
-                   "results/suite_quick/ with --quick)")
-    p.add_argument("--deepsi", nargs="+", default=[os.path.join(ROOT, "results", "bench_deepsi.json")],
-                   help="results of benchmarks/bench_deepsi.py to put on the page (files that exist)")
+    p.add_argument("--out", default=None, help="folder of suite.md (and, from the cache, suite.json; default "
+                   "docs/, results/suite_quick/ with --quick)")
+    p.add_argument("--deepsi", nargs="+", default=None,
+                   help="results of benchmarks/bench_deepsi.py to put on the page, in order (files that exist; "
+                   "default: docs/figures/deepsi_*.json in name order)")
     p.add_argument("--jobs", type=int, default=1, help="(system, seed) runs at a time, through joblib "
                    "(-1: one per core)")
     p.add_argument("--cache", default=None, help="per-run results (default results/suite[_quick]/cache)")
+    p.add_argument("--records", default=None, metavar="PATH",
+                   help="after the run, write the cache's per-seed records and runs to PATH (the committed ones: "
+                   "docs/figures/suite_records.json), keeping PATH's summaries of sections the cache lacks")
+    p.add_argument("--from-records", nargs="?", const=RECORDS, default=None, metavar="PATH",
+                   help="rebuild the page and its figures from committed records (default "
+                   "docs/figures/suite_records.json), without training or the cache")
     a = p.parse_args(argv)
     if a.quick and a.seeds == 5:
         a.seeds = 1
     run_dir = os.path.join(ROOT, "results", "suite" + ("_quick" if a.quick else ""))
     a.out = a.out or (run_dir if a.quick else os.path.join(ROOT, "docs"))
+    deepsi = a.deepsi if a.deepsi is not None else sorted(glob.glob(os.path.join(ROOT, "docs", "figures",
+                                                                                  "deepsi_*.json")))
+    if a.from_records:
+        records, runs, summaries = read_records(a.from_records)
+        # the command that rebuilds the committed page, whatever folder this one is written to
+        command = "python validation/suite.py --from-records " + os.path.relpath(os.path.abspath(a.from_records), ROOT)
+        return page(records, runs, summaries, deepsi, command, a.out)
     cache = a.cache or os.path.join(run_dir, "cache")
     os.makedirs(cache, exist_ok=True)
-    figs = os.path.join(a.out, "figures")
-    os.makedirs(figs, exist_ok=True)
     seeds = range(a.first_seed, a.first_seed + a.seeds)
 
     def log(msg):
@@ -1082,24 +1246,14 @@ def main(argv=None):
     if a.part in ("noise", "all"):
         tasks += run_noise([s for s in a.noise_systems if s in a.systems] if a.part == "all" else a.noise_systems,
                            seeds, a.quick, cache)
-    run(tasks, a.jobs, log)
-    result = aggregate(cache)
-    result["_table_rows"] = _load(cache, "table_")
-    result["deepsi"] = []
-    for path in a.deepsi:
-        if os.path.exists(path):
-            with open(path) as fh:
-                result["deepsi"].append(json.load(fh))
-    result["machine"] = describe() | {"quick": a.quick}
-    command = "python validation/suite.py " + " ".join(argv if argv is not None else sys.argv[1:])
-    page = markdown(result, command.strip())
-    result.pop("_table_rows")
-    with open(os.path.join(a.out, "suite.json"), "w") as fh:
-        json.dump(result, fh, indent=1)
-    with open(os.path.join(a.out, "suite.md"), "w") as fh:
-        fh.write(page)
-    figures(result, figs)
-    return result
+    command = ("python validation/suite.py " + " ".join(argv if argv is not None else sys.argv[1:])).strip()
+    run_logged(tasks, a.jobs, log, cache, command)
+    records, runs, summaries = load_cache(cache), _read_runs(cache), None
+    if a.records:
+        summaries = read_records(a.records)[2] if os.path.exists(a.records) else None
+        write_records(a.records, records, runs, summaries)
+        summaries = read_records(a.records)[2]
+    return page(records, runs, summaries, deepsi, command, a.out, machine=describe() | {"quick": a.quick})
 
 
 if __name__ == "__main__":
