@@ -118,10 +118,11 @@ def _run_script(args, tmp_path):
 
 def test_suite_script_quick_writes_the_table_floors_and_noise_curves(tmp_path):
     import json
+    import os
 
     # two worker processes: each (system, seed) task writes its own cache file
     _run_script(["validation/suite.py", "--quick", "--part", "all", "--systems", "ball", "tile", "--jobs", "2",
-                 "--noise-systems", "ball",
+                 "--noise-systems", "ball", "--records", str(tmp_path / "records.json"),
                  "--out", str(tmp_path), "--cache", str(tmp_path / "cache"), "--deepsi", str(tmp_path / "none")],
                 tmp_path)
     result = json.loads((tmp_path / "suite.json").read_text())
@@ -150,6 +151,22 @@ def test_suite_script_quick_writes_the_table_floors_and_noise_curves(tmp_path):
             assert max(noise[method][level]["median"]) <= b["median"][0] + 1e-9
     page = (tmp_path / "suite.md").read_text()
     assert "### `ball` (1 seeds: 0)" in page and "Regenerate:" in page and "the floors" in page
+    # the compact records hold everything the page reads: rebuilt from them alone (no cache),
+    # the page is the same but for the command that regenerates it
+    records = json.loads((tmp_path / "records.json").read_text())
+    cached = sorted(f for f in os.listdir(tmp_path / "cache") if f != "runs.json")
+    assert sum(len(v) for v in records["records"].values()) == len(cached)
+    (run,) = records["runs"]
+    assert run["computed"] == len(cached) and run["machine"]["cores"] == os.cpu_count() and "--quick" in run["command"]
+    _run_script(["validation/suite.py", "--from-records", str(tmp_path / "records.json"), "--out", str(tmp_path / "re"),
+                 "--deepsi", str(tmp_path / "none")], tmp_path)
+    rebuilt = (tmp_path / "re" / "suite.md").read_text()
+
+    def body(text):
+        return [line for line in text.splitlines() if not line.startswith("Regenerate:")]
+
+    assert body(rebuilt) == body(page) and "Regenerate: `python validation/suite.py --from-records" in rebuilt
+    assert (tmp_path / "re" / "figures" / "suite_ball.png").is_file()
 
 
 def test_suite_script_quick_measures_the_p1_floor_over_pca_components(tmp_path):
@@ -186,6 +203,25 @@ def test_suite_script_quick_measures_the_p1_floor_over_pca_components(tmp_path):
         assert level["chosen"] == [first]
     page = (tmp_path / "suite.md").read_text()
     assert "## The p = 1 floor" in page and "chosen on validation" in page
+
+
+def test_committed_suite_page_is_what_its_records_give(tmp_path):
+    import json
+    import os
+
+    # docs/suite.md is generated from committed data only, so it cannot drift from it
+    records = json.loads(open(os.path.join(ROOT, "docs", "figures", "suite_records.json")).read())
+    table = records["records"]["table"]
+    for name in SYSTEMS:
+        rows = [r for r in table if r["system"] == name]
+        assert sorted(r["seed"] for r in rows) == [0, 1, 2, 3, 4]  # the 5 seeds
+        for r in rows:
+            assert set(r["fit_percent"]) == {"joint", "joint+val", "n4sid", "naive"}
+            assert all(len(v) == 9 for v in r["fit_percent"].values()) and set(r["wall_time_s"]) == set(r["fit_percent"])
+    assert all({"cpu", "cores", "features", "load"} <= set(run["machine"]) for run in records["runs"])
+    _run_script(["validation/suite.py", "--from-records", "--out", str(tmp_path)], tmp_path)
+    committed = open(os.path.join(ROOT, "docs", "suite.md")).read()
+    assert (tmp_path / "suite.md").read_text() == committed
 
 
 @pytest.mark.slow

@@ -633,7 +633,7 @@ def markdown(result, command):
                  f"`{r['command']}` ({r['machine']['cores']} cores, {r['machine']['cpu']}, load "
                  f"{r['machine']['load']} at the start, {r['load_at_end']} at the end)" for r in result["_runs"]]
         rows.append("")
-    if result.get("_summaries_source"):
+    if result.get("_summaries"):
         rows += [f"Sections without per-seed records ({', '.join(SUMMARY_TITLES[k] for k in result['_summaries'])}) "
                  f"are the medians of {result['_summaries_source']}.", ""]
     if result["table"]:
@@ -1078,36 +1078,39 @@ singular values, `naive` the previous frame; deep models use `random_state=seed`
 Every FIT_p is on the test record, every model scored by `compare` on the same time
 steps.
 
-The committed page was made on the 2-core development machine while five other
-agents' jobs ran beside it (load average 20-30: times are comparable within one run
-only), with the package defaults of this commit (the plateau stopping rule of issue 13
-included), by:
+The page is built from committed data: `docs/figures/suite_records.json` holds one
+record per system, seed and part (FIT_p of every method, wall times, iterations; the
+floors), the runs that computed them (command, commit, machine and load), and the
+medians of the sections whose per-seed records were not kept; each deepSI run is its
+own `docs/figures/deepsi_*.json`. `python validation/suite.py --from-records` rebuilds
+this page and its figures from them without training (`tests/test_suite.py` checks that
+the committed page is what they give). The records were computed by:
 
 ```bash
-nice python validation/suite.py --seeds 5 --part table --jobs 2
-nice python validation/suite.py --seeds 3 --part defaults --systems pendulum ball gym-pendulum acrobot --jobs 2
-nice python validation/suite.py --seeds 3 --part noise --noise-systems ball --jobs 2
-nice -n 10 python validation/suite.py --seeds 3 --part floors --noise-systems ball --jobs 2
-nice -n 10 python validation/suite.py --seeds 3 --part components --systems ball mountain-car pendulum --jobs 2
-nice -n 10 python validation/suite.py --seeds 1 --part components --systems tile
-nice -n 10 python validation/suite.py --seeds 3 --part noise-components --noise-systems ball --jobs 2
+R=docs/figures/suite_records.json
+nice -n 10 python validation/suite.py --seeds 5 --part table --records $R
+nice python validation/suite.py --seeds 3 --part defaults --systems pendulum ball gym-pendulum acrobot --jobs 2 --records $R
+nice python validation/suite.py --seeds 3 --part noise --noise-systems ball --jobs 2 --records $R
+nice -n 10 python validation/suite.py --seeds 3 --part floors --noise-systems ball --jobs 2 --records $R
+nice -n 10 python validation/suite.py --seeds 3 --part components --systems ball mountain-car pendulum --jobs 2 --records $R
+nice -n 10 python validation/suite.py --seeds 1 --part components --systems tile --records $R
+nice -n 10 python validation/suite.py --seeds 3 --part noise-components --noise-systems ball --jobs 2 --records $R
 nice -n 5 python benchmarks/bench_deepsi.py --systems ball --models cnn --budget-minutes 110 --val-freq 50 \
-    --patience 20 --out results/bench_deepsi_cnn_fair.json
+    --patience 20 --out docs/figures/deepsi_cnn_ball_seed0.json
 nice -n 15 python benchmarks/bench_deepsi.py --systems ball --models subnet --pca 50 --budget-minutes 30 \
-    --val-freq 100 --patience 40 --out results/bench_deepsi_pca50_fair.json
+    --val-freq 100 --patience 40 --out docs/figures/deepsi_subnet_ball_pca50_seed0.json
 nice -n 15 python benchmarks/bench_deepsi.py --systems ball --models subnet --pca 10 --budget-minutes 25 \
-    --val-freq 100 --patience 40 --out results/bench_deepsi_pca10_fair.json
+    --val-freq 100 --patience 40 --out docs/figures/deepsi_subnet_ball_pca10_seed0.json
 nice -n 10 python benchmarks/bench_deepsi.py --systems pendulum tile gym-pendulum --models subnet --pca 10 \
-    --budget-minutes 10 --val-freq 100 --patience 40 --out results/bench_deepsi_pca10_six_pendulum.json
+    --budget-minutes 10 --val-freq 100 --patience 40 --out docs/figures/deepsi_subnet_six_pca10_part1_seed0.json
 nice -n 10 python benchmarks/bench_deepsi.py --systems mountain-car acrobot ball --models subnet --pca 10 \
-    --budget-minutes 10 --val-freq 100 --patience 40 --out results/bench_deepsi_pca10_six_mountain-car.json
-python validation/suite.py --part page --deepsi results/bench_deepsi_cnn_fair.json \
-    results/bench_deepsi_pca50_fair.json results/bench_deepsi_pca10_fair.json \
-    results/bench_deepsi_pca10_six_pendulum.json results/bench_deepsi_pca10_six_mountain-car.json
+    --budget-minutes 10 --val-freq 100 --patience 40 --out docs/figures/deepsi_subnet_six_pca10_part2_seed0.json
+python validation/suite.py --from-records
 ```
 
-Every part reads and extends the per-seed cache (`results/suite/cache`; one file per
-system, seed and part), so the same commands with more seeds complete the page, and
+Every part reads and extends the per-seed cache (`results/suite/cache`, not committed;
+one file per system, seed and part), so the same commands with more seeds complete
+the records, `--records` writes the cache's records to the committed file, and
 `--jobs` runs the (system, seed) tasks in parallel through joblib (a dask cluster
 takes them under `joblib.parallel_config(backend="dask")`)."""
 
