@@ -34,6 +34,10 @@ TRAININGS = ("joint", "separate")
 PLATEAU_WINDOW, PLATEAU_TOL_VALIDATION, PLATEAU_TOL_TRAINING = 200, 2e-3, 2e-2
 PRETRAININGS = ("pca", "slow")
 NARX_INITS = ("joint", "linear-first")
+OUTPUT_DISTURBANCES = (None, "persistent")
+#: horizons p = 1..DISTURBANCE_HORIZONS whose predictions output_disturbance corrects (its
+#: coefficients are within 0.1 of 0 beyond p = 5 on every system of docs/suite.md)
+DISTURBANCE_HORIZONS = 10
 
 
 def _check_widths(value, name):
@@ -189,6 +193,22 @@ class DeepDynamicalModel(DynamicModel):
         Windows per round (with ``subsequence_length``).
     resample_every : int, default 100
         Solver iterations per draw of windows (with ``subsequence_length``).
+    output_disturbance : {None, "persistent"}, default None
+        A model of what the features miss. ``"persistent"``: the ``p``-step prediction
+        of ``y_t`` adds ``c_p r_{t-p}``, where ``r_s = y_s - yhat(s | s)`` is the
+        measured frame at ``t - p`` minus its reconstruction (the PCA residual
+        included) and ``c_p`` the least-squares coefficient of the ``p``-step
+        prediction error on that residual over the training record, for
+        ``p = 1..10`` up to the first that is not positive (``disturbance_coef_``,
+        zero from there on; none is added beyond ``p = 10``, nor to the reconstruction
+        ``p = 0``, nor to :meth:`simulate`, which sees no frames). The
+        detail two features cannot encode (a fine shape, a drawn torque arrow) is
+        mostly the same in consecutive frames, so the one-step prediction keeps it
+        from the last frame, as the previous-frame predictor does, while the model
+        moves what it encodes; the coefficients fall to about 0 by ``p = 4``.
+        The classical view: an output disturbance with its own predictor, as a
+        Box-Jenkins model's noise model enters ``predict`` but not ``sim``. Measured
+        in docs/suite.md ("An output disturbance model").
     n_jobs : int or None, default None
         Number of joblib workers for the restarts (None: joblib's default, one unless a
         ``joblib.parallel_config`` says otherwise, e.g. a dask cluster; -1: one per
@@ -217,6 +237,8 @@ class DeepDynamicalModel(DynamicModel):
         The score of every restart (validation or training cost).
     V_P_, V_R_ : float
         The paper's costs on the training data.
+    disturbance_coef_ : ndarray of shape (10,) or None
+        ``c_1 .. c_10`` of ``output_disturbance="persistent"``; None without it.
     n_initial_ : int
         Samples of history needed before a prediction: the fitted order, read from
         ``net_.order`` (the one place it is stored).
@@ -234,7 +256,7 @@ class DeepDynamicalModel(DynamicModel):
                  n_restarts=1, early_stopping=True, patience=500, plateau_window=PLATEAU_WINDOW,
                  plateau_tol="auto", hessian="limited-memory", pretraining="slow", narx_linear=False,
                  narx_bilinear=False, narx_init="joint", refine_decoder=False, refine_narx=0, denoising=0.0, subsequence_length=None, n_subsequences=16,
-                 resample_every=100, n_jobs=None, random_state=None, verbose=1):
+                 resample_every=100, output_disturbance=None, n_jobs=None, random_state=None, verbose=1):
         self.order = order
         self.latent_dim = latent_dim
         self.hidden = hidden
@@ -261,6 +283,7 @@ class DeepDynamicalModel(DynamicModel):
         self.subsequence_length = subsequence_length
         self.n_subsequences = n_subsequences
         self.resample_every = resample_every
+        self.output_disturbance = output_disturbance
         self.n_jobs = n_jobs
         self.random_state = random_state
         self.verbose = verbose
@@ -288,6 +311,7 @@ class DeepDynamicalModel(DynamicModel):
         check_choice(self.pretraining, "pretraining", PRETRAININGS)
         check_choice(self.hessian, "hessian", HESSIANS)
         check_choice(self.narx_init, "narx_init", NARX_INITS)
+        check_choice(self.output_disturbance, "output_disturbance", OUTPUT_DISTURBANCES)
         check_random_state(self.random_state)
         check_int(self.verbose, "verbose", 0)
         if check_int(self.n_jobs, "n_jobs", allow_none=True) == 0:
@@ -520,6 +544,56 @@ class DeepDynamicalModel(DynamicModel):
 
     def _scale_u(self, U):
         return None if U is None else (U - self.u_mean_) / self.u_scale_
+
+    def fit(self, data, validation_data=None):
+        """Identify the model from training data (see :meth:`DynamicModel.fit`).
+
+        With ``output_disturbance="persistent"``, fits ``disturbance_coef_`` on ``data``
+        after the networks.
+        """
+        self.disturbance_coef_ = None
+        super().fit(data, validation_data)
+        if self.output_disturbance == "persistent":
+            self.disturbance_coef_ = self._disturbance_coefficients(data)
+        return self
+
+    def _disturbance_coefficients(self, data):
+        """``c_p``, p = 1..DISTURBANCE_HORIZONS: least squares of the p-step error on the residual p before.
+
+        Zero from the first ``p`` whose coefficient is not positive on.
+        """
+        Y = data.Y
+        r = Y - super().predict(data, 0).reshape(data.N, -1)
+        coef = np.zeros(DISTURBANCE_HORIZONS)
+        for p in range(1, DISTURBANCE_HORIZONS + 1):
+            t0 = self.first_defined(p)
+            if t0 >= data.N:  # a record too short for this horizon: nothing to fit on
+                break
+            e, rr = Y[t0:] - super().predict(data, p).reshape(data.N, -1)[t0:], r[t0 - p:data.N - p]
+            den = float(np.sum(rr * rr))
+            c = float(np.sum(e * rr)) / den if den > 0 else 0.0
+            if c <= 0:  # the residual's memory has ended: a negative fit there is the model's error, not it
+                break
+            coef[p - 1] = c
+        return coef
+
+    def predict(self, data, horizon=1):
+        """Predictions ``horizon`` steps ahead (see :meth:`DynamicModel.predict`).
+
+        With ``output_disturbance="persistent"``, horizons ``1..10`` add
+        ``disturbance_coef_[horizon - 1]`` times the residual of the frame ``horizon``
+        samples before (its first ``horizon`` rows, which have no such frame, are
+        NaN in any case).
+        """
+        yhat = super().predict(data, horizon)
+        coef = getattr(self, "disturbance_coef_", None)  # None in files written before it existed
+        if coef is None or not 1 <= horizon <= coef.size:
+            return yhat
+        data = self._check_compatible(data, "data")
+        Y, out = data.Y, yhat.reshape(data.N, -1)
+        r = Y - super().predict(data, 0).reshape(data.N, -1)
+        out[horizon:] += coef[horizon - 1] * r[:-horizon]
+        return out.reshape(yhat.shape)
 
     # -- prediction -----------------------------------------------------------------
     def _blocks(self):
