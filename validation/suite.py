@@ -315,6 +315,43 @@ def run_select(systems, seeds, quick, cache):
     return tasks
 
 
+def run_disturbance(systems, seeds, quick, cache):
+    """Tasks of the output disturbance study: the plain default with and without ``output_disturbance``.
+
+    One fit per (system, seed), ``identify(train, "joint", order=2,
+    output_disturbance="persistent")``: its networks are the table's ``joint`` (same
+    settings and seed), so the same model with its coefficients removed is the
+    table's ``joint`` and both are scored on the same steps with the table's rivals.
+    """
+    import copy
+
+    methods = _methods(quick)
+    method, deep, _ = methods["joint"]
+    tasks = []
+    for seed in seeds:
+        for name in systems:
+            def compute(name=name, seed=seed):
+                train, val, test = load_system(name, seed=seed, n_frames=_frames(name, quick))
+                models, times = {}, {}
+                for label in ("n4sid", "naive"):
+                    models[label], times[label] = _fit(label, methods[label], train, val, seed)
+                label = "joint persistent"
+                models[label], times[label] = _fit(label, (method, {**deep, "output_disturbance": "persistent"},
+                                                           False), train, None, seed)
+                plain = models["joint"] = copy.copy(models[label])
+                plain.disturbance_coef_ = None
+                t = time.perf_counter()
+                coef = models[label]._disturbance_coefficients(train)  # again, to time it apart from training
+                times["coefficients"] = time.perf_counter() - t
+                fit, _ = score(models, test)
+                return {"system": name, "seed": seed, "fit_percent": fit, "wall_time_s": times,
+                        "coef": coef.tolist()}
+
+            tasks.append((os.path.join(cache, f"disturbance_{name}_{seed}.json"), compute,
+                          f"disturbance {name} seed {seed}", _fit_line))
+    return tasks
+
+
 #: numbers of PCA components measured by --part components (the plain default, no
 #: validation data, with only ``pca_components`` changed; 50 is the default itself)
 COMPONENT_GRID = (50, 100)
@@ -450,7 +487,7 @@ def _frames(name, quick):
 
 
 #: the kinds of per-seed records: the prefix of their cache files (``table_pendulum_0.json``)
-KINDS = ("table", "floors", "defaults", "select", "components", "noisecomp", "noise", "noisefloors")
+KINDS = ("table", "floors", "defaults", "select", "components", "noisecomp", "noise", "noisefloors", "disturbance")
 #: fields of a cache record that no section of the page reads: kept in the cache (tests read
 #: them there), left out of the committed records
 UNREAD = ("train_residual_over_previous_curve",)
@@ -524,6 +561,10 @@ def aggregate(records, summaries=None):
             if key in f:
                 f[key] = {k: float(np.median(v)) for k, v in f[key].items()}
     result["components"] = _per_system(records.get("components", []))
+    result["disturbance"] = _per_system(records.get("disturbance", []))
+    for name, d in result["disturbance"].items():
+        coef = np.array([r["coef"] for r in records["disturbance"] if r["system"] == name])
+        d["coef_median"] = np.median(coef, axis=0).tolist()
     nc = {}
     for r in records.get("noisecomp", []):
         n = nc.setdefault(r["system"], {}).setdefault(f"{r['level']:g}", {"seeds": [], "chosen": []})
@@ -706,6 +747,8 @@ def markdown(result, command):
                          + ", ".join(f"`{c}`" for c in sel["chosen"]) + "."]
             rows.append("")
         rows += [DEFAULTS_TEXT, ""]
+    if result.get("disturbance"):
+        rows += disturbance_markdown(result)
     if result.get("deepsi"):
         rows += ["## deepSI side by side", "",
                  "`benchmarks/bench_deepsi.py` (commands in `benchmarks/README.md`), test record, FIT_p on "
@@ -799,6 +842,36 @@ def components_markdown(result):
         rows.append("")
     rows += [COMPONENTS_TEXT, ""]
     return rows
+
+
+def disturbance_markdown(result):
+    """The output disturbance study: FIT_p with and without it, its coefficients and their cost."""
+    rows = ["## An output disturbance model", "",
+            "`identify(train, \"joint\", order=2, output_disturbance=\"persistent\")`: the plain default whose "
+            "p-step prediction adds c_p times the residual of the measured frame at t - p (the frame minus its "
+            "reconstruction), c_p fitted by least squares on the training record. Its networks are the plain "
+            "default's (same seed), so `joint` here is the table's model. Median FIT_p on the test records; "
+            "*c_1 .. c_4*: the coefficients' medians; *time*: median seconds to fit the coefficients beside the "
+            "median training time.", ""]
+    for name, d in result["disturbance"].items():
+        fits, times = d["fit_percent"], d["wall_time_s"]
+        rows += [f"### `{name}` (seeds {', '.join(map(str, d['seeds']))})", "",
+                 "| method | " + " | ".join(f"p={p}" for p in HORIZONS[1:]) + " |", "| --- " * len(HORIZONS) + "|"]
+        for k in ("joint", "joint persistent", "n4sid", "naive"):
+            rows.append(f"| {k} | " + " | ".join(f"{m:.1f}" for m in fits[k]["median"][1:]) + " |")
+        rows.append("")
+        for method in ("joint", "joint persistent"):
+            lost, worst = _beats(fits, method, ("n4sid", "naive"))
+            rows.append(f"- `{method}` " + (f"trails N4SID or naive (median) at p = {', '.join(map(str, lost))}, "
+                                            f"by up to {worst:.2f} points" if lost
+                                            else "beats N4SID and naive (median) at every p = 1..8"))
+        rows += [f"- c_1 .. c_4: {', '.join(f'{c:.2f}' for c in d['coef_median'][:4])}; coefficients fitted in "
+                 f"{times['coefficients']:.1f} s beside {times['joint persistent']:.0f} s of training", ""]
+    return rows + [DISTURBANCE_TEXT, ""]
+
+
+#: what the output disturbance study shows (slot: written from the tables above it)
+DISTURBANCE_TEXT = """"""
 
 
 def _load_rows(result, name, method):
@@ -1196,7 +1269,7 @@ def main(argv=None):
     p.add_argument("--first-seed", type=int, default=0)
     p.add_argument("--systems", nargs="+", default=list(SYSTEMS), choices=list(SYSTEMS))
     p.add_argument("--part", choices=("table", "noise", "all", "defaults", "select", "components", "noise-components", "floors",
-                                       "page"), default="all",
+                                       "disturbance", "page"), default="all",
                    help="what to compute before writing the page (page: only rebuild it from the cache)")
     p.add_argument("--noise-systems", nargs="+", default=["ball", "pendulum"], choices=list(SYSTEMS))
     p.add_argument("--out", default=None, help="folder of suite.md (and, from the cache, suite.json; default "
@@ -1241,6 +1314,8 @@ def main(argv=None):
         tasks += run_select(a.systems, seeds, a.quick, cache)
     if a.part == "components":
         tasks += run_components(a.systems, seeds, a.quick, cache)
+    if a.part == "disturbance":
+        tasks += run_disturbance(a.systems, seeds, a.quick, cache)
     if a.part == "noise-components":
         tasks += run_noise_components(a.noise_systems, seeds, a.quick, cache)
     if a.part == "floors":  # the references alone (no training): seconds per task
