@@ -174,7 +174,7 @@ def test_suite_script_quick_measures_the_p1_floor_over_pca_components(tmp_path):
 
     common = ["--quick", "--systems", "ball", "--noise-systems", "ball", "--out", str(tmp_path),
               "--cache", str(tmp_path / "cache"), "--deepsi", str(tmp_path / "none")]
-    for part in ("floors", "components", "noise-components"):
+    for part in ("floors", "components", "noise-components", "disturbance"):
         _run_script(["validation/suite.py", "--part", part, *common], tmp_path)
     result = json.loads((tmp_path / "suite.json").read_text())
     floors = result["floors"]["ball"]
@@ -201,8 +201,13 @@ def test_suite_script_quick_measures_the_p1_floor_over_pca_components(tmp_path):
         # select's rule: the first candidate within 0.1 of the best validation score
         first = next(k for k, v in score.items() if v >= max(score.values()) - 0.1)
         assert level["chosen"] == [first]
+    # the disturbance model changes no reconstruction (p = 0) and no horizon whose coefficient is 0
+    record = json.loads((tmp_path / "cache" / "disturbance_ball_0.json").read_text())
+    plain, persistent = record["fit_percent"]["joint"], record["fit_percent"]["joint persistent"]
+    assert plain[0] == persistent[0] and record["coef"][0] > 0
+    assert all(plain[p] == persistent[p] for p in range(1, 9) if record["coef"][p - 1] == 0)
     page = (tmp_path / "suite.md").read_text()
-    assert "## The p = 1 floor" in page and "chosen on validation" in page
+    assert "## The p = 1 floor" in page and "chosen on validation" in page and "## An output disturbance" in page
 
 
 def test_committed_suite_page_is_what_its_records_give(tmp_path):

@@ -32,6 +32,7 @@ added noise's standard deviation (a user who knows the camera's noise).
 """
 
 import argparse
+import functools
 import glob
 import json
 import os
@@ -261,32 +262,42 @@ DEFAULT_FIXES = {
 }
 
 
+def _with_baselines(name, seed, quick):
+    """The records of (``name``, ``seed``) and N4SID and naive fitted on them: ``train, val, test, models, times``.
+
+    The baselines are fitted again (cheap) by each study, so that every model of a
+    study is scored on the same steps as its rivals.
+    """
+    train, val, test = load_system(name, seed=seed, n_frames=_frames(name, quick))
+    methods, models, times = _methods(quick), {}, {}
+    for label in ("n4sid", "naive"):
+        models[label], times[label] = _fit(label, methods[label], train, val, seed)
+    return train, val, test, models, times
+
+
 def run_defaults(systems, seeds, quick, cache):
     """Tasks of the defaults study: candidate fixes, scored with the table's rivals, and their cost."""
-    methods = _methods(quick)
-    tasks = []
-    for seed in seeds:
-        for name in systems:
-            path = os.path.join(cache, f"defaults_{name}_{seed}.json")
+    method, deep, _ = _methods(quick)["joint"]
 
-            def compute(name=name, seed=seed):
-                train, val, test = load_system(name, seed=seed, n_frames=_frames(name, quick))
-                # the baselines again (cheap) so every model is scored on the same steps; the
-                # plain defaults' numbers are the table's (same records, same seeds)
-                models, times = {}, {}
-                for label in ("n4sid", "naive"):
-                    models[label], times[label] = _fit(label, methods[label], train, val, seed)
-                method, deep, _ = methods["joint"]
-                for label, (extra, split) in DEFAULT_FIXES.items():
-                    # a user without validation data: an internal split of the training record
-                    fit_on, check_on = train.split(split) if split else (train, None)
-                    models[label], times[label] = _fit(label, (method, {**deep, **extra}, split is not None),
-                                                       fit_on, check_on, seed)
-                fit, _ = score(models, test)
-                return {"system": name, "seed": seed, "fit_percent": fit, "wall_time_s": times}
+    def compute(name, seed):
+        # the plain defaults' numbers are the table's (same records, same seeds)
+        train, val, test, models, times = _with_baselines(name, seed, quick)
+        for label, (extra, split) in DEFAULT_FIXES.items():
+            # a user without validation data: an internal split of the training record
+            fit_on, check_on = train.split(split) if split else (train, None)
+            models[label], times[label] = _fit(label, (method, {**deep, **extra}, split is not None),
+                                               fit_on, check_on, seed)
+        fit, _ = score(models, test)
+        return {"system": name, "seed": seed, "fit_percent": fit, "wall_time_s": times}
 
-            tasks.append((path, compute, f"defaults {name} seed {seed}", _fit_line))
-    return tasks
+    return _tasks("defaults", systems, seeds, cache, compute)
+
+
+def _tasks(kind, systems, seeds, cache, compute, line=None):
+    """One task per (seed, system), seed-major (an interrupted run leaves whole seeds): ``compute(name, seed)``,
+    cached as ``{kind}_{name}_{seed}.json`` and logged by ``line`` (FIT_1 and FIT_8 of every model)."""
+    return [(os.path.join(cache, f"{kind}_{name}_{seed}.json"), functools.partial(compute, name, seed),
+             f"{kind} {name} seed {seed}", line or _fit_line) for seed in seeds for name in systems]
 
 
 def run_select(systems, seeds, quick, cache):
@@ -325,31 +336,22 @@ def run_disturbance(systems, seeds, quick, cache):
     """
     import copy
 
-    methods = _methods(quick)
-    method, deep, _ = methods["joint"]
-    tasks = []
-    for seed in seeds:
-        for name in systems:
-            def compute(name=name, seed=seed):
-                train, val, test = load_system(name, seed=seed, n_frames=_frames(name, quick))
-                models, times = {}, {}
-                for label in ("n4sid", "naive"):
-                    models[label], times[label] = _fit(label, methods[label], train, val, seed)
-                label = "joint persistent"
-                models[label], times[label] = _fit(label, (method, {**deep, "output_disturbance": "persistent"},
-                                                           False), train, None, seed)
-                plain = models["joint"] = copy.copy(models[label])
-                plain.disturbance_coef_ = None
-                t = time.perf_counter()
-                coef = models[label]._disturbance_coefficients(train)  # again, to time it apart from training
-                times["coefficients"] = time.perf_counter() - t
-                fit, _ = score(models, test)
-                return {"system": name, "seed": seed, "fit_percent": fit, "wall_time_s": times,
-                        "coef": coef.tolist()}
+    method, deep, _ = _methods(quick)["joint"]
 
-            tasks.append((os.path.join(cache, f"disturbance_{name}_{seed}.json"), compute,
-                          f"disturbance {name} seed {seed}", _fit_line))
-    return tasks
+    def compute(name, seed):
+        train, val, test, models, times = _with_baselines(name, seed, quick)
+        label = "joint persistent"
+        models[label], times[label] = _fit(label, (method, {**deep, "output_disturbance": "persistent"}, False),
+                                           train, None, seed)
+        plain = models["joint"] = copy.copy(models[label])
+        plain.disturbance_coef_ = None
+        t = time.perf_counter()
+        coef = models[label]._disturbance_coefficients(train)  # again, to time it apart from training
+        times["coefficients"] = time.perf_counter() - t
+        fit, _ = score(models, test)
+        return {"system": name, "seed": seed, "fit_percent": fit, "wall_time_s": times, "coef": coef.tolist()}
+
+    return _tasks("disturbance", systems, seeds, cache, compute)
 
 
 #: numbers of PCA components measured by --part components (the plain default, no
@@ -364,28 +366,20 @@ def run_components(systems, seeds, quick, cache):
     frame is decoded from features that encode it); the floors give the PCA
     projection's FIT at the same sizes, the ceiling of any model through that PCA.
     """
-    methods = _methods(quick)
-    method, deep, _ = methods["joint"]
-    tasks = []
-    for seed in seeds:
-        for name in systems:
-            def compute(name=name, seed=seed):
-                train, val, test = load_system(name, seed=seed, n_frames=_frames(name, quick))
-                models, times = {}, {}
-                for label in ("n4sid", "naive"):
-                    models[label], times[label] = _fit(label, methods[label], train, val, seed)
-                its = {}
-                for k in COMPONENT_GRID:
-                    label = f"joint pca_components={k}"
-                    models[label], times[label] = _fit(label, (method, {**deep, "pca_components": k}, False),
-                                                       train, None, seed)
-                    its[label] = int(sum(r.nit for r in models[label].stage_results_))
-                fit, _ = score(models, test)
-                return {"system": name, "seed": seed, "fit_percent": fit, "wall_time_s": times, "iterations": its}
+    method, deep, _ = _methods(quick)["joint"]
 
-            tasks.append((os.path.join(cache, f"components_{name}_{seed}.json"), compute,
-                          f"components {name} seed {seed}", _fit_line))
-    return tasks
+    def compute(name, seed):
+        train, val, test, models, times = _with_baselines(name, seed, quick)
+        its = {}
+        for k in COMPONENT_GRID:
+            label = f"joint pca_components={k}"
+            models[label], times[label] = _fit(label, (method, {**deep, "pca_components": k}, False),
+                                               train, None, seed)
+            its[label] = int(sum(r.nit for r in models[label].stage_results_))
+        fit, _ = score(models, test)
+        return {"system": name, "seed": seed, "fit_percent": fit, "wall_time_s": times, "iterations": its}
+
+    return _tasks("components", systems, seeds, cache, compute)
 
 
 #: the noise study's lever, measured by --part noise-components: ``joint+val`` with fewer
@@ -1065,6 +1059,12 @@ iterations, then falling to 0.73 after 1300, when its 25 minutes ended) and need
 thousands of iterations to come down: the previous session's 12-minute run on 10
 scores (10 325 iterations) reached 0.55 and FIT_8 91.3 against our 94.4, still
 improving.
+
+**CNN_SUBNET on the paper's pendulum** (seed 0, the same settings, a 120-minute budget;
+run from commit ff8ba1e): [slot for its result. Its file goes to
+`docs/figures/deepsi_cnn_pendulum_seed0.json`, where `--from-records` puts its table
+after the ball's (with our joint+val and N4SID on the same steps); this paragraph then
+says what it shows.]
 
 **SUBNET on 10 PCA scores of all six systems** (seed 0, 10 minutes each, two runs beside
 four other agents' jobs, load average 10-18; the last tables of this section): it wins
