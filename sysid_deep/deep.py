@@ -36,7 +36,8 @@ PRETRAININGS = ("pca", "slow")
 NARX_INITS = ("joint", "linear-first")
 OUTPUT_DISTURBANCES = (None, "persistent")
 #: horizons p = 1..DISTURBANCE_HORIZONS whose predictions output_disturbance corrects (its
-#: coefficients are within 0.1 of 0 beyond p = 5 on every system of docs/suite.md)
+#: coefficients fall to about 0 by p = 3-5 on the systems of docs/suite.md, to 0.2 by p = 6
+#: on gym-pendulum)
 DISTURBANCE_HORIZONS = 10
 
 
@@ -205,7 +206,7 @@ class DeepDynamicalModel(DynamicModel):
         detail two features cannot encode (a fine shape, a drawn torque arrow) is
         mostly the same in consecutive frames, so the one-step prediction keeps it
         from the last frame, as the previous-frame predictor does, while the model
-        moves what it encodes; the coefficients fall to about 0 by ``p = 4``.
+        moves what it encodes; the coefficients fall to about 0 by ``p = 3-5``.
         The classical view: an output disturbance with its own predictor, as a
         Box-Jenkins model's noise model enters ``predict`` but not ``sim``. Measured
         in docs/suite.md ("An output disturbance model").

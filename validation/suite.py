@@ -864,8 +864,31 @@ def disturbance_markdown(result):
     return rows + [DISTURBANCE_TEXT, ""]
 
 
-#: what the output disturbance study shows (slot: written from the tables above it)
-DISTURBANCE_TEXT = """"""
+#: what the output disturbance study shows (written from the tables above it)
+DISTURBANCE_TEXT = """What it shows (2 seeds a system; an option, not the default):
+
+- **It removes the p = 1 floor.** The residual the two features leave is mostly the same
+  in consecutive frames (c_1 0.39 on the pendulum, 0.55 on mountain car, 0.79 on the
+  ball), so the one-step prediction keeps it from the last frame and lifts FIT_1 above
+  the previous frame's: pendulum 94.4 (naive 93.8), mountain car 98.4 (98.0), ball 97.8
+  (95.8), and the ball's FIT_2-3 by 0.9 and 0.3. With it the plain default beats N4SID
+  and naive at every p = 1..8 on the pendulum, the tile, mountain car and the ball, in
+  the median of these seeds. On the ball, seed 0, its FIT_1-3 (97.7, 96.1, 95.2) are
+  above CNN_SUBNET's (95.4, 95.7, 95.9); from p = 4 on CNN_SUBNET stays ahead.
+- **It leaves the long horizons alone.** The coefficients fall to about 0 by p = 3-5
+  (gym-pendulum's, whose frames show the last torque's arrow, stay at 0.2-0.3 to
+  p = 6) and stop at the first that is not positive; no horizon of any seed loses more
+  than 0.02 (gym-pendulum, seed 1, p = 8). The acrobot's and
+  gym-pendulum's long-horizon floor (N4SID near the mean frame) stays: the acrobot
+  trails by at most 0.15 at p = 2-4 and 8, gym-pendulum by up to 0.77 at p = 6-8.
+- **It costs 0.3-2.0 s a fit** (the least squares over the training record), beside
+  55-103 s of training on this loaded machine.
+- **Why not the default (yet).** It changes what `predict` returns for every model
+  (the reproduction's tables included) and uses the measured frame's residual, which the
+  N4SID baseline's predictor does not (its innovation form sees only its PCA scores).
+  The same correction would lift N4SID's p = 1 as well, so a comparison that gives it
+  to one model only is not like for like; it stays an option until both paper
+  experiments are re-measured with it."""
 
 
 def _load_rows(result, name, method):
@@ -939,7 +962,9 @@ FLOORS_TEXT = """What they show:
   trained on the multi-step loss is. No change of the dynamics (the NARX, the loss
   horizon, restarts) can lift FIT_1 above FIT_0; a sharper decoder can
   (`refine_decoder=True`, below), at the price of long horizons where the future is
-  uncertain.
+  uncertain, and so can a model of the residual the features leave, kept from the
+  last measured frame (`output_disturbance="persistent"`, "An output disturbance
+  model" below), at no price at long horizons.
 - **Long horizons (acrobot; gym-pendulum on some seeds).** N4SID's 8-step prediction sits near the
   mean frame's FIT: a stable linear model's prediction decays towards the mean, which
   is the best constant guess under a squared error. The deep model draws a sharp thin
@@ -976,8 +1001,10 @@ COMPONENTS_TEXT = """What it shows:
   exactly and kept that error would reach FIT_0 95.6 on the ball and 97.4 on mountain
   car, still below naive (95.8 and 97.8), and 93.9 on the pendulum (naive 93.2). Where
   the defaults trail at p = 1, that error within the PCA subspace is the floor; the
-  lever is the decoder (`refine_decoder=True`, below, lifts the ball's FIT_1 to 96.7
-  and the pendulum's to 94.4 at the price of long horizons), not the PCA.
+  levers are the decoder (`refine_decoder=True`, below, lifts the ball's FIT_1 to 96.7
+  and the pendulum's to 94.4 at the price of long horizons) and the residual's own
+  predictor (`output_disturbance="persistent"`: 97.8 and 94.4, the long horizons
+  unchanged), not the PCA.
 - **`pca_components="auto"`** (the fewest components whose mean residual on the
   training frames is a tenth of their mean squared frame-to-frame change) picks 25-57
   components on the paper's pendulum and the four other systems and 77-86 on the tile,
