@@ -457,8 +457,10 @@ def _noise_line(r):
 
 
 def _task(path, compute):
+    """The task's record, and whether this call computed it (False: read from the cache)."""
     with threadpool_limits(limits=1, user_api="blas"):
-        return _cached(path, compute)
+        fresh = not os.path.exists(path)
+        return _cached(path, compute), fresh
 
 
 def run(tasks, jobs, log):
@@ -467,13 +469,17 @@ def run(tasks, jobs, log):
     Each task is one (system, seed[, level]) and writes its own cache file, so tasks are
     independent: joblib runs them in worker processes (or on a dask cluster, under
     ``joblib.parallel_config(backend="dask")``), and the log follows the tasks' order.
+    Returns how many records were computed (not read back).
     """
     from joblib import Parallel, delayed
 
     results = Parallel(n_jobs=jobs, return_as="generator")(delayed(_task)(path, compute)
                                                             for path, compute, _, _ in tasks)
-    for (_, _, label, line), r in zip(tasks, results):
+    computed = 0
+    for (_, _, label, line), (r, fresh) in zip(tasks, results):
         log(f"{label}: {line(r)}")
+        computed += fresh
+    return computed
 
 
 def _frames(name, quick):
@@ -665,8 +671,10 @@ def markdown(result, command):
         rows += ["Runs behind these numbers (UTC; the load is the 1-minute load average of the machine, "
                  "whose other jobs share its cores: times compare within one run only):", ""]
         rows += [f"- {r['started']} - {r['finished']}, commit {r['commit']}, {r['computed']} records: "
-                 f"`{r['command']}` ({r['machine']['cores']} cores, {r['machine']['cpu']}, load "
-                 f"{r['machine']['load']} at the start, {r['load_at_end']} at the end)" for r in result["_runs"]]
+                 f"`{r['command']}` ({r['machine']['cores']} cores, {r['machine']['cpu']}, "
+                 + (f"load {r['machine']['load']} at the start, {r['load_at_end']} at the end"
+                    if r["machine"]["load"] is not None else "load not read")
+                 + (f"; {r['note']}" if r.get("note") else "") + ")" for r in result["_runs"]]
         rows.append("")
     if result.get("_summaries"):
         rows += [f"Sections without per-seed records ({', '.join(SUMMARY_TITLES[k] for k in result['_summaries'])}) "
@@ -979,16 +987,16 @@ COMPONENTS_TEXT = """What it shows:
 
 - **The PCA is not the p = 1 floor on any system of the suite.** With 50 components
   the projection of the true frame is above the previous frame's FIT_1 everywhere, by
-  1.3 (mountain car) to 6.0 points (the tile); it falls below naive only with 10
+  1.2 (mountain car) to 6.1 points (the tile); it falls below naive only with 10
   components (pendulum, mountain car, ball). So no choice of the number of components
   lifts FIT_1 over naive where the defaults trail at p = 1 (pendulum, mountain car,
-  ball): the PCA-50 projection is already 2.7 (pendulum), 1.3 (mountain car) and 2.1
+  ball): the PCA-50 projection is already 3.8 (pendulum), 1.2 (mountain car) and 2.0
   (ball) points above naive.
 - **The auto-encoder is the floor.** The deep model's FIT_1 is its reconstruction's
-  FIT_0 to within 0.1 (0.3 on the tile, 0.5 on the acrobot; the table's medians), and
+  FIT_0 to within 0.1 (0.4 on the tile, 0.5 on the acrobot; the table's medians), and
   FIT_0 sits 1.4-3.8 points below the PCA-50
-  projection. Twice the components raise the PCA-100 projection by 0.4 (ball), 0.4
-  (mountain car) and 2.2 points (pendulum) but FIT_0 by 0.15, 0.04 and 0.01 (3 seeds)
+  projection. Twice the components raise the PCA-100 projection by 0.4 (ball), 0.25
+  (mountain car) and 2.1 points (pendulum; 5 seeds) but FIT_0 by 0.15, 0.04 and 0.01 (3 seeds)
   and the tile's by 0.00 (seed 0), at 1.45-1.55 times the CPU time per iteration
   (300-iteration fits interleaved three times, ball and pendulum; the wall times in the
   table are of a loaded machine and not comparable); they lift the ball by 0.15-0.26
@@ -1006,8 +1014,8 @@ COMPONENTS_TEXT = """What it shows:
   predictor (`output_disturbance="persistent"`: 97.8 and 94.4, the long horizons
   unchanged), not the PCA.
 - **`pca_components="auto"`** (the fewest components whose mean residual on the
-  training frames is a tenth of their mean squared frame-to-frame change) picks 25-57
-  components on the paper's pendulum and the four other systems and 77-86 on the tile,
+  training frames is a tenth of their mean squared frame-to-frame change) picks 25-73
+  components on the paper's pendulum and the four other systems and 77-87 on the tile,
   for about 1.1 times a 50-component PCA's time (0.70 s against 0.66 s and 0.87 s
   against 0.76 s in two interleaved runs on the pendulum's 400 frames; the PCA is under
   1 % of an identification); training then costs what its number of components does
@@ -1037,7 +1045,7 @@ COMPONENTS_TEXT = """What it shows:
 - `acrobot`, p = 1-8 (at most 0.33 short of N4SID): N4SID sits at the mean frame's
   level (94.6 at p = 8, mean frame 94.7); the deep model's sharp chaotic arm scores
   below it, while its FIT_0 (95.3) is above naive's FIT_1 (93.8).
-- `ball`, p = 1: FIT_0 95.0 against naive 95.8; the error within PCA-50 (4.4) caps
+- `ball`, p = 1: FIT_0 95.1 against naive 95.8; the error within PCA-50 (4.4) caps
   FIT_0 at 95.6, below naive."""
 
 #: what the candidate fixes show (the numbers are the tables above it)
@@ -1050,7 +1058,7 @@ worse on the other systems):
   pendulum 2.7 points at p = 8, gym-pendulum 1.1 and the acrobot 0.3: the decoder refit
   on the one-step cost is sharp, and a sharp frame at an uncertain horizon loses FIT.
 - `loss_horizon=8` gives gym-pendulum and the acrobot their long horizons (FIT_8 94.6 and
-  94.7 against 93.8 and 93.9), and costs the ball 0.6-0.9 points at every p and the
+  94.7 against 93.8 and 93.9), and costs the ball 0.5-0.9 points at every p and the
   pendulum 0.4 at p = 8.
 - `latent_dim=4` helps gym-pendulum (whose frames also show the torque arrow) and the
   acrobot by about 0.5 at p = 8, and costs the pendulum 2.2 points there and the ball 0.5.
@@ -1071,7 +1079,7 @@ the idle machine), 5000 iterations in the 110-minute cap. Its validation NRMS fe
 iterations and then slowly (0.27 after 1500, 0.23 after 3000, 0.213 at 5000, its best
 at the last check), so the cap ended it near, not at, its plateau; more time would
 widen its lead. Why it wins: our one-step FIT is capped by the auto-encoder's
-reconstruction through 50 PCA components and a 2-feature bottleneck (FIT_0 95.0
+reconstruction through 50 PCA components and a 2-feature bottleneck (FIT_0 95.1
 against the PCA projection's 97.7, the floors section above), while CNN_SUBNET decodes
 pixels from a 4-dimensional state with a convolutional decoder and no PCA, trained on
 20-step simulation errors (its FIT rises with p up to p = 6: its encoder reads a
@@ -1189,6 +1197,7 @@ the committed page is what they give). The records were computed by:
 ```bash
 R=docs/figures/suite_records.json
 nice -n 10 python validation/suite.py --seeds 5 --part table --records $R
+nice -n 10 python validation/suite.py --seeds 2 --part disturbance --records $R
 nice python validation/suite.py --seeds 3 --part defaults --systems pendulum ball gym-pendulum acrobot --jobs 2 --records $R
 nice python validation/suite.py --seeds 3 --part noise --noise-systems ball --jobs 2 --records $R
 nice -n 10 python validation/suite.py --seeds 3 --part floors --noise-systems ball --jobs 2 --records $R
@@ -1244,11 +1253,9 @@ def run_logged(tasks, jobs, log, cache, command):
     and end (UTC), how many records were computed, and the machine at the start
     (:func:`sysid_deep.machine.describe`, with its load) and its load at the end.
     """
-    before = set(os.listdir(cache))
     block = {"command": command, "commit": _commit(), "started": time.strftime("%Y-%m-%d %H:%M", time.gmtime()),
              "machine": describe()}
-    run(tasks, jobs, log)
-    computed = len(set(os.listdir(cache)) - before)
+    computed = run(tasks, jobs, log)  # by this run: other runs may add to the same cache meanwhile
     if computed:
         block.update(finished=time.strftime("%Y-%m-%d %H:%M", time.gmtime()), computed=computed,
                      load_at_end=round(os.getloadavg()[0], 2) if hasattr(os, "getloadavg") else None)
