@@ -547,11 +547,29 @@ class DeepDynamicalModel(DynamicModel):
         return None if U is None else (U - self.u_mean_) / self.u_scale_
 
     def fit(self, data, validation_data=None):
-        """Identify the model from training data (see :meth:`DynamicModel.fit`).
+        """Identify the model from training data.
 
-        With ``output_disturbance="persistent"``, fits ``disturbance_coef_`` on ``data``
-        after the networks.
+        Parameters
+        ----------
+        data : IdData
+            Training data.
+        validation_data : IdData, optional
+            For early stopping and the choice among restarts; never for fitting.
+
+        Returns
+        -------
+        self
+            The fitted model. With ``output_disturbance="persistent"``,
+            ``disturbance_coef_`` is fitted on ``data`` after the networks.
+
+        Raises
+        ------
+        TypeError, ValueError
+            A setting has the wrong type or is out of range (the message names it).
+        DataError
+            The data cannot be identified (see :meth:`DynamicModel.fit`).
         """
+        # the coefficients are fitted after the networks, on the uncorrected predictions
         self.disturbance_coef_ = None
         super().fit(data, validation_data)
         if self.output_disturbance == "persistent":
@@ -579,12 +597,27 @@ class DeepDynamicalModel(DynamicModel):
         return coef
 
     def predict(self, data, horizon=1):
-        """Predictions ``horizon`` steps ahead (see :meth:`DynamicModel.predict`).
+        """Predictions ``horizon`` steps ahead, with the future inputs known.
 
-        With ``output_disturbance="persistent"``, horizons ``1..10`` add
-        ``disturbance_coef_[horizon - 1]`` times the residual of the frame ``horizon``
-        samples before (its first ``horizon`` rows, which have no such frame, are
-        NaN in any case).
+        Parameters
+        ----------
+        data : IdData
+            Measured outputs and inputs; compatible with the training data.
+        horizon : int, default 1
+            ``p`` in ``yhat[t] = yhat(t | t - p)``; ``0`` gives the reconstruction.
+
+        Returns
+        -------
+        ndarray, shape ``data.y.shape``
+            The predicted outputs; rows ``t < first_defined(horizon)`` are NaN. With
+            ``output_disturbance="persistent"``, horizons ``1..10`` add
+            ``disturbance_coef_[horizon - 1]`` times the residual of the frame
+            ``horizon`` samples before.
+
+        Raises
+        ------
+        NotFittedError, TypeError, DataError
+            As :meth:`DynamicModel.predict`.
         """
         yhat = super().predict(data, horizon)
         coef = getattr(self, "disturbance_coef_", None)  # None in files written before it existed
