@@ -547,14 +547,14 @@ class DeepDynamicalModel(DynamicModel):
         return None if U is None else (U - self.u_mean_) / self.u_scale_
 
     def fit(self, data, validation_data=None):
-        """Identify the model from training data.
+        """Train the networks on ``data``, then fit the disturbance model's coefficients.
 
         Parameters
         ----------
         data : IdData
-            Training data.
+            The training record (networks, PCA and ``disturbance_coef_``).
         validation_data : IdData, optional
-            For early stopping and the choice among restarts; never for fitting.
+            Early stopping and the choice among restarts only.
 
         Returns
         -------
@@ -597,14 +597,14 @@ class DeepDynamicalModel(DynamicModel):
         return coef
 
     def predict(self, data, horizon=1):
-        """Predictions ``horizon`` steps ahead, with the future inputs known.
+        """Predictions ``horizon`` steps ahead (:meth:`DynamicModel.predict`), corrected by the disturbance model.
 
         Parameters
         ----------
         data : IdData
-            Measured outputs and inputs; compatible with the training data.
+            Outputs and inputs as for :meth:`DynamicModel.predict`.
         horizon : int, default 1
-            ``p`` in ``yhat[t] = yhat(t | t - p)``; ``0`` gives the reconstruction.
+            Steps ahead, ``p`` in ``yhat(t | t - p)``; ``0``: the reconstruction.
 
         Returns
         -------
