@@ -429,8 +429,14 @@ def _data_and_models(command, paths, n_models):
     ``n_models`` is the number of models the command takes (None: one or more).
     Returns the data, the models, and the paths of both.
     """
-    from .data import IdData
+    from .data import IdData, npz_kind, read_npz
     from .io import read
+
+    def kind(path):  # a file that does not load keeps the kind its arrays say, if they read
+        try:
+            return npz_kind(read_npz(path))
+        except _USER_ERRORS:
+            return None
 
     read_ = {}
     for p in paths:
@@ -438,7 +444,7 @@ def _data_and_models(command, paths, n_models):
             read_[p] = read(p)
         except _USER_ERRORS:  # missing or not a file of ours: given the role still open below
             read_[p] = None
-    kinds = [None if read_[p] is None else "data" if isinstance(read_[p], IdData) else "model" for p in paths]
+    kinds = [kind(p) if read_[p] is None else "data" if isinstance(read_[p], IdData) else "model" for p in paths]
     for i, kind in enumerate(kinds):
         if kind is None:
             kinds[i] = "model" if "data" in kinds else "data"

@@ -16,7 +16,7 @@ import numpy as np
 from .checks import check_path, check_real_array, check_save_path
 from .exceptions import DataError, DataWarning, warn_external
 
-__all__ = ["IdData", "as_float_array", "write_npz_atomic"]
+__all__ = ["IdData", "as_float_array", "npz_kind", "read_npz", "write_npz_atomic"]
 
 
 def as_float_array(x, name, ndim=None, allow_none=False):
@@ -185,8 +185,8 @@ def npz_kind(names):
     return "model" if "__meta__" in names else "data" if "y" in names else None
 
 
-def read_npz(path):
-    """Read every array of a ``.npz`` archive at once, and close it.
+def read_npz(path, what="data", error=DataError, not_npz=None):
+    """Read every array of a ``.npz`` file of the package at once, and close it.
 
     The one reader of the package's files: :meth:`IdData.load`,
     :func:`sysid_deep.load` and :func:`sysid_deep.io.read` build from what it
@@ -195,7 +195,14 @@ def read_npz(path):
     Parameters
     ----------
     path : str or os.PathLike
-        A zip archive (the callers check that first, each with its own message).
+        The file.
+    what : str, default "data"
+        The kind of file expected, named in the errors ("data", "model", ...).
+    error : type, default DataError
+        The exception raised for a file that is not a readable archive.
+    not_npz : str, optional
+        The message for an existing file that is not a zip archive (default: says
+        so, naming ``what``).
 
     Returns
     -------
@@ -204,11 +211,25 @@ def read_npz(path):
 
     Raises
     ------
-    OSError, ValueError, EOFError, zipfile.BadZipFile
-        As ``numpy.load`` raises them for an unreadable, truncated or pickled file.
+    FileNotFoundError
+        No such file.
+    error
+        ``path`` is a folder, not a zip archive, or unreadable (truncated,
+        corrupt, pickled arrays).
     """
-    with np.load(os.fspath(path), allow_pickle=False) as f:
-        return {k: f[k] for k in f.files}
+    path = os.fspath(path)
+    if not os.path.exists(path):
+        raise FileNotFoundError(f"no {what} file at {path!r}")
+    if os.path.isdir(path):
+        raise error(f"{path} is a folder, not a sysid_deep {what} file")
+    if not zipfile.is_zipfile(path):
+        # np.load would try it as a pickle and suggest allow_pickle=True: never the fix
+        raise error(not_npz or f"{path} is not a sysid_deep {what} file (not an .npz archive, or truncated)")
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            return {k: f[k] for k in f.files}
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+        raise error(f"{path} is not a readable sysid_deep {what} file: {exc}") from None
 
 
 def integer_scale(dtype, lo=0, hi=0):
@@ -648,19 +669,10 @@ class IdData:
             The file has no array ``y`` or cannot be read.
         """
         path = check_path(path)
-        if not os.path.exists(path):
-            raise FileNotFoundError(f"no data file at {path!r}")
-        if os.path.isfile(path) and not zipfile.is_zipfile(path):
-            # np.load would try it as a pickle and suggest allow_pickle=True: never the fix
-            raise DataError(
-                f"{path} is not a .npz data file (written by IdData.save or "
-                "sysid-deep simulate); read videos and images with sysid_deep.sources (from_video, "
-                "from_image_folder, from_frames) and save the IdData they return"
-            )
-        try:
-            arrays = read_npz(path)
-        except (OSError, ValueError, EOFError) as exc:
-            raise DataError(f"cannot read data file {path}: {exc}") from None
+        arrays = read_npz(path, "data", DataError, not_npz=(
+            f"{path} is not a .npz data file (written by IdData.save or "
+            "sysid-deep simulate); read videos and images with sysid_deep.sources (from_video, "
+            "from_image_folder, from_frames) and save the IdData they return"))
         return cls.from_npz(arrays, path)
 
     @classmethod

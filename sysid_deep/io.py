@@ -16,8 +16,6 @@ save never leaves a half-written file under the final name.
 
 import inspect
 import json
-import os
-import zipfile
 
 import numpy as np
 from sklearn.utils.validation import check_is_fitted
@@ -140,7 +138,7 @@ def load(path):
     dropped: the model it describes may compute something this version cannot.
     """
     path = check_path(path)
-    return _from_npz(_read_archive(path, "model"), path)
+    return _from_npz(read_npz(path, "model", ModelFormatError), path)
 
 
 def read(path):
@@ -172,23 +170,8 @@ def read(path):
         ``path`` is not a path.
     """
     path = check_path(path)
-    arrays = _read_archive(path, "data or model")
+    arrays = read_npz(path, "data or model", ModelFormatError)
     return IdData.from_npz(arrays, path) if npz_kind(arrays) == "data" else _from_npz(arrays, path)
-
-
-def _read_archive(path, what):
-    """The arrays of the archive at ``path`` (:func:`~sysid_deep.data.read_npz`), or an
-    error naming the ``what`` file expected."""
-    if not os.path.exists(path):
-        raise FileNotFoundError(f"no {what} file at {path!r}")
-    if os.path.isdir(path):
-        raise ModelFormatError(f"{path} is a folder, not a sysid_deep {what} file")
-    if not zipfile.is_zipfile(path):
-        raise ModelFormatError(f"{path} is not a sysid_deep {what} file (not an .npz archive, or truncated)")
-    try:
-        return read_npz(path)
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
-        raise ModelFormatError(f"{path} is not a readable sysid_deep {what} file: {exc}") from None
 
 
 def _from_npz(arrays, path):

@@ -499,3 +499,14 @@ def test_compare_and_show_take_the_files_in_either_order(work, identified, capsy
     assert "no such data file" in main_err(capsys, "show", naive, work / "nothing.npz", "-o", work / "x.png")
     assert "no such model file" in main_err(capsys, "compare", val, work / "nothing.npz")
     assert not (work / "x.png").exists()
+    # a file that reads but does not load keeps its own kind: the data file without a sample
+    # time is blamed, not the model file of a later version given first (both fail to load)
+    with np.load(joint) as f:
+        arrays = {k: f[k] for k in f.files}
+    meta = json.loads(str(arrays["__meta__"]))
+    meta["params"]["a_later_setting"] = 1
+    np.savez(work / "later.npz", **{**arrays, "__meta__": np.array(json.dumps(meta))})
+    with np.load(val) as f:
+        np.savez(work / "nots.npz", y=f["y"], u=f["u"])
+    err = main_err(capsys, "compare", work / "later.npz", joint, work / "nots.npz")
+    assert "nots.npz" in err and "sample time" in err, err

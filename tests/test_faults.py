@@ -5,6 +5,7 @@ import json
 import os
 import warnings
 import zipfile
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
@@ -309,6 +310,27 @@ def _rewrite(path, out, meta=None, drop=()):
     return out
 
 
+def _corrupt(path, out):
+    """A copy of the archive at ``path`` with bytes flipped inside its first member's data."""
+    corrupt = bytearray(Path(path).read_bytes())
+    with zipfile.ZipFile(path) as z:
+        info = z.infolist()[0]
+    start = info.header_offset + 30 + len(info.filename) + 20
+    corrupt[start:start + 16] = bytes(b ^ 0xFF for b in corrupt[start:start + 16])
+    out.write_bytes(bytes(corrupt))
+    return out
+
+
+def test_a_damaged_data_file_is_a_data_error(tmp_path):
+    # a bad CRC inside the archive raised zipfile.BadZipFile past IdData.load (a traceback in the CLI)
+    rng = np.random.default_rng(0)
+    path = sd.IdData(rng.random((30, 4)), rng.random((30, 1)), Ts=0.1).save(tmp_path / "d.npz")
+    bad = _corrupt(path, tmp_path / "bad.npz")
+    for read, error, what in ((sd.IdData.load, DataError, "data"), (sdio.read, ModelFormatError, "data or model")):
+        with pytest.raises(error, match=rf"bad.npz is not a readable sysid_deep {what} file: "):
+            read(bad)
+
+
 def test_damaged_files_give_clear_errors(models, tmp_path):
     path = models["joint"].save(tmp_path / "m.npz")
     with open(path, "rb") as f:
@@ -320,12 +342,7 @@ def test_damaged_files_give_clear_errors(models, tmp_path):
     cases["half.npz"] = r"not an .npz archive, or truncated"
     (tmp_path / "empty.npz").write_bytes(b"")
     cases["empty.npz"] = r"not an .npz archive, or truncated"
-    corrupt = bytearray(raw)
-    with zipfile.ZipFile(path) as z:  # flip bytes inside the first stored member's data
-        info = z.infolist()[0]
-    start = info.header_offset + 30 + len(info.filename) + 20
-    corrupt[start:start + 16] = bytes(b ^ 0xFF for b in corrupt[start:start + 16])
-    (tmp_path / "corrupt.npz").write_bytes(bytes(corrupt))
+    _corrupt(path, tmp_path / "corrupt.npz")
     cases["corrupt.npz"] = r"is not a readable sysid_deep model file: .*(CRC|Bad|Error|invalid|decode)"
     _rewrite(path, tmp_path / "v2.npz", {**meta, "version": 2})
     cases["v2.npz"] = r"written in model format version 2; this version of sysid_deep reads version 1"
