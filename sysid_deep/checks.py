@@ -19,6 +19,7 @@ from .exceptions import DataError
 __all__ = [
     "check_int",
     "check_positive",
+    "check_unit_interval",
     "check_choice",
     "check_bounds",
     "check_flag",
@@ -97,6 +98,34 @@ def check_positive(value, name, allow_zero=False):
     value = float(value)
     if not np.isfinite(value) or value < 0 or (value == 0 and not allow_zero):
         raise ValueError(f"{name} must be {'>= 0' if allow_zero else '> 0'} and finite, got {value}")
+    return value
+
+
+def check_unit_interval(value, name):
+    """Check a real number in ``[0, 1]`` (a gain, a fraction, a forgetting factor).
+
+    Parameters
+    ----------
+    value : object
+        The value to check.
+    name : str
+        The argument's name, for the message.
+
+    Returns
+    -------
+    float
+        ``value`` as a float.
+
+    Raises
+    ------
+    TypeError
+        ``value`` is not a real number (a bool is not one).
+    ValueError
+        ``value`` is not finite or outside ``[0, 1]``.
+    """
+    value = check_positive(value, name, allow_zero=True)
+    if value > 1:
+        raise ValueError(f"{name} must be in [0, 1], got {value}")
     return value
 
 

@@ -10,7 +10,7 @@ import warnings
 
 import numpy as np
 
-from .checks import check_bounds, check_choice, check_flag, check_int, check_positive
+from .checks import check_bounds, check_choice, check_flag, check_int, check_positive, check_unit_interval
 from .closedloop import (Replay, closed_loop, concatenate, learn_to_control, random_excitation,
                          square_wave_excitation)
 from .exceptions import DataError
@@ -142,7 +142,7 @@ class _Dithered:
 
 
 def servo_learning(deep, train, *, rounds=2, pairs=10, horizon=15, n_steps=60, bounds=(-2.0, 2.0), R=1e-3,
-                   disturbance_gain=0.5, dither=1.0, seed=0, verbose=1, **options):
+                   disturbance_gain=0.5, dither=1.0, targets="random", seed=0, verbose=1, **options):
     """Re-identify the servo's model on its own closed-loop records (the learning loop of the servo).
 
     Each round runs the deep-model MPC on ``pairs`` random (start, target) pairs
@@ -176,6 +176,14 @@ def servo_learning(deep, train, *, rounds=2, pairs=10, horizon=15, n_steps=60, b
     seed : int, default 0
         Seeds the pairs, the dither (a stream of its own, so ``dither=0`` leaves
         the pairs as they are), the validation record and the identification.
+    targets : {"random", "spread", "error"}, default "random"
+        Where a round's episodes end. ``"random"``: target angles uniform on the
+        circle. ``"spread"``: evenly spaced around the circle from a random offset
+        (shuffled), so every round rests everywhere. ``"error"``: frames of the
+        training data drawn with probability proportional to the model's squared
+        pixel error of its 8-step predictions there (from pixels only: the record
+        and the model, no plant knowledge), so the episodes rest where the model
+        is worst. The start angles are uniform in every case.
     verbose : int, default 1
         0 silent; 1 a line per round.
     **options
@@ -206,6 +214,7 @@ def servo_learning(deep, train, *, rounds=2, pairs=10, horizon=15, n_steps=60, b
 
     lo, hi = _check_servo_learning(deep, train, rounds, pairs, horizon, n_steps, bounds, R, disturbance_gain,
                                    dither, seed)
+    check_choice(targets, "targets", ("random", "spread", "error"))
     plant = PendulumPlant(max_torque=max(abs(lo[0]), abs(hi[0])))
     val = servo_data(max(train.N // 3, 60), seed + 1)
     history = []
@@ -213,9 +222,7 @@ def servo_learning(deep, train, *, rounds=2, pairs=10, horizon=15, n_steps=60, b
         # the dither has a stream of its own: switching it off leaves the pairs as they are
         rng, rng_dither = np.random.default_rng(seed + 1000 + k), np.random.default_rng([seed, 1000 + k, 1])
         records, errs = [], []
-        for _ in range(pairs):
-            th0, tgt = rng.uniform(-np.pi, np.pi, 2)
-            img = render_pendulum([tgt], plant.size, plant.length, plant.width)[0]
+        for th0, tgt, img in zip(*_round_targets(targets, deep, train, pairs, rng, plant)):
             ctrl = MPC(deep, img, horizon, bounds=bounds, data=train, R=R, disturbance_gain=disturbance_gain)
             if dither:
                 levels = np.repeat(rng_dither.uniform(-dither, dither, -(-n_steps // 5)), 5)[:n_steps, None]
@@ -236,6 +243,30 @@ def servo_learning(deep, train, *, rounds=2, pairs=10, horizon=15, n_steps=60, b
             print(f"servo learning round {k + 1}: {train.N} frames, episodes ended within 5 deg in "
                   f"{sum(e < TOLERANCE_DEG for e in errs)} of {pairs}; torque-step error {step:.1f} deg", flush=True)
     return deep, train, history
+
+
+def _round_targets(targets, deep, train, pairs, rng, plant):
+    """The start angles, target angles and target images of one round of :func:`servo_learning`."""
+    if targets == "random":
+        # pair by pair, (start, target): the draws of the rounds before `targets` existed
+        starts, angles = rng.uniform(-np.pi, np.pi, (pairs, 2)).T
+    else:
+        starts = rng.uniform(-np.pi, np.pi, pairs)
+    if targets == "spread":
+        angles = wrap_angle(rng.uniform(-np.pi, np.pi) + 2 * np.pi * rng.permutation(pairs) / pairs)
+    if targets != "error":
+        return starts, angles, render_pendulum(angles, plant.size, plant.length, plant.width)
+    from .readout import read_pendulum
+
+    frames = train.frames
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        err = np.mean((deep.predict(train, 8).reshape(len(frames), -1) - frames.reshape(len(frames), -1)) ** 2,
+                      axis=1)
+    ok = np.flatnonzero(np.isfinite(err))
+    idx = rng.choice(ok, pairs, replace=False, p=err[ok] / err[ok].sum())
+    # the target angles only score the episodes (history); the controller sees the frames
+    return starts, read_pendulum(frames[idx], size=plant.size, length=plant.length, width=plant.width), frames[idx]
 
 
 def _check_servo_learning(deep, train, rounds, pairs, horizon, n_steps, bounds, R, disturbance_gain, dither, seed):
@@ -261,8 +292,7 @@ def _check_servo_learning(deep, train, rounds, pairs, horizon, n_steps, bounds, 
     check_int(seed, "seed", 0)
     check_positive(R, "R", allow_zero=True)
     check_positive(dither, "dither", allow_zero=True)
-    if check_positive(disturbance_gain, "disturbance_gain", allow_zero=True) > 1:
-        raise ValueError(f"disturbance_gain must be in [0, 1], got {disturbance_gain!r}")
+    check_unit_interval(disturbance_gain, "disturbance_gain")
     return check_bounds(bounds, 1)
 
 

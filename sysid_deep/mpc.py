@@ -44,7 +44,7 @@ import time
 import casadi as ca
 import numpy as np
 
-from .checks import check_bounds, check_choice, check_flag, check_int, check_positive
+from .checks import check_bounds, check_choice, check_flag, check_int, check_positive, check_unit_interval
 from .exceptions import ConvergenceWarning, DataError, warn_external
 from .registry import is_deep as _is_deep
 
@@ -309,9 +309,16 @@ class _SteadyTarget:
         return w[:self.nx], np.clip(w[self.nx:], self.lbx[self.nx:], self.ubx[self.nx:])
 
 
-def _scalar(W):
-    # a weight is a number or a casadi.DM matrix; np.ndim on a DM warns (casadi's numpy dispatch)
-    return not isinstance(W, (ca.DM, ca.SX, ca.MX))
+def _weight(W):
+    """A weight of the cost's terms as a float (a number) or a casadi matrix (anything else).
+
+    A casadi matrix is never a number here, even 1 x 1 (``np.ndim`` on one warns:
+    casadi's numpy dispatch); a numpy array or matrix of any shape but 0-d becomes a
+    ``DM``, so ``e' W e`` is a quadratic form and not ``W`` times ``e' e``.
+    """
+    if isinstance(W, (ca.DM, ca.SX, ca.MX)):
+        return W
+    return float(W) if np.ndim(W) == 0 else ca.DM(np.asarray(W, dtype=float))
 
 
 def _least_squares_nlpsol(name, w, p, terms, g, method, max_iter, tol, options):
@@ -321,7 +328,8 @@ def _least_squares_nlpsol(name, w, p, terms, g, method, max_iter, tol, options):
     ``method="rti"``: :class:`_GaussNewtonRTI`, ``max_iter`` Gauss-Newton SQP steps.
     Both are called as ``solver(x0=, p=, lbx=, ubx=, lbg=, ubg=)`` with ``stats()``.
     """
-    J = sum(W * ca.sumsqr(e) if _scalar(W) else ca.bilin(W, e, e) for W, e in terms)
+    terms = [(_weight(W), e) for W, e in terms]
+    J = sum(W * ca.sumsqr(e) if isinstance(W, float) else ca.bilin(W, e, e) for W, e in terms)
     if method == "rti":
         return _GaussNewtonRTI(name, w, p, J, terms, g, max_iter, options)
     nlp = {"x": w, "p": p, "f": J}
@@ -352,7 +360,7 @@ class _GaussNewtonRTI:
         Hgn = 0
         for W, e in terms:
             Je = ca.jacobian(e, w)
-            Hgn += 2 * (W * ca.mtimes(Je.T, Je) if _scalar(W) else ca.mtimes([Je.T, W, Je]))
+            Hgn += 2 * (W * ca.mtimes(Je.T, Je) if isinstance(W, float) else ca.mtimes([Je.T, W, Je]))
         Hgn = Sym(Hgn)  # a structural zero stays a matrix of the right size
         if Hgn.shape != (w.numel(), w.numel()):
             Hgn = Sym.zeros(w.numel(), w.numel()) + Hgn
@@ -434,10 +442,17 @@ class Controller:
 
     @property
     def disturbance_(self):
-        """The disturbance estimate of offset-free MPC (zeros without it), ndarray."""
-        problem = getattr(self, "problem_", None)
+        """The disturbance estimate of offset-free MPC, ndarray.
+
+        The size of what is measured (the features for :class:`MPC`, the state for
+        :class:`StateMPC`) when ``disturbance_gain > 0``; empty (size 0) when the
+        controller estimates none (``disturbance_gain=0``, N4SID, :class:`LQR`), so
+        that ``size == 0`` says "no disturbance model" for every controller.
+        """
+        if not getattr(self, "disturbance_gain", 0.0):
+            return np.zeros(0)
         # a copy: the estimate is the controller's state, changed only by its steps
-        return problem.d.copy() if problem is not None else np.zeros(0)
+        return self.problem_.d.copy()
 
     def _reset_observer(self):
         pass
@@ -445,9 +460,7 @@ class Controller:
     # -- offset-free MPC: a constant disturbance estimated from the one-step errors --
     def _setup_disturbance(self, gain, f_pred, nd, steady_target):
         """Estimate a disturbance of size ``nd`` with ``gain``; ``f_pred(x, u)`` predicts what is measured next."""
-        self.disturbance_gain = check_positive(gain, "disturbance_gain", allow_zero=True)
-        if self.disturbance_gain > 1:
-            raise ValueError(f"disturbance_gain must be in [0, 1], got {gain!r}")
+        self.disturbance_gain = check_unit_interval(gain, "disturbance_gain")
         self.steady_target = check_flag(steady_target, "steady_target")
         self._f_pred = f_pred
         p = self.problem_

@@ -901,3 +901,56 @@ def test_state_mpc_refuses_an_lqr_terminal_without_its_steady_state(options):
     with pytest.raises(ValueError, match=r"terminal_weight must be a number, a matrix or 'lqr' \(with "
                                          r"disturbance_gain > 0 and steady_target, whose steady state it is built at\)"):
         StateMPC(f, h, [1.0], 5, bounds=(-2, 2), terminal_weight="lqr", **options)
+
+
+@pytest.mark.parametrize("method", ["ipopt", "rti"])
+@pytest.mark.parametrize("kind", ["ndarray", "matrix", "DM"])
+def test_a_matrix_weight_of_any_type_is_a_quadratic_form(method, kind):
+    """min (w - 1)^2 a + (w + 1)^2 b over w, as e' W e with W = diag(a, b): w* = (a - b) / (a + b).
+
+    With a = 3, b = 1: w* = 1/2 and the cost there 3/4 + 9/4 = 3. A numpy array or
+    matrix read as a number (``W * e'e``) would not even be a scalar cost; as a DM it
+    is the quadratic form, exact in one Gauss-Newton step (the cost is quadratic).
+    """
+    from sysid_deep.mpc import _least_squares_nlpsol
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", PendingDeprecationWarning)  # numpy's matrix class: what a user may still pass
+        W = {"ndarray": np.diag, "matrix": lambda v: np.asmatrix(np.diag(v)), "DM": lambda v: ca.DM(np.diag(v))}[kind](
+            [3.0, 1.0])
+    w, p = ca.SX.sym("w"), ca.SX.sym("p", 0)
+    solver = _least_squares_nlpsol("lsq", w, p, [(W, ca.vertcat(w - 1, w + 1))], None, method, None, 1e-10, None)
+    sol = solver(x0=0.0, p=np.zeros(0), lbx=-np.inf, ubx=np.inf)
+    np.testing.assert_allclose(float(sol["x"]), 0.5, atol=1e-8)
+    np.testing.assert_allclose(float(sol["f"]), 3.0, atol=1e-8)
+
+
+def test_disturbance_is_empty_exactly_when_no_controller_estimates_one(small_deep, bar_data):
+    # size 0 says "no disturbance model" for every controller; with one, the size of what is measured
+    f, h = linear_functions()
+    train = bar_data[0]
+    frame = train.frames[0]
+    without = [MPC(small_deep, frame, 3, bounds=(-1, 1), data=train), StateMPC(f, h, [1.0, 0.0], 3, bounds=(-2, 2)),
+               LQR(small_deep, frame, bounds=(-1, 1), data=train)]
+    assert [c.disturbance_.shape for c in without] == [(0,)] * 3
+    deep = MPC(small_deep, frame, 3, bounds=(-1, 1), data=train, disturbance_gain=0.5)
+    state = StateMPC(f, h, [1.0, 0.0], 3, bounds=(-2, 2), disturbance_gain=0.5)
+    assert deep.disturbance_.shape == (deep.ny,) and state.disturbance_.shape == (state.nx,)
+
+
+@pytest.mark.parametrize("value, exc, match", [
+    (1.5, ValueError, r"gain must be in \[0, 1\], got 1.5"),
+    (-0.1, ValueError, r"gain must be >= 0"),
+    (np.nan, ValueError, r"gain must be >= 0 and finite"),
+    (True, TypeError, r"gain must be a real number"),
+    ("0.5", TypeError, r"gain must be a real number"),
+])
+def test_check_unit_interval_refuses(value, exc, match):
+    from sysid_deep.checks import check_unit_interval
+    with pytest.raises(exc, match=match):
+        check_unit_interval(value, "gain")
+
+
+def test_check_unit_interval_keeps_both_ends():
+    from sysid_deep.checks import check_unit_interval
+    assert [check_unit_interval(v, "gain") for v in (0, 1, np.float32(0.25))] == [0.0, 1.0, 0.25]
