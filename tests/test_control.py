@@ -954,3 +954,39 @@ def test_check_unit_interval_refuses(value, exc, match):
 def test_check_unit_interval_keeps_both_ends():
     from sysid_deep.checks import check_unit_interval
     assert [check_unit_interval(v, "gain") for v in (0, 1, np.float32(0.25))] == [0.0, 1.0, 0.25]
+
+
+def test_servo_learning_spread_targets_are_evenly_spaced_round_the_circle():
+    from sysid_deep.control_tasks import _round_targets
+
+    plant = PendulumPlant(max_torque=2)
+    starts, angles, images = _round_targets("spread", None, None, 8, np.random.default_rng(3), plant)
+    gaps = np.diff(np.sort(np.r_[angles, angles.min() + 2 * np.pi]))
+    np.testing.assert_allclose(gaps, 2 * np.pi / 8, atol=1e-12)
+    np.testing.assert_array_equal(images, render_pendulum(angles))
+    assert starts.shape == (8,) and np.all(np.abs(starts) <= np.pi)
+
+
+def test_servo_learning_error_targets_are_the_frames_the_model_predicts_wrong():
+    # a model whose 8-step predictions are exact but at three frames: those three, and only
+    # those, have a probability > 0 of being drawn; their angles (which only score the
+    # episodes) are read back from the frames to within the readout's half grid step, 0.25 deg
+    from sysid_deep.closedloop import Replay, random_excitation
+    from sysid_deep.control_tasks import _round_targets
+
+    plant = PendulumPlant(max_torque=2)
+    train, info = closed_loop(plant, Replay(random_excitation(plant, 40, 2, 5)), 40, seed=2, return_info=True)
+    wrong = [12, 25, 31]
+
+    class Model:
+        def predict(self, data, horizon):
+            assert horizon == 8
+            pred = data.frames.copy()
+            pred[:8] = np.nan  # not defined before the horizon
+            pred[wrong] = 1.0 - pred[wrong]
+            return pred
+
+    _, angles, images = _round_targets("error", Model(), train, 3, np.random.default_rng(0), plant)
+    picked = [int(np.flatnonzero([np.array_equal(im, f) for f in train.frames])[0]) for im in images]
+    assert sorted(picked) == wrong
+    np.testing.assert_allclose(wrap_angle(angles - info["state"][picked, 0]), 0, atol=np.deg2rad(0.25))

@@ -17,7 +17,7 @@ Named so as not to be ``control.py``: a script runs with its folder first on
    N4SID and naive.
 
 Usage: ``python validation/control_from_pixels.py [--quick] [--pairs 20] [--gym-seeds 5] [--servo-rounds 2]
-[--dither 1.0 (0: none)] [--terminal 1.0 [lqr]] [--method ipopt [rti]] [--max-iter N] [--out results]``
+[--dither 1.0 (0: none)] [--servo-targets random|spread|error] [--terminal 1.0 [lqr]] [--method ipopt [rti]] [--max-iter N] [--out results]``
 (the servo takes about 5 minutes of one core; each swing-up seed about 10-20 minutes).
 """
 
@@ -40,7 +40,7 @@ def servo(args):
         # re-identification on the servo's own closed-loop records (pairs never measured below)
         deep, train, first["servo_learning"] = tasks.servo_learning(
             deep, train, rounds=args.servo_rounds, pairs=3 if args.quick else 10, seed=args.seed,
-            dither=args.dither, **({"max_iter": 100, "narx_hidden": (8,)} if args.quick else {}))
+            dither=args.dither, targets=args.servo_targets, **({"max_iter": 100, "narx_hidden": (8,)} if args.quick else {}))
         lin = sd.identify(train, method="n4sid")
     step, gain = tasks.torque_step_test(deep), tasks.torque_gain(deep)
     # every terminal weight asked for is measured on the same model and pairs
@@ -132,6 +132,8 @@ def main(argv=None):
     p.add_argument("--servo-rounds", type=int, default=2, help="rounds of re-identification on servo records")
     p.add_argument("--dither", type=float, default=1.0,
                    help="servo_learning's held random torque added in its episodes, N m")
+    p.add_argument("--servo-targets", default="random", choices=["random", "spread", "error"],
+                   help="where servo_learning's episodes end (its targets=)")
     p.add_argument("--terminal", default=[1.0], nargs="+", type=lambda v: v if v == "lqr" else float(v),
                    help="the deep MPC's terminal weight: 'lqr' or a number; several are measured on one model")
     p.add_argument("--method", default=["ipopt"], nargs="+", choices=["ipopt", "rti"],
