@@ -206,15 +206,15 @@ def servo_learning(deep, train, *, rounds=2, pairs=10, horizon=15, n_steps=60, b
         counts not ints, ``bounds`` not a pair of numbers.
     ValueError
         Counts below 1, a negative ``seed``, ``bounds`` not ``lo < hi`` with 0 in ``[lo, hi]``,
-        ``R < 0`` or ``dither < 0``, ``disturbance_gain`` outside ``[0, 1]``.
+        ``R < 0`` or ``dither < 0``, ``disturbance_gain`` outside ``[0, 1]``, an
+        unknown ``targets``.
     DataError
         A model with other than one input.
     """
     from .api import identify
 
     lo, hi = _check_servo_learning(deep, train, rounds, pairs, horizon, n_steps, bounds, R, disturbance_gain,
-                                   dither, seed)
-    check_choice(targets, "targets", ("random", "spread", "error"))
+                                   dither, targets, seed)
     plant = PendulumPlant(max_torque=max(abs(lo[0]), abs(hi[0])))
     val = servo_data(max(train.N // 3, 60), seed + 1)
     history = []
@@ -269,7 +269,8 @@ def _round_targets(targets, deep, train, pairs, rng, plant):
     return starts, read_pendulum(frames[idx], size=plant.size, length=plant.length, width=plant.width), frames[idx]
 
 
-def _check_servo_learning(deep, train, rounds, pairs, horizon, n_steps, bounds, R, disturbance_gain, dither, seed):
+def _check_servo_learning(deep, train, rounds, pairs, horizon, n_steps, bounds, R, disturbance_gain, dither, targets,
+                          seed):
     """Refuse bad arguments of :func:`servo_learning` before its first episode (each round trains for minutes).
 
     Returns the checked ``(lo, hi)`` torque bounds.
@@ -293,6 +294,7 @@ def _check_servo_learning(deep, train, rounds, pairs, horizon, n_steps, bounds, 
     check_positive(R, "R", allow_zero=True)
     check_positive(dither, "dither", allow_zero=True)
     check_unit_interval(disturbance_gain, "disturbance_gain")
+    check_choice(targets, "targets", ("random", "spread", "error"))
     return check_bounds(bounds, 1)
 
 

@@ -745,6 +745,7 @@ def test_square_wave_excitation_refuses_bad_arguments(args, kwargs, exc, match):
     ({"dither": -0.5}, ValueError, r"dither must be >= 0 and finite"),
     ({"disturbance_gain": 1.5}, ValueError, r"disturbance_gain must be in \[0, 1\], got 1.5"),
     ({"disturbance_gain": "0.5"}, TypeError, r"disturbance_gain must be a real number"),
+    ({"targets": "worst"}, ValueError, r"targets must be one of .*'random'.*got 'worst'"),
 ])
 def test_servo_learning_refuses_bad_arguments_before_any_work(kwargs, exc, match, small_deep, bar_data, monkeypatch):
     from sysid_deep import control_tasks
