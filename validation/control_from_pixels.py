@@ -17,7 +17,7 @@ Named so as not to be ``control.py``: a script runs with its folder first on
    N4SID and naive.
 
 Usage: ``python validation/control_from_pixels.py [--quick] [--pairs 20] [--gym-seeds 5] [--servo-rounds 2]
-[--dither 1.0 (0: none)] [--servo-targets random|spread|error] [--terminal 1.0 [lqr]] [--method ipopt [rti]] [--max-iter N] [--out results]``
+[--dither 1.0 (0: none)] [--servo-targets random|spread|error] [--learning-seed S] [--terminal 1.0 [lqr]] [--method ipopt [rti]] [--max-iter N] [--out results]``
 (the servo takes about 5 minutes of one core; each swing-up seed about 10-20 minutes).
 """
 
@@ -39,7 +39,8 @@ def servo(args):
     if args.servo_rounds:
         # re-identification on the servo's own closed-loop records (pairs never measured below)
         deep, train, first["servo_learning"] = tasks.servo_learning(
-            deep, train, rounds=args.servo_rounds, pairs=3 if args.quick else 10, seed=args.seed,
+            deep, train, rounds=args.servo_rounds, pairs=3 if args.quick else 10,
+            seed=args.seed if args.learning_seed is None else args.learning_seed,
             dither=args.dither, targets=args.servo_targets, **({"max_iter": 100, "narx_hidden": (8,)} if args.quick else {}))
         lin = sd.identify(train, method="n4sid")
     step, gain = tasks.torque_step_test(deep), tasks.torque_gain(deep)
@@ -132,6 +133,8 @@ def main(argv=None):
     p.add_argument("--servo-rounds", type=int, default=2, help="rounds of re-identification on servo records")
     p.add_argument("--dither", type=float, default=1.0,
                    help="servo_learning's held random torque added in its episodes, N m")
+    p.add_argument("--learning-seed", type=int, default=None,
+                   help="servo_learning's seed (its pairs, dither, validation record, initialisation); default --seed")
     p.add_argument("--servo-targets", default="random", choices=["random", "spread", "error"],
                    help="where servo_learning's episodes end (its targets=)")
     p.add_argument("--terminal", default=[1.0], nargs="+", type=lambda v: v if v == "lqr" else float(v),
