@@ -142,14 +142,14 @@ class _Dithered:
 
 
 def servo_learning(deep, train, *, rounds=2, pairs=10, horizon=15, n_steps=60, bounds=(-2.0, 2.0), R=1e-3,
-                   disturbance_gain=0.5, dither=1.0, targets="random", seed=0, verbose=1, **options):
+                   disturbance_gain=0.5, dither=1.0, targets="spread", seed=0, verbose=1, **options):
     """Re-identify the servo's model on its own closed-loop records (the learning loop of the servo).
 
-    Each round runs the deep-model MPC on ``pairs`` random (start, target) pairs
-    (drawn from ``seed + 1000 + round``, so never the pairs :func:`pendulum_servo`
-    measures with the same ``seed``), appends the records to the training data and
-    identifies again on all of it: the data then hold the moves, stops and holds a
-    servo makes.
+    Each round runs the deep-model MPC on ``pairs`` (start, target) pairs (drawn
+    from ``seed + 1000 + round``, so never the pairs :func:`pendulum_servo`
+    measures with the same ``seed``; the targets placed as ``targets`` says),
+    appends the records to the training data and identifies again on all of it:
+    the data then hold the moves, stops and holds a servo makes.
 
     Parameters
     ----------
@@ -176,14 +176,18 @@ def servo_learning(deep, train, *, rounds=2, pairs=10, horizon=15, n_steps=60, b
     seed : int, default 0
         Seeds the pairs, the dither (a stream of its own, so ``dither=0`` leaves
         the pairs as they are), the validation record and the identification.
-    targets : {"random", "spread", "error"}, default "random"
-        Where a round's episodes end. ``"random"``: target angles uniform on the
-        circle. ``"spread"``: evenly spaced around the circle from a random offset
-        (shuffled), so every round rests everywhere. ``"error"``: frames of the
-        training data drawn with probability proportional to the model's squared
-        pixel error of its 8-step predictions there (from pixels only: the record
-        and the model, no plant knowledge), so the episodes rest where the model
-        is worst. The start angles are uniform in every case.
+    targets : {"spread", "random", "error"}, default "spread"
+        Where a round's episodes end. ``"spread"``: target angles evenly spaced
+        around the circle from a random offset (shuffled), so every round rests,
+        dithered, all round the ring. ``"random"``: uniform on the circle (the
+        default until session 7; its draws are those of before). ``"error"``:
+        frames of the training data drawn with probability proportional to the
+        model's squared pixel error of its 8-step predictions there (from pixels
+        only: the record and the model), so the episodes rest where the model
+        predicts worst. The start angles are uniform in every case. Measured
+        (docs/control.md, first model of seed 0, 2 rounds, 20 pairs of seed 0,
+        learning seeds 0 and 1): the deep MPC succeeded in 16 and 13 of 20 with
+        ``"spread"``, 6 and 5 with ``"random"``, 6 and 4 with ``"error"``.
     verbose : int, default 1
         0 silent; 1 a line per round.
     **options

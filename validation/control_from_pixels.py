@@ -17,7 +17,7 @@ Named so as not to be ``control.py``: a script runs with its folder first on
    N4SID and naive.
 
 Usage: ``python validation/control_from_pixels.py [--quick] [--pairs 20] [--gym-seeds 5] [--servo-rounds 2]
-[--dither 1.0 (0: none)] [--servo-targets random|spread|error] [--learning-seed S] [--terminal 1.0 [lqr]] [--method ipopt [rti]] [--max-iter N] [--out results]``
+[--dither 1.0 (0: none)] [--servo-targets spread|random|error] [--learning-seed S] [--terminal 1.0 [lqr]] [--method ipopt [rti]] [--max-iter N] [--out results]``
 (the servo takes about 5 minutes of one core; each swing-up seed about 10-20 minutes).
 """
 
@@ -135,7 +135,7 @@ def main(argv=None):
                    help="servo_learning's held random torque added in its episodes, N m")
     p.add_argument("--learning-seed", type=int, default=None,
                    help="servo_learning's seed (its pairs, dither, validation record, initialisation); default --seed")
-    p.add_argument("--servo-targets", default="random", choices=["random", "spread", "error"],
+    p.add_argument("--servo-targets", default="spread", choices=["spread", "random", "error"],
                    help="where servo_learning's episodes end (its targets=)")
     p.add_argument("--terminal", default=[1.0], nargs="+", type=lambda v: v if v == "lqr" else float(v),
                    help="the deep MPC's terminal weight: 'lqr' or a number; several are measured on one model")
