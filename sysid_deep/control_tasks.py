@@ -186,8 +186,8 @@ def servo_learning(deep, train, *, rounds=2, pairs=10, horizon=15, n_steps=60, b
         only: the record and the model), so the episodes rest where the model
         predicts worst. The start angles are uniform in every case. Measured
         (docs/control.md, first model of seed 0, 2 rounds, 20 pairs of seed 0,
-        learning seeds 0 and 1): the deep MPC succeeded in 16 and 13 of 20 with
-        ``"spread"``, 6 and 5 with ``"random"``, 6 and 4 with ``"error"``.
+        learning seeds 0 and 1): the deep MPC succeeded in 16 and 11 of 20 with
+        ``"spread"``, 6 and 6 with ``"random"``, 6 and 4 with ``"error"``.
     verbose : int, default 1
         0 silent; 1 a line per round.
     **options
