@@ -171,11 +171,8 @@ def servo_learning(deep, train, *, rounds=2, pairs=10, horizon=15, n_steps=60, b
         (docs/control.md, seed 0, 20 pairs, 2 rounds, before the blocked
         evaluation of long records): the deep MPC succeeded in 6 of 20 without it,
         11 and 5 with two draws of it (3 rounds: 11 and 11); at the current code,
-        6 with it (2 rounds). The count after learning varies by several cases with
-        the records drawn.
-    seed : int, default 0
-        Seeds the pairs, the dither (a stream of its own, so ``dither=0`` leaves
-        the pairs as they are), the validation record and the identification.
+        6 with it (2 rounds; these with ``targets="random"``). The count after
+        learning varies by several cases with the records drawn.
     targets : {"spread", "random", "error"}, default "spread"
         Where a round's episodes end. ``"spread"``: target angles evenly spaced
         around the circle from a random offset (shuffled), so every round rests,
@@ -188,6 +185,9 @@ def servo_learning(deep, train, *, rounds=2, pairs=10, horizon=15, n_steps=60, b
         (docs/control.md, first model of seed 0, 2 rounds, 20 pairs of seed 0,
         learning seeds 0 and 1): the deep MPC succeeded in 16 and 11 of 20 with
         ``"spread"``, 6 and 6 with ``"random"``, 6 and 4 with ``"error"``.
+    seed : int, default 0
+        Seeds the pairs, the dither (a stream of its own, so ``dither=0`` leaves
+        the pairs as they are), the validation record and the identification.
     verbose : int, default 1
         0 silent; 1 a line per round.
     **options
