@@ -237,7 +237,8 @@ class DeepDynamicalModel(DynamicModel):
     restart_scores_ : ndarray
         The score of every restart (validation or training cost).
     V_P_, V_R_ : float
-        The paper's costs on the training data.
+        The paper's costs on the training data, as trained (``V_P_`` without the
+        ``output_disturbance`` correction, which :func:`~sysid_deep.costs` includes).
     disturbance_coef_ : ndarray of shape (10,) or None
         ``c_1 .. c_10`` of ``output_disturbance="persistent"``; None without it.
     n_initial_ : int
@@ -581,8 +582,7 @@ class DeepDynamicalModel(DynamicModel):
 
         Zero from the first ``p`` whose coefficient is not positive on.
         """
-        Y = data.Y
-        r = Y - super().predict(data, 0).reshape(data.N, -1)
+        Y, r = data.Y, self._reconstruction_residual(data)
         coef = np.zeros(DISTURBANCE_HORIZONS)
         for p in range(1, DISTURBANCE_HORIZONS + 1):
             t0 = self.first_defined(p)
@@ -624,10 +624,13 @@ class DeepDynamicalModel(DynamicModel):
         if coef is None or not 1 <= horizon <= coef.size:
             return yhat
         data = self._check_compatible(data, "data")
-        Y, out = data.Y, yhat.reshape(data.N, -1)
-        r = Y - super().predict(data, 0).reshape(data.N, -1)
-        out[horizon:] += coef[horizon - 1] * r[:-horizon]
+        out = yhat.reshape(data.N, -1)
+        out[horizon:] += coef[horizon - 1] * self._reconstruction_residual(data)[:-horizon]
         return out.reshape(yhat.shape)
+
+    def _reconstruction_residual(self, data):
+        """Each measured frame minus its reconstruction, one row per sample (the disturbance's measurement)."""
+        return data.Y - super().predict(data, 0).reshape(data.N, -1)
 
     # -- prediction -----------------------------------------------------------------
     def _blocks(self):

@@ -55,8 +55,10 @@ def test_symmetric_records_are_frames_of_the_turned_and_mirrored_arm():
     for k, (rec, x) in enumerate(records):
         sign = -1.0 if k >= 4 else 1.0
         np.testing.assert_allclose(x[:, 0], sign * state[:, 0] + (k % 4) * np.pi / 2, atol=1e-15)
-        # the renderer's pivot is the centre pixel: the turned frames are rendered frames
-        # of the turned angle, read back to the readout's own precision (0.05 degrees)
+        # the renderer's pivot is the centre pixel: the turned frames are the renderer's
+        # frames of the turned angle, to rounding, and read back to the readout's own
+        # precision (0.05 degrees)
+        np.testing.assert_allclose(rec.frames, experiments.render_pendulum(x[:, 0]), atol=1e-12)
         err = np.degrees(np.abs(wrap_angle(reader(rec.frames)[:, 0] - x[:, 0])))
         assert err.max() < 0.05
         # and the turned (mirrored: torque negated) states obey the same ZOH dynamics
@@ -71,7 +73,9 @@ def test_symmetric_records_of_the_tile_turn_its_centre_and_increments():
     reader = tile_readout()
     centre = np.full(2, (data.frames.shape[1] - 1) / 2)
     for rec, x in records:
-        # within the readout's precision on rendered frames (0.22 px)
+        # the renderer's frames of the turned centres, to rounding; read back within the
+        # readout's precision on rendered frames (0.22 px)
+        np.testing.assert_allclose(rec.frames, experiments.render_tile(x), atol=1e-12)
         assert np.linalg.norm(reader(rec.frames) - x, axis=1).max() < 0.22
         # the integrator p[k+1] = p[k] + u[k] holds for the turned centres and increments,
         # and every map keeps the distance to the frame centre

@@ -113,7 +113,7 @@ def _cached(path, compute):
         with open(path) as fh:
             return json.load(fh)
     value = compute()
-    tmp = path + ".tmp"
+    tmp = f"{path}.{os.getpid()}.tmp"  # runs sharing a cache each write their own, then replace
     with open(tmp, "w") as fh:
         json.dump(value, fh)
     os.replace(tmp, path)
@@ -1192,7 +1192,8 @@ floors), the runs that computed them (command, commit, machine and load), and th
 medians of the sections whose per-seed records were not kept; each deepSI run is its
 own `docs/figures/deepsi_*.json`. `python validation/suite.py --from-records` rebuilds
 this page and its figures from them without training (`tests/test_suite.py` checks that
-the committed page is what they give). The records were computed by:
+the committed page is what they give). The commands that recompute them (each run's
+own command, commit, times and load are in the records' `runs`):
 
 ```bash
 R=docs/figures/suite_records.json
