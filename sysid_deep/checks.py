@@ -123,10 +123,13 @@ def check_unit_interval(value, name):
     ValueError
         ``value`` is not finite or outside ``[0, 1]``.
     """
-    value = check_positive(value, name, allow_zero=True)
-    if value > 1:
-        raise ValueError(f"{name} must be in [0, 1], got {value}")
-    return value
+    try:
+        checked = check_positive(value, name, allow_zero=True)
+    except ValueError:  # below 0 or not finite: one message for every value out of range
+        checked = np.nan
+    if not checked <= 1:
+        raise ValueError(f"{name} must be in [0, 1], got {float(value)}")
+    return checked
 
 
 def check_choice(value, name, choices):

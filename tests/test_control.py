@@ -941,8 +941,8 @@ def test_disturbance_is_empty_exactly_when_no_controller_estimates_one(small_dee
 
 @pytest.mark.parametrize("value, exc, match", [
     (1.5, ValueError, r"gain must be in \[0, 1\], got 1.5"),
-    (-0.1, ValueError, r"gain must be >= 0"),
-    (np.nan, ValueError, r"gain must be >= 0 and finite"),
+    (-0.1, ValueError, r"gain must be in \[0, 1\], got -0.1"),
+    (np.nan, ValueError, r"gain must be in \[0, 1\], got nan"),
     (True, TypeError, r"gain must be a real number"),
     ("0.5", TypeError, r"gain must be a real number"),
 ])

@@ -144,7 +144,7 @@ def main(argv=None):
     p.add_argument("--max-iter", type=int, default=None, help="Gauss-Newton steps per sample of --method rti (default 1)")
     p.add_argument("--out", default="results")
     args = p.parse_args(argv)
-    out = {"servo": servo(args)}
+    out = {"args": vars(args), "servo": servo(args)}  # the settings beside what they gave
     if args.gym_seeds:
         out["gym"] = gym(args)
     os.makedirs(args.out, exist_ok=True)
