@@ -3,7 +3,9 @@
 import collections
 import operator
 import os
+import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -129,3 +131,13 @@ def test_progress_moves_within_a_seed(tmp_path, capsys, monkeypatch, n_jobs):
         # the last jobs to end are short and no worker waits for another at the end
         assert sorted(reproduction.ORDER) == sorted(VARIANTS)
         assert got == [(seed, label) for label in reproduction.ORDER for seed in (0, 1)]
+
+
+def test_the_reproduction_page_shows_what_its_committed_metrics_give():
+    # docs/reproduction.md's tables are validation/report.py's output for the committed
+    # metrics files, pasted: they cannot drift apart (nor can report.py break unseen)
+    root = Path(__file__).resolve().parents[1]
+    files = [str(root / "docs" / "figures" / f"{e}_metrics.json") for e in ("pendulum", "tile")]
+    out = subprocess.run([sys.executable, str(root / "validation" / "report.py"), *files],
+                         capture_output=True, text=True, check=True).stdout
+    assert out.rstrip("\n") in (root / "docs" / "reproduction.md").read_text()

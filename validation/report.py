@@ -43,8 +43,8 @@ def state_table(m):
         cells = [f"{r:.1f} / {md:.1f}" for r, md in zip(s["rms"]["median"], s["median"]["median"])]
         rows.append(f"| {name} | " + " | ".join(cells) + f" | {m['peak_ratio'][name]['median'][-1]:.2f} |")
     r2 = ", ".join(f"{k} {v['median']:.3f} [{v['min']:.3f}, {v['max']:.3f}]" for k, v in m["feature_r2"].items())
-    return "\n".join(rows) + f"\n\nQuadratic map from the features to the true state (fitted on the training record, "
-                                   f"scored on the test record), R^2: {r2}"
+    return ("\n".join(rows) + "\n\nQuadratic map from the features to the true state (fitted on the training record, "
+            f"scored on the test record), R^2: {r2}")
 
 
 def times(m, key="wall_time_s"):
@@ -54,7 +54,8 @@ def times(m, key="wall_time_s"):
 
 if __name__ == "__main__":
     for path in sys.argv[1:]:
-        m = json.load(open(path))
+        with open(path) as fh:
+            m = json.load(fh)
         print(f"### {m['experiment']} (seeds {m['seeds']})\n")
         print(fit_table(m), "\n")
         print(cost_table(m), "\n")
