@@ -17,7 +17,7 @@ Named so as not to be ``control.py``: a script runs with its folder first on
    N4SID and naive.
 
 Usage: ``python validation/control_from_pixels.py [--quick] [--pairs 20] [--gym-seeds 5] [--servo-rounds 2]
-[--dither 1.0 (0: none)] [--servo-targets spread|random|error] [--learning-seed S] [--terminal 1.0 [lqr]] [--method ipopt [rti]] [--max-iter N] [--out results]``
+[--dither 1.0 (0: none)] [--servo-targets spread|random|error] [--learning-seed S] [--pairs-seed S] [--no-n4sid] [--terminal 1.0 [lqr]] [--method ipopt [rti]] [--max-iter N] [--out results]``
 (the servo takes about 5 minutes of one core; each swing-up seed about 10-20 minutes).
 """
 
@@ -34,7 +34,7 @@ from sysid_deep import control_tasks as tasks
 
 def servo(args):
     opts = {"n_frames": 300, "max_iter": 100, "narx_hidden": (8,)} if args.quick else {}
-    deep, lin, train = tasks.identify_servo_model(seed=args.seed, n4sid=not args.servo_rounds, **opts)
+    deep, lin, train = tasks.identify_servo_model(seed=args.seed, n4sid=not (args.servo_rounds or args.no_n4sid), **opts)
     first = {"torque_step_test": tasks.torque_step_test(deep), "torque_gain": tasks.torque_gain(deep)}
     if args.servo_rounds:
         # re-identification on the servo's own closed-loop records (pairs never measured below)
@@ -42,13 +42,14 @@ def servo(args):
             deep, train, rounds=args.servo_rounds, pairs=3 if args.quick else 10,
             seed=args.seed if args.learning_seed is None else args.learning_seed,
             dither=args.dither, targets=args.servo_targets, **({"max_iter": 100, "narx_hidden": (8,)} if args.quick else {}))
-        lin = sd.identify(train, method="n4sid")
+        lin = None if args.no_n4sid else sd.identify(train, method="n4sid")
     step, gain = tasks.torque_step_test(deep), tasks.torque_gain(deep)
     # every terminal weight asked for is measured on the same model and pairs
     runs = {}
     for terminal in args.terminal:
         for method in args.method:
-            res = tasks.pendulum_servo(deep, lin, data=train, n_pairs=args.pairs, seed=args.seed, verbose=1,
+            res = tasks.pendulum_servo(deep, lin, data=train, n_pairs=args.pairs, verbose=1,
+                                       seed=args.seed if args.pairs_seed is None else args.pairs_seed,
                                        terminal_weight=terminal, method=method,
                                        max_iter=args.max_iter if method == "rti" else None)
             res["torque_step_test"], res["torque_gain"], res["first_model"] = step, gain, first
@@ -135,6 +136,10 @@ def main(argv=None):
                    help="servo_learning's held random torque added in its episodes, N m")
     p.add_argument("--learning-seed", type=int, default=None,
                    help="servo_learning's seed (its pairs, dither, validation record, initialisation); default --seed")
+    p.add_argument("--pairs-seed", type=int, default=None,
+                   help="seeds the servo's (start, target) pairs alone; default --seed")
+    p.add_argument("--no-n4sid", action="store_true",
+                   help="skip N4SID's MPC on the servo (the other controllers' cases do not change)")
     p.add_argument("--servo-targets", default="spread", choices=["spread", "random", "error"],
                    help="where servo_learning's episodes end (its targets=)")
     p.add_argument("--terminal", default=[1.0], nargs="+", type=lambda v: v if v == "lqr" else float(v),
