@@ -178,10 +178,11 @@ def servo_learning(deep, train, *, rounds=2, pairs=10, horizon=15, n_steps=60, b
         around the circle from a random offset (shuffled), so every round rests,
         dithered, all round the ring. ``"random"``: uniform on the circle (the
         default until session 7; its draws are those of before). ``"error"``:
-        frames of the training data drawn with probability proportional to the
-        model's squared pixel error of its 8-step predictions there (from pixels
-        only: the record and the model), so the episodes rest where the model
-        predicts worst. The start angles are uniform in every case. Measured
+        frames of the training data drawn, without replacement, with weights
+        proportional to the model's squared pixel error of its 8-step predictions
+        there (from pixels only: the record and the model; the frames just after a
+        join of the concatenated records are scored too), so the episodes rest
+        where the model predicts worst. The start angles are uniform in every case. Measured
         (docs/control.md, first model of seed 0, 2 rounds, 20 pairs of seed 0,
         learning seeds 0 and 1): the deep MPC succeeded in 16 and 11 of 20 with
         ``"spread"``, 6 and 6 with ``"random"``, 6 and 4 with ``"error"``.

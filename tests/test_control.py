@@ -965,7 +965,21 @@ def test_servo_learning_spread_targets_are_evenly_spaced_round_the_circle():
     gaps = np.diff(np.sort(np.r_[angles, angles.min() + 2 * np.pi]))
     np.testing.assert_allclose(gaps, 2 * np.pi / 8, atol=1e-12)
     np.testing.assert_array_equal(images, render_pendulum(angles))
-    assert starts.shape == (8,) and np.all(np.abs(starts) <= np.pi)
+    assert starts.shape == (8,) and np.ptp(starts) > 0  # drawn, one per pair
+
+
+def test_servo_learning_random_targets_draw_as_before_placements_existed():
+    # session 6's rounds drew each pair as rng.uniform(-pi, pi, 2): (start, target) in turn;
+    # the 'random' placement must draw exactly that, so its records are last session's
+    from sysid_deep.control_tasks import _round_targets
+
+    plant = PendulumPlant(max_torque=2)
+    rng = np.random.default_rng(11)
+    old = np.array([rng.uniform(-np.pi, np.pi, 2) for _ in range(6)])
+    starts, angles, images = _round_targets("random", None, None, 6, np.random.default_rng(11), plant)
+    np.testing.assert_array_equal(starts, old[:, 0])
+    np.testing.assert_array_equal(angles, old[:, 1])
+    np.testing.assert_array_equal(images, render_pendulum(old[:, 1]))
 
 
 def test_servo_learning_error_targets_are_the_frames_the_model_predicts_wrong():
