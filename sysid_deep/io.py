@@ -95,9 +95,12 @@ def save(model, path):
     params = model.get_params(deep=False)
     if "random_state" in params and not isinstance(params["random_state"], (int, type(None))):
         params["random_state"] = None  # a Generator is not storable; the fitted arrays are
+    from . import __version__
+
     meta = {
         "format": FORMAT,
         "version": FORMAT_VERSION,
+        "written_by": f"sysid_deep {__version__}",  # read only to name it when a file is refused
         "class": class_key(model),
         "params": _to_json(params),
         "attrs": _to_json(attrs),
@@ -211,7 +214,8 @@ def _from_npz(arrays, path):
             raise ModelFormatError(
                 f"{path} holds {name} settings this version of sysid_deep does not have: {', '.join(unknown)}. "
                 "A model file loads in the version that wrote it and in later ones, not in earlier ones "
-                "(a file of a later version that added a setting); load it with that version or a later one")
+                f"(a file of a later version that added a setting); load it with "
+                f"{meta.get('written_by', 'the version that wrote it')} or a later one")
         model = cls(**params)
     except (KeyError, TypeError) as exc:
         raise ModelFormatError(f"{path} holds unusable {name} settings: {exc}") from None

@@ -504,7 +504,7 @@ def test_compare_and_show_take_the_files_in_either_order(work, identified, capsy
     with np.load(joint) as f:
         arrays = {k: f[k] for k in f.files}
     meta = json.loads(str(arrays["__meta__"]))
-    meta["params"]["a_later_setting"] = 1
+    meta["params"]["__dict__"].append(["a_later_setting", 1])
     np.savez(work / "later.npz", **{**arrays, "__meta__": np.array(json.dumps(meta))})
     with np.load(val) as f:
         np.savez(work / "nots.npz", y=f["y"], u=f["u"])
