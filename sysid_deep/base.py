@@ -30,7 +30,7 @@ import numpy as np
 from sklearn.base import BaseEstimator
 from sklearn.utils.validation import check_is_fitted
 
-from .checks import check_horizon, numbered_labels
+from .checks import check_horizon, check_int, numbered_labels
 from .data import IdData, as_float_array
 from .exceptions import DataError, DataWarning, warn_external
 from .preprocessing import PixelPCA, auto_pca
@@ -78,8 +78,19 @@ class DynamicModel(BaseEstimator):
     def _check_settings(self):
         """Validate the settings; :meth:`fit` calls it before any work (the PCA included).
 
-        Raises TypeError or ValueError naming the setting and what it accepts.
+        Raises TypeError or ValueError naming the setting and what it accepts. The
+        base class checks the one setting it reads itself, ``pca_components``.
         """
+        self._check_pca_components()
+
+    def _check_pca_components(self, allow_auto=True):
+        """Check ``pca_components``: an int >= 1 or None, and ``"auto"`` where the model allows it."""
+        n = self.pca_components
+        if allow_auto and isinstance(n, str):
+            if n != "auto":
+                raise ValueError(f"pca_components must be an int >= 1, 'auto' or None, got {n!r}")
+            return
+        check_int(n, "pca_components", 1, allow_none=True)
 
     def _fit_features(self, X, U, X_val, U_val, residual, residual_val):  # pragma: no cover - abstract
         raise NotImplementedError
@@ -165,7 +176,7 @@ class DynamicModel(BaseEstimator):
                     "of the simulator, or another part of the recording)", DataWarning,
                 )
         n_pca = self.pca_components
-        if isinstance(n_pca, str) and n_pca == "auto":  # checked above: frames only
+        if n_pca == "auto":  # checked above: frames only
             self.pca_ = auto_pca(data) if data.frame_shape is not None else None
         elif n_pca is not None and data.ny > n_pca:
             self.pca_ = PixelPCA(n_pca).fit(data)

@@ -303,11 +303,7 @@ class DeepDynamicalModel(DynamicModel):
                           ("resample_every", 1), ("refine_narx", 0)):
             check_int(getattr(self, name), name, low)
         check_int(self.subsequence_length, "subsequence_length", 1, allow_none=True)
-        if isinstance(self.pca_components, str):
-            if self.pca_components != "auto":
-                raise ValueError(f"pca_components must be an int >= 1, 'auto' or None, got {self.pca_components!r}")
-        else:
-            check_int(self.pca_components, "pca_components", 1, allow_none=True)
+        self._check_pca_components()
         check_choice(self.training, "training", TRAININGS)
         check_choice(self.solver, "solver", SOLVERS)
         check_choice(self.pretraining, "pretraining", PRETRAININGS)

@@ -525,3 +525,21 @@ def test_identify_twice_through_the_front_door_is_bit_identical(bar_small):
     assert np.array_equal(sd.simulate(a, val.u[5:15], initial=val[:5]).y,
                           sd.simulate(b, val.u[5:15], initial=val[:5]).y)
     assert not np.array_equal(a.params_, c.params_)
+
+
+def test_a_model_without_its_own_checks_refuses_a_bad_pca_components():
+    # pca_components is read by DynamicModel.fit itself, so the base class checks it: a
+    # subclass that adds no checks of its own got "'>' not supported between int and str"
+    from sysid_deep.base import DynamicModel
+
+    class Bare(DynamicModel):
+        def __init__(self, pca_components=None):
+            self.pca_components = pca_components
+
+        def _fit_features(self, *args):
+            raise AssertionError("trained despite a bad setting")
+
+    data = sd.IdData(np.random.default_rng(0).random((20, 6, 6)), Ts=0.1)
+    for bad, exc in (("Auto", ValueError), (0, ValueError), (2.5, TypeError)):
+        with pytest.raises(exc, match=r"pca_components must be an int >= 1"):
+            Bare(bad).fit(data)

@@ -213,7 +213,7 @@ class N4SID(DynamicModel):
     def _check_settings(self):
         check_int(self.order, "order", 1, allow_none=True)
         check_int(self.block_rows, "block_rows", 2, allow_none=True)
-        check_int(self.pca_components, "pca_components", 1, allow_none=True)
+        self._check_pca_components(allow_auto=False)
         if not isinstance(self.weighting, str) or self.weighting.upper() not in WEIGHTINGS:
             raise ValueError(f"weighting must be one of {', '.join(WEIGHTINGS)}, got {self.weighting!r}")
         check_choice(self.factorization, "factorization", ("auto", "qr"))
