@@ -6,7 +6,7 @@ feature space, trained jointly by prediction-error minimisation, with N4SID and 
 baselines behind one ``identify`` / ``predict`` / ``compare`` API.
 """
 
-__version__ = "0.1.0"
+from ._version import __version__
 
 from .api import CompareResult, compare, costs, identify, predict, simulate
 from .baselines import N4SID, NaivePredictor

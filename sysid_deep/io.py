@@ -20,6 +20,7 @@ import json
 import numpy as np
 from sklearn.utils.validation import check_is_fitted
 
+from ._version import __version__
 from .checks import check_path, check_save_path
 from .data import IdData, npz_kind, read_npz, write_npz_atomic
 from .exceptions import ModelFormatError
@@ -95,8 +96,6 @@ def save(model, path):
     params = model.get_params(deep=False)
     if "random_state" in params and not isinstance(params["random_state"], (int, type(None))):
         params["random_state"] = None  # a Generator is not storable; the fitted arrays are
-    from . import __version__
-
     meta = {
         "format": FORMAT,
         "version": FORMAT_VERSION,

@@ -165,8 +165,8 @@ def test_ground_floor_imports_nothing_above_it(module):
 
 
 def test_the_layer_table_is_read():
-    assert GROUND_FLOOR == {"sysid_deep.exceptions", "sysid_deep.checks", "sysid_deep.registry", "sysid_deep.paper",
-                            "sysid_deep.machine"}
+    assert GROUND_FLOOR == {"sysid_deep._version", "sysid_deep.exceptions", "sysid_deep.checks", "sysid_deep.registry",
+                            "sysid_deep.paper", "sysid_deep.machine"}
     assert _layer("sysid_deep.numpy_eval.compiler") == _layer("sysid_deep.optimizers")
     assert _layer("sysid_deep.base") < _layer("sysid_deep.api") < _layer("sysid_deep.cli")
     assert _layer("sysid_deep.not_a_module") is None
