@@ -79,7 +79,9 @@ class DynamicModel(BaseEstimator):
         """Validate the settings; :meth:`fit` calls it before any work (the PCA included).
 
         Raises TypeError or ValueError naming the setting and what it accepts. The
-        base class checks the one setting it reads itself, ``pca_components``.
+        base class checks the one setting it reads itself, ``pca_components``; a
+        subclass that overrides this method calls :meth:`_check_pca_components`
+        (or ``super()._check_settings()``) too.
         """
         self._check_pca_components()
 

@@ -155,7 +155,7 @@ _nonnegative_int = _int_at_least(0, "non-negative")
 def _load_data(path):
     from .data import IdData
 
-    if not os.path.isfile(path):
+    if not os.path.exists(path):  # a folder or an unreadable file: the reader says which
         raise FileNotFoundError(f"no such data file: {path}")
     if os.path.splitext(path)[1].lower() in _MEDIA:
         raise ValueError(
@@ -169,7 +169,7 @@ def _load_data(path):
 def _load_model(path):
     from .io import load
 
-    if not os.path.isfile(path):
+    if not os.path.exists(path):  # a folder or an unreadable file: the reader says which
         raise FileNotFoundError(f"no such model file: {path}")
     return load(path)
 
@@ -432,7 +432,7 @@ def _data_and_models(command, paths, n_models):
     from .data import IdData, npz_kind, read_npz
     from .io import read
 
-    def kind(path):  # a file that does not load keeps the kind its arrays say, if they read
+    def file_kind(path):  # a file that does not load keeps the kind its arrays say, if they read
         try:
             return npz_kind(read_npz(path))
         except _USER_ERRORS:
@@ -444,7 +444,7 @@ def _data_and_models(command, paths, n_models):
             read_[p] = read(p)
         except _USER_ERRORS:  # missing or not a file of ours: given the role still open below
             read_[p] = None
-    kinds = [kind(p) if read_[p] is None else "data" if isinstance(read_[p], IdData) else "model" for p in paths]
+    kinds = [file_kind(p) if read_[p] is None else "data" if isinstance(read_[p], IdData) else "model" for p in paths]
     for i, kind in enumerate(kinds):
         if kind is None:
             kinds[i] = "model" if "data" in kinds else "data"

@@ -211,13 +211,15 @@ def read_npz(path, what="data", error=DataError, not_npz=None):
 
     Raises
     ------
+    TypeError
+        ``path`` is not a path.
     FileNotFoundError
         No such file.
     error
         ``path`` is a folder, not a zip archive, or unreadable (truncated,
         corrupt, pickled arrays).
     """
-    path = os.fspath(path)
+    path = check_path(path)
     if not os.path.exists(path):
         raise FileNotFoundError(f"no {what} file at {path!r}")
     if os.path.isdir(path):

@@ -176,6 +176,16 @@ def read(path):
     return IdData.from_npz(arrays, path) if npz_kind(arrays) == "data" else _from_npz(arrays, path)
 
 
+def _writer(meta):
+    """The version that wrote a model file, as the refusal of its settings names it."""
+    written_by = meta.get("written_by")
+    if written_by is None:  # files saved before it was stored
+        return "the version that wrote it"
+    if written_by == f"sysid_deep {__version__}":  # a development copy newer than this one, same number
+        return f"the copy of {written_by} that wrote it (a newer development copy of this version)"
+    return written_by
+
+
 def _from_npz(arrays, path):
     """The model of the arrays of a model file (``path`` names the file in errors)."""
     kind = npz_kind(arrays)
@@ -213,8 +223,7 @@ def _from_npz(arrays, path):
             raise ModelFormatError(
                 f"{path} holds {name} settings this version of sysid_deep does not have: {', '.join(unknown)}. "
                 "A model file loads in the version that wrote it and in later ones, not in earlier ones "
-                f"(a file of a later version that added a setting); load it with "
-                f"{meta.get('written_by', 'the version that wrote it')} or a later one")
+                f"(a file of a later version that added a setting); load it with {_writer(meta)} or a later one")
         model = cls(**params)
     except (KeyError, TypeError) as exc:
         raise ModelFormatError(f"{path} holds unusable {name} settings: {exc}") from None

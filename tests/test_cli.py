@@ -498,6 +498,8 @@ def test_compare_and_show_take_the_files_in_either_order(work, identified, capsy
     # a file that is neither is read in the role still open, whose loader says what is wrong
     assert "no such data file" in main_err(capsys, "show", naive, work / "nothing.npz", "-o", work / "x.png")
     assert "no such model file" in main_err(capsys, "compare", val, work / "nothing.npz")
+    (work / "folder.npz").mkdir(exist_ok=True)  # exists, so not "no such file": the reader says what it is
+    assert "folder.npz is a folder, not a sysid_deep data file" in main_err(capsys, "compare", work / "folder.npz", joint)
     assert not (work / "x.png").exists()
     # a file that reads but does not load keeps its own kind: the data file without a sample
     # time is blamed, not the model file of a later version given first (both fail to load)

@@ -365,6 +365,10 @@ def test_damaged_files_give_clear_errors(models, tmp_path):
     unnamed = {k: v for k, v in meta.items() if k != "written_by"}  # files saved before it was stored
     _rewrite(path, tmp_path / "unnamed.npz", {**unnamed, "params": {"__dict__": later}})
     cases["unnamed.npz"] = r"load it with the version that wrote it or a later one"
+    # written by this very version number (a development copy newer than this one)
+    _rewrite(path, tmp_path / "same.npz", {**meta, "params": {"__dict__": later}})
+    cases["same.npz"] = (rf"load it with the copy of sysid_deep {sd.__version__} that wrote it "
+                         r"\(a newer development copy of this version\) or a later one")
     _rewrite(path, tmp_path / "badparams.npz", {**meta, "params": [1, 2]})
     cases["badparams.npz"] = r"holds unusable DeepDynamicalModel settings: settings must be a mapping, got list"
     np.savez(tmp_path / "short.npz", __meta__=np.array(json.dumps(meta)),
