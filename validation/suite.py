@@ -1095,11 +1095,18 @@ thousands of iterations to come down: the previous session's 12-minute run on 10
 scores (10 325 iterations) reached 0.55 and FIT_8 91.3 against our 94.4, still
 improving.
 
-**CNN_SUBNET on the paper's pendulum** (seed 0, the same settings, a 120-minute budget;
-run from commit ff8ba1e): [slot for its result. Its file goes to
-`docs/figures/deepsi_cnn_pendulum_seed0.json`, where `--from-records` puts its table
-after the ball's (with our joint+val and N4SID on the same steps); this paragraph then
-says what it shows.]
+**CNN_SUBNET on the paper's pendulum** (seed 0, the same settings and patience, a
+70-minute cap; run from commit ff8ba1e at load 2-10 beside other jobs, 2.5 s an
+iteration; `docs/figures/deepsi_cnn_pendulum_seed0.json`): it stopped on its own
+patience after 1100 iterations (71 minutes). Its validation NRMS was best at iteration
+100 (0.956) and stayed at 0.96-1.18 after, while its training loss fell from 0.95 to
+about 0.53. Its predictions are the mean image at every horizon (test FIT 91.44 at
+p = 1, 91.39 from p = 2 on): ours (joint+val) beats it at p = 1..7 (93.18 to 91.46)
+and trails it at p = 8 (91.21 against 91.39), where the mean frame itself is ahead of
+our model on this seed. This is not yet what CNN_SUBNET can do here: the ball's run
+left the mean image after about 500 iterations, this one had not after 1100, and a
+fair run needs a longer patience than these 20 checks and hours of machine time. An
+earlier attempt at load 10-18 (7 s an iteration) was stopped after 300 iterations.
 
 **SUBNET on 10 PCA scores of all six systems** (seed 0, 10 minutes each, two runs beside
 four other agents' jobs, load average 10-18; the last tables of this section): it wins
