@@ -28,6 +28,9 @@ from .registry import METHODS, class_from_key, class_key
 
 __all__ = ["save", "load", "read", "FORMAT", "FORMAT_VERSION"]
 
+#: what a file saved by this version says wrote it
+_WRITTEN_BY = f"sysid_deep {__version__}"
+
 #: The ``format`` field of a model file's metadata.
 FORMAT = "sysid_deep.model"
 #: The model-file version this package writes and reads.
@@ -99,7 +102,7 @@ def save(model, path):
     meta = {
         "format": FORMAT,
         "version": FORMAT_VERSION,
-        "written_by": f"sysid_deep {__version__}",  # read only to name it when a file is refused
+        "written_by": _WRITTEN_BY,  # read only to name it when a file is refused
         "class": class_key(model),
         "params": _to_json(params),
         "attrs": _to_json(attrs),
@@ -181,7 +184,7 @@ def _writer(meta):
     written_by = meta.get("written_by")
     if written_by is None:  # files saved before it was stored
         return "the version that wrote it"
-    if written_by == f"sysid_deep {__version__}":  # a development copy newer than this one, same number
+    if written_by == _WRITTEN_BY:  # a development copy newer than this one, same number
         return f"the copy of {written_by} that wrote it (a newer development copy of this version)"
     return written_by
 
