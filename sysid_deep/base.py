@@ -9,7 +9,10 @@ implement three methods on those *features* (PCA scores or raw outputs):
     learn from time-first arrays ``X`` ``(N, nx)`` and ``U`` ``(N, nu)`` or None
     (validation arrays None without validation data); ``residual`` is the PCA
     truncation residual of every sample (zeros without PCA), for models whose costs
-    are in pixel space;
+    are in pixel space; a model with ``_supports_records = True`` also takes
+    ``lengths=`` and ``lengths_val=``, given for several records (a
+    :class:`~sysid_deep.data.MultiExperiment`): the records are end to end in the
+    rows, and no window of the model may span two of them;
 ``_predict_features(X, U, horizon)``
     return ``(N, nx)`` predictions of ``X[t]`` from ``X[:t - horizon + 1]`` and
     ``U[:t]``, NaN in rows where the prediction is not defined;
@@ -31,7 +34,7 @@ from sklearn.base import BaseEstimator
 from sklearn.utils.validation import check_is_fitted
 
 from .checks import check_horizon, check_int, numbered_labels
-from .data import IdData, as_float_array
+from .data import IdData, MultiExperiment, as_float_array, as_records
 from .exceptions import DataError, DataWarning, warn_external
 from .preprocessing import PixelPCA, auto_pca
 
@@ -73,6 +76,10 @@ class DynamicModel(BaseEstimator):
     pca_components = None
     #: models that learn dynamics refuse outputs that never change (nothing to identify)
     _requires_varying_outputs = True
+    #: models whose ``_fit_features`` takes ``lengths=`` and ``lengths_val=``: several
+    #: records end to end in the rows, each a record of its own (MultiExperiment data);
+    #: the others are refused such data
+    _supports_records = False
 
     # -- what subclasses provide ------------------------------------------------------
     def _check_settings(self):
@@ -133,9 +140,11 @@ class DynamicModel(BaseEstimator):
 
         Parameters
         ----------
-        data : IdData
-            Training data.
-        validation_data : IdData, optional
+        data : IdData, MultiExperiment or sequence of IdData
+            Training data: one record, or several records of the system
+            (:func:`~sysid_deep.merge`, or a list), trained on without joining them:
+            no prediction window spans two records.
+        validation_data : IdData, MultiExperiment or sequence of IdData, optional
             Used by models that stop early or choose among restarts; never for fitting.
 
         Returns
@@ -149,47 +158,77 @@ class DynamicModel(BaseEstimator):
             A setting has the wrong type or is out of range (the message names it and
             what it accepts); checked before any work.
         TypeError
-            ``data`` or ``validation_data`` is not an :class:`~sysid_deep.IdData`.
+            ``data`` or ``validation_data`` is not an :class:`~sysid_deep.IdData`
+            (or several), or holds several records for a model that trains on one.
         DataError
-            The outputs never change, or ``validation_data`` does not match ``data``
-            (outputs, frame shape, inputs).
+            The outputs never change, records disagree (the message names
+            ``data[k]``), or ``validation_data`` does not match ``data`` (outputs,
+            frame shape, inputs).
         """
         # settings first: a typo such as pca_components="Auto" must not cost a PCA
         self._check_settings()
-        data = _check_iddata(data, "data")
-        if data.N < 2:
-            raise DataError(f"data has N={data.N} sample, too short to identify dynamics from")
-        if self._requires_varying_outputs and not np.any(np.ptp(data.y_stored, axis=0)):
-            what = "identically zero" if not np.any(data.rows(0, 1)) else "constant over time (every sample is the same)"
+        data = self._check_records(data, "data")
+        multi = isinstance(data, MultiExperiment)
+        for k, rec in enumerate(data.experiments if multi else [data]):
+            if rec.N < 2:
+                where = f"data[{k}]" if multi else "data"
+                raise DataError(f"{where} has N={rec.N} sample, too short to identify dynamics from")
+        whole = data.joined() if multi else data
+        if self._requires_varying_outputs and not np.any(np.ptp(whole.y_stored, axis=0)):
+            what = "identically zero" if not np.any(whole.rows(0, 1)) else "constant over time (every sample is the same)"
             raise DataError(f"the outputs y of data are {what}: there is nothing to identify")
-        self.n_outputs_ = data.ny
-        self.n_inputs_ = data.nu
-        self.frame_shape_ = data.frame_shape
-        self.output_shape_ = tuple(data.y_stored.shape[1:])
-        self.Ts_ = data.Ts
-        self.y_names_ = data.y_names
-        self.u_names_ = data.u_names
+        self.n_outputs_ = whole.ny
+        self.n_inputs_ = whole.nu
+        self.frame_shape_ = whole.frame_shape
+        self.output_shape_ = tuple(whole.y_stored.shape[1:])
+        self.Ts_ = whole.Ts
+        self.y_names_ = whole.y_names
+        self.u_names_ = whole.u_names
+        val_whole = lengths_val = None
         if validation_data is not None:
-            validation_data = self._check_compatible(validation_data, "validation_data")
-            if _same_record(data, validation_data):
+            validation_data = self._check_records(validation_data, "validation_data")
+            val_multi = isinstance(validation_data, MultiExperiment)
+            val_records = validation_data.experiments if val_multi else [validation_data]
+            for k, rec in enumerate(val_records):
+                self._check_compatible(rec, f"validation_data[{k}]" if val_multi else "validation_data")
+            if any(_same_record(a, b) for a in (data.experiments if multi else [data]) for b in val_records):
                 warn_external(
                     "validation_data is the training data: early stopping and the choice among restarts "
                     "then follow the training cost; validate on an independent record (another seed "
                     "of the simulator, or another part of the recording)", DataWarning,
                 )
+            val_whole = validation_data.joined() if val_multi else validation_data
+            lengths_val = validation_data.lengths if val_multi else None
         n_pca = self.pca_components
+        # the PCA of every training frame (it does not depend on their order)
         if n_pca == "auto":  # checked above: frames only
-            self.pca_ = auto_pca(data) if data.frame_shape is not None else None
-        elif n_pca is not None and data.ny > n_pca:
-            self.pca_ = PixelPCA(n_pca).fit(data)
+            self.pca_ = auto_pca(whole) if whole.frame_shape is not None else None
+        elif n_pca is not None and whole.ny > n_pca:
+            self.pca_ = PixelPCA(n_pca).fit(whole)
         else:
             self.pca_ = None
-        X, r = self._to_features(data), self._residual(data)
+        X, r = self._to_features(whole), self._residual(whole)
         Xv = Uv = rv = None
-        if validation_data is not None:
-            Xv, Uv, rv = self._to_features(validation_data), validation_data.u, self._residual(validation_data)
-        self._fit_features(X, data.u, Xv, Uv, r, rv)
+        if val_whole is not None:
+            Xv, Uv, rv = self._to_features(val_whole), val_whole.u, self._residual(val_whole)
+        if multi or lengths_val is not None:
+            # records end to end in the rows, with their lengths: the model keeps its
+            # windows within them
+            self._fit_features(X, whole.u, Xv, Uv, r, rv, lengths=data.lengths if multi else None,
+                               lengths_val=lengths_val)
+        else:
+            self._fit_features(X, data.u, Xv, Uv, r, rv)
         return self
+
+    def _check_records(self, data, name):
+        """One IdData or a MultiExperiment of several, refused for a model that trains on one."""
+        data = as_records(data, name)
+        if isinstance(data, MultiExperiment) and not self._supports_records:
+            raise TypeError(
+                f"{type(self).__name__} trains on one record; {name} holds Ne={data.Ne} records "
+                "(train on one of them, data.getexp(k))"
+            )
+        return data
 
     def predict(self, data, horizon=1):
         """Predictions ``horizon`` steps ahead, with the future inputs known.

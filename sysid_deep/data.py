@@ -3,6 +3,10 @@
 :class:`IdData` plays the role of MATLAB's ``iddata``: it is what every function of
 the package takes and returns. Arrays are *time first*: ``y`` is ``(N, ny)`` for
 signals or ``(N, H, W)`` for a stack of gray frames, ``u`` is ``(N, nu)``.
+
+:func:`merge` plays the role of MATLAB's ``merge(z1, z2, ...)``: several records of
+one system (experiments) as one :class:`MultiExperiment`, which the models' ``fit``
+trains on without joining the records end to end.
 """
 
 import json
@@ -16,7 +20,8 @@ import numpy as np
 from .checks import check_path, check_real_array, check_save_path
 from .exceptions import DataError, DataWarning, warn_external
 
-__all__ = ["IdData", "as_float_array", "npz_kind", "read_npz", "write_npz_atomic"]
+__all__ = ["IdData", "MultiExperiment", "merge", "as_records", "as_float_array", "npz_kind", "read_npz",
+           "write_npz_atomic"]
 
 
 def as_float_array(x, name, ndim=None, allow_none=False):
@@ -727,3 +732,259 @@ class IdData:
             low, high = self._int_range
             out += f" {self._y.dtype} scaled {low}..{high} -> 0..1"
         return f"IdData(N={self.N}, {out}, nu={self.nu}, Ts={self.Ts:g})"
+
+
+class MultiExperiment:
+    """Several records (experiments) of one system: MATLAB's multi-experiment ``iddata``.
+
+    Built by :func:`merge`; every model's ``fit`` (and :func:`~sysid_deep.identify`)
+    takes it as training or validation data and learns from every record without
+    joining them: no prediction window, lag or Hankel column spans two records.
+    It behaves as a read-only sequence of its records (``len``, indexing, iteration).
+
+    Parameters
+    ----------
+    records : sequence of IdData
+        The experiments, at least one; they must agree on the output shape (frame
+        shape or number of outputs), the number of inputs, the sample time and the
+        signal names (see :func:`merge`).
+
+    Attributes
+    ----------
+    experiments : tuple of IdData
+        The records, as given (IdData objects are read-only, so they are shared, not
+        copied).
+    Ne : int
+        Number of experiments (MATLAB's ``size(data, 4)``).
+    lengths : tuple of int
+        Samples of each record.
+    ny, nu, Ts, frame_shape, y_names, u_names
+        Those of every record.
+
+    Raises
+    ------
+    TypeError
+        A record is not an :class:`IdData`.
+    DataError
+        No records, or records that disagree (the message names the record by its
+        index and what differs).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> a = IdData(np.zeros((10, 2)), np.ones((10, 1)), Ts=0.1)
+    >>> b = IdData(np.ones((6, 2)), np.zeros((6, 1)), Ts=0.1)
+    >>> data = merge(a, b)
+    >>> data.Ne, data.lengths, data.n_samples
+    (2, (10, 6), 16)
+    >>> data.getexp(1).N
+    6
+    """
+
+    def __init__(self, records, name="records"):
+        if isinstance(records, (IdData, MultiExperiment)):
+            records = [records]
+        elif isinstance(records, (str, bytes)) or not hasattr(records, "__iter__"):
+            raise TypeError(f"{name} must be a sequence of sysid_deep.IdData, got {type(records).__name__}")
+        flat = []
+        for k, rec in enumerate(records):
+            if isinstance(rec, MultiExperiment):
+                flat.extend(rec.experiments)
+            elif isinstance(rec, IdData):
+                flat.append(rec)
+            else:
+                raise TypeError(
+                    f"{name}[{k}] must be a sysid_deep.IdData, got {type(rec).__name__}; "
+                    "wrap arrays with IdData(y, u, Ts)"
+                )
+        if not flat:
+            raise DataError(f"{name} must hold at least one record, got none")
+        first = flat[0]
+        for k, rec in enumerate(flat[1:], start=1):
+            _check_same_system(rec, first, f"{name}[{k}]", f"{name}[0]")
+        self.experiments = tuple(flat)
+
+    # -- what every record shares -------------------------------------------------------
+    @property
+    def Ne(self):
+        """Number of experiments."""
+        return len(self.experiments)
+
+    @property
+    def lengths(self):
+        """Samples of each record."""
+        return tuple(rec.N for rec in self.experiments)
+
+    @property
+    def n_samples(self):
+        """Samples of all records together."""
+        return sum(self.lengths)
+
+    ny = property(lambda self: self.experiments[0].ny, doc="Number of output channels (pixels for frames).")
+    nu = property(lambda self: self.experiments[0].nu, doc="Number of inputs (0 for a time series).")
+    Ts = property(lambda self: self.experiments[0].Ts, doc="Sample time in seconds.")
+    frame_shape = property(lambda self: self.experiments[0].frame_shape, doc="``(H, W)`` for image data, else None.")
+    is_image = property(lambda self: self.experiments[0].is_image, doc="True when the outputs are frames.")
+    y_names = property(lambda self: self.experiments[0].y_names, doc="Output names (None for frames).")
+    u_names = property(lambda self: self.experiments[0].u_names, doc="Input names.")
+
+    # -- a read-only sequence of records -----------------------------------------------
+    def __len__(self):
+        return self.Ne
+
+    def __iter__(self):
+        return iter(self.experiments)
+
+    def __getitem__(self, k):
+        if isinstance(k, slice):
+            return MultiExperiment(self.experiments[k])
+        return self.getexp(k)
+
+    def getexp(self, k):
+        """One experiment, or several as a new MultiExperiment (MATLAB's ``getexp``).
+
+        Parameters
+        ----------
+        k : int or sequence of int
+            Index (from 0) of the experiment, or indices of several.
+
+        Returns
+        -------
+        IdData or MultiExperiment
+            The record ``k``, or the records ``k`` in that order.
+
+        Raises
+        ------
+        TypeError
+            ``k`` is not an int or a sequence of ints.
+        IndexError
+            An index is out of range.
+        """
+        if isinstance(k, numbers.Integral) and not isinstance(k, bool):
+            if not -self.Ne <= k < self.Ne:
+                raise IndexError(f"experiment index {k} is out of range for Ne={self.Ne} experiments")
+            return self.experiments[int(k)]
+        if isinstance(k, (str, bytes, bool)) or not hasattr(k, "__iter__"):
+            raise TypeError(f"k must be an int or a sequence of ints, got {type(k).__name__}")
+        return MultiExperiment([self.getexp(i) for i in k])
+
+    def joined(self):
+        """Every sample of every record, end to end, as one :class:`IdData`.
+
+        For what does not depend on the order of the samples (the PCA of the frames,
+        the inputs' scale); a model trained on this would see false windows across
+        the joins, which is what passing the MultiExperiment itself avoids.
+
+        Returns
+        -------
+        IdData
+            ``n_samples`` samples (integer frames stay in their dtype when every
+            record stores the same one).
+        """
+        recs = self.experiments
+        if len(recs) == 1:
+            return recs[0]
+        stored = {(rec.y_stored.dtype, rec.scale) for rec in recs}
+        y = np.concatenate([rec.y_stored if len(stored) == 1 else rec.y for rec in recs])
+        u = None if recs[0].u is None else np.concatenate([rec.u for rec in recs])
+        first = recs[0]
+        return IdData._trusted(y, u, first.Ts, y_names=first.y_names, u_names=first.u_names or None,
+                               name=first.name)
+
+    def __repr__(self):
+        first = self.experiments[0]
+        out = f"frames {first.frame_shape}" if first.frame_shape else f"ny={first.ny}"
+        return f"MultiExperiment(Ne={self.Ne}, N={list(self.lengths)}, {out}, nu={first.nu}, Ts={first.Ts:g})"
+
+
+def _check_same_system(rec, first, name, first_name):
+    """Refuse a record that is not of the same system as the first (shape, inputs, Ts, names)."""
+    if rec.ny != first.ny or rec.frame_shape != first.frame_shape:
+        what = lambda d: f"frames {d.frame_shape}" if d.frame_shape else f"{d.ny} outputs"  # noqa: E731
+        raise DataError(f"{name} has {what(rec)}, {first_name} has {what(first)}: every record must "
+                        "have the outputs of the first")
+    if rec.nu != first.nu:
+        raise DataError(f"{name} has nu={rec.nu} inputs, {first_name} has nu={first.nu}: every record "
+                        "must have the inputs of the first")
+    if not np.isclose(rec.Ts, first.Ts, rtol=1e-9, atol=0.0):
+        raise DataError(f"{name} has sample time Ts={rec.Ts:g} s, {first_name} has Ts={first.Ts:g} s: every "
+                        "record must have the same sample time (resample it first)")
+    if rec.y_names != first.y_names or tuple(rec.u_names) != tuple(first.u_names):
+        raise DataError(f"{name} names its signals {rec.y_names or ()} / {tuple(rec.u_names)}, {first_name} "
+                        f"{first.y_names or ()} / {tuple(first.u_names)}: every record must name its signals "
+                        "alike (signals in another order would be mixed up)")
+
+
+def merge(*records):
+    """Several records of one system as one multi-experiment data set (MATLAB's ``merge``).
+
+    Parameters
+    ----------
+    *records : IdData or MultiExperiment
+        The experiments (a MultiExperiment contributes its records); a single list of
+        records is taken as the records.
+
+    Returns
+    -------
+    MultiExperiment
+        The records in the order given; nothing is copied or changed.
+
+    Raises
+    ------
+    TypeError
+        A record is not an :class:`IdData`.
+    DataError
+        No records, or records that disagree on the output shape, the number of
+        inputs, the sample time or the signal names (the message names
+        ``records[k]``).
+
+    See Also
+    --------
+    MultiExperiment.getexp : One experiment back.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import sysid_deep as sd
+    >>> a = sd.IdData(np.random.default_rng(0).random((20, 1)), np.arange(20.0), Ts=1.0)
+    >>> b = sd.IdData(np.random.default_rng(1).random((30, 1)), np.arange(30.0), Ts=1.0)
+    >>> sd.merge(a, b)
+    MultiExperiment(Ne=2, N=[20, 30], ny=1, nu=1, Ts=1)
+    """
+    if len(records) == 1 and isinstance(records[0], (list, tuple)):
+        records = records[0]
+    return MultiExperiment(records)
+
+
+def as_records(data, name="data"):
+    """The data a model trains on: one :class:`IdData`, or a :class:`MultiExperiment` of several.
+
+    Parameters
+    ----------
+    data : IdData, MultiExperiment or sequence of IdData
+        One record, or several (a list or tuple is merged as by :func:`merge`).
+    name : str, default "data"
+        The argument's name in error messages (``data[k]`` names a record).
+
+    Returns
+    -------
+    IdData or MultiExperiment
+        The record itself when there is one (a MultiExperiment of one record gives
+        that record), else a MultiExperiment of two or more.
+
+    Raises
+    ------
+    TypeError
+        ``data`` is neither, or holds something that is not an IdData.
+    DataError
+        Records that disagree (see :func:`merge`).
+    """
+    if isinstance(data, IdData):
+        return data
+    if isinstance(data, MultiExperiment) or (isinstance(data, (list, tuple))):
+        multi = data if isinstance(data, MultiExperiment) else MultiExperiment(data, name)
+        return multi.experiments[0] if multi.Ne == 1 else multi
+    raise TypeError(
+        f"{name} must be a sysid_deep.IdData (or several, merged with sysid_deep.merge or given as "
+        f"a list), got {type(data).__name__}; wrap arrays with IdData(y, u, Ts)"
+    )

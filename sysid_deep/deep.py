@@ -17,7 +17,7 @@ from sklearn.utils.validation import check_is_fitted
 
 from .base import DynamicModel
 from .checks import check_choice, check_flags, check_int, check_positive, check_random_state
-from .data import as_float_array
+from .data import MultiExperiment, as_float_array, as_records
 from .exceptions import ConvergenceWarning, DataError, warn_external
 from .networks import AutoencoderNARX
 from .objectives import CostGraph
@@ -335,7 +335,9 @@ class DeepDynamicalModel(DynamicModel):
                                  int(self.refine_narx))
         return net, stages
 
-    def _fit_features(self, X, U, X_val, U_val, residual, residual_val):
+    _supports_records = True
+
+    def _fit_features(self, X, U, X_val, U_val, residual, residual_val, lengths=None, lengths_val=None):
         self.net_, self.stages_ = self._build(X.shape[1])
         net, n, N = self.net_, int(self.order), X.shape[0]
         longest = max(self.stages_, key=lambda s: s.loss_horizon)
@@ -343,13 +345,18 @@ class DeepDynamicalModel(DynamicModel):
         # the setting that asks for the longest horizon, as the user gave it
         setting = "refine_narx" if longest.name == "refine_narx" else "loss_horizon"
         why = f"order={n} and {setting}={getattr(self, setting)}"
-        if N < need:
-            raise DataError(f"data has N={N} samples, too short for {why}: need at least {need}")
+        for k, T in enumerate(lengths or (N,)):
+            if T < need:
+                where = "data" if lengths is None else f"data[{k}]"
+                raise DataError(f"{where} has N={T} samples, too short for {why}: need at least {need}")
         if self.subsequence_length is not None and self.subsequence_length < need:
             raise DataError(f"subsequence_length={self.subsequence_length} is too short for {why}: "
                             f"need at least {need}")
-        if X_val is not None and X_val.shape[0] < need:
-            raise DataError(f"validation_data has N={X_val.shape[0]} samples, need at least {need}")
+        if X_val is not None:
+            for k, T in enumerate(lengths_val or (X_val.shape[0],)):
+                if T < need:
+                    where = "validation_data" if lengths_val is None else f"validation_data[{k}]"
+                    raise DataError(f"{where} has N={T} samples, need at least {need}")
         if U is not None:
             scale = U.std(axis=0)
             if np.any(scale == 0):
@@ -361,11 +368,11 @@ class DeepDynamicalModel(DynamicModel):
         else:
             self.u_mean_, self.u_scale_ = np.zeros(0), np.ones(0)
         Us, Us_val = self._scale_u(U), self._scale_u(U_val)
-        ae_blocks = pretrain_autoencoder(net, X, slow=self.pretraining == "slow")
+        ae_blocks = pretrain_autoencoder(net, X, slow=self.pretraining == "slow", lengths=lengths)
         Z0 = net.encoder(net.layout.unpack(net.layout.pack(ae_blocks)), X.T)
 
         seeds = np.random.default_rng(self.random_state).integers(0, 2**32 - 1, size=int(self.n_restarts))
-        data = (X, Us, residual, X_val, Us_val, residual_val)
+        data = (X, Us, residual, X_val, Us_val, residual_val, lengths, lengths_val)
         best = None
         scores, all_results = [], []
         for r, w, stages in self._restarts(seeds, ae_blocks, Z0, data):
@@ -383,13 +390,13 @@ class DeepDynamicalModel(DynamicModel):
         self.training_result_ = self.stage_results_[-1]
         self.restart_scores_ = np.array(scores)
         _warn_once(all_results, self.max_iter)
-        terms = CostGraph(net, X, Us, residual, self.n_outputs_, "joint").evaluator("terms")
+        terms = CostGraph(net, X, Us, residual, self.n_outputs_, "joint", lengths=lengths).evaluator("terms")
         vp, vr = terms(self.params_)
         self.V_P_, self.V_R_ = float(vp.ravel()[0]), float(vr.ravel()[0])
 
-    def _graph(self, X, U, r, stage, w_fixed=None, free=None, X_input=None, stride=1):
+    def _graph(self, X, U, r, stage, w_fixed=None, free=None, X_input=None, stride=1, lengths=None):
         return CostGraph(self.net_, X, U, r, self.n_outputs_, stage.cost, stage.loss_horizon, w_fixed, free,
-                         X_input, stride)
+                         X_input, stride, lengths=lengths)
 
     def _restart(self, r, seed, n, ae_blocks, Z0, data, score_seed):
         """Train restart ``r`` of ``n`` from the NARX initialisation of ``seed``.
@@ -400,7 +407,7 @@ class DeepDynamicalModel(DynamicModel):
         net, Us = self.net_, data[1]
         rng = np.random.default_rng(int(seed))
         w0 = net.layout.pack({**ae_blocks, **init_narx(net, Z0, None if Us is None else Us.T, rng,
-                                                           self.narx_init == "linear-first")})
+                                                           self.narx_init == "linear-first", data[6])})
         label = f"{self.training}" + (f" {r + 1}/{n}" if n > 1 else "")
         # a generator of its own, so the NARX initialisation is the same with and without
         X_in = None if not self.denoising else (
@@ -429,9 +436,10 @@ class DeepDynamicalModel(DynamicModel):
         jobs = (delayed(quiet._restart)(r, seed, n, ae_blocks, Z0, data, seeds[0]) for r, seed in enumerate(seeds))
         return Parallel(n_jobs=self.n_jobs, verbose=5 if self.verbose else 0)(jobs)
 
-    def _train(self, w0, X, U, r, X_val, U_val, r_val, label, X_in=None, windows=None):
+    def _train(self, w0, X, U, r, X_val, U_val, r_val, lengths, lengths_val, label, X_in=None, windows=None):
         """Run the training stages from ``w0``; returns the parameters and stage results.
 
+        ``lengths``, ``lengths_val``: the records' lengths (None: one record);
         ``X_in``: the corrupted encoder inputs of a denoising auto-encoder (None: ``X``);
         ``windows``: the generator of subsequence training's windows and the seed of
         its scoring windows.
@@ -443,10 +451,10 @@ class DeepDynamicalModel(DynamicModel):
         for stage in self.stages_:
             free = None if stage.free is None else np.concatenate([lay.indices(p) for p in stage.free])
             if stage.refit_narx_output:
-                w = self._refit_narx_output(w, X, U)
+                w = self._refit_narx_output(w, X, U, lengths)
             validation = None
             if X_val is not None:
-                vfun = self._graph(X_val, U_val, r_val, stage, w, free).evaluator("cost_terms")
+                vfun = self._graph(X_val, U_val, r_val, stage, w, free, lengths=lengths_val).evaluator("cost_terms")
 
                 def validation(x, vfun=vfun):
                     J, vp = vfun(x)
@@ -459,11 +467,11 @@ class DeepDynamicalModel(DynamicModel):
                 label=f"{label}:{stage.name}" if len(self.stages_) > 1 else label,
             )
             if self.subsequence_length is None:
-                g = self._graph(X, U, r, stage, w, free, X_in)
+                g = self._graph(X, U, r, stage, w, free, X_in, lengths=lengths)
                 res = minimize(g.problem(validation), w[g.free], self.solver, max_iter=int(self.max_iter), **opts)
                 w = g.full(res.x)
             else:
-                w, res = self._train_windows(w, (X, U, r, X_in), stage, free, validation, windows, opts)
+                w, res = self._train_windows(w, (X, U, r, X_in, lengths), stage, free, validation, windows, opts)
             res.stage = stage
             results.append(res)
             if res.interrupted:
@@ -477,9 +485,13 @@ class DeepDynamicalModel(DynamicModel):
         windows. Returns the parameters and one TrainingResult for the whole stage
         (histories joined, iterations counted over the rounds).
         """
-        X, U, r, X_in = data
+        X, U, r, X_in, lengths = data
         rng, score_seed = windows
-        N, L, B = X.shape[0], min(int(self.subsequence_length), X.shape[0]), int(self.n_subsequences)
+        N, L, B = X.shape[0], min(int(self.subsequence_length), min(lengths or (X.shape[0],))), int(self.n_subsequences)
+        # the windows' first rows: anywhere in one record, within each of several (the
+        # windows as long as the shortest record at most, so each holds some)
+        starts = None if lengths is None else np.concatenate(
+            [a + np.arange(T - L + 1) for a, T in zip(np.cumsum((0,) + tuple(lengths[:-1])), lengths)])
         max_iter, every = int(self.max_iter), int(self.resample_every)
         plateau = None if opts["plateau"] is None else PlateauRule(*opts["plateau"])
         opts = {**opts, "plateau": None, "patience": None}
@@ -487,7 +499,8 @@ class DeepDynamicalModel(DynamicModel):
 
         def graph(rng):
             # time-major: row t * B + b is time t of window b (CostGraph's stride)
-            rows = (rng.integers(0, N - L + 1, size=B)[None, :] + np.arange(L)[:, None]).ravel()
+            first = rng.integers(0, N - L + 1, size=B) if starts is None else starts[rng.integers(0, starts.size, size=B)]
+            rows = (first[None, :] + np.arange(L)[:, None]).ravel()
             return self._graph(X[rows], None if U is None else U[rows], r[rows], stage, w, free,
                                None if X_in is None else X_in[rows], stride=B)
 
@@ -519,7 +532,7 @@ class DeepDynamicalModel(DynamicModel):
         vcost = best[0] if validation is not None else np.nan
         return w, _join_rounds(rounds, g.free, w, fun, vcost, stopped, done >= max_iter, max_iter, plateau)
 
-    def _refit_narx_output(self, w, X, U):
+    def _refit_narx_output(self, w, X, U, lengths=None):
         """``w`` with the NARX output layer refitted to the features of its encoder.
 
         The least squares runs on the hidden features of the NARX's own hidden layers
@@ -530,7 +543,7 @@ class DeepDynamicalModel(DynamicModel):
         last = net.narx.n_layers - 1
         hidden = {f"narx.{p}{k}": P[f"narx.{p}{k}"] for k in range(last) for p in "Wb"}
         refit = narx_output_layer(net, hidden, net.encoder(P, X.T), None if U is None else U.T,
-                                  self.narx_init == "linear-first")
+                                  self.narx_init == "linear-first", lengths)
         return lay.pack({**P, **refit})
 
     def _plateau(self, on_validation):
@@ -548,9 +561,11 @@ class DeepDynamicalModel(DynamicModel):
 
         Parameters
         ----------
-        data : IdData
-            The training record (networks, PCA and ``disturbance_coef_``).
-        validation_data : IdData, optional
+        data : IdData, MultiExperiment or sequence of IdData
+            The training record or records (networks, PCA and ``disturbance_coef_``);
+            several records are trained on without joining them (no window of the
+            costs, the pre-training or the least squares spans two).
+        validation_data : IdData, MultiExperiment or sequence of IdData, optional
             Early stopping and the choice among restarts only.
 
         Returns
@@ -570,23 +585,30 @@ class DeepDynamicalModel(DynamicModel):
         self.disturbance_coef_ = None
         super().fit(data, validation_data)
         if self.output_disturbance == "persistent":
-            self.disturbance_coef_ = self._disturbance_coefficients(data)
+            records = as_records(data)
+            self.disturbance_coef_ = self._disturbance_coefficients(
+                records.experiments if isinstance(records, MultiExperiment) else [records])
         return self
 
-    def _disturbance_coefficients(self, data):
+    def _disturbance_coefficients(self, records):
         """``c_p``, p = 1..DISTURBANCE_HORIZONS: least squares of the p-step error on the residual p before.
 
-        Zero from the first ``p`` whose coefficient is not positive on.
+        Pooled over the training ``records`` (each predicted on its own); zero from the
+        first ``p`` whose coefficient is not positive on.
         """
-        Y, r = data.Y, self._reconstruction_residual(data)
+        residuals = [self._reconstruction_residual(data) for data in records]
         coef = np.zeros(DISTURBANCE_HORIZONS)
         for p in range(1, DISTURBANCE_HORIZONS + 1):
             t0 = self.first_defined(p)
-            if t0 >= data.N:  # a record too short for this horizon: nothing to fit on
+            long_enough = [(data, r) for data, r in zip(records, residuals) if t0 < data.N]
+            if not long_enough:  # records too short for this horizon: nothing to fit on
                 break
-            e, rr = Y[t0:] - super().predict(data, p).reshape(data.N, -1)[t0:], r[t0 - p:data.N - p]
-            den = float(np.sum(rr * rr))
-            c = float(np.sum(e * rr)) / den if den > 0 else 0.0
+            num = den = 0.0
+            for data, r in long_enough:
+                e = data.Y[t0:] - super().predict(data, p).reshape(data.N, -1)[t0:]
+                rr = r[t0 - p:data.N - p]
+                num, den = num + float(np.sum(e * rr)), den + float(np.sum(rr * rr))
+            c = num / den if den > 0 else 0.0
             if c <= 0:  # the residual's memory has ended: a negative fit there is the model's error, not it
                 break
             coef[p - 1] = c

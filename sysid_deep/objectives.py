@@ -79,6 +79,13 @@ class CostGraph:
         ``X_input``), time-major: row ``t * stride + w`` is time ``t`` of record ``w``
         (random subsequences of a long record). Each record is rolled out on its own,
         and the costs are the means over all of them; 1 is one record.
+    lengths : sequence of int, optional
+        Several records of these lengths end to end in the rows (a
+        :class:`~sysid_deep.data.MultiExperiment`), of any lengths: each is rolled out
+        on its own, so no window spans two, and each cost is the log of the pooled
+        mean, every record's sum of squared errors over the number of terms of all
+        of them (not a mean of the records' costs). None (the default) is one record;
+        not combined with ``stride``.
     block : int, optional
         Rollout origins (time steps) per block of the numeric evaluation
         (:meth:`evaluator`): the sums of squared errors and their gradients are
@@ -105,8 +112,9 @@ class CostGraph:
     Raises
     ------
     ValueError
-        ``kind`` is unknown, the record is too short for the order and
-        ``loss_horizon``, ``free`` is not increasing, or ``block`` is negative.
+        ``kind`` is unknown, the record (or one of ``lengths``) is too short for the
+        order and ``loss_horizon``, ``lengths`` do not add up to the rows or come
+        with a ``stride``, ``free`` is not increasing, or ``block`` is negative.
 
     Notes
     -----
@@ -116,15 +124,25 @@ class CostGraph:
     """
 
     def __init__(self, net, X, U, residual, n_pixels, kind="joint", loss_horizon=1, w_fixed=None, free=None,
-                 X_input=None, stride=1, block=None):
+                 X_input=None, stride=1, block=None, lengths=None):
         if kind not in KINDS:
             raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
         n, s = net.order, int(stride)
         N = X.shape[0]
         if s < 1 or N % s:
             raise ValueError(f"stride must be a positive divisor of the N={N} rows, got {stride!r}")
-        if N // s <= n + loss_horizon - 1:
-            raise ValueError(f"a record of N={N // s} is too short for order={n} and loss_horizon={loss_horizon}")
+        if lengths is not None:
+            lengths = tuple(int(T) for T in lengths)
+            if s != 1:
+                raise ValueError(f"lengths (records end to end) cannot be combined with stride={stride}")
+            if sum(lengths) != N or min(lengths) < 1:
+                raise ValueError(f"lengths must be positive and add up to the N={N} rows, got {list(lengths)}")
+        #: the records' lengths in time steps and their first rows
+        self._lengths = (N // s,) if lengths is None else lengths
+        self._starts = tuple(int(a) for a in np.cumsum((0,) + self._lengths[:-1]))
+        for T in self._lengths:
+            if T <= n + loss_horizon - 1:
+                raise ValueError(f"a record of N={T} is too short for order={n} and loss_horizon={loss_horizon}")
         free = np.arange(net.n_params) if free is None else np.asarray(free, dtype=int)
         self.free = free
         self.w_fixed = np.zeros(net.n_params) if w_fixed is None else np.array(w_fixed, dtype=float)
@@ -136,14 +154,28 @@ class CostGraph:
         if U is not None:
             rows["U"] = U
         r = np.asarray(residual, dtype=float)
+        k = self._horizon
         # the constant residuals of the costs' sums (the graph of the whole record adds
-        # exactly these numbers, as it always has)
-        self._r = {"R": r.sum(), "P1": r[n * s :].sum(),
-                   "Pk": sum(r[(n - 1 + j) * s :].sum() for j in range(1, self._horizon + 1))}
+        # exactly these numbers, as it always has), and the number of terms of each sum:
+        # frames, one-step and 1..k-step predictions (V_F's too)
+        if len(self._lengths) == 1:
+            T = N // s
+            self._r = {"R": r.sum(), "P1": r[n * s :].sum(),
+                       "Pk": sum(r[(n - 1 + j) * s :].sum() for j in range(1, k + 1))}
+        else:
+            parts = [r[a : a + T] for a, T in zip(self._starts, self._lengths)]
+            self._r = {"R": r.sum(), "P1": sum(p[n:].sum() for p in parts),
+                       "Pk": sum(p[n - 1 + j :].sum() for j in range(1, k + 1) for p in parts)}
+        self._count = {
+            "R": sum(T * s for T in self._lengths), "P1": sum((T - n) * s for T in self._lengths),
+            "Pk": sum(sum(T - n - j + 1 for j in range(1, k + 1)) * s for T in self._lengths)}
         if block is None:
             block = 0 if N <= BLOCKED_ABOVE else max(BLOCK_SAMPLES // s, 1)
         self.block = check_int(block, "block", 0)
-        self._layout = _block_layout(N // s, n, self._horizon, self.block) if self.block else []
+        # several records are blocks of their own (their windows lie within them)
+        self._layout = [(a + first, a + stop, own, origins) for a, T in zip(self._starts, self._lengths)
+                        for first, stop, own, origins in _block_layout(T, n, k, self.block)
+                        ] if self.block else []
         if len(self._layout) < 2:
             self.block, self._layout = 0, []
         # own read-only copies (the compiled graphs may keep derived arrays of them): the
@@ -157,7 +189,7 @@ class CostGraph:
     def _whole_data(self, rows):
         n, s, k = self._order, self._stride, self._horizon
         data = {name: v.T for name, v in rows.items()}
-        if k > 1 and self._kind in ("joint", "prediction"):
+        if k > 1 and self._kind in ("joint", "prediction") and len(self._lengths) == 1:
             # the 1..k-step targets side by side: the error of every horizon is one
             # subtraction and one reduction (docs/performance.md); the other costs do
             # not use them
@@ -178,6 +210,8 @@ class CostGraph:
         """The graph of the whole record: the record's symbols and ``{"J", "V_P", "V_R"}``."""
         net, P, n, s, horizon, N = self._net, self._P, self._order, self._stride, self._horizon, self._N
         syms = {k: ca.MX.sym(k, *v.shape) for k, v in self.data.items()}
+        if len(self._lengths) > 1:
+            return list(syms.values()), self._costs(self._records_sums(syms), ca.log)[0]
         w = _window(net, P, syms["X"], syms.get("X_input"), syms.get("U"), n, horizon, s)
         sums = {"R": w["R"], "P1": w["P1"]}
         if "targets" in syms:
@@ -188,6 +222,43 @@ class CostGraph:
             sums["F"] = ca.sumsqr(Zt - ca.horzcat(*w["preds"]))
             sums["C"] = ca.sumsqr(Zc - ca.repmat(ca.sum2(Zc) / N, 1, N))
         return list(syms.values()), self._costs(sums, ca.log)[0]
+
+    def _records_sums(self, syms):
+        """The sums of squares of several records (symbols of all, time along columns), each rolled out on its own."""
+        sums, Zc = {}, []
+        for a, T in zip(self._starts, self._lengths):
+            part, z = self._window_sums({name: v[:, a : a + T] for name, v in syms.items()})
+            for name, value in part.items():
+                sums[name] = sums[name] + value if name in sums else value
+            Zc.append(z)
+        if self._kind == "features":
+            Zc = ca.horzcat(*Zc)
+            sums["C"] = ca.sumsqr(Zc - ca.repmat(ca.sum2(Zc) / self._N, 1, self._N))
+        return sums
+
+    def _window_sums(self, syms, own=None, origins=None):
+        """The sums of squares of one window of a record (symbols, time along columns): ``(sums, Zc)``.
+
+        ``own``, ``origins``: as :func:`_window` (None: the whole record). Without V_F's
+        spread about the mean, which needs every frame (the caller adds it).
+        """
+        n, s, k = self._order, self._stride, self._horizon
+        w = _window(self._net, self._P, syms["X"], syms.get("X_input"), syms.get("U"), n, k, s, own, origins)
+        preds, dec = w["preds"], w["dec"]
+        cols = np.cumsum([0] + [p.shape[1] for p in preds])
+
+        def ahead(M, j):
+            # what the window's j-step predictions are scored against: a view of the
+            # window (the errors are summed horizon by horizon, no stacked copy)
+            return M[:, (n - 1 + j) * s : (n - 1 + j) * s + preds[j - 1].shape[1]]
+
+        sums = {"R": w["R"], "P1": w["P1"]}
+        if k > 1:
+            sums["Pk"] = w["P1"] + sum(ca.sumsqr(ahead(syms["X"], j) - dec[:, cols[j - 1] : cols[j]])
+                                       for j in range(2, k + 1))
+        if self._kind == "features":
+            sums["F"] = sum(ca.sumsqr(ahead(w["Zc"], j) - preds[j - 1]) for j in range(1, k + 1))
+        return sums, w["Zc"]
 
     # the Functions are built on first use: a validation graph needs no gradient, and
     # building one costs about 50 ms of the setup of a pendulum run
@@ -317,36 +388,27 @@ class CostGraph:
 
     # -- the record in blocks ------------------------------------------------------
 
-    def _block_graph(self, last):
-        """The sums of one block's window, symbolic: ``(symbols, {name: sum})``.
+    def _block_shapes(self):
+        """Each block's shape ``(window, own, origins)``; blocks of one shape share a graph.
 
-        ``last``: the record's last block (its own shape); every other block shares one.
+        One record has two (every block but the last, and the last); several records
+        add their last blocks' shapes.
         """
-        key = f"_block_{int(last)}"
+        return [(stop - first, own, origins) for first, stop, own, origins in self._layout]
+
+    def _block_graph(self, shape):
+        """The sums of the window of a block of ``shape`` (:meth:`_block_shapes`), symbolic: ``(symbols, {name: sum})``."""
+        key = f"_block_{shape}"
         if key in self.__dict__:
             return self.__dict__[key]
-        net, P, n, s, k = self._net, self._P, self._order, self._stride, self._horizon
-        first, stop, own, origins = self._layout[-1 if last else 0]
-        W = (stop - first) * s
+        window, own, origins = shape
+        W = window * self._stride
         syms = {name: ca.MX.sym(name, v.shape[1], W) for name, v in self._rows.items()}
         if self._kind == "features":
-            syms["mu"] = ca.MX.sym("mu", net.latent_dim, 1)
-        w = _window(net, P, syms["X"], syms.get("X_input"), syms.get("U"), n, k, s, own, origins)
-        preds, dec = w["preds"], w["dec"]
-        cols = np.cumsum([0] + [p.shape[1] for p in preds])
-
-        def ahead(M, j):
-            # what the block's j-step predictions are scored against: a view of the
-            # window (the errors are summed horizon by horizon, no stacked copy)
-            return M[:, (n - 1 + j) * s : (n - 1 + j) * s + preds[j - 1].shape[1]]
-
-        sums = {"R": w["R"], "P1": w["P1"]}
-        if k > 1:
-            sums["Pk"] = w["P1"] + sum(ca.sumsqr(ahead(syms["X"], j) - dec[:, cols[j - 1] : cols[j]])
-                                       for j in range(2, k + 1))
+            syms["mu"] = ca.MX.sym("mu", self._net.latent_dim, 1)
+        sums, Zc = self._window_sums(syms, own, origins)
+        s = self._stride
         if self._kind == "features":
-            Zc = w["Zc"]
-            sums["F"] = sum(ca.sumsqr(ahead(Zc, j) - preds[j - 1]) for j in range(1, k + 1))
             # V_F's spread about the record's mean, fed: at the mean the sum's derivative
             # in it is zero, so its gradient at a fixed mean is the exact one
             sums["C"] = ca.sumsqr(Zc[:, : own * s] - ca.repmat(syms["mu"], 1, own * s))
@@ -372,9 +434,7 @@ class CostGraph:
         blocks' totals), ``log`` the logarithm for them; a cost whose sums are missing
         is None. ``totals`` are the sums with their constant residuals.
         """
-        n, s, k, M, T = self._order, self._stride, self._horizon, self._n_pixels, self._N // self._stride
-        # the terms of each sum: frames, one-step and 1..k-step predictions (V_F's too)
-        count = {"R": T * s, "P1": (T - n) * s, "Pk": sum(T - n - j + 1 for j in range(1, k + 1)) * s}
+        M, count = self._n_pixels, self._count
         # each of the paper's costs is the log of a mean over the record: its sum plus
         # its constant residual over the number of terms
         total = {t: sums[t] + self._r[t] for t in ("R", "P1", "Pk") if t in sums}
@@ -404,8 +464,9 @@ class _Blocked:
 
     Each block's graph returns its sums of squared errors (and their gradients); the
     record's are their totals, and the costs, logarithms of those, are formed here.
-    Only two graphs are compiled (every block but the last has one shape), so their
-    size and the activations held at once are a block's, whatever the record's length.
+    Only two graphs are compiled for a record (every block but the last has one
+    shape; several records add their last blocks' shapes), so their size and the
+    activations held at once are a block's, whatever the record's length.
     """
 
     def __init__(self, graph, outputs, function):
@@ -415,17 +476,19 @@ class _Blocked:
         self._grads = graph._cost_sums() if "grad" in outputs else []
         # V_F's mean, fed to the blocks (from the features' sums over the blocks' own frames)
         self._fed_mean = graph._kind == "features" and "J" in outputs
-        self._compiled = [self._compile(last) for last in (False, True)]
+        # one graph per shape of block, compiled in the order the blocks first show them
+        self._shapes = graph._block_shapes()
+        self._compiled = {shape: self._compile(shape) for shape in dict.fromkeys(self._shapes)}
         if self._fed_mean:
-            self._mean = [self._compile(last, mean=True) for last in (False, True)]
+            self._mean = {shape: self._compile(shape, mean=True) for shape in dict.fromkeys(self._shapes)}
         n_x = graph._x.shape[0]
         self.n_out = len(outputs)
         self.shapes_in = [(n_x, 1)]
         self.shapes_out = [(n_x, 1) if o == "grad" else (1, 1) for o in outputs]
 
-    def _compile(self, last, mean=False):
+    def _compile(self, shape, mean=False):
         g = self._graph
-        syms, sums = g._block_graph(last)
+        syms, sums = g._block_graph(shape)
         x = g._x
         if mean or not self._fed_mean:
             syms = [v for v in syms if v.name() != "mu"]
@@ -445,10 +508,10 @@ class _Blocked:
     def __call__(self, x):
         g = self._graph
         data = g._block_data
-        fns = [self._compiled[0]] * (len(data) - 1) + [self._compiled[1]]
+        fns = [self._compiled[shape] for shape in self._shapes]
         extra = ()
         if self._fed_mean:
-            means = [self._mean[0]] * (len(data) - 1) + [self._mean[1]]
+            means = [self._mean[shape] for shape in self._shapes]
             extra = (sum(f(x, *d)[0] for f, d in zip(means, data)) / g._N,)
         values, grads = 0.0, 0.0
         for f, d in zip(fns, data):

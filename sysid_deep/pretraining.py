@@ -60,7 +60,12 @@ def pca_directions(H, k):
     return mean, V * np.where(signs == 0, 1.0, signs)
 
 
-def slow_directions(H, k):
+def _splits(lengths):
+    """The row positions where each record after the first begins."""
+    return np.cumsum(lengths)[:-1]
+
+
+def slow_directions(H, k, lengths=None):
     """Find the mean and the ``k`` slowest directions of the time series in the rows of ``H``.
 
     Slow feature analysis: in whitened coordinates, the directions whose first
@@ -72,6 +77,9 @@ def slow_directions(H, k):
         A time series, time along the rows.
     k : int
         Number of directions.
+    lengths : sequence of int, optional
+        Several records end to end in the rows, of these lengths: the differences are
+        taken within each (None: one record).
 
     Returns
     -------
@@ -86,7 +94,8 @@ def slow_directions(H, k):
     lam, E = np.linalg.eigh(Hc.T @ Hc / Hc.shape[0])
     keep = lam > 1e-10 * lam.max()
     W = E[:, keep] / np.sqrt(lam[keep])
-    D = np.diff(Hc @ W, axis=0)
+    D = np.diff(Hc @ W, axis=0) if lengths is None else \
+        np.concatenate([np.diff(part, axis=0) for part in np.split(Hc @ W, _splits(lengths))])
     _, Q = np.linalg.eigh(D.T @ D / D.shape[0])
     V = W @ Q[:, :k]
     signs = np.sign(V[np.argmax(np.abs(V), axis=0), np.arange(V.shape[1])])
@@ -100,7 +109,7 @@ def _lstsq_affine(H, T):
     return coef[:-1].T, coef[-1][:, None]
 
 
-def pretrain_autoencoder(net, X, slow=False):
+def pretrain_autoencoder(net, X, slow=False, lengths=None):
     """Layer-wise PCA initialisation of the encoder and decoder blocks.
 
     Parameters
@@ -111,6 +120,9 @@ def pretrain_autoencoder(net, X, slow=False):
         Training encoder inputs (PCA scores), time first.
     slow : bool, default False
         Use the slowest directions (:func:`slow_directions`) for the feature layer.
+    lengths : sequence of int, optional
+        Several records end to end in the rows, of these lengths (None: one record);
+        only the slow directions depend on the order of the rows.
 
     Returns
     -------
@@ -123,7 +135,7 @@ def pretrain_autoencoder(net, X, slow=False):
     for k in range(L):
         width = net.encoder.sizes[k + 1]
         last = k == L - 1
-        mean, V = slow_directions(H, width) if (slow and last) else pca_directions(H, width)
+        mean, V = slow_directions(H, width, lengths) if (slow and last) else pca_directions(H, width)
         proj = (H - mean) @ V
         s = 1.0 / max(np.max(np.abs(proj)), 1e-12)
         A = s * proj
@@ -137,7 +149,7 @@ def pretrain_autoencoder(net, X, slow=False):
     return blocks
 
 
-def init_narx(net, Z, U, rng, linear_first=False):
+def init_narx(net, Z, U, rng, linear_first=False, lengths=None):
     """Initialise the NARX blocks: random hidden layers, least-squares output layer.
 
     Parameters
@@ -152,6 +164,8 @@ def init_narx(net, Z, U, rng, linear_first=False):
         Draws the hidden weights.
     linear_first : bool, default False
         See :func:`narx_output_layer`.
+    lengths : sequence of int, optional
+        See :func:`narx_output_layer`.
 
     Returns
     -------
@@ -159,7 +173,7 @@ def init_narx(net, Z, U, rng, linear_first=False):
         Parameter blocks ``narx.*``.
     """
     hidden = narx_hidden_layers(net, rng)
-    return {**hidden, **narx_output_layer(net, hidden, Z, U, linear_first)}
+    return {**hidden, **narx_output_layer(net, hidden, Z, U, linear_first, lengths)}
 
 
 def narx_hidden_layers(net, rng):
@@ -186,7 +200,7 @@ def narx_hidden_layers(net, rng):
     return blocks
 
 
-def narx_output_layer(net, hidden, Z, U, linear_first=False):
+def narx_output_layer(net, hidden, Z, U, linear_first=False, lengths=None):
     """Fit the NARX output layer (and linear term) by least squares.
 
     The output layer maps the hidden features of the regressors of ``Z`` (and ``U``)
@@ -213,6 +227,9 @@ def narx_output_layer(net, hidden, Z, U, linear_first=False):
         The (scaled) inputs; None without inputs.
     linear_first : bool, default False
         Fit ``L`` and ``B`` first, the output layer to their residual (above).
+    lengths : sequence of int, optional
+        Several records end to end along the columns, of these lengths: the
+        regressors and their targets are taken within each record (None: one record).
 
     Returns
     -------
@@ -221,15 +238,11 @@ def narx_output_layer(net, hidden, Z, U, linear_first=False):
         output layer ``narx.W{last}``, ``narx.b{last}`` and, with ``narx_linear``,
         ``narx.L``; with ``linear_first`` and ``narx_bilinear``, ``narx.B``.
     """
-    n = net.order
-    N = Z.shape[1]
-    z_lags = [Z[:, n - 1 - k : N - 1 - k] for k in range(n)]
-    u_lags = None if U is None else [U[:, n - 1 - k : N - 1 - k] for k in range(n)]
-    H = Phi = regressor(z_lags, u_lags)
+    Phi, target = _one_step_pairs(Z, U, net.order, lengths)
+    H = Phi
     for k in range(net.narx.n_layers - 1):
         H = np.tanh(hidden[f"narx.W{k}"] @ H + hidden[f"narx.b{k}"])
     last = net.narx.n_layers - 1
-    target = Z[:, n:]
     terms = ([("narx.L", Phi)] if net.narx_linear else []) + (
         [("narx.B", net.bilinear_regressors(Phi))] if net.narx_bilinear and linear_first else [])
     blocks = {}
@@ -241,6 +254,23 @@ def narx_output_layer(net, hidden, Z, U, linear_first=False):
     # the output layer, with the linear term when it is not fitted first: one problem
     output = _lstsq_blocks([(f"narx.W{last}", H)] + terms, target, bias=f"narx.b{last}")
     return {**blocks, **output}
+
+
+def _one_step_pairs(Z, U, n, lengths=None):
+    """``(Phi, target)``: the order-``n`` regressors of ``Z`` (and ``U``) and the next features.
+
+    Time along columns; with ``lengths``, within each record only (no regressor takes
+    lags of one record and a target of the next).
+    """
+    if lengths is not None:
+        cuts = _splits(lengths)
+        pairs = [_one_step_pairs(Zk, Uk, n) for Zk, Uk in
+                 zip(np.split(Z, cuts, axis=1), [None] * len(lengths) if U is None else np.split(U, cuts, axis=1))]
+        return np.hstack([p for p, _ in pairs]), np.hstack([t for _, t in pairs])
+    N = Z.shape[1]
+    z_lags = [Z[:, n - 1 - k : N - 1 - k] for k in range(n)]
+    u_lags = None if U is None else [U[:, n - 1 - k : N - 1 - k] for k in range(n)]
+    return regressor(z_lags, u_lags), Z[:, n:]
 
 
 def _lstsq_blocks(terms, target, bias=None):

@@ -101,7 +101,7 @@ def test_blocked_record_graphs_and_memory_do_not_grow_with_it():
             peaks[N, block] = tracemalloc.get_traced_memory()[1]
             tracemalloc.stop()
             if block:
-                sources[N] = [c.source for c in f._compiled]
+                sources[N] = [c.source for c in f._compiled.values()]
     # the blocks' compiled graphs are the same whatever the record's length
     assert sources[1200] == sources[2400]
     # one graph holds the record's activations: twice the frames, twice the memory;

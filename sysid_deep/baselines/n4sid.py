@@ -292,13 +292,21 @@ class N4SID(DynamicModel):
         return self.init_samples_ - 1 + check_horizon(horizon)
 
     # -- identification ----------------------------------------------------------------
-    def _fit_features(self, X, U, X_val, U_val, residual, residual_val):
+    _supports_records = True
+
+    def _fit_features(self, X, U, X_val, U_val, residual, residual_val, lengths=None, lengths_val=None):
         Y = np.asarray(X, dtype=float)
         N, ny = Y.shape
         nu = 0 if U is None else U.shape[1]
         if not np.any(Y):
             raise DataError("the outputs are identically zero: there is nothing to identify")
-        s = self._choose_block_rows(N, nu, ny)
+        s = self._choose_block_rows(N, nu, ny, lengths)
+        for k, T in enumerate(lengths or ()):
+            if T < 2 * s:
+                raise DataError(
+                    f"data[{k}] has N={T} samples, fewer than 2*block_rows = {2 * s}: the record holds no "
+                    "column of the block Hankel matrix; drop it or set block_rows lower"
+                )
         n_max = (s - 1) * ny
         if self.order is not None and self.order > n_max:
             raise ValueError(
@@ -315,7 +323,7 @@ class N4SID(DynamicModel):
                 f"the data are too large in magnitude for their covariances (largest |y| or |u| "
                 f"is {big:.3g}): rescale y and u to moderate magnitudes before identification"
             )
-        L, self.factorization_ = _hankel_lq(U, Y, s, self.factorization)
+        L, self.factorization_ = _hankel_lq(U, Y, s, self.factorization, lengths)
         if nu:
             _check_excitation(L, s, nu, U)
         weighting = self.weighting.upper()
@@ -382,12 +390,14 @@ class N4SID(DynamicModel):
                 )
         return A
 
-    def _choose_block_rows(self, N, nu, ny):
+    def _choose_block_rows(self, N, nu, ny, lengths=None):
+        """The block rows: as given, or the most the Hankel columns support (of several
+        experiments, their columns in all)."""
         def need(s):  # Hankel columns the projections need (rows of the Z_{i+1} projection)
             return 2 * s * nu + (s + 1) * ny
 
         def cols(s):
-            return N - 2 * s + 1
+            return N - 2 * s + 1 if lengths is None else sum(max(T - 2 * s + 1, 0) for T in lengths)
 
         if self.block_rows is not None:
             s = int(self.block_rows)

@@ -29,7 +29,9 @@ class NaivePredictor(DynamicModel):
     def __init__(self):
         pass
 
-    def _fit_features(self, X, U, X_val, U_val, residual, residual_val):
+    _supports_records = True
+
+    def _fit_features(self, X, U, X_val, U_val, residual, residual_val, lengths=None, lengths_val=None):
         self.n_initial_ = 1
 
     def first_defined(self, horizon):

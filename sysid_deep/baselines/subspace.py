@@ -50,12 +50,17 @@ def _check_inputs(U):
             )
 
 
-def _hankel_lq(U, Y, s, factorization="auto"):
+def _hankel_lq(U, Y, s, factorization="auto", lengths=None):
     """Lower-triangular ``L`` with ``H H' = L L'`` for the scaled block Hankel ``H``.
 
     Rows of ``H`` are ``[U_{0|2s-1}; Y_{0|2s-1}]`` (VODM's order), scaled by
     ``1/sqrt(j)`` so that products of rows of ``L`` are sample covariances. Returns
     ``(L, method)`` with ``method`` "cholesky" or "qr".
+
+    With ``lengths`` the rows of ``U`` and ``Y`` are several experiments end to end,
+    and ``H`` is the block Hankel matrices of the experiments side by side (VODM
+    section 4.4; MATLAB's ``n4sid`` on multi-experiment data): ``j`` is their total
+    number of columns, and no column spans two experiments.
 
     "auto" forms the Gram matrix ``H H'`` from its block-Hankel structure in
     ``O(N (nu + ny)^2 s)`` operations and factorises it by Cholesky, as SLICOT's
@@ -65,13 +70,14 @@ def _hankel_lq(U, Y, s, factorization="auto"):
     """
     N, ny = Y.shape
     nu = 0 if U is None else U.shape[1]
-    j = N - 2 * s + 1
     Z = Y if nu == 0 else np.hstack([U, Y])
+    parts = [Z] if lengths is None else np.split(Z, np.cumsum(lengths)[:-1])
+    j = sum(part.shape[0] - 2 * s + 1 for part in parts)
     if factorization == "auto" and j >= 2 * s * (nu + ny):
-        L = _gram_cholesky(Z, s, nu, j)
+        L = _gram_cholesky(parts, s, nu, j)
         if L is not None:
             return L, "cholesky"
-    return _qr_factor(Z, s, nu, j), "qr"
+    return _qr_factor(parts, s, nu, j), "qr"
 
 
 def _column_order(s, nu, ny):
@@ -83,15 +89,20 @@ def _column_order(s, nu, ny):
     return np.concatenate([u_cols, y_cols])
 
 
-def _qr_factor(Z, s, nu, j):
-    p = Z.shape[1]
+def _qr_factor(parts, s, nu, j):
+    p = parts[0].shape[1]
     K = 2 * s
     ncol = K * p
     # Fortran order so that LAPACK factorises in place without a copy; the lag-major
-    # window (j, K, p) is permuted to the [U; Y] column order while it is copied.
+    # window (j, K, p) is permuted to the [U; Y] column order while it is copied (the
+    # windows of each experiment in turn).
     Ht = np.empty((j, ncol), order="F")
-    win = sliding_window_view(Z, K, axis=0).transpose(0, 2, 1).reshape(j, ncol)
-    Ht[:] = win[:, _column_order(s, nu, p - nu)]
+    row = 0
+    for Z in parts:
+        jk = Z.shape[0] - K + 1
+        win = sliding_window_view(Z, K, axis=0).transpose(0, 2, 1).reshape(jk, ncol)
+        Ht[row : row + jk] = win[:, _column_order(s, nu, p - nu)]
+        row += jk
     Ht *= 1.0 / math.sqrt(j)
     qr, _, _, info = sla.lapack.dgeqrf(Ht, overwrite_a=1)
     if info != 0:  # pragma: no cover - only on invalid arguments
@@ -102,8 +113,35 @@ def _qr_factor(Z, s, nu, j):
     return L
 
 
-def _gram_cholesky(Z, s, nu, j):
-    """Cholesky factor of the structured Gram matrix, or None when it is ill-conditioned."""
+def _gram_cholesky(parts, s, nu, j):
+    """Cholesky factor of the structured Gram matrix, or None when it is ill-conditioned.
+
+    ``parts``: the experiments (their Gram matrices add up); ``j``: their columns in all.
+    """
+    p = parts[0].shape[1]
+    K = 2 * s
+    G = _gram(parts[0], s, nu, parts[0].shape[0] - K + 1)
+    for Z in parts[1:]:
+        G += _gram(Z, s, nu, Z.shape[0] - K + 1)
+    G /= j
+    diag = np.diag(G).copy()
+    # An identically zero channel (a zero row of H) makes the Gram singular without
+    # making the problem ill-posed: factorise the rest and give it a zero row of L.
+    live = diag > 0
+    Gl = G if live.all() else G[np.ix_(live, live)]
+    # potrf on the (symmetric) transpose works in place in Fortran order: no copies.
+    R, info = sla.lapack.dpotrf(Gl.T, lower=0, clean=1, overwrite_a=1)
+    if info != 0 or not np.all(np.diag(R) ** 2 > 1e-8 * diag[live]):
+        return None
+    if live.all():
+        return R.T
+    L = np.zeros_like(G)
+    L[np.ix_(live, live)] = R.T
+    return L
+
+
+def _gram(Z, s, nu, j):
+    """``H H'`` (unscaled) of one experiment's block Hankel matrix of ``j`` columns, from its structure."""
     p = Z.shape[1]
     K = 2 * s
     # Block (k, k + d) of the Gram is sum_{t<j} z(t + k) z(t + k + d)'. The first
@@ -127,23 +165,8 @@ def _gram_cholesky(Z, s, nu, j):
     Gb[kk[low] + dd[low], kk[low]] = np.swapaxes(blocks[kk[low], dd[low]], -1, -2)
     # [U_{0|2s-1}; Y_{0|2s-1}] order by slicing channels out of the lag blocks
     parts = (slice(0, nu), slice(nu, p))
-    G = np.block([[Gb[:, :, a, c].transpose(0, 2, 1, 3).reshape(K * (a.stop - a.start), -1)
-                   for c in parts] for a in parts]) if nu else Gb.transpose(0, 2, 1, 3).reshape(K * p, K * p)
-    G /= j
-    diag = np.diag(G).copy()
-    # An identically zero channel (a zero row of H) makes the Gram singular without
-    # making the problem ill-posed: factorise the rest and give it a zero row of L.
-    live = diag > 0
-    Gl = G if live.all() else G[np.ix_(live, live)]
-    # potrf on the (symmetric) transpose works in place in Fortran order: no copies.
-    R, info = sla.lapack.dpotrf(Gl.T, lower=0, clean=1, overwrite_a=1)
-    if info != 0 or not np.all(np.diag(R) ** 2 > 1e-8 * diag[live]):
-        return None
-    if live.all():
-        return R.T
-    L = np.zeros_like(G)
-    L[np.ix_(live, live)] = R.T
-    return L
+    return np.block([[Gb[:, :, a, c].transpose(0, 2, 1, 3).reshape(K * (a.stop - a.start), -1)
+                      for c in parts] for a in parts]) if nu else Gb.transpose(0, 2, 1, 3).reshape(K * p, K * p)
 
 
 def _check_excitation(L, s, nu, U):
