@@ -10,7 +10,7 @@ from ._version import __version__
 
 from .api import CompareResult, compare, costs, identify, predict, simulate
 from .baselines import N4SID, NaivePredictor
-from .data import IdData
+from .data import IdData, MultiExperiment, merge
 from .deep import DeepDynamicalModel
 from .io import load
 from .exceptions import (
@@ -27,6 +27,8 @@ from .selection import OrderSelection, Selection, select, select_order
 
 __all__ = [
     "IdData",
+    "MultiExperiment",
+    "merge",
     "identify",
     "predict",
     "simulate",

@@ -41,6 +41,34 @@ OUTPUT_DISTURBANCES = (None, "persistent")
 DISTURBANCE_HORIZONS = 10
 
 
+def _window_starts(rng, N, L, B, lengths=None):
+    """The first rows of ``B`` random windows of ``L`` samples, each within one record.
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+        Draws the windows.
+    N : int
+        Rows of the records end to end.
+    L : int
+        Samples per window (at most the shortest record).
+    B : int
+        Number of windows.
+    lengths : sequence of int, optional
+        The records' lengths (None: one record of ``N``).
+
+    Returns
+    -------
+    ndarray of int, shape (B,)
+        Uniform over every window that lies in one record: ``rng.integers(0, N - L + 1)``
+        for one record.
+    """
+    if lengths is None:
+        return rng.integers(0, N - L + 1, size=B)
+    firsts = np.concatenate([a + np.arange(T - L + 1) for a, T in zip(np.cumsum((0,) + tuple(lengths[:-1])), lengths)])
+    return firsts[rng.integers(0, firsts.size, size=B)]
+
+
 def _check_widths(value, name):
     if isinstance(value, numbers.Integral):
         value = (value,)
@@ -487,11 +515,9 @@ class DeepDynamicalModel(DynamicModel):
         """
         X, U, r, X_in, lengths = data
         rng, score_seed = windows
-        N, L, B = X.shape[0], min(int(self.subsequence_length), min(lengths or (X.shape[0],))), int(self.n_subsequences)
-        # the windows' first rows: anywhere in one record, within each of several (the
-        # windows as long as the shortest record at most, so each holds some)
-        starts = None if lengths is None else np.concatenate(
-            [a + np.arange(T - L + 1) for a, T in zip(np.cumsum((0,) + tuple(lengths[:-1])), lengths)])
+        N, B = X.shape[0], int(self.n_subsequences)
+        # as long as the shortest record at most, so that every record holds windows
+        L = min(int(self.subsequence_length), min(lengths or (N,)))
         max_iter, every = int(self.max_iter), int(self.resample_every)
         plateau = None if opts["plateau"] is None else PlateauRule(*opts["plateau"])
         opts = {**opts, "plateau": None, "patience": None}
@@ -499,8 +525,7 @@ class DeepDynamicalModel(DynamicModel):
 
         def graph(rng):
             # time-major: row t * B + b is time t of window b (CostGraph's stride)
-            first = rng.integers(0, N - L + 1, size=B) if starts is None else starts[rng.integers(0, starts.size, size=B)]
-            rows = (first[None, :] + np.arange(L)[:, None]).ravel()
+            rows = (_window_starts(rng, N, L, B, lengths)[None, :] + np.arange(L)[:, None]).ravel()
             return self._graph(X[rows], None if U is None else U[rows], r[rows], stage, w, free,
                                None if X_in is None else X_in[rows], stride=B)
 

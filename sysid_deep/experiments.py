@@ -26,7 +26,8 @@ import numpy as np
 from scipy.special import ndtri
 
 from .checks import check_int, check_positive
-from .data import IdData
+from .data import IdData, MultiExperiment
+from .exceptions import DataError
 
 __all__ = [
     "pendulum",
@@ -35,6 +36,8 @@ __all__ = [
     "render_pendulum",
     "render_tile",
     "tile_coverage",
+    "symmetric_copies",
+    "SYMMETRIES",
     "VALIDATION_SEED_OFFSET",
     "TEST_SEED_OFFSET",
 ]
@@ -417,3 +420,109 @@ def moving_tile(n_frames=601, size=51, seed=0, *, Ts=0.1, side=5.75, step_std=4.
     frames = render_tile(pos, size, side)
     data = IdData(frames, u, Ts, u_names=("dx", "dy"), name="moving tile")
     return (data, pos) if return_state else data
+
+
+# -- the symmetries of the square ----------------------------------------------------------
+
+#: The 8 symmetries of the square as ``(mirror, quarter_turns)``: ``k`` quarter turns
+#: (``numpy.rot90``), first without and then after a mirror (rows reversed).
+SYMMETRIES = tuple((flip, k) for flip in (False, True) for k in range(4))
+
+
+def _square_map(flip, k, size):
+    """The affine map ``x -> M x + c`` of pixel positions ``(column, row)`` under a row mirror, then ``k`` quarter turns."""
+    M, c = np.eye(2), np.zeros(2)
+    if flip:  # rows reversed: y -> size - 1 - y
+        M, c = np.diag([1.0, -1.0]), np.array([0.0, size - 1.0])
+    R = np.array([[0.0, 1.0], [-1.0, 0.0]])  # np.rot90 once: (x, y) -> (y, size - 1 - x)
+    for _ in range(k):
+        M, c = R @ M, R @ c + np.array([0.0, size - 1.0])
+    return M, c
+
+
+def symmetric_copies(data, experiment="pendulum", state=None):
+    """A record of either experiment under the 8 symmetries of the square: 8 exact records.
+
+    Both simulators are invariant under the quarter turns and mirrors of the frame,
+    and their renderers exactly so, which makes 8 records of valid dynamics from one
+    (a training set 8 times as large, for the price of the simulator's knowledge):
+
+    - ``"pendulum"``: the arm lies in the horizontal plane (no gravity torque) with
+      its pivot at the centre pixel, so a quarter turn adds ``pi / 2`` to the angle
+      and keeps the torque, and a mirror negates the angle, the rate and the torque
+      (it reverses the sense of rotation);
+    - ``"tile"``: the tile's range, its drift toward the centre and its folding at
+      the borders are centred, so the centre and the increments turn with the frame
+      (the increments by the linear part of the map).
+
+    The copies are a :class:`~sysid_deep.data.MultiExperiment`: the models' ``fit``
+    trains on them without joining them end to end.
+
+    Parameters
+    ----------
+    data : IdData
+        A record of the experiment (:func:`pendulum` or :func:`moving_tile`), square
+        frames with its inputs (1 torque, or 2 increments).
+    experiment : {"pendulum", "tile"}, default "pendulum"
+        Which simulator made ``data``: the symmetry acts on its inputs.
+    state : ndarray, shape (N, 2), optional
+        The record's true state (``return_state=True``): angle and rate, or the tile's
+        centre; the state of each copy is returned beside the copies.
+
+    Returns
+    -------
+    copies : MultiExperiment
+        The 8 records, in the order of :data:`SYMMETRIES` (the first is ``data``'s
+        own frames and inputs); Ts and names as ``data``.
+    states : list of ndarray
+        With ``state`` only: the true state of each copy.
+
+    Raises
+    ------
+    TypeError
+        ``data`` is not an IdData.
+    ValueError
+        ``experiment`` is not one of the two.
+    DataError
+        Frames that are not square, inputs other than the experiment's, or a
+        ``state`` of another shape.
+
+    Examples
+    --------
+    >>> import sysid_deep as sd
+    >>> copies = sd.experiments.symmetric_copies(sd.experiments.pendulum(n_frames=50, seed=0))
+    >>> copies.Ne, copies.lengths[0]
+    (8, 50)
+    """
+    if not isinstance(data, IdData):
+        raise TypeError(f"data must be a sysid_deep.IdData, got {type(data).__name__}")
+    nu = {"pendulum": 1, "tile": 2}
+    if experiment not in nu:
+        raise ValueError(f"experiment must be 'pendulum' or 'tile', got {experiment!r}")
+    shape = data.frame_shape
+    if shape is None or shape[0] != shape[1]:
+        raise DataError(f"data must hold square frames for the symmetries of the square, got "
+                        f"{'signals' if shape is None else f'frames {shape}'}")
+    if data.nu != nu[experiment]:
+        raise DataError(f"data must have the {experiment}'s nu={nu[experiment]} inputs, got nu={data.nu}")
+    if state is not None:
+        state = np.asarray(state, dtype=float)
+        if state.shape != (data.N, 2):
+            raise DataError(f"state must have shape ({data.N}, 2) like the record, got {state.shape}")
+    frames, u, size = data.frames, data.u, shape[0]
+    copies, states = [], []
+    for flip, k in SYMMETRIES:
+        F = frames[:, ::-1, :] if flip else frames
+        if experiment == "pendulum":
+            sign = -1.0 if flip else 1.0
+            uk = sign * u
+            xk = None if state is None else np.column_stack([sign * state[:, 0] + k * np.pi / 2, sign * state[:, 1]])
+        else:
+            M, c = _square_map(flip, k, size)
+            uk = u @ M.T
+            xk = None if state is None else state @ M.T + c
+        copies.append(IdData(np.rot90(F, k, axes=(1, 2)), uk, data.Ts, y_names=data.y_names,
+                             u_names=data.u_names or None, name=data.name))
+        states.append(xk)
+    copies = MultiExperiment(copies)
+    return copies if state is None else (copies, states)

@@ -251,3 +251,64 @@ def test_naive_fit_matches_paper(name, sim):
 def test_bad_arguments(sim, kwargs, exc, match):
     with pytest.raises(exc, match=match):
         sim(**kwargs)
+
+
+# -- the symmetries of the square (symmetric_copies) --------------------------------------
+
+def test_symmetric_copies_are_frames_of_the_turned_and_mirrored_arm():
+    from sysid_deep.readout import pendulum_readout, wrap_angle
+
+    data, state = pendulum(n_frames=40, seed=5, return_state=True)
+    copies, states = sd.experiments.symmetric_copies(data, state=state)
+    assert isinstance(copies, sd.MultiExperiment) and copies.Ne == 8 and copies.lengths == (40,) * 8
+    reader = pendulum_readout()
+    A, B = pendulum_zoh()
+    for k, (rec, x) in enumerate(zip(copies, states)):
+        sign = -1.0 if k >= 4 else 1.0
+        np.testing.assert_allclose(x[:, 0], sign * state[:, 0] + (k % 4) * np.pi / 2, atol=1e-15)
+        # the renderer's pivot is the centre pixel: the turned frames are the renderer's
+        # frames of the turned angle, to rounding, and read back to the readout's own
+        # precision (0.05 degrees)
+        np.testing.assert_allclose(rec.frames, render_pendulum(x[:, 0]), atol=1e-12)
+        err = np.degrees(np.abs(wrap_angle(reader(rec.frames)[:, 0] - x[:, 0])))
+        assert err.max() < 0.05
+        # and the turned (mirrored: torque negated) states obey the same ZOH dynamics
+        np.testing.assert_allclose(x[1:], x[:-1] @ A.T + np.outer(rec.u[:-1, 0], B), atol=1e-12)
+        assert rec.Ts == data.Ts
+    np.testing.assert_array_equal(copies.getexp(0).frames, data.frames)
+    np.testing.assert_array_equal(copies.getexp(0).u, data.u)
+    assert sd.experiments.symmetric_copies(data).Ne == 8
+
+
+def test_symmetric_copies_of_the_tile_turn_its_centre_and_increments():
+    from sysid_deep.readout import tile_readout
+
+    data, state = moving_tile(n_frames=30, seed=1, return_state=True)
+    copies, states = sd.experiments.symmetric_copies(data, "tile", state)
+    reader = tile_readout()
+    centre = np.full(2, (data.frames.shape[1] - 1) / 2)
+    for rec, x in zip(copies, states):
+        # the renderer's frames of the turned centres, to rounding; read back within the
+        # readout's precision on rendered frames (0.22 px)
+        np.testing.assert_allclose(rec.frames, render_tile(x), atol=1e-12)
+        assert np.linalg.norm(reader(rec.frames) - x, axis=1).max() < 0.22
+        # the integrator p[k+1] = p[k] + u[k] holds for the turned centres and increments,
+        # and every map keeps the distance to the frame centre
+        np.testing.assert_allclose(x[1:], x[:-1] + rec.u[:-1], atol=1e-12)
+        np.testing.assert_allclose(np.linalg.norm(x - centre, axis=1), np.linalg.norm(state - centre, axis=1))
+    # the 8 maps are distinct: the first frame's centre lands in 8 different places
+    assert len({tuple(np.round(x[0], 6)) for x in states}) == 8
+
+
+@pytest.mark.parametrize("call, error, match", [
+    (lambda d, t: sd.experiments.symmetric_copies(d.frames), TypeError, "data must be a sysid_deep.IdData"),
+    (lambda d, t: sd.experiments.symmetric_copies(d, "cartpole"), ValueError, "experiment must be"),
+    (lambda d, t: sd.experiments.symmetric_copies(d, "tile"), sd.DataError, "nu=2 inputs, got nu=1"),
+    (lambda d, t: sd.experiments.symmetric_copies(d, "pendulum", t[:5]), sd.DataError, r"state must have shape \(12, 2\)"),
+    (lambda d, t: sd.experiments.symmetric_copies(sd.IdData(d.frames[:, :, :50], d.u, Ts=0.1)), sd.DataError,
+     "square frames"),
+])
+def test_symmetric_copies_refuse_what_has_not_the_symmetry(call, error, match):
+    data, state = pendulum(n_frames=12, seed=0, return_state=True)
+    with pytest.raises(error, match=match):
+        call(data, state)

@@ -53,8 +53,7 @@ import sysid_deep as sd
 from sysid_deep import experiments
 from sysid_deep.preprocessing import PixelPCA
 from sysid_deep.readout import feature_r2, pendulum_readout, tile_readout, wrap_angle
-from state_narx import symmetric_records  # validation/ is on the path of a script run from anywhere
-from tradeoff import fit_narx
+from tradeoff import fit_narx  # validation/ is on the path of a script run from anywhere
 
 #: experiment -> (simulator, readout factory)
 SYSTEMS = {"pendulum": (experiments.pendulum, pendulum_readout), "tile": (experiments.moving_tile, tile_readout)}
@@ -138,19 +137,17 @@ def one_seed(experiment, seed, variants, max_iter=None, train_frames=None, symme
 
     ``train_frames``: the length of the training record (None: the experiment's own);
     the validation and test records keep theirs. ``symmetry``: train on the record's 8
-    copies under the symmetries of the square (``state_narx.symmetric_records``), end to
-    end.
+    copies under the symmetries of the square (``experiments.symmetric_copies``), as 8
+    records (no window spans two).
     """
     simulate, make = SYSTEMS[experiment]
     reader = make()
     length = {} if train_frames is None else {"n_frames": train_frames}
     train, train_state = simulate(seed=seed, return_state=True, **length)
     if symmetry:
-        # the 8 symmetric copies of the record end to end (7 joins: 2 % of the windows straddle one)
-        copies = symmetric_records(train, train_state, experiment)
-        train = sd.IdData(np.concatenate([c.frames for c, _ in copies]), np.concatenate([c.u for c, _ in copies]),
-                          Ts=train.Ts)
-        train_state = np.concatenate([st for _, st in copies])
+        # the 8 symmetric copies of the record, 8 records of one multi-experiment set
+        train, states = experiments.symmetric_copies(train, experiment, train_state)
+        train_state = np.concatenate(states)
     val = simulate(seed=seed + experiments.VALIDATION_SEED_OFFSET)
     test, state = simulate(seed=seed + experiments.TEST_SEED_OFFSET, return_state=True)
     models, times = {}, {}
@@ -169,7 +166,8 @@ def one_seed(experiment, seed, variants, max_iter=None, train_frames=None, symme
         row[name] = {"fit_percent": res["fit_percent"][name], "rms": res["state_error"][name]["rms"],
                      "median": res["state_error"][name]["median"], "peak_ratio": res["peak_ratio"][name]}
         if name in variants:  # the quadratic map fitted on the training record, scored on the test record
-            row[name]["feature_r2"] = feature_r2(m.encode(test), target, train_features=m.encode(train),
+            frames = train.joined() if isinstance(train, sd.MultiExperiment) else train  # encoded frame by frame
+            row[name]["feature_r2"] = feature_r2(m.encode(test), target, train_features=m.encode(frames),
                                                  train_target=reader.structure_target(train_state))
     return row, {k: models[k] for k in variants}
 
@@ -299,7 +297,7 @@ def main(argv=None):
     p.add_argument("--train-frames", type=int, default=None,
                    help="length of the training records (default: the experiment's, 400 / 601)")
     p.add_argument("--symmetry", action="store_true",
-                   help="train on the record's 8 turned and mirrored copies, end to end")
+                   help="train on the record's 8 turned and mirrored copies (8 records, no joins)")
     p.add_argument("--merge", nargs="+", metavar="JSON",
                    help="no training: merge the per-seed rows of earlier runs' files and report them")
     p.add_argument("--out", default="results/state.json", help="JSON file of every number printed")

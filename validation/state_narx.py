@@ -23,7 +23,7 @@ feature errors, changing one thing at a time:
   pendulum is seen from above with its pivot at the frame centre and no gravity
   torque, so its dynamics are invariant under rotations of the frame and, with the
   torque negated, under mirrors: 8 records of valid dynamics from one), encoded by the
-  same encoder;
+  same encoder (``sysid_deep.experiments.symmetric_copies``);
 - ``train+val``: the validation record's features added to the training set (so no
   validation is left for selection: an upper bound of what 800 frames give).
 
@@ -57,50 +57,6 @@ from sysid_deep.predictor import rollout
 from state_decompose import HORIZON, Loop, degrees, summary  # validation/ is on the path
 
 DECAYS = (1e-3, 1e-2, 1e-1)
-
-
-def _turn(flip, k, size):
-    """The affine map of tile centres ``(x, y)`` (column, row) under a row mirror and then ``k`` quarter turns."""
-    M, c = np.eye(2), np.zeros(2)
-    if flip:  # rows reversed: y -> size - 1 - y
-        M, c = np.diag([1.0, -1.0]), np.array([0.0, size - 1.0])
-    R = np.array([[0.0, 1.0], [-1.0, 0.0]])  # np.rot90 once: (x, y) -> (y, size - 1 - x)
-    for _ in range(k):
-        M, c = R @ M, R @ c + np.array([0.0, size - 1.0])
-    return M, c
-
-
-def symmetric_records(data, state=None, system="pendulum"):
-    """The record's frames under the 8 symmetries of the square, with the input of each.
-
-    Quarter turns ``k = 0..3`` of the frames, then the same after a mirror (rows
-    reversed). Both simulators are invariant under them, and their renderers exactly
-    so (the pendulum's pivot is the centre pixel; the tile's range is centred):
-
-    - ``"pendulum"``: a turn adds ``k pi / 2`` to the angle and keeps the torque; a
-      mirror negates the angle, the rate and the torque (it reverses the sense of
-      rotation);
-    - ``"tile"``: centres and increments turn with the frame (the increments by the
-      linear part of the map).
-
-    With the true ``state`` returns ``(record, state)`` pairs, the state of each copy.
-    """
-    size = data.frames.shape[1]
-    out = []
-    for flip in (False, True):
-        F = data.frames[:, ::-1, :] if flip else data.frames
-        for k in range(4):
-            if system == "pendulum":
-                sign = -1.0 if flip else 1.0
-                u = sign * data.u
-                x = None if state is None else np.column_stack([sign * state[:, 0] + k * np.pi / 2, sign * state[:, 1]])
-            else:
-                M, c = _turn(flip, k, size)
-                u = data.u @ M.T
-                x = None if state is None else state @ M.T + c
-            rec = sd.IdData(np.rot90(F, k, axes=(1, 2)).copy(), u, Ts=data.Ts)
-            out.append(rec if state is None else (rec, x))
-    return out
 
 
 class NarxFit:
@@ -188,7 +144,7 @@ def study(model, seed, decays=DECAYS, decay=True):
     out = {"seed": seed, "own": show("own", score(fit.w_own))}
     out["refit"] = show("refit", score(fit.fit([R], fit.w_own)))
     out["frames=1600"] = show("frames=1600", score(fit.fit([Rl], fit.w_own)))
-    out["symmetry"] = show("symmetry", score(fit.fit([rec(d) for d in symmetric_records(train)], fit.w_own)))
+    out["symmetry"] = show("symmetry", score(fit.fit([rec(d) for d in experiments.symmetric_copies(train)], fit.w_own)))
     out["train+val"] = show("train+val", score(fit.fit([R, Rv], fit.w_own)))
     for residual, w0, label in ((False, fit.w_own, "decay"), (True, w_zero, "residual")) if decay else ():
         runs = {lam: show(f"{label} {lam:g}", score(fit.fit([R], w0, residual, lam), residual))
