@@ -202,7 +202,8 @@ class DynamicModel(BaseEstimator):
         n_pca = self.pca_components
         # the PCA of every training frame (it does not depend on their order)
         if n_pca == "auto":  # checked above: frames only
-            self.pca_ = auto_pca(whole) if whole.frame_shape is not None else None
+            self.pca_ = auto_pca(whole, lengths=data.lengths if multi else None) \
+                if whole.frame_shape is not None else None
         elif n_pca is not None and whole.ny > n_pca:
             self.pca_ = PixelPCA(n_pca).fit(whole)
         else:

@@ -356,7 +356,7 @@ class PixelPCA:
         return out
 
 
-def auto_pca(Y, ratio=AUTO_RESIDUAL_RATIO, max_components=AUTO_MAX_COMPONENTS, svd_solver="auto"):
+def auto_pca(Y, ratio=AUTO_RESIDUAL_RATIO, max_components=AUTO_MAX_COMPONENTS, svd_solver="auto", lengths=None):
     """Fit a :class:`PixelPCA` with as few components as keep its residual below the frames' motion.
 
     The number of components is the smallest ``k`` for which the mean squared
@@ -378,6 +378,9 @@ def auto_pca(Y, ratio=AUTO_RESIDUAL_RATIO, max_components=AUTO_MAX_COMPONENTS, s
         variance is spread over more directions.
     svd_solver : str, default "auto"
         As in :class:`PixelPCA`.
+    lengths : sequence of int, optional
+        Several records end to end in the rows, of these lengths: the frame-to-frame
+        change is measured within each (None: one record).
 
     Returns
     -------
@@ -409,10 +412,17 @@ def auto_pca(Y, ratio=AUTO_RESIDUAL_RATIO, max_components=AUTO_MAX_COMPONENTS, s
         D = np.diff(B, axis=0) if last is None else np.diff(np.vstack([last, B]), axis=0)
         change += float(np.einsum("ij,ij->", D, D))
         last = B[-1:]
+    pairs = N - 1
+    if lengths is not None:
+        # the steps across the joins are no motion of the system
+        for b in np.cumsum(lengths)[:-1]:
+            D = np.diff(Y.rows(b - 1, b + 1) if isinstance(Y, IdData) else Y[b - 1 : b + 1], axis=0)
+            change -= float(np.einsum("ij,ij->", D, D))
+        pairs = N - len(lengths)
     # explained_variance_ratio_ is each direction's share of the total variance, so the
     # mean residual of k components is (1 - its cumulative sum) * total_variance_
     residual = np.maximum(1.0 - np.cumsum(pca.explained_variance_ratio_), 0.0) * pca.total_variance_
-    ok = np.flatnonzero(residual <= ratio * change / (N - 1))
+    ok = np.flatnonzero(residual <= ratio * change / pairs)
     k = int(ok[0]) + 1 if ok.size else pca.n_components
     pca.n_components = k
     pca.components_ = np.ascontiguousarray(pca.components_[:k])

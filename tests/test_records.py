@@ -340,3 +340,20 @@ def test_n4sid_on_two_experiments_recovers_the_eigenvalues(factorization):
     # across the join carry a jump of the state, and the estimate moves off the truth
     joined = sd.identify(sd.merge(recs).joined(), "n4sid", order=3, factorization=factorization)
     assert np.max(np.abs(np.sort_complex(np.linalg.eigvals(joined.A_)) - true)) > 1e-4
+
+
+def test_auto_pca_measures_the_motion_within_records():
+    from sysid_deep.preprocessing import PixelPCA, auto_pca
+
+    rng = np.random.default_rng(2)
+    a = np.cumsum(0.05 * rng.standard_normal((50, 30)), axis=0)
+    b = a[::-1] + 1.0  # a jump at the join
+    Y = np.vstack([a, b])
+    # by hand: the fewest components whose mean residual is a tenth of the mean step
+    # within the records (98 steps, 49 in each)
+    step = (np.sum(np.diff(a, axis=0) ** 2) + np.sum(np.diff(b, axis=0) ** 2)) / 98
+    full = PixelPCA(30).fit(Y)
+    residual = np.maximum(1 - np.cumsum(full.explained_variance_ratio_), 0) * full.total_variance_
+    want = int(np.flatnonzero(residual <= 0.1 * step)[0]) + 1
+    assert auto_pca(Y, lengths=[50, 50]).n_components == want
+    assert auto_pca(Y).n_components < want  # the jump counted as motion asks for fewer
