@@ -748,6 +748,8 @@ class MultiExperiment:
         The experiments, at least one; they must agree on the output shape (frame
         shape or number of outputs), the number of inputs, the sample time and the
         signal names (see :func:`merge`).
+    name : str, default "records"
+        How the errors name the sequence (``records[k]``; ``fit`` says ``data[k]``).
 
     Attributes
     ----------
@@ -820,13 +822,40 @@ class MultiExperiment:
         """Samples of all records together."""
         return sum(self.lengths)
 
-    ny = property(lambda self: self.experiments[0].ny, doc="Number of output channels (pixels for frames).")
-    nu = property(lambda self: self.experiments[0].nu, doc="Number of inputs (0 for a time series).")
-    Ts = property(lambda self: self.experiments[0].Ts, doc="Sample time in seconds.")
-    frame_shape = property(lambda self: self.experiments[0].frame_shape, doc="``(H, W)`` for image data, else None.")
-    is_image = property(lambda self: self.experiments[0].is_image, doc="True when the outputs are frames.")
-    y_names = property(lambda self: self.experiments[0].y_names, doc="Output names (None for frames).")
-    u_names = property(lambda self: self.experiments[0].u_names, doc="Input names.")
+    @property
+    def ny(self):
+        """Number of output channels (pixels for frames)."""
+        return self.experiments[0].ny
+
+    @property
+    def nu(self):
+        """Number of inputs (0 for a time series)."""
+        return self.experiments[0].nu
+
+    @property
+    def Ts(self):
+        """Sample time in seconds."""
+        return self.experiments[0].Ts
+
+    @property
+    def frame_shape(self):
+        """``(H, W)`` for image data, else None."""
+        return self.experiments[0].frame_shape
+
+    @property
+    def is_image(self):
+        """True when the outputs are frames."""
+        return self.experiments[0].is_image
+
+    @property
+    def y_names(self):
+        """Output names (None for frames)."""
+        return self.experiments[0].y_names
+
+    @property
+    def u_names(self):
+        """Input names."""
+        return self.experiments[0].u_names
 
     # -- a read-only sequence of records -----------------------------------------------
     def __len__(self):

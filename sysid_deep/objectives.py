@@ -79,13 +79,6 @@ class CostGraph:
         ``X_input``), time-major: row ``t * stride + w`` is time ``t`` of record ``w``
         (random subsequences of a long record). Each record is rolled out on its own,
         and the costs are the means over all of them; 1 is one record.
-    lengths : sequence of int, optional
-        Several records of these lengths end to end in the rows (a
-        :class:`~sysid_deep.data.MultiExperiment`), of any lengths: each is rolled out
-        on its own, so no window spans two, and each cost is the log of the pooled
-        mean, every record's sum of squared errors over the number of terms of all
-        of them (not a mean of the records' costs). None (the default) is one record;
-        not combined with ``stride``.
     block : int, optional
         Rollout origins (time steps) per block of the numeric evaluation
         (:meth:`evaluator`): the sums of squared errors and their gradients are
@@ -93,6 +86,13 @@ class CostGraph:
         one-graph evaluation to rounding). 0 evaluates the record as one graph; the
         default blocks records of more than ``BLOCKED_ABOVE`` samples into blocks of
         ``BLOCK_SAMPLES`` samples.
+    lengths : sequence of int, optional
+        Several records of these lengths end to end in the rows (a
+        :class:`~sysid_deep.data.MultiExperiment`), of any lengths: each is rolled out
+        on its own, so no window spans two, and each cost is the log of the pooled
+        mean, every record's sum of squared errors over the number of terms of all
+        of them (not a mean of the records' costs). None (the default) is one record;
+        not combined with ``stride``.
 
     Attributes
     ----------
