@@ -220,23 +220,32 @@ def read_npz(path, what="data", error=DataError, not_npz=None):
         ``path`` is not a path.
     FileNotFoundError
         No such file.
+    OSError
+        The file exists but cannot be opened (``PermissionError``, for one), with
+        the operating system's message.
     error
         ``path`` is a folder, not a zip archive, or unreadable (truncated,
         corrupt, pickled arrays).
     """
     path = check_path(path)
-    if not os.path.exists(path):
-        raise FileNotFoundError(f"no {what} file at {path!r}")
     if os.path.isdir(path):
         raise error(f"{path} is a folder, not a sysid_deep {what} file")
-    if not zipfile.is_zipfile(path):
-        # np.load would try it as a pickle and suggest allow_pickle=True: never the fix
-        raise error(not_npz or f"{path} is not a sysid_deep {what} file (not an .npz archive, or truncated)")
     try:
-        with np.load(path, allow_pickle=False) as f:
-            return {k: f[k] for k in f.files}
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
-        raise error(f"{path} is not a readable sysid_deep {what} file: {exc}") from None
+        # opened here, not by is_zipfile, which answers False for a file it cannot open
+        # (a permission-denied file was "not an .npz archive"): the OS error keeps its message
+        file = open(path, "rb")
+    except FileNotFoundError:
+        raise FileNotFoundError(f"no {what} file at {path!r}") from None
+    with file:
+        if not zipfile.is_zipfile(file):
+            # np.load would try it as a pickle and suggest allow_pickle=True: never the fix
+            raise error(not_npz or f"{path} is not a sysid_deep {what} file (not an .npz archive, or truncated)")
+        file.seek(0)
+        try:
+            with np.load(file, allow_pickle=False) as f:
+                return {k: f[k] for k in f.files}
+        except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+            raise error(f"{path} is not a readable sysid_deep {what} file: {exc}") from None
 
 
 def integer_scale(dtype, lo=0, hi=0):

@@ -1,6 +1,8 @@
 """Faults: non-finite costs, solver failures, Ctrl-C, divergence, damaged or interrupted
 files, numerically hard data for N4SID, and reproducibility."""
 
+import builtins
+import errno
 import json
 import os
 import warnings
@@ -329,6 +331,24 @@ def test_a_damaged_data_file_is_a_data_error(tmp_path):
     for read, error, what in ((sd.IdData.load, DataError, "data"), (sdio.read, ModelFormatError, "data or model")):
         with pytest.raises(error, match=rf"bad.npz is not a readable sysid_deep {what} file: "):
             read(bad)
+
+
+def test_a_file_that_cannot_be_opened_says_why(tmp_path, monkeypatch):
+    # zipfile.is_zipfile answers False for a file it cannot open, so a permission-denied
+    # file was called "not an .npz archive". We run as root (chmod denies nothing), so
+    # the operating system's refusal is played by open() for this one path.
+    path = sd.IdData(np.zeros((10, 2)), Ts=0.1).save(tmp_path / "locked.npz")
+    real_open = builtins.open
+
+    def denying_open(file, *args, **kwargs):
+        if os.fspath(file) == path:
+            raise PermissionError(errno.EACCES, "Permission denied", path)
+        return real_open(file, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "open", denying_open)
+    for read in (sd.IdData.load, sd.load, sdio.read):
+        with pytest.raises(PermissionError, match=r"Permission denied: .*locked.npz"):
+            read(path)
 
 
 def test_damaged_files_give_clear_errors(models, tmp_path):
