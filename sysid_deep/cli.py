@@ -152,25 +152,32 @@ _nonnegative_int = _int_at_least(0, "non-negative")
 
 # -- helpers ---------------------------------------------------------------------------
 
-def _load_data(path):
-    from .data import IdData
+def _refuse_by_name(path, kind):
+    """Refuse, before opening it, a missing file of ``kind`` or a video given as data.
 
-    if not os.path.exists(path):  # a folder or an unreadable file: the reader says which
-        raise FileNotFoundError(f"no such data file: {path}")
-    if os.path.splitext(path)[1].lower() in _MEDIA:
+    Anything else (a folder, an unreadable file) is left to the reader, which says which.
+    """
+    if not os.path.exists(path):
+        raise FileNotFoundError(f"no such {kind} file: {path}")
+    if kind == "data" and os.path.splitext(path)[1].lower() in _MEDIA:
         raise ValueError(
             f"{path} is a video or image file; the command line reads .npz data. Convert it in Python "
             f"with sysid_deep.sources, e.g. sources.from_video({os.path.basename(path)!r}, u, Ts=...)"
             ".save('data.npz') with u the input of every frame (from_image_folder for images)"
         )
+
+
+def _load_data(path):
+    from .data import IdData
+
+    _refuse_by_name(path, "data")
     return IdData.load(path)
 
 
 def _load_model(path):
     from .io import load
 
-    if not os.path.exists(path):  # a folder or an unreadable file: the reader says which
-        raise FileNotFoundError(f"no such model file: {path}")
+    _refuse_by_name(path, "model")
     return load(path)
 
 
@@ -424,27 +431,24 @@ def _label(model):
 def _data_and_models(command, paths, n_models):
     """The data file and the model files among ``paths``, in whatever order they were given.
 
-    Each file says what it is (:func:`sysid_deep.io.read`, which opens it once), so
-    ``compare`` and ``show`` take the data file and the model files in either order.
-    ``n_models`` is the number of models the command takes (None: one or more).
+    Each file is read once (:func:`~sysid_deep.data.read_npz`) and says what it is
+    (:func:`~sysid_deep.data.npz_kind`), so ``compare`` and ``show`` take the data file
+    and the model files in either order; the data and models are built from those
+    arrays. ``n_models`` is the number of models the command takes (None: one or more).
     Returns the data, the models, and the paths of both.
     """
     from .data import IdData, npz_kind, read_npz
-    from .io import read
-
-    def file_kind(path):  # a file that does not load keeps the kind its arrays say, if they read
-        try:
-            return npz_kind(read_npz(path))
-        except _USER_ERRORS:
-            return None
+    from .exceptions import ModelFormatError
+    from .io import from_npz
 
     read_ = {}
     for p in paths:
         try:
-            read_[p] = read(p)
-        except _USER_ERRORS:  # missing or not a file of ours: given the role still open below
-            read_[p] = None
-    kinds = [file_kind(p) if read_[p] is None else "data" if isinstance(read_[p], IdData) else "model" for p in paths]
+            read_[p] = read_npz(p, "data or model", ModelFormatError)
+        except _USER_ERRORS as exc:  # missing or not an archive: given the role still open below
+            read_[p] = exc
+    # a file that reads but does not load keeps the kind its arrays say
+    kinds = [npz_kind(read_[p]) if isinstance(read_[p], dict) else None for p in paths]
     for i, kind in enumerate(kinds):
         if kind is None:
             kinds[i] = "model" if "data" in kinds else "data"
@@ -458,10 +462,14 @@ def _data_and_models(command, paths, n_models):
     if problems:
         raise ValueError(f"{command} takes {wanted} ({usage}): {'; '.join(problems)}")
 
-    def loaded(path, load):  # a file that did not read is read again by its role's loader, which says why
-        return read_[path] if read_[path] is not None else load(path)
+    def built(path, kind):
+        arrays = read_[path]
+        if isinstance(arrays, Exception):  # its role names a missing file; else the reader's error says why
+            _refuse_by_name(path, kind)
+            raise arrays
+        return IdData.from_npz(arrays, path) if kind == "data" else from_npz(arrays, path)
 
-    return loaded(data[0], _load_data), [loaded(p, _load_model) for p in models], data[0], models
+    return built(data[0], "data"), [built(p, "model") for p in models], data[0], models
 
 
 def _cmd_compare(args):

@@ -16,17 +16,18 @@ save never leaves a half-written file under the final name.
 
 import inspect
 import json
+import os
 
 import numpy as np
 from sklearn.utils.validation import check_is_fitted
 
 from ._version import __version__
-from .checks import check_path, check_save_path
+from .checks import check_save_path
 from .data import IdData, npz_kind, read_npz, write_npz_atomic
 from .exceptions import ModelFormatError
 from .registry import METHODS, class_from_key, class_key
 
-__all__ = ["save", "load", "read", "FORMAT", "FORMAT_VERSION"]
+__all__ = ["save", "load", "read", "from_npz", "FORMAT", "FORMAT_VERSION"]
 
 #: what a file saved by this version says wrote it
 _WRITTEN_BY = f"sysid_deep {__version__}"
@@ -142,8 +143,7 @@ def load(path):
     hold exists here. A setting this version lacks is refused by name, not
     dropped: the model it describes may compute something this version cannot.
     """
-    path = check_path(path)
-    return _from_npz(read_npz(path, "model", ModelFormatError), path)
+    return from_npz(read_npz(path, "model", ModelFormatError), path)
 
 
 def read(path):
@@ -174,9 +174,8 @@ def read(path):
     TypeError
         ``path`` is not a path.
     """
-    path = check_path(path)
     arrays = read_npz(path, "data or model", ModelFormatError)
-    return IdData.from_npz(arrays, path) if npz_kind(arrays) == "data" else _from_npz(arrays, path)
+    return IdData.from_npz(arrays, os.fsdecode(path)) if npz_kind(arrays) == "data" else from_npz(arrays, path)
 
 
 def _writer(meta):
@@ -189,8 +188,35 @@ def _writer(meta):
     return written_by
 
 
-def _from_npz(arrays, path):
-    """The model of the arrays of a model file (``path`` names the file in errors)."""
+def from_npz(arrays, path="the arrays"):
+    """Build the model from the arrays of a model file, as :func:`load` does.
+
+    The model-file counterpart of :meth:`IdData.from_npz
+    <sysid_deep.IdData.from_npz>`: for a caller that has read a file once with
+    :func:`~sysid_deep.data.read_npz` and asked :func:`~sysid_deep.data.npz_kind`
+    what it holds (the command line's ``compare`` and ``show`` do).
+
+    Parameters
+    ----------
+    arrays : mapping of str -> ndarray
+        What :func:`~sysid_deep.data.read_npz` returns for a file written by
+        :func:`save`: ``__meta__`` (JSON: format, class, settings, fitted scalars)
+        and the fitted arrays.
+    path : str or os.PathLike, optional
+        Names the file in error messages.
+
+    Returns
+    -------
+    DynamicModel
+        The fitted model, bit for bit the one :func:`load` returns for the file.
+
+    Raises
+    ------
+    ModelFormatError
+        The arrays are a data file's or no model's, another format version, or an
+        incomplete, inconsistent or later version's model (as :func:`load` says it).
+    """
+    path = os.fsdecode(path)
     kind = npz_kind(arrays)
     if kind != "model":
         if kind == "data":  # what IdData.save writes: the arguments swapped, as a rule

@@ -5,6 +5,7 @@ in a subprocess and the many small error cases run through ``main(argv)`` in-pro
 """
 
 import argparse
+import builtins
 import importlib.util
 import json
 import os
@@ -291,6 +292,28 @@ def test_errors_in_process(work, identified, capsys, tmp_path):
     assert "too short" in main_err(capsys, "compare", work / "val.npz", work / "naive.npz", "--horizons", "0-99")
 
 
+def test_compare_reads_each_file_once(work, identified, capsys, monkeypatch, tmp_path):
+    # a file that failed to load was opened three times (io.read, read_npz for its kind,
+    # the role's loader), a good one twice (zipfile.is_zipfile, then np.load)
+    val, naive, joint = (str(work / n) for n in ("val.npz", "naive.npz", "joint.npz"))
+    junk = tmp_path / "junk.npz"
+    junk.write_bytes(b"not a zip file")
+    opened = []
+    real_open = builtins.open
+
+    def counting_open(file, *args, **kwargs):
+        opened.append(os.fspath(file))
+        return real_open(file, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "open", counting_open)
+    assert cli.main(["compare", val, naive, joint, "--horizons", "0-1"]) == 0
+    assert sorted(p for p in opened if p.endswith(".npz")) == sorted([val, naive, joint])
+    opened.clear()
+    err = main_err(capsys, "compare", val, junk)
+    assert "junk.npz is not a sysid_deep data or model file (not an .npz archive" in err
+    assert sorted(p for p in opened if p.endswith(".npz")) == sorted([val, str(junk)])
+
+
 def test_help_and_version(capsys):
     assert cli.main(["--help"]) == 0
     assert "reproduce" in capsys.readouterr().out
@@ -428,16 +451,6 @@ def test_an_order_range_trains_deep_candidates_with_the_validation_record(work, 
     capsys.readouterr()
 
 
-def test_compare_reads_each_file_once(work, identified, capsys, monkeypatch):
-    opened = []
-    load = np.load
-    monkeypatch.setattr(np, "load", lambda path, *a, **k: opened.append(os.fspath(path)) or load(path, *a, **k))
-    files = [str(work / n) for n in ("val.npz", "naive.npz", "joint.npz")]
-    assert cli.main(["compare", *files, "--horizons", "1"]) == 0
-    assert sorted(opened) == sorted(files)
-    capsys.readouterr()
-
-
 @pytest.mark.parametrize("argv, words", [
     (["--order", "1:3"], ["--order with 3 candidates (1:3)", "--validation VAL.npz"]),
     (["--order", "3:1"], ["argument --order", "3:1 runs backwards"]),
@@ -499,7 +512,8 @@ def test_compare_and_show_take_the_files_in_either_order(work, identified, capsy
     assert "no such data file" in main_err(capsys, "show", naive, work / "nothing.npz", "-o", work / "x.png")
     assert "no such model file" in main_err(capsys, "compare", val, work / "nothing.npz")
     (work / "folder.npz").mkdir(exist_ok=True)  # exists, so not "no such file": the reader says what it is
-    assert "folder.npz is a folder, not a sysid_deep data file" in main_err(capsys, "compare", work / "folder.npz", joint)
+    assert "folder.npz is a folder, not a sysid_deep data or model file" in main_err(
+        capsys, "compare", work / "folder.npz", joint)
     assert not (work / "x.png").exists()
     # a file that reads but does not load keeps its own kind: the data file without a sample
     # time is blamed, not the model file of a later version given first (both fail to load)

@@ -18,6 +18,7 @@ import sysid_deep.io as sdio
 import sysid_deep.optimizers as opt
 from sysid_deep import ConvergenceWarning, DataError, ModelFormatError, TrainingError
 from sysid_deep.baselines.n4sid import N4SID
+from sysid_deep.data import read_npz
 from sysid_deep.optimizers import Problem, minimize
 
 TINY_DEEP = dict(pca_components=4, hidden=(3,), narx_hidden=(3,), max_iter=3, verbose=0)
@@ -265,19 +266,24 @@ def test_round_trip_is_bit_exact(models, bar_small, tmp_path, kind):
     _, val = bar_small
     if kind.endswith("_signals"):
         val = sd.IdData(val.Y[:, :3])
-    m2 = sd.load(m.save(tmp_path / f"{kind}.npz"))
-    assert type(m2) is type(m) and m2.get_params() == m.get_params()
-    a, b = _fitted(m), _fitted(m2)
-    assert set(a) <= set(b)
-    for k, v in a.items():
-        if isinstance(v, np.ndarray):
-            assert v.dtype == b[k].dtype and np.array_equal(v, b[k], equal_nan=True), k
-        elif isinstance(v, sd.PixelPCA):
-            _assert_same_pca(v, b[k])
-        elif isinstance(v, (int, float, str, tuple, type(None))):
-            assert v == b[k], k
-    for p in (0, 1, 3):
-        assert np.array_equal(m.predict(val, p), m2.predict(val, p), equal_nan=True)
+    path = m.save(tmp_path / f"{kind}.npz")
+    arrays = read_npz(path, "model")
+    given = {k: v.copy() for k, v in arrays.items()}
+    # load, and the builder from arrays read once (the CLI's compare and show), give the same model
+    for m2 in (sd.load(path), sdio.from_npz(arrays, path)):
+        assert type(m2) is type(m) and m2.get_params() == m.get_params()
+        a, b = _fitted(m), _fitted(m2)
+        assert set(a) <= set(b)
+        for k, v in a.items():
+            if isinstance(v, np.ndarray):
+                assert v.dtype == b[k].dtype and np.array_equal(v, b[k], equal_nan=True), k
+            elif isinstance(v, sd.PixelPCA):
+                _assert_same_pca(v, b[k])
+            elif isinstance(v, (int, float, str, tuple, type(None))):
+                assert v == b[k], k
+        for p in (0, 1, 3):
+            assert np.array_equal(m.predict(val, p), m2.predict(val, p), equal_nan=True)
+    assert all(np.array_equal(arrays[k], v) for k, v in given.items()) and set(arrays) == set(given)
 
 
 def test_load_never_unpickles(models, tmp_path, monkeypatch):

@@ -309,7 +309,7 @@ CLI_CASES = [
     ("horizons backwards", lambda c: ["compare", str(c.data_file), str(c.model_file), "--horizons", "5-1"],
      r"invalid horizons '5-1': range 5-1 runs backwards"),
     ("not a model file", lambda c: ["compare", str(c.data_file), str(c.tmp / "garbage.npz")],
-     r"garbage.npz is not a sysid_deep model file"),
+     r"garbage.npz is not a sysid_deep data or model file"),
     ("no data file", lambda c: ["compare", str(c.model_file), str(c.model_file)],
      r"compare takes one data file and one or more model files .*: none is a data file"),
     ("save to a missing folder", lambda c: ["identify", str(c.data_file), "--method", "naive",
