@@ -69,16 +69,9 @@ def _window_starts(rng, N, L, B, lengths=None):
     return firsts[rng.integers(0, firsts.size, size=B)]
 
 
-def _check_widths(value, name):
-    if isinstance(value, numbers.Integral):
-        value = (value,)
-    try:
-        widths = tuple(value)
-    except TypeError:
-        raise TypeError(f"{name} must be a sequence of layer widths, got {value!r}") from None
-    for w in widths:
-        check_int(w, f"{name} entries", 1)
-    return widths
+def _widths(value):
+    """The layer widths of a ``hidden`` / ``narx_hidden`` setting (an int is one layer)."""
+    return (value,) if isinstance(value, numbers.Integral) else tuple(value)
 
 
 class DeepDynamicalModel(DynamicModel):
@@ -348,7 +341,12 @@ class DeepDynamicalModel(DynamicModel):
         check_positive(self.denoising, "denoising", allow_zero=True)
         check_positive(self.tol, "tol")
         for name in ("hidden", "narx_hidden"):
-            _check_widths(getattr(self, name), name)
+            try:
+                widths = _widths(getattr(self, name))
+            except TypeError:
+                raise TypeError(f"{name} must be a sequence of layer widths, got {getattr(self, name)!r}") from None
+            for w in widths:
+                check_int(w, f"{name} entries", 1)
 
     def _build(self, n_features):
         """``(net_, stages_)``: the architecture and the training stages of the (checked)
@@ -356,8 +354,8 @@ class DeepDynamicalModel(DynamicModel):
         if self.narx_bilinear and not self.n_inputs_:
             raise DataError("narx_bilinear=True needs inputs: its regressors are products of inputs and "
                             "features, and the data have no u")
-        net = AutoencoderNARX(n_features, self.latent_dim, _check_widths(self.hidden, "hidden"),
-                              _check_widths(self.narx_hidden, "narx_hidden"), int(self.order), self.n_inputs_,
+        net = AutoencoderNARX(n_features, self.latent_dim, _widths(self.hidden),
+                              _widths(self.narx_hidden), int(self.order), self.n_inputs_,
                               bool(self.narx_linear), bool(self.narx_bilinear))
         stages = training_stages(self.training, int(self.loss_horizon), bool(self.refine_decoder),
                                  int(self.refine_narx))
