@@ -11,6 +11,8 @@ as CasADi stores matrices).
 import casadi as ca
 import numpy as np
 
+from .predictor import bilinear_regressors
+
 __all__ = ["Layout", "MLP", "AutoencoderNARX", "ACTIVATIONS"]
 
 #: Activation name -> (CasADi function, numpy function).
@@ -248,10 +250,7 @@ class AutoencoderNARX:
         if self.narx_bilinear:
             if self.nu == 0:
                 raise ValueError("narx_bilinear needs inputs (nu > 0), got nu=0")
-            block = self.latent_dim + self.nu
-            self._z_rows = [k * block + i for k in range(self.order) for i in range(self.latent_dim)]
-            self._u_rows = [k * block + self.latent_dim + i for k in range(self.order) for i in range(self.nu)]
-            n_products = len(self._z_rows) * len(self._u_rows)
+            n_products = self.order * self.latent_dim * self.order * self.nu
             self.layout = self.layout + Layout([("narx.B", (self.latent_dim, n_products))])
 
     def step(self, params, Phi):
@@ -288,6 +287,9 @@ class AutoencoderNARX:
     def bilinear_regressors(self, Phi):
         """The products of every input and every feature of the regressors (``narx_bilinear``).
 
+        :func:`sysid_deep.predictor.bilinear_regressors` of this network's order,
+        feature dimension and inputs.
+
         Parameters
         ----------
         Phi : ndarray or casadi.MX, shape (order * (latent_dim + nu), K)
@@ -300,11 +302,7 @@ class AutoencoderNARX:
             and the ``b``-th feature of ``Phi``, both counted in the regressor's order
             (lag 1 first).
         """
-        if isinstance(Phi, np.ndarray):
-            Zr, Ur = Phi[self._z_rows], Phi[self._u_rows]
-            return (Ur[:, None, :] * Zr[None, :, :]).reshape(-1, Phi.shape[1])
-        Zr = ca.vertcat(*[Phi[i, :] for i in self._z_rows])
-        return ca.vertcat(*[ca.repmat(Phi[a, :], len(self._z_rows), 1) * Zr for a in self._u_rows])
+        return bilinear_regressors(Phi, self.order, self.latent_dim, self.nu)
 
     @property
     def n_params(self):

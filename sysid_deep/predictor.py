@@ -7,7 +7,7 @@ The same code builds CasADi graphs (training objectives) and runs on numpy array
 import casadi as ca
 import numpy as np
 
-__all__ = ["rollout", "regressor"]
+__all__ = ["rollout", "regressor", "bilinear_regressors"]
 
 
 def _vcat(blocks):
@@ -32,6 +32,38 @@ def regressor(z_lags, u_lags):
     if u_lags is None:
         return _vcat(list(z_lags))
     return _vcat([b for pair in zip(z_lags, u_lags) for b in pair])
+
+
+def bilinear_regressors(Phi, order, latent_dim, nu):
+    """The products of every input and every feature of the regressors (``narx_bilinear``).
+
+    The one definition of the bilinear regressors: the network's
+    :meth:`~sysid_deep.networks.AutoencoderNARX.bilinear_regressors` and the
+    least-squares fits of ``validation/`` use it.
+
+    Parameters
+    ----------
+    Phi : ndarray or casadi.MX, shape (order * (latent_dim + nu), K)
+        Regressors ``[z_{t-1}; u_{t-1}; ...; z_{t-n}; u_{t-n}]`` (:func:`regressor`),
+        one column per sample.
+    order, latent_dim, nu : int
+        NARX order, feature dimension and number of inputs (``nu >= 1``).
+
+    Returns
+    -------
+    ndarray or casadi.MX, shape (order * nu * order * latent_dim, K)
+        Row ``a * order * latent_dim + b`` is the product of the ``a``-th input
+        and the ``b``-th feature of ``Phi``, both counted in the regressor's order
+        (lag 1 first).
+    """
+    block = latent_dim + nu
+    z_rows = [k * block + i for k in range(order) for i in range(latent_dim)]
+    u_rows = [k * block + latent_dim + i for k in range(order) for i in range(nu)]
+    if isinstance(Phi, np.ndarray):
+        Zr, Ur = Phi[z_rows], Phi[u_rows]
+        return (Ur[:, None, :] * Zr[None, :, :]).reshape(-1, Phi.shape[1])
+    Zr = ca.vertcat(*[Phi[i, :] for i in z_rows])
+    return ca.vertcat(*[ca.repmat(Phi[a, :], len(z_rows), 1) * Zr for a in u_rows])
 
 
 def rollout(step, Z, U, order, horizon, stride=1):

@@ -25,6 +25,24 @@ def _regressors(net, Z, U):
     return Phi, net.bilinear_regressors(Phi), Z[:, ORDER:]
 
 
+def test_bilinear_regressors_are_every_input_times_every_feature():
+    # per column, the products are kron(u_lags, z_lags): row a * order * M + b is u_a * z_b
+    import casadi as ca
+
+    from sysid_deep.predictor import bilinear_regressors
+
+    rng = np.random.default_rng(0)
+    Phi = rng.standard_normal((ORDER * (M + NU), 7))
+    blocks = Phi.reshape(ORDER, M + NU, -1)
+    z, u = blocks[:, :M].reshape(ORDER * M, -1), blocks[:, M:].reshape(ORDER * NU, -1)
+    expected = np.stack([np.kron(u[:, k], z[:, k]) for k in range(Phi.shape[1])], axis=1)
+    np.testing.assert_array_equal(bilinear_regressors(Phi, ORDER, M, NU), expected)
+    np.testing.assert_array_equal(_net().bilinear_regressors(Phi), expected)
+    X = ca.MX.sym("Phi", *Phi.shape)
+    graph = ca.Function("products", [X], [bilinear_regressors(X, ORDER, M, NU)])
+    np.testing.assert_allclose(np.asarray(graph(Phi)), expected, rtol=0, atol=1e-15)
+
+
 def _normal_equations(Phi, P, T):
     """``L, B`` of the affine least-squares fit of ``T`` on ``[Phi; P]``, solved by the normal equations."""
     A = np.vstack([Phi, P, np.ones((1, Phi.shape[1]))]).T

@@ -1,4 +1,4 @@
-"""The measurement tools of issue 16 (validation/state_decompose.py).
+"""The measurement tools of issue 16 (validation/state_decompose.py, state_unfold.py).
 
 Each check has its answer from geometry or from the simulator's own equations.
 """
@@ -12,6 +12,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "validation"))
 
 import state_decompose  # noqa: E402
+import state_unfold  # noqa: E402
 from sysid_deep import experiments  # noqa: E402
 from sysid_deep.readout import wrap_angle  # noqa: E402
 
@@ -43,3 +44,31 @@ def test_true_dynamics_are_exact_on_exact_angles():
     for order in (2, 3):
         for p, pred in enumerate(state_decompose.true_dynamics(state[:, 0], data.u, order)):
             np.testing.assert_allclose(pred, state[order - 1 + p:, 0][:len(pred)], atol=1e-9)
+
+
+def test_unfold_criterion_is_zero_for_features_of_the_structure_it_fits():
+    # features that follow z_{t+1} = L phi_t + B (u (x) z)_t + c exactly: the least-squares fit
+    # of the criterion recovers them, so its validation error is zero to rounding; a feature
+    # that is not a function of the regressors (noise) is unpredictable, so about 1 (2 / 2 parts)
+    from sysid_deep.predictor import bilinear_regressors, regressor
+
+    rng = np.random.default_rng(0)
+    order, m, nu, N = 2, 2, 1, 400
+    L = 0.2 * rng.standard_normal((m, order * (m + nu)))
+    B = 0.1 * rng.standard_normal((m, order * nu * order * m))
+    c = 0.05 * rng.standard_normal(m)
+
+    def record(seed):
+        r = np.random.default_rng(seed)
+        U, Z = r.uniform(-1, 1, (nu, N)), np.zeros((m, N))
+        Z[:, :order] = r.standard_normal((m, order))
+        for t in range(order, N):
+            Phi = regressor([Z[:, t - 1 - k:t - k] for k in range(order)], [U[:, t - 1 - k:t - k] for k in range(order)])
+            Z[:, t] = L @ Phi[:, 0] + B @ bilinear_regressors(Phi, order, m, nu)[:, 0] + c
+        return Z, U
+
+    (Z, U), (Zv, Uv) = record(1), record(2)
+    assert np.abs(Z).max() < 10 and Zv[:, -50:].std() > 1e-2  # bounded and still moving
+    assert state_unfold.one_step_error(Z, U, Zv, Uv, order) < 1e-20
+    noise = rng.standard_normal((m, N))
+    assert 0.9 < state_unfold.one_step_error(noise, U, rng.standard_normal((m, N)), Uv, order) < 1.2

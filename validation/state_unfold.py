@@ -37,7 +37,7 @@ import numpy as np
 
 import sysid_deep as sd
 from sysid_deep import experiments
-from sysid_deep.predictor import regressor
+from sysid_deep.predictor import bilinear_regressors, regressor
 from sysid_deep.pretraining import slow_directions
 from sysid_deep.readout import feature_r2, pendulum_readout, tile_readout
 from state_decompose import knn_map  # validation/ is on the path
@@ -58,9 +58,7 @@ def one_step_error(Z, U, Zv, Uv, order=2):
     def design(Z, U):
         n, N = order, Z.shape[1]
         Phi = regressor([Z[:, n - 1 - k:N - 1 - k] for k in range(n)], [U[:, n - 1 - k:N - 1 - k] for k in range(n)])
-        zs, us = Phi[[k * (Z.shape[0] + U.shape[0]) + i for k in range(n) for i in range(Z.shape[0])]], \
-            Phi[[k * (Z.shape[0] + U.shape[0]) + Z.shape[0] + i for k in range(n) for i in range(U.shape[0])]]
-        prod = (us[:, None, :] * zs[None]).reshape(-1, Phi.shape[1])
+        prod = bilinear_regressors(Phi, n, Z.shape[0], U.shape[0])
         return np.vstack([Phi, prod, np.ones((1, Phi.shape[1]))]).T, Z[:, n:].T
 
     A, T = design(Z, U)
