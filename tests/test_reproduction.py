@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sysid_deep import reproduction
+from sysid_deep import readout, reproduction
 from sysid_deep.machine import describe
 from sysid_deep.paper import VARIANTS
 
@@ -77,8 +77,13 @@ def test_parallel_run_draws_the_figures_from_a_workers_models(tmp_path):
 
 
 @QUICK_N4SID
-def test_state_error_of_the_reproduction(tmp_path):
+def test_state_error_of_the_reproduction(tmp_path, monkeypatch):
+    scored = {}  # seed -> the models scored (n_jobs=1: scored in this process)
+    score = reproduction._score
+    monkeypatch.setattr(reproduction, "_score", lambda experiment, n_frames, seed, models: (
+        scored.setdefault(seed, (n_frames, models)), score(experiment, n_frames, seed, models))[1])
     metrics = reproduction.run("tile", out=tmp_path, n_jobs=1, figures=False, **KW)
+    reader = readout.tile_readout()
     assert metrics["state_unit"] == "px"
     for seed in metrics["per_seed"]:
         naive = seed["state_error"]["naive"]
@@ -87,9 +92,18 @@ def test_state_error_of_the_reproduction(tmp_path):
         # the naive p-step prediction is the frame p steps back: the tile moves about 4 px a step
         assert naive["median"][1] > 2.0
         assert seed["peak_ratio"]["naive"] == [1.0] * 9
-        # fitted on the training record, scored on the test record: at most 1, and below 0
-        # where the quick scale's features generalise worse than the test record's mean
-        assert all(np.isfinite(v) and v <= 1.0 for v in seed["feature_r2"].values())
+        # The quadratic map is fitted on the training record and scored on the test record,
+        # so its R^2 is below the test record's own least-squares map's (in-sample on the
+        # test record: the best any quadratic map of these features can do there, itself
+        # at most 1). Strictly below, since the two records' maps differ; a map fitted on
+        # the test record itself (how it was scored before) reaches it. No lower bound: 80
+        # training frames cover part of the tile's range and the map extrapolates (below -1
+        # on tile seeds 2 and 3 at this scale, -8 on a pendulum seed).
+        n_frames, models = scored[seed["seed"]]
+        test, state = reproduction._record("tile", n_frames, seed["seed"], "test", return_state=True)
+        for name, r2 in seed["feature_r2"].items():
+            best = readout.feature_r2(models[name].encode(test), reader.structure_target(state))
+            assert np.isfinite(r2) and r2 < best <= 1.0, (name, r2, best)
     summary = metrics["state_error"]["joint"]["rms"]
     assert len(summary["median"]) == 9 and summary["min"] <= summary["median"] <= summary["max"]
 
