@@ -53,6 +53,8 @@ LUMA_WEIGHTS = (0.299, 0.587, 0.114)
 #: file endings imageio reads only through its FFMPEG (or pyav) plugin
 _VIDEO_CONTAINERS = (".mp4", ".m4v", ".avi", ".mov", ".mkv", ".webm", ".wmv", ".mpg", ".mpeg", ".flv",
                      ".ogv", ".3gp", ".mts", ".ts")
+#: animated or multi-page formats imageio reads without FFMPEG (named in its install hint)
+_WITHOUT_FFMPEG = (".gif", ".png", ".apng", ".webp", ".tif", ".tiff")
 
 
 # -- argument checks -------------------------------------------------------------------
@@ -677,7 +679,9 @@ def from_video(path, u=None, Ts=None, size=(51, 51), max_frames=None, *, crop=No
             warnings.simplefilter("ignore", DeprecationWarning)  # imageio's legacy plugin notices
             reader = iio.imopen(path, "r")
     except Exception as exc:  # noqa: BLE001 - any reader failure is reported with its file
-        if "Could not find a backend" in str(exc):
+        # no reader for it: FFMPEG might read it, unless it is installed or the format needs none
+        if ("Could not find a backend" in str(exc) and not _has_video_plugin()
+                and not path.lower().endswith(_WITHOUT_FFMPEG)):
             raise _ffmpeg_error(path) from None
         raise DataError(f"cannot read video {path!r}: {exc}") from None
     with reader:

@@ -1,6 +1,8 @@
 """sysid_deep.sources: frames from arrays, image folders, GIF/video files and Gymnasium."""
 
+import gc
 import os
+import tracemalloc
 import warnings
 
 import numpy as np
@@ -16,6 +18,15 @@ except ImportError:  # the file readers need the video extra; from_frames and gy
 needs_imageio = pytest.mark.skipif(iio is None, reason="imageio is not installed (pip install sysid_deep[video])")
 
 R, G, B = sources.LUMA_WEIGHTS
+
+# imageio leaves files of its own open, which Python reports when they are collected
+# (shown with -W always::ResourceWarning or -X dev): imageio-ffmpeg closes the ffmpeg
+# pipes only if ffmpeg still runs when a read ends (imageio_ffmpeg/_io.py, read_frames),
+# and the legacy plugins that probe an unreadable image keep the file they opened. Only
+# warnings raised inside imageio are ignored (others, if a leaked file is collected
+# elsewhere); test_readers_close_what_they_open checks that every file left open was
+# opened by imageio.
+pytestmark = pytest.mark.filterwarnings("ignore:unclosed file:ResourceWarning:imageio")
 
 
 # -- from_frames ---------------------------------------------------------------------
@@ -203,6 +214,9 @@ def test_from_image_folder_errors(tmp_path):
     (tmp_path / "f2.png").write_bytes(b"not a png")
     with pytest.raises(ValueError, match="cannot read image"):
         sources.from_image_folder(tmp_path, Ts=1.0)
+    with warnings.catch_warnings():  # imageio's probe left the file in a reference cycle (see the top)
+        warnings.simplefilter("ignore", ResourceWarning)
+        gc.collect()
 
 
 # -- from_video ----------------------------------------------------------------------
@@ -212,6 +226,33 @@ def _write_gif(path, n=6, duration=50, shape=(24, 32)):
     frames[:, :4, :4] = 255
     iio.imwrite(path, frames, duration=duration, loop=0)
     return frames
+
+
+@needs_imageio
+def test_readers_close_what_they_open(tmp_path):
+    # every file left open by a read, a failed one too, was opened inside imageio (see the
+    # module's filter): none by sysid_deep
+    _write_gif(tmp_path / "clip.gif")
+    for k in range(3):
+        iio.imwrite(tmp_path / f"f{k}.png", np.full((8, 8), 40 * k, np.uint8))
+    (tmp_path / "f3.png").write_bytes(b"not a png")  # the failing read must close too
+    tracemalloc.start(25)  # where each file left open was opened: imageio's are ignored
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always", ResourceWarning)
+        sources.from_video(tmp_path / "clip.gif", max_frames=3)
+        sources.from_image_folder(tmp_path, pattern="f[0-2].png", Ts=1.0)
+        with pytest.raises(ValueError, match="cannot read image"):
+            sources.from_image_folder(tmp_path, pattern="f*.png", Ts=1.0)
+        with pytest.raises(ValueError, match="cannot read video"):
+            sources.from_video(tmp_path / "f3.png")
+        gc.collect()
+        opened = [tracemalloc.get_object_traceback(w.source) for w in seen if issubclass(w.category, ResourceWarning)]
+    tracemalloc.stop()
+    imageio_dir = os.path.dirname(os.path.dirname(iio.__file__))  # imageio/ (and imageio_ffmpeg/ beside it)
+    assert opened and all(tb is not None for tb in opened)  # imageio leaves some: the check sees them
+    ours = [tb for tb in opened if not any(f.filename.startswith(os.path.join(imageio_dir, "imageio"))
+                                           for f in tb)]
+    assert ours == [], [tb.format() for tb in ours]
 
 
 @needs_imageio
@@ -258,15 +299,20 @@ def test_from_video_container_without_ffmpeg_names_the_install(tmp_path, monkeyp
 
 
 @needs_imageio
-def test_from_video_errors(tmp_path):
+def test_from_video_errors(tmp_path, monkeypatch):
     with pytest.raises(ValueError, match="no such file"):
         sources.from_video(tmp_path / "none.gif")
     with pytest.raises(ValueError, match="folder"):
         sources.from_video(tmp_path)
     bad = tmp_path / "bad.gif"
-    bad.write_bytes(b"GIF89a not really")
-    with pytest.raises((ValueError, ImportError)):
-        sources.from_video(bad)
+    # a damaged GIF or PNG is not a reason to install FFMPEG (it said so, with or without it)
+    for plugin in (True, False):
+        monkeypatch.setattr(sources, "_has_video_plugin", lambda: plugin)
+        for path, raw in ((bad, b"GIF89a not really"), (tmp_path / "bad.png", b"not a png")):  # (no reader at all)
+            path.write_bytes(raw)
+            with pytest.raises(ValueError, match=r"cannot read (frame 0 of )?video .*bad\.(gif|png)"):
+                sources.from_video(path)
+    monkeypatch.undo()
     _write_gif(tmp_path / "ok.gif")
     with pytest.raises(ValueError, match="max_frames"):
         sources.from_video(tmp_path / "ok.gif", max_frames=0)
