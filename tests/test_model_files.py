@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 import sysid_deep as sd
+from sysid_deep.registry import METHODS, class_from_key
 
 HERE = os.path.join(os.path.dirname(__file__), "data", "model_files_v1")
 ROWS = slice(5, None, 5)
@@ -86,3 +87,36 @@ def test_old_files_get_their_training_stages(name, expected):
     assert [r.stage for r in model.stage_results_] == model.stages_
     # only the NARX stage of separate training starts from a refitted output layer
     assert [s.refit_narx_output for s in model.stages_] == [s[0] == "prediction" for s in expected]
+
+
+# -- versions: a change of settings raises the version (docs/design.md, "Versions") ----------
+with open(os.path.join(os.path.dirname(__file__), "data", "settings_by_version.json")) as _f:
+    SETTINGS_BY_VERSION = json.load(_f)
+
+
+def _release(version):
+    return tuple(int(x) for x in version.split("."))
+
+
+def test_a_change_of_settings_raises_the_version():
+    """Every model class's settings are those of the latest version in the table.
+
+    A setting added, removed or renamed without a new entry, and a new entry without a
+    new ``__version__``, both fail: ``written_by`` in a model file names the version a
+    refused setting came from only if the number goes up with the settings.
+    """
+    versions = list(SETTINGS_BY_VERSION)
+    assert versions == sorted(versions, key=_release) and len(set(versions)) == len(versions)
+    for earlier, later in zip(versions, versions[1:]):  # an entry only where the settings changed
+        assert SETTINGS_BY_VERSION[earlier] != SETTINGS_BY_VERSION[later], (earlier, later)
+        # a setting changes the MINOR number (or the MAJOR), not the PATCH
+        assert _release(later)[:2] > _release(earlier)[:2], (earlier, later)
+    latest = versions[-1]
+    running = {key: sorted(class_from_key(key)().get_params(deep=False)) for key in sorted(set(METHODS.values()))}
+    assert _release(latest) <= _release(sd.__version__)
+    for key in sorted(set(running) | set(SETTINGS_BY_VERSION[latest])):
+        now, then = set(running.get(key, ())), set(SETTINGS_BY_VERSION[latest].get(key, ()))
+        assert now == then, (
+            f"{key}: settings added {sorted(now - then)}, removed {sorted(then - now)} since {latest}. "
+            "Raise the MINOR of __version__ (sysid_deep/_version.py) and add its entry to "
+            "tests/data/settings_by_version.json; never edit an entry of a version on main")
