@@ -369,8 +369,10 @@ _SETTINGS = (("max_iter", "max_iter"), ("seed", "random_state"), ("latent_dim", 
 
 def _cmd_identify(args):
     from .api import identify
+    from .checks import check_save_path
     from .registry import DEFAULT, accepts
 
+    check_save_path(args.output, "the model ")  # before the training, which may take minutes
     given = vars(args)  # the method's settings are absent when not given (the method's default)
     orders = given.get("order", [])
     selecting = len(orders) > 1

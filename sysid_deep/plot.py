@@ -286,13 +286,13 @@ def frames(data, models, t, horizons=range(9), titles=None, *, fig=None, readout
     hz = [int(p) for p in horizons]
     if not hz or any(p < 0 for p in hz):
         raise ValueError(f"horizons must be non-negative ints, got {hz}")
-    if isinstance(t, bool) or not isinstance(t, numbers.Integral) or not 0 <= t < data.N:
-        raise ValueError(f"t must be an int in 0..{data.N - 1}, got {t!r}")
-    if t + max(hz) >= data.N:
-        raise ValueError(
-            f"t + max(horizons) = {t + max(hz)} is past the end of the data (N={data.N}); "
-            f"use t <= {data.N - 1 - max(hz)}"
-        )
+    last = data.N - 1 - max(hz)  # frame t + max(horizons) is shown, so t stops there
+    if last < 0:
+        raise ValueError(f"the data (N={data.N}) end before frame {max(hz)}: too short for horizons up to {max(hz)}")
+    if isinstance(t, bool) or not isinstance(t, numbers.Integral) or not 0 <= t <= last:
+        past = f"t + max(horizons) = {t + max(hz)} is past the end of the data (N={data.N}); " if (
+            isinstance(t, numbers.Integral) and t > last) else ""
+        raise ValueError(f"{past}t must be an int in 0..{last} with horizons up to {max(hz)}, got {t!r}")
     labels = ["true", *named] if titles is None else [str(s) for s in titles]
     if len(labels) != 1 + len(named):
         raise ValueError(f"titles must hold {1 + len(named)} row labels (true frames and each model), got {len(labels)}")

@@ -314,6 +314,16 @@ def test_compare_reads_each_file_once(work, identified, capsys, monkeypatch, tmp
     assert sorted(p for p in opened if p.endswith(".npz")) == sorted([val, str(junk)])
 
 
+def test_identify_checks_the_output_folder_before_training(work, capsys, monkeypatch):
+    # it trained for minutes, then could not save
+    def no_training(*args, **kwargs):
+        raise AssertionError("trained before checking -o")
+
+    monkeypatch.setattr("sysid_deep.api.identify", no_training)
+    err = main_err(capsys, "identify", work / "train.npz", "-o", work / "no" / "m.npz")
+    assert "cannot save the model to" in err and "does not exist" in err
+
+
 def test_help_and_version(capsys):
     assert cli.main(["--help"]) == 0
     assert "reproduce" in capsys.readouterr().out

@@ -202,6 +202,12 @@ def test_frames_titles_defaults_and_errors(bar_data, small_deep, signals):
     assert [fig.axes[0].get_ylabel(), fig.axes[9].get_ylabel()] == ["measured", "deep"]
     with pytest.raises(ValueError, match="past the end"):
         plot.frames(val, {"j": small_deep}, val.N - 3)
+    # one range, the one that works (it said 0..N-1 for a t past the last that works)
+    for t in (val.N - 3, val.N, -1, 2.0):
+        with pytest.raises(ValueError, match=rf"t must be an int in 0\.\.{val.N - 9} with horizons up to 8, got"):
+            plot.frames(val, {"j": small_deep}, t)
+    with pytest.raises(ValueError, match=r"too short for horizons up to 8"):
+        plot.frames(val[:8], {}, 0)
     with pytest.raises(ValueError, match="start at t"):
         plot.frames(val, {"j": small_deep}, 0, horizons=[1])  # order 2: needs one frame of history
     with pytest.raises(ValueError, match="compare"):
