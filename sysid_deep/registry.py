@@ -6,6 +6,7 @@ when asked for, so this module imports nothing from the package and the baseline
 load without the deep model's CasADi work.
 """
 
+import difflib
 import importlib
 import inspect
 import sys
@@ -133,9 +134,13 @@ def make_estimator(method="joint", order=DEFAULT, **options):
         options["order"] = order
     unknown = sorted(set(options) - accepted)
     if unknown:
+        # a typo among some thirty settings: name the one meant, not only the list
+        close = {name: difflib.get_close_matches(name, sorted(accepted), n=1) for name in unknown}
+        hints = [f"{name} -> {match[0]}" for name, match in close.items() if match]
         raise TypeError(
-            f"unknown option(s) {', '.join(unknown)} for method={method!r}; "
-            f"valid options are: {', '.join(sorted(accepted)) or 'none'}"
+            f"unknown option(s) {', '.join(unknown)} for method={method!r}"
+            + (f" (did you mean {', '.join(hints)}?)" if hints else "")
+            + f"; valid options are: {', '.join(sorted(accepted)) or 'none'}"
         )
     return cls(**options)
 

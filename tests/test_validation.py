@@ -121,7 +121,10 @@ CASES = [
     ("identify unknown option", lambda c: sd.identify(c.sig, "n4sid", foo=1), TypeError,
      r"unknown option\(s\) foo for method='n4sid'; valid options are: block_rows"),
     ("identify deep unknown option", lambda c: sd.identify(c.sig, "joint", lr=0.1), TypeError,
-     r"unknown option\(s\) lr for method='joint'"),
+     r"unknown option\(s\) lr for method='joint'; valid"),
+    ("identify option typo", lambda c: sd.identify(c.sig, "joint", max_iters=3, n_restart=2), TypeError,
+     r"unknown option\(s\) max_iters, n_restart for method='joint' \(did you mean max_iters -> max_iter, "
+     r"n_restart -> n_restarts\?\); valid options are: "),
     ("identify naive order", lambda c: sd.identify(c.sig, "naive", order=2), TypeError, r"method='naive' takes no order"),
     ("identify training twice", lambda c: sd.identify(c.sig, "joint", training="separate"), TypeError,
      r"training is set by method='joint'"),
