@@ -297,10 +297,8 @@ class AutoencoderNARX:
 
         Returns
         -------
-        ndarray or casadi.MX, shape (order * nu * order * latent_dim, K)
-            Row ``a * order * latent_dim + b`` is the product of the ``a``-th input
-            and the ``b``-th feature of ``Phi``, both counted in the regressor's order
-            (lag 1 first).
+        ndarray or casadi.MX
+            The products, in the rows :func:`~sysid_deep.predictor.bilinear_regressors` gives them.
         """
         return bilinear_regressors(Phi, self.order, self.latent_dim, self.nu)
 
