@@ -23,8 +23,10 @@ def identify(data, method="joint", order=DEFAULT, *, validation_data=None, **opt
 
     Parameters
     ----------
-    data : IdData
-        Training data (frames or signals, with inputs).
+    data : IdData, MultiExperiment or sequence of IdData
+        Training data (frames or signals, with inputs): one record, or several
+        records of the system (:func:`~sysid_deep.merge`, or a list), trained on
+        without joining them (MATLAB's multi-experiment data).
     method : {"joint", "separate", "n4sid", "naive"}, default "joint"
         ``"joint"``: the paper's deep dynamical model, auto-encoder and NARX trained
         together on V_R + V_P; ``"separate"``: auto-encoder on V_R, then NARX on V_P;
@@ -33,7 +35,7 @@ def identify(data, method="joint", order=DEFAULT, *, validation_data=None, **opt
         NARX order ``n`` for the deep models (default 2); state dimension for
         ``"n4sid"`` (default None: chosen from the singular values). Not accepted by
         ``"naive"``.
-    validation_data : IdData, optional
+    validation_data : IdData, MultiExperiment or sequence of IdData, optional
         For early stopping and for choosing among restarts; never fitted on.
     **options
         Settings of the estimator class (see its docstring), e.g. ``latent_dim``,

@@ -158,14 +158,9 @@ class CostGraph:
         # the constant residuals of the costs' sums (the graph of the whole record adds
         # exactly these numbers, as it always has), and the number of terms of each sum:
         # frames, one-step and 1..k-step predictions (V_F's too)
-        if len(self._lengths) == 1:
-            T = N // s
-            self._r = {"R": r.sum(), "P1": r[n * s :].sum(),
-                       "Pk": sum(r[(n - 1 + j) * s :].sum() for j in range(1, k + 1))}
-        else:
-            parts = [r[a : a + T] for a, T in zip(self._starts, self._lengths)]
-            self._r = {"R": r.sum(), "P1": sum(p[n:].sum() for p in parts),
-                       "Pk": sum(p[n - 1 + j :].sum() for j in range(1, k + 1) for p in parts)}
+        parts = [r[a * s : (a + T) * s] for a, T in zip(self._starts, self._lengths)]
+        self._r = {"R": r.sum(), "P1": sum(p[n * s :].sum() for p in parts),
+                   "Pk": sum(p[(n - 1 + j) * s :].sum() for j in range(1, k + 1) for p in parts)}
         self._count = {
             "R": sum(T * s for T in self._lengths), "P1": sum((T - n) * s for T in self._lengths),
             "Pk": sum(sum(T - n - j + 1 for j in range(1, k + 1)) * s for T in self._lengths)}
