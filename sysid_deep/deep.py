@@ -608,17 +608,17 @@ class DeepDynamicalModel(DynamicModel):
         self.disturbance_coef_ = None
         super().fit(data, validation_data)
         if self.output_disturbance == "persistent":
-            records = as_records(data)
-            self.disturbance_coef_ = self._disturbance_coefficients(
-                records.experiments if isinstance(records, MultiExperiment) else [records])
+            self.disturbance_coef_ = self._disturbance_coefficients(as_records(data))
         return self
 
-    def _disturbance_coefficients(self, records):
+    def _disturbance_coefficients(self, data):
         """``c_p``, p = 1..DISTURBANCE_HORIZONS: least squares of the p-step error on the residual p before.
 
-        Pooled over the training ``records`` (each predicted on its own); zero from the
-        first ``p`` whose coefficient is not positive on.
+        ``data``: an IdData, or a MultiExperiment whose records' sums are pooled (each
+        record predicted on its own); zero from the first ``p`` whose coefficient is not
+        positive on.
         """
+        records = data.experiments if isinstance(data, MultiExperiment) else [data]
         residuals = [self._reconstruction_residual(data) for data in records]
         coef = np.zeros(DISTURBANCE_HORIZONS)
         for p in range(1, DISTURBANCE_HORIZONS + 1):

@@ -270,10 +270,10 @@ def test_deep_model_on_records_stops_on_the_pooled_validation_cost(pend):
 def test_disturbance_coefficients_pool_the_records(pend):
     model = sd.identify(pend[0], order=2, max_iter=5, random_state=0, verbose=0, pca_components=10,
                         output_disturbance="persistent")
-    one = model._disturbance_coefficients([pend[0]])
+    one = model._disturbance_coefficients(pend[0])
     np.testing.assert_array_equal(one, model.disturbance_coef_)
     # twice the same record: every sum doubles, the coefficients do not move
-    np.testing.assert_array_equal(model._disturbance_coefficients([pend[0], pend[0]]), one)
+    np.testing.assert_array_equal(model._disturbance_coefficients(sd.merge(pend[0], pend[0])), one)
 
 
 def test_records_and_the_list_given_are_not_changed(pend):
