@@ -129,7 +129,8 @@ CASES = [
     ("identify training twice", lambda c: sd.identify(c.sig, "joint", training="separate"), TypeError,
      r"training is set by method='joint'"),
     ("identify array data", lambda c: sd.identify(c.sig.y, "naive"), TypeError,
-     r"data must be a sysid_deep.IdData, got ndarray; wrap arrays with IdData\(y, u, Ts\)"),
+     r"data must be a sysid_deep.IdData \(or several, merged with sysid_deep.merge or given as a list\), "
+     r"got ndarray; wrap arrays with IdData\(y, u, Ts\)"),
     ("identify array validation", lambda c: sd.identify(c.sig, "naive", validation_data=c.sig.y), TypeError,
      r"validation_data must be a sysid_deep.IdData"),
     ("identify validation without inputs", lambda c: sd.identify(c.sig, "n4sid", validation_data=c.ts), DataError,
