@@ -236,6 +236,8 @@ def pend():
     return [experiments.pendulum(n_frames=40, seed=s) for s in (0, 1, 1000, 1001)]
 
 
+# short trainings: the budget, not convergence, is under test
+@pytest.mark.filterwarnings("ignore::sysid_deep.ConvergenceWarning")
 def test_one_record_merged_trains_exactly_as_the_record(pend):
     kw = dict(order=2, max_iter=5, random_state=0, verbose=0, pca_components=10)
     a = sd.identify(pend[0], **kw)
@@ -246,6 +248,8 @@ def test_one_record_merged_trains_exactly_as_the_record(pend):
     np.testing.assert_array_equal(c.params_, d.params_)
 
 
+# short trainings: the budget, not convergence, is under test
+@pytest.mark.filterwarnings("ignore::sysid_deep.ConvergenceWarning")
 def test_deep_model_on_records_stops_on_the_pooled_validation_cost(pend):
     train, val = sd.merge(pend[0], pend[1][:30]), [pend[2], pend[3][:25]]
     model = sd.identify(train, order=2, max_iter=40, random_state=0, verbose=0, pca_components=10,
@@ -267,6 +271,7 @@ def test_deep_model_on_records_stops_on_the_pooled_validation_cost(pend):
     assert model.predict(pend[1], 1).shape == pend[1].y.shape
 
 
+@pytest.mark.filterwarnings("ignore::sysid_deep.ConvergenceWarning")  # a 5-iteration budget on purpose
 def test_disturbance_coefficients_pool_the_records(pend):
     model = sd.identify(pend[0], order=2, max_iter=5, random_state=0, verbose=0, pca_components=10,
                         output_disturbance="persistent")
@@ -276,6 +281,7 @@ def test_disturbance_coefficients_pool_the_records(pend):
     np.testing.assert_array_equal(model._disturbance_coefficients(sd.merge(pend[0], pend[0])), one)
 
 
+@pytest.mark.filterwarnings("ignore:the estimated A was unstable:RuntimeWarning")  # not what is tested
 def test_records_and_the_list_given_are_not_changed(pend):
     given = [pend[0], pend[1]]
     before = [d.y.copy() for d in given]
@@ -302,6 +308,7 @@ DEEP = dict(order=2, max_iter=1, pca_components=10)
     ("joint", DEEP, lambda p: [p[0], p[1].frames], None, TypeError, r"data\[1\] must be a sysid_deep.IdData"),
     ("joint", DEEP, lambda p: {"a": p[0]}, None, TypeError, "data must be a sysid_deep.IdData .or several"),
 ])
+@pytest.mark.filterwarnings("ignore:block_rows=2 leaves only:RuntimeWarning")  # tiny records on purpose
 def test_fit_refuses_records_that_cannot_be_trained_on(pend, method, kw, data, val, error, match):
     with pytest.raises(error, match=match):
         sd.identify(data(pend), method, **kw, validation_data=None if val is None else val(pend))
