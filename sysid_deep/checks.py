@@ -387,11 +387,21 @@ def check_save_path(path, what=""):
         ``path`` is not a path.
     FileNotFoundError
         The folder of ``path`` does not exist.
+    IsADirectoryError
+        ``path`` is a folder.
+    PermissionError
+        The folder of ``path`` cannot be written to.
     """
     path = check_path(path)
+    if os.path.isdir(path):
+        raise IsADirectoryError(f"cannot save {what}to {path!r}: it is a folder; give a file name in it, "
+                                f"such as {os.path.join(path, 'model.npz')!r}")
     folder = os.path.dirname(os.path.abspath(path))
     if not os.path.isdir(folder):
         raise FileNotFoundError(f"cannot save {what}to {path!r}: the folder {folder!r} does not exist")
+    # checked here, not left to the write, so that a caller can refuse before minutes of work
+    if not os.access(folder, os.W_OK):
+        raise PermissionError(f"cannot save {what}to {path!r}: the folder {folder!r} is not writable")
     return path
 
 

@@ -228,7 +228,8 @@ def from_npz(arrays, path="the arrays"):
         meta = json.loads(str(arrays["__meta__"]))
     except ValueError as exc:
         raise ModelFormatError(f"{path} is not a readable sysid_deep model file: {exc}") from None
-    arrays = {k[2:]: v for k, v in arrays.items() if k.startswith("a:")}
+    # copies: the model owns its arrays, as IdData owns its own (the caller's stay theirs)
+    arrays = {k[2:]: np.array(v, copy=True) for k, v in arrays.items() if k.startswith("a:")}
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         fmt = meta.get("format") if isinstance(meta, dict) else None
         raise ModelFormatError(f"{path} is not a sysid_deep model file (format {fmt!r})")

@@ -322,6 +322,12 @@ def test_identify_checks_the_output_folder_before_training(work, capsys, monkeyp
     monkeypatch.setattr("sysid_deep.api.identify", no_training)
     err = main_err(capsys, "identify", work / "train.npz", "-o", work / "no" / "m.npz")
     assert "cannot save the model to" in err and "does not exist" in err
+    # a folder given as the file: it trained, then could not rename its temporary file onto it
+    err = main_err(capsys, "identify", work / "train.npz", "-o", work)
+    assert "it is a folder" in err and "model.npz" in err
+    monkeypatch.setattr("os.access", lambda path, mode: False)  # as root nothing is unwritable
+    err = main_err(capsys, "identify", work / "train.npz", "-o", work / "m.npz")
+    assert "is not writable" in err
 
 
 def test_help_and_version(capsys):

@@ -284,6 +284,13 @@ def test_round_trip_is_bit_exact(models, bar_small, tmp_path, kind):
         for p in (0, 1, 3):
             assert np.array_equal(m.predict(val, p), m2.predict(val, p), equal_nan=True)
     assert all(np.array_equal(arrays[k], v) for k, v in given.items()) and set(arrays) == set(given)
+    # the model built from the arrays owns its own: changing the caller's changes no prediction
+    built = sdio.from_npz(arrays, path)
+    before = [built.predict(val, p) for p in (0, 1)]
+    for v in arrays.values():
+        if v.dtype.kind == "f":
+            v[...] = 0.0
+    assert all(np.array_equal(b, built.predict(val, p), equal_nan=True) for p, b in zip((0, 1), before))
 
 
 def test_load_never_unpickles(models, tmp_path, monkeypatch):
