@@ -11,7 +11,7 @@ import numpy as np
 
 from .base import DynamicModel
 from .checks import check_horizon, check_labels, numbered_labels
-from .data import IdData, as_float_array
+from .data import as_float_array, as_record
 from .exceptions import DataError
 from .metrics import fit_percent, log_mse, nrmse_fit
 from .registry import DEFAULT, METHODS, make_estimator
@@ -324,8 +324,7 @@ def compare(data, *models, horizons=range(9), names=None, state=None, readout=No
     TypeError
         If ``state`` and ``readout`` are not given together, or the data are not frames.
     """
-    if not isinstance(data, IdData):
-        raise TypeError(f"data must be a sysid_deep.IdData, got {type(data).__name__}")
+    data = as_record(data)
     if not models:
         raise TypeError("compare needs at least one model")
     for i, m in enumerate(models):

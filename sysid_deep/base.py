@@ -34,7 +34,7 @@ from sklearn.base import BaseEstimator
 from sklearn.utils.validation import check_is_fitted
 
 from .checks import check_horizon, check_int, numbered_labels
-from .data import IdData, MultiExperiment, as_float_array, as_records
+from .data import IdData, MultiExperiment, as_float_array, as_record, as_records
 from .exceptions import DataError, DataWarning, warn_external
 from .preprocessing import PixelPCA, auto_pca
 
@@ -174,9 +174,13 @@ class DynamicModel(BaseEstimator):
                 where = f"data[{k}]" if multi else "data"
                 raise DataError(f"{where} has N={rec.N} sample, too short to identify dynamics from")
         whole = data.joined() if multi else data
-        if self._requires_varying_outputs and not np.any(np.ptp(whole.y_stored, axis=0)):
-            what = "identically zero" if not np.any(whole.rows(0, 1)) else "constant over time (every sample is the same)"
-            raise DataError(f"the outputs y of data are {what}: there is nothing to identify")
+        # within each record: constant records at different levels vary only across the joins
+        if self._requires_varying_outputs and not any(
+                np.any(np.ptp(rec.y_stored, axis=0)) for rec in (data.experiments if multi else [data])):
+            what = ("identically zero" if not np.any(whole.y_stored)
+                    else "constant over time (every sample is the same)")
+            where = "every record of data" if multi else "data"
+            raise DataError(f"the outputs y of {where} are {what}: there is nothing to identify")
         self.n_outputs_ = whole.ny
         self.n_inputs_ = whole.nu
         self.frame_shape_ = whole.frame_shape
@@ -468,7 +472,7 @@ class DynamicModel(BaseEstimator):
         return self.pca_.inverse_transform(X) if self.pca_ is not None else np.asarray(X, dtype=float)
 
     def _check_compatible(self, data, name):
-        data = _check_iddata(data, name)
+        data = as_record(data, name)
         if data.ny != self.n_outputs_ or data.frame_shape != self.frame_shape_:
             what = f"frames {self.frame_shape_}" if self.frame_shape_ else f"{self.n_outputs_} outputs"
             got = f"frames {data.frame_shape}" if data.frame_shape else f"{data.ny} outputs"
@@ -497,10 +501,3 @@ def _same_record(a, b):
             and (a.u is None or np.array_equal(a.u, b.u)))
 
 
-def _check_iddata(data, name):
-    if not isinstance(data, IdData):
-        raise TypeError(
-            f"{name} must be a sysid_deep.IdData, got {type(data).__name__}; "
-            "wrap arrays with IdData(y, u, Ts)"
-        )
-    return data

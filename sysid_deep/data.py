@@ -20,7 +20,7 @@ import numpy as np
 from .checks import check_path, check_real_array, check_save_path
 from .exceptions import DataError, DataWarning, warn_external
 
-__all__ = ["IdData", "MultiExperiment", "merge", "as_records", "as_float_array", "npz_kind", "read_npz",
+__all__ = ["IdData", "MultiExperiment", "merge", "as_record", "as_records", "as_float_array", "npz_kind", "read_npz",
            "write_npz_atomic"]
 
 
@@ -992,6 +992,34 @@ def merge(*records):
     if len(records) == 1 and isinstance(records[0], (list, tuple)):
         records = records[0]
     return MultiExperiment(records)
+
+
+def as_record(data, name="data"):
+    """The one record a prediction or a score takes, checked.
+
+    Parameters
+    ----------
+    data : IdData
+        The record.
+    name : str, default "data"
+        The argument's name in error messages.
+
+    Returns
+    -------
+    IdData
+        ``data`` itself.
+
+    Raises
+    ------
+    TypeError
+        ``data`` is not an :class:`IdData`; several records are told to pass one of them.
+    """
+    if not isinstance(data, IdData):
+        several = isinstance(data, (MultiExperiment, list, tuple))
+        hint = (f"pass one record ({name}.getexp(k) of a MultiExperiment)" if several
+                else "wrap arrays with IdData(y, u, Ts)")
+        raise TypeError(f"{name} must be a sysid_deep.IdData (one record), got {type(data).__name__}; {hint}")
+    return data
 
 
 def as_records(data, name="data"):

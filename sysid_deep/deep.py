@@ -516,6 +516,11 @@ class DeepDynamicalModel(DynamicModel):
         N, B = X.shape[0], int(self.n_subsequences)
         # as long as the shortest record at most, so that every record holds windows
         L = min(int(self.subsequence_length), min(lengths or (N,)))
+        if lengths and L < int(self.subsequence_length):
+            k = int(np.argmin(lengths))
+            warn_external(f"subsequence_length={self.subsequence_length} is longer than data[{k}] "
+                          f"({lengths[k]} samples): every window is {L} samples long, so that "
+                          "each record holds windows", RuntimeWarning)
         max_iter, every = int(self.max_iter), int(self.resample_every)
         plateau = None if opts["plateau"] is None else PlateauRule(*opts["plateau"])
         opts = {**opts, "plateau": None, "patience": None}

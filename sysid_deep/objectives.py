@@ -44,7 +44,7 @@ BLOCK_SAMPLES = 800
 
 
 class CostGraph:
-    """V_P, V_R and a training cost on one record, as functions of the free parameters.
+    """V_P, V_R and a training cost on one record or several, as functions of the free parameters.
 
     Parameters
     ----------
@@ -298,8 +298,8 @@ class CostGraph:
             ``f(x)`` returning the outputs as a tuple of 2-D float64 arrays. The graph
             is compiled once for numpy (:class:`sysid_deep.numpy_eval.NumpyFunction`):
             the whole record's, with the record bound as its constants, or, with
-            ``block``, the two graphs of a block, fed each block's window at every
-            call. What the compiler cannot take is evaluated by CasADi, as its
+            ``block``, one graph per shape of block (``_block_shapes``), fed each
+            block's window at every call. What the compiler cannot take is evaluated by CasADi, as its
             Function of ``x`` alone. ``f.function`` is that Function (the record
             embedded; built on first use).
         """

@@ -18,7 +18,7 @@ import numpy as np
 
 from .api import fit_table_rows
 from .checks import check_horizon, check_positive
-from .data import IdData
+from .data import IdData, MultiExperiment, as_records
 from .exceptions import DataError
 from .registry import accepts, make_estimator
 
@@ -133,8 +133,11 @@ def select(data, validation_data, method="joint", grid=None, *, horizons=(1,), n
 
     Parameters
     ----------
-    data, validation_data : IdData
-        Training and validation records.
+    data : IdData, MultiExperiment or sequence of IdData
+        The training record, or several (trained on without joins, as by
+        :func:`~sysid_deep.identify`).
+    validation_data : IdData
+        The one record every candidate is scored on.
     method : str, default "joint"
         Any method of :func:`sysid_deep.identify`.
     grid : dict of str -> list
@@ -152,7 +155,7 @@ def select(data, validation_data, method="joint", grid=None, *, horizons=(1,), n
         candidate often gains only hundredths of a point by fitting noise.
     refit : bool, default True
         Refit the chosen candidate on ``data`` and return it as ``model``.
-    fit_validation_data : IdData, optional
+    fit_validation_data : IdData, MultiExperiment or sequence of IdData, optional
         Handed to every candidate's fit and to the refit as
         :func:`~sysid_deep.identify`'s ``validation_data``: the deep models stop early
         on it and choose among their restarts by it, each candidate trained as one
@@ -189,12 +192,15 @@ def select(data, validation_data, method="joint", grid=None, *, horizons=(1,), n
     """
     from joblib import Parallel, delayed
 
-    records = [("data", data), ("validation_data", validation_data)]
+    # the candidates train on one record or several, as identify does; they are scored on one
+    data = as_records(data, "data")
     if fit_validation_data is not None:
-        records.append(("fit_validation_data", fit_validation_data))
-    for name, d in records:
-        if not isinstance(d, IdData):
-            raise TypeError(f"{name} must be a sysid_deep.IdData, got {type(d).__name__}")
+        fit_validation_data = as_records(fit_validation_data, "fit_validation_data")
+    if not isinstance(validation_data, IdData):
+        hint = ("; score on one record (validation_data.getexp(k)) or join them"
+                if isinstance(validation_data, (MultiExperiment, list, tuple)) else "")
+        raise TypeError(f"validation_data must be a sysid_deep.IdData (the one record the "
+                        f"candidates are scored on), got {type(validation_data).__name__}{hint}")
     grid = _check_grid(grid)
     if isinstance(horizons, (str, bytes)) or not hasattr(horizons, "__iter__"):
         raise TypeError(f"horizons must be an iterable of non-negative ints such as (1, 8), got {horizons!r}")
@@ -319,8 +325,10 @@ def select_order(data, validation_data, method="n4sid", orders=range(1, 11), *, 
 
     Parameters
     ----------
-    data, validation_data : IdData
-        Training and validation records.
+    data : IdData, MultiExperiment or sequence of IdData
+        The training record, or several.
+    validation_data : IdData
+        The one record every candidate is scored on.
     method : str, default "n4sid"
         Any method of :func:`sysid_deep.identify` that takes an order.
     orders : iterable of int, default ``range(1, 11)``
@@ -334,7 +342,7 @@ def select_order(data, validation_data, method="n4sid", orders=range(1, 11), *, 
         orders often gain only hundredths of a point by fitting noise.
     refit : bool, default True
         Refit the chosen order on ``data`` and return it as ``model``.
-    fit_validation_data : IdData, optional
+    fit_validation_data : IdData, MultiExperiment or sequence of IdData, optional
         Handed to every fit as ``validation_data`` (early stopping and the choice
         among restarts of the deep models); None fits on ``data`` alone (as in
         :func:`select`).

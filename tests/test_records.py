@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import sysid_deep as sd
-from sysid_deep import experiments
+from sysid_deep import DataError, experiments
 from sysid_deep.base import DynamicModel
 from sysid_deep.deep import _window_starts
 from sysid_deep.networks import AutoencoderNARX
@@ -281,6 +281,22 @@ def test_disturbance_coefficients_pool_the_records(pend):
     np.testing.assert_array_equal(model._disturbance_coefficients(sd.merge(pend[0], pend[0])), one)
 
 
+@pytest.mark.parametrize("method", ["joint", "n4sid"])
+def test_records_each_constant_are_refused(method):
+    # two constant records at different levels vary only across the join, which no
+    # model trains on: N4SID fitted A to the jumps alone
+    flat = [sd.IdData(np.full((30, 4), level), np.arange(30.0)[:, None]) for level in (0.2, 0.7)]
+    with pytest.raises(DataError, match="the outputs y of every record of data are constant over time"):
+        sd.identify(flat, method, order=1)
+
+
+@pytest.mark.filterwarnings("ignore::sysid_deep.ConvergenceWarning")  # a 2-iteration budget on purpose
+def test_a_short_record_shortening_the_windows_is_said(pend):
+    with pytest.warns(RuntimeWarning, match=r"subsequence_length=30 is longer than data\[1\] \(25 samples\)"):
+        sd.identify([pend[0], pend[1][:25]], order=2, max_iter=2, random_state=0, verbose=0,
+                    pca_components=10, subsequence_length=30, n_subsequences=4)
+
+
 @pytest.mark.filterwarnings("ignore:the estimated A was unstable:RuntimeWarning")  # not what is tested
 def test_records_and_the_list_given_are_not_changed(pend):
     given = [pend[0], pend[1]]
@@ -347,6 +363,17 @@ def test_n4sid_on_two_experiments_recovers_the_eigenvalues(factorization):
     # across the join carry a jump of the state, and the estimate moves off the truth
     joined = sd.identify(sd.merge(recs).joined(), "n4sid", order=3, factorization=factorization)
     assert np.max(np.abs(np.sort_complex(np.linalg.eigvals(joined.A_)) - true)) > 1e-4
+
+
+def test_n4sid_chooses_block_rows_that_every_record_can_hold():
+    # a long and a short record: the automatic choice counted the short one's columns as
+    # zero, picked block_rows = 20 and then refused the 30-sample record for it
+    rng = np.random.default_rng(5)
+    A, B, C = np.array([[0.8]]), np.array([[1.0]]), np.array([[1.0]])
+    recs = [_lti_record(rng, N, A, B, C) for N in (2000, 30)]
+    model = sd.identify(recs, "n4sid", order=1)
+    assert model.block_rows_ <= 15  # 30 samples hold a column of 2 * 15 block rows
+    np.testing.assert_allclose(model.A_, A, atol=1e-8)  # noise-free: exact to rounding
 
 
 def test_auto_pca_measures_the_motion_within_records():

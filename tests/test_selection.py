@@ -83,8 +83,28 @@ def test_deep_candidates_train_with_the_fit_validation_record_as_identify_would(
     # without it the candidates are fitted on the training record alone
     plain = sd.select_order(train, val, "joint", [1], n_jobs=1, **kw)
     assert np.isnan(plain.model.training_result_.validation_cost)
-    with pytest.raises(TypeError, match="fit_validation_data must be a sysid_deep.IdData, got ndarray"):
+    with pytest.raises(TypeError, match=r"fit_validation_data must be a sysid_deep.IdData \(or several.*got ndarray"):
         sd.select_order(train, val, "joint", [1], fit_validation_data=val.Y, **kw)
+
+
+def test_select_trains_on_several_records_and_scores_on_one():
+    rng = np.random.default_rng(3)
+    A, B, C = np.array([[0.7, 0.3], [-0.3, 0.7]]), np.array([[1.0], [0.5]]), np.array([[1.0, 0.0]])
+
+    def record(N):
+        u, x, y = rng.standard_normal((N, 1)), np.zeros(2), np.empty((N, 1))
+        for t in range(N):
+            y[t] = C @ x + 0.01 * rng.standard_normal(1)
+            x = A @ x + B @ u[t]
+        return sd.IdData(y, u)
+
+    train, val = [record(150), record(120)], record(200)
+    sel = sd.select_order(train, val, "n4sid", range(1, 5), n_jobs=1)
+    assert sel.best_order == 2  # the true order (two states), as on one record
+    # the refit trains on the records as identify does
+    assert np.array_equal(sel.model.A_, sd.identify(train, "n4sid", order=2).A_)
+    with pytest.raises(TypeError, match=r"validation_data must be a sysid_deep.IdData \(the one record.*getexp"):
+        sd.select_order(val, train, "n4sid", [1, 2])
 
 
 @pytest.mark.parametrize("kwargs, exc, match", [

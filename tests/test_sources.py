@@ -245,14 +245,20 @@ def test_readers_close_what_they_open(tmp_path):
             sources.from_image_folder(tmp_path, pattern="f*.png", Ts=1.0)
         with pytest.raises(ValueError, match="cannot read video"):
             sources.from_video(tmp_path / "f3.png")
+        _leak_one_file(tmp_path / "f0.png")  # the control: a file this test leaves open is seen
         gc.collect()
         opened = [tracemalloc.get_object_traceback(w.source) for w in seen if issubclass(w.category, ResourceWarning)]
     tracemalloc.stop()
     imageio_dir = os.path.dirname(os.path.dirname(iio.__file__))  # imageio/ (and imageio_ffmpeg/ beside it)
-    assert opened and all(tb is not None for tb in opened)  # imageio leaves some: the check sees them
+    assert all(tb is not None for tb in opened)
     ours = [tb for tb in opened if not any(f.filename.startswith(os.path.join(imageio_dir, "imageio"))
                                            for f in tb)]
-    assert ours == [], [tb.format() for tb in ours]
+    # the one left open outside imageio is the control's, opened in this file
+    assert len(ours) == 1 and ours[0][-1].filename == __file__, [tb.format() for tb in ours]
+
+
+def _leak_one_file(path):
+    open(path, "rb")  # noqa: SIM115 - left open on purpose, for the check above to find
 
 
 @needs_imageio

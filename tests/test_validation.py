@@ -191,7 +191,7 @@ CASES = [
      r"data must have 2 outputs like the training data, got 3 outputs"),
     ("predict frames for signals", lambda c: sd.predict(c.naive, sd.IdData(np.zeros((200, 1, 2)), c.sig.u, Ts=c.sig.Ts), 1), DataError,
      r"data must have 2 outputs like the training data, got frames \(1, 2\)"),
-    ("predict array data", lambda c: sd.predict(c.n4, c.sig.y, 1), TypeError, r"data must be a sysid_deep.IdData, got ndarray"),
+    ("predict array data", lambda c: sd.predict(c.n4, c.sig.y, 1), TypeError, r"data must be a sysid_deep.IdData \(one record\), got ndarray"),
     ("predict not a model", lambda c: sd.predict("n4sid", c.sig, 1), TypeError,
      r"model must be a fitted sysid_deep model \(from identify\), got str"),
     ("predict unfitted n4sid", lambda c: sd.predict(N4SID(), c.sig, 1), NotFittedError, r"N4SID instance is not fitted yet"),
@@ -224,7 +224,7 @@ CASES = [
     # -- compare and costs ------------------------------------------------------------------
     ("compare no models", lambda c: sd.compare(c.sig), TypeError, r"compare needs at least one model"),
     ("compare not a model", lambda c: sd.compare(c.sig, c.n4, "naive"), TypeError, r"models\[1\] must be a fitted sysid_deep model"),
-    ("compare array data", lambda c: sd.compare(c.sig.y, c.n4), TypeError, r"data must be a sysid_deep.IdData, got ndarray"),
+    ("compare array data", lambda c: sd.compare(c.sig.y, c.n4), TypeError, r"data must be a sysid_deep.IdData \(one record\), got ndarray"),
     ("compare horizons int", lambda c: sd.compare(c.sig, c.n4, horizons=3), TypeError,
      r"horizons must be an iterable of non-negative ints such as range\(9\), got 3"),
     ("compare horizons str", lambda c: sd.compare(c.sig, c.n4, horizons="0-8"), TypeError, r"horizons must be an iterable"),

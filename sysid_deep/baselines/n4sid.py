@@ -399,6 +399,8 @@ class N4SID(DynamicModel):
         def cols(s):
             return N - 2 * s + 1 if lengths is None else sum(max(T - 2 * s + 1, 0) for T in lengths)
 
+        # several records: the columns are the records' (N - 2*block_rows + 1 each), N their sum
+        where = "" if lengths is None else f" in {len(lengths)} records (each record's columns counted)"
         if self.block_rows is not None:
             s = int(self.block_rows)
             if cols(s) <= need(s):
@@ -407,7 +409,7 @@ class N4SID(DynamicModel):
                 raise DataError(
                     f"block_rows={s} needs more than {need(s) + 2 * s - 1} samples with "
                     f"nu={nu}, ny={ny} (a Hankel matrix of N - 2*block_rows + 1 columns "
-                    f"exceeding 2*block_rows*nu + (block_rows+1)*ny), got N={N}; {hint}"
+                    f"exceeding 2*block_rows*nu + (block_rows+1)*ny), got N={N}{where}; {hint}"
                 )
             if cols(s) < 2 * need(s):
                 warn_external(
@@ -419,6 +421,8 @@ class N4SID(DynamicModel):
             return s
         s_min = 2 if self.order is None else max(2, math.ceil(self.order / ny) + 1)
         s = max(s_min, math.ceil(_DEFAULT_ROW_BUDGET / ny))
+        if lengths is not None:  # every record must hold a column (a shorter one is refused)
+            s = max(s_min, min(s, min(lengths) // 2))
         while s > s_min and cols(s) < 2 * need(s):
             s -= 1
         if cols(s) < 2 * need(s):
