@@ -407,18 +407,17 @@ def auto_pca(Y, ratio=AUTO_RESIDUAL_RATIO, max_components=AUTO_MAX_COMPONENTS, s
     if N < 2:
         raise DataError(f"pca_components='auto' needs at least 2 frames to measure their motion, got N={N}")
     pca = PixelPCA(min(int(max_components), N, M), svd_solver=svd_solver).fit(Y)
+    # the steps across the joins of several records are no motion of the system: left out
+    # (not subtracted afterwards, which cancels badly when the records barely move)
+    joins = np.cumsum(lengths)[:-1] if lengths is not None else np.zeros(0, int)
     change, last = 0.0, None
-    for _, _, B in _blocks(Y):
+    for _, j, B in _blocks(Y):
         D = np.diff(B, axis=0) if last is None else np.diff(np.vstack([last, B]), axis=0)
+        if joins.size:  # row r of D is the step into frame j - len(D) + r
+            D = D[~np.isin(np.arange(j - len(D), j), joins)]
         change += float(np.einsum("ij,ij->", D, D))
         last = B[-1:]
-    pairs = N - 1
-    if lengths is not None:
-        # the steps across the joins are no motion of the system
-        for b in np.cumsum(lengths)[:-1]:
-            D = np.diff(Y.rows(b - 1, b + 1) if isinstance(Y, IdData) else Y[b - 1 : b + 1], axis=0)
-            change -= float(np.einsum("ij,ij->", D, D))
-        pairs = N - len(lengths)
+    pairs = N - 1 - joins.size
     # explained_variance_ratio_ is each direction's share of the total variance, so the
     # mean residual of k components is (1 - its cumulative sum) * total_variance_
     residual = np.maximum(1.0 - np.cumsum(pca.explained_variance_ratio_), 0.0) * pca.total_variance_
