@@ -402,7 +402,7 @@ def torque_gain(deep, n_steps=8, n_angles=24):
 
 def pendulum_servo(deep, n4sid=None, *, data, n_pairs=20, horizon=15, n_steps=60, bounds=(-2.0, 2.0),
                    R=1e-3, disturbance_gain=0.5, terminal_weight=1.0, steady_target=True, method="ipopt",
-                   max_iter=None, seed=0, verbose=1):
+                   max_iter=None, handover=0.0, seed=0, verbose=1):
     """Servo the paper's pendulum from pixels to target images; oracle, N4SID and LQR beside.
 
     For each of ``n_pairs`` random (start angle, target angle) pairs, the arm starts at
@@ -438,6 +438,8 @@ def pendulum_servo(deep, n4sid=None, *, data, n_pairs=20, horizon=15, n_steps=60
         settling time and of the solve-time ratio).
     max_iter : int, optional
         As in :class:`~sysid_deep.mpc.MPC`.
+    handover : float, default 0
+        The deep MPC's handover to the LQR near the target (:class:`~sysid_deep.mpc.MPC`).
     seed : int, default 0
         Seeds the pairs.
     verbose : int, default 1
@@ -460,7 +462,7 @@ def pendulum_servo(deep, n4sid=None, *, data, n_pairs=20, horizon=15, n_steps=60
         ctrls = {"oracle": pendulum_oracle(plant, tgt, th0, horizon, bounds=bounds, R=R),
                  "deep": MPC(deep, img, horizon, bounds=bounds, data=data, R=R, disturbance_gain=disturbance_gain,
                              terminal_weight=terminal_weight, steady_target=steady_target, method=method,
-                             max_iter=max_iter),
+                             max_iter=max_iter, handover=handover),
                  "lqr": LQR(deep, img, bounds=bounds, data=data, R=R)}
         if n4sid is not None:
             ctrls["n4sid"] = MPC(n4sid, img, horizon, bounds=bounds, data=data, R=R, method=method, max_iter=max_iter)
@@ -500,7 +502,8 @@ def pendulum_servo(deep, n4sid=None, *, data, n_pairs=20, horizon=15, n_steps=60
                      "ratio_cpu_median": float(np.median(c_deep) / np.median(c_or))},
         "settings": {"horizon": horizon, "n_steps": n_steps, "bounds": list(bounds), "R": R,
                      "disturbance_gain": disturbance_gain, "terminal_weight": terminal_weight,
-                     "steady_target": steady_target, "method": method, "max_iter": max_iter, "seed": seed},
+                     "steady_target": steady_target, "method": method, "max_iter": max_iter,
+                     "handover": handover, "seed": seed},
         "machine": describe(),
     }
 

@@ -506,8 +506,9 @@ class Controller:
     # -- the MPC part shared by MPC and StateMPC --
     def _setup_mpc(self, f, h, nx, ny, horizon, bounds, rate_limit, Q, R, S, terminal_weight, data,
                    decoder=None, pixel_weight=0.0, solver_options=None, warm_start=True, lqr_terminal=None,
-                   method="ipopt", max_iter=None):
-        """Check the settings and build the problem; ``lqr_terminal`` says where ``"lqr"`` is refused and why."""
+                   method="ipopt", max_iter=None, handover=0.0):
+        """Check the settings and build the problem; ``lqr_terminal`` says where ``"lqr"`` and a handover
+        are refused and why."""
         self.horizon = check_int(horizon, "horizon", 1)
         self.bounds_ = _check_bounds(bounds, self.nu, data)
         self.rate_limit_ = _check_rate(rate_limit, self.nu)
@@ -525,6 +526,9 @@ class Controller:
                                 else check_positive(terminal_weight, "terminal_weight", allow_zero=True)
                                 if np.ndim(terminal_weight) == 0
                                 else _check_weight(terminal_weight, ny, "terminal_weight"))
+        self.handover = check_positive(handover, "handover", allow_zero=True)
+        if self.handover and lqr_terminal is not None:
+            raise ValueError(f"handover must be 0 ({lqr_terminal}), got {handover!r}")
         self.pixel_weight = check_positive(pixel_weight, "pixel_weight", allow_zero=True)
         self.warm_start = check_flag(warm_start, "warm_start")
         self.method = check_choice(method, "method", ("ipopt", "rti"))
@@ -535,7 +539,8 @@ class Controller:
                                          decoder,
                                          self.pixel_weight, solver_options, state_terminal, self.method,
                                          self.max_iter)
-        if state_terminal:
+        self._lqr = None  # (x*, u*, K, P, level) of the LQR at the target: the terminal cost and the handover
+        if state_terminal or self.handover:
             x, u, d = ca.MX.sym("x", nx), ca.MX.sym("u", self.nu), ca.MX.sym("d", self.problem_.nd)
             nxt = f(x, u, d) if self.problem_.nd else f(x, u)
             self._linearised = ca.Function("linearised", [x, u, d],
@@ -546,25 +551,53 @@ class Controller:
         return x
 
     def _set_terminal(self, xs, us, d):
-        """The LQR terminal cost at the steady state ``(xs, us)`` under disturbance ``d``.
+        """The LQR at the steady state ``(xs, us)`` under disturbance ``d``: terminal cost and handover.
 
         The model is linearised there and ``P`` solves its Riccati equation with the
         stage weights ``C' Q C`` and ``R``, so ``(x_H - xs)' P (x_H - xs)`` is the
         LQR's cost-to-go in deviations from that steady state (the input cost is
-        measured from ``us`` too). Where the DARE has no solution the last ``P`` is
-        kept, with a warning.
+        measured from ``us`` too), and ``u = us - K (x - xs)`` its law. The handover
+        level is the largest ``c`` for which that law stays within the bounds on
+        the whole ellipsoid ``(x - xs)' P (x - xs) <= c``: ``min_i m_i^2 / (K_i P^+ K_i')``
+        over the inputs, ``m_i`` the distance of ``us_i`` to its nearer bound (the
+        ellipsoid's largest ``K_i e`` is ``sqrt(c K_i P^+ K_i')``). Where the DARE has no
+        solution the last LQR is kept, with a warning.
         """
         import control
 
         A, B, C = (np.array(M) for M in self._linearised(xs, us, np.broadcast_to(d, (self.problem_.nd,))))
         try:
-            _, P, _ = control.dlqr(A, B, C.T @ self.Q_ @ C, self.R_)
+            K, P, _ = control.dlqr(A, B, C.T @ self.Q_ @ C, self.R_)
         except (ValueError, np.linalg.LinAlgError) as err:
-            warn_external(FallbackWarning(f"no LQR terminal cost at the steady state ({err}); keeping the last one",
+            warn_external(FallbackWarning(f"no LQR at the steady state ({err}); keeping the last one",
                                           "dlqr failed"))
             return
-        self.problem_.x_ref = np.asarray(xs, dtype=float).copy()
-        self.problem_.P_state = np.asarray(P).ravel(order="F")
+        xs, us, K, P = np.asarray(xs, dtype=float).copy(), np.asarray(us, dtype=float).copy(), np.asarray(K), \
+            np.asarray(P)
+        lo, hi = self.bounds_
+        margin = np.maximum(np.minimum(hi - us, us - lo), 0.0)
+        spread = np.einsum("ij,jk,ik->i", K, np.linalg.pinv(P), K)
+        level = float(np.min(np.where(spread > 0, margin**2 / np.where(spread > 0, spread, 1.0), np.inf)))
+        self._lqr = (xs, us, K, P, level)
+        if self.problem_.state_terminal:
+            self.problem_.x_ref = xs
+            self.problem_.P_state = P.ravel(order="F")
+
+    def _handed_over(self, x, t, c):
+        """The LQR's step where ``x`` is inside the handover ellipsoid (see :meth:`_set_terminal`), else None."""
+        if not self.handover or self._lqr is None:
+            return None
+        xs, us, K, P, level = self._lqr
+        e = x - xs
+        v = float(e @ P @ e)
+        if v > self.handover * level:
+            return None
+        u = np.clip(us - K @ e, *self.bounds_)
+        p = self.problem_
+        # the plan keeps moving with time, so that a return to the MPC starts from it
+        p.last = p.shifted()
+        X, U = p.last if p.last is not None else (np.tile(x, (p.H + 1, 1)), np.tile(u, (p.H, 1)))
+        return MPCStep(u, U, X, "LQR_Handover", True, False, 0, time.perf_counter() - t, time.process_time() - c, v)
 
     def _references(self):
         """References ``r_{t+1} .. r_{t+H}`` from the target trajectory (its last entry held)."""
@@ -581,12 +614,14 @@ class Controller:
             steady = self.steady_.solve(x, refs[-1], self.disturbance_, self.problem_.u_ref)
             if steady is not None:
                 self.problem_.u_ref = steady[1]
-                if self.problem_.state_terminal:
-                    # and the LQR terminal cost is built at that steady state, not at rest under zero input
+                if self.problem_.state_terminal or self.handover:
+                    # and the LQR is built at that steady state, not at rest under zero input
                     self._set_terminal(self._rest_state(*steady), steady[1], self.disturbance_)
-        t, c = time.perf_counter() - t, time.process_time() - c
-        step = self.problem_.solve(x, self.u_prev_, refs, pix, warm=self.warm_start)
-        step.solve_time, step.cpu_time = step.solve_time + t, step.cpu_time + c  # a step's time includes the target
+        step = self._handed_over(x, t, c)
+        if step is None:
+            t, c = time.perf_counter() - t, time.process_time() - c
+            step = self.problem_.solve(x, self.u_prev_, refs, pix, warm=self.warm_start)
+            step.solve_time, step.cpu_time = step.solve_time + t, step.cpu_time + c  # a step's time includes the target
         self.steps_.append(step)
         return step.u
 
@@ -834,6 +869,16 @@ class MPC(Controller):
         ``u_s``) and ``P`` is the Riccati solution of the model linearised there
         (at ``x*``, ``u_s`` and the disturbance estimate), in deviations from
         ``(x*, u_s)``: the terminal cost vanishes at that steady state.
+    handover : float, default 0
+        Dual-mode control (deep model): where the state is inside the ellipsoid
+        ``(x - x*)' P (x - x*) <= handover * c`` of the LQR at the target (``x*``,
+        ``P`` and the gain ``K`` as for ``terminal_weight="lqr"``, with or without
+        the steady target), the LQR's law ``u = u_s - K (x - x*)`` (clipped to the
+        bounds) is applied instead of solving the MPC; ``c`` is the largest level
+        on which that law stays within the bounds, so ``handover=1`` hands over
+        where the LQR needs no clipping, larger values sooner. The plan is shifted
+        on through LQR steps (``MPCStep.status`` ``"LQR_Handover"``), so the MPC takes
+        over again from it if the state leaves the ellipsoid. 0 switches it off.
     pixel_weight : float, default 0
         Adds ``pixel_weight`` times the mean squared pixel error of the decoded
         predictions against the target images (through the decoder).
@@ -903,7 +948,8 @@ class MPC(Controller):
 
     def __init__(self, model, target=None, horizon=10, *, bounds=None, rate_limit=None, Q=None, R=1e-3, S=0.0,
                  terminal_weight=1.0, pixel_weight=0.0, target_features=None, disturbance_gain=0.0,
-                 steady_target=True, data=None, solver_options=None, warm_start=True, method="ipopt", max_iter=None):
+                 steady_target=True, data=None, solver_options=None, warm_start=True, method="ipopt", max_iter=None,
+                 handover=0.0):
         self.model = _check_pixel_model(model)
         self.pm_ = pm = PixelModel(model)
         self.nu, self.frame_shape = pm.nu, pm.frame_shape
@@ -915,7 +961,7 @@ class MPC(Controller):
         self._setup_mpc(pm.f, pm.h, pm.nx, pm.ny, horizon, bounds, rate_limit, Q, R, S, terminal_weight, data,
                         pm.decoder, pixel_weight, solver_options, warm_start,
                         lqr_terminal=None if _is_deep(model) else "deep model only", method=method,
-                        max_iter=max_iter)
+                        max_iter=max_iter, handover=handover)
         self._h_num = pm.h
         self._setup_disturbance(disturbance_gain, getattr(pm, "predict_z", None), pm.ny, steady_target)
         self.set_target(target, target_features)
@@ -953,7 +999,7 @@ class MPC(Controller):
                 raise DataError(f"target_features must have shape ({self.ny},) or (K, {self.ny}) and be finite, "
                                 f"got shape {np.shape(target_features)}")
             self.target_, self.target_pixels_ = z, None
-        if self.problem_.state_terminal:
+        if self.problem_.state_terminal or self.handover:
             # at rest at the (final) target under zero input; with the steady target on,
             # every step replaces it with the steady state that target computes
             u0 = np.zeros(self.nu)
@@ -1023,6 +1069,8 @@ class StateMPC(Controller):
         and ``steady_target``): ``(x_H - x_s)' P (x_H - x_s)`` with ``(x_s, u_s)`` the
         steady state of every step and ``P`` the Riccati solution of the dynamics
         linearised there.
+    handover : float, default 0
+        As in :class:`MPC`; like ``"lqr"`` it needs the steady target.
     state : callable, optional
         ``state(observation, info) -> x``; default ``info["state"]``.
     disturbance_gain : float in [0, 1], default 0
@@ -1048,7 +1096,7 @@ class StateMPC(Controller):
 
     def __init__(self, dynamics, output, target, horizon=10, *, bounds, rate_limit=None, Q=1.0, R=1e-3, S=0.0,
                  terminal_weight=1.0, state=None, disturbance_gain=0.0, steady_target=True, solver_options=None,
-                 warm_start=True, method="ipopt", max_iter=None):
+                 warm_start=True, method="ipopt", max_iter=None, handover=0.0):
         for f, name in ((dynamics, "dynamics"), (output, "output")):
             if not isinstance(f, ca.Function):
                 raise TypeError(f"{name} must be a casadi.Function, got {type(f).__name__}")
@@ -1069,7 +1117,7 @@ class StateMPC(Controller):
             "with disturbance_gain > 0 and steady_target, whose steady state it is built at"
         self._setup_mpc(f, output, nx, ny, horizon, bounds, rate_limit, Q, R, S, terminal_weight, None,
                         solver_options=solver_options, warm_start=warm_start, lqr_terminal=needs,
-                        method=method, max_iter=max_iter)
+                        method=method, max_iter=max_iter, handover=handover)
         self._h_num = output
         self._setup_disturbance(disturbance_gain, dynamics, nx, steady_target)
         r = np.asarray(target, dtype=float)

@@ -437,6 +437,71 @@ def test_lqr_terminal_is_linearised_at_the_steady_state():
         StateMPC(f, h, [th], 5, bounds=(-2, 2), terminal_weight="lqr")
 
 
+def test_handover_level_is_the_largest_ellipsoid_on_which_the_lqr_is_unclipped():
+    """The handover level c: on {e' P e <= c} the LQR's input stays in the bounds, and touches one.
+
+    Theory: the largest ``K e`` on the ellipsoid is ``sqrt(c K P^-1 K')``, reached at
+    ``e = P^-1 K' t``; with c = m^2 / (K P^-1 K') it is exactly the margin m of the steady
+    input to its nearer bound. The model is (A3, B3) under an input disturbance, so
+    u_s = -w and the margin is 2 - w (the upper bound is nearer).
+    """
+    w = _InputDisturbed.w
+    mpc, _, _ = _lqr_terminal_run()
+    mpc.handover = 1.0
+    xs, us, K, P, level = mpc._lqr
+    C = np.eye(3)[:2]
+    K_ref, P_ref, _ = control.dlqr(A3, B3, C.T @ mpc.Q_ @ C, mpc.R_)
+    np.testing.assert_allclose(K, K_ref, rtol=1e-9)
+    margin = 2.0 - abs(w)
+    e = np.linalg.solve(P, K[0])
+    e *= np.sqrt(level / (e @ P @ e))  # on the ellipsoid's boundary, in the direction of the largest K e
+    np.testing.assert_allclose(abs(us[0] - K[0] @ e), 2.0, rtol=1e-9)
+    np.testing.assert_allclose(level, margin**2 / (K[0] @ np.linalg.solve(P, K[0])), rtol=1e-12)
+    # inside it (a point just within), the controller applies the LQR's law and solves no NLP
+    mpc.problem_.last = None
+    x = xs + 0.99 * e
+    step = mpc._handed_over(x, 0.0, 0.0)
+    assert step.status == "LQR_Handover" and step.iterations == 0
+    np.testing.assert_allclose(step.u, us - K @ (x - xs), rtol=1e-12)
+    assert abs(step.u[0]) < 2.0
+    assert mpc._handed_over(xs + 1.01 * e, 0.0, 0.0) is None  # just outside: the MPC solves
+
+
+def test_handover_everywhere_is_the_lqr_and_zero_is_the_mpc(small_deep, bar_data, bar_plant):
+    """A handover level large enough to take every state makes the MPC the LQR class, input for input.
+
+    Without the steady target and the disturbance estimate both hand over to the same law,
+    ``u = -K (x - x*)`` at rest at the target under zero input, clipped; handover=0 solves the
+    MPC at every step (the inputs of a plain MPC).
+    """
+    train = bar_data[0]
+    target = train.frames[30]
+    runs = {}
+    for name, ctrl in {"lqr": LQR(small_deep, target, bounds=(-1, 1), data=train),
+                       "all": MPC(small_deep, target, 3, bounds=(-1, 1), data=train, handover=1e12),
+                       "none": MPC(small_deep, target, 3, bounds=(-1, 1), data=train, handover=0.0),
+                       "mpc": MPC(small_deep, target, 3, bounds=(-1, 1), data=train)}.items():
+        runs[name] = closed_loop(bar_plant, ctrl, 8, options={"state": [0.3, 0.0]}).u
+        if name == "all":
+            assert {s.status for s in ctrl.steps_} == {"LQR_Handover"}
+    np.testing.assert_allclose(runs["all"], runs["lqr"], atol=1e-12)
+    np.testing.assert_array_equal(runs["none"], runs["mpc"])
+    assert np.max(np.abs(runs["mpc"] - runs["lqr"])) > 1e-3  # the two laws differ on this run
+
+
+def test_handover_is_refused_where_there_is_no_lqr_to_hand_over_to(small_deep, bar_data):
+    train = bar_data[0]
+    n4 = sd.identify(train, method="n4sid", order=4, pca_components=6)
+    with pytest.raises(ValueError, match=r"handover must be 0 \(deep model only\), got 1.0"):
+        MPC(n4, train.frames[30], 5, bounds=(-1, 1), handover=1.0)
+    x, u = ca.MX.sym("x", 2), ca.MX.sym("u", 1)
+    f, h = ca.Function("f", [x, u], [x + u]), ca.Function("h", [x], [x[0]])
+    with pytest.raises(ValueError, match="handover must be 0 .*steady_target"):
+        StateMPC(f, h, [1.0], 5, bounds=(-2, 2), handover=1.0)
+    with pytest.raises(ValueError, match="handover must be >= 0"):
+        MPC(small_deep, train.frames[30], 3, bounds=(-1, 1), handover=-1.0)
+
+
 def test_oracle_settles_no_faster_than_physics_allows():
     """The oracle on the true pendulum reaches a 90 degree target and holds it.
 
