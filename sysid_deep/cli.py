@@ -716,6 +716,9 @@ def _add_control_parser(sub):
     p.add_argument("--servo-rounds", type=_nonnegative_int, metavar="R",
                    help="pendulum: rounds of re-identification on the servo's own closed-loop records before "
                         "the measurement (default 2; 0 with --quick)")
+    p.add_argument("--servo-targets", choices=["spread", "random", "error"], default="spread",
+                   help="pendulum: where the re-identification rounds' episodes end: evenly spaced round the "
+                        "circle (spread, the default), uniform at random, or where the model predicts worst (error)")
     p.add_argument("--seed", type=_nonnegative_int, default=0, metavar="S", help="random seed (default 0)")
     p.add_argument("--out", default="results", metavar="DIR", help="output folder (default: results)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress output")
@@ -765,7 +768,7 @@ def _control_pendulum(tasks, args, verbose):
     deep, lin, train = tasks.identify_servo_model(seed=args.seed, verbose=verbose, n4sid=not rounds, **opts)
     if rounds:
         deep, train, _ = tasks.servo_learning(deep, train, rounds=rounds, pairs=2 if args.quick else 10,
-                                              seed=args.seed, verbose=verbose,
+                                              seed=args.seed, verbose=verbose, targets=args.servo_targets,
                                               **{k: v for k, v in opts.items() if k != "n_frames"})
         lin = importlib.import_module("sysid_deep.api").identify(train, method="n4sid")
     result = tasks.pendulum_servo(deep, lin, data=train, n_pairs=pairs, n_steps=40 if args.quick else 60,

@@ -349,6 +349,28 @@ def test_control_pendulum_quick(tmp_path, capsys):
     assert (tmp_path / "control_pendulum.png").read_bytes()[:8] == PNG
 
 
+@pytest.mark.parametrize("argv, targets", [([], "spread"), (["--servo-targets", "error"], "error")])
+def test_control_pendulum_passes_the_servo_targets(monkeypatch, argv, targets):
+    """``--servo-targets`` reaches ``servo_learning(targets=)``; without it, the function's default."""
+    from sysid_deep import control_tasks
+
+    seen = {}
+
+    class Stop(Exception):
+        pass
+
+    def learning(deep, train, **kw):
+        seen.update(kw)
+        raise Stop
+
+    monkeypatch.setattr(control_tasks, "identify_servo_model", lambda **kw: (None, None, None))
+    monkeypatch.setattr(control_tasks, "servo_learning", learning)
+    with pytest.raises(Stop):
+        cli.main(["control", "pendulum", "--servo-rounds", "1", "-q", *argv])
+    assert seen["targets"] == targets
+    assert cli.main(["control", "pendulum", "--servo-targets", "nearest"]) == cli.EXIT_ERROR
+
+
 def test_control_bad_task(capsys):
     assert cli.main(["control", "cartpole"]) == cli.EXIT_ERROR
     assert "invalid choice: 'cartpole'" in capsys.readouterr().err
