@@ -17,11 +17,12 @@ Named so as not to be ``control.py``: a script runs with its folder first on
    N4SID and naive.
 
 Usage: ``python validation/control_from_pixels.py [--quick] [--pairs 20] [--gym-seeds 5] [--servo-rounds 2]
-[--dither 1.0 (0: none)] [--servo-targets spread|random|error] [--learning-seed S] [--pairs-seed S] [--no-n4sid] [--terminal 1.0 [lqr]] [--method ipopt [rti]] [--max-iter N] [--out results]``
+[--dither 1.0 (0: none)] [--servo-targets spread|random|error] [--learning-seed S] [--pairs-seed S] [--no-n4sid] [--terminal 1.0 [lqr]] [--method ipopt [rti]] [--handover 0 [1 ...]] [--max-iter N] [--out results]``
 (the servo takes about 5 minutes of one core; each swing-up seed about 10-20 minutes).
 """
 
 import argparse
+import itertools
 import json
 import os
 import sys
@@ -46,16 +47,15 @@ def servo(args):
     step, gain = tasks.torque_step_test(deep), tasks.torque_gain(deep)
     # every terminal weight asked for is measured on the same model and pairs
     runs = {}
-    for terminal in args.terminal:
-        for method in args.method:
-            res = tasks.pendulum_servo(deep, lin, data=train, n_pairs=args.pairs, verbose=1,
-                                       seed=args.seed if args.pairs_seed is None else args.pairs_seed,
-                                       terminal_weight=terminal, method=method,
-                                       max_iter=args.max_iter if method == "rti" else None)
-            res["torque_step_test"], res["torque_gain"], res["first_model"] = step, gain, first
-            runs[f"{terminal} {method}"] = res
-            report_servo(args, res, train, first, terminal, method)
-    res = runs[f"{args.terminal[0]} {args.method[0]}"]
+    for terminal, method, handover in itertools.product(args.terminal, args.method, args.handover):
+        res = tasks.pendulum_servo(deep, lin, data=train, n_pairs=args.pairs, verbose=1,
+                                   seed=args.seed if args.pairs_seed is None else args.pairs_seed,
+                                   terminal_weight=terminal, method=method, handover=handover,
+                                   max_iter=args.max_iter if method == "rti" else None)
+        res["torque_step_test"], res["torque_gain"], res["first_model"] = step, gain, first
+        runs[f"{terminal} {method} {handover}"] = res
+        report_servo(args, res, train, first, terminal, method, handover)
+    res = runs[f"{args.terminal[0]} {args.method[0]} {args.handover[0]}"]
     if len(runs) > 1:
         res["by_setting"] = {k: r["success"] for k, r in runs.items()}
     print(f"torque-step test ({step['true_deg']:.1f} deg true after 8 steps of 2 N m from rest): median model error "
@@ -64,13 +64,14 @@ def servo(args):
     return res
 
 
-def report_servo(args, res, train, first, terminal, method):
+def report_servo(args, res, train, first, terminal, method, handover):
     """Print one servo run: successes with the failing moves, and its real-time figures."""
     g0, g = first["torque_gain"], res["torque_gain"]
     print(f"\nPendulum servo, {args.pairs} pairs (train: {train.N} frames: held random torques"
           f"{f' + {args.servo_rounds} rounds of servo records' if args.servo_rounds else ''}); "
           f"deep MPC terminal weight {terminal}, method {method}"
-          f"{f', {args.max_iter or 1} Gauss-Newton steps per sample' if method == 'rti' else ''}")
+          f"{f', {args.max_iter or 1} Gauss-Newton steps per sample' if method == 'rti' else ''}"
+          f", LQR handover {handover}")
     print(f"torque gain at rest, model / true (median; median |ratio - 1|; wrong sign of 24): first model "
           f"{g0['median_ratio']:.2f}; {g0['median_abs_error']:.2f}; {g0['wrong_sign']}, used "
           f"{g['median_ratio']:.2f}; {g['median_abs_error']:.2f}; {g['wrong_sign']}")
@@ -146,6 +147,9 @@ def main(argv=None):
                    help="the deep MPC's terminal weight: 'lqr' or a number; several are measured on one model")
     p.add_argument("--method", default=["ipopt"], nargs="+", choices=["ipopt", "rti"],
                    help="the MPCs' solver (the oracle's is IPOPT); several are measured on one model")
+    p.add_argument("--handover", default=[0.0], nargs="+", type=float,
+                   help="the deep MPC's handover to the LQR near the target (MPC(handover=)); several are "
+                        "measured on one model")
     p.add_argument("--max-iter", type=int, default=None, help="Gauss-Newton steps per sample of --method rti (default 1)")
     p.add_argument("--out", default="results")
     args = p.parse_args(argv)
