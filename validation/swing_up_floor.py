@@ -7,7 +7,7 @@ Identifies the swing-up's first model exactly as ``control_tasks.gym_swing_up`` 
 hanging at rest (the task). An MPC that cannot hold the arm it is given upright
 cannot swing it up and hold it: then the model near the top is the floor, not the
 energy pumping or the horizon (the oracle NMPC on Gymnasium's equations, same
-horizon and bound, holds the top from upright for all 200 steps).
+horizon and bound, swings up from hanging and then holds: 70 % of the 200 steps).
 
 ``--excitation near-top`` replaces every other excitation piece by one that starts
 within 23 degrees of upright (at most 0.5 rad/s) under small held random torques
