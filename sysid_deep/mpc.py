@@ -947,9 +947,8 @@ class MPC(Controller):
     """
 
     def __init__(self, model, target=None, horizon=10, *, bounds=None, rate_limit=None, Q=None, R=1e-3, S=0.0,
-                 terminal_weight=1.0, pixel_weight=0.0, target_features=None, disturbance_gain=0.0,
-                 steady_target=True, data=None, solver_options=None, warm_start=True, method="ipopt", max_iter=None,
-                 handover=0.0):
+                 terminal_weight=1.0, handover=0.0, pixel_weight=0.0, target_features=None, disturbance_gain=0.0,
+                 steady_target=True, data=None, solver_options=None, warm_start=True, method="ipopt", max_iter=None):
         self.model = _check_pixel_model(model)
         self.pm_ = pm = PixelModel(model)
         self.nu, self.frame_shape = pm.nu, pm.frame_shape
@@ -1095,8 +1094,8 @@ class StateMPC(Controller):
     """
 
     def __init__(self, dynamics, output, target, horizon=10, *, bounds, rate_limit=None, Q=1.0, R=1e-3, S=0.0,
-                 terminal_weight=1.0, state=None, disturbance_gain=0.0, steady_target=True, solver_options=None,
-                 warm_start=True, method="ipopt", max_iter=None, handover=0.0):
+                 terminal_weight=1.0, handover=0.0, state=None, disturbance_gain=0.0, steady_target=True,
+                 solver_options=None, warm_start=True, method="ipopt", max_iter=None):
         for f, name in ((dynamics, "dynamics"), (output, "output")):
             if not isinstance(f, ca.Function):
                 raise TypeError(f"{name} must be a casadi.Function, got {type(f).__name__}")
