@@ -51,6 +51,9 @@ from .registry import is_deep as _is_deep
 __all__ = ["MPC", "StateMPC", "LQR", "Controller", "MPCStep", "FallbackWarning", "PixelModel", "pendulum_oracle",
            "gym_pendulum_oracle"]
 
+#: ``MPCStep.status`` of a step the LQR took (``handover``): no problem was solved.
+HANDOVER_STATUS = "LQR_Handover"
+
 #: IPOPT statuses taken as solved
 _SOLVED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 
@@ -86,7 +89,10 @@ class MPCStep:
     x_plan : ndarray, shape (H + 1, nx)
         The predicted states.
     status : str
-        The solver's return status (IPOPT's, or ``"QP_Failed (...)"`` for ``method="rti"``).
+        The solver's return status (IPOPT's, or ``"QP_Failed (...)"`` for ``method="rti"``);
+        ``"LQR_Handover"`` on a step the LQR took (``handover``), where no problem is
+        solved, ``x_plan``/``u_plan`` are the shifted previous plan and ``cost`` is the
+        LQR's cost-to-go ``e' P e``.
     success : bool
         Whether the solve succeeded (``status`` in ``Solve_Succeeded``,
         ``Solved_To_Acceptable_Level`` and a finite solution).
@@ -529,6 +535,10 @@ class Controller:
         self.handover = check_positive(handover, "handover", allow_zero=True)
         if self.handover and lqr_terminal is not None:
             raise ValueError(f"handover must be 0 ({lqr_terminal}), got {handover!r}")
+        if self.handover and self.rate_limit_ is not None:
+            # the LQR's law and its ellipsoid know the bounds only: a rate limit would be dropped
+            raise ValueError(f"handover must be 0 with a rate_limit (the LQR's law does not keep a rate "
+                             f"limit), got handover={handover!r}")
         self.pixel_weight = check_positive(pixel_weight, "pixel_weight", allow_zero=True)
         self.warm_start = check_flag(warm_start, "warm_start")
         self.method = check_choice(method, "method", ("ipopt", "rti"))
@@ -597,7 +607,7 @@ class Controller:
         # the plan keeps moving with time, so that a return to the MPC starts from it
         p.last = p.shifted()
         X, U = p.last if p.last is not None else (np.tile(x, (p.H + 1, 1)), np.tile(u, (p.H, 1)))
-        return MPCStep(u, U, X, "LQR_Handover", True, False, 0, time.perf_counter() - t, time.process_time() - c, v)
+        return MPCStep(u, U, X, HANDOVER_STATUS, True, False, 0, time.perf_counter() - t, time.process_time() - c, v)
 
     def _references(self):
         """References ``r_{t+1} .. r_{t+H}`` from the target trajectory (its last entry held)."""
@@ -648,13 +658,17 @@ class Controller:
 
     @property
     def solve_times_(self):
-        """Wall-clock seconds of every solve since ``reset``, ndarray."""
-        return np.array([s.solve_time for s in getattr(self, "steps_", [])])
+        """Wall-clock seconds of every solve since ``reset``, ndarray (the LQR's handover steps, which solve nothing, left out)."""
+        return np.array([s.solve_time for s in self._solves()])
 
     @property
     def cpu_times_(self):
-        """CPU seconds of every solve since ``reset``, ndarray."""
-        return np.array([s.cpu_time for s in getattr(self, "steps_", [])])
+        """CPU seconds of every solve since ``reset``, ndarray (handover steps left out)."""
+        return np.array([s.cpu_time for s in self._solves()])
+
+    def _solves(self):
+        # a handover step's time is the LQR's law: counting it would flatter the solver's median
+        return [s for s in getattr(self, "steps_", []) if s.status != HANDOVER_STATUS]
 
 
 def _is_n4sid(model):
@@ -879,6 +893,11 @@ class MPC(Controller):
         where the LQR needs no clipping, larger values sooner. The plan is shifted
         on through LQR steps (``MPCStep.status`` ``"LQR_Handover"``), so the MPC takes
         over again from it if the state leaves the ellipsoid. 0 switches it off.
+        The ellipsoid is where the linearised law is unclipped, worked out at each
+        step's target and disturbance estimate: it is not an invariant terminal set
+        of the nonlinear model (there is no terminal constraint), so the state may
+        leave it; values below 1 keep the handover nearer the target. Refused with a
+        ``rate_limit``, which the LQR's law does not keep.
     pixel_weight : float, default 0
         Adds ``pixel_weight`` times the mean squared pixel error of the decoded
         predictions against the target images (through the decoder).

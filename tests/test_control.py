@@ -443,7 +443,7 @@ def test_handover_level_is_the_largest_ellipsoid_on_which_the_lqr_is_unclipped()
     Theory: the largest ``K e`` on the ellipsoid is ``sqrt(c K P^-1 K')``, reached at
     ``e = P^-1 K' t``; with c = m^2 / (K P^-1 K') it is exactly the margin m of the steady
     input to its nearer bound. The model is (A3, B3) under an input disturbance, so
-    u_s = -w and the margin is 2 - w (the upper bound is nearer).
+    u_s = -w and the margin is 2 - w (w > 0: the lower bound is nearer).
     """
     w = _InputDisturbed.w
     mpc, _, _ = _lqr_terminal_run()
@@ -465,6 +465,14 @@ def test_handover_level_is_the_largest_ellipsoid_on_which_the_lqr_is_unclipped()
     np.testing.assert_allclose(step.u, us - K @ (x - xs), rtol=1e-12)
     assert abs(step.u[0]) < 2.0
     assert mpc._handed_over(xs + 1.01 * e, 0.0, 0.0) is None  # just outside: the MPC solves
+    # independently of the formula: over points sampled on the whole boundary the law never
+    # leaves the bounds, and comes within a hair of one
+    rng = np.random.default_rng(0)
+    L = np.linalg.cholesky(np.linalg.inv(P))  # e = sqrt(level) L v, |v| = 1, is on the boundary
+    v = rng.standard_normal((20000, P.shape[0]))
+    v /= np.linalg.norm(v, axis=1, keepdims=True)
+    u = us[0] - (np.sqrt(level) * v @ L.T) @ K[0]
+    assert np.all(np.abs(u) <= 2.0 + 1e-9) and np.max(np.abs(u)) > 2.0 - 1e-2
 
 
 def test_handover_everywhere_is_the_lqr_and_zero_is_the_mpc(small_deep, bar_data, bar_plant):
@@ -484,6 +492,7 @@ def test_handover_everywhere_is_the_lqr_and_zero_is_the_mpc(small_deep, bar_data
         runs[name] = closed_loop(bar_plant, ctrl, 8, options={"state": [0.3, 0.0]}).u
         if name == "all":
             assert {s.status for s in ctrl.steps_} == {"LQR_Handover"}
+            assert ctrl.solve_times_.size == 0 and ctrl.cpu_times_.size == 0  # no solve to time
     np.testing.assert_allclose(runs["all"], runs["lqr"], atol=1e-12)
     np.testing.assert_array_equal(runs["none"], runs["mpc"])
     assert np.max(np.abs(runs["mpc"] - runs["lqr"])) > 1e-3  # the two laws differ on this run
@@ -498,6 +507,9 @@ def test_handover_is_refused_where_there_is_no_lqr_to_hand_over_to(small_deep, b
     f, h = ca.Function("f", [x, u], [x + u]), ca.Function("h", [x], [x[0]])
     with pytest.raises(ValueError, match="handover must be 0 .*steady_target"):
         StateMPC(f, h, [1.0], 5, bounds=(-2, 2), handover=1.0)
+    # the LQR's law keeps the bounds, not a rate limit: the pair is refused, not the limit dropped
+    with pytest.raises(ValueError, match="handover must be 0 with a rate_limit"):
+        MPC(small_deep, train.frames[30], 5, bounds=(-1, 1), rate_limit=0.1, handover=1.0)
     with pytest.raises(ValueError, match="handover must be >= 0"):
         MPC(small_deep, train.frames[30], 3, bounds=(-1, 1), handover=-1.0)
 

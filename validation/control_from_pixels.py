@@ -64,6 +64,14 @@ def servo(args):
     return res
 
 
+def _non_negative(text):
+    # checked when parsed, not after minutes of identification
+    value = float(text)
+    if not value >= 0:
+        raise argparse.ArgumentTypeError(f"must be a number >= 0, got {text!r}")
+    return value
+
+
 def report_servo(args, res, train, first, terminal, method, handover):
     """Print one servo run: successes with the failing moves, and its real-time figures."""
     g0, g = first["torque_gain"], res["torque_gain"]
@@ -147,7 +155,7 @@ def main(argv=None):
                    help="the deep MPC's terminal weight: 'lqr' or a number; several are measured on one model")
     p.add_argument("--method", default=["ipopt"], nargs="+", choices=["ipopt", "rti"],
                    help="the MPCs' solver (the oracle's is IPOPT); several are measured on one model")
-    p.add_argument("--handover", default=[0.0], nargs="+", type=float,
+    p.add_argument("--handover", default=[0.0], nargs="+", type=_non_negative,
                    help="the deep MPC's handover to the LQR near the target (MPC(handover=)); several are "
                         "measured on one model")
     p.add_argument("--max-iter", type=int, default=None, help="Gauss-Newton steps per sample of --method rti (default 1)")
