@@ -24,7 +24,10 @@ and the two ints ``n_initial_`` (samples of history needed before a prediction) 
 ``first_defined(horizon)``. A model with settings overrides ``_check_settings()``,
 which :meth:`DynamicModel.fit` calls before any work. The base class does
 validation, the output map, shapes and the conversion back to pixels, once for all
-models.
+models, and the output disturbance model (``output_disturbance``): a correction of
+the ``p``-step predictions by the residual of the frame measured at ``t - p``, fitted
+after ``_fit_features`` and applied in :meth:`DynamicModel.predict`, the same for
+every model that has the setting.
 """
 
 import numbers
@@ -33,7 +36,7 @@ import numpy as np
 from sklearn.base import BaseEstimator
 from sklearn.utils.validation import check_is_fitted
 
-from .checks import check_horizon, check_int, numbered_labels
+from .checks import check_choice, check_horizon, check_int, numbered_labels
 from .data import IdData, MultiExperiment, as_float_array, as_record, as_records
 from .exceptions import DataError, DataWarning, warn_external
 from .preprocessing import PixelPCA, auto_pca
@@ -42,6 +45,13 @@ __all__ = ["DynamicModel"]
 
 # a fitted PixelPCA's settings and scalars, saved beside its arrays (JSON)
 _PCA_SCALARS = ("n_components", "svd_solver", "solver_", "n_passes_", "total_variance_")
+
+#: the values of ``output_disturbance``
+OUTPUT_DISTURBANCES = (None, "persistent")
+#: horizons p = 1..DISTURBANCE_HORIZONS whose predictions output_disturbance corrects (its
+#: coefficients fall to about 0 by p = 3-5 on the systems of docs/suite.md, to 0.2 by p = 6
+#: on gym-pendulum)
+DISTURBANCE_HORIZONS = 10
 
 
 class DynamicModel(BaseEstimator):
@@ -70,10 +80,32 @@ class DynamicModel(BaseEstimator):
         as they are.
     n_initial_ : int
         Samples of history needed before a prediction.
+    disturbance_coef_ : ndarray of shape (10,) or None
+        ``c_1 .. c_10`` of ``output_disturbance="persistent"`` (models with the
+        setting); None without it.
+
+    Notes
+    -----
+    **The output disturbance model** (``output_disturbance="persistent"``, a setting
+    of the deep models and N4SID). The ``p``-step prediction of ``y_t`` adds
+    ``c_p r_{t-p}``, where ``r_s = y_s - yhat(s | s)`` is the frame measured at
+    ``s`` minus the model's reconstruction of it (:meth:`predict` with horizon 0;
+    the PCA residual included) and ``c_p`` is the least-squares coefficient of the
+    model's ``p``-step prediction error on that residual over the training record:
+    ``c_p = sum_t e_t . r_{t-p} / sum_t r_{t-p} . r_{t-p}``, ``p = 1..10``, up to
+    the first that is not positive (zero from there on: the residual's memory has
+    ended). Nothing is added to the reconstruction (``p = 0``), beyond ``p = 10``, or
+    to :meth:`simulate`, which sees no frames; training is unchanged, the
+    coefficients are fitted after it. It uses nothing measured after ``t - p``. The
+    classical view: an output disturbance with its own predictor, as a Box-Jenkins
+    model's noise model enters ``predict`` but not ``sim``. The naive predictor has
+    no such setting: its reconstruction is the frame itself, so the residual, and
+    the correction, are zero.
     """
 
-    # class attribute; None means "never reduce the outputs"
+    # class attributes; None means "never reduce the outputs" and "no disturbance model"
     pca_components = None
+    output_disturbance = None
     #: models that learn dynamics refuse outputs that never change (nothing to identify)
     _requires_varying_outputs = True
     #: models whose ``_fit_features`` takes ``lengths=`` and ``lengths_val=``: several
@@ -86,11 +118,17 @@ class DynamicModel(BaseEstimator):
         """Validate the settings; :meth:`fit` calls it before any work (the PCA included).
 
         Raises TypeError or ValueError naming the setting and what it accepts. The
-        base class checks the one setting it reads itself, ``pca_components``; a
-        subclass that overrides this method calls :meth:`_check_pca_components`
-        (or ``super()._check_settings()``) too.
+        base class checks the settings it reads itself, ``pca_components`` and
+        ``output_disturbance``; a subclass that overrides this method calls
+        :meth:`_check_pca_components` and :meth:`_check_output_disturbance` (or
+        ``super()._check_settings()``) too.
         """
         self._check_pca_components()
+        self._check_output_disturbance()
+
+    def _check_output_disturbance(self):
+        """Check ``output_disturbance``: None or ``"persistent"``."""
+        check_choice(self.output_disturbance, "output_disturbance", OUTPUT_DISTURBANCES)
 
     def _check_pca_components(self, allow_auto=True):
         """Check ``pca_components``: an int >= 1 or None, and ``"auto"`` where the model allows it."""
@@ -223,6 +261,9 @@ class DynamicModel(BaseEstimator):
                                lengths_val=lengths_val)
         else:
             self._fit_features(X, data.u, Xv, Uv, r, rv)
+        # after the model, on its uncorrected predictions of each training record
+        self.disturbance_coef_ = (self._disturbance_coefficients(data) if self.output_disturbance == "persistent"
+                                  else None)
         return self
 
     def _check_records(self, data, name):
@@ -234,6 +275,33 @@ class DynamicModel(BaseEstimator):
                 "(train on one of them, data.getexp(k))"
             )
         return data
+
+    def _disturbance_coefficients(self, data):
+        """``c_p``, p = 1..DISTURBANCE_HORIZONS: least squares of the p-step error on the residual p before.
+
+        ``data``: an IdData, or a MultiExperiment whose records' sums are pooled (each
+        record predicted on its own, in one pass over the horizons); zero from the first
+        ``p`` whose coefficient is not positive on (see the class Notes).
+        """
+        num, den = np.zeros(DISTURBANCE_HORIZONS), np.zeros(DISTURBANCE_HORIZONS)
+        for data in (data.experiments if isinstance(data, MultiExperiment) else [data]):
+            Y = data.Y
+            predictions = self._predictions(data, range(DISTURBANCE_HORIZONS + 1), corrected=False)
+            r = Y - next(predictions).reshape(data.N, -1)
+            for p, P in enumerate(predictions, start=1):
+                t0 = self.first_defined(p)
+                if t0 >= data.N:  # a record too short for this horizon: nothing to fit on
+                    break
+                e, rr = Y[t0:] - P.reshape(data.N, -1)[t0:], r[t0 - p:data.N - p]
+                num[p - 1] += float(np.sum(e * rr))
+                den[p - 1] += float(np.sum(rr * rr))
+        coef = np.zeros(DISTURBANCE_HORIZONS)
+        for p in range(DISTURBANCE_HORIZONS):
+            c = num[p] / den[p] if den[p] > 0 else 0.0
+            if c <= 0:  # the residual's memory has ended: a negative fit there is the model's error, not it
+                break
+            coef[p] = c
+        return coef
 
     def predict(self, data, horizon=1):
         """Predictions ``horizon`` steps ahead, with the future inputs known.
@@ -265,15 +333,39 @@ class DynamicModel(BaseEstimator):
         """
         check_is_fitted(self)
         horizon = check_horizon(horizon)
-        data = self._check_compatible(data, "data")
-        need = self.first_defined(horizon) + 1
-        if data.N < need:
-            raise DataError(
-                f"data has N={data.N} samples, too short for horizon={horizon}: this model "
-                f"needs at least {need} (its {horizon}-step predictions start at t={need - 1})"
-            )
-        Xhat = self._predict_features(self._to_features(data), data.u, horizon)
-        return self._from_features(Xhat).reshape(data.y_stored.shape)
+        data = self._check_prediction_data(data, [horizon])
+        return next(self._predictions(data, [horizon]))
+
+    def _check_prediction_data(self, data, horizons, name="data"):
+        """``data`` checked against the training data and long enough for every horizon (ints >= 0)."""
+        data = self._check_compatible(data, name)
+        for horizon in horizons:
+            need = self.first_defined(horizon) + 1
+            if data.N < need:
+                raise DataError(
+                    f"{name} has N={data.N} samples, too short for horizon={horizon}: this model "
+                    f"needs at least {need} (its {horizon}-step predictions start at t={need - 1})"
+                )
+        return data
+
+    def _predictions(self, data, horizons, corrected=True):
+        """Yield :meth:`predict` ``(data, p)`` for each ``p`` of ``horizons``, ``data`` checked by the caller.
+
+        The features, and the residual the disturbance correction reads, are computed
+        once for all the horizons (``compare`` asks for nine); ``corrected=False``
+        gives the model's own predictions (what the coefficients are fitted on).
+        """
+        X, coef = self._to_features(data), self.disturbance_coef_ if corrected else None
+        residual = None
+        for p in horizons:
+            Yhat = self._from_features(self._predict_features(X, data.u, p))
+            if p == 0 and residual is None and coef is not None:
+                residual = data.Y - Yhat
+            elif coef is not None and 1 <= p <= coef.size and coef[p - 1]:
+                if residual is None:
+                    residual = data.Y - self._from_features(self._predict_features(X, data.u, 0))
+                Yhat[p:] += coef[p - 1] * residual[:-p]
+            yield Yhat.reshape(data.y_stored.shape)
 
     def simulate(self, u, initial=None):
         """Free-run simulation over future inputs.
@@ -400,6 +492,7 @@ class DynamicModel(BaseEstimator):
         """Inverse of :meth:`_get_state`."""
         import control
 
+        self.disturbance_coef_ = None  # files written before output_disturbance existed
         kinds = attrs.pop("__kinds__")
         for name, kind in kinds.items():
             if kind == "array":

@@ -17,7 +17,7 @@ from sklearn.utils.validation import check_is_fitted
 
 from .base import DynamicModel
 from .checks import check_choice, check_flags, check_int, check_positive, check_random_state
-from .data import MultiExperiment, as_float_array, as_records
+from .data import as_float_array
 from .exceptions import ConvergenceWarning, DataError, warn_external
 from .networks import AutoencoderNARX
 from .objectives import CostGraph
@@ -34,11 +34,6 @@ TRAININGS = ("joint", "separate")
 PLATEAU_WINDOW, PLATEAU_TOL_VALIDATION, PLATEAU_TOL_TRAINING = 200, 2e-3, 2e-2
 PRETRAININGS = ("pca", "slow")
 NARX_INITS = ("joint", "linear-first")
-OUTPUT_DISTURBANCES = (None, "persistent")
-#: horizons p = 1..DISTURBANCE_HORIZONS whose predictions output_disturbance corrects (its
-#: coefficients fall to about 0 by p = 3-5 on the systems of docs/suite.md, to 0.2 by p = 6
-#: on gym-pendulum)
-DISTURBANCE_HORIZONS = 10
 
 
 def _window_starts(rng, N, L, B, lengths=None):
@@ -217,20 +212,15 @@ class DeepDynamicalModel(DynamicModel):
         Solver iterations per draw of windows (with ``subsequence_length``).
     output_disturbance : {None, "persistent"}, default None
         A model of what the features miss. ``"persistent"``: the ``p``-step prediction
-        of ``y_t`` adds ``c_p r_{t-p}``, where ``r_s = y_s - yhat(s | s)`` is the
-        measured frame at ``t - p`` minus its reconstruction (the PCA residual
-        included) and ``c_p`` the least-squares coefficient of the ``p``-step
-        prediction error on that residual over the training record, for
-        ``p = 1..10`` up to the first that is not positive (``disturbance_coef_``,
-        zero from there on; none is added beyond ``p = 10``, nor to the reconstruction
-        ``p = 0``, nor to :meth:`simulate`, which sees no frames). The
-        detail two features cannot encode (a fine shape, a drawn torque arrow) is
+        of ``y_t`` adds ``c_p`` times the residual of the frame measured at ``t - p``
+        (the frame minus its reconstruction), ``c_p`` fitted by least squares on the
+        training records after the networks (``disturbance_coef_``; the mechanism,
+        shared with N4SID, is in the Notes of :class:`~sysid_deep.base.DynamicModel`).
+        The detail two features cannot encode (a fine shape, a drawn torque arrow) is
         mostly the same in consecutive frames, so the one-step prediction keeps it
         from the last frame, as the previous-frame predictor does, while the model
         moves what it encodes; the coefficients fall to about 0 by ``p = 3-5``.
-        The classical view: an output disturbance with its own predictor, as a
-        Box-Jenkins model's noise model enters ``predict`` but not ``sim``. Measured
-        in docs/suite.md ("An output disturbance model").
+        Measured in docs/suite.md ("An output disturbance model").
     n_jobs : int or None, default None
         Number of joblib workers for the restarts (None: joblib's default, one unless a
         ``joblib.parallel_config`` says otherwise, e.g. a dask cluster; -1: one per
@@ -330,7 +320,7 @@ class DeepDynamicalModel(DynamicModel):
         check_choice(self.pretraining, "pretraining", PRETRAININGS)
         check_choice(self.hessian, "hessian", HESSIANS)
         check_choice(self.narx_init, "narx_init", NARX_INITS)
-        check_choice(self.output_disturbance, "output_disturbance", OUTPUT_DISTURBANCES)
+        self._check_output_disturbance()
         check_random_state(self.random_state)
         check_int(self.verbose, "verbose", 0)
         if check_int(self.n_jobs, "n_jobs", allow_none=True) == 0:
@@ -583,100 +573,6 @@ class DeepDynamicalModel(DynamicModel):
 
     def _scale_u(self, U):
         return None if U is None else (U - self.u_mean_) / self.u_scale_
-
-    def fit(self, data, validation_data=None):
-        """Train the networks on ``data``, then fit the disturbance model's coefficients.
-
-        Parameters
-        ----------
-        data : IdData, MultiExperiment or sequence of IdData
-            The training record or records (networks, PCA and ``disturbance_coef_``);
-            several records are trained on without joining them (no window of the
-            costs, the pre-training or the least squares spans two).
-        validation_data : IdData, MultiExperiment or sequence of IdData, optional
-            Early stopping and the choice among restarts only.
-
-        Returns
-        -------
-        self
-            The fitted model. With ``output_disturbance="persistent"``,
-            ``disturbance_coef_`` is fitted on ``data`` after the networks.
-
-        Raises
-        ------
-        TypeError, ValueError
-            A setting has the wrong type or is out of range (the message names it).
-        DataError
-            The data cannot be identified (see :meth:`DynamicModel.fit`).
-        """
-        # the coefficients are fitted after the networks, on the uncorrected predictions
-        self.disturbance_coef_ = None
-        super().fit(data, validation_data)
-        if self.output_disturbance == "persistent":
-            self.disturbance_coef_ = self._disturbance_coefficients(as_records(data))
-        return self
-
-    def _disturbance_coefficients(self, data):
-        """``c_p``, p = 1..DISTURBANCE_HORIZONS: least squares of the p-step error on the residual p before.
-
-        ``data``: an IdData, or a MultiExperiment whose records' sums are pooled (each
-        record predicted on its own); zero from the first ``p`` whose coefficient is not
-        positive on.
-        """
-        records = data.experiments if isinstance(data, MultiExperiment) else [data]
-        residuals = [self._reconstruction_residual(data) for data in records]
-        coef = np.zeros(DISTURBANCE_HORIZONS)
-        for p in range(1, DISTURBANCE_HORIZONS + 1):
-            t0 = self.first_defined(p)
-            long_enough = [(data, r) for data, r in zip(records, residuals) if t0 < data.N]
-            if not long_enough:  # records too short for this horizon: nothing to fit on
-                break
-            num = den = 0.0
-            for data, r in long_enough:
-                e = data.Y[t0:] - super().predict(data, p).reshape(data.N, -1)[t0:]
-                rr = r[t0 - p:data.N - p]
-                num, den = num + float(np.sum(e * rr)), den + float(np.sum(rr * rr))
-            c = num / den if den > 0 else 0.0
-            if c <= 0:  # the residual's memory has ended: a negative fit there is the model's error, not it
-                break
-            coef[p - 1] = c
-        return coef
-
-    def predict(self, data, horizon=1):
-        """Predictions ``horizon`` steps ahead (:meth:`DynamicModel.predict`), corrected by the disturbance model.
-
-        Parameters
-        ----------
-        data : IdData
-            Outputs and inputs as for :meth:`DynamicModel.predict`.
-        horizon : int, default 1
-            Steps ahead, ``p`` in ``yhat(t | t - p)``; ``0``: the reconstruction.
-
-        Returns
-        -------
-        ndarray, shape ``data.y.shape``
-            The predicted outputs; rows ``t < first_defined(horizon)`` are NaN. With
-            ``output_disturbance="persistent"``, horizons ``1..10`` add
-            ``disturbance_coef_[horizon - 1]`` times the residual of the frame
-            ``horizon`` samples before.
-
-        Raises
-        ------
-        NotFittedError, TypeError, DataError
-            As :meth:`DynamicModel.predict`.
-        """
-        yhat = super().predict(data, horizon)
-        coef = getattr(self, "disturbance_coef_", None)  # None in files written before it existed
-        if coef is None or not 1 <= horizon <= coef.size:
-            return yhat
-        data = self._check_compatible(data, "data")
-        out = yhat.reshape(data.N, -1)
-        out[horizon:] += coef[horizon - 1] * self._reconstruction_residual(data)[:-horizon]
-        return out.reshape(yhat.shape)
-
-    def _reconstruction_residual(self, data):
-        """Each measured frame minus its reconstruction, one row per sample (the disturbance's measurement)."""
-        return data.Y - super().predict(data, 0).reshape(data.N, -1)
 
     # -- prediction -----------------------------------------------------------------
     def _blocks(self):

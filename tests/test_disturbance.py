@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 import sysid_deep as sd
-from sysid_deep.deep import DISTURBANCE_HORIZONS
+from sysid_deep import IdData
+from sysid_deep.base import DISTURBANCE_HORIZONS, DynamicModel
 
 SMALL = dict(pca_components=8, hidden=(6, 4), narx_hidden=(4,), max_iter=40, random_state=0, verbose=0)
 
@@ -73,3 +74,118 @@ def test_bad_value_is_named(bar_data):
     train, _ = bar_data
     with pytest.raises(ValueError, match="output_disturbance"):
         sd.DeepDynamicalModel(**SMALL, output_disturbance="ar").fit(train)
+
+
+# -- the mechanism of DynamicModel, the same for every model with the setting --------------
+
+@pytest.fixture(scope="module")
+def n4sid_pair(bar_data):
+    train, _ = bar_data
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", "the estimated A was unstable", RuntimeWarning)
+        plain = sd.N4SID(order=4).fit(train)
+        return plain, sd.N4SID(order=4, output_disturbance="persistent").fit(train)
+
+
+@pytest.fixture(scope="module", params=["deep", "n4sid"])
+def pair(request, small_deep, persistent, n4sid_pair):
+    """(plain model, the same model with output_disturbance="persistent")."""
+    return (small_deep, persistent) if request.param == "deep" else n4sid_pair
+
+
+class _Zero(DynamicModel):
+    """Predicts zero at every horizon, its reconstruction included: its residual is the data itself."""
+
+    def __init__(self, output_disturbance=None):
+        self.output_disturbance = output_disturbance
+
+    def _fit_features(self, X, U, X_val, U_val, residual, residual_val):
+        self.n_initial_ = 1
+
+    def _predict_features(self, X, U, horizon):
+        out = np.zeros_like(X)
+        out[:horizon] = np.nan
+        return out
+
+    def _simulate_features(self, X0, U0, U, M):  # pragma: no cover - not used
+        return np.zeros((M, X0.shape[1]))
+
+
+def test_coefficients_of_a_geometric_sequence_by_hand():
+    # residual r_t = y_t = a^t and error e_t = y_t: c_p = sum a^t a^(t-p) / sum a^(2(t-p)) = a^p exactly,
+    # and the corrected p-step prediction a^p y_(t-p) is y_t itself
+    a, N = 0.8, 40
+    y = IdData(a ** np.arange(N), Ts=1.0)
+    model = _Zero("persistent").fit(y)
+    np.testing.assert_allclose(model.disturbance_coef_, a ** np.arange(1, DISTURBANCE_HORIZONS + 1), rtol=1e-12)
+    for p in (1, 4, DISTURBANCE_HORIZONS):
+        np.testing.assert_allclose(model.predict(y, p)[p:, 0], y.Y[p:, 0], rtol=1e-12)
+    assert np.all(model.predict(y, DISTURBANCE_HORIZONS + 1)[DISTURBANCE_HORIZONS + 1:] == 0)  # beyond: none
+    # alternating signs: c_1 = -a is not positive, so every coefficient is zero
+    assert np.all(_Zero("persistent").fit(IdData((-a) ** np.arange(N), Ts=1.0)).disturbance_coef_ == 0)
+    # without the setting: no coefficients, the model's own predictions
+    plain = _Zero().fit(y)
+    assert plain.disturbance_coef_ is None and np.all(plain.predict(y, 1)[1:] == 0)
+
+
+@pytest.mark.parametrize("p", [1, 2, 5])
+def test_no_information_after_t_minus_p(pair, bar_data, p):
+    # the p-step prediction of rows <= t may read frames up to t - p and inputs up to t - 1 only:
+    # replacing every later frame and input moves none of them
+    _, model = pair
+    _, val = bar_data
+    t = 50
+    rng = np.random.default_rng(p)
+    y = val.frames.copy()
+    y[t - p + 1:] = rng.uniform(0, 1, y[t - p + 1:].shape)
+    u = val.u.copy()
+    u[t:] = rng.standard_normal(u[t:].shape)
+    changed = IdData(y, u, val.Ts)
+    got, ref = model.predict(changed, p)[:t + 1], model.predict(val, p)[:t + 1]
+    np.testing.assert_allclose(got, ref, rtol=0, atol=1e-12)
+    assert not np.allclose(model.predict(changed, p)[t + 1:], model.predict(val, p)[t + 1:], equal_nan=True)
+
+
+def test_least_squares_and_untouched_parts_for_every_model(pair, bar_data, tmp_path):
+    plain, model = pair
+    train, val = bar_data
+    Y, r = train.Y, train.Y - _flat(plain, train, 0)
+    coef = model.disturbance_coef_
+    assert coef.shape == (DISTURBANCE_HORIZONS,) and coef[0] > 0
+    t0 = plain.first_defined(1)
+    e, rr = (Y - _flat(plain, train, 1))[t0:], r[t0 - 1:train.N - 1]
+    assert coef[0] == pytest.approx(np.sum(e * rr) / np.sum(rr * rr), rel=1e-12)
+    # the model itself is the plain one; its reconstruction and simulation are unchanged
+    for p in (0, DISTURBANCE_HORIZONS + 1):
+        assert np.array_equal(model.predict(val, p), plain.predict(val, p), equal_nan=True)
+    n = 10
+    assert np.array_equal(model.simulate(val.u[n:], val[:n]).y, plain.simulate(val.u[n:], val[:n]).y)
+    back = sd.load(model.save(tmp_path / "m.npz"))
+    assert back.output_disturbance == "persistent" and np.array_equal(back.disturbance_coef_, coef)
+    for p in (1, 3):
+        assert np.array_equal(back.predict(val, p), model.predict(val, p), equal_nan=True)
+
+
+def test_compare_computes_the_residual_once_and_agrees_with_predict(pair, bar_data, monkeypatch):
+    _, model = pair
+    _, val = bar_data
+    expected = {p: model.predict(val, p) for p in range(9)}
+    calls = []
+    original = type(model)._predict_features
+
+    def spy(self, X, U, horizon):
+        calls.append(horizon)
+        return original(self, X, U, horizon)
+
+    monkeypatch.setattr(type(model), "_predict_features", spy)
+    res = sd.compare(val, model, horizons=range(9))
+    assert sorted(calls) == list(range(9))  # the reconstruction (horizon 0) once, not once per horizon
+    t0 = res.t0
+    for p in range(9):
+        assert res.fit["n4sid" if isinstance(model, sd.N4SID) else "joint"][p] == pytest.approx(
+            sd.metrics.fit_percent(val.Y[t0:], expected[p].reshape(val.N, -1)[t0:]), rel=1e-12)
+
+
+def test_n4sid_bad_value_is_named(bar_data):
+    with pytest.raises(ValueError, match="output_disturbance"):
+        sd.N4SID(order=2, output_disturbance=True).fit(bar_data[0])

@@ -34,6 +34,7 @@ added noise's standard deviation (a user who knows the camera's noise).
 import argparse
 import functools
 import glob
+import hashlib
 import json
 import os
 import sys
@@ -97,15 +98,35 @@ def score(models, observed, truth=None):
     return out, clean
 
 
-def _fit(label, spec, train, val, seed):
+def _fit(label, spec, train, val, seed, models=None):
+    """``(model, seconds)``: ``identify`` with the spec's method and options (``random_state=seed`` for the deep ones).
+
+    ``models``: ``(folder, key)`` of a fitted-model cache; a model stored under the
+    key and these settings is loaded (bit for bit, its training time stored beside it)
+    instead of trained again, and a trained one is stored there.
+    """
     method, opts, with_val = spec
     if method in ("joint", "separate"):
         opts = {**opts, "random_state": seed}
+    if models is not None:
+        folder, key = models
+        settings = json.dumps([method, sorted(opts.items()), with_val], sort_keys=True, default=str)
+        stem = os.path.join(folder, f"{key}_{label.replace(' ', '-').replace('+', '-')}_"
+                                    f"{hashlib.sha1(settings.encode()).hexdigest()[:10]}")
+        if os.path.exists(stem + ".npz"):
+            with open(stem + ".json") as fh:
+                return sd.load(stem + ".npz"), json.load(fh)["wall_time_s"]
     t = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", sd.ConvergenceWarning)
         model = sd.identify(train, method, validation_data=val if with_val else None, **opts)
-    return model, time.perf_counter() - t
+    elapsed = time.perf_counter() - t
+    if models is not None:
+        os.makedirs(folder, exist_ok=True)
+        model.save(stem + ".npz")
+        with open(stem + ".json", "w") as fh:
+            json.dump({"settings": settings, "wall_time_s": elapsed}, fh)
+    return model, elapsed
 
 
 def _cached(path, compute):
@@ -326,30 +347,43 @@ def run_select(systems, seeds, quick, cache):
     return tasks
 
 
-def run_disturbance(systems, seeds, quick, cache):
-    """Tasks of the output disturbance study: the plain default with and without ``output_disturbance``.
+#: the models of the output disturbance study, each fitted once with
+#: ``output_disturbance="persistent"`` and scored with and without its coefficients
+DISTURBANCE_MODELS = ("joint", "joint+val", "n4sid")
 
-    One fit per (system, seed), ``identify(train, "joint", order=2,
-    output_disturbance="persistent")``: its networks are the table's ``joint`` (same
-    settings and seed), so the same model with its coefficients removed is the
-    table's ``joint`` and both are scored on the same steps with the table's rivals.
+
+def run_disturbance(systems, seeds, quick, cache):
+    """Tasks of the output disturbance study: the table's models with and without ``output_disturbance``.
+
+    The plain default (``joint``), the default with validation data (``joint+val``)
+    and N4SID are each fitted once with ``output_disturbance="persistent"`` (same
+    settings and seed as the table): the same model with its coefficients removed is
+    the table's model, so every model is scored with and without the correction on the
+    same steps, N4SID given the same correction as the deep models (a like-for-like
+    comparison). The deep models are kept in the cache's ``models`` folder, so a rerun
+    (or the study of another horizon) does not train them again.
     """
     import copy
 
-    method, deep, _ = _methods(quick)["joint"]
+    methods = _methods(quick)
 
     def compute(name, seed):
-        train, val, test, models, times = _with_baselines(name, seed, quick)
-        label = "joint persistent"
-        models[label], times[label] = _fit(label, (method, {**deep, "output_disturbance": "persistent"}, False),
-                                           train, None, seed)
-        plain = models["joint"] = copy.copy(models[label])
-        plain.disturbance_coef_ = None
-        t = time.perf_counter()
-        coef = models[label]._disturbance_coefficients(train)  # again, to time it apart from training
-        times["coefficients"] = time.perf_counter() - t
+        train, val, test = load_system(name, seed=seed, n_frames=_frames(name, quick))
+        models, times, coef = {"naive": _fit("naive", methods["naive"], train, val, seed)[0]}, {}, {}
+        for label in DISTURBANCE_MODELS:
+            method, opts, with_val = methods[label]
+            corrected = f"{label} persistent"
+            models[corrected], times[corrected] = _fit(
+                corrected, (method, {**opts, "output_disturbance": "persistent"}, with_val), train, val, seed,
+                models=(os.path.join(cache, "models"), f"{name}_{seed}") if method == "joint" else None)
+            plain = models[label] = copy.copy(models[corrected])
+            plain.disturbance_coef_ = None
+            coef[label] = models[corrected].disturbance_coef_.tolist()
+            t = time.perf_counter()
+            models[corrected]._disturbance_coefficients(train)  # again, to time it apart from training
+            times[f"{label} coefficients"] = time.perf_counter() - t
         fit, _ = score(models, test)
-        return {"system": name, "seed": seed, "fit_percent": fit, "wall_time_s": times, "coef": coef.tolist()}
+        return {"system": name, "seed": seed, "fit_percent": fit, "wall_time_s": times, "coef": coef}
 
     return _tasks("disturbance", systems, seeds, cache, compute)
 
@@ -563,8 +597,8 @@ def aggregate(records, summaries=None):
     result["components"] = _per_system(records.get("components", []))
     result["disturbance"] = _per_system(records.get("disturbance", []))
     for name, d in result["disturbance"].items():
-        coef = np.array([r["coef"] for r in records["disturbance"] if r["system"] == name])
-        d["coef_median"] = np.median(coef, axis=0).tolist()
+        rows = [r["coef"] for r in records["disturbance"] if r["system"] == name]
+        d["coef_median"] = {k: np.median([c[k] for c in rows], axis=0).tolist() for k in rows[0]}
     nc = {}
     for r in records.get("noisecomp", []):
         n = nc.setdefault(r["system"], {}).setdefault(f"{r['level']:g}", {"seeds": [], "chosen": []})
@@ -847,28 +881,35 @@ def components_markdown(result):
 
 
 def disturbance_markdown(result):
-    """The output disturbance study: FIT_p with and without it, its coefficients and their cost."""
+    """The output disturbance study: FIT_p of each model with and without it, its coefficients and their cost."""
     rows = ["## An output disturbance model", "",
-            "`identify(train, \"joint\", order=2, output_disturbance=\"persistent\")`: the plain default whose "
-            "p-step prediction adds c_p times the residual of the measured frame at t - p (the frame minus its "
-            "reconstruction), c_p fitted by least squares on the training record. Its networks are the plain "
-            "default's (same seed), so `joint` here is the table's model. Median FIT_p on the test records; "
-            "*c_1 .. c_4*: the coefficients' medians; *time*: median seconds to fit the coefficients beside the "
-            "median training time.", ""]
+            "`output_disturbance=\"persistent\"` on the table's models: the p-step prediction adds c_p times the "
+            "residual of the measured frame at t - p (the frame minus the model's reconstruction of it), c_p fitted "
+            "by least squares on the training record (`DynamicModel`'s Notes). Each model is fitted once with it; "
+            "the same model without its coefficients is the table's (same settings and seed), so every row is "
+            "scored on the same test steps, and N4SID gets the same correction as the deep models. Median FIT_p on "
+            "the test records; *c_1 .. c_4*: the coefficients' medians; *time*: median seconds to fit the "
+            "coefficients beside the median training time.", ""]
     for name, d in result["disturbance"].items():
         fits, times = d["fit_percent"], d["wall_time_s"]
         rows += [f"### `{name}` (seeds {', '.join(map(str, d['seeds']))})", "",
                  "| method | " + " | ".join(f"p={p}" for p in HORIZONS[1:]) + " |", "| --- " * len(HORIZONS) + "|"]
-        for k in ("joint", "joint persistent", "n4sid", "naive"):
+        order = [k for m in DISTURBANCE_MODELS for k in (m, f"{m} persistent")] + ["naive"]
+        for k in order:
             rows.append(f"| {k} | " + " | ".join(f"{m:.1f}" for m in fits[k]["median"][1:]) + " |")
         rows.append("")
-        for method in ("joint", "joint persistent"):
-            lost, worst = _beats(fits, method, ("n4sid", "naive"))
-            rows.append(f"- `{method}` " + (f"trails N4SID or naive (median) at p = {', '.join(map(str, lost))}, "
+        for method, rivals in (("joint", ("n4sid", "naive")), ("joint+val", ("n4sid", "naive")),
+                               ("joint persistent", ("n4sid persistent", "n4sid", "naive")),
+                               ("joint+val persistent", ("n4sid persistent", "n4sid", "naive"))):
+            lost, worst = _beats(fits, method, rivals)
+            against = "N4SID (with and without the correction) and naive" if len(rivals) == 3 else "N4SID and naive"
+            rows.append(f"- `{method}` " + (f"trails {against} (median) at p = {', '.join(map(str, lost))}, "
                                             f"by up to {worst:.2f} points" if lost
-                                            else "beats N4SID and naive (median) at every p = 1..8"))
-        rows += [f"- c_1 .. c_4: {', '.join(f'{c:.2f}' for c in d['coef_median'][:4])}; coefficients fitted in "
-                 f"{times['coefficients']:.1f} s beside {times['joint persistent']:.0f} s of training", ""]
+                                            else f"beats {against} (median) at every p = 1..8"))
+        for m in DISTURBANCE_MODELS:
+            rows.append(f"- `{m}`: c_1 .. c_4 {', '.join(f'{c:.2f}' for c in d['coef_median'][m][:4])}, fitted in "
+                        f"{times[f'{m} coefficients']:.1f} s beside {times[f'{m} persistent']:.1f} s of training")
+        rows.append("")
     return rows + [DISTURBANCE_TEXT, ""]
 
 

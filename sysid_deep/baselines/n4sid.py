@@ -109,6 +109,15 @@ class N4SID(DynamicModel):
         structure (SLICOT's fast ``ALG='C'``; faster than the QR, docs/performance.md),
         falling back to the QR when the Gram is too ill-conditioned for Cholesky to be
         accurate (noise-free or nearly dependent data).
+    output_disturbance : {None, "persistent"}, default None
+        ``"persistent"``: the ``p``-step prediction adds ``c_p`` times the residual of
+        the frame measured at ``t - p`` (the frame minus the filtered output
+        ``yhat(t - p | t - p)``, mapped back to pixels), ``c_p`` fitted by least
+        squares on the training record (``disturbance_coef_``). With PCA scores the
+        innovation form sees only the scores, and the pixels the PCA drops are
+        mostly the same in consecutive frames; this correction gives them to the
+        predictor as it does for the deep models (the mechanism is in the Notes of
+        :class:`~sysid_deep.base.DynamicModel`).
 
     Attributes
     ----------
@@ -200,7 +209,7 @@ class N4SID(DynamicModel):
     method_name = "n4sid"
 
     def __init__(self, order=None, block_rows=None, weighting="N4SID", pca_components=10,
-                 stable=True, feedthrough=False, factorization="auto"):
+                 stable=True, feedthrough=False, factorization="auto", output_disturbance=None):
         self.order = order
         self.block_rows = block_rows
         self.weighting = weighting
@@ -208,6 +217,7 @@ class N4SID(DynamicModel):
         self.stable = stable
         self.feedthrough = feedthrough
         self.factorization = factorization
+        self.output_disturbance = output_disturbance
 
     # -- settings ---------------------------------------------------------------------
     def _check_settings(self):
@@ -218,6 +228,7 @@ class N4SID(DynamicModel):
             raise ValueError(f"weighting must be one of {', '.join(WEIGHTINGS)}, got {self.weighting!r}")
         check_choice(self.factorization, "factorization", ("auto", "qr"))
         check_flags(self, "stable", "feedthrough")
+        self._check_output_disturbance()
 
     def fit(self, data, validation_data=None):
         """Identify the model from training data.
