@@ -388,6 +388,59 @@ def run_disturbance(systems, seeds, quick, cache):
     return _tasks("disturbance", systems, seeds, cache, compute)
 
 
+#: candidate fixes for the systems where the corrected default loses (--part fixes): each is
+#: the plain default with ``output_disturbance="persistent"`` and these settings, the first
+#: the corrected default itself; the candidates are in select's order (simplest first)
+PERSISTENT_FIXES = {
+    "joint persistent": {},
+    "joint persistent loss_horizon=8": {"loss_horizon": 8},
+    "joint persistent latent_dim=4": {"latent_dim": 4},
+    "joint persistent latent_dim=4 loss_horizon=8": {"latent_dim": 4, "loss_horizon": 8},
+    "joint persistent n_restarts=4": {"n_restarts": 4},
+}
+
+
+def run_fixes(systems, seeds, quick, cache):
+    """Tasks of the fixes study: candidates with the correction on, N4SID with it as the rival, and the choice.
+
+    Every candidate is fitted on the training record without validation data (the
+    plain default's user). *chosen on validation*: the candidate of ``latent_dim`` x
+    ``loss_horizon`` that ``sd.select``'s rule (``sysid_deep.selection.choose``: the
+    first within 0.1 of the best mean validation FIT at p = 1..8) picks, scored on the
+    test record: what ``select`` over that grid gives a user with validation data, read
+    from the same deterministic fits (no refit).
+    """
+    import copy
+
+    from sysid_deep.selection import choose
+
+    methods = _methods(quick)
+    method, deep, _ = methods["joint"]
+
+    def compute(name, seed):
+        train, val, test = load_system(name, seed=seed, n_frames=_frames(name, quick))
+        models, times = {}, {}
+        for label, extra in PERSISTENT_FIXES.items():
+            models[label], times[label] = _fit(
+                label, (method, {**deep, "output_disturbance": "persistent", **extra}, False), train, val, seed,
+                models=(os.path.join(cache, "models"), f"{name}_{seed}"))
+        n4 = _fit("n4sid persistent", ("n4sid", {"output_disturbance": "persistent"}, False), train, val, seed)
+        models["n4sid persistent"], times["n4sid persistent"] = n4
+        models["n4sid"] = copy.copy(n4[0])
+        models["n4sid"].disturbance_coef_ = None
+        models["naive"] = _fit("naive", methods["naive"], train, val, seed)[0]
+        grid = [k for k in PERSISTENT_FIXES if "restarts" not in k]
+        val_fit = sd.compare(val, *(models[k] for k in grid), horizons=HORIZONS[1:], names=grid).fit
+        chosen = grid[choose([np.mean(val_fit[k]) for k in grid])]
+        fit, _ = score(models, test)
+        fit["chosen on validation"] = fit[chosen]
+        times["chosen on validation"] = sum(times[k] for k in grid)
+        return {"system": name, "seed": seed, "fit_percent": fit, "wall_time_s": times, "chosen": chosen,
+                "fit_val": {k: v.tolist() for k, v in val_fit.items()}}
+
+    return _tasks("fixes", systems, seeds, cache, compute)
+
+
 #: numbers of PCA components measured by --part components (the plain default, no
 #: validation data, with only ``pca_components`` changed; 50 is the default itself)
 COMPONENT_GRID = (50, 100)
@@ -521,7 +574,8 @@ def _frames(name, quick):
 
 
 #: the kinds of per-seed records: the prefix of their cache files (``table_pendulum_0.json``)
-KINDS = ("table", "floors", "defaults", "select", "components", "noisecomp", "noise", "noisefloors", "disturbance")
+KINDS = ("table", "floors", "defaults", "select", "components", "noisecomp", "noise", "noisefloors", "disturbance",
+         "fixes")
 #: fields of a cache record that no section of the page reads: kept in the cache (tests read
 #: them there), left out of the committed records
 UNREAD = ("train_residual_over_previous_curve",)
@@ -596,6 +650,9 @@ def aggregate(records, summaries=None):
                 f[key] = {k: float(np.median(v)) for k, v in f[key].items()}
     result["components"] = _per_system(records.get("components", []))
     result["disturbance"] = _per_system(records.get("disturbance", []))
+    result["fixes"] = _per_system(records.get("fixes", []))
+    for name, d in result["fixes"].items():
+        d["chosen"] = [r["chosen"] for r in records["fixes"] if r["system"] == name]
     for name, d in result["disturbance"].items():
         rows = [r["coef"] for r in records["disturbance"] if r["system"] == name]
         d["coef_median"] = {k: np.median([c[k] for c in rows], axis=0).tolist() for k in rows[0]}
@@ -785,6 +842,8 @@ def markdown(result, command):
         rows += [DEFAULTS_TEXT, ""]
     if result.get("disturbance"):
         rows += disturbance_markdown(result)
+    if result.get("fixes"):
+        rows += fixes_markdown(result)
     if result.get("deepsi"):
         rows += ["## deepSI side by side", "",
                  "`benchmarks/bench_deepsi.py` (commands in `benchmarks/README.md`), test record, FIT_p on "
@@ -911,6 +970,35 @@ def disturbance_markdown(result):
                         f"{times[f'{m} coefficients']:.1f} s beside {times[f'{m} persistent']:.1f} s of training")
         rows.append("")
     return rows + [DISTURBANCE_TEXT, ""]
+
+
+def fixes_markdown(result):
+    """The fixes study: candidates with the correction on, on the systems where the corrected default loses."""
+    rows = ["## Where the corrected default loses: candidate fixes", "",
+            "Each candidate is the plain default with `output_disturbance=\"persistent\"` and one change "
+            "(the first row is the corrected default itself), trained without validation data; N4SID is shown "
+            "with and without the same correction. *chosen on validation*: the candidate of `latent_dim` x "
+            "`loss_horizon` (rows 1-4) that `sd.select`'s rule picks on the validation record (the first within "
+            "0.1 of the best mean FIT_1..8), scored on the test record; its time is the four fits'. Median FIT_p "
+            "on the test records.", ""]
+    for name, d in result["fixes"].items():
+        fits, times = d["fit_percent"], d["wall_time_s"]
+        rows += [f"### `{name}` (seeds {', '.join(map(str, d['seeds']))})", "",
+                 "| method | " + " | ".join(f"p={p}" for p in HORIZONS[1:]) + " | time (s) |",
+                 "| --- " * (len(HORIZONS) + 1) + "|"]
+        for k in list(PERSISTENT_FIXES) + ["chosen on validation", "n4sid persistent", "n4sid", "naive"]:
+            t = times.get(k)
+            rows.append(f"| {k} | " + " | ".join(f"{m:.2f}" for m in fits[k]["median"][1:]) +
+                        f" | {'-' if t is None else f'{t:.0f}'} |")
+        rows.append("")
+        for k in list(PERSISTENT_FIXES) + ["chosen on validation"]:
+            lost, worst = _beats(fits, k, ("n4sid persistent", "n4sid", "naive"))
+            rows.append(f"- `{k}` " + (f"trails N4SID or naive (median) at p = {', '.join(map(str, lost))}, "
+                                       f"by up to {worst:.2f} points" if lost
+                                       else "beats N4SID (with and without the correction) and naive (median) at "
+                                            "every p = 1..8"))
+        rows += [f"- chosen on validation: {', '.join(f'`{c}`' for c in d['chosen'])}", ""]
+    return rows
 
 
 #: what the output disturbance study shows (written from the tables above it)
@@ -1352,7 +1440,7 @@ def main(argv=None):
     p.add_argument("--first-seed", type=int, default=0)
     p.add_argument("--systems", nargs="+", default=list(SYSTEMS), choices=list(SYSTEMS))
     p.add_argument("--part", choices=("table", "noise", "all", "defaults", "select", "components", "noise-components", "floors",
-                                       "disturbance", "page"), default="all",
+                                       "disturbance", "fixes", "page"), default="all",
                    help="what to compute before writing the page (page: only rebuild it from the cache)")
     p.add_argument("--noise-systems", nargs="+", default=["ball", "pendulum"], choices=list(SYSTEMS))
     p.add_argument("--out", default=None, help="folder of suite.md (and, from the cache, suite.json; default "
@@ -1399,6 +1487,8 @@ def main(argv=None):
         tasks += run_components(a.systems, seeds, a.quick, cache)
     if a.part == "disturbance":
         tasks += run_disturbance(a.systems, seeds, a.quick, cache)
+    if a.part == "fixes":
+        tasks += run_fixes(a.systems, seeds, a.quick, cache)
     if a.part == "noise-components":
         tasks += run_noise_components(a.noise_systems, seeds, a.quick, cache)
     if a.part == "floors":  # the references alone (no training): seconds per task

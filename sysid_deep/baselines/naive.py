@@ -13,7 +13,10 @@ class NaivePredictor(DynamicModel):
     """Constant prediction ``yhat(t | t - p) = y(t - p)`` (the paper's "const. pred.").
 
     It learns nothing; ``fit`` only records the data's shapes so the model checks
-    later data like any other. Its FIT_0 is 100 % by construction.
+    later data like any other. Its FIT_0 is 100 % by construction. It has no
+    ``output_disturbance`` setting: its reconstruction is the frame itself, so the
+    residual that correction reads, and the correction, are zero (its
+    ``disturbance_coef_`` is None).
 
     Attributes
     ----------
