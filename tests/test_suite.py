@@ -202,10 +202,13 @@ def test_suite_script_quick_measures_the_p1_floor_over_pca_components(tmp_path):
         first = next(k for k, v in score.items() if v >= max(score.values()) - 0.1)
         assert level["chosen"] == [first]
     # the disturbance model changes no reconstruction (p = 0) and no horizon whose coefficient is 0
+    # (each model of the study: the deep ones and N4SID, which gets the same correction)
     record = json.loads((tmp_path / "cache" / "disturbance_ball_0.json").read_text())
-    plain, persistent = record["fit_percent"]["joint"], record["fit_percent"]["joint persistent"]
-    assert plain[0] == persistent[0] and record["coef"][0] > 0
-    assert all(plain[p] == persistent[p] for p in range(1, 9) if record["coef"][p - 1] == 0)
+    assert set(record["coef"]) == {"joint", "joint+val", "n4sid"}
+    for label, coef in record["coef"].items():
+        plain, persistent = record["fit_percent"][label], record["fit_percent"][f"{label} persistent"]
+        assert plain[0] == persistent[0] and coef[0] > 0
+        assert all(plain[p] == persistent[p] for p in range(1, 9) if coef[p - 1] == 0)
     page = (tmp_path / "suite.md").read_text()
     assert "## The p = 1 floor" in page and "chosen on validation" in page and "## An output disturbance" in page
 
