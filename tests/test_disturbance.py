@@ -128,6 +128,26 @@ def test_coefficients_of_a_geometric_sequence_by_hand():
     assert plain.disturbance_coef_ is None and np.all(plain.predict(y, 1)[1:] == 0)
 
 
+class _ZeroRecords(_Zero):
+    """:class:`_Zero` trained on several records."""
+
+    _supports_records = True
+
+    def _fit_features(self, X, U, X_val, U_val, residual, residual_val, lengths=None, lengths_val=None):
+        self.n_initial_ = 1
+
+
+def test_coefficients_are_pooled_over_records_by_hand():
+    # two records a^t and b^t, each predicted on its own (no pair of rows across the join):
+    # c_1 = (sum a^t a^(t-1) + sum b^t b^(t-1)) / (sum a^(2(t-1)) + sum b^(2(t-1))), t = 1..N-1
+    a, b, N = 0.8, 0.5, 30
+    t = np.arange(1, N)
+    model = _ZeroRecords("persistent").fit(sd.merge(IdData(a ** np.arange(N), Ts=1.0), IdData(b ** np.arange(N), Ts=1.0)))
+    c1 = (np.sum(a ** (2 * t - 1)) + np.sum(b ** (2 * t - 1))) / (np.sum(a ** (2 * t - 2)) + np.sum(b ** (2 * t - 2)))
+    assert model.disturbance_coef_[0] == pytest.approx(c1, rel=1e-12)
+    assert a > c1 > b  # between the two records' own coefficients
+
+
 @pytest.mark.parametrize("p", [1, 2, 5])
 def test_no_information_after_t_minus_p(pair, bar_data, p):
     # the p-step prediction of rows <= t may read frames up to t - p and inputs up to t - 1 only:
