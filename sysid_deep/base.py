@@ -106,6 +106,9 @@ class DynamicModel(BaseEstimator):
     # class attributes; None means "never reduce the outputs" and "no disturbance model"
     pca_components = None
     output_disturbance = None
+    #: settings whose default changed, with the value a model file saved without them was
+    #: fitted with (``io.load`` gives it to such files: backward compatibility)
+    _defaults_before = {}
     #: models that learn dynamics refuse outputs that never change (nothing to identify)
     _requires_varying_outputs = True
     #: models whose ``_fit_features`` takes ``lengths=`` and ``lengths_val=``: several

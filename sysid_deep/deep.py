@@ -210,8 +210,8 @@ class DeepDynamicalModel(DynamicModel):
         Windows per round (with ``subsequence_length``).
     resample_every : int, default 100
         Solver iterations per draw of windows (with ``subsequence_length``).
-    output_disturbance : {None, "persistent"}, default None
-        A model of what the features miss. ``"persistent"``: the ``p``-step prediction
+    output_disturbance : {"persistent", None}, default "persistent"
+        A model of what the features miss (None: none, the paper's method). ``"persistent"``: the ``p``-step prediction
         of ``y_t`` adds ``c_p`` times the residual of the frame measured at ``t - p``
         (the frame minus its reconstruction), ``c_p`` fitted by least squares on the
         training records after the networks (``disturbance_coef_``; the mechanism,
@@ -220,7 +220,9 @@ class DeepDynamicalModel(DynamicModel):
         mostly the same in consecutive frames, so the one-step prediction keeps it
         from the last frame, as the previous-frame predictor does, while the model
         moves what it encodes; the coefficients fall to about 0 by ``p = 3-5``.
-        Measured in docs/suite.md ("An output disturbance model").
+        Measured in docs/suite.md ("An output disturbance model"): the default since
+        it was measured better on the paper's two experiments and on every system of
+        the suite (files saved before without the setting load with None).
     n_jobs : int or None, default None
         Number of joblib workers for the restarts (None: joblib's default, one unless a
         ``joblib.parallel_config`` says otherwise, e.g. a dask cluster; -1: one per
@@ -264,12 +266,15 @@ class DeepDynamicalModel(DynamicModel):
     >>> yhat = model.predict(val, horizon=8)                      # doctest: +SKIP
     """
 
+    # files saved before output_disturbance existed were fitted without it
+    _defaults_before = {"output_disturbance": None}
+
     def __init__(self, order=2, latent_dim=2, hidden=(25, 12, 6), narx_hidden=(4,), pca_components=50,
                  training="joint", solver="bfgs", max_iter=3000, tol=1e-10, loss_horizon=4,
                  n_restarts=1, early_stopping=True, patience=500, plateau_window=PLATEAU_WINDOW,
                  plateau_tol="auto", hessian="limited-memory", pretraining="slow", narx_linear=False,
                  narx_bilinear=False, narx_init="joint", refine_decoder=False, refine_narx=0, denoising=0.0, subsequence_length=None, n_subsequences=16,
-                 resample_every=100, output_disturbance=None, n_jobs=None, random_state=None, verbose=1):
+                 resample_every=100, output_disturbance="persistent", n_jobs=None, random_state=None, verbose=1):
         self.order = order
         self.latent_dim = latent_dim
         self.hidden = hidden

@@ -254,7 +254,8 @@ def from_npz(arrays, path="the arrays"):
                 f"{path} holds {name} settings this version of sysid_deep does not have: {', '.join(unknown)}. "
                 "A model file loads in the version that wrote it and in later ones, not in earlier ones "
                 f"(a file of a later version that added a setting); load it with {_writer(meta)} or a later one")
-        model = cls(**params)
+        # a setting whose default changed since the file was written: the value it was fitted with
+        model = cls(**{**cls._defaults_before, **params})
     except (KeyError, TypeError) as exc:
         raise ModelFormatError(f"{path} holds unusable {name} settings: {exc}") from None
     try:

@@ -36,12 +36,14 @@ HORIZONS = list(range(9))
 #: The methods of a reproduction: label -> (identify method, options beyond the experiment's).
 #:
 #: "joint" and "separate" use the package's defaults (slow-feature pre-training, 4-step
-#: loss); the "_paper" variants are the paper's exact recipe (PCA pre-training, one-step V_P).
+#: loss, the output disturbance model); the "_paper" variants are the paper's exact recipe
+#: (PCA pre-training, one-step V_P, no output disturbance model: the paper has none), which
+#: carries Table 1.
 VARIANTS = {
     "joint": ("joint", {}),
     "separate": ("separate", {}),
-    "joint_paper": ("joint", {"pretraining": "pca", "loss_horizon": 1}),
-    "separate_paper": ("separate", {"pretraining": "pca", "loss_horizon": 1}),
+    "joint_paper": ("joint", {"pretraining": "pca", "loss_horizon": 1, "output_disturbance": None}),
+    "separate_paper": ("separate", {"pretraining": "pca", "loss_horizon": 1, "output_disturbance": None}),
     "n4sid": ("n4sid", {}),
     "naive": ("naive", {}),
 }
@@ -49,11 +51,13 @@ VARIANTS = {
 DEEP_VARIANTS = ("joint", "separate", "joint_paper", "separate_paper")
 #: what each variant is, for the printed summary of a reproduction
 VARIANT_NOTES = {
-    "joint": "this package's defaults (slow-feature pre-training, 1..4-step loss), trained jointly",
+    "joint": ("this package's defaults (slow-feature pre-training, 1..4-step loss, the output disturbance "
+              "model), trained jointly"),
     "separate": "the same defaults, auto-encoder first, then the predictor",
-    "joint_paper": "our run of the paper's exact recipe (PCA pre-training, one-step V_P), jointly",
+    "joint_paper": "our run of the paper's exact recipe (PCA pre-training, one-step V_P, no correction), jointly",
     "separate_paper": "our run of the paper's exact recipe, separately",
-    "n4sid": "linear subspace identification on 10 PCA scores (order from the singular values)",
+    "n4sid": ("linear subspace identification on 10 PCA scores (order from the singular values), with the "
+              "same output disturbance model as the defaults"),
     "naive": "the previous frame, yhat(t | t-p) = y(t-p)",
 }
 

@@ -57,6 +57,8 @@ def test_fresh_fit_reproduces_the_old_file(name, stored):
     preds, data = stored
     s = SETTINGS[name]
     opts = {k: tuple(v) if isinstance(v, list) else v for k, v in s["options"].items()}
+    # the settings whose default changed since the files were written, at the value they had
+    opts = {**type(sd.load(os.path.join(HERE, f"{name}.npz")))._defaults_before, **opts}
     d = data[s["data"]]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", sd.ConvergenceWarning)
@@ -71,6 +73,15 @@ def test_fresh_fit_reproduces_the_old_file(name, stored):
             np.testing.assert_allclose(got, old, rtol=0, atol=1e-12)
         else:
             assert np.abs(got - old).max() > 1e-6  # the change is real, so CHANGED stays accurate
+
+
+@pytest.mark.parametrize("name", sorted(SETTINGS))
+def test_a_setting_whose_default_changed_loads_at_the_value_the_file_was_fitted_with(name):
+    # output_disturbance became "persistent" after these files were written without it
+    model = sd.load(os.path.join(HERE, f"{name}.npz"))
+    for setting, before in model._defaults_before.items():
+        assert getattr(model, setting) == before != type(model)().get_params()[setting]
+    assert model.disturbance_coef_ is None
 
 
 @pytest.mark.parametrize("name,expected", [

@@ -109,8 +109,9 @@ class N4SID(DynamicModel):
         structure (SLICOT's fast ``ALG='C'``; faster than the QR, docs/performance.md),
         falling back to the QR when the Gram is too ill-conditioned for Cholesky to be
         accurate (noise-free or nearly dependent data).
-    output_disturbance : {None, "persistent"}, default None
-        ``"persistent"``: the ``p``-step prediction adds ``c_p`` times the residual of
+    output_disturbance : {"persistent", None}, default "persistent"
+        ``"persistent"`` (the default, as for the deep models, so that the two compare
+        like for like; None: the innovation-form predictor alone): the ``p``-step prediction adds ``c_p`` times the residual of
         the frame measured at ``t - p`` (the frame minus the filtered output
         ``yhat(t - p | t - p)``, mapped back to pixels), ``c_p`` fitted by least
         squares on the training record (``disturbance_coef_``). With PCA scores the
@@ -206,10 +207,13 @@ class N4SID(DynamicModel):
     True
     """
 
+    # files saved before output_disturbance existed were fitted without it
+    _defaults_before = {"output_disturbance": None}
+
     method_name = "n4sid"
 
     def __init__(self, order=None, block_rows=None, weighting="N4SID", pca_components=10,
-                 stable=True, feedthrough=False, factorization="auto", output_disturbance=None):
+                 stable=True, feedthrough=False, factorization="auto", output_disturbance="persistent"):
         self.order = order
         self.block_rows = block_rows
         self.weighting = weighting
