@@ -158,7 +158,8 @@ def run_table(systems, seeds, quick, cache, fits=True):
                 return {"system": name, "seed": seed, "fit_percent": fit, "wall_time_s": times,
                         "iterations": {k: int(sum(r.nit for r in m.stage_results_))
                                        for k, m in models.items() if hasattr(m, "stage_results_")},
-                        "n4sid_order": int(models["n4sid"].order_)}
+                        "n4sid_order": int(models["n4sid"].order_),
+                        "output_disturbance": models["joint"].output_disturbance}
 
             tasks += [(path, compute, f"table {name} seed {seed}", _fit_line)] if fits else []
             tasks.append((os.path.join(cache, f"floors_{name}_{seed}.json"),
@@ -400,6 +401,25 @@ PERSISTENT_FIXES = {
 }
 
 
+def _mean_blend(model, train, test, t0):
+    """``(FIT_p, a_p)`` of ``(1 - a_p) yhat + a_p m`` on the test record's steps ``t0..``, p = 0..8.
+
+    ``m`` is the mean training frame and ``a_p`` the least-squares weight of ``m - yhat``
+    in the p-step error over the training record: how much of a model's loss at long
+    horizons is the FIT criterion's charge on sharp frames (the mean frame is the best
+    constant guess of an unpredictable frame). A measurement, not a model of the package.
+    """
+    mean, fits, weights = train.Y.mean(axis=0), [], []
+    t_train = max(model.first_defined(p) for p in HORIZONS)
+    for p, (P, Q) in enumerate(zip(model._predictions(train, HORIZONS), model._predictions(test, HORIZONS))):
+        P, Q = P.reshape(train.N, -1)[t_train:], Q.reshape(test.N, -1)[t0:]
+        d = mean - P
+        a = float(np.sum((train.Y[t_train:] - P) * d) / np.sum(d * d)) if p else 0.0
+        fits.append(fit_percent(test.Y[t0:], Q + a * (mean - Q)))
+        weights.append(a)
+    return fits, weights
+
+
 def run_fixes(systems, seeds, quick, cache):
     """Tasks of the fixes study: candidates with the correction on, N4SID with it as the rival, and the choice.
 
@@ -429,14 +449,20 @@ def run_fixes(systems, seeds, quick, cache):
         models["n4sid"] = copy.copy(n4[0])
         models["n4sid"].disturbance_coef_ = None
         models["naive"] = _fit("naive", methods["naive"], train, val, seed)[0]
+        blend, coef = {}, {}
+        t0 = max(m.first_defined(p) for m in models.values() for p in HORIZONS)
+        for label in ("joint persistent", "n4sid persistent"):
+            models_blend = _mean_blend(models[label], train, test, t0)
+            blend[f"{label}, shrunk to the mean frame"], coef[label] = models_blend
         grid = [k for k in PERSISTENT_FIXES if "restarts" not in k]
         val_fit = sd.compare(val, *(models[k] for k in grid), horizons=HORIZONS[1:], names=grid).fit
         chosen = grid[choose([np.mean(val_fit[k]) for k in grid])]
         fit, _ = score(models, test)
         fit["chosen on validation"] = fit[chosen]
+        fit.update(blend)
         times["chosen on validation"] = sum(times[k] for k in grid)
         return {"system": name, "seed": seed, "fit_percent": fit, "wall_time_s": times, "chosen": chosen,
-                "fit_val": {k: v.tolist() for k, v in val_fit.items()}}
+                "fit_val": {k: v.tolist() for k, v in val_fit.items()}, "mean_weight": coef}
 
     return _tasks("fixes", systems, seeds, cache, compute)
 
@@ -771,8 +797,14 @@ def markdown(result, command):
         rows += [f"Sections without per-seed records ({', '.join(SUMMARY_TITLES[k] for k in result['_summaries'])}) "
                  f"are the medians of {result['_summaries_source']}.", ""]
     if result["table"]:
+        # records of runs before the correction was the default hold no output_disturbance
+        settings = sorted({str(r.get("output_disturbance")) for r in result.get("_table_rows", [])})
         rows += ["## FIT_p on the test records", "",
-                 "Median over seeds (min - max in brackets); FIT in percent, p = 0..8.", ""]
+                 "Median over seeds (min - max in brackets); FIT in percent, p = 0..8. The deep models' and "
+                 f"N4SID's `output_disturbance` in these records: {', '.join(settings)}"
+                 + (" (computed before `\"persistent\"` became the default; the defaults of now are the "
+                    "`persistent` rows of \"An output disturbance model\" below, on the seeds named there)"
+                    if settings == ["None"] else "") + ".", ""]
         for name, t in result["table"].items():
             rows += [f"### `{name}` ({len(t['seeds'])} seeds: {', '.join(map(str, t['seeds']))})", "",
                      "| method | " + " | ".join(f"p={p}" for p in HORIZONS) + " | time (s) |",
@@ -969,7 +1001,7 @@ def disturbance_markdown(result):
             rows.append(f"- `{m}`: c_1 .. c_4 {', '.join(f'{c:.2f}' for c in d['coef_median'][m][:4])}, fitted in "
                         f"{times[f'{m} coefficients']:.1f} s beside {times[f'{m} persistent']:.1f} s of training")
         rows.append("")
-    return rows + [DISTURBANCE_TEXT, ""]
+    return rows + [disturbance_text(result), ""]
 
 
 def fixes_markdown(result):
@@ -986,7 +1018,8 @@ def fixes_markdown(result):
         rows += [f"### `{name}` (seeds {', '.join(map(str, d['seeds']))})", "",
                  "| method | " + " | ".join(f"p={p}" for p in HORIZONS[1:]) + " | time (s) |",
                  "| --- " * (len(HORIZONS) + 1) + "|"]
-        for k in list(PERSISTENT_FIXES) + ["chosen on validation", "n4sid persistent", "n4sid", "naive"]:
+        for k in list(PERSISTENT_FIXES) + ["chosen on validation", "n4sid persistent", "n4sid", "naive"] + [
+                k for k in fits if k.endswith("shrunk to the mean frame")]:
             t = times.get(k)
             rows.append(f"| {k} | " + " | ".join(f"{m:.2f}" for m in fits[k]["median"][1:]) +
                         f" | {'-' if t is None else f'{t:.0f}'} |")
@@ -1001,31 +1034,44 @@ def fixes_markdown(result):
     return rows
 
 
-#: what the output disturbance study shows (written from the tables above it)
-DISTURBANCE_TEXT = """What it shows (2 seeds a system; an option, not the default):
+def disturbance_text(result):
+    """What the output disturbance study shows, every number read from its records (nothing typed by hand)."""
+    d = result["disturbance"]
+    seeds = sorted({len(v["seeds"]) for v in d.values()})
 
-- **It removes the p = 1 floor.** The residual the two features leave is mostly the same
-  in consecutive frames (c_1 0.39 on the pendulum, 0.55 on mountain car, 0.79 on the
-  ball), so the one-step prediction keeps it from the last frame and lifts FIT_1 above
-  the previous frame's: pendulum 94.4 (naive 93.8), mountain car 98.4 (98.0), ball 97.8
-  (95.8), and the ball's FIT_2-3 by 0.9 and 0.3. With it the plain default beats N4SID
-  and naive at every p = 1..8 on the pendulum, the tile, mountain car and the ball, in
-  the median of these seeds. On the ball, seed 0, its FIT_1-3 (97.7, 96.1, 95.2) are
-  above CNN_SUBNET's (95.4, 95.7, 95.9); from p = 4 on CNN_SUBNET stays ahead.
-- **It leaves the long horizons alone.** The coefficients fall to about 0 by p = 3-5
-  (gym-pendulum's, whose frames show the last torque's arrow, stay at 0.2-0.3 to
-  p = 6) and stop at the first that is not positive; no horizon of any seed loses more
-  than 0.02 (gym-pendulum, seed 1, p = 8). The acrobot's and
-  gym-pendulum's long-horizon floor (N4SID near the mean frame) stays: the acrobot
-  trails by at most 0.15 at p = 2-4 and 8, gym-pendulum by up to 0.77 at p = 6-8.
-- **It costs 0.3-2.0 s a fit** (the least squares over the training record), beside
-  55-103 s of training on this loaded machine.
-- **Why not the default (yet).** It changes what `predict` returns for every model
-  (the reproduction's tables included) and uses the measured frame's residual, which the
-  N4SID baseline's predictor does not (its innovation form sees only its PCA scores).
-  The same correction would lift N4SID's p = 1 as well, so a comparison that gives it
-  to one model only is not like for like; it stays an option until both paper
-  experiments are re-measured with it."""
+    def med(name, k, p):
+        return d[name]["fit_percent"][k]["median"][p]
+
+    wins = [n for n in d if not _beats(d[n]["fit_percent"], "joint persistent", ("n4sid persistent", "n4sid", "naive"))[0]]
+    loses = {n: _beats(d[n]["fit_percent"], "joint persistent", ("n4sid persistent", "n4sid", "naive"))
+             for n in d if n not in wins}
+    # the largest median loss the correction causes anywhere (p = 1..8), per model
+    harm = {m: max((med(n, m, p) - med(n, f"{m} persistent", p), n, p) for n in d for p in HORIZONS[1:])
+            for m in DISTURBANCE_MODELS}
+    first_zero = {n: next((p + 1 for p, c in enumerate(d[n]["coef_median"]["joint"]) if c < 0.01), None) for n in d}
+    coef_t = [d[n]["wall_time_s"][f"{m} coefficients"] for n in d for m in DISTURBANCE_MODELS]
+    train_t = [d[n]["wall_time_s"][f"{m} persistent"] for n in d for m in ("joint", "joint+val")]
+    rows = [f"What it shows ({'/'.join(map(str, seeds))} seeds a system; read from the records above):", "",
+            "- **p = 1.** The residual the features leave is mostly the same in consecutive frames (c_1 of "
+            "`joint`: " + ", ".join(f"{n} {d[n]['coef_median']['joint'][0]:.2f}" for n in d) + "), so the "
+            "one-step prediction keeps it from the last frame: FIT_1 of `joint` without and with it, against "
+            "naive's and corrected N4SID's: " + "; ".join(
+                f"{n} {med(n, 'joint', 1):.1f} -> {med(n, 'joint persistent', 1):.1f} (naive {med(n, 'naive', 1):.1f}, "
+                f"N4SID {med(n, 'n4sid persistent', 1):.1f})" for n in d) + ".",
+            "- **Against N4SID given the same correction**, the corrected default beats it and naive at every "
+            f"p = 1..8 on {', '.join(wins) or 'no system'}" + ("; not on " + "; ".join(
+                f"{n} (p = {', '.join(map(str, lost))}, by up to {worst:.2f})" for n, (lost, worst) in loses.items())
+                if loses else "") + ".",
+            "- **It leaves the long horizons alone.** The coefficients of `joint` fall below 0.01 by p = " + ", ".join(
+                f"{first_zero[n] or '>10'} ({n})" for n in d) + ". The largest median loss it causes at any "
+            "p = 1..8: " + "; ".join(f"`{m}` {h:.2f} ({n}, p = {p})" for m, (h, n, p) in harm.items()) + ".",
+            f"- **It costs {min(coef_t):.1f}-{max(coef_t):.1f} s a fit** (the least squares over the training "
+            f"record), beside {min(train_t):.0f}-{max(train_t):.0f} s of deep training, on this loaded machine.",
+            "- **The default since it was measured** (it was an option before): better on the paper's two "
+            "experiments (`validation/disturbance_paper.py`, docs/figures/disturbance_paper.json) and on these systems, for the deep "
+            "models and N4SID alike, so a comparison of the defaults stays like for like. The paper's recipe "
+            "(`joint_paper`, `separate_paper`) pins it off: the paper's method has none, and it carries Table 1."]
+    return "\n".join(rows)
 
 
 def _load_rows(result, name, method):
