@@ -157,7 +157,7 @@ def costs(model, data):
     # each cost over the rows where its prediction is defined (N4SID's filtered
     # outputs start after the samples that estimate its initial state)
     t0, t1 = model.first_defined(0), model.first_defined(1)
-    p0, p1 = model._predictions(model._check_prediction_data(data, (0, 1)), (0, 1))
+    p0, p1 = model._predict_horizons(data, (0, 1))
     with np.errstate(divide="ignore"):
         return {"V_P": log_mse(data.Y[t1:], p1.reshape(data.N, -1)[t1:]),
                 "V_R": log_mse(data.Y[t0:], p0.reshape(data.N, -1)[t0:])}
@@ -349,7 +349,7 @@ def compare(data, *models, horizons=range(9), names=None, state=None, readout=No
     Y = data.Y[t0:]
     for name, m in zip(names, models):
         # one pass over the horizons: the data checked, its features and residual computed once
-        preds = [P.reshape(data.N, -1)[t0:] for P in m._predictions(m._check_prediction_data(data, hz), hz)]
+        preds = [P.reshape(data.N, -1)[t0:] for P in m._predict_horizons(data, hz)]
         fit[name] = np.array([fit_percent(Y, P) for P in preds])
         if nrmse is not None:
             nrmse[name] = np.array([nrmse_fit(Y, P) for P in preds])

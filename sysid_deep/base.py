@@ -351,6 +351,17 @@ class DynamicModel(BaseEstimator):
                 )
         return data
 
+    def _predict_horizons(self, data, horizons, name="data"):
+        """Yield :meth:`predict` ``(data, p)`` for each ``p`` of ``horizons`` (ints >= 0), ``data`` checked once.
+
+        One pass (:meth:`_predictions`) unless a subclass overrides :meth:`predict`,
+        whose own predictions are then asked for at each horizon.
+        """
+        if type(self).predict is not DynamicModel.predict:
+            return (self.predict(data, p) for p in horizons)
+        check_is_fitted(self)
+        return self._predictions(self._check_prediction_data(data, horizons, name), horizons)
+
     def _predictions(self, data, horizons, corrected=True):
         """Yield :meth:`predict` ``(data, p)`` for each ``p`` of ``horizons``, ``data`` checked by the caller.
 

@@ -121,8 +121,7 @@ def _squared_errors(method, params, options, train, fit_val, val, horizons):
     model = make_estimator(method, **params, **options).fit(train, validation_data=fit_val)
     first = max(model.first_defined(p) for p in horizons)
     err = np.full((val.N, len(horizons)), np.nan)
-    for j, P in enumerate(model._predictions(model._check_prediction_data(val, horizons, "validation_data"),
-                                             horizons)):
+    for j, P in enumerate(model._predict_horizons(val, horizons, "validation_data")):
         P = P.reshape(val.N, -1)
         err[first:, j] = np.sum((val.Y[first:] - P[first:]) ** 2, axis=1)
     return first, err

@@ -1,5 +1,6 @@
 """The deep dynamical model: graphs, gradients, pre-training, prediction, persistence."""
 
+import copy
 import warnings
 
 import casadi as ca
@@ -156,17 +157,26 @@ def test_prediction_shapes_and_definition(small_deep, bar_data):
 
 
 def test_simulation_equals_long_prediction(small_deep, bar_data):
-    """Free run from history equals the p-step prediction from the same origin."""
+    """Free run from history equals the p-step prediction from the same origin (without the
+    output disturbance correction, which reads the measured frames a free run has not)."""
     _, val = bar_data
-    m = small_deep
+    m = _uncorrected(small_deep)
     n, M, o = m.order, 6, 20  # origin o: history val[o-n+1 .. o]
     sim = m.simulate(val.u[o + 1 : o + 1 + M], initial=val[o - n + 1 : o + 1])
     for p in range(1, M + 1):
         assert np.allclose(sim.y[p - 1], m.predict(val, p)[o + p], rtol=0, atol=1e-12)
 
 
+def _uncorrected(model):
+    """The model without its output disturbance coefficients: the networks' own predictions."""
+    plain = copy.copy(model)
+    plain.disturbance_coef_ = None
+    return plain
+
+
 def test_casadi_functions_match_predictions(small_deep, bar_data):
     _, val = bar_data
+    small_deep = _uncorrected(small_deep)  # the exported networks have no correction
     f = small_deep.casadi_functions()
     t = 30
     yl = np.concatenate([val.Y[t - 1], val.Y[t - 2]])

@@ -211,7 +211,8 @@ def _loop_predictions(mats, Kf, u, y, n0, p):
 def known_model():
     mats, u, y = _innovation_data()
     data = sd.IdData(y, u)
-    model = N4SID(order=3, block_rows=4).fit(data)
+    # the predictor is tested on its own: no output disturbance correction
+    model = N4SID(order=3, block_rows=4, output_disturbance=None).fit(data)
     # Replace the estimate by the known system: the predictor is tested on its own.
     A, B, C, D, K = mats
     model.A_, model.B_, model.C_, model.D_, model.K_ = A, B, C, D, K
