@@ -679,6 +679,9 @@ def aggregate(records, summaries=None):
     result["fixes"] = _per_system(records.get("fixes", []))
     for name, d in result["fixes"].items():
         d["chosen"] = [r["chosen"] for r in records["fixes"] if r["system"] == name]
+        # the mean frame's FIT on the same seeds (the floors' records), the level of a blur
+        means = [r["mean_frame"] for r in records.get("floors", []) if r["system"] == name and r["seed"] in d["seeds"]]
+        d["mean_frame"] = float(np.median(means)) if len(means) == len(d["seeds"]) else None
     for name, d in result["disturbance"].items():
         rows = [r["coef"] for r in records["disturbance"] if r["system"] == name]
         d["coef_median"] = {k: np.median([c[k] for c in rows], axis=0).tolist() for k in rows[0]}
@@ -1030,8 +1033,22 @@ def fixes_markdown(result):
                                        f"by up to {worst:.2f} points" if lost
                                        else "beats N4SID (with and without the correction) and naive (median) at "
                                             "every p = 1..8"))
-        rows += [f"- chosen on validation: {', '.join(f'`{c}`' for c in d['chosen'])}", ""]
+        rows.append(f"- chosen on validation: {', '.join(f'`{c}`' for c in d['chosen'])}")
+        best = max(PERSISTENT_FIXES, key=lambda k: fits[k]["median"][8])
+        shrunk = fits.get("joint persistent, shrunk to the mean frame")
+        rows += [f"- p = 8: the best candidate `{best}` {fits[best]['median'][8]:.2f}, N4SID with the correction "
+                 f"{fits['n4sid persistent']['median'][8]:.2f}"
+                 + (f", the mean training frame {d['mean_frame']:.2f}" if d.get("mean_frame") is not None else "")
+                 + (f", the corrected default shrunk to the mean frame {shrunk['median'][8]:.2f}" if shrunk else "")
+                 + "; per seed, FIT_0 (the reconstruction) of the corrected default: "
+                 + ", ".join(f"{v:.2f}" for v in _seed_values(result, "fixes", name, "joint persistent", 0)), ""]
     return rows
+
+
+def _seed_values(result, kind, name, method, p):
+    """FIT_p of ``method`` on ``name`` in each per-seed record of ``kind``, in seed order."""
+    return [r["fit_percent"][method][p] for r in sorted(result.get("_records", {}).get(kind, []), key=lambda r: r["seed"])
+            if r["system"] == name]
 
 
 def disturbance_text(result):
@@ -1457,6 +1474,7 @@ def page(records, runs, summaries, deepsi, command, out, machine=None):
     """
     result = aggregate(records, (summaries or {}).get("sections"))
     result["_table_rows"] = records.get("table", [])
+    result["_records"] = records
     result["_runs"] = runs
     result["_summaries_source"] = (summaries or {}).get("source")
     result["deepsi"] = []
@@ -1465,7 +1483,7 @@ def page(records, runs, summaries, deepsi, command, out, machine=None):
             with open(path) as fh:
                 result["deepsi"].append(json.load(fh))
     text = markdown(result, command)
-    for k in ("_table_rows", "_runs", "_summaries_source", "_summaries"):
+    for k in ("_table_rows", "_records", "_runs", "_summaries_source", "_summaries"):
         result.pop(k, None)
     figs = os.path.join(out, "figures")
     os.makedirs(figs, exist_ok=True)
