@@ -974,6 +974,14 @@ def components_markdown(result):
     return rows
 
 
+def _study_head(name, seeds, time_column):
+    """A study's system heading and its FIT_p table head, p = 1..8 (and a time column)."""
+    extra = " time (s) |" if time_column else ""
+    return [f"### `{name}` (seeds {', '.join(map(str, seeds))})", "",
+            "| method | " + " | ".join(f"p={p}" for p in HORIZONS[1:]) + " |" + extra,
+            "| --- " * (len(HORIZONS) + time_column) + "|"]
+
+
 def disturbance_markdown(result):
     """The output disturbance study: FIT_p of each model with and without it, its coefficients and their cost."""
     rows = ["## An output disturbance model", "",
@@ -986,8 +994,7 @@ def disturbance_markdown(result):
             "coefficients beside the median training time.", ""]
     for name, d in result["disturbance"].items():
         fits, times = d["fit_percent"], d["wall_time_s"]
-        rows += [f"### `{name}` (seeds {', '.join(map(str, d['seeds']))})", "",
-                 "| method | " + " | ".join(f"p={p}" for p in HORIZONS[1:]) + " |", "| --- " * len(HORIZONS) + "|"]
+        rows += _study_head(name, d["seeds"], time_column=False)
         order = [k for m in DISTURBANCE_MODELS for k in (m, f"{m} persistent")] + ["naive"]
         for k in order:
             rows.append(f"| {k} | " + " | ".join(f"{m:.1f}" for m in fits[k]["median"][1:]) + " |")
@@ -1018,9 +1025,7 @@ def fixes_markdown(result):
             "on the test records.", ""]
     for name, d in result["fixes"].items():
         fits, times = d["fit_percent"], d["wall_time_s"]
-        rows += [f"### `{name}` (seeds {', '.join(map(str, d['seeds']))})", "",
-                 "| method | " + " | ".join(f"p={p}" for p in HORIZONS[1:]) + " | time (s) |",
-                 "| --- " * (len(HORIZONS) + 1) + "|"]
+        rows += _study_head(name, d["seeds"], time_column=True)
         for k in list(PERSISTENT_FIXES) + ["chosen on validation", "n4sid persistent", "n4sid", "naive"] + [
                 k for k in fits if k.endswith("shrunk to the mean frame")]:
             t = times.get(k)
