@@ -5,6 +5,7 @@ import builtins
 import errno
 import json
 import os
+import re
 import warnings
 import zipfile
 from pathlib import Path
@@ -391,10 +392,12 @@ def test_damaged_files_give_clear_errors(models, tmp_path):
     cases["settings.npz"] = r"holds DeepDynamicalModel settings this version of sysid_deep does not have: hiddn\."
     # a file of a later version that added a setting: refused, not loaded without it (docs/design.md)
     later = meta["params"]["__dict__"] + [["narx_trilinear", False], ["annealing", 0.5]]
-    _rewrite(path, tmp_path / "later.npz", {**meta, "params": {"__dict__": later}, "written_by": "sysid_deep 0.3.0"})
+    major, minor = (int(x) for x in sd.__version__.split(".")[:2])
+    newer = f"{major}.{minor + 1}.0"  # the next MINOR: the version that would add a setting
+    _rewrite(path, tmp_path / "later.npz", {**meta, "params": {"__dict__": later}, "written_by": f"sysid_deep {newer}"})
     cases["later.npz"] = (r"settings this version of sysid_deep does not have: annealing, narx_trilinear\. A model "
                           r"file loads in the version that wrote it and in later ones, not in earlier ones "
-                          r".*load it with sysid_deep 0\.3\.0 or a later one")
+                          rf".*load it with sysid_deep {re.escape(newer)} or a later one")
     unnamed = {k: v for k, v in meta.items() if k != "written_by"}  # files saved before it was stored
     _rewrite(path, tmp_path / "unnamed.npz", {**unnamed, "params": {"__dict__": later}})
     cases["unnamed.npz"] = r"load it with the version that wrote it or a later one"
