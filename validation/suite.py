@@ -381,7 +381,7 @@ def run_disturbance(systems, seeds, quick, cache):
             plain.disturbance_coef_ = None
             coef[label] = models[corrected].disturbance_coef_.tolist()
             t = time.perf_counter()
-            models[corrected]._disturbance_coefficients([train])  # again, to time it apart from training
+            models[corrected]._disturbance_coefficients(train)  # again, to time it apart from training
             times[f"{label} coefficients"] = time.perf_counter() - t
         fit, _ = score(models, test)
         return {"system": name, "seed": seed, "fit_percent": fit, "wall_time_s": times, "coef": coef}
