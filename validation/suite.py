@@ -1004,7 +1004,8 @@ def disturbance_markdown(result):
                                ("joint+val persistent", ("n4sid persistent", "n4sid", "naive"))):
             lost, worst = _beats(fits, method, rivals)
             against = "N4SID (with and without the correction) and naive" if len(rivals) == 3 else "N4SID and naive"
-            rows.append(f"- `{method}` " + (f"trails {against} (median) at p = {', '.join(map(str, lost))}, "
+            # _beats compares with the best rival at each p: "trails the best of", not "trails each of"
+            rows.append(f"- `{method}` " + (f"trails the best of {against} (median) at p = {', '.join(map(str, lost))}, "
                                             f"by up to {worst:.2f} points" if lost
                                             else f"beats {against} (median) at every p = 1..8"))
         for m in DISTURBANCE_MODELS:
@@ -1084,9 +1085,10 @@ def disturbance_text(result):
             f"p = 1..8 on {', '.join(wins) or 'no system'}" + ("; not on " + "; ".join(
                 f"{n} (p = {', '.join(map(str, lost))}, by up to {worst:.2f})" for n, (lost, worst) in loses.items())
                 if loses else "") + ".",
-            "- **It leaves the long horizons alone.** The coefficients of `joint` fall below 0.01 by p = " + ", ".join(
+            "- **It fades by the long horizons.** The coefficients of `joint` fall below 0.01 by p = " + ", ".join(
                 f"{first_zero[n] or '>10'} ({n})" for n in d) + ". The largest median loss it causes at any "
-            "p = 1..8: " + "; ".join(f"`{m}` {h:.2f} ({n}, p = {p})" for m, (h, n, p) in harm.items()) + ".",
+            "p = 1..8: " + "; ".join(f"`{m}` {h:.2f} ({n}, p = {p})" if h > 0 else f"`{m}` none"
+                                     for m, (h, n, p) in harm.items()) + ".",
             f"- **It costs {min(coef_t):.1f}-{max(coef_t):.1f} s a fit** (the least squares over the training "
             f"record), beside {min(train_t):.0f}-{max(train_t):.0f} s of deep training, on this loaded machine.",
             "- **The default since it was measured** (it was an option before): better on the paper's two "

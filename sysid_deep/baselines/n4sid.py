@@ -155,6 +155,8 @@ class N4SID(DynamicModel):
         Samples from which the initial state of a record is estimated (``block_rows_``).
     n_initial_ : int
         0: no history is required (without any, the state starts at zero).
+    disturbance_coef_ : ndarray of shape (10,) or None
+        ``c_1 .. c_10`` of ``output_disturbance="persistent"``; None without it.
 
     Notes
     -----
