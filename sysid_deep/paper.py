@@ -12,7 +12,7 @@ for its FIT_p curves alone).
 import json
 from importlib import resources
 
-__all__ = ["EXPERIMENTS", "VARIANTS", "DEEP_VARIANTS", "VARIANT_NOTES", "PAPER_TO_METHOD", "HORIZONS",
+__all__ = ["EXPERIMENTS", "VARIANTS", "DEEP_VARIANTS", "SUBSPACE_VARIANTS", "VARIANT_NOTES", "PAPER_TO_METHOD", "HORIZONS",
            "published_results", "published_fit"]
 
 #: The paper's settings of each experiment (its Results section).
@@ -28,7 +28,10 @@ EXPERIMENTS = {
 }
 
 #: The paper's curve name -> the package's method name.
-PAPER_TO_METHOD = {"joint": "joint", "separate": "separate", "naive_previous_frame": "naive", "linear_subspace_id": "n4sid"}
+#: The paper's subspace baseline is MATLAB's plain N4SID, so it is set beside ``n4sid_paper``
+#: (no output disturbance model), not beside the defaults' corrected ``n4sid``.
+PAPER_TO_METHOD = {"joint": "joint", "separate": "separate", "naive_previous_frame": "naive",
+                   "linear_subspace_id": "n4sid_paper"}
 
 #: The horizons p of the paper's FIT_p curves.
 HORIZONS = list(range(9))
@@ -45,10 +48,13 @@ VARIANTS = {
     "joint_paper": ("joint", {"pretraining": "pca", "loss_horizon": 1, "output_disturbance": None}),
     "separate_paper": ("separate", {"pretraining": "pca", "loss_horizon": 1, "output_disturbance": None}),
     "n4sid": ("n4sid", {}),
+    "n4sid_paper": ("n4sid", {"output_disturbance": None}),
     "naive": ("naive", {}),
 }
 #: The variants that are deep models.
 DEEP_VARIANTS = ("joint", "separate", "joint_paper", "separate_paper")
+#: The variants that are subspace models (with costs V_P and V_R, as the deep ones).
+SUBSPACE_VARIANTS = ("n4sid", "n4sid_paper")
 #: what each variant is, for the printed summary of a reproduction
 VARIANT_NOTES = {
     "joint": ("this package's defaults (slow-feature pre-training, 1..4-step loss, the output disturbance "
@@ -58,6 +64,7 @@ VARIANT_NOTES = {
     "separate_paper": "our run of the paper's exact recipe, separately",
     "n4sid": ("linear subspace identification on 10 PCA scores (order from the singular values), with the "
               "same output disturbance model as the defaults"),
+    "n4sid_paper": "the same without the output disturbance model, as the paper's (MATLAB's) N4SID",
     "naive": "the previous frame, yhat(t | t-p) = y(t-p)",
 }
 

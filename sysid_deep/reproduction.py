@@ -34,7 +34,8 @@ from . import experiments, readout
 from .api import compare, costs, identify
 from .exceptions import ConvergenceWarning, warn_external
 from .machine import describe
-from .paper import DEEP_VARIANTS, EXPERIMENTS, HORIZONS, PAPER_TO_METHOD, VARIANTS, published_results
+from .paper import (DEEP_VARIANTS, EXPERIMENTS, HORIZONS, PAPER_TO_METHOD, SUBSPACE_VARIANTS, VARIANTS,
+                    published_results)
 
 __all__ = ["run"]
 
@@ -45,7 +46,7 @@ READOUTS = {"pendulum": "pendulum_readout", "tile": "tile_readout"}
 #: full scale, pendulum, 2 restarts, docs/figures/pendulum_metrics.json: joint 14,
 #: separate 11, joint_paper 9, separate_paper 8.5), so that the last jobs are short, both workers stay busy to the
 #: end and the seeds are scored meanwhile
-ORDER = ("n4sid", "naive", "joint", "separate", "joint_paper", "separate_paper")
+ORDER = ("n4sid", "n4sid_paper", "naive", "joint", "separate", "joint_paper", "separate_paper")
 #: restarts per deep model and seed. The pendulum, the README's first command, takes 2
 #: to finish in under 3 minutes on 2 cores: measured at full scale (docs/reproduction.md,
 #: "Budget"), 4 restarts double the deep models' CPU time for 0.2 FIT points of joint at
@@ -181,7 +182,7 @@ def _run(experiment, seeds, quick, out, n_restarts, max_iter, figures, n_jobs, v
     table = {
         m: {f"{c}_{part}": _summary([r["costs"][m][part][c] for r in per_seed])
             for part in ("train", "test") for c in ("V_P", "V_R")}
-        for m in DEEP_VARIANTS + ("n4sid",)
+        for m in DEEP_VARIANTS + SUBSPACE_VARIANTS
     }
     metrics = {
         "experiment": experiment,
@@ -269,7 +270,7 @@ def _score(experiment, n_frames, seed, models):
             "scored_t0": cmp.t0, "n_scored": cmp.n_scored,
             "costs": {},
         }
-        for name in DEEP_VARIANTS + ("n4sid",):
+        for name in DEEP_VARIANTS + SUBSPACE_VARIANTS:
             m = models[name]
             record["costs"][name] = {"train": costs(m, train), "test": costs(m, test)}
             if hasattr(m, "training_result_"):

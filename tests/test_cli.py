@@ -222,7 +222,7 @@ def test_reproduce_quick(tmp_path):
     assert "metrics.json" in proc.stdout
     # the file's contents: every method, horizon and cost, the settings and the paper's numbers
     assert metrics["quick"] is True and metrics["horizons"] == list(range(9))
-    assert set(metrics["fit_percent"]) == {"joint", "separate", "joint_paper", "separate_paper", "n4sid", "naive"}
+    assert set(metrics["fit_percent"]) == {"joint", "separate", "joint_paper", "separate_paper", "n4sid", "n4sid_paper", "naive"}
     for s in metrics["fit_percent"].values():
         assert len(s["median"]) == 9 and all(lo <= md <= hi <= 100 for lo, md, hi in zip(s["min"], s["median"], s["max"]))
     assert metrics["fit_percent"]["naive"]["median"][0] == 100.0

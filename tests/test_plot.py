@@ -119,8 +119,8 @@ def test_fit_vs_horizon_median_band_and_horizons(tmp_path):
         assert np.allclose(coll.get_facecolor()[0][:3], to_rgba(lines[name].get_color())[:3])
     # the paper's curves: matched by the mapping, labelled with our method names
     paper = published_fit("pendulum")
-    assert {"joint (paper)", "naive#1 (paper)", "separate (paper)", "n4sid (paper)"} <= set(lines)
-    np.testing.assert_array_equal(lines["n4sid (paper)"].get_ydata(), paper["linear_subspace_id"])
+    assert {"joint (paper)", "naive#1 (paper)", "separate (paper)", "n4sid_paper (paper)"} <= set(lines)
+    np.testing.assert_array_equal(lines["n4sid_paper (paper)"].get_ydata(), paper["linear_subspace_id"])
     assert to_rgba(lines["naive#1 (paper)"].get_color()) == to_rgba(lines["naive#1"].get_color())
     _save(fig, tmp_path, "band")
 
