@@ -21,7 +21,7 @@ import warnings
 import numpy as np
 
 from .checks import check_int
-from .data import IdData
+from .data import IdData, MultiExperiment
 from .exceptions import DataError, warn_external
 
 __all__ = ["closed_loop", "learn_to_control", "LearningResult", "Episode", "random_excitation", "square_wave_excitation", "Replay", "concatenate"]
@@ -287,7 +287,8 @@ def concatenate(records):
         ``records`` is not a sequence of IdData.
     DataError
         No records, a record without frames or inputs, or records that differ in
-        ``Ts``, frame shape or number of inputs.
+        ``Ts``, frame shape, number of inputs or signal names (as :func:`~sysid_deep.merge`
+        refuses them).
     """
     try:
         records = list(records) if not isinstance(records, IdData) else None
@@ -297,16 +298,11 @@ def concatenate(records):
         raise TypeError("records must be a sequence of IdData")
     if not records:
         raise DataError("records must hold at least one record, got none")
-    first = records[0]
     for k, r in enumerate(records):
         if not r.is_image or r.u is None:
             raise DataError(f"records[{k}] must hold frames with inputs")
-        if (r.Ts, r.frame_shape, r.nu) != (first.Ts, first.frame_shape, first.nu):
-            raise DataError(f"records[{k}] has Ts={r.Ts}, frame shape {r.frame_shape} and {r.nu} inputs; "
-                            f"records[0] has Ts={first.Ts}, {first.frame_shape} and {first.nu}")
-    Y = np.concatenate([r.frames for r in records])
-    U = np.concatenate([r.u for r in records])
-    return IdData(Y, U, records[0].Ts, name=records[0].name)
+    # merge's checks of one system, and its samples end to end: one mechanism for both
+    return MultiExperiment(records, "records").joined()
 
 
 class Episode:

@@ -874,9 +874,9 @@ def test_concatenate_lays_records_end_to_end():
     (5, TypeError, "records must be a sequence of IdData"),
     ("ab", TypeError, "records must be a sequence of IdData"),
     ([np.zeros((3, 4, 5))], TypeError, "records must be a sequence of IdData"),
-    ([_frame_record(), _frame_record(Ts=0.2)], sd.DataError, r"records\[1\] has Ts=0.2"),
-    ([_frame_record(), _frame_record(shape=(5, 4))], sd.DataError, r"records\[1\] has .* frame shape \(5, 4\)"),
-    ([_frame_record(), _frame_record(nu=2)], sd.DataError, r"records\[1\] has .* 2 inputs"),
+    ([_frame_record(), _frame_record(Ts=0.2)], sd.DataError, r"records\[1\] has sample time Ts=0.2"),
+    ([_frame_record(), _frame_record(shape=(5, 4))], sd.DataError, r"records\[1\] has frames \(5, 4\)"),
+    ([_frame_record(), _frame_record(nu=2)], sd.DataError, r"records\[1\] has nu=2 inputs"),
     ([_frame_record(nu=0)], sd.DataError, r"records\[0\] must hold frames with inputs"),
 ])
 def test_concatenate_refuses_records_that_do_not_join(records, exc, match):
