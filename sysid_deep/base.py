@@ -210,14 +210,14 @@ class DynamicModel(BaseEstimator):
         self._check_settings()
         data = self._check_records(data, "data")
         multi = isinstance(data, MultiExperiment)
-        for k, rec in enumerate(data.experiments if multi else [data]):
+        records = data.experiments if multi else [data]
+        for k, rec in enumerate(records):
             if rec.N < 2:
                 where = f"data[{k}]" if multi else "data"
                 raise DataError(f"{where} has N={rec.N} sample, too short to identify dynamics from")
         whole = data.joined() if multi else data
         # within each record: constant records at different levels vary only across the joins
-        if self._requires_varying_outputs and not any(
-                np.any(np.ptp(rec.y_stored, axis=0)) for rec in (data.experiments if multi else [data])):
+        if self._requires_varying_outputs and not any(np.any(np.ptp(rec.y_stored, axis=0)) for rec in records):
             what = ("identically zero" if not np.any(whole.y_stored)
                     else "constant over time (every sample is the same)")
             where = "every record of data" if multi else "data"
@@ -236,7 +236,7 @@ class DynamicModel(BaseEstimator):
             val_records = validation_data.experiments if val_multi else [validation_data]
             for k, rec in enumerate(val_records):
                 self._check_compatible(rec, f"validation_data[{k}]" if val_multi else "validation_data")
-            if any(_same_record(a, b) for a in (data.experiments if multi else [data]) for b in val_records):
+            if any(_same_record(a, b) for a in records for b in val_records):
                 warn_external(
                     "validation_data is the training data: early stopping and the choice among restarts "
                     "then follow the training cost; validate on an independent record (another seed "

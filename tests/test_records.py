@@ -292,9 +292,11 @@ def test_records_each_constant_are_refused(method):
 
 @pytest.mark.filterwarnings("ignore::sysid_deep.ConvergenceWarning")  # a 2-iteration budget on purpose
 def test_a_short_record_shortening_the_windows_is_said(pend):
-    with pytest.warns(RuntimeWarning, match=r"subsequence_length=30 is longer than data\[1\] \(25 samples\)"):
+    with pytest.warns(RuntimeWarning, match=r"subsequence_length=30 is longer than data\[1\] \(25 samples\)") as seen:
         sd.identify([pend[0], pend[1][:25]], order=2, max_iter=2, random_state=0, verbose=0,
                     pca_components=10, subsequence_length=30, n_subsequences=4)
+    said = [str(w.message) for w in seen if "subsequence_length" in str(w.message)]
+    assert said and "every window is 25 samples long" in said[0]
 
 
 @pytest.mark.filterwarnings("ignore:the estimated A was unstable:RuntimeWarning")  # not what is tested
