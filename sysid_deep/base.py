@@ -30,6 +30,7 @@ after ``_fit_features`` and applied in :meth:`DynamicModel.predict`, the same fo
 every model that has the setting.
 """
 
+import copy
 import numbers
 
 import numpy as np
@@ -322,7 +323,9 @@ class DynamicModel(BaseEstimator):
         -------
         ndarray, shape ``data.y.shape``
             The predicted outputs (frames for image data); rows
-            ``t < first_defined(horizon)`` are NaN.
+            ``t < first_defined(horizon)`` are NaN. For a model with
+            ``output_disturbance="persistent"`` the correction is included at horizons
+            1 to 10; :meth:`without_disturbance` gives the model without it.
 
         Raises
         ------
@@ -338,6 +341,51 @@ class DynamicModel(BaseEstimator):
         horizon = check_horizon(horizon)
         data = self._check_prediction_data(data, [horizon])
         return next(self._predictions(data, [horizon]))
+
+    def without_disturbance(self):
+        """The model without its output disturbance correction: the same fit, ``output_disturbance=None``.
+
+        The correction is fitted after training and training does not see it, so the
+        copy is the model that ``fit`` with ``output_disturbance=None`` would have
+        given (bit for bit), without training again. Its :meth:`predict` gives the
+        model's own predictions, and everything built on it follows: ``compare``,
+        ``costs`` and ``plot.compare`` score them (pass both models to set the
+        corrected and uncorrected predictions side by side), and it saves and loads as
+        a model without the correction. A model without the correction (or without
+        the setting, as the naive predictor) gives an equal copy.
+
+        Returns
+        -------
+        DynamicModel
+            A shallow copy with ``output_disturbance=None`` and ``disturbance_coef_``
+            None; it shares the fitted arrays with this model (read them, do not change
+            them in place), which is left as it was.
+
+        Raises
+        ------
+        NotFittedError
+            The model is not fitted.
+
+        See Also
+        --------
+        predict : Adds the correction at horizons 1 to 10 when the model has it.
+
+        Examples
+        --------
+        >>> import sysid_deep as sd
+        >>> data = sd.experiments.pendulum(n_frames=200, seed=0)
+        >>> model = sd.identify(data, "n4sid", order=2)
+        >>> res = sd.compare(data, model, model.without_disturbance(),
+        ...                  names=["corrected", "plain"], horizons=[0, 1, 5])
+        >>> bool(res.fit["corrected"][0] == res.fit["plain"][0])  # the reconstruction is not corrected
+        True
+        """
+        check_is_fitted(self)
+        plain = copy.copy(self)
+        if self.output_disturbance is not None:  # the naive predictor has no such setting
+            plain.output_disturbance = None
+        plain.disturbance_coef_ = None
+        return plain
 
     def _check_prediction_data(self, data, horizons, name="data"):
         """``data`` checked against the training data and long enough for every horizon (ints >= 0)."""

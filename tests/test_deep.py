@@ -1,6 +1,5 @@
 """The deep dynamical model: graphs, gradients, pre-training, prediction, persistence."""
 
-import copy
 import warnings
 
 import casadi as ca
@@ -169,9 +168,7 @@ def test_simulation_equals_long_prediction(small_deep, bar_data):
 
 def _uncorrected(model):
     """The model without its output disturbance coefficients: the networks' own predictions."""
-    plain = copy.copy(model)
-    plain.disturbance_coef_ = None
-    return plain
+    return model.without_disturbance()
 
 
 def test_casadi_functions_match_predictions(small_deep, bar_data):

@@ -224,3 +224,56 @@ def test_compare_computes_the_residual_once_and_agrees_with_predict(pair, bar_da
 def test_n4sid_bad_value_is_named(bar_data):
     with pytest.raises(ValueError, match="output_disturbance"):
         sd.N4SID(order=2, output_disturbance=True).fit(bar_data[0])
+
+
+# -- without_disturbance: the model's own predictions, through the public API --------------
+
+def _hack(model):
+    """How tests and scripts reached the uncorrected predictions before: the coefficients removed by hand."""
+    import copy
+
+    plain = copy.copy(model)
+    plain.disturbance_coef_ = None
+    return plain
+
+
+def test_without_disturbance_is_the_model_fitted_without_it(pair, bar_data, tmp_path):
+    # training does not see the setting, so the copy is the plain fit bit for bit: its
+    # settings, every fitted array and every prediction, compare and costs included
+    plain, model = pair
+    train, val = bar_data
+    coef = model.disturbance_coef_.copy()
+    got, hack = model.without_disturbance(), _hack(model)
+    assert got.get_params() == plain.get_params() and got.disturbance_coef_ is None
+    arrays, plain_arrays = got._get_state()[0], plain._get_state()[0]
+    assert arrays.keys() == plain_arrays.keys()
+    assert all(np.array_equal(arrays[k], plain_arrays[k]) for k in arrays)
+    for p in range(DISTURBANCE_HORIZONS + 2):
+        P = got.predict(val, p)
+        assert np.array_equal(P, hack.predict(val, p), equal_nan=True)
+        assert np.array_equal(P, plain.predict(val, p), equal_nan=True)
+    assert sd.costs(got, train) == sd.costs(hack, train) == sd.costs(plain, train)
+    res = sd.compare(val, model, got, hack, names=["corrected", "plain", "hack"])
+    assert np.array_equal(res.fit["plain"], res.fit["hack"])
+    assert res.fit["plain"][0] == res.fit["corrected"][0] and res.fit["plain"][1] != res.fit["corrected"][1]
+    # the model it came from keeps its correction; the copy saves as a model without one
+    assert model.output_disturbance == "persistent" and np.array_equal(model.disturbance_coef_, coef)
+    back = sd.load(got.save(tmp_path / "plain.npz"))
+    assert back.output_disturbance is None and back.disturbance_coef_ is None
+    assert np.array_equal(back.predict(val, 1), plain.predict(val, 1), equal_nan=True)
+
+
+def test_without_disturbance_leaves_models_without_the_correction_as_they_are(pair, bar_data):
+    plain, _ = pair
+    train, val = bar_data
+    naive = sd.identify(train, "naive")
+    for model in (plain, naive):
+        got = model.without_disturbance()
+        assert got is not model and got.get_params() == model.get_params()
+        assert np.array_equal(got.predict(val, 1), model.predict(val, 1), equal_nan=True)
+    assert "output_disturbance" not in naive.without_disturbance().get_params()
+
+
+def test_without_disturbance_before_fit():
+    with pytest.raises(sd.NotFittedError):
+        sd.N4SID().without_disturbance()

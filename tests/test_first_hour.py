@@ -1,7 +1,6 @@
 """What a new user meets in the first hour with their own video: each test is a
 friction point found by trying the package as a student would (docs/design.md)."""
 
-import copy
 import warnings
 
 import numpy as np
@@ -187,8 +186,7 @@ def test_warnings_from_joblib_workers_point_at_the_users_line():
 def test_simulate_continues_the_record_it_starts_from(method, small_deep):
     _, data = small_deep
     if method == "joint":
-        model = copy.copy(small_deep[0])
-        model.disturbance_coef_ = None  # the model's own one-step prediction, as without the correction
+        model = small_deep[0].without_disturbance()  # the model's own one-step prediction
     else:
         model = sd.identify(data, method, **({"order": 2, "pca_components": 4, "output_disturbance": None}
                                              if method == "n4sid" else {}))

@@ -21,7 +21,6 @@ Usage::
 """
 
 import argparse
-import copy
 import json
 import os
 import time
@@ -57,8 +56,7 @@ def measure(experiment, seed, quick, max_iter=None, n_restarts=None):
                 warnings.simplefilter("ignore", RuntimeWarning)  # N4SID's stability re-estimation
                 model = sd.identify(train, method, **extra, output_disturbance="persistent")
         times[label] = time.perf_counter() - t
-        plain = copy.copy(model)
-        plain.disturbance_coef_ = None
+        plain = model.without_disturbance()
         models[label], models[f"{label} persistent"] = plain, model
         coef[label] = model.disturbance_coef_.tolist()
     models["naive"] = sd.identify(train, "naive")

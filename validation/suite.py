@@ -364,8 +364,6 @@ def run_disturbance(systems, seeds, quick, cache):
     comparison). The deep models are kept in the cache's ``models`` folder, so a rerun
     (or the study of another horizon) does not train them again.
     """
-    import copy
-
     methods = _methods(quick)
 
     def compute(name, seed):
@@ -377,8 +375,7 @@ def run_disturbance(systems, seeds, quick, cache):
             models[corrected], times[corrected] = _fit(
                 corrected, (method, {**opts, "output_disturbance": "persistent"}, with_val), train, val, seed,
                 models=(os.path.join(cache, "models"), f"{name}_{seed}") if method == "joint" else None)
-            plain = models[label] = copy.copy(models[corrected])
-            plain.disturbance_coef_ = None
+            models[label] = models[corrected].without_disturbance()
             coef[label] = models[corrected].disturbance_coef_.tolist()
             t = time.perf_counter()
             models[corrected]._disturbance_coefficients(train)  # again, to time it apart from training
@@ -430,8 +427,6 @@ def run_fixes(systems, seeds, quick, cache):
     test record: what ``select`` over that grid gives a user with validation data, read
     from the same deterministic fits (no refit).
     """
-    import copy
-
     from sysid_deep.selection import choose
 
     methods = _methods(quick)
@@ -446,8 +441,7 @@ def run_fixes(systems, seeds, quick, cache):
                 models=(os.path.join(cache, "models"), f"{name}_{seed}"))
         n4 = _fit("n4sid persistent", ("n4sid", {"output_disturbance": "persistent"}, False), train, val, seed)
         models["n4sid persistent"], times["n4sid persistent"] = n4
-        models["n4sid"] = copy.copy(n4[0])
-        models["n4sid"].disturbance_coef_ = None
+        models["n4sid"] = n4[0].without_disturbance()
         models["naive"] = _fit("naive", methods["naive"], train, val, seed)[0]
         blend, coef = {}, {}
         t0 = max(m.first_defined(p) for m in models.values() for p in HORIZONS)
