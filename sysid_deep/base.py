@@ -38,7 +38,7 @@ from sklearn.base import BaseEstimator
 from sklearn.utils.validation import check_is_fitted
 
 from .checks import check_choice, check_horizon, check_int, numbered_labels
-from .data import IdData, MultiExperiment, as_float_array, as_record, as_records
+from .data import IdData, MultiExperiment, as_float_array, as_record, as_records, check_same_system
 from .exceptions import DataError, DataWarning, warn_external
 from .preprocessing import PixelPCA, auto_pca
 
@@ -627,23 +627,10 @@ class DynamicModel(BaseEstimator):
         return self.pca_.inverse_transform(X) if self.pca_ is not None else np.asarray(X, dtype=float)
 
     def _check_compatible(self, data, name):
+        """``data`` as one record of the system the model was identified on (:func:`~sysid_deep.data.check_same_system`)."""
         data = as_record(data, name)
-        if data.ny != self.n_outputs_ or data.frame_shape != self.frame_shape_:
-            what = f"frames {self.frame_shape_}" if self.frame_shape_ else f"{self.n_outputs_} outputs"
-            got = f"frames {data.frame_shape}" if data.frame_shape else f"{data.ny} outputs"
-            raise DataError(f"{name} must have {what} like the training data, got {got}")
-        if data.nu != self.n_inputs_:
-            if self.n_inputs_ and not data.nu:
-                raise DataError(f"{name} has no inputs, but the model was fitted with nu={self.n_inputs_}")
-            if data.nu and not self.n_inputs_:
-                raise DataError(f"{name} has inputs (nu={data.nu}), but the model was fitted without inputs")
-            raise DataError(f"{name} must have nu={self.n_inputs_} inputs like the training data, got {data.nu}")
-        if not np.isclose(data.Ts, self.Ts_, rtol=1e-9, atol=0.0):
-            raise DataError(
-                f"{name} has sample time Ts={data.Ts:g} s, the model was identified at Ts={self.Ts_:g} s: "
-                "a discrete-time model predicts one step of its own Ts; resample the data or identify "
-                "a model at this Ts"
-            )
+        check_same_system(data, name, "the model's training data", self.n_outputs_, self.frame_shape_,
+                          self.n_inputs_, self.Ts_)
         return data
 
 

@@ -20,8 +20,8 @@ import numpy as np
 from .checks import check_path, check_real_array, check_save_path
 from .exceptions import DataError, DataWarning, warn_external
 
-__all__ = ["IdData", "MultiExperiment", "merge", "as_record", "as_records", "as_float_array", "npz_kind", "read_npz",
-           "write_npz_atomic"]
+__all__ = ["IdData", "MultiExperiment", "merge", "as_record", "as_records", "check_same_system", "as_float_array",
+           "npz_kind", "read_npz", "write_npz_atomic"]
 
 
 def as_float_array(x, name, ndim=None, allow_none=False):
@@ -935,18 +935,45 @@ class MultiExperiment:
         return f"MultiExperiment(Ne={self.Ne}, N={list(self.lengths)}, {out}, nu={first.nu}, Ts={first.Ts:g})"
 
 
+def check_same_system(data, name, ref_name, ny, frame_shape, nu, Ts):
+    """Refuse data of another system than a reference: output shape, inputs, sample time.
+
+    The one check of both places that need it: :class:`MultiExperiment` (every record
+    against the first) and a model given data (against its training data); the
+    message names both and what each has.
+
+    Parameters
+    ----------
+    data : IdData
+        The data checked.
+    name : str
+        Its name in the message (``"validation_data"``, ``"records[1]"``).
+    ref_name : str
+        The reference's name in the message (``"records[0]"``, ``"the model's training data"``).
+    ny, frame_shape, nu, Ts
+        The reference's outputs, frame shape (None for signals), inputs and sample time.
+
+    Raises
+    ------
+    DataError
+        ``data`` differs from the reference in one of them.
+    """
+    if data.ny != ny or data.frame_shape != frame_shape:
+        outputs = lambda n, shape: f"frames {shape}" if shape else f"{n} outputs"  # noqa: E731
+        raise DataError(f"{name} has {outputs(data.ny, data.frame_shape)}, {ref_name} has "
+                        f"{outputs(ny, frame_shape)}: data of one system have the same outputs")
+    if data.nu != nu:
+        inputs = lambda n: f"nu={n} inputs" if n else "no inputs"  # noqa: E731
+        raise DataError(f"{name} has {inputs(data.nu)}, {ref_name} has {inputs(nu)}: data of one system "
+                        "have the same inputs")
+    if not np.isclose(data.Ts, Ts, rtol=1e-9, atol=0.0):
+        raise DataError(f"{name} has sample time Ts={data.Ts:g} s, {ref_name} has Ts={Ts:g} s: a "
+                        f"discrete-time model steps by its own Ts; resample {name} to Ts={Ts:g} s")
+
+
 def _check_same_system(rec, first, name, first_name):
-    """Refuse a record that is not of the same system as the first (shape, inputs, Ts, names)."""
-    if rec.ny != first.ny or rec.frame_shape != first.frame_shape:
-        what = lambda d: f"frames {d.frame_shape}" if d.frame_shape else f"{d.ny} outputs"  # noqa: E731
-        raise DataError(f"{name} has {what(rec)}, {first_name} has {what(first)}: every record must "
-                        "have the outputs of the first")
-    if rec.nu != first.nu:
-        raise DataError(f"{name} has nu={rec.nu} inputs, {first_name} has nu={first.nu}: every record "
-                        "must have the inputs of the first")
-    if not np.isclose(rec.Ts, first.Ts, rtol=1e-9, atol=0.0):
-        raise DataError(f"{name} has sample time Ts={rec.Ts:g} s, {first_name} has Ts={first.Ts:g} s: every "
-                        "record must have the same sample time (resample it first)")
+    """Refuse a record that is not of the same system as the first (:func:`check_same_system`, and names)."""
+    check_same_system(rec, name, first_name, first.ny, first.frame_shape, first.nu, first.Ts)
     if rec.y_names != first.y_names or tuple(rec.u_names) != tuple(first.u_names):
         raise DataError(f"{name} names its signals {rec.y_names or ()} / {tuple(rec.u_names)}, {first_name} "
                         f"{first.y_names or ()} / {tuple(first.u_names)}: every record must name its signals "

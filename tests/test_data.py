@@ -182,7 +182,8 @@ def naive():
     ids=["predict", "compare", "simulate", "identify validation_data"],
 )
 def test_other_sample_time_refused(naive, call):
-    with pytest.raises(DataError, match=r"has sample time Ts=0.05 s, the model was identified at Ts=0.1 s"):
+    with pytest.raises(DataError, match=r"has sample time Ts=0.05 s, the model's training data has Ts=0.1 s: a "
+                       r"discrete-time model steps by its own Ts; resample (data|initial|validation_data) to Ts=0.1 s"):
         call(naive, _signals(Ts=0.05, seed=1))
 
 

@@ -98,7 +98,7 @@ def _sig(N=30, ny=2, nu=1, Ts=1.0, **kw):
     ((_sig(), np.zeros((30, 2))), TypeError, r"records\[1\] must be a sysid_deep.IdData, got ndarray"),
     ((_sig(), _sig(ny=3)), sd.DataError, r"records\[1\] has 3 outputs, records\[0\] has 2 outputs"),
     ((_sig(), _sig(nu=2)), sd.DataError, r"records\[1\] has nu=2 inputs, records\[0\] has nu=1"),
-    ((_sig(), _sig(nu=0)), sd.DataError, r"records\[1\] has nu=0 inputs"),
+    ((_sig(), _sig(nu=0)), sd.DataError, r"records\[1\] has no inputs, records\[0\] has nu=1 inputs: data of one system have the same inputs"),
     ((_sig(), _sig(Ts=0.5)), sd.DataError, r"records\[1\] has sample time Ts=0.5 s, records\[0\] has Ts=1 s"),
     ((_sig(), _sig(u_names=["torque"])), sd.DataError, r"records\[1\] names its signals"),
     ((_sig(), sd.IdData(np.zeros((30, 2, 1)), np.ones(30), Ts=1.0)), sd.DataError,
@@ -107,6 +107,21 @@ def _sig(N=30, ny=2, nu=1, Ts=1.0, **kw):
 def test_merge_refuses_records_of_another_system(records, error, match):
     with pytest.raises(error, match=match):
         sd.merge(*records)
+
+
+@pytest.mark.parametrize("other", [_sig(ny=3), _sig(nu=2), _sig(nu=0), _sig(Ts=0.5),
+                                   sd.IdData(np.zeros((30, 2, 1)), np.ones(30), Ts=1.0)],
+                         ids=["outputs", "inputs", "no inputs", "Ts", "frames"])
+def test_records_and_models_refuse_another_system_in_one_wording(other):
+    # one check (data.check_same_system): merge's record against the first, and a model's
+    # data against its training data, each named, with what each has
+    first = _sig()
+    with pytest.raises(sd.DataError) as merged:
+        sd.merge(first, other)
+    with pytest.raises(sd.DataError) as predicted:
+        sd.predict(sd.identify(first, "naive"), other, 1)
+    expected = str(merged.value).replace("records[1]", "data").replace("records[0]", "the model's training data")
+    assert str(predicted.value) == expected
 
 
 @pytest.mark.parametrize("k, error, match", [
