@@ -206,8 +206,8 @@ def read_npz(path, what="data", error=DataError, not_npz=None):
     error : type, default DataError
         The exception raised for a file that is not a readable archive.
     not_npz : str, optional
-        The message for an existing file that is not a zip archive (default: says
-        so, naming ``what``).
+        The message for an existing file that is not a zip archive, ``{path}`` in it
+        replaced by the path (default: says so, naming ``what``).
 
     Returns
     -------
@@ -239,7 +239,8 @@ def read_npz(path, what="data", error=DataError, not_npz=None):
     with file:
         if not zipfile.is_zipfile(file):
             # np.load would try it as a pickle and suggest allow_pickle=True: never the fix
-            raise error(not_npz or f"{path} is not a sysid_deep {what} file (not an .npz archive, or truncated)")
+            raise error(not_npz.format(path=path) if not_npz
+                        else f"{path} is not a sysid_deep {what} file (not an .npz archive, or truncated)")
         file.seek(0)
         try:
             with np.load(file, allow_pickle=False) as f:
@@ -684,12 +685,11 @@ class IdData:
         DataError
             The file has no array ``y`` or cannot be read.
         """
-        path = check_path(path)
         arrays = read_npz(path, "data", DataError, not_npz=(
-            f"{path} is not a .npz data file (written by IdData.save or "
+            "{path} is not a .npz data file (written by IdData.save or "
             "sysid-deep simulate); read videos and images with sysid_deep.sources (from_video, "
             "from_image_folder, from_frames) and save the IdData they return"))
-        return cls.from_npz(arrays, path)
+        return cls.from_npz(arrays, os.fsdecode(os.fspath(path)))  # checked by read_npz
 
     @classmethod
     def from_npz(cls, arrays, path="the arrays"):

@@ -88,6 +88,23 @@ def test_load_not_data(tmp_path):
         IdData.load(tmp_path / "bad.npz")
 
 
+def test_load_checks_its_path_once(tmp_path, monkeypatch):
+    # by the one reader (read_npz); the file's name still reaches the messages, as a str
+    import sysid_deep.data as data_module
+
+    calls = []
+    check = data_module.check_path
+    monkeypatch.setattr(data_module, "check_path", lambda *a, **k: (calls.append(a), check(*a, **k))[1])
+    d = IdData(np.zeros((4, 2)), Ts=0.5)
+    back = IdData.load(d.save(tmp_path / "d.npz"))
+    assert len(calls) == 1 and np.array_equal(back.y, d.y)
+    np.savez(tmp_path / "x.npz", z=np.zeros(3))
+    with pytest.raises(DataError, match=r"^/.*x\.npz holds no array 'y'"):
+        IdData.load(os.fsencode(tmp_path / "x.npz"))  # a bytes path, named as text
+    with pytest.raises(TypeError, match="path must be a str or os.PathLike file name, got int"):
+        IdData.load(3)
+
+
 # -- the checks a newcomer's data meet ------------------------------------------------
 
 FRAMES = np.linspace(0.0, 1.0, 5 * 4 * 3).reshape(5, 4, 3)
