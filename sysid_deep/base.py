@@ -38,7 +38,8 @@ from sklearn.base import BaseEstimator
 from sklearn.utils.validation import check_is_fitted
 
 from .checks import check_choice, check_horizon, check_int, numbered_labels
-from .data import IdData, MultiExperiment, as_float_array, as_record, as_records, check_same_system
+from .data import (IdData, MultiExperiment, as_float_array, as_record, as_records, check_same_system,
+                   transposed_hint)
 from .exceptions import DataError, DataWarning, warn_external
 from .preprocessing import PixelPCA, auto_pca
 
@@ -478,7 +479,8 @@ class DynamicModel(BaseEstimator):
             if U.ndim == 1:
                 U = U[:, None]
             if U.shape[1] != self.n_inputs_:
-                raise DataError(f"u must have {self.n_inputs_} columns (nu of the training data), got {U.shape[1]}")
+                raise DataError(f"u must have shape (M, nu) with nu={self.n_inputs_} columns (the training data's), "
+                                f"got shape {np.shape(u)}{transposed_hint('u', U.shape, cols=self.n_inputs_)}")
             M = U.shape[0]
         else:
             if u is None or isinstance(u, bool):

@@ -20,8 +20,8 @@ import numpy as np
 from .checks import check_path, check_real_array, check_save_path
 from .exceptions import DataError, DataWarning, warn_external
 
-__all__ = ["IdData", "MultiExperiment", "merge", "as_record", "as_records", "check_same_system", "as_float_array",
-           "npz_kind", "read_npz", "write_npz_atomic"]
+__all__ = ["IdData", "MultiExperiment", "merge", "as_record", "as_records", "check_same_system", "transposed_hint",
+           "as_float_array", "npz_kind", "read_npz", "write_npz_atomic"]
 
 
 def as_float_array(x, name, ndim=None, allow_none=False):
@@ -145,6 +145,31 @@ def _check_frame_range(y):
         "slightly); they are used as given: clip them with np.clip(y, 0, 1) to silence this",
         DataWarning,
     )
+
+
+def transposed_hint(name, shape, rows=None, cols=None):
+    """The hint for a 2-D array given the other way round: it fits transposed.
+
+    Parameters
+    ----------
+    name : str
+        The argument, as the user wrote it (``"u"``).
+    shape : tuple of int
+        Its shape as given.
+    rows, cols : int, optional
+        The rows (samples) and columns (channels) it should have; None for any.
+
+    Returns
+    -------
+    str
+        ``"; ... pass u.T ..."`` when ``shape`` is 2-D, not square, and its transpose
+        has ``rows`` rows and ``cols`` columns; else ``""``.
+    """
+    if len(shape) != 2 or shape[0] == shape[1]:
+        return ""
+    if (rows is None or shape[1] == rows) and (cols is None or shape[0] == cols):
+        return f"; {name} looks transposed: pass {name}.T, of shape {(shape[1], shape[0])} (arrays are time first)"
+    return ""
 
 
 def _check_layout(y, u):
@@ -417,6 +442,7 @@ class IdData:
             raise DataError("y must have at least one output channel, got shape (N, 0)")
         u = as_float_array(u, "u", ndim=(1, 2), allow_none=True)
         if u is not None:
+            given = u.shape
             if u.ndim == 1:
                 u = u[:, None]
             if u.shape[1] == 0:
@@ -424,8 +450,8 @@ class IdData:
             elif u.shape[0] != y.shape[0]:
                 _check_layout(y, u)
                 raise DataError(
-                    f"u must have as many samples as y: y has N={y.shape[0]}, "
-                    f"u has {u.shape[0]} (arrays are time first, (N, nu))"
+                    f"u must have shape (N, nu) with N={y.shape[0]}, one row per sample of y, got shape "
+                    f"{given}{transposed_hint('u', given, rows=y.shape[0])}"
                 )
         if check_frames and y.ndim == 3:
             _check_layout(y, u)

@@ -41,7 +41,7 @@ import warnings
 
 import numpy as np
 
-from .data import IdData, integer_scale
+from .data import IdData, integer_scale, transposed_hint
 from .exceptions import DataError, DataWarning, warn_external
 
 __all__ = ["from_frames", "from_image_folder", "from_video", "from_gymnasium", "to_gray", "resize_frames",
@@ -174,8 +174,8 @@ def _check_u(u, N, name="u", cut=False):
         raise DataError(f"{name} must have shape (N,) or (N, nu), got shape {U.shape}")
     if U.shape[0] != N and not (cut and U.shape[0] > N):
         raise DataError(
-            f"{name} has {U.shape[0]} samples but there are {N} frames: give one input "
-            "sample per frame (time first, (N, nu))"
+            f"{name} must have shape (N, nu) with N={N}, one row per frame, got shape "
+            f"{np.shape(u)}{transposed_hint(name, np.shape(u), rows=N)}"
         )
     return U[:N]
 

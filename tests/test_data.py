@@ -53,7 +53,7 @@ def test_save_load_roundtrip(tmp_path):
 @pytest.mark.parametrize(
     "kwargs, exc, match",
     [
-        ({"y": np.zeros((5, 2)), "u": np.zeros((4, 1))}, DataError, "u must have as many samples"),
+        ({"y": np.zeros((5, 2)), "u": np.zeros((4, 1))}, DataError, r"u must have shape \(N, nu\) with N=5"),
         ({"y": np.array([[np.nan], [1.0]])}, DataError, "y contains 1 NaN or inf"),
         ({"y": np.zeros((3, 1)), "u": np.array([1.0, np.inf, 0.0])}, DataError, "u contains 1 NaN"),
         ({"y": np.zeros((2, 2, 2, 2))}, DataError, "y must have 1 or 2 or 3 dimensions"),

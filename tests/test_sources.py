@@ -127,7 +127,10 @@ def test_from_frames_does_not_alias_or_modify_input():
         (dict(frames="abc", u=None, Ts=1.0), TypeError, "frames"),
         (dict(frames=np.zeros((4, 4)), u=None, Ts=1.0), ValueError, "frames"),
         (dict(frames=np.zeros((2, 4, 4, 5)), u=None, Ts=1.0), ValueError, "channels"),
-        (dict(frames=np.zeros((3, 4, 4)), u=np.zeros(4), Ts=1.0), ValueError, "u has 4 samples"),
+        (dict(frames=np.zeros((3, 4, 4)), u=np.zeros(4), Ts=1.0), ValueError,
+         r"u must have shape \(N, nu\) with N=3, one row per frame, got shape \(4,\)$"),
+        (dict(frames=np.zeros((3, 4, 4)), u=np.zeros((2, 3)), Ts=1.0), ValueError,
+         r"got shape \(2, 3\); u looks transposed: pass u.T, of shape \(3, 2\)"),
         (dict(frames=np.zeros((3, 4, 4)), u="u.csv", Ts=1.0), TypeError, "u must be an array"),
         (dict(frames=np.zeros((3, 4, 4)), u=None, Ts=None), TypeError, "Ts"),
         (dict(frames=np.zeros((3, 4, 4)), u=None, Ts=-1.0), ValueError, "Ts"),
@@ -209,7 +212,7 @@ def test_from_image_folder_errors(tmp_path):
     with pytest.raises(ValueError, match="same size"):
         sources.from_image_folder(tmp_path, Ts=1.0, size=None)
     assert sources.from_image_folder(tmp_path, Ts=1.0, size=(4, 4)).N == 2  # resizing reconciles
-    with pytest.raises(ValueError, match="u has 3 samples"):
+    with pytest.raises(ValueError, match=r"u must have shape \(N, nu\) with N=2, one row per frame, got shape \(3,\)"):
         sources.from_image_folder(tmp_path, u=np.zeros(3), Ts=1.0)
     (tmp_path / "f2.png").write_bytes(b"not a png")
     with pytest.raises(ValueError, match="cannot read image"):
@@ -281,7 +284,7 @@ def test_from_video_max_frames_cuts_u_and_ts_override(tmp_path):
     _write_gif(path, n=8)
     d = sources.from_video(path, u=np.arange(8.0), Ts=0.02, max_frames=3, size=(8, 8))
     assert d.N == 3 and np.array_equal(d.u.ravel(), [0, 1, 2]) and d.Ts == 0.02
-    with pytest.raises(ValueError, match="u has 5 samples"):
+    with pytest.raises(ValueError, match=r"u must have shape \(N, nu\) with N=8, one row per frame, got shape \(5,\)"):
         sources.from_video(path, u=np.arange(5.0))
 
 
@@ -412,7 +415,7 @@ def test_from_gymnasium_policy_callable_and_actions():
     d2 = sources.from_gymnasium(FakeEnv(), policy=acts, n_steps=3, size=None)
     assert np.allclose(d2.u.ravel(), acts)
     assert np.allclose(d2.frames[:, 0, 0] * 255, [100, 110, 100])
-    with pytest.raises(ValueError, match="policy has 2 samples"):
+    with pytest.raises(ValueError, match=r"policy must have shape \(N, nu\) with N=3, one row per frame, got shape \(2,\)"):
         sources.from_gymnasium(FakeEnv(), policy=acts[:2], n_steps=3)
 
 
