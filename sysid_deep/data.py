@@ -172,6 +172,20 @@ def transposed_hint(name, shape, rows=None, cols=None):
     return ""
 
 
+def _check_no_channels(y):
+    """Refuse frames with a channel axis, ``(N, H, W, C)``, saying how to make them gray."""
+    shape = np.shape(y) if isinstance(y, np.ndarray) else ()
+    if len(shape) != 4 or shape[-1] not in (1, 3, 4):
+        return  # as_float_array names the shape
+    if shape[-1] == 1:
+        hint = "one channel: pass y[..., 0], the (N, H, W) gray frames"
+    else:
+        hint = (f"colour frames ({'RGB' if shape[-1] == 3 else 'RGBA'}) go in through "
+                "sysid_deep.sources.from_frames(y, u, Ts), which makes them gray (luma weights, as "
+                "MATLAB's rgb2gray), scales them to [0, 1] and returns the IdData (crop= and size= too)")
+    raise DataError(f"y must be gray frames (N, H, W) or signals (N, ny), got shape {shape}: {hint}")
+
+
 def _check_layout(y, u):
     """Catch frames given as (H, W, N) where the inputs or the shape make it plain."""
     if y.ndim != 3:
@@ -383,7 +397,9 @@ class IdData:
     DataError
         Shapes that do not fit together, non-finite values, frames far outside [0, 1]
         (the range found is named), signed integer frames outside [0, 255], inputs whose length matches the last axis of
-        ``y`` (frames stored as ``(H, W, N)``).
+        ``y`` (frames stored as ``(H, W, N)``), frames with a channel axis ``(N, H, W, C)``
+        (colour frames go in through :func:`sysid_deep.sources.from_frames`, which makes
+        them gray).
     TypeError
         Non-numeric arrays, a missing ``Ts`` for frames.
 
@@ -429,6 +445,7 @@ class IdData:
         return data
 
     def _setup(self, y, u, Ts, y_names, u_names, name, check_frames, check_range):
+        _check_no_channels(y)
         y, self._int_range = _integer_frames(y)
         if self._int_range is None:
             y = as_float_array(y, "y", ndim=(1, 2, 3))

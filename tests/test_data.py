@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 import sysid_deep as sd
+import sysid_deep.sources  # noqa: F401 (sd.sources)
 from sysid_deep import DataError, IdData
 
 
@@ -69,6 +70,20 @@ def test_save_load_roundtrip(tmp_path):
 def test_bad_data(kwargs, exc, match):
     with pytest.raises(exc, match=match):
         IdData(**kwargs)
+
+
+@pytest.mark.parametrize("channels", [3, 4])
+def test_colour_frames_are_pointed_to_the_gray_pipeline(channels):
+    rgb = np.random.default_rng(0).integers(0, 256, (5, 4, 4, channels)).astype(np.uint8)
+    with pytest.raises(DataError, match=r"y must be gray frames \(N, H, W\) or signals \(N, ny\), got shape "
+                       r"\(5, 4, 4, %d\): colour frames .* sysid_deep.sources.from_frames\(y, u, Ts\)" % channels):
+        IdData(rgb, np.zeros(5), Ts=0.1)
+    # what the message suggests works
+    d = sd.sources.from_frames(rgb, np.zeros(5), Ts=0.1)
+    assert d.frame_shape == (4, 4) and d.N == 5
+    with pytest.raises(DataError, match=r"got shape \(5, 4, 4, 1\): one channel: pass y\[\.\.\., 0\]"):
+        IdData(rgb[..., :1], Ts=0.1)
+    assert IdData(rgb[..., 0], Ts=0.1).frame_shape == (4, 4)
 
 
 def test_bad_split():
