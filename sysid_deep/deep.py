@@ -410,7 +410,7 @@ class DeepDynamicalModel(DynamicModel):
         _, self.params_, self.stage_results_ = best
         self.training_result_ = self.stage_results_[-1]
         self.restart_scores_ = np.array(scores)
-        _warn_once(all_results, self.max_iter)
+        _warn_once(all_results, self.max_iter, validated=X_val is not None)
         terms = CostGraph(net, X, Us, residual, self.n_outputs_, "joint", lengths=lengths).evaluator("terms")
         vp, vr = terms(self.params_)
         self.V_P_, self.V_R_ = float(vp.ravel()[0]), float(vr.ravel()[0])
@@ -856,9 +856,10 @@ def _join_rounds(rounds, free, w, fun, vcost, stopped, exhausted, max_iter, plat
     )
 
 
-def _warn_once(results, max_iter):
+def _warn_once(results, max_iter, validated):
     """One ConvergenceWarning, at the caller's line, for every training run of a fit that
-    ended short of convergence (restarts times stages would otherwise warn up to 8 times)."""
+    ended short of convergence (restarts times stages would otherwise warn up to 8 times);
+    ``validated``: the fit had validation data, and kept the parameters best on it."""
     bad = [r for r in results if r.warnings]
     if not bad:
         return
@@ -866,5 +867,7 @@ def _warn_once(results, max_iter):
     more = f" ({len(bad)} of {len(results)} training runs; the first: {first})" if len(results) > 1 else f": {first}"
     hint = (f"; raise max_iter (now {max_iter}) to train longer" if any(r.nit >= max_iter for r in bad) else "")
     warn_external(ConvergenceWarning(
-        f"training ended before converging{more}; the parameters best on validation data (or the "
-        f"last ones without it) are kept{hint}", bad[0].status))
+        f"training ended before converging{more}; "
+        + ("the parameters best on the validation data are kept" if validated else
+           "the parameters it ended at are kept (with validation_data, the ones best on it would be)")
+        + hint, bad[0].status))

@@ -210,6 +210,21 @@ def test_determinism(bar_data):
     assert not np.array_equal(a.params_, c.params_)
 
 
+@pytest.mark.parametrize("validated", [True, False], ids=["with validation data", "without"])
+def test_convergence_warning_says_which_parameters_were_kept(bar_data, validated):
+    # the best on the validation data when there are some, else the last ones: never both
+    train, val = bar_data
+    kw = dict(pca_components=6, hidden=(4,), narx_hidden=(3,), max_iter=5, random_state=0, verbose=0)
+    with pytest.warns(sd.ConvergenceWarning) as rec:
+        sd.DeepDynamicalModel(**kw).fit(train, validation_data=val if validated else None)
+    message = str(next(w for w in rec if issubclass(w.category, sd.ConvergenceWarning)).message)
+    kept = message.split("; ")[-2]  # before the max_iter hint
+    if validated:
+        assert kept == "the parameters best on the validation data are kept", message
+    else:
+        assert kept == "the parameters it ended at are kept (with validation_data, the ones best on it would be)", message
+
+
 def test_separate_keeps_autoencoder_fixed_in_stage_two(bar_data):
     train, _ = bar_data
     m = sd.DeepDynamicalModel(training="separate", pca_components=6, hidden=(4,), max_iter=20, verbose=0,
