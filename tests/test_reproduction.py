@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import sysid_deep as sd
 from sysid_deep import readout, reproduction
 from sysid_deep.machine import describe
 from sysid_deep.paper import VARIANTS
@@ -86,12 +87,38 @@ def test_state_error_of_the_reproduction(tmp_path, monkeypatch):
     reader = readout.tile_readout()
     assert metrics["state_unit"] == "px"
     for seed in metrics["per_seed"]:
-        naive = seed["state_error"]["naive"]
+        n_frames, models = scored[seed["seed"]]
+        test, state = reproduction._record("tile", n_frames, seed["seed"], "test", return_state=True)
+        t0, true = seed["scored_t0"], reader.from_state(state)
         # p = 0 reads back the true frames: the readout's own error, below the grid's half step
-        assert naive["rms"][0] < 0.25 and naive["median"][0] < 0.25
-        # the naive p-step prediction is the frame p steps back: the tile moves about 4 px a step
-        assert naive["median"][1] > 2.0
+        eps = reader.error(reader(test.frames), true)
+        naive = seed["state_error"]["naive"]
+        assert eps.max() < 0.25 and naive["rms"][0] == np.sqrt(np.mean(eps[t0:] ** 2))
+        # the naive p-step prediction is frame t - p, so its error at t is the distance the
+        # tile moved in p steps, d_t = |s_t - s_(t-p)|, give or take the readout's error on
+        # frame t - p (triangle inequality): the median and the RMS of the errors are each
+        # within eps.max() of those of d (both are 1-Lipschitz in the sup norm)
+        for p in range(1, 9):
+            d = np.linalg.norm(true[t0:] - true[t0 - p:len(true) - p], axis=1)
+            assert abs(naive["median"][p] - np.median(d)) <= eps.max()
+            assert abs(naive["rms"][p] - np.sqrt(np.mean(d ** 2))) <= eps.max()
         assert seed["peak_ratio"]["naive"] == [1.0] * 9
+        # The defaults' output disturbance correction adds c_p times the residual of frame
+        # t - p to the p-step frame: the reported errors are those of the corrected frames,
+        # and equal the uncorrected model's (without_disturbance) exactly where nothing is
+        # added, at p = 0 (the reconstruction) and where c_p = 0.
+        for name in ("joint", "separate", "n4sid"):
+            model = models[name]
+            coef = model.disturbance_coef_
+            assert model.output_disturbance == "persistent" and coef[0] > 0, name
+            res = sd.compare(test, model, model.without_disturbance(), names=["corrected", "plain"],
+                             horizons=range(9), state=state, readout=reader)
+            assert res.t0 == t0
+            for stat in ("rms", "median"):
+                corrected, plain = res.state_error["corrected"][stat], res.state_error["plain"][stat]
+                assert seed["state_error"][name][stat] == corrected.tolist(), (name, stat)
+                same = np.array([p == 0 or coef[p - 1] == 0 for p in range(9)])
+                assert np.array_equal(corrected[same], plain[same]), (name, stat)
         # The quadratic map is fitted on the training record and scored on the test record,
         # so its R^2 is below the test record's own least-squares map's (in-sample on the
         # test record: the best any quadratic map of these features can do there, itself
@@ -99,13 +126,14 @@ def test_state_error_of_the_reproduction(tmp_path, monkeypatch):
         # the test record itself (how it was scored before) reaches it. No lower bound: 80
         # training frames cover part of the tile's range and the map extrapolates (below -1
         # on tile seeds 2 and 3 at this scale, -8 on a pendulum seed).
-        n_frames, models = scored[seed["seed"]]
-        test, state = reproduction._record("tile", n_frames, seed["seed"], "test", return_state=True)
         for name, r2 in seed["feature_r2"].items():
             best = readout.feature_r2(models[name].encode(test), reader.structure_target(state))
             assert np.isfinite(r2) and r2 < best <= 1.0, (name, r2, best)
     summary = metrics["state_error"]["joint"]["rms"]
-    assert len(summary["median"]) == 9 and summary["min"] <= summary["median"] <= summary["max"]
+    per_seed = [seed["state_error"]["joint"]["rms"] for seed in metrics["per_seed"]]
+    # per horizon over the seeds (a list comparison would be lexicographic)
+    assert summary == {"median": np.median(per_seed, axis=0).tolist(), "min": np.min(per_seed, axis=0).tolist(),
+                       "max": np.max(per_seed, axis=0).tolist()}
 
 
 @pytest.mark.parametrize("bad", [0, -1, 1.5, True, "2"])
