@@ -65,7 +65,10 @@ def estimator_class(method):
         ``method`` is not a key of :data:`METHODS`.
     """
     if not isinstance(method, str) or method not in METHODS:
-        raise ValueError(f"method must be one of {sorted(METHODS)}, got {method!r}")
+        # MATLAB's n4sid is lower case, the class N4SID upper: name the one meant
+        meant = method.lower() if isinstance(method, str) and method.lower() in METHODS else None
+        raise ValueError(f"method must be one of {sorted(METHODS)}, got {method!r}"
+                         + (f" (did you mean {meant!r}?)" if meant else ""))
     return class_from_key(METHODS[method])
 
 
@@ -96,7 +99,7 @@ def accepts(method, option):
     return option in _options(method)
 
 
-def make_estimator(method="joint", order=DEFAULT, **options):
+def make_estimator(method="joint", order=DEFAULT, *, keywords=(), **options):
     """Build an unfitted estimator for a method.
 
     Parameters
@@ -106,6 +109,9 @@ def make_estimator(method="joint", order=DEFAULT, **options):
     order : int or None, optional
         The model order, for the estimators that have one (see
         :func:`sysid_deep.identify`); not given keeps the estimator's default.
+    keywords : sequence of str, default ()
+        The caller's own keyword arguments (``identify``'s ``validation_data``),
+        suggested beside the settings for a mistyped option.
     **options
         Other settings of the estimator.
 
@@ -135,7 +141,7 @@ def make_estimator(method="joint", order=DEFAULT, **options):
     unknown = sorted(set(options) - accepted)
     if unknown:
         # a typo among some thirty settings: name the one meant, not only the list
-        close = {name: difflib.get_close_matches(name, sorted(accepted), n=1) for name in unknown}
+        close = {name: difflib.get_close_matches(name, sorted(accepted | set(keywords)), n=1) for name in unknown}
         hints = [f"{name} -> {match[0]}" for name, match in close.items() if match]
         raise TypeError(
             f"unknown option(s) {', '.join(unknown)} for method={method!r}"

@@ -248,3 +248,40 @@ def test_gif_cut_after_merged_frames_keeps_the_files_sample_time(tmp_path):
         assert d.Ts == pytest.approx(0.05) and d.N == cut
         np.testing.assert_array_equal(d.frames, whole.frames[:cut])
         np.testing.assert_array_equal(d.u.ravel(), np.arange(cut))
+
+
+# -- a first hour with the tutorial and the front door ------------------------------------
+
+def test_a_mistyped_validation_keyword_points_to_validation_data():
+    # the CLI's flag is --validation; identify's keyword is validation_data (was: "did you
+    # mean validation -> factorization?")
+    data = sd.IdData(np.random.default_rng(0).standard_normal((60, 2)), Ts=1.0)
+    with pytest.raises(TypeError, match=r"unknown option\(s\) validation for method='n4sid' \(did you mean "
+                                        r"validation -> validation_data\?\)"):
+        sd.identify(data, "n4sid", validation=data)
+
+
+@pytest.mark.parametrize("method, meant", [("N4SID", "n4sid"), ("Joint", "joint"), ("NAIVE", "naive")])
+def test_a_method_in_capitals_names_the_one_meant(method, meant):
+    data = sd.IdData(np.random.default_rng(0).standard_normal((60, 2)), Ts=1.0)
+    with pytest.raises(ValueError, match=rf"got '{method}' \(did you mean '{meant}'\?\)"):
+        sd.identify(data, method)
+    with pytest.raises(ValueError, match=r"got 'n4'$"):  # no near name in capitals: no guess
+        sd.identify(data, "n4")
+
+
+@pytest.mark.filterwarnings("ignore:the estimated A was unstable:RuntimeWarning")
+def test_the_tutorials_n4sid_with_and_without_the_disturbance_model():
+    # docs/tutorial.rst, step 3's "what to expect" for N4SID on the tutorial's records:
+    # its own one-step prediction scores below the naive predictor's, the corrected one
+    # above it, and nothing changes where c_p = 0
+    from sysid_deep.experiments import TEST_SEED_OFFSET, pendulum
+
+    train, test = pendulum(400, seed=0), pendulum(400, seed=TEST_SEED_OFFSET)
+    lin = sd.identify(train, "n4sid")
+    res = sd.compare(test, lin, lin.without_disturbance(), sd.identify(train, "naive"),
+                     names=["n4sid", "plain", "naive"])
+    fit, coef = res.fit, lin.disturbance_coef_
+    assert fit["plain"][1] < fit["naive"][1] < fit["n4sid"][1]
+    assert fit["n4sid"][0] == fit["plain"][0] and coef[2:].max() == 0
+    assert np.array_equal(fit["n4sid"][3:], fit["plain"][3:])
