@@ -993,8 +993,14 @@ def check_same_system(data, name, ref_name, ny, frame_shape, nu, Ts):
         Its name in the message (``"validation_data"``, ``"records[1]"``).
     ref_name : str
         The reference's name in the message (``"records[0]"``, ``"the model's training data"``).
-    ny, frame_shape, nu, Ts
-        The reference's outputs, frame shape (None for signals), inputs and sample time.
+    ny : int
+        The reference's number of outputs (pixels for frames).
+    frame_shape : tuple of int or None
+        Its frame shape, None for signals.
+    nu : int
+        Its number of inputs.
+    Ts : float
+        Its sample time.
 
     Raises
     ------
