@@ -374,7 +374,8 @@ class DynamicModel(BaseEstimator):
         Examples
         --------
         >>> import sysid_deep as sd
-        >>> data = sd.experiments.pendulum(n_frames=200, seed=0)
+        >>> from sysid_deep.experiments import pendulum
+        >>> data = pendulum(n_frames=200, seed=0)
         >>> model = sd.identify(data, "n4sid", order=2)
         >>> res = sd.compare(data, model, model.without_disturbance(),
         ...                  names=["corrected", "plain"], horizons=[0, 1, 5])
