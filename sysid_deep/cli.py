@@ -505,7 +505,8 @@ def _cmd_show(args):
     from . import plot
     from .registry import is_deep
 
-    data, (model,), data_path, (model_path,) = _data_and_models("show", [args.data, args.model], 1)
+    files = [args.data] + ([args.model] if args.model is not None else [])
+    data, (model,), data_path, (model_path,) = _data_and_models("show", files, 1)
     plt = _pyplot(interactive=args.output is None)
     if args.output is None and plt.get_backend().lower() in _FILE_BACKENDS:
         raise ValueError(f"no display to show the figure on (matplotlib backend {plt.get_backend()!r}); "
@@ -642,11 +643,15 @@ def _build_parser():
     p.set_defaults(func=_cmd_identify)
 
     either = " The data and model files may come in either order: each file says what it is."
+    # the files' usage as the command takes them (argparse would show the models optional)
     p = sub.add_parser("compare", help="FIT_p of models on data (MATLAB's compare)",
+                       usage="%(prog)s [-h] [options] DATA.npz MODEL.npz [MODEL.npz ...]",
                        description="Print the paper's FIT_p of every model at every horizon, scored on the "
                                    "same time steps; optionally plot it." + either)
     p.add_argument("data", metavar="DATA.npz", help="data to score on (a test record, not used in training)")
-    p.add_argument("models", nargs="+", metavar="MODEL.npz", help="model files from identify")
+    # one file or more: a lone file is then named for what it is (a model given without
+    # the data said only "the following arguments are required: MODEL.npz"); show's too
+    p.add_argument("models", nargs="*", metavar="MODEL.npz", help="model files from identify")
     p.add_argument("--horizons", type=parse_horizons, default=list(range(9)),
                    help="e.g. 0-8 (default), MATLAB's 0:8, or 1,2,5")
     p.add_argument("--names", help="comma-separated labels of the models (default: their methods)")
@@ -656,11 +661,12 @@ def _build_parser():
     p.set_defaults(func=_cmd_compare)
 
     p = sub.add_parser("show", help="predicted frames (and the feature space) of a model",
+                       usage="%(prog)s [-h] [-o OUT.png] [--t T] DATA.npz MODEL.npz",
                        description="Draw the true and predicted frames t..t+8 and, for a deep model with "
                                    "2 features, its decoded feature space; signal data get MATLAB's compare "
                                    "plot." + either)
     p.add_argument("data", metavar="DATA.npz", help="the data whose frames are predicted")
-    p.add_argument("model", metavar="MODEL.npz", help="a model file from identify")
+    p.add_argument("model", nargs="?", metavar="MODEL.npz", help="a model file from identify")
     p.add_argument("-o", "--output", metavar="OUT.png", help="write to a file (default: open a window)")
     p.add_argument("--t", type=_nonnegative_int, default=10, metavar="T",
                    help="the last frame the predictions may use: column p shows frame T+p and its p-step "

@@ -528,6 +528,17 @@ def test_parse_horizons_takes_matlab_ranges(text, expected):
     assert cli.parse_horizons(text) == expected
 
 
+def test_one_file_is_named_for_what_it_is(work, identified, capsys):
+    # a model given without the data said "the following arguments are required: MODEL.npz"
+    val, joint = str(work / "val.npz"), str(work / "joint.npz")
+    for command, takes in (("compare", "one or more model files"), ("show", "one model file")):
+        for given, missing in ((joint, "data"), (val, "model")):
+            extra = ["-o", str(work / "x.png")] if command == "show" else []
+            err = main_err(capsys, command, given, *extra)
+            assert f"{command} takes one data file and {takes}" in err and err.endswith(f"none is a {missing} file"), err
+    assert not (work / "x.png").exists()
+
+
 def test_compare_and_show_take_the_files_in_either_order(work, identified, capsys):
     val, naive, joint = (str(work / n) for n in ("val.npz", "naive.npz", "joint.npz"))
     assert cli.main(["compare", val, naive, joint, "--horizons", "0-2"]) == 0
