@@ -52,7 +52,8 @@ def identify(data, method="joint", order=DEFAULT, *, validation_data=None, **opt
         ``order`` is several orders (MATLAB's ``n4sid(data, 1:10)``): the message
         names :func:`~sysid_deep.select_order`, which chooses one by validation FIT.
     """
-    est = make_estimator(method, order, keywords=("validation_data",), **options)  # an unknown method, or naive's order, first
+    # an unknown method, or naive's order, first; validation_data is suggested for a near miss
+    est = make_estimator(method, order, keywords=("validation_data",), **options)
     if order is not DEFAULT and not isinstance(order, (str, bytes)) and np.ndim(order) > 0:
         raise TypeError(
             f"order must be one int, got {order!r}: to choose it among several by validation FIT "

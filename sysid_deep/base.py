@@ -630,7 +630,7 @@ class DynamicModel(BaseEstimator):
         return self.pca_.inverse_transform(X) if self.pca_ is not None else np.asarray(X, dtype=float)
 
     def _check_compatible(self, data, name):
-        """``data`` as one record of the system the model was identified on (:func:`~sysid_deep.data.check_same_system`)."""
+        """``data`` as one record of the system the model was identified on (``data.check_same_system``)."""
         data = as_record(data, name)
         check_same_system(data, name, "the model's training data", self.n_outputs_, self.frame_shape_,
                           self.n_inputs_, self.Ts_)

@@ -535,7 +535,8 @@ def test_one_file_is_named_for_what_it_is(work, identified, capsys):
         for given, missing in ((joint, "data"), (val, "model")):
             extra = ["-o", str(work / "x.png")] if command == "show" else []
             err = main_err(capsys, command, given, *extra)
-            assert f"{command} takes one data file and {takes}" in err and err.endswith(f"none is a {missing} file"), err
+            assert f"{command} takes one data file and {takes}" in err, err
+            assert err.endswith(f"none is a {missing} file"), err
     assert not (work / "x.png").exists()
 
 

@@ -222,7 +222,8 @@ def test_convergence_warning_says_which_parameters_were_kept(bar_data, validated
     if validated:
         assert kept == "the parameters best on the validation data are kept", message
     else:
-        assert kept == "the parameters it ended at are kept (with validation_data, the ones best on it would be)", message
+        assert kept == ("the parameters it ended at are kept (with validation_data, the ones best on it "
+                        "would be)"), message
 
 
 def test_separate_keeps_autoencoder_fixed_in_stage_two(bar_data):

@@ -415,7 +415,8 @@ def test_from_gymnasium_policy_callable_and_actions():
     d2 = sources.from_gymnasium(FakeEnv(), policy=acts, n_steps=3, size=None)
     assert np.allclose(d2.u.ravel(), acts)
     assert np.allclose(d2.frames[:, 0, 0] * 255, [100, 110, 100])
-    with pytest.raises(ValueError, match=r"policy must have shape \(N, nu\) with N=3, one row per frame, got shape \(2,\)"):
+    with pytest.raises(ValueError, match=r"policy must have shape \(N, nu\) with N=3, one row per frame, got "
+                                         r"shape \(2,\)"):
         sources.from_gymnasium(FakeEnv(), policy=acts[:2], n_steps=3)
 
 
