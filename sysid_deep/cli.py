@@ -22,7 +22,8 @@ same lines close ``sysid-deep --help``:
 validation record for early stopping and the choice among restarts as a single
 ``identify --validation`` would, and keeps the one best on that record
 (:func:`sysid_deep.select_order`), printing the table;
-``--pca-components N|auto|none`` sets the output map. ``compare`` and ``show`` take
+``--pca-components N|auto|none`` sets the output map and ``--output-disturbance none``
+leaves the output disturbance model out (the paper's predictor). ``compare`` and ``show`` take
 the data file first, then the models (MATLAB's ``compare(data, sys)``); each file says
 what it is, so the other order works too.
 
@@ -131,6 +132,14 @@ def _pca_components(text):
         return _positive_int(text)
     except argparse.ArgumentTypeError:
         raise argparse.ArgumentTypeError(f"expected a positive integer, 'auto' or 'none', got {text!r}") from None
+
+
+def _output_disturbance(text):
+    """``--output-disturbance``: ``persistent`` or ``none`` (the setting's two values)."""
+    word = text.strip().lower()
+    if word not in ("persistent", "none"):
+        raise argparse.ArgumentTypeError(f"expected 'persistent' or 'none', got {text!r}")
+    return None if word == "none" else word
 
 
 def _int_at_least(low, what):
@@ -364,7 +373,8 @@ def _cmd_simulate(args):
 
 #: identify's flags that are settings of the estimator: (flag, setting)
 _SETTINGS = (("max_iter", "max_iter"), ("seed", "random_state"), ("latent_dim", "latent_dim"),
-             ("restarts", "n_restarts"), ("pca_components", "pca_components"))
+             ("restarts", "n_restarts"), ("pca_components", "pca_components"),
+             ("output_disturbance", "output_disturbance"))
 
 
 def _cmd_identify(args):
@@ -635,6 +645,11 @@ def _build_parser():
                    help="principal components the frames are reduced to before the model (deep models: "
                         "default 50, auto chooses from the frames' motion; n4sid: default 10); none keeps "
                         "every pixel")
+    p.add_argument("--output-disturbance", type=_output_disturbance, default=argparse.SUPPRESS,
+                   metavar="persistent|none",
+                   help="the output disturbance model (deep models and n4sid, default persistent): the "
+                        "p-step prediction adds c_p times the residual of the frame measured at t - p; none "
+                        "gives the model's own predictions, as the paper's")
     p.add_argument("--select-horizon", type=_positive_int, metavar="P",
                    help="with several --order values: the horizon p of the validation FIT_p that chooses (default 1)")
     p.add_argument("--jobs", type=_positive_int, metavar="N",

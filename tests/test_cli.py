@@ -502,6 +502,8 @@ def test_an_order_range_trains_deep_candidates_with_the_validation_record(work, 
     (["--pca-components", "0"], ["argument --pca-components", "positive integer, 'auto' or 'none', got '0'"]),
     # the estimator's own check: n4sid has no "auto"
     (["--method", "n4sid", "--pca-components", "auto"], ["pca_components must be an int >= 1 or None"]),
+    (["--method", "naive", "--output-disturbance", "none"], ["--output-disturbance does not apply to --method naive"]),
+    (["--output-disturbance", "ar"], ["argument --output-disturbance", "expected 'persistent' or 'none', got 'ar'"]),
 ])
 def test_identify_selection_and_pca_errors(work, capsys, argv, words):
     argv = [str(work / a) if a.endswith(".npz") else a for a in argv]
@@ -520,6 +522,20 @@ def test_identify_pca_components(work, capsys, text, pca):
     # "auto" chooses from the frames (auto_pca); none keeps every pixel
     expected = {"4": 4, "auto": sd.preprocessing.auto_pca(sd.IdData.load(work / "train.npz")).n_components}
     assert (model.pca_ is None) if pca is None else model.pca_.n_components == expected[text]
+
+
+@pytest.mark.filterwarnings("ignore:the estimated A was unstable:RuntimeWarning")
+@pytest.mark.parametrize("text, value", [("none", None), ("persistent", "persistent"), ("None", None)])
+def test_identify_output_disturbance(work, text, value):
+    # the README's paper recipe has output_disturbance=None: the command line reaches it too,
+    # and the file is the model identify gives in Python with that setting
+    path = str(work / "od.npz")
+    assert cli.main(["identify", str(work / "train.npz"), "--method", "n4sid", "--order", "2",
+                     "--output-disturbance", text, "-o", path]) == 0
+    model, val = sd.load(path), sd.IdData.load(work / "val.npz")
+    assert model.output_disturbance == value and (model.disturbance_coef_ is None) == (value is None)
+    same = sd.identify(sd.IdData.load(work / "train.npz"), "n4sid", order=2, output_disturbance=value)
+    assert np.array_equal(model.predict(val, 1), same.predict(val, 1), equal_nan=True)
 
 
 @pytest.mark.parametrize("text, expected", [("0:8", list(range(9))), ("0:2:8", [0, 2, 4, 6, 8]),
