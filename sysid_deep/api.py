@@ -53,7 +53,7 @@ def identify(data, method="joint", order=DEFAULT, *, validation_data=None, **opt
         names :func:`~sysid_deep.select_order`, which chooses one by validation FIT.
     """
     # an unknown method, or naive's order, first; validation_data is suggested for a near miss
-    est = make_estimator(method, order, keywords=("validation_data",), **options)
+    est = make_estimator(method, order, _also=("validation_data",), **options)
     if order is not DEFAULT and not isinstance(order, (str, bytes)) and np.ndim(order) > 0:
         raise TypeError(
             f"order must be one int, got {order!r}: to choose it among several by validation FIT "

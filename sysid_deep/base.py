@@ -481,7 +481,9 @@ class DynamicModel(BaseEstimator):
                 U = U[:, None]
             if U.shape[1] != self.n_inputs_:
                 raise DataError(f"u must have shape (M, nu) with nu={self.n_inputs_} columns (the training data's), "
-                                f"got shape {np.shape(u)}{transposed_hint('u', U.shape, cols=self.n_inputs_)}")
+                                f"got shape {np.shape(u)}{transposed_hint('u', np.shape(u), cols=self.n_inputs_)}"
+                                + ("; one step of the inputs is u[None, :]" if np.ndim(u) == 1 and len(u) == self.n_inputs_
+                                   else ""))
             M = U.shape[0]
         else:
             if u is None or isinstance(u, bool):

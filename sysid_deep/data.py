@@ -162,11 +162,14 @@ def transposed_hint(name, shape, rows=None, cols=None):
     Returns
     -------
     str
-        ``"; ... pass u.T ..."`` when ``shape`` is 2-D, not square, and its transpose
-        has ``rows`` rows and ``cols`` columns; else ``""``.
+        ``"; ... pass u.T ..."`` when ``shape`` is 2-D, its transpose has ``rows`` rows
+        and ``cols`` columns, and (where ``cols`` is not known) it has fewer rows than
+        columns, as signals given channels first do; else ``""``.
     """
     if len(shape) != 2 or shape[0] == shape[1]:
         return ""
+    if cols is None and shape[0] > shape[1]:
+        return ""  # (5, 3) for N=3 is as likely three inputs with too many rows
     if (rows is None or shape[1] == rows) and (cols is None or shape[0] == cols):
         return f"; {name} looks transposed: pass {name}.T, of shape {(shape[1], shape[0])} (arrays are time first)"
     return ""
@@ -174,13 +177,17 @@ def transposed_hint(name, shape, rows=None, cols=None):
 
 def _check_no_channels(y):
     """Refuse frames with a channel axis, ``(N, H, W, C)``, saying how to make them gray."""
-    shape = np.shape(y) if isinstance(y, np.ndarray) else ()
-    if len(shape) != 4 or shape[-1] not in (1, 3, 4):
+    try:
+        shape = np.shape(y)  # a list of frames as imageio reads them, too
+    except ValueError:
+        return  # ragged: as_float_array says so
+    if len(shape) != 4 or shape[-1] not in (1, 2, 3, 4):
         return  # as_float_array names the shape
     if shape[-1] == 1:
         hint = "one channel: pass y[..., 0], the (N, H, W) gray frames"
     else:
-        hint = (f"colour frames ({'RGB' if shape[-1] == 3 else 'RGBA'}) go in through "
+        kind = {2: "gray and alpha", 3: "RGB", 4: "RGBA"}[shape[-1]]
+        hint = (f"frames with channels ({kind}) go in through "
                 "sysid_deep.sources.from_frames(y, u, Ts), which makes them gray (luma weights, as "
                 "MATLAB's rgb2gray), scales them to [0, 1] and returns the IdData (crop= and size= too)")
     raise DataError(f"y must be gray frames (N, H, W) or signals (N, ny), got shape {shape}: {hint}")
@@ -1017,7 +1024,7 @@ def check_same_system(data, name, ref_name, ny, frame_shape, nu, Ts):
                         "have the same inputs")
     if not np.isclose(data.Ts, Ts, rtol=1e-9, atol=0.0):
         raise DataError(f"{name} has sample time Ts={data.Ts:g} s, {ref_name} has Ts={Ts:g} s: a "
-                        f"discrete-time model steps by its own Ts; resample {name} to Ts={Ts:g} s")
+                        f"data of one system share one sample time; resample {name} to Ts={Ts:g} s")
 
 
 def _check_same_system(rec, first, name, first_name):

@@ -99,7 +99,7 @@ def accepts(method, option):
     return option in _options(method)
 
 
-def make_estimator(method="joint", order=DEFAULT, *, keywords=(), **options):
+def make_estimator(method="joint", order=DEFAULT, *, _also=(), **options):
     """Build an unfitted estimator for a method.
 
     Parameters
@@ -109,7 +109,7 @@ def make_estimator(method="joint", order=DEFAULT, *, keywords=(), **options):
     order : int or None, optional
         The model order, for the estimators that have one (see
         :func:`sysid_deep.identify`); not given keeps the estimator's default.
-    keywords : sequence of str, default ()
+    _also : sequence of str, default ()
         The caller's own keyword arguments (``identify``'s ``validation_data``),
         suggested beside the settings for a mistyped option.
     **options
@@ -141,7 +141,7 @@ def make_estimator(method="joint", order=DEFAULT, *, keywords=(), **options):
     unknown = sorted(set(options) - accepted)
     if unknown:
         # a typo among some thirty settings: name the one meant, not only the list
-        close = {name: difflib.get_close_matches(name, sorted(accepted | set(keywords)), n=1) for name in unknown}
+        close = {name: difflib.get_close_matches(name, sorted(accepted | set(_also)), n=1) for name in unknown}
         hints = [f"{name} -> {match[0]}" for name, match in close.items() if match]
         raise TypeError(
             f"unknown option(s) {', '.join(unknown)} for method={method!r}"

@@ -173,9 +173,12 @@ def _check_u(u, N, name="u", cut=False):
     if U.ndim != 2:
         raise DataError(f"{name} must have shape (N,) or (N, nu), got shape {U.shape}")
     if U.shape[0] != N and not (cut and U.shape[0] > N):
+        # with cut, any u of at least N rows is taken (its first N), so a transposed u has >= N columns
+        fits_transposed = U.shape[1] >= N if cut else True
         raise DataError(
-            f"{name} must have shape (N, nu) with N={N}, one row per frame, got shape "
-            f"{np.shape(u)}{transposed_hint(name, np.shape(u), rows=N)}"
+            f"{name} must have shape (N, nu) with {'at least ' if cut else ''}N={N}, one row per frame, "
+            f"got shape {np.shape(u)}"
+            f"{transposed_hint(name, np.shape(u), rows=None if cut else N) if fits_transposed else ''}"
         )
     return U[:N]
 

@@ -57,7 +57,7 @@ def test_save_load_roundtrip(tmp_path):
         ({"y": np.zeros((5, 2)), "u": np.zeros((4, 1))}, DataError, r"u must have shape \(N, nu\) with N=5"),
         ({"y": np.array([[np.nan], [1.0]])}, DataError, "y contains 1 NaN or inf"),
         ({"y": np.zeros((3, 1)), "u": np.array([1.0, np.inf, 0.0])}, DataError, "u contains 1 NaN"),
-        ({"y": np.zeros((2, 2, 2, 2))}, DataError, "y must have 1 or 2 or 3 dimensions"),
+        ({"y": np.zeros((2, 2, 2, 5))}, DataError, "y must have 1 or 2 or 3 dimensions"),
         ({"y": np.zeros((3, 1)), "Ts": 0.0}, DataError, "Ts must be a positive"),
         ({"y": np.zeros((3, 1)), "Ts": -1}, DataError, "Ts must be a positive"),
         ({"y": np.zeros((3, 1)), "Ts": "fast"}, TypeError, "Ts must be a positive real"),
@@ -72,12 +72,14 @@ def test_bad_data(kwargs, exc, match):
         IdData(**kwargs)
 
 
-@pytest.mark.parametrize("channels", [3, 4])
-def test_colour_frames_are_pointed_to_the_gray_pipeline(channels):
+@pytest.mark.parametrize("channels, kind", [(2, "gray and alpha"), (3, "RGB"), (4, "RGBA")])
+@pytest.mark.parametrize("as_list", [False, True], ids=["array", "list of frames"])
+def test_colour_frames_are_pointed_to_the_gray_pipeline(channels, kind, as_list):
     rgb = np.random.default_rng(0).integers(0, 256, (5, 4, 4, channels)).astype(np.uint8)
     with pytest.raises(DataError, match=r"y must be gray frames \(N, H, W\) or signals \(N, ny\), got shape "
-                       r"\(5, 4, 4, %d\): colour frames .* sysid_deep.sources.from_frames\(y, u, Ts\)" % channels):
-        IdData(rgb, np.zeros(5), Ts=0.1)
+                       r"\(5, 4, 4, %d\): frames with channels \(%s\) .* sysid_deep.sources.from_frames\(y, u, Ts\)"
+                       % (channels, kind)):
+        IdData(list(rgb) if as_list else rgb, np.zeros(5), Ts=0.1)
     # what the message suggests works
     d = sd.sources.from_frames(rgb, np.zeros(5), Ts=0.1)
     assert d.frame_shape == (4, 4) and d.N == 5
@@ -215,7 +217,7 @@ def naive():
 )
 def test_other_sample_time_refused(naive, call):
     with pytest.raises(DataError, match=r"has sample time Ts=0.05 s, the model's training data has Ts=0.1 s: a "
-                       r"discrete-time model steps by its own Ts; resample (data|initial|validation_data) to Ts=0.1 s"):
+                       r"data of one system share one sample time; resample (data|initial|validation_data) to Ts=0.1 s"):
         call(naive, _signals(Ts=0.05, seed=1))
 
 

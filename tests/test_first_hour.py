@@ -285,3 +285,10 @@ def test_the_tutorials_n4sid_with_and_without_the_disturbance_model():
     assert fit["plain"][1] < fit["naive"][1] < fit["n4sid"][1]
     assert fit["n4sid"][0] == fit["plain"][0] and coef[2:].max() == 0
     assert np.array_equal(fit["n4sid"][3:], fit["plain"][3:])
+
+
+def test_an_option_named_like_the_suggestion_list_is_refused_as_unknown():
+    # make_estimator's own list of the caller's keywords must not collide with a user's option
+    data = sd.IdData(np.random.default_rng(0).standard_normal((60, 2)), Ts=1.0)
+    with pytest.raises(TypeError, match=r"unknown option\(s\) keywords for method='n4sid'"):
+        sd.identify(data, "n4sid", keywords=("x",))

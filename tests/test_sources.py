@@ -286,6 +286,10 @@ def test_from_video_max_frames_cuts_u_and_ts_override(tmp_path):
     assert d.N == 3 and np.array_equal(d.u.ravel(), [0, 1, 2]) and d.Ts == 0.02
     with pytest.raises(ValueError, match=r"u must have shape \(N, nu\) with N=8, one row per frame, got shape \(5,\)"):
         sources.from_video(path, u=np.arange(5.0))
+    # cut to max_frames: u may be longer, so a transposed u is one with at least N columns
+    with pytest.raises(ValueError, match=r"with at least N=3, one row per frame, got shape \(1, 8\); u looks "
+                       r"transposed: pass u.T, of shape \(8, 1\)"):
+        sources.from_video(path, u=np.arange(8.0)[None, :], max_frames=3, size=(8, 8))
 
 
 @needs_imageio

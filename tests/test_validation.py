@@ -47,6 +47,8 @@ def c(tmp_path_factory):
     c.naive = sd.identify(c.sig, "naive")
     c.n4 = sd.identify(c.sig, "n4sid", order=2)
     c.n4ts = sd.identify(c.ts, "n4sid", order=2)
+    u2 = np.random.default_rng(2).standard_normal((200, 2))
+    c.n4_two = sd.identify(sd.IdData(y + 0.1 * u2[:, :1], u2, Ts=0.1), "n4sid", order=2)
     c.naive_ts = sd.identify(c.ts, "naive")
     c.tmp = tmp_path_factory.mktemp("validation")
     c.model_file = c.n4.save(c.tmp / "n4.npz")
@@ -71,8 +73,8 @@ CASES = [
     ("IdData y strings", lambda c: sd.IdData(np.array(["1", "2", "3"])), TypeError,
      r"y must be a numeric array of real values: dtype <U1"),
     ("IdData y ragged", lambda c: sd.IdData([[1.0, 2.0], [3.0]]), TypeError, r"y must be a numeric array"),
-    ("IdData y 4-D", lambda c: sd.IdData(np.zeros((2, 2, 2, 2))), DataError,
-     r"y must have 1 or 2 or 3 dimensions, got shape \(2, 2, 2, 2\)"),
+    ("IdData y 4-D", lambda c: sd.IdData(np.zeros((2, 2, 2, 5))), DataError,
+     r"y must have 1 or 2 or 3 dimensions, got shape \(2, 2, 2, 5\)"),
     ("IdData y scalar", lambda c: sd.IdData(3.0), DataError, r"y must have 1 or 2 or 3 dimensions, got shape \(\)"),
     ("IdData y no samples", lambda c: sd.IdData(np.zeros((0, 2))), DataError, r"y must hold at least one sample, got 0"),
     ("IdData y no channels", lambda c: sd.IdData(np.zeros((5, 0))), DataError, r"y must have at least one output channel"),
@@ -85,6 +87,9 @@ CASES = [
     ("IdData u transposed", lambda c: sd.IdData(np.zeros((5, 2)), np.zeros((1, 5))), DataError,
      r"u must have shape \(N, nu\) with N=5, one row per sample of y, got shape \(1, 5\); u looks "
      r"transposed: pass u.T, of shape \(5, 1\) \(arrays are time first\)"),
+    # N = 3 rows wanted, (5, 3) given: as likely three inputs with too many rows, so no transpose hint
+    ("IdData u more rows than columns", lambda c: sd.IdData(np.zeros((3, 1)), np.zeros((5, 3))), DataError,
+     r"u must have shape \(N, nu\) with N=3, one row per sample of y, got shape \(5, 3\)$"),
     ("IdData u 1-D length", lambda c: sd.IdData(np.zeros((5, 2)), np.zeros(4)), DataError,
      r"u must have shape \(N, nu\) with N=5, one row per sample of y, got shape \(4,\)$"),
     ("IdData u NaN", lambda c: sd.IdData(np.zeros((3, 1)), [0.0, np.nan, 1.0]), DataError, r"u contains 1 NaN or inf"),
@@ -210,6 +215,8 @@ CASES = [
      r"u must have shape \(M, nu\) with nu=1 columns \(the training data's\), got shape \(5, 2\)$"),
     ("simulate u transposed", lambda c: sd.simulate(c.n4, np.zeros((1, 5)), initial=c.sig[:20]), DataError,
      r"got shape \(1, 5\); u looks transposed: pass u.T, of shape \(5, 1\)"),
+    ("simulate u 1-D of nu values", lambda c: sd.simulate(c.n4_two, np.array([0.5, -0.2])), DataError,
+     r"got shape \(2,\); one step of the inputs is u\[None, :\]$"),
     ("simulate u NaN", lambda c: sd.simulate(c.n4, _nan_at((5, 1), (2, 0))), DataError, r"u contains 1 NaN or inf"),
     ("simulate u None", lambda c: sd.simulate(c.n4, None), TypeError, r"u must be an array, got None"),
     ("simulate u empty", lambda c: sd.simulate(c.n4, np.zeros((0, 1))), DataError, r"u must hold at least one time step, got 0"),
