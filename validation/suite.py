@@ -461,6 +461,59 @@ def run_fixes(systems, seeds, quick, cache):
     return _tasks("fixes", systems, seeds, cache, compute)
 
 
+#: --part horizon: the loss horizon chosen from the data (a candidate remedy for the corrected
+#: default's long horizons), the candidates simplest first (select's order)
+HORIZON_GRID = (4, 8)
+#: the first part of the training record the split choice fits on; the rest scores the candidates
+HORIZON_SPLIT = 0.8
+HORIZON_CHOICES = ("chosen on validation", "chosen on a split of the training record")
+
+
+def run_horizon(systems, seeds, quick, cache):
+    """Tasks of the loss-horizon study: the default (corrected) at each ``HORIZON_GRID`` value, and two choices.
+
+    *chosen on validation*: the candidate (fitted on the whole training record) whose
+    mean validation FIT_1..8 ``sd.select``'s rule picks (a user with validation data).
+    *chosen on a split of the training record*: each candidate fitted on the first
+    ``HORIZON_SPLIT`` of the training record and scored (mean FIT_1..8) on the rest,
+    the rule picks one, and that one fitted on the whole record is the result (a default
+    without validation data could do this; its time is the two split fits and the
+    chosen full fit). N4SID (corrected) and naive are the rivals.
+    """
+    from sysid_deep.selection import choose
+
+    methods = _methods(quick)
+    method, deep, _ = methods["joint"]
+
+    def pick(models, data):
+        fit = sd.compare(data, *models.values(), horizons=HORIZONS[1:], names=list(models)).fit
+        return list(models)[choose([np.mean(fit[k]) for k in models])], {k: v.tolist() for k, v in fit.items()}
+
+    def compute(name, seed):
+        train, val, test = load_system(name, seed=seed, n_frames=_frames(name, quick))
+        head, tail = train.split(HORIZON_SPLIT)
+        models, times, inner, inner_times = {}, {}, {}, {}
+        for h in HORIZON_GRID:
+            label, opts = f"joint loss_horizon={h}", (method, {**deep, "loss_horizon": h}, False)
+            models[label], times[label] = _fit(label, opts, train, val, seed,
+                                               models=(os.path.join(cache, "models"), f"{name}_{seed}"))
+            inner[label], inner_times[label] = _fit(label, opts, head, None, seed)
+        for label in ("n4sid", "naive"):
+            models[label], times[label] = _fit(label, methods[label], train, val, seed)
+        grid = [f"joint loss_horizon={h}" for h in HORIZON_GRID]
+        on_val, fit_val = pick({k: models[k] for k in grid}, val)
+        on_split, fit_split = pick(inner, tail)
+        fit, _ = score(models, test)
+        fit[HORIZON_CHOICES[0]], fit[HORIZON_CHOICES[1]] = fit[on_val], fit[on_split]
+        times[HORIZON_CHOICES[0]] = sum(times[k] for k in grid)
+        times[HORIZON_CHOICES[1]] = sum(inner_times.values()) + times[on_split]
+        return {"system": name, "seed": seed, "fit_percent": fit, "wall_time_s": times,
+                "chosen": {HORIZON_CHOICES[0]: on_val, HORIZON_CHOICES[1]: on_split},
+                "fit_val": fit_val, "fit_split": fit_split, "output_disturbance": models[grid[0]].output_disturbance}
+
+    return _tasks("horizon", systems, seeds, cache, compute)
+
+
 #: numbers of PCA components measured by --part components (the plain default, no
 #: validation data, with only ``pca_components`` changed; 50 is the default itself)
 COMPONENT_GRID = (50, 100)
@@ -595,7 +648,7 @@ def _frames(name, quick):
 
 #: the kinds of per-seed records: the prefix of their cache files (``table_pendulum_0.json``)
 KINDS = ("table", "floors", "defaults", "select", "components", "noisecomp", "noise", "noisefloors", "disturbance",
-         "fixes")
+         "fixes", "horizon")
 #: fields of a cache record that no section of the page reads: kept in the cache (tests read
 #: them there), left out of the committed records
 UNREAD = ("train_residual_over_previous_curve",)
@@ -1505,7 +1558,7 @@ def main(argv=None):
     p.add_argument("--first-seed", type=int, default=0)
     p.add_argument("--systems", nargs="+", default=list(SYSTEMS), choices=list(SYSTEMS))
     p.add_argument("--part", choices=("table", "noise", "all", "defaults", "select", "components", "noise-components", "floors",
-                                       "disturbance", "fixes", "page"), default="all",
+                                       "disturbance", "fixes", "horizon", "page"), default="all",
                    help="what to compute before writing the page (page: only rebuild it from the cache)")
     p.add_argument("--noise-systems", nargs="+", default=["ball", "pendulum"], choices=list(SYSTEMS))
     p.add_argument("--out", default=None, help="folder of suite.md (and, from the cache, suite.json; default "
@@ -1554,6 +1607,8 @@ def main(argv=None):
         tasks += run_disturbance(a.systems, seeds, a.quick, cache)
     if a.part == "fixes":
         tasks += run_fixes(a.systems, seeds, a.quick, cache)
+    if a.part == "horizon":
+        tasks += run_horizon(a.systems, seeds, a.quick, cache)
     if a.part == "noise-components":
         tasks += run_noise_components(a.noise_systems, seeds, a.quick, cache)
     if a.part == "floors":  # the references alone (no training): seconds per task
