@@ -167,6 +167,17 @@ def test_suite_script_quick_writes_the_table_floors_and_noise_curves(tmp_path):
 
     assert body(rebuilt) == body(page) and "Regenerate: `python validation/suite.py --from-records" in rebuilt
     assert (tmp_path / "re" / "figures" / "suite_ball.png").is_file()
+    # a part run from an empty cache adds to the records file (it does not replace it): the check
+    # retrains the ball's table models, and the same code gives the same rows bit for bit
+    _run_script(["validation/suite.py", "--quick", "--part", "check", "--systems", "ball", "--out", str(tmp_path / "c"),
+                 "--cache", str(tmp_path / "cache2"), "--records", str(tmp_path / "records.json"),
+                 "--deepsi", str(tmp_path / "none")], tmp_path)
+    merged = json.loads((tmp_path / "records.json").read_text())
+    assert {k: len(v) for k, v in merged["records"].items()} == {**{k: len(v) for k, v in records["records"].items()},
+                                                               "check": 1}
+    assert merged["runs"][:1] == records["runs"] and len(merged["runs"]) == 2
+    assert "Recomputed with the code of now" in (tmp_path / "c" / "suite.md").read_text()
+    assert "`ball` seed 0 give these rows bit for bit" in (tmp_path / "c" / "suite.md").read_text()
 
 
 def test_suite_script_quick_measures_the_p1_floor_over_pca_components(tmp_path):
@@ -174,7 +185,7 @@ def test_suite_script_quick_measures_the_p1_floor_over_pca_components(tmp_path):
 
     common = ["--quick", "--systems", "ball", "--noise-systems", "ball", "--out", str(tmp_path),
               "--cache", str(tmp_path / "cache"), "--deepsi", str(tmp_path / "none")]
-    for part in ("floors", "components", "noise-components", "disturbance"):
+    for part in ("floors", "components", "noise-components", "disturbance", "horizon"):
         _run_script(["validation/suite.py", "--part", part, *common], tmp_path)
     result = json.loads((tmp_path / "suite.json").read_text())
     floors = result["floors"]["ball"]
@@ -209,8 +220,16 @@ def test_suite_script_quick_measures_the_p1_floor_over_pca_components(tmp_path):
         plain, persistent = record["fit_percent"][label], record["fit_percent"][f"{label} persistent"]
         assert plain[0] == persistent[0] and coef[0] > 0
         assert all(plain[p] == persistent[p] for p in range(1, 9) if coef[p - 1] == 0)
+    # the loss horizon's two choices follow select's rule on their own scores, and report the chosen fit
+    record = json.loads((tmp_path / "cache" / "horizon_ball_0.json").read_text())
+    for choice, scores in (("chosen on validation", record["fit_val"]), ("chosen on a split of the training record",
+                                                                       record["fit_split"])):
+        mean = {k: np.mean(v) for k, v in scores.items()}
+        first = next(k for k, v in mean.items() if v >= max(mean.values()) - 0.1)
+        assert record["chosen"][choice] == first and record["fit_percent"][choice] == record["fit_percent"][first]
     page = (tmp_path / "suite.md").read_text()
     assert "## The p = 1 floor" in page and "chosen on validation" in page and "## An output disturbance" in page
+    assert "## A loss horizon chosen from the data" in page
 
 
 def test_committed_suite_page_is_what_its_records_give(tmp_path):
@@ -242,3 +261,88 @@ def test_deepsi_benchmark_quick_scores_every_model_on_the_same_steps(tmp_path):
     r = json.loads(out.read_text())["systems"]["ball"]
     assert set(r["fit_percent"]) == {"ours joint+val", "n4sid", "deepSI CNN_SUBNET", "deepSI SUBNET/PCA"}
     assert all(len(v) == 8 and np.all(np.isfinite(v)) for v in r["fit_percent"].values())
+
+
+def _script():
+    """validation/suite.py as a module (its pure functions: records, tables, prose)."""
+    import importlib.util
+    import os
+
+    spec = importlib.util.spec_from_file_location("suite_script", os.path.join(ROOT, "validation", "suite.py"))
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _fits(offset):
+    return {k: [90.0 + offset + p / 10 for p in range(9)] for k in ("joint", "joint+val", "n4sid", "naive")}
+
+
+def test_merged_records_keep_the_committed_ones_the_cache_lacks():
+    s = _script()
+    old = {"table": [{"system": "ball", "seed": 0, "v": 1}, {"system": "ball", "seed": 1, "v": 1}],
+           "noise": [{"system": "ball", "seed": 0, "level": 0.05, "v": 1}, {"system": "ball", "seed": 0, "level": 1.0, "v": 1}]}
+    new = {"table": [{"system": "ball", "seed": 1, "v": 2}, {"system": "tile", "seed": 0, "v": 2}],
+           "noise": [{"system": "ball", "seed": 0, "level": 1.0, "v": 2}], "check": [{"system": "ball", "seed": 0}]}
+    runs_old, runs_new = [{"command": "a"}], [{"command": "a"}, {"command": "b"}]
+    records, runs, summaries = s.merge_records((old, runs_old, {"x": 1}), (new, runs_new))
+    # the cache's record replaces the committed one of the same kind, system, seed and level, in place;
+    # the committed ones it lacks stay (a run from an empty cache adds, it does not wipe)
+    assert [(r["system"], r["seed"], r["v"]) for r in records["table"]] == [("ball", 0, 1), ("ball", 1, 2), ("tile", 0, 2)]
+    assert [(r["level"], r["v"]) for r in records["noise"]] == [(0.05, 1), (1.0, 2)]
+    assert records["check"] == new["check"] and runs == [{"command": "a"}, {"command": "b"}] and summaries == {"x": 1}
+    assert old["table"][1]["v"] == 1  # nothing given is mutated
+
+
+def test_table_rows_are_the_current_defaults_and_the_older_ones_kept_apart():
+    s = _script()
+    corrected = {f"{k} persistent": v for k, v in _fits(1).items() if k != "naive"}
+    disturbance = [{"system": n, "seed": 0, "fit_percent": {**_fits(0), **corrected},
+                    "wall_time_s": {"joint persistent": 5.0, "joint+val persistent": 6.0, "n4sid persistent": 1.0}}
+                   for n in ("ball", "tile")]
+    table = [{"system": "ball", "seed": 0, "fit_percent": _fits(0), "wall_time_s": {}, "output_disturbance": None},
+             {"system": "tile", "seed": 0, "fit_percent": _fits(2), "wall_time_s": {}, "output_disturbance": "persistent"}]
+    current, before = s.table_rows({"table": table, "disturbance": disturbance})
+    assert before == table[:1]
+    by = {r["system"]: r for r in current}
+    # a table record of the current default wins; where none, the study's corrected rows (naive as it is)
+    assert by["tile"] is table[1] and set(by) == {"ball", "tile"}
+    assert by["ball"]["fit_percent"]["joint"] == corrected["joint persistent"]
+    assert by["ball"]["fit_percent"]["naive"] == _fits(0)["naive"] and "naive" not in by["ball"]["wall_time_s"]
+    checks = [{"system": "ball", "seed": 0, "fit_percent": {**by["ball"]["fit_percent"],
+                                                            "n4sid": [x + 0.5 for x in corrected["n4sid persistent"]]}}]
+    (c,) = s.check_against(checks, current)
+    assert c["max_diff"]["joint"] == 0.0 and c["max_diff"]["n4sid"] == pytest.approx(0.5) and c["from"] == "disturbance"
+
+
+def test_the_residual_cap_is_the_orthogonal_decomposition_of_the_reconstruction_error():
+    s = _script()
+    # FIT errors add in squares: a 3-4-5 triangle (PCA residual 3, total 5, within the subspace 4)
+    w, cap = s._residual_cap(95.0, 97.0)
+    assert w == pytest.approx(4.0) and cap == pytest.approx(96.0)
+    assert s._residual_cap(97.0, 97.0) == pytest.approx((0.0, 100.0))  # all of the error is the residual
+    assert s._span([1, 2, 3, 5, 7, 8]) == "1-3, 5, 7, 8" and s._span([2]) == "2"
+
+
+def test_committed_page_shows_the_current_defaults_and_its_prose_follows_the_records():
+    import os
+
+    s = _script()
+    records, runs, summaries = s.read_records(s.RECORDS)
+    current, _ = s.table_rows(records)
+    page = open(os.path.join(ROOT, "docs", "suite.md")).read()
+    main = page.split("## FIT_p on the test records", 1)[1].split("\n## ", 1)[0]
+    for name in SYSTEMS:
+        rows = [r for r in current if r["system"] == name]
+        assert sorted(r["seed"] for r in rows) == [0, 1, 2, 3, 4]
+        med = np.median([r["fit_percent"]["joint"] for r in rows], axis=0)
+        block = main.split(f"### `{name}`", 1)[1].split("###", 1)[0]
+        line = next(li for li in block.splitlines() if li.startswith("| joint |"))
+        # the main table is the corrected default's, p = 1 (where the correction acts) included
+        assert line.split(" | ")[2].startswith(f"{med[1]:.1f} (")
+    assert 'output_disturbance="persistent"' in main and "**Verdict**" in main
+    # the prose's numbers are generated: the page names no number the records do not give (a
+    # spot check of the figures most likely to drift: the corrected FIT_1 of the ball, its c_1)
+    result = s.aggregate(records, summaries["sections"])
+    ball = result["table"]["ball"]["fit_percent"]["joint"]["median"][1]
+    assert f"ball {result['table_before']['ball']['fit_percent']['joint']['median'][1]:.1f} -> {ball:.1f}" in page

@@ -143,29 +143,40 @@ def _cached(path, compute):
 
 def run_table(systems, seeds, quick, cache, fits=True):
     """Tasks of the table: every method on every (system, seed), and its floors (only those if not ``fits``)."""
-    methods = _methods(quick)
     tasks = []
     for seed in seeds:  # seed-major: an interrupted run leaves whole seeds of every system
         for name in systems:
             path = os.path.join(cache, f"table_{name}_{seed}.json")
-
-            def compute(name=name, seed=seed):
-                train, val, test = load_system(name, seed=seed, n_frames=_frames(name, quick))
-                models, times = {}, {}
-                for label in TABLE_METHODS:
-                    models[label], times[label] = _fit(label, methods[label], train, val, seed)
-                fit, _ = score(models, test)
-                return {"system": name, "seed": seed, "fit_percent": fit, "wall_time_s": times,
-                        "iterations": {k: int(sum(r.nit for r in m.stage_results_))
-                                       for k, m in models.items() if hasattr(m, "stage_results_")},
-                        "n4sid_order": int(models["n4sid"].order_),
-                        "output_disturbance": models["joint"].output_disturbance}
-
+            compute = functools.partial(_table_record, name, seed, quick)
             tasks += [(path, compute, f"table {name} seed {seed}", _fit_line)] if fits else []
             tasks.append((os.path.join(cache, f"floors_{name}_{seed}.json"),
                           lambda name=name, seed=seed: floors(name, seed, quick), f"floors {name} seed {seed}",
                           _floors_line))
     return tasks
+
+
+def _table_record(name, seed, quick):
+    """The table's record of (``name``, ``seed``): every method of ``TABLE_METHODS`` with the code's defaults."""
+    methods = _methods(quick)
+    train, val, test = load_system(name, seed=seed, n_frames=_frames(name, quick))
+    models, times = {}, {}
+    for label in TABLE_METHODS:
+        models[label], times[label] = _fit(label, methods[label], train, val, seed)
+    fit, _ = score(models, test)
+    return {"system": name, "seed": seed, "fit_percent": fit, "wall_time_s": times,
+            "iterations": {k: int(sum(r.nit for r in m.stage_results_))
+                           for k, m in models.items() if hasattr(m, "stage_results_")},
+            "n4sid_order": int(models["n4sid"].order_),
+            "output_disturbance": models["joint"].output_disturbance}
+
+
+def run_check(systems, seeds, quick, cache):
+    """Tasks recomputing the table's record with the code of now (``--part check``), to set beside the records.
+
+    The page compares each with the rows it shows for the same system and seed (the
+    current defaults' rows, :func:`table_rows`): bit-identical, or the largest difference.
+    """
+    return _tasks("check", systems, seeds, cache, lambda name, seed: _table_record(name, seed, quick))
 
 
 def floors(name, seed, quick):
@@ -648,7 +659,7 @@ def _frames(name, quick):
 
 #: the kinds of per-seed records: the prefix of their cache files (``table_pendulum_0.json``)
 KINDS = ("table", "floors", "defaults", "select", "components", "noisecomp", "noise", "noisefloors", "disturbance",
-         "fixes", "horizon")
+         "fixes", "horizon", "check")
 #: fields of a cache record that no section of the page reads: kept in the cache (tests read
 #: them there), left out of the committed records
 UNREAD = ("train_residual_over_previous_curve",)
@@ -687,14 +698,78 @@ def _per_system(records):
             for name in SYSTEMS if name in acc}
 
 
+#: the current defaults' rows in the output disturbance study's records: the table's method ->
+#: its label there (the deep models and N4SID fitted with ``output_disturbance="persistent"``)
+CURRENT_ROWS = {"joint": "joint persistent", "joint+val": "joint+val persistent", "n4sid": "n4sid persistent",
+                "naive": "naive"}
+
+
+def table_rows(records):
+    """``(current, before)``: the table's per-seed rows with the package's defaults of now, and the older ones.
+
+    A table record holds the ``output_disturbance`` its models were fitted with (records
+    of runs before the setting existed hold none). The table shows the current default's
+    rows: table records with it and, for the (system, seed) they lack, the output
+    disturbance study's corrected rows (:data:`CURRENT_ROWS`), which are the same
+    ``identify`` calls with the setting given explicitly (same settings and seeds).
+    ``before``: the table records of an older default.
+    """
+    setting = sd.DeepDynamicalModel().output_disturbance
+    current, before = [], []
+    for r in records.get("table", []):
+        (current if r.get("output_disturbance") == setting else before).append(r)
+    have = {(r["system"], r["seed"]) for r in current}
+    if setting == "persistent" and sd.N4SID().output_disturbance == setting:
+        for r in records.get("disturbance", []):
+            if (r["system"], r["seed"]) not in have:
+                current.append({"system": r["system"], "seed": r["seed"], "output_disturbance": setting,
+                                "from": "disturbance",
+                                "fit_percent": {k: r["fit_percent"][v] for k, v in CURRENT_ROWS.items()},
+                                "wall_time_s": {k: r["wall_time_s"][v] for k, v in CURRENT_ROWS.items()
+                                                if v in r["wall_time_s"]}})
+    return current, before
+
+
+def _before_agrees(before, disturbance):
+    """``(equal, compared)``: how many older table records equal the disturbance study's uncorrected rows bit for bit.
+
+    None when no (system, seed) has both.
+    """
+    by_key = {(r["system"], r["seed"]): r["fit_percent"] for r in disturbance}
+    pairs = [(r["fit_percent"], by_key[(r["system"], r["seed"])]) for r in before if (r["system"], r["seed"]) in by_key]
+    if not pairs:
+        return None
+    return sum(all(old[k] == new[k] for k in old) for old, new in pairs), len(pairs)
+
+
+def check_against(checks, rows):
+    """Each check record (:func:`run_check`) against the row of the same system and seed in ``rows``.
+
+    Returns ``[{"system", "seed", "from", "max_diff": {method: float}}]``: the largest
+    absolute FIT difference (p = 0..8) per method (0.0: bit-identical), of the checks that
+    have a row to compare with.
+    """
+    by_key = {(r["system"], r["seed"]): r for r in rows}
+    out = []
+    for c in checks:
+        row = by_key.get((c["system"], c["seed"]))
+        if row is not None:
+            out.append({"system": c["system"], "seed": c["seed"], "from": row.get("from", "table"),
+                        "max_diff": {k: float(np.max(np.abs(np.subtract(v, row["fit_percent"][k]))))
+                                     for k, v in c["fit_percent"].items() if k in row["fit_percent"]}})
+    return out
+
+
 def aggregate(records, summaries=None):
     """The page's sections (medians and ranges over seeds) from per-seed ``records`` (:func:`load_cache`).
 
     ``summaries``: sections without per-seed records, ``{section: aggregated}`` (see
     :data:`SECTION_KINDS`).
     """
-    result = {"table": _per_system(records.get("table", [])), "noise": {},
+    current, before = table_rows(records)
+    result = {"table": _per_system(current), "table_before": _per_system(before), "noise": {},
               "defaults": _per_system(records.get("defaults", []))}
+    result["check"] = check_against(records.get("check", []), current)
     times = {(r["system"], r["seed"]): r["wall_time_s"] for r in records.get("select", [])}
     for name, seed, label, fit in _selected_rows(records):
         t = result.setdefault("select", {}).setdefault(name, {"seeds": [], "chosen": [], "fit": [], "time": []})
@@ -724,6 +799,10 @@ def aggregate(records, summaries=None):
     result["components"] = _per_system(records.get("components", []))
     result["disturbance"] = _per_system(records.get("disturbance", []))
     result["fixes"] = _per_system(records.get("fixes", []))
+    result["horizon"] = _per_system(records.get("horizon", []))
+    for name, d in result["horizon"].items():
+        rows = sorted((r for r in records["horizon"] if r["system"] == name), key=lambda r: r["seed"])
+        d["chosen"] = {c: [r["chosen"][c] for r in rows] for c in HORIZON_CHOICES}
     for name, d in result["fixes"].items():
         d["chosen"] = [r["chosen"] for r in records["fixes"] if r["system"] == name]
         # the mean frame's FIT on the same seeds (the floors' records), the level of a blur
@@ -811,6 +890,31 @@ def write_records(path, records, runs, summaries=None):
     os.replace(tmp, path)
 
 
+def _record_key(kind, r):
+    return kind, r["system"], r["seed"], r.get("level")
+
+
+def merge_records(committed, cached):
+    """``(records, runs, summaries)``: the committed records with the cache's added, the cache's replacing.
+
+    ``committed`` is :func:`read_records`' triple, ``cached`` the cache's ``(records,
+    runs)``. A cached record replaces the committed one of the same kind, system, seed
+    (and noise level); the committed records the cache lacks stay, so a run of one part
+    from a fresh checkout (an empty cache) adds to the committed file instead of
+    replacing it. Runs: the committed ones, then the cache's that are not among them.
+    """
+    (old, old_runs, summaries), (new, new_runs) = committed, cached
+    merged = {}
+    for source in (old, new):
+        for kind, rows in source.items():
+            for r in rows:
+                merged[_record_key(kind, r)] = r
+    records = {}
+    for (kind, *_), r in merged.items():  # the committed order, the cache's new records after it
+        records.setdefault(kind, []).append(r)
+    return records, list(old_runs) + [r for r in new_runs if r not in old_runs], summaries
+
+
 def read_records(path):
     """``(records, runs, summaries)`` of a file written by :func:`write_records`."""
     with open(path) as fh:
@@ -847,28 +951,7 @@ def markdown(result, command):
         rows += [f"Sections without per-seed records ({', '.join(SUMMARY_TITLES[k] for k in result['_summaries'])}) "
                  f"are the medians of {result['_summaries_source']}.", ""]
     if result["table"]:
-        # records of runs before the correction was the default hold no output_disturbance
-        settings = sorted({str(r.get("output_disturbance")) for r in result.get("_table_rows", [])})
-        rows += ["## FIT_p on the test records", "",
-                 "Median over seeds (min - max in brackets); FIT in percent, p = 0..8. The deep models' and "
-                 f"N4SID's `output_disturbance` in these records: {', '.join(settings)}"
-                 + (" (computed before `\"persistent\"` became the default; the defaults of now are the "
-                    "`persistent` rows of \"An output disturbance model\" below, on the seeds named there)"
-                    if settings == ["None"] else "") + ".", ""]
-        for name, t in result["table"].items():
-            rows += [f"### `{name}` ({len(t['seeds'])} seeds: {', '.join(map(str, t['seeds']))})", "",
-                     "| method | " + " | ".join(f"p={p}" for p in HORIZONS) + " | time (s) |",
-                     "| --- " * (len(HORIZONS) + 2) + "|"]
-            for k, s in t["fit_percent"].items():
-                cells = [f"{m:.1f} ({lo:.1f} - {hi:.1f})" for m, lo, hi in zip(s["median"], s["min"], s["max"])]
-                rows.append(f"| {k} | " + " | ".join(cells) + f" | {t['wall_time_s'][k]:.1f} |")
-            rows.append("")
-            for method in ("joint", "joint+val"):
-                lost, worst = _beats(t["fit_percent"], method, ("n4sid", "naive"))
-                rows.append(f"- `{method}` " + (f"trails N4SID or naive (median) at p = {', '.join(map(str, lost))}, "
-                                                f"by up to {worst:.2f} points" if lost
-                                                else "beats N4SID and naive (median) at every p = 1..8"))
-            rows += ["", f"![{name}](figures/suite_{name}.png)", ""]
+        rows += table_markdown(result)
     if result.get("floors"):
         rows += ["## Why the defaults trail: the floors", "",
                  "Medians over seeds, on the table's test steps. *PCA projection*: FIT of the test frames' "
@@ -886,27 +969,23 @@ def markdown(result, command):
 
             rows.append(f"| `{name}` | {len(f['seeds'])} | {f['pca']:.1f} | {med('joint', 0)} | {f['naive_1']:.1f} "
                         f"| {med('joint', 1)} | {f['mean_frame']:.1f} | {med('n4sid', 8)} | {med('joint', 8)} |")
-        rows += ["", FLOORS_TEXT, ""]
+        rows += ["", floors_text(result), ""]
     if result.get("floors") and any("pca_k" in f for f in result["floors"].values()):
         rows += components_markdown(result)
     if result.get("defaults"):
-        rows += ["## Where the plain default loses, and candidate fixes", "",
+        rows += ["## Where the plain default lost before the correction, and candidate fixes", "",
+                 "Measured before 0.3.0 (no output disturbance model, for the candidates and the plain rows alike). "
                  "Median FIT_p on the test records over the seeds named (the plain `joint` and "
-                 "`joint+val` rows are the table's, on the same seeds). Each candidate is the plain default "
+                 "`joint+val` rows are the table of before, on the same seeds). Each candidate is the plain default "
                  "(no validation data) with one setting changed: `refine_decoder=True` (the decoder refit on "
                  "the one-step cost after training), `loss_horizon=8` (the multi-step loss over the 8 horizons "
                  "scored, not 4), `latent_dim=4` (four features).", ""]
         for name, d in result["defaults"].items():
-            fits = dict(d["fit_percent"])
+            fits = _defaults_fits(result, name)
             times = dict(d["wall_time_s"])
-            if name in result["table"]:
-                seeds = set(d["seeds"])
-                for k in ("joint", "joint+val"):
-                    per = [r for r in _load_rows(result, name, k) if r[0] in seeds]
-                    if per:
-                        fits[k] = _summary([v for _, v in per])
-                        # the table's time unless the study timed its own run (a summary does)
-                        times.setdefault(k, result["table"][name]["wall_time_s"][k])
+            for k in ("joint", "joint+val"):
+                if k in fits:  # the table's time unless the study timed its own run (a summary does)
+                    times.setdefault(k, result["table_before"][name]["wall_time_s"][k])
             rows += [f"### `{name}` (seeds {', '.join(map(str, d['seeds']))})", "",
                      "| method | " + " | ".join(f"p={p}" for p in HORIZONS[1:]) + " | time (s) |",
                      "| --- " * (len(HORIZONS) + 1) + "|"]
@@ -921,11 +1000,13 @@ def markdown(result, command):
                 rows += ["", f"Chosen on validation (seeds {', '.join(map(str, sel['seeds']))}): "
                          + ", ".join(f"`{c}`" for c in sel["chosen"]) + "."]
             rows.append("")
-        rows += [DEFAULTS_TEXT, ""]
+        rows += [defaults_text(result), ""]
     if result.get("disturbance"):
         rows += disturbance_markdown(result)
     if result.get("fixes"):
         rows += fixes_markdown(result)
+    if result.get("horizon"):
+        rows += horizon_markdown(result)
     if result.get("deepsi"):
         rows += ["## deepSI side by side", "",
                  "`benchmarks/bench_deepsi.py` (commands in `benchmarks/README.md`), test record, FIT_p on "
@@ -933,7 +1014,7 @@ def markdown(result, command):
                  "(loaded: other jobs shared its 2 cores, so times are comparable within a run only).", ""]
         for bench in result["deepsi"]:
             rows += deepsi_markdown(bench)
-        rows += [DEEPSI_TEXT, ""]
+        rows += [deepsi_text(result), ""]
     if result["noise"]:
         rows += ["## Noisy frames", "",
                  "FIT_1 and FIT_8 (median over seeds) against the noise level (fraction of the frames' "
@@ -957,10 +1038,97 @@ def markdown(result, command):
                 rows.append("")
             rows += [f"![{name} noise](figures/suite_noise_{name}.png)", "",
                      "Anchor (Beintema et al. 2021, ball in a box, simulation NRMS from 5 % to 100 % noise): "
-                     "SUBNET 7.08 % -> 9.27 % (ratio 1.31), a Wahlström-style auto-encoder 7.77 % -> "
-                     "13.10 % (ratio 1.69).", ""]
-        rows += [NOISE_TEXT, ""]
+                     + ", ".join(f"{k} {lo:.2f} % -> {hi:.2f} % (ratio {hi / lo:.2f})"
+                                 for k, (lo, hi) in ANCHORS.items()) + ".", ""]
+        rows += [noise_text(result), ""]
     return "\n".join(rows) + "\n"
+
+
+def _verdict(fit, method, rivals, against):
+    """One line: where ``method``'s median trails the best of ``rivals`` (p = 1..8), or that it beats them all."""
+    lost, worst = _beats(fit, method, rivals)
+    # _beats compares with the best rival at each p: "trails the best of", not "trails each of"
+    return f"`{method}` " + (f"trails the best of {against} (median) at p = {_span(lost)}, by up to {worst:.2f} points"
+                             if lost else f"beats {against} (median) at every p = 1..8")
+
+
+def _span(ps):
+    """``[2, 3, 4, 8]`` -> ``"2-4, 8"``."""
+    runs = []
+    for p in ps:
+        if runs and p == runs[-1][-1] + 1:
+            runs[-1].append(p)
+        else:
+            runs.append([p])
+    return ", ".join(f"{r[0]}-{r[-1]}" if len(r) > 2 else ", ".join(map(str, r)) for r in runs)
+
+
+def failures(table, method, rivals=("n4sid", "naive")):
+    """``{system: (horizons, largest shortfall)}`` where ``method``'s median trails the best rival's."""
+    out = {}
+    for name, t in table.items():
+        lost, worst = _beats(t["fit_percent"], method, rivals)
+        if lost:
+            out[name] = (lost, worst)
+    return out
+
+
+def table_markdown(result):
+    """The main table: the package's defaults of now against N4SID (its default, corrected) and naive."""
+    table, before = result["table"], result.get("table_before", {})
+    sources = {r.get("from", "table") for r in result.get("_current_rows", [])}
+    rows = ["## FIT_p on the test records", "",
+            "The package's defaults of now (version " + sd.__version__ + "): `identify(train, \"joint\", order=2)` "
+            "(`joint`; `joint+val` with `validation_data=val`) and `identify(train, \"n4sid\")`, both with "
+            "`output_disturbance=\"persistent\"` (the default since 0.3.0: N4SID is corrected as the deep models "
+            "are), and `naive`. Median over seeds (min - max in brackets); FIT in percent, p = 0..8."
+            + (" These rows are the output disturbance study's corrected models (its `persistent` rows below: the "
+               "same `identify` calls with the setting given explicitly, same seeds); their time is that study's "
+               "training time (naive's was not timed)." if sources == {"disturbance"} else ""), ""]
+    checks = result.get("check", [])
+    if checks:
+        same = [c for c in checks if not any(c["max_diff"].values())]
+        differ = [c for c in checks if any(c["max_diff"].values())]
+        rows += ["Recomputed with the code of now (`--part check`; its run is among the runs above): "
+                 + (", ".join(f"`{c['system']}` seed {c['seed']}" for c in same) + " give these rows bit for bit"
+                    if same else "")
+                 + ("; " if same and differ else "")
+                 + "; ".join(f"`{c['system']}` seed {c['seed']} differs by up to "
+                             + ", ".join(f"{v:.2g} ({k})" for k, v in c["max_diff"].items() if v) for c in differ)
+                 + ".", ""]
+    rows += ["**Verdict** (medians over seeds, p = 1..8, against the best of N4SID and naive at each p):", ""]
+    for method in ("joint", "joint+val"):
+        lost = failures(table, method)
+        wins = [n for n in table if n not in lost]
+        rows.append(f"- `{method}` beats both at every p on " + (", ".join(f"`{n}`" for n in wins) or "no system")
+                    + ("" if not lost else "; it trails on " + "; ".join(
+                        f"`{n}` at p = {_span(ps)} (by up to {w:.2f})" for n, (ps, w) in lost.items())) + ".")
+    rows.append("")
+    if before:
+        agree = result.get("_before_agrees")
+        old = {m: failures(before, m) for m in ("joint", "joint+val")}
+        rows += ["Before 0.3.0 the defaults had no output disturbance model. That table (the records' `table` part, "
+                 f"{'/'.join(sorted({str(len(t['seeds'])) for t in before.values()}))} seeds a system) is the "
+                 "uncorrected `joint`, `joint+val` and `n4sid` rows of \"An output disturbance model\" below"
+                 + (f", bit for bit on all {agree[1]} (system, seed)" if agree and agree[0] == agree[1] else
+                    f" ({agree[0]} of {agree[1]} (system, seed) bit for bit)" if agree else "")
+                 + ", so it is not repeated here. Against the uncorrected N4SID and naive:", ""]
+        rows += [f"- `{m}` trailed " + ("; ".join(f"on `{n}` at p = {_span(ps)} (by up to {w:.2f})"
+                                                  for n, (ps, w) in old[m].items()) or "nowhere") + "."
+                 for m in old] + [""]
+    for name, t in table.items():
+        rows += [f"### `{name}` ({len(t['seeds'])} seeds: {', '.join(map(str, t['seeds']))})", "",
+                 "| method | " + " | ".join(f"p={p}" for p in HORIZONS) + " | time (s) |",
+                 "| --- " * (len(HORIZONS) + 2) + "|"]
+        for k, s in t["fit_percent"].items():
+            cells = [f"{m:.1f} ({lo:.1f} - {hi:.1f})" for m, lo, hi in zip(s["median"], s["min"], s["max"])]
+            time_s = t["wall_time_s"].get(k)
+            rows.append(f"| {k} | " + " | ".join(cells) + f" | {'-' if time_s is None else f'{time_s:.1f}'} |")
+        rows.append("")
+        rows += ["- " + _verdict(t["fit_percent"], m, ("n4sid", "naive"), "N4SID and naive")
+                 for m in ("joint", "joint+val")]
+        rows += ["", f"![{name}](figures/suite_{name}.png)", ""]
+    return rows
 
 
 def components_markdown(result):
@@ -1017,7 +1185,7 @@ def components_markdown(result):
             rows += [""] + [f"- {k}: 8-step RMS error ratio {levels[-1]} / {levels[0]} = "
                             f"{(100 - hi[k]['median'][8]) / (100 - lo[k]['median'][8]):.2f}" for k in lo if k in hi]
         rows.append("")
-    rows += [COMPONENTS_TEXT, ""]
+    rows += [components_text(result), ""]
     return rows
 
 
@@ -1049,12 +1217,8 @@ def disturbance_markdown(result):
         for method, rivals in (("joint", ("n4sid", "naive")), ("joint+val", ("n4sid", "naive")),
                                ("joint persistent", ("n4sid persistent", "n4sid", "naive")),
                                ("joint+val persistent", ("n4sid persistent", "n4sid", "naive"))):
-            lost, worst = _beats(fits, method, rivals)
             against = "N4SID (with and without the correction) and naive" if len(rivals) == 3 else "N4SID and naive"
-            # _beats compares with the best rival at each p: "trails the best of", not "trails each of"
-            rows.append(f"- `{method}` " + (f"trails the best of {against} (median) at p = {', '.join(map(str, lost))}, "
-                                            f"by up to {worst:.2f} points" if lost
-                                            else f"beats {against} (median) at every p = 1..8"))
+            rows.append("- " + _verdict(fits, method, rivals, against))
         for m in DISTURBANCE_MODELS:
             rows.append(f"- `{m}`: c_1 .. c_4 {', '.join(f'{c:.2f}' for c in d['coef_median'][m][:4])}, fitted in "
                         f"{times[f'{m} coefficients']:.1f} s beside {times[f'{m} persistent']:.1f} s of training")
@@ -1080,12 +1244,9 @@ def fixes_markdown(result):
             rows.append(f"| {k} | " + " | ".join(f"{m:.2f}" for m in fits[k]["median"][1:]) +
                         f" | {'-' if t is None else f'{t:.0f}'} |")
         rows.append("")
-        for k in list(PERSISTENT_FIXES) + ["chosen on validation"]:
-            lost, worst = _beats(fits, k, ("n4sid persistent", "n4sid", "naive"))
-            rows.append(f"- `{k}` " + (f"trails N4SID or naive (median) at p = {', '.join(map(str, lost))}, "
-                                       f"by up to {worst:.2f} points" if lost
-                                       else "beats N4SID (with and without the correction) and naive (median) at "
-                                            "every p = 1..8"))
+        rows += ["- " + _verdict(fits, k, ("n4sid persistent", "n4sid", "naive"),
+                                 "N4SID (with and without the correction) and naive")
+                 for k in list(PERSISTENT_FIXES) + ["chosen on validation"]]
         rows.append(f"- chosen on validation: {', '.join(f'`{c}`' for c in d['chosen'])}")
         best = max(PERSISTENT_FIXES, key=lambda k: fits[k]["median"][8])
         shrunk = fits.get("joint persistent, shrunk to the mean frame")
@@ -1096,6 +1257,67 @@ def fixes_markdown(result):
                  + "; per seed, FIT_0 (the reconstruction) of the corrected default: "
                  + ", ".join(f"{v:.2f}" for v in _seed_values(result, "fixes", name, "joint persistent", 0)), ""]
     return rows
+
+
+#: the paper's two experiments among the suite's systems (a default changes only when it is
+#: better on these and not worse on the others)
+PAPER_SYSTEMS = ("pendulum", "tile")
+
+
+def horizon_markdown(result):
+    """The loss-horizon study: the corrected default at each loss horizon and the two choices between them."""
+    grid = [f"joint loss_horizon={h}" for h in HORIZON_GRID]
+    rows = ["## A loss horizon chosen from the data", "",
+            f"A candidate remedy for the long horizons the default of now loses: the default (`loss_horizon="
+            f"{HORIZON_GRID[0]}`, with the correction) beside `loss_horizon={HORIZON_GRID[-1]}`, and two choices "
+            "between them by `sd.select`'s rule (the first within 0.1 of the best mean FIT_1..8): *" + HORIZON_CHOICES[0]
+            + "* (both fitted on the training record, scored on the validation record: a user with validation "
+            "data) and *" + HORIZON_CHOICES[1] + f"* (both fitted on its first {HORIZON_SPLIT:.0%}, scored on the "
+            "rest, the chosen one fitted again on the whole record: what a default could do without validation "
+            "data; its time is the three fits'). N4SID with the correction and naive are the rivals. Median FIT_p on "
+            "the test records; times are medians of a loaded machine.", ""]
+    study = result["horizon"]
+    for name, d in study.items():
+        fits, times = d["fit_percent"], d["wall_time_s"]
+        rows += _study_head(name, d["seeds"], time_column=True)
+        for k in grid + list(HORIZON_CHOICES) + ["n4sid", "naive"]:
+            t = times.get(k)
+            rows.append(f"| {k} | " + " | ".join(f"{m:.2f}" for m in fits[k]["median"][1:])
+                        + f" | {'-' if t is None or k == 'naive' else f'{t:.0f}'} |")
+        rows += [""] + ["- " + _verdict(fits, k, ("n4sid", "naive"), "N4SID and naive")
+                        for k in grid + list(HORIZON_CHOICES)]
+        rows += [f"- {c}: " + ", ".join(f"`{x.split('=')[-1]}`" for x in d["chosen"][c]) + " (seed by seed)"
+                 for c in HORIZON_CHOICES] + [""]
+    rows += [horizon_text(result), ""]
+    return rows
+
+
+def horizon_text(result):
+    """What the loss-horizon study shows against the rule for a default change, read from its records."""
+    study, default = result["horizon"], f"joint loss_horizon={HORIZON_GRID[0]}"
+    rows = ["What it shows (against the default at each p = 1..8, medians):", ""]
+    for k in [f"joint loss_horizon={h}" for h in HORIZON_GRID[1:]] + list(HORIZON_CHOICES):
+        d = {n: np.subtract(s["fit_percent"][k]["median"][1:], s["fit_percent"][default]["median"][1:])
+             for n, s in study.items()}
+        worse = {n: v for n, v in d.items() if v.min() < 0}
+        wins = [n for n in study if not _beats(study[n]["fit_percent"], k, ("n4sid", "naive"))[0]]
+        paper = [n for n in PAPER_SYSTEMS if n in d]
+        on_paper = ("better than the default on" if paper and all(d[n].min() >= 0 and d[n].max() > 0 for n in paper)
+                    else "equal to the default on" if paper and all(not d[n].any() for n in paper)
+                    else "not better than the default on")
+        others = [n for n in worse if n not in PAPER_SYSTEMS]
+        cost = [study[n]["wall_time_s"][k] / study[n]["wall_time_s"][default] for n in study]
+        meets = on_paper.startswith("better") and not others
+        rows.append(
+            f"- `{k}`: beats N4SID and naive at every p on {_names(wins) if wins else 'no system'}; "
+            + ("not worse than the default anywhere" if not worse else "worse than the default on " + "; ".join(
+                f"{n} (by up to {-v.min():.2f}, p = {int(np.argmin(v)) + 1})" for n, v in worse.items()))
+            + f"; {min(cost):.1f}-{max(cost):.1f} times the default's training time. It "
+            + ("meets" if meets else "fails") + " the rule for a default change: " + on_paper + " "
+            + " and ".join(f"`{n}`" for n in paper) + " (the paper's experiments"
+            + (", at a higher cost)" if on_paper.startswith("equal") else ")")
+            + (f", worse on {_names(others)}" if others else ", not worse on the other systems") + ".")
+    return "\n".join(rows)
 
 
 def _seed_values(result, kind, name, method, p):
@@ -1204,192 +1426,409 @@ def figures(result, folder):
         plt.close(fig)
 
 
-#: what the floors show (written from the measurements; the numbers are in the table above it)
-FLOORS_TEXT = """What they show:
+def _names(names):
+    """``["a", "b", "c"]`` -> "`a`, `b` and `c`"."""
+    names = [f"`{n}`" for n in names]
+    return " and ".join([", ".join(names[:-1]), names[-1]]) if len(names) > 1 else "".join(names)
 
-- **p = 1 (pendulum, mountain car, ball).** The deep model's
-  one-step FIT is its reconstruction's (joint p=1 is within 0.2 of p=0), and the
-  reconstruction through the two-feature auto-encoder is below what the previous frame
-  gets at p = 1 when consecutive frames differ little. The PCA subspace is not what
-  limits it (its projection is 1.8-3.8 points higher; more components do not help,
-  next section); the 50-25-12-6-2 auto-encoder
-  trained on the multi-step loss is. No change of the dynamics (the NARX, the loss
-  horizon, restarts) can lift FIT_1 above FIT_0; a sharper decoder can
-  (`refine_decoder=True`, below), at the price of long horizons where the future is
-  uncertain, and so can a model of the residual the features leave, kept from the
-  last measured frame (`output_disturbance="persistent"`, "An output disturbance
-  model" below), at no price at long horizons.
-- **Long horizons (acrobot; gym-pendulum on some seeds).** N4SID's 8-step prediction sits near the
-  mean frame's FIT: a stable linear model's prediction decays towards the mean, which
-  is the best constant guess under a squared error. The deep model draws a sharp thin
-  rod (gym-pendulum, spinning fast) or a chaotic two-link arm (acrobot) and is charged
-  twice for every misplaced one, once where it is drawn and once where it is missing,
-  so at p = 8 it falls below the mean frame: FIT rewards the blur there (issue 16 has
-  the decoded-state view, in which the sharp prediction is the useful one). A longer
-  loss horizon teaches the model that blur (`loss_horizon=8`, below)."""
 
-#: what the components study shows (written from the measurements above it)
-COMPONENTS_TEXT = """What it shows:
+def _med(section, name, method, p):
+    """The median FIT_p of ``method`` on ``name`` in a section of :func:`aggregate`."""
+    return section[name]["fit_percent"][method]["median"][p]
 
-- **The PCA is not the p = 1 floor on any system of the suite.** With 50 components
-  the projection of the true frame is above the previous frame's FIT_1 everywhere, by
-  1.2 (mountain car) to 6.1 points (the tile); it falls below naive only with 10
-  components (pendulum, mountain car, ball). So no choice of the number of components
-  lifts FIT_1 over naive where the defaults trail at p = 1 (pendulum, mountain car,
-  ball): the PCA-50 projection is already 3.8 (pendulum), 1.2 (mountain car) and 2.0
-  (ball) points above naive.
-- **The auto-encoder is the floor.** The deep model's FIT_1 is its reconstruction's
-  FIT_0 to within 0.1 (0.4 on the tile, 0.5 on the acrobot; the table's medians), and
-  FIT_0 sits 1.4-3.8 points below the PCA-50
-  projection. Twice the components raise the PCA-100 projection by 0.4 (ball), 0.25
-  (mountain car) and 2.1 points (pendulum; 5 seeds) but FIT_0 by 0.15, 0.04 and 0.01 (3 seeds)
-  and the tile's by 0.00 (seed 0), at 1.45-1.55 times the CPU time per iteration
-  (300-iteration fits interleaved three times, ball and pendulum; the wall times in the
-  table are of a loaded machine and not comparable); they lift the ball by 0.15-0.26
-  at every p but cost the pendulum 0.5 at p = 8. The two features and the decoder's
-  25-unit last layer bound the reconstruction, not the PCA (as `docs/state.md` found on
-  the tile: 100 and 200 components move its FIT_1 by -0.05 and
-  -0.11; on the acrobot and gym-pendulum, seed 0, FIT_0 moves by +0.05 and -0.04). The reconstruction's squared error is the PCA residual plus the error within
-  the 50 components (the table's medians: 4.4 RMS points on the ball, 2.6 on mountain
-  car, 6.1 on the pendulum); a decoder that reproduced every further component
-  exactly and kept that error would reach FIT_0 95.6 on the ball and 97.4 on mountain
-  car, still below naive (95.8 and 97.8), and 93.9 on the pendulum (naive 93.2). Where
-  the defaults trail at p = 1, that error within the PCA subspace is the floor; the
-  levers are the decoder (`refine_decoder=True`, below, lifts the ball's FIT_1 to 96.7
-  and the pendulum's to 94.4 at the price of long horizons) and the residual's own
-  predictor (`output_disturbance="persistent"`: 97.8 and 94.4, the long horizons
-  unchanged), not the PCA.
-- **`pca_components="auto"`** (the fewest components whose mean residual on the
-  training frames is a tenth of their mean squared frame-to-frame change) picks 25-73
-  components on the paper's pendulum and the four other systems and 77-87 on the tile,
-  for about 1.1 times a 50-component PCA's time (0.70 s against 0.66 s and 0.87 s
-  against 0.76 s in two interleaved runs on the pendulum's 400 frames; the PCA is under
-  1 % of an identification); training then costs what its number of components does
-  (CPU time per iteration 0.83 times the default's on the ball at 32 components, 1.07
-  times on the pendulum at 56). It stays an option, not the default: it changes the paper's
-  tile to about 80 components, and at 100 the tile is equal to the default to 0.09 at
-  every p (seed 0, above; `docs/state.md`: FIT_1 91.14 against 91.19) for about 1.5
-  times the CPU per iteration, so it fails the rule for a default change (better, or
-  equal and cheaper, on both paper experiments); and on the systems where
-  it takes fewer components (ball, mountain car, gym-pendulum) the PCA is not the floor
-  either way. The paper's recipe (`paper.py`) keeps 50 components.
-- **Under pixel noise the components are the lever.** Fewer components filter the
-  noise: with 100 % noise the ball's FIT_8 is 90.0 with 50 components and 91.3 with
-  25, and `select`'s rule on the noisy validation record picks 25 at 5 % noise (3 of 3
-  seeds) and 10 or 25 at 100 % (2 and 1 of 3). Chosen so, the 8-step error ratio from
-  5 % to 100 % noise is 1.60 against 1.81 with 50 components fixed: better than the
-  Wahlström-style auto-encoder of Beintema et al. (1.69), not yet SUBNET's 1.31.
 
-**The floor, per system where the table's goal is not met** (the table's 5-seed medians):
+def _residual_cap(fit0, pca):
+    """``(error within the subspace, FIT_0 cap)``: FIT_0 with the PCA residual removed, the rest kept.
 
-- `pendulum`, p = 1: FIT_0 93.2 equals naive's 93.2 (joint FIT_1 93.1, 0.07 short);
-  within the PCA-50 subspace the reconstruction errs by 6.1 RMS points, which alone
-  caps FIT_0 at 93.9 however many components. p = 7-8 (0.2 short of N4SID): N4SID's
-  prediction decays towards the mean frame (91.4; N4SID 90.6, joint 90.4).
-- `mountain-car`, p = 1: FIT_0 97.2 against naive 97.8; the error within PCA-50
-  (2.6) caps FIT_0 at 97.4, below naive.
-- `acrobot`, p = 1-8 (at most 0.33 short of N4SID): N4SID sits at the mean frame's
-  level (94.6 at p = 8, mean frame 94.7); the deep model's sharp chaotic arm scores
-  below it, while its FIT_0 (95.3) is above naive's FIT_1 (93.8).
-- `ball`, p = 1: FIT_0 95.1 against naive 95.8; the error within PCA-50 (4.4) caps
-  FIT_0 at 95.6, below naive."""
+    FIT = 100 (1 - |e| / |y - mean|) and the reconstruction's error is the PCA residual
+    (orthogonal to the subspace) plus an error within it, so in FIT points
+    ``(100 - FIT_0)^2 = (100 - PCA)^2 + w^2``: a decoder exact on every further component
+    that kept the error ``w`` would reach ``100 - w``.
+    """
+    w = float(np.sqrt(max((100 - fit0) ** 2 - (100 - pca) ** 2, 0.0)))
+    return w, 100 - w
 
-#: what the candidate fixes show (the numbers are the tables above it)
-DEFAULTS_TEXT = """No candidate is better everywhere, so the defaults stay (the rule of the team: a
-default changes only when it is better or equal on the paper's two experiments and not
-worse on the other systems):
 
-- `refine_decoder=True` lifts the ball at every horizon (p = 1: 96.7, above the previous
-  frame's 95.8) and the pendulum's p = 1 (94.4, above naive's 93.2), but costs the
-  pendulum 2.7 points at p = 8, gym-pendulum 1.1 and the acrobot 0.3: the decoder refit
-  on the one-step cost is sharp, and a sharp frame at an uncertain horizon loses FIT.
-- `loss_horizon=8` gives gym-pendulum and the acrobot their long horizons (FIT_8 94.6 and
-  94.7 against 93.8 and 93.9), and costs the ball 0.5-0.9 points at every p and the
-  pendulum 0.4 at p = 8.
-- `latent_dim=4` helps gym-pendulum (whose frames also show the torque arrow) and the
-  acrobot by about 0.5 at p = 8, and costs the pendulum 2.2 points there and the ball 0.5.
+def _trailed_naive_at_1(before, floors):
+    """The systems where the uncorrected ``joint`` trailed the previous frame at p = 1 (the p = 1 floor's cases)."""
+    return [n for n, (ps, _) in failures(before, "joint", ("naive",)).items() if 1 in ps and n in floors]
 
-With validation data a user can choose per system instead of per package:
-`sd.select(train, val, "joint", {"refine_decoder": [False, True]}, horizons=range(1, 9))`
-(the last row of each table, where measured)."""
 
-#: what the peer comparison shows
-DEEPSI_TEXT = """Where the goal is not met: **on the ball, CNN_SUBNET given a fair budget beats ours at
-every horizon**, by 0.4 points at p = 1 to 2.0 at p = 8 (95.4-96.3 against 95.0-94.3),
-after 110 minutes of training against our 10 seconds (about 680 times as long). That
-run (seed 0, its documented settings: batch 64, T = 20, state dimension 4, encoder
-window 5; validation every 50 iterations; its result file is
-`docs/figures/deepsi_cnn_ball_seed0.json`) ran at `nice -n 5` beside three helpers'
-jobs (load 5-10 on the 2 cores): 1.0-1.9 s an iteration (0.66 s in a 2-minute probe on
-the idle machine), 5000 iterations in the 110-minute cap. Its validation NRMS fell from 1.02 to 0.30 in the first 500
-iterations and then slowly (0.27 after 1500, 0.23 after 3000, 0.213 at 5000, its best
-at the last check), so the cap ended it near, not at, its plateau; more time would
-widen its lead. Why it wins: our one-step FIT is capped by the auto-encoder's
-reconstruction through 50 PCA components and a 2-feature bottleneck (FIT_0 95.1
-against the PCA projection's 97.7, the floors section above), while CNN_SUBNET decodes
-pixels from a 4-dimensional state with a convolutional decoder and no PCA, trained on
-20-step simulation errors (its FIT rises with p up to p = 6: its encoder reads a
-window of past frames, and its one-step prediction is its least accurate). The 88-minute run of the previous session
-bought only 150 iterations at load 25-31 (FIT_8 84.5) and is replaced by this one.
-CNN_SUBNET was not run on the other five systems: at 51 x 51 pixels an iteration costs
-about 1.3 s idle, and a run of this length per system and seed is hours of machine
-time. SUBNET on PCA scores trains faster per iteration, but its validation NRMS, a
-free-run simulation over the 600-step validation record, first rises while the training
-NRMS falls (50 scores: 1.01 to 1.18 over 1900 iterations; 10 scores: above 1 for 400
-iterations, then falling to 0.73 after 1300, when its 25 minutes ended) and needs
-thousands of iterations to come down: the previous session's 12-minute run on 10
-scores (10 325 iterations) reached 0.55 and FIT_8 91.3 against our 94.4, still
-improving.
+def _seeds(n):
+    return f"{n} seed" + ("" if n == 1 else "s")
 
-**CNN_SUBNET on the paper's pendulum** (seed 0, the same settings and patience, a
-70-minute cap; run from commit ff8ba1e at load 2-10 beside other jobs, 2.5 s an
-iteration; `docs/figures/deepsi_cnn_pendulum_seed0.json`): it stopped on its own
-patience after 1100 iterations (71 minutes). Its validation NRMS was best at iteration
-100 (0.956) and stayed at 0.96-1.18 after, while its training loss fell from 0.95 to
-about 0.53. Its predictions are the mean image at every horizon (test FIT 91.44 at
-p = 1, 91.39 from p = 2 on): ours (joint+val) beats it at p = 1..7 (93.18 to 91.46)
-and trails it at p = 8 (91.21 against 91.39), where the mean frame itself is ahead of
-our model on this seed. This is not yet what CNN_SUBNET can do here: the ball's run
-left the mean image after about 500 iterations, this one had not after 1100, and a
-fair run needs a longer patience than these 20 checks and hours of machine time. An
-earlier attempt at load 10-18 (7 s an iteration) was stopped after 300 iterations.
 
-**SUBNET on 10 PCA scores of all six systems** (seed 0, 10 minutes each, two runs beside
-four other agents' jobs, load average 10-18; the last tables of this section): it wins
-where the mean frame wins, and only there. Its validation NRMS, a free-run simulation of
-the validation record, was lowest at its first check (after 100 iterations) on all but
-the ball and rose after it, so the model it keeps predicts little more than the mean
-frame: its FIT_p is flat in p and within 0.1 of the mean training frame's FIT on the
-pendulum (91.4), gym-pendulum (94.8), mountain car (95.5) and acrobot (94.4), 0.4 below
-it on the tile. That level beats our sharp predictions on the acrobot at every p (by 0.4
-at p = 1 to 1.0, as N4SID does: the long-horizon floor above), on gym-pendulum at
-p = 5-8 (by 0.1 to 1.1) and on the pendulum at p = 8 (by 0.2); ours
-wins at every other horizon and on the tile and mountain car throughout, in 1-2.5
-minutes of training against its 10. On the ball SUBNET did learn the dynamics (its
-validation NRMS fell from 1.01 to 0.53 over 13 900 iterations, still falling at the
-cap; FIT_p 92.6 at p = 1 to 91.2 at p = 8, far above the mean frame's 81.5) and ours
-wins at every p (95.0 to 94.4). Like the runs above, these show deepSI's first
-minutes, not its best."""
+def _seed_list(seeds):
+    return ("seed " if len(seeds) == 1 else "seeds ") + ", ".join(map(str, seeds))
 
-#: what the noise study shows
-NOISE_TEXT = """Where the goal is not met: **the relative degradation on the ball is 1.81 (denoising 1.76),
-not SUBNET's 1.31** (the 8-step RMS error ratio between 100 % and 5 % noise, against clean
-frames; Beintema et al.'s Wahlström-style auto-encoder: 1.69), and the denoising option
-does not change it. The floors show where it comes from. Every prediction lies in the
-PCA subspace fitted to the noisy training frames; that subspace still holds a point
-close to each clean frame (the bound row loses 2.7 points at 100 % noise), but what
-the encoder is given is the projection of the *noisy* frame, which loses 5.4 points
-(PCA projection row), and the model's FIT_1 at 100 % noise sits at that projection's
-level: the camera noise that survives the 50 components reaches the features. The
-denoising option corrupts inputs that are already noisy and keeps those noisy frames as
-its targets (a user has no clean ones), so it teaches robustness to more noise, not the
-removal of the noise there is. Fewer components filter more (seed 0, 100 % noise: the
-projection on 10 components keeps 93.0 against 50 components' 92.1, but at 5 % noise
-94.2 against 97.7), so `pca_components` chosen on validation data is the lever, and it
-is measured above ("fewer components against pixel noise"): chosen by `select`'s rule on
-the noisy validation record, the ratio is 1.60 (3 seeds) instead of 1.81, below the
-Wahlström-style auto-encoder's 1.69 and still above SUBNET's 1.31. The measures differ (their simulation NRMS over long records, our
-FIT_8 on 600-frame records), so the ratio is the comparison, not the levels."""
+
+def floors_text(result):
+    """What the floors show, every number read from the records (the floors, the table of now and of before)."""
+    floors, table, before = result["floors"], result["table"], result.get("table_before", {})
+    names = [n for n in floors if n in table]
+    rows = ["What they show:", ""]
+    trailed_1 = _trailed_naive_at_1(before, floors)
+    if trailed_1:
+        gap = [floors[n]["pca"] - _med(before, n, "joint", 0) for n in trailed_1]
+        now_1 = [n for n, (ps, _) in failures(table, "joint").items() if 1 in ps]
+        rows.append(
+            "- **p = 1.** Without the correction (the defaults before 0.3.0) the deep model's one-step FIT is its "
+            "reconstruction's (`joint` FIT_1 - FIT_0, medians: " + ", ".join(
+                f"{n} {_med(before, n, 'joint', 1) - _med(before, n, 'joint', 0):+.2f}" for n in before)
+            + "), and the reconstruction through the two-feature auto-encoder is below what the previous frame "
+            f"gets at p = 1 when consecutive frames differ little: it trailed at p = 1 on {_names(trailed_1)}. The "
+            f"PCA subspace is not what limits it (its projection is {min(gap):.1f}-{max(gap):.1f} points above "
+            "FIT_0 there; more components do not help, next section); the 50-25-12-6-2 auto-encoder trained on "
+            "the multi-step loss is. No change of the dynamics (the NARX, the loss horizon, restarts) can lift "
+            "FIT_1 above FIT_0; a sharper decoder can (`refine_decoder=True`, below), at the price of long "
+            "horizons where the future is uncertain, and so does the model of the residual the features leave, "
+            "kept from the last measured frame (`output_disturbance=\"persistent\"`, the default now), at no price "
+            "at long horizons: `joint` FIT_1 " + "; ".join(
+                f"{n} {_med(before, n, 'joint', 1):.1f} -> {_med(table, n, 'joint', 1):.1f} (naive "
+                f"{_med(table, n, 'naive', 1):.1f})" for n in trailed_1)
+            + (". With it the defaults trail at p = 1 nowhere." if not now_1
+               else f". With it they still trail at p = 1 on {_names(now_1)}."))
+    lost = failures(table, "joint")
+    if lost:
+        rows.append(
+            f"- **Long horizons ({_names(lost)}).** At p = 8 N4SID's prediction sits near the mean frame's FIT ("
+            + "; ".join(f"{n}: N4SID {_med(table, n, 'n4sid', 8):.2f}, mean frame {floors[n]['mean_frame']:.2f}"
+                        for n in lost if n in floors)
+            + "): a stable linear model's prediction decays towards the mean, which is the best constant guess "
+            "under a squared error. The deep model draws a sharp frame and is charged "
+            "twice for every misplaced one, once where it is drawn and once where it is missing, so at p = 8 it "
+            "scores " + "; ".join(f"{_med(table, n, 'joint', 8):.2f} ({n})" for n in lost)
+            + ": FIT rewards the blur there (issue 16 has the decoded-state view, in which the sharp prediction "
+            "is the useful one). A longer loss horizon teaches the model that blur (`loss_horizon=8`, below).")
+    rows += ["", "**The floor, per system where the table's goal is not met** (`joint`, the 5-seed medians of the "
+             "table above):", ""] if lost else []
+    for n, (ps, w) in lost.items():
+        f0, nv = _med(table, n, "joint", 0), floors[n]["naive_1"]
+        rows.append(
+            f"- `{n}`, p = {_span(ps)} (by up to {w:.2f} short of the best of N4SID and naive): at p = 8 N4SID "
+            f"{_med(table, n, 'n4sid', 8):.2f} and `joint` {_med(table, n, 'joint', 8):.2f} against the mean "
+            f"frame's {floors[n]['mean_frame']:.2f}; its reconstruction (FIT_0 {f0:.2f}) is "
+            + ("level with" if abs(f0 - nv) < 0.05 else "above" if f0 > nv else "below")
+            + f" the previous frame's FIT_1 ({nv:.2f})"
+            + (", and it wins at p = 1: what it loses is the long horizons' blur, not the encoding." if 1 not in ps
+               else "."))
+    return "\n".join(rows)
+
+
+#: Beintema et al. (2021), ball in a box: simulation NRMS (%) at 5 % and 100 % pixel noise
+ANCHORS = {"SUBNET": (7.08, 9.27), "a Wahlström-style auto-encoder": (7.77, 13.10)}
+
+
+def _anchor_ratio(name):
+    lo, hi = ANCHORS[name]
+    return hi / lo
+
+
+def _error_ratio(lo, hi, p=8):
+    """The relative degradation: RMS error ratio at horizon ``p`` (FIT = 100 (1 - RMS error))."""
+    return (100 - hi["median"][p]) / (100 - lo["median"][p])
+
+
+def components_text(result):
+    """What the components study shows, every number read from the records."""
+    floors = {n: f for n, f in result["floors"].items() if "pca_k" in f}
+    before, table, comps = result.get("table_before", {}), result["table"], result.get("components", {})
+    rows = ["What it shows:", ""]
+    above = {n: f["pca_k"]["50"] - f["naive_1"] for n, f in floors.items()}
+    lo, hi = min(above, key=above.get), max(above, key=above.get)
+    sizes = next(iter(floors.values()))["pca_k"]
+    below = {k: [n for n, f in floors.items() if f["pca_k"][k] < f["naive_1"]] for k in sizes}
+    trailed_1 = _trailed_naive_at_1(before, floors)
+    rows.append(
+        ("- **The PCA is not the p = 1 floor on any system of the suite.** With 50 components the projection of "
+         f"the true frame is above the previous frame's FIT_1 everywhere, by {above[lo]:.1f} ({lo}) to "
+         f"{above[hi]:.1f} points ({hi})" if above[lo] > 0 else
+         "- **With 50 components the projection of the true frame is below the previous frame's FIT_1 on "
+         + _names([n for n in above if above[n] <= 0]) + "**")
+        + "; fewer components fall below naive: " + "; ".join(
+            f"{k} on {_names(ns)}" for k, ns in below.items() if ns) + "."
+        + (f" So no choice of the number of components lifts FIT_1 over naive where the uncorrected defaults "
+           f"trailed at p = 1 ({_names(trailed_1)}): the PCA-50 projection is already "
+           + ", ".join(f"{above[n]:.1f} ({n})" for n in trailed_1) + " points above naive." if trailed_1 else ""))
+    # the reconstruction (p = 0) is the same with and without the output disturbance model
+    f0 = {n: _med(table, n, "joint", 0) for n in floors if n in table}
+    gap = {n: floors[n]["pca"] - v for n, v in f0.items()}
+    parts = []
+    for n, c in comps.items():
+        fp, k50, k100 = c["fit_percent"], "joint pca_components=50", "joint pca_components=100"
+        if k50 not in fp or k100 not in fp or n not in floors or "100" not in floors[n]["pca_k"]:
+            continue
+        d = np.subtract(fp[k100]["median"], fp[k50]["median"])
+        parts.append(f"{n}: the PCA-100 projection {floors[n]['pca_k']['100'] - floors[n]['pca_k']['50']:+.2f} "
+                     f"({_seeds(len(floors[n]['seeds']))}), FIT_0 {d[0]:+.2f} and FIT_1..8 {d[1:].min():+.2f} to "
+                     f"{d[1:].max():+.2f} ({_seeds(len(c['seeds']))}), wall time "
+                     f"{c['wall_time_s'][k100] / c['wall_time_s'][k50]:.1f} x")
+    caps = {n: _residual_cap(f0[n], floors[n]["pca"]) for n in trailed_1 if n in f0}
+    levers = result.get("defaults", {})
+    rows.append(
+        "- **The auto-encoder is the floor.**"
+        + (f" FIT_0 sits {min(gap.values()):.1f}-{max(gap.values()):.1f} points below the PCA-50 projection (the "
+           "table's medians)." if gap else "")
+        + (" Twice the components (100 against 50; the components study above, the floors' projections; wall times "
+           "of a loaded machine): " + "; ".join(parts) + "." if parts else "")
+        + " The two features and the decoder's 25-unit last layer bound the reconstruction, "
+        "not the PCA (as `docs/state.md` found on the tile)."
+        + (" The reconstruction's squared error is the PCA residual plus the error within the 50 components ("
+           + ", ".join(f"{w:.1f} RMS points on {n}" for n, (w, _) in caps.items())
+           + "); a decoder that reproduced every further component exactly and kept that error would reach FIT_0 "
+           + ", ".join(f"{cap:.1f} on {n} (naive {floors[n]['naive_1']:.1f})" for n, (_, cap) in caps.items())
+           + ". Where the uncorrected defaults trailed at p = 1, that error within the PCA subspace is the floor; "
+           "the levers are the decoder (`refine_decoder=True`, below: FIT_1 "
+           + ", ".join(f"{_med(levers, n, 'joint refine_decoder', 1):.1f} on {n}" for n in caps if n in levers)
+           + ", at the price of long horizons) and the residual's own predictor (`output_disturbance=\"persistent\"`, "
+           "the default now: FIT_1 " + ", ".join(f"{_med(table, n, 'joint', 1):.1f} on {n}" for n in caps)
+           + ", the long horizons unchanged), not the PCA." if caps else ""))
+    auto = {n: f["auto_components"] for n, f in floors.items() if f.get("auto_components")}
+    if auto:
+        fewer = [n for n, a in auto.items() if max(a) < 50]
+        tile = comps.get("tile", {}).get("fit_percent", {})
+        tile_diff = (np.max(np.abs(np.subtract(tile["joint pca_components=100"]["median"],
+                                                tile["joint pca_components=50"]["median"])))
+                     if "joint pca_components=100" in tile else None)
+        rows.append(
+            "- **`pca_components=\"auto\"`** (the fewest components whose mean residual on the training frames is "
+            "a tenth of their mean squared frame-to-frame change) picks " + ", ".join(
+                f"{min(a)}-{max(a)} ({n})" for n, a in auto.items())
+            + " components; training then costs what its number of components does. It stays an option, not the "
+            "default: it changes the paper's tile to " + (f"{min(auto['tile'])}-{max(auto['tile'])}" if "tile" in auto
+                                                          else "more") + " components"
+            + (f", and at 100 the tile is equal to the default to {tile_diff:.2f} at every p ("
+               f"{_seed_list(comps['tile']['seeds'])}, above) at a higher cost" if tile_diff is not None else "")
+            + ", so it fails the rule for a default change (better, or equal and cheaper, on both paper "
+            "experiments); and on the systems where it takes fewer components (" + _names(fewer)
+            + ") the PCA is not the floor either way. The paper's recipe (`paper.py`) keeps 50 components.")
+    for name, by_level in result.get("noise_components", {}).items():
+        levels = list(by_level)
+        lo_l, hi_l = by_level[levels[0]], by_level[levels[-1]]
+        grid = [k for k in hi_l["fit_val"]]
+        fixed = next(k for k in grid if k.endswith("=50"))
+        best = max(grid, key=lambda k: hi_l["fit_clean"][k]["median"][8])
+        chosen = {lv: {k.split("=")[-1]: n["chosen"].count(k) for k in grid if n["chosen"].count(k)}
+                  for lv, n in by_level.items()}
+        r_fixed = _error_ratio(lo_l["fit_clean"][fixed], hi_l["fit_clean"][fixed])
+        r_chosen = _error_ratio(lo_l["fit_clean"][NOISE_CHOSEN], hi_l["fit_clean"][NOISE_CHOSEN])
+        ae = _anchor_ratio("a Wahlström-style auto-encoder")
+        rows.append(
+            f"- **Under pixel noise the components are the lever.** Fewer components filter the noise: with "
+            f"{float(levels[-1]):.0%} noise the {name}'s FIT_8 is {hi_l['fit_clean'][fixed]['median'][8]:.1f} with 50 "
+            f"components and {hi_l['fit_clean'][best]['median'][8]:.1f} with {best.split('=')[-1]}, and `select`'s "
+            "rule on the noisy validation record picks " + "; ".join(
+                f"{' or '.join(c)} at {float(lv):.0%} noise ({' and '.join(map(str, c.values()))} of "
+                f"{len(by_level[lv]['seeds'])} seeds)" for lv, c in chosen.items())
+            + f". Chosen so, the 8-step error ratio from {float(levels[0]):.0%} to {float(levels[-1]):.0%} noise is "
+            f"{r_chosen:.2f} against {r_fixed:.2f} with 50 components fixed: "
+            + ("better than" if r_chosen < ae else "not better than")
+            + f" the Wahlström-style auto-encoder of Beintema et al. ({ae:.2f}), "
+            + ("and SUBNET's" if r_chosen <= _anchor_ratio("SUBNET") else "not yet SUBNET's")
+            + f" {_anchor_ratio('SUBNET'):.2f}.")
+    return "\n".join(rows)
+
+
+#: why each candidate fix of the plain default moves the numbers as it does (the numbers are generated)
+DEFAULT_FIXES_WHY = {
+    "joint refine_decoder": "the decoder refit on the one-step cost is sharp, and a sharp frame at an uncertain "
+                            "horizon loses FIT",
+    "joint loss_horizon=8": "the multi-step loss over 8 steps teaches the blur that FIT rewards where the frame 8 "
+                            "steps ahead is unpredictable, and gives up sharpness where it is predictable",
+    "joint latent_dim=4": "four features for a plant with two degrees of freedom (gym-pendulum's frames also show "
+                          "the torque arrow)",
+}
+
+
+def _defaults_fits(result, name):
+    """The defaults study's FIT summaries of ``name`` with the plain rows of the table of its time, same seeds."""
+    d = result["defaults"][name]
+    fits = dict(d["fit_percent"])
+    seeds = set(d["seeds"])
+    for k in ("joint", "joint+val"):
+        per = [v for seed, v in _load_rows(result, name, k) if seed in seeds]
+        if per:
+            fits[k] = _summary(per)
+    return fits
+
+
+def defaults_text(result):
+    """What the candidate fixes of the plain default show, every number read from the records."""
+    fits = {n: _defaults_fits(result, n) for n in result["defaults"]}
+    cands = [k for k in DEFAULT_FIXES if all(k in f for f in fits.values())]
+    diff = {k: {n: np.subtract(f[k]["median"][1:], f["joint"]["median"][1:]) for n, f in fits.items() if "joint" in f}
+            for k in cands}
+    everywhere = [k for k in cands if all(np.all(d >= 0) for d in diff[k].values())]
+    rows = [("No candidate is better everywhere, so the defaults stay" if not everywhere else
+             f"{_names(everywhere)} is at least as good as the plain default at every p on every system measured")
+            + " (the rule of the team: a default changes only when it is better or equal on the paper's two "
+            "experiments and not worse on the other systems). FIT_1 / FIT_8 of each candidate minus the plain "
+            "default's (medians, the seeds of the tables above), and the largest loss at any p = 1..8:", ""]
+    for k in cands:
+        worst = {n: (float(d.min()), int(np.argmin(d)) + 1) for n, d in diff[k].items()}
+        rows.append(f"- `{k.split(' ', 1)[1]}`: " + "; ".join(
+            f"{n} {d[0]:+.1f} / {d[-1]:+.1f}" + (f" (at worst {worst[n][0]:+.1f}, p = {worst[n][1]})"
+                                                  if worst[n][0] < 0 else " (no loss)")
+            for n, d in diff[k].items()) + f": {DEFAULT_FIXES_WHY[k]}.")
+    rows += ["", "With validation data a user can choose per system instead of per package: "
+             "`sd.select(train, val, \"joint\", {\"refine_decoder\": [False, True]}, horizons=range(1, 9))` "
+             "(the last row of each table, where measured)."]
+    return "\n".join(rows)
+
+
+def _mean_frame(result, name, seed):
+    """The mean training frame's FIT on (``name``, ``seed``) from the floors' per-seed record, or None."""
+    return next((r["mean_frame"] for r in result.get("_records", {}).get("floors", [])
+                 if r["system"] == name and r["seed"] == seed), None)
+
+
+def _ahead(d, horizons):
+    """Where ``d`` (theirs - ours) is positive and where negative, as text."""
+    d = np.asarray(d)
+    parts = []
+    for who, mask in (("deepSI", d > 0), ("ours", d < 0)):
+        if mask.any():
+            ps = [p for p, m in zip(horizons, mask) if m]
+            lo, hi = f"{np.abs(d[mask]).min():.1f}", f"{np.abs(d[mask]).max():.1f}"
+            parts.append(f"{who} ahead at p = {_span(ps)} (by {lo if lo == hi else f'{lo}-{hi}'})")
+    return "; ".join(parts) or "equal at every p"
+
+
+def deepsi_text(result):
+    """What the peer comparison shows: every run's numbers read from its result file, the reasons as prose."""
+    runs = []
+    for bench in result.get("deepsi", []):
+        seed = bench["settings"]["seed"]
+        for name, r in bench["systems"].items():
+            for label, d in r["deepsi"].items():
+                runs.append((name, seed, label, d, r, bench.get("_file", "")))
+    rows = ["Each run, read from its result file (`ours` is `joint+val` as it was at the run, before the output "
+            "disturbance default; *mean frame*: the mean training frame's FIT on the table's steps, the same seed):", ""]
+    for name, seed, label, d, r, path in runs:
+        v, vf, its, t = d["val_nrms"], d["val_freq"], d["iterations"], d["train_time_s"]
+        best = int(np.argmin(v))
+        diff = np.subtract(r["fit_percent"][label], r["fit_percent"]["ours joint+val"])
+        mean = _mean_frame(result, name, seed)
+        rows.append(
+            f"- `{name}`, seed {seed}, {label} (`{path}`): {its} iterations (batch {d['batch_size']}, T = {d['T']}) in "
+            f"{t / 60:.0f} min, {t / its:.2f} s an iteration on its loaded machine; stopped: {d['stopped']}. Validation "
+            f"NRMS {v[0]:.2f} at the start, "
+            + (f"its best, {v[-1]:.2f} at the end" if best == 0 else f"best {v[best]:.3f} after {best * vf} iterations"
+               + (" (its last check)" if best == len(v) - 1 else f", {v[-1]:.2f} at the end")) + ". Against ours "
+            f"({r['train_time_s']['ours joint+val']:.0f} s of training): {_ahead(diff, r['horizons'])}"
+            + (f"; its FIT_p {min(r['fit_percent'][label]):.1f}-{max(r['fit_percent'][label]):.1f}, the mean frame "
+               f"{mean:.1f}" if mean is not None else "") + ".")
+    rows.append("")
+    fair = [(n, s, lb, d, r) for n, s, lb, d, r, _ in runs if "CNN" in lb
+            and np.all(np.subtract(r["fit_percent"][lb], r["fit_percent"]["ours joint+val"]) > 0)]
+    current = {(c["system"], c["seed"]): c for c in result.get("_current_rows", [])}
+    for name, seed, label, d, r in fair:
+        theirs, ours = np.asarray(r["fit_percent"][label]), np.asarray(r["fit_percent"]["ours joint+val"])
+        t_ours = r["train_time_s"]["ours joint+val"]
+        text = (f"Where the goal is not met: **on the {name}, {label.split()[-1]} given a fair budget beats ours (as it "
+                f"was at the run) at every horizon**, by {theirs[0] - ours[0]:.1f} points at p = {r['horizons'][0]} "
+                f"to {theirs[-1] - ours[-1]:.1f} at p = {r['horizons'][-1]}, after {d['train_time_s'] / 60:.0f} "
+                f"minutes of training against our {t_ours:.0f} seconds (about {d['train_time_s'] / t_ours:.0f} times "
+                "as long), with its documented settings (state dimension "
+                f"{d['nx']}, encoder window {d['na']}); the cap, not its patience, ended it"
+                + (", at its best validation NRMS so far: more time would widen its lead." if
+                   int(np.argmin(d["val_nrms"])) == len(d["val_nrms"]) - 1 else "."))
+        now = current.get((name, seed))
+        if now is not None:
+            ps = r["horizons"]
+            mine = np.asarray(now["fit_percent"]["joint+val"])[ps]
+            text += (" The default of now (`joint+val` with the correction, the table's seed-" f"{seed} record, scored "
+                     "from the table's first step, not the same steps) reaches " + ", ".join(f"{x:.1f}" for x in mine)
+                     + f" at p = {ps[0]}..{ps[-1]}: " + _ahead(theirs - mine, ps).replace("ours", "the default of now")
+                     + ".")
+        fl = result.get("floors", {}).get(name)
+        tb = result.get("table", {}).get(name)
+        text += (" Why it wins: our one-step FIT is capped by the auto-encoder's reconstruction through 50 PCA "
+                 "components and a 2-feature bottleneck"
+                 + (f" (FIT_0 {tb['fit_percent']['joint']['median'][0]:.1f} against the PCA projection's "
+                    f"{fl['pca']:.1f}, the floors above)" if fl and tb else "")
+                 + ", and the correction lifts only the first horizons; CNN_SUBNET decodes pixels from a "
+                 f"{d['nx']}-dimensional state with a convolutional decoder and no PCA, trained on {d['T']}-step "
+                 "simulation errors (its encoder reads a window of past frames, so its one-step prediction is its "
+                 "least accurate and its FIT rises with p).")
+        rows += [text, ""]
+    subnet = [(n, d) for n, _, lb, d, _, _ in runs if "SUBNET/PCA" in lb]
+    first = [n for n, d in subnet if int(np.argmin(d["val_nrms"])) == 0]
+    if subnet:
+        learned = [(n, d) for n, d in subnet if int(np.argmin(d["val_nrms"])) == len(d["val_nrms"]) - 1 or
+                   min(d["val_nrms"]) < 0.6]
+        rows += ["SUBNET on PCA scores trains faster per iteration, but its validation NRMS, a free-run simulation "
+                 "of the validation record, first rises while its training loss falls, and needs thousands of "
+                 "iterations to come down: it was best at its first check on " + _names(sorted(set(first)))
+                 + ", so the model it keeps predicts little more than the mean frame there (the bullets)"
+                 + ("; it learned the dynamics only on " + _names(sorted({n for n, _ in learned})) + " ("
+                    + ", ".join(f"{d['iterations']} iterations to {min(d['val_nrms']):.2f}" for _, d in learned) + ")"
+                    if learned else "") + ". Like the runs above, these show deepSI's first minutes, not its best.", ""]
+    cnn = {n for n, _, lb, _, _, _ in runs if "CNN" in lb}
+    rows.append("**Missing for the peer goal:** CNN_SUBNET with a fair budget on "
+                + _names([n for n in SYSTEMS if n not in {f[0] for f in fair}])
+                + (f" (the {_names(sorted(cnn - {f[0] for f in fair}))} run stopped on its patience before it left the "
+                   "mean frame, not a fair run)" if cnn - {f[0] for f in fair} else "")
+                + ", on 5 seeds, scored on the defaults of now. Each run is hours of an idle machine (the issue "
+                "measured about 1.3 s an iteration at batch 64 and T = 20 on 51 x 51 frames, and the ball's fair run "
+                "was still improving at its cap), so none was started while four helpers shared the two cores.")
+    return "\n".join(rows)
+
+
+def noise_text(result):
+    """What the noise curves show, every number read from the records (the curves, their floors, the lever)."""
+    rows = []
+    for name, n in result["noise"].items():
+        clean = n.get("fit_clean", {})
+        if "joint+val" not in clean:
+            continue
+        levels = list(clean["joint+val"])
+        lo, hi = levels[0], levels[-1]
+
+        def ratio(k):
+            return _error_ratio(clean[k][lo], clean[k][hi])
+
+        bound, proj = clean.get(NOISE_FLOORS["pca"]), clean.get(NOISE_FLOORS["pca_observed"])
+        subnet, ae = _anchor_ratio("SUBNET"), _anchor_ratio("a Wahlström-style auto-encoder")
+        met = ratio("joint+val") <= subnet
+        text = ((f"The goal is met on the {name}: " if met else f"Where the goal is not met: **the relative "
+                 f"degradation on the {name} is ")
+                + f"{ratio('joint+val'):.2f}" + (f" (denoising {ratio('denoising'):.2f})" if "denoising" in clean else "")
+                + ("" if met else f", not SUBNET's {subnet:.2f}**")
+                + f" (the 8-step RMS error ratio between {float(hi):.0%} and {float(lo):.0%} noise, against clean "
+                f"frames; Beintema et al.'s Wahlström-style auto-encoder: {ae:.2f})")
+        if "denoising" in clean:
+            text += (", and the denoising option does not change it" if abs(ratio("denoising") - ratio("joint+val"))
+                     < 0.1 else f", and the denoising option moves it to {ratio('denoising'):.2f}")
+        text += "."
+        if bound and proj:
+            text += (
+                " The floors show where it comes from. Every prediction lies in the PCA subspace fitted to the noisy "
+                "training frames; that subspace still holds a point close to each clean frame (the bound row loses "
+                f"{bound[lo]['median'][1] - bound[hi]['median'][1]:.1f} points at {float(hi):.0%} noise), but what "
+                f"the encoder is given is the projection of the *noisy* frame, which loses "
+                f"{proj[lo]['median'][1] - proj[hi]['median'][1]:.1f} points (PCA projection row), and the model's "
+                f"FIT_1 at {float(hi):.0%} noise ({clean['joint+val'][hi]['median'][1]:.1f}) sits at that "
+                f"projection's level ({proj[hi]['median'][1]:.1f}): the camera noise that survives the 50 components "
+                "reaches the features.")
+        text += (" The denoising option corrupts inputs that are already noisy and keeps those noisy frames as its "
+                 "targets (a user has no clean ones), so it teaches robustness to more noise, not the removal of the "
+                 "noise there is.")
+        nc = result.get("noise_components", {}).get(name)
+        if nc:
+            nlv = list(nc)
+            chosen = _error_ratio(nc[nlv[0]]["fit_clean"][NOISE_CHOSEN], nc[nlv[-1]]["fit_clean"][NOISE_CHOSEN])
+            text += (" Fewer components filter more, so `pca_components` chosen on validation data is the lever, "
+                     "measured above (\"fewer components against pixel noise\"): chosen by `select`'s rule on the "
+                     f"noisy validation record, the ratio is {chosen:.2f} ({_seeds(len(nc[nlv[-1]]['seeds']))}) "
+                     f"instead of {ratio('joint+val'):.2f}, "
+                     + ("below" if chosen < ae else "not below") + f" the Wahlström-style auto-encoder's {ae:.2f} "
+                     "and " + ("at or below" if chosen <= subnet else "still above") + f" SUBNET's {subnet:.2f}.")
+        text += (" The measures differ (their simulation NRMS over long records, our FIT_8 on 600-frame records), "
+                 "so the ratio is the comparison, not the levels.")
+        rows.append(text)
+    return "\n\n".join(rows)
+
 
 
 PAGE_HEAD = """# A suite of image systems
@@ -1452,6 +1891,8 @@ own command, commit, times and load are in the records' `runs`):
 R=docs/figures/suite_records.json
 nice -n 10 python validation/suite.py --seeds 5 --part table --records $R
 nice -n 10 python validation/suite.py --seeds 2 --part disturbance --records $R
+nice -n 10 python validation/suite.py --seeds 1 --part check --systems pendulum ball --records $R
+nice -n 10 python validation/suite.py --seeds 2 --part horizon --records $R
 nice python validation/suite.py --seeds 3 --part defaults --systems pendulum ball gym-pendulum acrobot --jobs 2 --records $R
 nice python validation/suite.py --seeds 3 --part noise --noise-systems ball --jobs 2 --records $R
 nice -n 10 python validation/suite.py --seeds 3 --part floors --noise-systems ball --jobs 2 --records $R
@@ -1473,7 +1914,8 @@ python validation/suite.py --from-records
 
 Every part reads and extends the per-seed cache (`results/suite/cache`, not committed;
 one file per system, seed and part), so the same commands with more seeds complete
-the records, `--records` writes the cache's records to the committed file, and
+the records, `--records` adds the cache's records to the committed file (a cached record
+replaces the committed one of the same part, system and seed; the others stay), and
 `--jobs` runs the (system, seed) tasks in parallel through joblib (a dask cluster
 takes them under `joblib.parallel_config(backend="dask")`)."""
 
@@ -1527,7 +1969,10 @@ def page(records, runs, summaries, deepsi, command, out, machine=None):
     their runs' machines themselves).
     """
     result = aggregate(records, (summaries or {}).get("sections"))
-    result["_table_rows"] = records.get("table", [])
+    current, before = table_rows(records)
+    # the defaults study's plain rows are the table's of its time (before the correction)
+    result["_table_rows"], result["_current_rows"] = before, current
+    result["_before_agrees"] = _before_agrees(before, records.get("disturbance", []))
     result["_records"] = records
     result["_runs"] = runs
     result["_summaries_source"] = (summaries or {}).get("source")
@@ -1535,9 +1980,10 @@ def page(records, runs, summaries, deepsi, command, out, machine=None):
     for path in deepsi:
         if os.path.exists(path):
             with open(path) as fh:
-                result["deepsi"].append(json.load(fh))
+                result["deepsi"].append({**json.load(fh), "_file": os.path.relpath(os.path.abspath(path), ROOT)})
     text = markdown(result, command)
-    for k in ("_table_rows", "_records", "_runs", "_summaries_source", "_summaries"):
+    for k in ("_table_rows", "_current_rows", "_before_agrees", "_records", "_runs", "_summaries_source",
+              "_summaries"):
         result.pop(k, None)
     figs = os.path.join(out, "figures")
     os.makedirs(figs, exist_ok=True)
@@ -1558,7 +2004,7 @@ def main(argv=None):
     p.add_argument("--first-seed", type=int, default=0)
     p.add_argument("--systems", nargs="+", default=list(SYSTEMS), choices=list(SYSTEMS))
     p.add_argument("--part", choices=("table", "noise", "all", "defaults", "select", "components", "noise-components", "floors",
-                                       "disturbance", "fixes", "horizon", "page"), default="all",
+                                       "disturbance", "fixes", "horizon", "check", "page"), default="all",
                    help="what to compute before writing the page (page: only rebuild it from the cache)")
     p.add_argument("--noise-systems", nargs="+", default=["ball", "pendulum"], choices=list(SYSTEMS))
     p.add_argument("--out", default=None, help="folder of suite.md (and, from the cache, suite.json; default "
@@ -1609,6 +2055,8 @@ def main(argv=None):
         tasks += run_fixes(a.systems, seeds, a.quick, cache)
     if a.part == "horizon":
         tasks += run_horizon(a.systems, seeds, a.quick, cache)
+    if a.part == "check":
+        tasks += run_check(a.systems, seeds, a.quick, cache)
     if a.part == "noise-components":
         tasks += run_noise_components(a.noise_systems, seeds, a.quick, cache)
     if a.part == "floors":  # the references alone (no training): seconds per task
@@ -1621,7 +2069,8 @@ def main(argv=None):
     run_logged(tasks, a.jobs, log, cache, command)
     records, runs, summaries = load_cache(cache), _read_runs(cache), None
     if a.records:
-        summaries = read_records(a.records)[2] if os.path.exists(a.records) else None
+        if os.path.exists(a.records):
+            records, runs, summaries = merge_records(read_records(a.records), (records, runs))
         write_records(a.records, records, runs, summaries)
         summaries = read_records(a.records)[2]
     return page(records, runs, summaries, deepsi, command, a.out, machine=describe() | {"quick": a.quick})
