@@ -525,6 +525,42 @@ def run_horizon(systems, seeds, quick, cache):
     return _tasks("horizon", systems, seeds, cache, compute)
 
 
+#: --part shrink: the default's predictions shrunk towards the mean training frame (a candidate
+#: remedy for the long horizons, no training beyond the default's): label of each shrunk row
+SHRUNK = " shrunk to the mean frame"
+
+
+def run_shrink(systems, seeds, quick, cache):
+    """Tasks of the shrink study: the default and N4SID, each also shrunk to the mean frame by ``_mean_blend``.
+
+    ``(1 - a_p) yhat_p + a_p m``, with ``m`` the mean training frame and ``a_p`` fitted by
+    least squares on the training record's p-step errors (as the output disturbance
+    coefficients are): what a general post-hoc shrink would give, measured on every
+    system (it is no option of the package). The default model is the loss-horizon
+    study's ``loss_horizon=4`` fit (the same settings), read from the cache's models.
+    """
+    methods = _methods(quick)
+    method, deep, _ = methods["joint"]
+    default = f"joint loss_horizon={HORIZON_GRID[0]}"
+
+    def compute(name, seed):
+        train, val, test = load_system(name, seed=seed, n_frames=_frames(name, quick))
+        models, times = {}, {}
+        models["joint"], times["joint"] = _fit(default, (method, {**deep, "loss_horizon": HORIZON_GRID[0]}, False),
+                                               train, val, seed, models=(os.path.join(cache, "models"), f"{name}_{seed}"))
+        for label in ("n4sid", "naive"):
+            models[label], times[label] = _fit(label, methods[label], train, val, seed)
+        fit, _ = score(models, test)
+        t0 = max(m.first_defined(p) for m in models.values() for p in HORIZONS)
+        weights = {}
+        for label in ("joint", "n4sid"):
+            fit[label + SHRUNK], weights[label] = _mean_blend(models[label], train, test, t0)
+        return {"system": name, "seed": seed, "fit_percent": fit, "wall_time_s": times, "mean_weight": weights,
+                "output_disturbance": models["joint"].output_disturbance}
+
+    return _tasks("shrink", systems, seeds, cache, compute)
+
+
 #: numbers of PCA components measured by --part components (the plain default, no
 #: validation data, with only ``pca_components`` changed; 50 is the default itself)
 COMPONENT_GRID = (50, 100)
@@ -659,7 +695,7 @@ def _frames(name, quick):
 
 #: the kinds of per-seed records: the prefix of their cache files (``table_pendulum_0.json``)
 KINDS = ("table", "floors", "defaults", "select", "components", "noisecomp", "noise", "noisefloors", "disturbance",
-         "fixes", "horizon", "check")
+         "fixes", "horizon", "check", "shrink")
 #: fields of a cache record that no section of the page reads: kept in the cache (tests read
 #: them there), left out of the committed records
 UNREAD = ("train_residual_over_previous_curve",)
@@ -800,6 +836,10 @@ def aggregate(records, summaries=None):
     result["disturbance"] = _per_system(records.get("disturbance", []))
     result["fixes"] = _per_system(records.get("fixes", []))
     result["horizon"] = _per_system(records.get("horizon", []))
+    result["shrink"] = _per_system(records.get("shrink", []))
+    for name, d in result["shrink"].items():
+        rows = [r["mean_weight"] for r in records["shrink"] if r["system"] == name]
+        d["weight_median"] = {k: np.median([w[k] for w in rows], axis=0).tolist() for k in rows[0]}
     for name, d in result["horizon"].items():
         rows = sorted((r for r in records["horizon"] if r["system"] == name), key=lambda r: r["seed"])
         d["chosen"] = {c: [r["chosen"][c] for r in rows] for c in HORIZON_CHOICES}
@@ -1007,6 +1047,8 @@ def markdown(result, command):
         rows += fixes_markdown(result)
     if result.get("horizon"):
         rows += horizon_markdown(result)
+    if result.get("shrink"):
+        rows += shrink_markdown(result)
     if result.get("deepsi"):
         rows += ["## deepSI side by side", "",
                  "`benchmarks/bench_deepsi.py` (commands in `benchmarks/README.md`), test record, FIT_p on "
@@ -1295,29 +1337,64 @@ def horizon_markdown(result):
 def horizon_text(result):
     """What the loss-horizon study shows against the rule for a default change, read from its records."""
     study, default = result["horizon"], f"joint loss_horizon={HORIZON_GRID[0]}"
-    rows = ["What it shows (against the default at each p = 1..8, medians):", ""]
-    for k in [f"joint loss_horizon={h}" for h in HORIZON_GRID[1:]] + list(HORIZON_CHOICES):
+    labels = [f"joint loss_horizon={h}" for h in HORIZON_GRID[1:]] + list(HORIZON_CHOICES)
+    return "\n".join(["What it shows (against the default at each p = 1..8, medians):", ""]
+                     + _against_default(study, default, labels))
+
+
+def _against_default(study, default, labels, rivals=("n4sid", "naive")):
+    """One line per candidate: where it beats ``rivals``, where it is worse than ``default``, and the rule's verdict.
+
+    The rule (TEAM): a default changes only when it is better on the paper's two
+    experiments (:data:`PAPER_SYSTEMS`, or equal and cheaper) and not worse on the others.
+    """
+    rows = []
+    for k in labels:
         d = {n: np.subtract(s["fit_percent"][k]["median"][1:], s["fit_percent"][default]["median"][1:])
              for n, s in study.items()}
         worse = {n: v for n, v in d.items() if v.min() < 0}
-        wins = [n for n in study if not _beats(study[n]["fit_percent"], k, ("n4sid", "naive"))[0]]
+        wins = [n for n in study if not _beats(study[n]["fit_percent"], k, rivals)[0]]
         paper = [n for n in PAPER_SYSTEMS if n in d]
         on_paper = ("better than the default on" if paper and all(d[n].min() >= 0 and d[n].max() > 0 for n in paper)
                     else "equal to the default on" if paper and all(not d[n].any() for n in paper)
                     else "not better than the default on")
         others = [n for n in worse if n not in PAPER_SYSTEMS]
-        cost = [study[n]["wall_time_s"][k] / study[n]["wall_time_s"][default] for n in study]
+        times = [(study[n]["wall_time_s"].get(k), study[n]["wall_time_s"].get(default)) for n in study]
+        cost = [t / t0 for t, t0 in times if t is not None and t0]
         meets = on_paper.startswith("better") and not others
         rows.append(
             f"- `{k}`: beats N4SID and naive at every p on {_names(wins) if wins else 'no system'}; "
             + ("not worse than the default anywhere" if not worse else "worse than the default on " + "; ".join(
                 f"{n} (by up to {-v.min():.2f}, p = {int(np.argmin(v)) + 1})" for n, v in worse.items()))
-            + f"; {min(cost):.1f}-{max(cost):.1f} times the default's training time. It "
+            + (f"; {min(cost):.1f}-{max(cost):.1f} times the default's training time" if cost else "") + ". It "
             + ("meets" if meets else "fails") + " the rule for a default change: " + on_paper + " "
             + " and ".join(f"`{n}`" for n in paper) + " (the paper's experiments"
             + (", at a higher cost)" if on_paper.startswith("equal") else ")")
             + (f", worse on {_names(others)}" if others else ", not worse on the other systems") + ".")
-    return "\n".join(rows)
+    return rows
+
+
+def shrink_markdown(result):
+    """The shrink study: the default and N4SID with and without the shrink to the mean frame."""
+    rows = ["## Shrinking to the mean frame at long horizons", "",
+            "A second candidate remedy, with no training beyond the default's: each p-step prediction of the default "
+            "(with its correction) moved towards the mean training frame m, (1 - a_p) yhat_p + a_p m, with a_p fitted "
+            "by least squares on the training record's p-step errors (as the output disturbance coefficients are); "
+            "N4SID given the same. It is no option of the package: this measures what one would give. Median FIT_p on "
+            "the test records; *a_p*: the weights' medians.", ""]
+    order = ["joint", "joint" + SHRUNK, "n4sid", "n4sid" + SHRUNK, "naive"]
+    for name, d in result["shrink"].items():
+        fits = d["fit_percent"]
+        rows += _study_head(name, d["seeds"], time_column=False)
+        rows += [f"| {k} | " + " | ".join(f"{m:.2f}" for m in fits[k]["median"][1:]) + " |" for k in order]
+        rows += ["", "- " + _verdict(fits, "joint" + SHRUNK, ("n4sid", "naive"), "N4SID and naive"),
+                 "- " + _verdict(fits, "joint" + SHRUNK, ("n4sid", "n4sid" + SHRUNK, "naive"),
+                                 "N4SID (shrunk or not) and naive")]
+        rows += [f"- `{m}`: a_1 .. a_8 " + ", ".join(f"{a:.2f}" for a in d["weight_median"][m][1:]) for m in
+                 d["weight_median"]] + [""]
+    rows += ["What it shows (against the default at each p = 1..8, medians):", ""]
+    rows += _against_default(result["shrink"], "joint", ["joint" + SHRUNK])
+    return rows + [""]
 
 
 def _seed_values(result, kind, name, method, p):
@@ -2004,7 +2081,8 @@ def main(argv=None):
     p.add_argument("--first-seed", type=int, default=0)
     p.add_argument("--systems", nargs="+", default=list(SYSTEMS), choices=list(SYSTEMS))
     p.add_argument("--part", choices=("table", "noise", "all", "defaults", "select", "components", "noise-components", "floors",
-                                       "disturbance", "fixes", "horizon", "check", "page"), default="all",
+                                       "disturbance", "fixes", "horizon", "check", "shrink", "page"),
+                   default="all",
                    help="what to compute before writing the page (page: only rebuild it from the cache)")
     p.add_argument("--noise-systems", nargs="+", default=["ball", "pendulum"], choices=list(SYSTEMS))
     p.add_argument("--out", default=None, help="folder of suite.md (and, from the cache, suite.json; default "
@@ -2057,6 +2135,8 @@ def main(argv=None):
         tasks += run_horizon(a.systems, seeds, a.quick, cache)
     if a.part == "check":
         tasks += run_check(a.systems, seeds, a.quick, cache)
+    if a.part == "shrink":
+        tasks += run_shrink(a.systems, seeds, a.quick, cache)
     if a.part == "noise-components":
         tasks += run_noise_components(a.noise_systems, seeds, a.quick, cache)
     if a.part == "floors":  # the references alone (no training): seconds per task
