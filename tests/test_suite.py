@@ -185,7 +185,7 @@ def test_suite_script_quick_measures_the_p1_floor_over_pca_components(tmp_path):
 
     common = ["--quick", "--systems", "ball", "--noise-systems", "ball", "--out", str(tmp_path),
               "--cache", str(tmp_path / "cache"), "--deepsi", str(tmp_path / "none")]
-    for part in ("floors", "components", "noise-components", "disturbance", "horizon"):
+    for part in ("floors", "components", "noise-components", "disturbance", "horizon", "shrink"):
         _run_script(["validation/suite.py", "--part", part, *common], tmp_path)
     result = json.loads((tmp_path / "suite.json").read_text())
     floors = result["floors"]["ball"]
@@ -227,9 +227,16 @@ def test_suite_script_quick_measures_the_p1_floor_over_pca_components(tmp_path):
         mean = {k: np.mean(v) for k, v in scores.items()}
         first = next(k for k, v in mean.items() if v >= max(mean.values()) - 0.1)
         assert record["chosen"][choice] == first and record["fit_percent"][choice] == record["fit_percent"][first]
+    # the shrink reuses the horizon study's default model (the same fit, read back bit for bit), and its
+    # weight at p = 0 is 0: the reconstruction is left as it is
+    shrink = json.loads((tmp_path / "cache" / "shrink_ball_0.json").read_text())
+    assert shrink["fit_percent"]["joint"] == record["fit_percent"]["joint loss_horizon=4"]
+    for label in ("joint", "n4sid"):
+        assert shrink["mean_weight"][label][0] == 0.0
+        assert shrink["fit_percent"][f"{label} shrunk to the mean frame"][0] == shrink["fit_percent"][label][0]
     page = (tmp_path / "suite.md").read_text()
     assert "## The p = 1 floor" in page and "chosen on validation" in page and "## An output disturbance" in page
-    assert "## A loss horizon chosen from the data" in page
+    assert "## A loss horizon chosen from the data" in page and "## Shrinking to the mean frame" in page
 
 
 def test_committed_suite_page_is_what_its_records_give(tmp_path):

@@ -1145,6 +1145,12 @@ def table_markdown(result):
         rows.append(f"- `{method}` beats both at every p on " + (", ".join(f"`{n}`" for n in wins) or "no system")
                     + ("" if not lost else "; it trails on " + "; ".join(
                         f"`{n}` at p = {_span(ps)} (by up to {w:.2f})" for n, (ps, w) in lost.items())) + ".")
+    studies = [title for key, title in (("horizon", "A loss horizon chosen from the data"),
+                                        ("shrink", "Shrinking to the mean frame at long horizons")) if result.get(key)]
+    if any(failures(table, m) for m in ("joint", "joint+val")):
+        rows.append("- Where they trail, \"Why the defaults trail: the floors\" below says why"
+                    + (", and " + " and ".join(f"\"{t}\"" for t in studies) + " measure general candidate remedies"
+                       if studies else "") + ".")
     rows.append("")
     if before:
         agree = result.get("_before_agrees")
