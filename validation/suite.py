@@ -10,6 +10,12 @@ Usage::
     # the noise curves, two (system, seed) tasks at a time
     nice python validation/suite.py --seeds 3 --part noise --noise-systems ball --jobs 2
 
+    # the table's rows recomputed with the code of now, set beside the committed ones
+    nice python validation/suite.py --seeds 1 --part check --systems pendulum ball
+
+    # add a part's records to the committed file (they replace those of the same part, system, seed)
+    nice python validation/suite.py --seeds 2 --part horizon --records docs/figures/suite_records.json
+
 Each (system, seed, method) result is stored under ``--cache`` as soon as it is
 computed, and a rerun skips what is stored: the run can be stopped and resumed, and
 the page is rebuilt from every stored seed (the number of seeds behind each entry is
@@ -1324,6 +1330,14 @@ def horizon_markdown(result):
             "rest, the chosen one fitted again on the whole record: what a default could do without validation "
             "data; its time is the three fits'). N4SID with the correction and naive are the rivals. Median FIT_p on "
             "the test records; times are medians of a loaded machine.", ""]
+    current = {(r["system"], r["seed"]): r["fit_percent"] for r in result.get("_current_rows", [])}
+    pairs = [(r["fit_percent"], current[(r["system"], r["seed"])]) for r in result.get("_records", {}).get("horizon", [])
+             if (r["system"], r["seed"]) in current]
+    if pairs:
+        same = sum(mine[grid[0]] == row["joint"] and mine["n4sid"] == row["n4sid"] for mine, row in pairs)
+        rows += [f"Its `loss_horizon={HORIZON_GRID[0]}` and N4SID rows are the table's bit for bit on {same} of "
+                 f"{len(pairs)} (system, seed): fitted again by this study's run, the default of now gives the table.",
+                 ""]
     study = result["horizon"]
     for name, d in study.items():
         fits, times = d["fit_percent"], d["wall_time_s"]
@@ -1354,7 +1368,9 @@ def _against_default(study, default, labels, rivals=("n4sid", "naive")):
     The rule (TEAM): a default changes only when it is better on the paper's two
     experiments (:data:`PAPER_SYSTEMS`, or equal and cheaper) and not worse on the others.
     """
-    rows = []
+    own = [n for n in study if not _beats(study[n]["fit_percent"], default, rivals)[0]]
+    rows = [f"- the default (`{default}`) beats N4SID and naive at every p on {_names(own) if own else 'no system'} "
+            f"({'/'.join(map(str, sorted({len(s['seeds']) for s in study.values()})))} seeds a system)."]
     for k in labels:
         d = {n: np.subtract(s["fit_percent"][k]["median"][1:], s["fit_percent"][default]["median"][1:])
              for n, s in study.items()}
