@@ -1362,11 +1362,17 @@ def horizon_text(result):
                      + _against_default(study, default, labels))
 
 
+#: FIT differences smaller than this count as equal in the verdicts against the default (they
+#: print as 0.00: the last bits of a least-squares weight near zero, not a change)
+EQUAL_TOL = 0.005
+
+
 def _against_default(study, default, labels, rivals=("n4sid", "naive")):
     """One line per candidate: where it beats ``rivals``, where it is worse than ``default``, and the rule's verdict.
 
     The rule (TEAM): a default changes only when it is better on the paper's two
-    experiments (:data:`PAPER_SYSTEMS`, or equal and cheaper) and not worse on the others.
+    experiments (:data:`PAPER_SYSTEMS`, or equal and cheaper) and not worse on the others;
+    differences under :data:`EQUAL_TOL` count as equal.
     """
     own = [n for n in study if not _beats(study[n]["fit_percent"], default, rivals)[0]]
     rows = [f"- the default (`{default}`) beats N4SID and naive at every p on {_names(own) if own else 'no system'} "
@@ -1374,6 +1380,7 @@ def _against_default(study, default, labels, rivals=("n4sid", "naive")):
     for k in labels:
         d = {n: np.subtract(s["fit_percent"][k]["median"][1:], s["fit_percent"][default]["median"][1:])
              for n, s in study.items()}
+        d = {n: np.where(np.abs(v) < EQUAL_TOL, 0.0, v) for n, v in d.items()}
         worse = {n: v for n, v in d.items() if v.min() < 0}
         wins = [n for n in study if not _beats(study[n]["fit_percent"], k, rivals)[0]]
         paper = [n for n in PAPER_SYSTEMS if n in d]
@@ -1416,6 +1423,14 @@ def shrink_markdown(result):
                  d["weight_median"]] + [""]
     rows += ["What it shows (against the default at each p = 1..8, medians):", ""]
     rows += _against_default(result["shrink"], "joint", ["joint" + SHRUNK])
+    lost = failures(result["shrink"], "joint" + SHRUNK, ("n4sid", "n4sid" + SHRUNK, "naive"))
+    rows += ["- Like for like (N4SID shrunk as well, as it is given the output disturbance model): "
+                + ("it beats N4SID and naive at every p on every system" if not lost else "it trails on " + "; ".join(
+                    f"`{n}` at p = {_span(ps)} (by up to {w:.2f})" for n, (ps, w) in lost.items()))
+                + ".",
+                "- The defaults stay: the shrink is no option of the package yet. Making it one (for the deep models "
+                "and N4SID alike, fitted as the output disturbance coefficients are) and measuring it on the "
+                "reproduction's two experiments at full scale is the next step."]
     return rows + [""]
 
 
