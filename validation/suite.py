@@ -2111,6 +2111,12 @@ def page(records, runs, summaries, deepsi, command, out, machine=None):
     return result
 
 
+#: the parts run on ``--systems``, one task per (system, seed): --part name -> its tasks
+SYSTEM_PARTS = {"defaults": run_defaults, "select": run_select, "components": run_components,
+                "disturbance": run_disturbance, "fixes": run_fixes, "horizon": run_horizon, "check": run_check,
+                "shrink": run_shrink}
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--quick", action="store_true", help="CI-sized smoke run")
@@ -2158,22 +2164,8 @@ def main(argv=None):
     tasks = []
     if a.part in ("table", "all"):
         tasks += run_table(a.systems, seeds, a.quick, cache)
-    if a.part == "defaults":
-        tasks += run_defaults(a.systems, seeds, a.quick, cache)
-    if a.part == "select":
-        tasks += run_select(a.systems, seeds, a.quick, cache)
-    if a.part == "components":
-        tasks += run_components(a.systems, seeds, a.quick, cache)
-    if a.part == "disturbance":
-        tasks += run_disturbance(a.systems, seeds, a.quick, cache)
-    if a.part == "fixes":
-        tasks += run_fixes(a.systems, seeds, a.quick, cache)
-    if a.part == "horizon":
-        tasks += run_horizon(a.systems, seeds, a.quick, cache)
-    if a.part == "check":
-        tasks += run_check(a.systems, seeds, a.quick, cache)
-    if a.part == "shrink":
-        tasks += run_shrink(a.systems, seeds, a.quick, cache)
+    if a.part in SYSTEM_PARTS:
+        tasks += SYSTEM_PARTS[a.part](a.systems, seeds, a.quick, cache)
     if a.part == "noise-components":
         tasks += run_noise_components(a.noise_systems, seeds, a.quick, cache)
     if a.part == "floors":  # the references alone (no training): seconds per task
