@@ -79,7 +79,8 @@ def main(argv=None):
 
     # [append]
     # the closed-loop record is identification data: append it and identify again
-    more = sd.IdData(np.concatenate([train.frames, rec.frames]), np.concatenate([train.u, rec.u]), train.Ts)
+    # each a record of its own: identification keeps its windows within them
+    more = sd.merge(train, rec)
     print(f"closed-loop record {rec.frames.shape} appended: {more}")
     # [/append]
     print(f"wrote {sorted(os.listdir(args.out))} to {args.out}")

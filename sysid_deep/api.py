@@ -11,7 +11,7 @@ import numpy as np
 
 from .base import DynamicModel
 from .checks import check_horizon, check_labels, numbered_labels
-from .data import as_float_array, as_record
+from .data import MultiExperiment, as_float_array, as_records
 from .exceptions import DataError
 from .metrics import fit_percent, log_mse, nrmse_fit
 from .registry import DEFAULT, METHODS, make_estimator
@@ -295,8 +295,11 @@ def compare(data, *models, horizons=range(9), names=None, state=None, readout=No
 
     Parameters
     ----------
-    data : IdData
-        Validation data, compatible with every model.
+    data : IdData, MultiExperiment or sequence of IdData
+        Validation data, compatible with every model. Several records are each
+        predicted on their own (no prediction window spans two records) and scored
+        together: FIT_p over the scored steps of every record, as if their errors
+        were one record's.
     *models : DynamicModel
         Fitted models.
     horizons : iterable of int, default ``range(9)``
@@ -304,7 +307,8 @@ def compare(data, *models, horizons=range(9), names=None, state=None, readout=No
     names : sequence of str, optional
         Labels (default: each model's method, numbered when repeated).
     state : array_like, shape (N, ...), optional
-        The true state of every sample (e.g. the simulators' ``return_state=True``).
+        The true state of every sample (e.g. the simulators' ``return_state=True``;
+        several records: their states end to end, ``N`` their samples together).
         With ``readout``, the state is read back from every predicted frame and its
         error reported per horizon beside FIT_p.
     readout : sysid_deep.readout.StateReadout, optional
@@ -315,18 +319,19 @@ def compare(data, *models, horizons=range(9), names=None, state=None, readout=No
     -------
     CompareResult
         Every model and horizon is scored on the same time indices
-        ``t0 .. N-1``, ``t0`` the latest first-defined index among them; with a
-        readout also ``state_error`` and ``peak_ratio``.
+        ``t0 .. N-1`` (of every record), ``t0`` the latest first-defined index among
+        them; with a readout also ``state_error`` and ``peak_ratio``.
 
     Raises
     ------
     DataError
-        If ``data`` is too short for the horizons, or ``state`` does not have one row
-        per sample.
+        If ``data`` (every record) is too short for the horizons, or ``state`` does not
+        have one row per sample.
     TypeError
         If ``state`` and ``readout`` are not given together, or the data are not frames.
     """
-    data = as_record(data)
+    data = as_records(data)
+    records = data.experiments if isinstance(data, MultiExperiment) else (data,)
     if not models:
         raise TypeError("compare needs at least one model")
     for i, m in enumerate(models):
@@ -341,27 +346,35 @@ def compare(data, *models, horizons=range(9), names=None, state=None, readout=No
     else:
         names = check_labels(names, len(models))
     t0 = max(m.first_defined(p) for m in models for p in hz)
-    if t0 >= data.N:
-        raise DataError(
-            f"data has N={data.N} samples, too short to score horizons up to {max(hz)} "
-            f"(the models are first defined at t={t0})"
-        )
-    true_state = _check_state(data, state, readout)
+    # a record too short for the horizons adds nothing to score (all of them: an error)
+    scored = [rec for rec in records if rec.N > t0]
+    if not scored:
+        what = f"data has N={data.N} samples," if len(records) == 1 else \
+            f"every record of data (N={list(data.lengths)}) is"
+        raise DataError(f"{what} too short to score horizons up to {max(hz)} "
+                        f"(the models are first defined at t={t0})")
+    whole = data.joined() if len(records) > 1 else data
+    true_state = _check_state(whole, state, readout)
+    if true_state is not None:  # the scored steps of every record, as Y below
+        starts = np.cumsum([0] + [rec.N for rec in records[:-1]])
+        true_state = np.concatenate([true_state[a + t0:a + rec.N] for a, rec in zip(starts, records) if rec.N > t0])
     fit, nrmse = {}, (None if data.is_image else {})
     errors, peaks = ({}, {}) if readout is not None else (None, None)
-    Y = data.Y[t0:]
+    Y = np.concatenate([rec.Y[t0:] for rec in scored])
     for name, m in zip(names, models):
-        # one pass over the horizons: the data checked, its features and residual computed once
-        preds = [P.reshape(data.N, -1)[t0:] for P in m._predict_horizons(data, hz)]
+        # one pass over the horizons per record: its features and residual computed once;
+        # each record predicted on its own, the scored steps of all of them end to end
+        per_record = [[P.reshape(rec.N, -1)[t0:] for P in m._predict_horizons(rec, hz)] for rec in scored]
+        preds = [np.concatenate(ps) for ps in zip(*per_record)]
         fit[name] = np.array([fit_percent(Y, P) for P in preds])
         if nrmse is not None:
             nrmse[name] = np.array([nrmse_fit(Y, P) for P in preds])
         if readout is not None:
-            e = [readout.error(readout(P.reshape((-1,) + data.frame_shape)), true_state[t0:]) for P in preds]
+            e = [readout.error(readout(P.reshape((-1,) + data.frame_shape)), true_state) for P in preds]
             errors[name] = {"rms": np.array([np.sqrt(np.mean(v**2)) for v in e]),
                             "median": np.array([np.median(v) for v in e])}
             peaks[name] = np.array([np.mean(P.max(axis=1)) for P in preds]) / np.mean(Y.max(axis=1))
-    return CompareResult(hz, fit, nrmse, t0, data.N - t0, errors, peaks,
+    return CompareResult(hz, fit, nrmse, t0, len(Y), errors, peaks,
                          None if readout is None else readout.unit)
 
 

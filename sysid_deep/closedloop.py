@@ -9,7 +9,9 @@ inputs, so it can go straight back to :func:`~sysid_deep.identify`; with
 :func:`learn_to_control` is the loop of Wahlström, Schön and Deisenroth's follow-up
 ("From pixels to torques", 2015): record the plant under random excitation,
 identify, run an MPC episode on the plant, append the episode to the data,
-identify again, and so on.
+identify again, and so on. The data are a :class:`~sysid_deep.MultiExperiment` of
+the excitation's pieces and the episodes: the models learn from every record
+without a prediction window across the joins, where the plant was reset.
 
 The sample convention is the package's: frame ``y[t]`` is seen before ``u[t]`` is
 chosen, and ``u[t]`` first shows in ``y[t + 1]``.
@@ -271,6 +273,10 @@ class Replay:
 def concatenate(records):
     """One record of frame records laid end to end (the name and ``Ts`` of the first).
 
+    For looking at the records as one (a plot, a frame strip). To identify on
+    several records, pass them merged (:func:`~sysid_deep.merge`) instead: a model
+    trained on this record would see windows across the joins.
+
     Parameters
     ----------
     records : sequence of IdData
@@ -350,10 +356,12 @@ class LearningResult:
         Every round, in order.
     model : DynamicModel
         The last model identified.
-    data : IdData
-        All frames and inputs of interaction (excitation and episodes).
-    validation : IdData
-        The held-out excitation record the FIT is scored on.
+    data : MultiExperiment
+        The records it was identified on: the excitation's pieces and every episode
+        but the last, each a record of its own (``data.n_samples`` frames;
+        ``data.joined()`` lays them end to end).
+    validation : MultiExperiment
+        The held-out excitation pieces the FIT is scored on.
     interrupted : bool
         Whether Ctrl-C ended the loop.
     """
@@ -377,7 +385,7 @@ class LearningResult:
         return "\n".join(rows)
 
     def __repr__(self):
-        return f"LearningResult({len(self.episodes)} episodes, {self.data.N} frames)"
+        return f"LearningResult({len(self.episodes)} episodes, {self.data.n_samples} frames)"
 
 
 def learn_to_control(plant, make_controller, *, goal, n_episodes=5, episode_steps=200, excitation_steps=400,
@@ -391,7 +399,8 @@ def learn_to_control(plant, make_controller, *, goal, n_episodes=5, episode_step
         The plant to learn to control.
     make_controller : callable
         ``make_controller(model, data) -> controller`` for the current model and all
-        data so far (e.g. an :class:`~sysid_deep.mpc.MPC` towards a target frame).
+        data so far, a :class:`~sysid_deep.MultiExperiment` (e.g. an
+        :class:`~sysid_deep.mpc.MPC` towards a target frame; its ``data=`` takes it).
     goal : callable
         ``goal(state) -> bool``: whether a true state is in the goal region.
     n_episodes : int, default 5
@@ -413,8 +422,8 @@ def learn_to_control(plant, make_controller, *, goal, n_episodes=5, episode_step
         Samples each random input level is held (the default excitation).
     excitation_restarts : int, optional
         Restart the plant from its random initial state every this many samples of
-        the excitation and validation records (the pieces are concatenated; the few
-        samples at each seam are not real transitions). Default: one record each.
+        the excitation and validation records; each piece is a record of its own
+        (no window across the restarts). Default: one record each.
     excitation : callable, optional
         ``excitation(plant, n_steps, seed) -> inputs (n_steps, nu)`` for each piece;
         default :func:`random_excitation` with ``excitation_hold``
@@ -461,7 +470,7 @@ def learn_to_control(plant, make_controller, *, goal, n_episodes=5, episode_step
         # settles (a hanging pendulum) is seen away from its rest too
         recs = [closed_loop(plant, Replay(excite_inputs(plant, min(chunk, n - k), s + k)),
                             min(chunk, n - k), seed=s + k, name="interaction") for k in range(0, n, chunk)]
-        return concatenate(recs)
+        return MultiExperiment(recs, "records")
 
     data, valid = excite(excitation_steps, seed), excite(validation_steps, seed + 10_000)
     episodes, model, interrupted = [], None, False
@@ -480,7 +489,7 @@ def learn_to_control(plant, make_controller, *, goal, n_episodes=5, episode_step
                                         return_info=True, name="episode")
             states = info["state"]
             times = getattr(ctrl, "solve_times_", np.zeros(1))
-            e = Episode(n_frames=data.N + valid.N, fit=np.asarray(fit), cost=-float(info["reward"].sum()),
+            e = Episode(n_frames=data.n_samples + valid.n_samples, fit=np.asarray(fit), cost=-float(info["reward"].sum()),
                         goal_fraction=float(np.mean([bool(goal(s)) for s in states])), data=rec, states=states,
                         solve_time_median=float(np.median(times)) if times.size else float("nan"),
                         solve_time_max=float(np.max(times)) if times.size else float("nan"), identify_time=t_id)
@@ -488,7 +497,7 @@ def learn_to_control(plant, make_controller, *, goal, n_episodes=5, episode_step
             if verbose:
                 print(f"episode {ep + 1}: {e!r}", flush=True)
             if ep < n_episodes - 1:
-                data = concatenate([data, rec])
+                data = MultiExperiment([data, rec], "records")
     except KeyboardInterrupt:
         interrupted = True
         warn_external(f"learning interrupted (Ctrl-C) after {len(episodes)} episodes; returning what was learnt",

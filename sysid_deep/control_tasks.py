@@ -11,8 +11,8 @@ import warnings
 import numpy as np
 
 from .checks import check_bounds, check_choice, check_flag, check_int, check_positive, check_unit_interval
-from .closedloop import (Replay, closed_loop, concatenate, learn_to_control, random_excitation,
-                         square_wave_excitation)
+from .closedloop import Replay, closed_loop, learn_to_control, random_excitation, square_wave_excitation
+from .data import IdData, MultiExperiment
 from .exceptions import DataError
 from .experiments import render_pendulum
 from .machine import describe
@@ -149,13 +149,15 @@ def servo_learning(deep, train, *, rounds=2, pairs=10, horizon=15, n_steps=60, b
     from ``seed + 1000 + round``, so never the pairs :func:`pendulum_servo`
     measures with the same ``seed``; the targets placed as ``targets`` says),
     appends the records to the training data and identifies again on all of it:
-    the data then hold the moves, stops and holds a servo makes.
+    the data then hold the moves, stops and holds a servo makes. Each episode is a
+    record of its own (a :class:`~sysid_deep.MultiExperiment`): no training window
+    spans the jump from one episode's end to the next one's start.
 
     Parameters
     ----------
     deep : DeepDynamicalModel
         The first model (from :func:`identify_servo_model`).
-    train : IdData
+    train : IdData or MultiExperiment
         Its training data.
     rounds, pairs, horizon, n_steps : int
         Rounds of re-identification, servo episodes per round, the MPC horizon and
@@ -180,9 +182,9 @@ def servo_learning(deep, train, *, rounds=2, pairs=10, horizon=15, n_steps=60, b
         default until session 7; its draws are those of before). ``"error"``:
         frames of the training data drawn, without replacement, with weights
         proportional to the model's squared pixel error of its 8-step predictions
-        there (from pixels only: the record and the model; the frames just after a
-        join of the concatenated records are scored too), so the episodes rest
-        where the model predicts worst. The start angles are uniform in every case. Measured
+        there (from pixels only: the records and the model; each record predicted
+        on its own, so no frame is scored from the lags of another record), so the
+        episodes rest where the model predicts worst. The start angles are uniform in every case. Measured
         (docs/control.md, first model of seed 0, 2 rounds, 20 pairs of seed 0,
         learning seeds 0 and 1): the deep MPC succeeded in 16 and 11 of 20 with
         ``"spread"``, 6 and 6 with ``"random"``, 6 and 4 with ``"error"``.
@@ -198,8 +200,9 @@ def servo_learning(deep, train, *, rounds=2, pairs=10, horizon=15, n_steps=60, b
     -------
     deep : DeepDynamicalModel
         The last model.
-    train : IdData
-        The data it was identified on.
+    train : MultiExperiment
+        The data it was identified on: the records of ``train`` and every episode,
+        each a record of its own.
     history : list of dict
         Per round: frames, the torque-step test's median error, the episodes'
         final errors (degrees).
@@ -221,7 +224,8 @@ def servo_learning(deep, train, *, rounds=2, pairs=10, horizon=15, n_steps=60, b
     lo, hi = _check_servo_learning(deep, train, rounds, pairs, horizon, n_steps, bounds, R, disturbance_gain,
                                    dither, targets, seed)
     plant = PendulumPlant(max_torque=max(abs(lo[0]), abs(hi[0])))
-    val = servo_data(max(train.N // 3, 60), seed + 1)
+    train = MultiExperiment(train, "train")
+    val = servo_data(max(train.n_samples // 3, 60), seed + 1)
     history = []
     for k in range(rounds):
         # the dither has a stream of its own: switching it off leaves the pairs as they are
@@ -237,15 +241,16 @@ def servo_learning(deep, train, *, rounds=2, pairs=10, horizon=15, n_steps=60, b
                 rec, info = closed_loop(plant, ctrl, n_steps, options={"state": [th0, 0.0]}, return_info=True)
             records.append(rec)
             errs.append(float(np.rad2deg(abs(wrap_angle(info["state"][-1, 0] - tgt)))))
-        train = concatenate([train, *records])
+        train = MultiExperiment([train, *records], "train")
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             deep = identify(train, method="joint", validation_data=val, random_state=seed, verbose=0,
                             **{**SERVO_MODEL, **options})
         step = torque_step_test(deep)["median_abs_error_deg"]
-        history.append({"round": k + 1, "frames": train.N, "episode_final_err_deg": errs, "torque_step_err_deg": step})
+        history.append({"round": k + 1, "frames": train.n_samples, "episode_final_err_deg": errs,
+                        "torque_step_err_deg": step})
         if verbose:
-            print(f"servo learning round {k + 1}: {train.N} frames, episodes ended within 5 deg in "
+            print(f"servo learning round {k + 1}: {train.n_samples} frames, episodes ended within 5 deg in "
                   f"{sum(e < TOLERANCE_DEG for e in errs)} of {pairs}; torque-step error {step:.1f} deg", flush=True)
     return deep, train, history
 
@@ -263,11 +268,13 @@ def _round_targets(targets, deep, train, pairs, rng, plant):
         return starts, angles, render_pendulum(angles, plant.size, plant.length, plant.width)
     from .readout import read_pendulum
 
-    frames = train.frames
+    frames = train.joined().frames
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        err = np.mean((deep.predict(train, 8).reshape(len(frames), -1) - frames.reshape(len(frames), -1)) ** 2,
-                      axis=1)
+        # record by record: the first frames of each have no prediction (NaN), so a
+        # join is never scored from the lags of the record before it
+        err = np.concatenate([np.mean((deep.predict(rec, 8).reshape(rec.N, -1) - rec.Y) ** 2, axis=1)
+                              for rec in train])
     ok = np.flatnonzero(np.isfinite(err))
     idx = rng.choice(ok, pairs, replace=False, p=err[ok] / err[ok].sum())
     # the target angles only score the episodes (history); the controller sees the frames
@@ -282,7 +289,6 @@ def _check_servo_learning(deep, train, rounds, pairs, horizon, n_steps, bounds, 
     """
     from sklearn.utils.validation import check_is_fitted
 
-    from .data import IdData
     from .registry import is_deep
 
     if not is_deep(deep):
@@ -290,9 +296,9 @@ def _check_servo_learning(deep, train, rounds, pairs, horizon, n_steps, bounds, 
     check_is_fitted(deep)
     if deep.n_inputs_ != 1:
         raise DataError(f"deep must have the pendulum's one input (torque), got a model with {deep.n_inputs_}")
-    if not isinstance(train, IdData) or not train.is_image or train.u is None:
-        raise TypeError(f"train must be the deep model's training IdData of frames with inputs, got "
-                        f"{type(train).__name__}")
+    if not isinstance(train, (IdData, MultiExperiment)) or not train.is_image or not train.nu:
+        raise TypeError(f"train must be the deep model's training IdData (or MultiExperiment) of frames with "
+                        f"inputs, got {type(train).__name__}")
     for value, name in ((rounds, "rounds"), (pairs, "pairs"), (horizon, "horizon"), (n_steps, "n_steps")):
         check_int(value, name, 1)
     check_int(seed, "seed", 0)
@@ -418,7 +424,7 @@ def pendulum_servo(deep, n4sid=None, *, data, n_pairs=20, horizon=15, n_steps=60
         The identified deep model (from :func:`identify_servo_model`).
     n4sid : N4SID, optional
         N4SID on the same data, controlled beside; None leaves it out.
-    data : IdData
+    data : IdData or MultiExperiment
         The training data (feature scale of the weights).
     n_pairs, horizon, n_steps : int
         Number of (start, target) pairs, the MPC horizon and the steps of each case.
@@ -597,5 +603,6 @@ def gym_swing_up(seed=0, *, horizon=30, n_episodes=7, episode_steps=200, excitat
             "oracle_solve_ms_median": 1e3 * float(np.median(oracle.solve_times_)),
             "best_ratio": best / oracle_goal if oracle_goal else float("nan"),
             "last_ratio": (eps[-1]["goal_fraction"] / oracle_goal) if eps and oracle_goal else float("nan"),
-            "frames_total": res.data.N + res.validation.N + (res.episodes[-1].data.N if res.episodes else 0),
+            "frames_total": (res.data.n_samples + res.validation.n_samples
+                             + (res.episodes[-1].data.N if res.episodes else 0)),
             "seconds": time.perf_counter() - t0, "machine": describe()}

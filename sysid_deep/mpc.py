@@ -45,6 +45,7 @@ import casadi as ca
 import numpy as np
 
 from .checks import check_bounds, check_choice, check_flag, check_int, check_positive, check_unit_interval
+from .data import IdData, MultiExperiment
 from .exceptions import ConvergenceWarning, DataError, warn_external
 from .registry import is_deep as _is_deep
 
@@ -121,6 +122,16 @@ class MPCStep:
 
 
 # -- argument checks -------------------------------------------------------------------
+def _training_record(data):
+    """``data=`` of the controllers as one record: what they read of it (the inputs' range,
+    the features' spread) does not depend on the order of the samples."""
+    if data is None or isinstance(data, IdData):
+        return data
+    if isinstance(data, MultiExperiment):
+        return data.joined()
+    raise TypeError(f"data must be the training IdData or MultiExperiment (or None), got {type(data).__name__}")
+
+
 def _check_bounds(bounds, nu, data):
     if bounds is None:
         if data is None or data.u is None:
@@ -913,7 +924,7 @@ class MPC(Controller):
         With ``disturbance_gain > 0``: measure the input cost from the steady-state
         input that holds the (final) target under the disturbance estimate, recomputed
         at every step, instead of from 0, so that ``R`` leaves no offset either.
-    data : IdData, optional
+    data : IdData or MultiExperiment, optional
         The training data: the default bounds and feature scale.
     solver_options : dict, optional
         Passed to ``casadi.nlpsol`` (e.g. ``{"ipopt.tol": 1e-6}``), or with
@@ -971,6 +982,7 @@ class MPC(Controller):
         self.model = _check_pixel_model(model)
         self.pm_ = pm = PixelModel(model)
         self.nu, self.frame_shape = pm.nu, pm.frame_shape
+        data = _training_record(data)
         if disturbance_gain and not _is_deep(model):
             raise ValueError(f"disturbance_gain must be 0 for N4SID (its Kalman filter does the work), "
                              f"got {disturbance_gain!r}")
@@ -1177,7 +1189,7 @@ class LQR(Controller):
         Weight of ``u' R u``.
     bounds : (lo, hi), optional
         Clipping of the input (default: the range of the inputs in ``data``).
-    data : IdData, optional
+    data : IdData or MultiExperiment, optional
         The training data: the default bounds and feature scale.
 
     Attributes
@@ -1203,6 +1215,7 @@ class LQR(Controller):
         self.model = _check_pixel_model(model)
         self.pm_ = pm = PixelModel(model)
         self.nu, self.frame_shape, self.nx, self.ny = pm.nu, pm.frame_shape, pm.nx, pm.ny
+        data = _training_record(data)
         self.bounds_ = _check_bounds(bounds, self.nu, data)
         img = pm.check_frames(target, "target")
         if len(img) != 1:

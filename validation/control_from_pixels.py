@@ -75,7 +75,7 @@ def _non_negative(text):
 def report_servo(args, res, train, first, terminal, method, handover):
     """Print one servo run: successes with the failing moves, and its real-time figures."""
     g0, g = first["torque_gain"], res["torque_gain"]
-    print(f"\nPendulum servo, {args.pairs} pairs (train: {train.N} frames: held random torques"
+    print(f"\nPendulum servo, {args.pairs} pairs (train: {sd.merge(train).n_samples} frames: held random torques"
           f"{f' + {args.servo_rounds} rounds of servo records' if args.servo_rounds else ''}); "
           f"deep MPC terminal weight {terminal}, method {method}"
           f"{f', {args.max_iter or 1} Gauss-Newton steps per sample' if method == 'rti' else ''}"
