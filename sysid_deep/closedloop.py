@@ -390,7 +390,8 @@ class LearningResult:
 
 def learn_to_control(plant, make_controller, *, goal, n_episodes=5, episode_steps=200, excitation_steps=400,
                      validation_steps=200, reset_options=None, method="joint", identify_options=None,
-                     excitation_hold=1, excitation_restarts=None, excitation=None, seed=0, verbose=1):
+                     excitation_hold=1, excitation_restarts=None, excitation=None, excitation_reset=None, seed=0,
+                     verbose=1):
     """Learn a model and a controller from interaction (identify, control, append, re-identify).
 
     Parameters
@@ -428,6 +429,11 @@ def learn_to_control(plant, make_controller, *, goal, n_episodes=5, episode_step
         ``excitation(plant, n_steps, seed) -> inputs (n_steps, nu)`` for each piece;
         default :func:`random_excitation` with ``excitation_hold``
         (:func:`square_wave_excitation` swings a pendulum up).
+    excitation_reset : callable, optional
+        ``excitation_reset(seed) -> options or None``: the ``options`` of
+        ``plant.reset`` for the excitation piece seeded ``seed`` (e.g. a start near
+        where the controller must hold); None (the default, or returned) leaves the
+        plant's own random start.
     seed : int, default 0
         Seeds the excitation and the identification.
     verbose : int, default 1
@@ -442,7 +448,8 @@ def learn_to_control(plant, make_controller, *, goal, n_episodes=5, episode_step
     Raises
     ------
     TypeError
-        ``goal`` or ``make_controller`` is not callable.
+        ``goal``, ``make_controller``, ``excitation`` or ``excitation_reset`` is not
+        callable.
     """
     from .api import compare, identify
 
@@ -464,12 +471,16 @@ def learn_to_control(plant, make_controller, *, goal, n_episodes=5, episode_step
     else:
         raise TypeError(f"excitation must be None or a callable (plant, n_steps, seed) -> inputs, got "
                         f"{type(excitation).__name__}")
+    if excitation_reset is not None and not callable(excitation_reset):
+        raise TypeError(f"excitation_reset must be None or a callable seed -> reset options, got "
+                        f"{type(excitation_reset).__name__}")
 
     def excite(n, s):
         # pieces of `chunk` samples, each from the plant's own random start: a plant that
         # settles (a hanging pendulum) is seen away from its rest too
-        recs = [closed_loop(plant, Replay(excite_inputs(plant, min(chunk, n - k), s + k)),
-                            min(chunk, n - k), seed=s + k, name="interaction") for k in range(0, n, chunk)]
+        recs = [closed_loop(plant, Replay(excite_inputs(plant, min(chunk, n - k), s + k)), min(chunk, n - k),
+                            seed=s + k, options=excitation_reset(s + k) if excitation_reset else None,
+                            name="interaction") for k in range(0, n, chunk)]
         return MultiExperiment(recs, "records")
 
     data, valid = excite(excitation_steps, seed), excite(validation_steps, seed + 10_000)

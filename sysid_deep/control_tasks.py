@@ -21,7 +21,7 @@ from .plants import GymPendulumPlant, PendulumPlant
 from .readout import wrap_angle
 
 __all__ = ["servo_data", "identify_servo_model", "servo_learning", "pendulum_servo", "torque_step_test", "torque_gain", "gym_swing_up",
-           "settling_steps", "SERVO_MODEL"]
+           "swing_up_controller", "NearTopExcitation", "settling_steps", "SERVO_MODEL"]
 
 #: a servo succeeds when the arm is and stays within this angle of the target
 TOLERANCE_DEG = 5.0
@@ -268,6 +268,7 @@ def _round_targets(targets, deep, train, pairs, rng, plant):
         return starts, angles, render_pendulum(angles, plant.size, plant.length, plant.width)
     from .readout import read_pendulum
 
+    train = MultiExperiment(train, "train")
     frames = train.joined().frames
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -514,23 +515,91 @@ def pendulum_servo(deep, n4sid=None, *, data, n_pairs=20, horizon=15, n_steps=60
     }
 
 
-_EXCITATIONS = {"square": square_wave_excitation, "random": None}
+class NearTopExcitation:
+    """Pendulum-v1 excitation whose every other piece starts near upright under small torques.
+
+    The square wave (:func:`~sysid_deep.closedloop.square_wave_excitation`) pumps the
+    swing but passes the top only briefly; a model that must hold the arm there needs
+    frames near it. Pieces whose seed ``s`` has ``(s // pieces) % 2 == 1`` (every
+    other piece of :func:`~sysid_deep.closedloop.learn_to_control`'s excitation) start
+    within ``angle`` of upright at most ``speed`` from rest and get held random
+    torques uniform in ``[-torque, torque]`` (held ``hold`` samples); the others are
+    the square wave from Gymnasium's random start. Both are drawn from the piece's
+    seed. Pass the instance as ``excitation`` and its :meth:`reset_options` as
+    ``excitation_reset``.
+
+    Parameters
+    ----------
+    pieces : int, default 100
+        Samples per excitation piece (``learn_to_control``'s ``excitation_restarts``).
+    angle, speed, torque : float, default 0.4 rad, 0.5 rad/s, 1.0 N m
+        The start's largest angle off upright and speed, and the torques' bound.
+    hold : int, default 2
+        Samples each torque is held.
+    """
+
+    def __init__(self, pieces=100, angle=0.4, speed=0.5, torque=1.0, hold=2):
+        self.pieces = check_int(pieces, "pieces", 1)
+        self.angle, self.speed, self.torque = angle, speed, torque
+        self.hold = check_int(hold, "hold", 1)
+
+    def near_top(self, seed):
+        """Whether the piece seeded ``seed`` starts near upright."""
+        return (seed // self.pieces) % 2 == 1
+
+    def reset_options(self, seed):
+        """The piece's start near upright, or None (the plant's random start)."""
+        if not self.near_top(seed):
+            return None
+        r = np.random.default_rng([seed, 7])
+        return {"state": [r.uniform(-self.angle, self.angle), r.uniform(-self.speed, self.speed)]}
+
+    def __call__(self, plant, n_steps, seed):
+        if self.near_top(seed):
+            r = np.random.default_rng([seed, 8])
+            return np.repeat(r.uniform(-self.torque, self.torque, -(-n_steps // self.hold)), self.hold)[:n_steps, None]
+        return square_wave_excitation(plant, n_steps, seed)
+
+
+_EXCITATIONS = ("square", "random", "near-top")
 
 
 def _upright(state):
     return abs(float(wrap_angle(state[0]))) < np.pi / 6
 
 
+def swing_up_controller(model, data, target, *, horizon=30, R=1e-3, disturbance_gain=0.5):
+    """The swing-up's MPC (as :func:`gym_swing_up` runs it): towards ``target`` with ``|u| <= 2``.
+
+    Parameters
+    ----------
+    model : DeepDynamicalModel
+        The learnt model.
+    data : IdData or MultiExperiment
+        Its training data (the feature scale).
+    target : ndarray
+        The upright frame.
+    horizon : int, default 30
+    R, disturbance_gain : float
+        As in :class:`~sysid_deep.mpc.MPC`.
+
+    Returns
+    -------
+    MPC
+    """
+    return MPC(model, target, horizon, bounds=(-2.0, 2.0), data=data, R=R, disturbance_gain=disturbance_gain)
+
+
 def gym_swing_up(seed=0, *, horizon=30, n_episodes=7, episode_steps=200, excitation_steps=400,
                  validation_steps=200, excitation="square", excitation_restarts=100, identify_options=None, R=1e-3,
-                 disturbance_gain=0.5, verbose=1):
+                 disturbance_gain=0.5, plant=None, return_learning=False, verbose=1):
     """Learn to swing up Gymnasium's Pendulum-v1 from pixels; the oracle NMPC beside.
 
     The learning loop of :func:`~sysid_deep.closedloop.learn_to_control` with the
-    deep-model MPC towards the upright frame, every episode from hanging at rest.
-    The frames of interaction are ``excitation_steps + validation_steps +
-    (n_episodes - 1) * episode_steps`` for identification, plus the last episode
-    (defaults: 2000 in total).
+    deep-model MPC towards the upright frame (:func:`swing_up_controller`), every
+    episode from hanging at rest. The frames of interaction are ``excitation_steps
+    + validation_steps + (n_episodes - 1) * episode_steps`` for identification, plus
+    the last episode (defaults: 2000 in total).
 
     Parameters
     ----------
@@ -540,17 +609,25 @@ def gym_swing_up(seed=0, *, horizon=30, n_episodes=7, episode_steps=200, excitat
         MPC horizon in samples.
     n_episodes, episode_steps, excitation_steps, validation_steps : int
         As in :func:`~sysid_deep.closedloop.learn_to_control`.
-    excitation : {"square", "random"}, default "square"
+    excitation : {"square", "random", "near-top"}, default "square"
         The exploration: :func:`~sysid_deep.closedloop.square_wave_excitation` (full
-        torque of alternating sign, which pumps the swing up) or uniform random
+        torque of alternating sign, which pumps the swing up), uniform random
         torques (:func:`~sysid_deep.closedloop.random_excitation`, which never
-        brings the arm near upright with ``|u| <= 2``).
+        brings the arm near upright with ``|u| <= 2``), or
+        :class:`NearTopExcitation` (every other piece starts near upright under
+        small torques, the others the square wave).
     excitation_restarts : int, default 100
         The excitation's pieces, each from Gymnasium's random start.
     identify_options : dict, optional
         Default :data:`SERVO_MODEL` with ``max_iter=1000``.
     R, disturbance_gain : float
         The MPC's input weight and disturbance-estimate gain (:class:`~sysid_deep.mpc.MPC`).
+    plant : GymPendulumPlant, optional
+        The plant (default: a new ``GymPendulumPlant(max_episode_steps=None)``,
+        closed at the end; a plant given is left open for the caller).
+    return_learning : bool, default False
+        Also return the :class:`~sysid_deep.closedloop.LearningResult` (the models
+        and records) and the upright target frame.
     verbose : int, default 1
         0 silent; 1 a line per episode.
 
@@ -560,11 +637,22 @@ def gym_swing_up(seed=0, *, horizon=30, n_episodes=7, episode_steps=200, excitat
         ``"episodes"``: per episode frames, FIT_1..8, cost, goal fraction;
         ``"oracle_goal_fraction"``; ``"best_ratio"`` (best episode's goal fraction
         over the oracle's), ``"frames_total"``.
+    learning : LearningResult
+        With ``return_learning=True``.
+    target : ndarray
+        With ``return_learning=True``: the upright frame the MPC aims at.
     """
     # checked before the oracle's episode, which takes a while
-    excite = _EXCITATIONS[check_choice(excitation, "excitation", tuple(_EXCITATIONS))]
+    excitation = check_choice(excitation, "excitation", _EXCITATIONS)
+    check_flag(return_learning, "return_learning")
+    excite, excite_reset = {"square": square_wave_excitation, "random": None}.get(excitation), None
+    if excitation == "near-top":
+        excite = NearTopExcitation(excitation_restarts)
+        excite_reset = excite.reset_options
     # no time limit: the records are as long as asked (the episodes' length is episode_steps)
-    plant = GymPendulumPlant(max_episode_steps=None)
+    own_plant = plant is None
+    if own_plant:
+        plant = GymPendulumPlant(max_episode_steps=None)
     start = {"state": [np.pi, 0.0]}
     target = plant.reset(options={"state": [0.0, 0.0]})[0]
     oracle = gym_pendulum_oracle(plant, horizon, R=R)
@@ -574,7 +662,7 @@ def gym_swing_up(seed=0, *, horizon=30, n_episodes=7, episode_steps=200, excitat
     oracle_goal = float(np.mean([_upright(s) for s in info["state"]]))
 
     def make_controller(model, data):
-        return MPC(model, target, horizon, bounds=(-2.0, 2.0), data=data, R=R, disturbance_gain=disturbance_gain)
+        return swing_up_controller(model, data, target, horizon=horizon, R=R, disturbance_gain=disturbance_gain)
 
     if identify_options is None:
         identify_options = {**SERVO_MODEL, "max_iter": 1000}
@@ -582,9 +670,9 @@ def gym_swing_up(seed=0, *, horizon=30, n_episodes=7, episode_steps=200, excitat
     res = learn_to_control(plant, make_controller, goal=_upright, n_episodes=n_episodes, episode_steps=episode_steps,
                            excitation_steps=excitation_steps, validation_steps=validation_steps, reset_options=start,
                            identify_options=identify_options, excitation_restarts=excitation_restarts,
-                           excitation=excite, seed=seed,
-                           verbose=verbose)
-    plant.close()
+                           excitation=excite, excitation_reset=excite_reset, seed=seed, verbose=verbose)
+    if own_plant:
+        plant.close()
     fits = {}
     if res.model is not None:
         from .api import compare, identify
@@ -598,11 +686,12 @@ def gym_swing_up(seed=0, *, horizon=30, n_episodes=7, episode_steps=200, excitat
             "goal_fraction": e.goal_fraction, "solve_ms_median": 1e3 * e.solve_time_median,
             "solve_ms_max": 1e3 * e.solve_time_max} for e in res.episodes]
     best = max(e["goal_fraction"] for e in eps) if eps else 0.0
-    return {"seed": seed, "excitation": excitation, "episodes": eps, "oracle_goal_fraction": oracle_goal,
-            "fit_held_out": fits,
-            "oracle_solve_ms_median": 1e3 * float(np.median(oracle.solve_times_)),
-            "best_ratio": best / oracle_goal if oracle_goal else float("nan"),
-            "last_ratio": (eps[-1]["goal_fraction"] / oracle_goal) if eps and oracle_goal else float("nan"),
-            "frames_total": (res.data.n_samples + res.validation.n_samples
-                             + (res.episodes[-1].data.N if res.episodes else 0)),
-            "seconds": time.perf_counter() - t0, "machine": describe()}
+    summary = {"seed": seed, "excitation": excitation, "episodes": eps, "oracle_goal_fraction": oracle_goal,
+               "fit_held_out": fits,
+               "oracle_solve_ms_median": 1e3 * float(np.median(oracle.solve_times_)),
+               "best_ratio": best / oracle_goal if oracle_goal else float("nan"),
+               "last_ratio": (eps[-1]["goal_fraction"] / oracle_goal) if eps and oracle_goal else float("nan"),
+               "frames_total": (res.data.n_samples + res.validation.n_samples
+                                + (res.episodes[-1].data.N if res.episodes else 0)),
+               "seconds": time.perf_counter() - t0, "machine": describe()}
+    return (summary, res, target) if return_learning else summary

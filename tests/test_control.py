@@ -715,7 +715,7 @@ def test_learning_loop_keeps_what_it_learnt_on_ctrl_c(bar_plant):
     calls = []
 
     def make_controller(model, data):
-        calls.append(data.N)
+        calls.append(data.lengths)
         if len(calls) == 2:
             raise KeyboardInterrupt
         return MPC(model, render_pendulum([0.0], 15, 6.0)[0], 3, data=data)
@@ -726,9 +726,172 @@ def test_learning_loop_keeps_what_it_learnt_on_ctrl_c(bar_plant):
             episode_steps=10, excitation_steps=60, validation_steps=30, excitation_hold=3, verbose=0,
             identify_options=dict(pca_components=6, hidden=(6, 4), max_iter=15))
     assert res.interrupted and len(res.episodes) == 1
-    assert calls == [60, 70]  # the second model was identified on the excitation plus episode 1
-    assert res.data.N == 70 and res.episodes[0].n_frames == 90
+    # the second model was identified on the excitation plus episode 1, each a record of its own
+    assert calls == [(60,), (60, 10)]
+    assert res.data.lengths == (60, 10) and res.episodes[0].n_frames == 90
+    np.testing.assert_array_equal(res.data.getexp(1).frames, res.episodes[0].data.frames)
     assert 0.0 <= res.episodes[0].goal_fraction <= 1.0
+
+
+def test_learning_loop_identifies_on_its_records_merged_never_joined(bar_plant, monkeypatch):
+    """Every model of the loop trains on the excitation's pieces and the episodes as records of their own.
+
+    The data reaching ``identify`` must be the MultiExperiment built by hand from the
+    loop's records (so no training window spans a restart of the plant), and the
+    held-out pieces too; the FIT is scored on every piece on its own.
+    """
+    import sysid_deep.api
+    from sysid_deep.closedloop import Replay, random_excitation
+
+    seen, real = [], sysid_deep.api.identify
+
+    def spy(data, **kw):
+        seen.append((data, kw["validation_data"]))
+        return real(data, **kw)
+
+    monkeypatch.setattr(sysid_deep.api, "identify", spy)
+    res = learn_to_control(
+        bar_plant, lambda m, d: MPC(m, render_pendulum([0.0], 15, 6.0)[0], 3, data=d), goal=lambda s: True,
+        n_episodes=2, episode_steps=8, excitation_steps=50, validation_steps=40, excitation_restarts=20,
+        excitation_hold=3, seed=4, verbose=0, identify_options=dict(pca_components=6, hidden=(6, 4), max_iter=10))
+    # by hand: pieces of 20, 20, 10 samples seeded 4, 24, 44 (validation: 10004, 10024)
+    pieces = [closed_loop(bar_plant, Replay(random_excitation(bar_plant, n, s, 3)), n, seed=s)
+              for n, s in ((20, 4), (20, 24), (10, 44))]
+    held = [closed_loop(bar_plant, Replay(random_excitation(bar_plant, 20, s, 3)), 20, seed=s)
+            for s in (10004, 10024)]
+    hand = [sd.merge(*pieces), sd.merge(*pieces, res.episodes[0].data)]
+    assert len(seen) == 2
+    for (data, valid), want in zip(seen, hand):
+        assert isinstance(data, sd.MultiExperiment) and data.lengths == want.lengths
+        for got, rec in zip(data, want):
+            np.testing.assert_array_equal(got.frames, rec.frames)
+            np.testing.assert_array_equal(got.u, rec.u)
+        assert valid.lengths == (20, 20)
+        for got, rec in zip(valid, held):
+            np.testing.assert_array_equal(got.frames, rec.frames)
+    np.testing.assert_allclose(res.episodes[-1].fit, sd.compare(sd.merge(*held), res.model,
+                                                                horizons=range(1, 9)).fit["joint"])
+
+
+def test_learning_loop_starts_excitation_pieces_where_excitation_reset_says(bar_plant):
+    from sysid_deep.closedloop import Replay
+
+    starts = {30: {"state": [0.25, 0.0]}}
+    ramp = np.linspace(-1.0, 1.0, 30)[:, None]
+
+    def reset(seed):
+        return starts.get(seed)
+
+    class Spy:  # the controller of the one episode: its first model is all this test needs
+        def reset(self):
+            pass
+
+        def __call__(self, obs, info):
+            return np.zeros(1)
+
+    res = learn_to_control(bar_plant, lambda m, d: Spy(), goal=lambda s: True, n_episodes=1, episode_steps=5,
+                           excitation_steps=60, validation_steps=30, excitation_restarts=30,
+                           excitation=lambda plant, n, s: ramp[:n], excitation_reset=reset, seed=0,
+                           verbose=0, identify_options=dict(pca_components=6, hidden=(6, 4), max_iter=5))
+    at_rest = closed_loop(bar_plant, Replay(ramp), 30, options=starts[30])
+    random_start = closed_loop(bar_plant, Replay(ramp), 30, seed=0)
+    assert not np.array_equal(at_rest.frames[0], random_start.frames[0])
+    np.testing.assert_array_equal(res.data.getexp(1).frames, at_rest.frames)
+    np.testing.assert_array_equal(res.data.getexp(0).frames, random_start.frames)
+    with pytest.raises(TypeError, match="excitation_reset must be None or a callable"):
+        learn_to_control(bar_plant, lambda m, d: Spy(), goal=lambda s: True, excitation_reset={"state": [0, 0]})
+
+
+def test_near_top_excitation_rests_every_other_piece_near_upright():
+    from sysid_deep.closedloop import square_wave_excitation
+    from sysid_deep.control_tasks import NearTopExcitation
+
+    plant = PendulumPlant(max_torque=2.0)
+    ex = NearTopExcitation(pieces=50, angle=0.4, speed=0.5, torque=1.0, hold=2)
+    assert [ex.near_top(s) for s in (0, 50, 100, 150, 10_050)] == [False, True, False, True, True]
+    assert ex.reset_options(0) is None
+    th, om = ex.reset_options(50)["state"]
+    assert abs(th) <= 0.4 and abs(om) <= 0.5
+    u = ex(plant, 9, 50)[:, 0]
+    assert u.shape == (9,) and np.abs(u).max() <= 1.0
+    np.testing.assert_array_equal(u[0:8:2], u[1:9:2])  # held 2 samples
+    np.testing.assert_array_equal(ex(plant, 40, 100), square_wave_excitation(plant, 40, 100))
+
+
+def test_servo_learning_identifies_on_its_episodes_as_records_of_their_own(small_deep, bar_data, monkeypatch):
+    """Each round's data is the MultiExperiment of the first record and every episode, built by hand."""
+    import sysid_deep.api
+    from sysid_deep import control_tasks
+
+    train = bar_data[0]
+    episodes, seen = [], []
+
+    class Stub:
+        def reset(self):
+            pass
+
+    def fake_loop(plant, ctrl, n, options, return_info):
+        k = len(episodes)
+        rec = train[k:k + n]  # a different stretch for every episode
+        episodes.append(rec)
+        return rec, {"state": np.zeros((n, 2))}
+
+    def fake_identify(data, **kw):
+        seen.append(data)
+        return small_deep
+
+    monkeypatch.setattr(control_tasks, "servo_data", lambda n, seed: train)
+    monkeypatch.setattr(control_tasks, "MPC", lambda *a, **k: Stub())
+    monkeypatch.setattr(control_tasks, "closed_loop", fake_loop)
+    monkeypatch.setattr(control_tasks, "torque_step_test", lambda deep: {"median_abs_error_deg": 0.0})
+    monkeypatch.setattr(sysid_deep.api, "identify", fake_identify)
+    _, out, history = control_tasks.servo_learning(small_deep, train, rounds=2, pairs=3, n_steps=12, verbose=0)
+    hand = [sd.merge(train, *episodes[:3]), sd.merge(train, *episodes)]
+    assert [h["frames"] for h in history] == [120 + 36, 120 + 72]
+    for data, want in zip(seen + [out], hand + hand[-1:]):
+        assert isinstance(data, sd.MultiExperiment) and data.lengths == want.lengths
+        assert all(a is b for a, b in zip(data, want))  # the records themselves, none joined
+
+
+def test_servo_learning_error_targets_never_score_a_frame_across_a_join():
+    # a model wrong at every frame it predicts: with pairs = every scored frame, the draw
+    # is all of them; the first 8 frames of each record have no prediction (they would
+    # be scored from the record before had the records been joined)
+    from sysid_deep.control_tasks import _round_targets
+
+    rng = np.random.default_rng(5)
+    a, b = (sd.IdData(rng.random((n, 15, 15)), rng.random((n, 1)), 0.1) for n in (20, 14))
+    calls = []
+
+    class Model:
+        def predict(self, data, horizon):
+            calls.append(data.N)
+            pred = 1.0 - data.frames
+            pred[:8] = np.nan
+            return pred
+
+    plant = PendulumPlant(size=15, max_torque=2)
+    _, _, images = _round_targets("error", Model(), sd.merge(a, b), 12 + 6, np.random.default_rng(0), plant)
+    frames = np.concatenate([a.frames, b.frames])
+    picked = sorted(int(np.flatnonzero([np.array_equal(im, f) for f in frames])[0]) for im in images)
+    assert calls == [20, 14]
+    assert picked == list(range(8, 20)) + list(range(28, 34))
+
+
+def test_mpc_and_lqr_read_merged_training_records_as_their_samples_together(small_deep, bar_data):
+    # the default bounds and feature weight do not depend on the order of the samples
+    from sysid_deep.mpc import LQR
+
+    a, b = bar_data
+    merged, joined = sd.merge(a, b), sd.merge(a, b).joined()
+    target = a.frames[40]
+    m1, m2 = MPC(small_deep, target, 3, data=merged), MPC(small_deep, target, 3, data=joined)
+    np.testing.assert_array_equal(np.asarray(m1.bounds_), np.asarray(m2.bounds_))
+    assert float(np.asarray(m1.Q_).ravel()[0]) == float(np.asarray(m2.Q_).ravel()[0])
+    assert float(np.asarray(m1.Q_).ravel()[0]) != float(np.asarray(MPC(small_deep, target, 3, data=a).Q_).ravel()[0])
+    np.testing.assert_array_equal(LQR(small_deep, target, data=merged).K_, LQR(small_deep, target, data=joined).K_)
+    with pytest.raises(TypeError, match="data must be the training IdData or MultiExperiment"):
+        MPC(small_deep, target, 3, data=a.frames)
 
 
 def test_gym_oracle_swings_up_from_hanging_at_rest():
@@ -850,7 +1013,7 @@ def test_gym_swing_up_refuses_an_unknown_excitation_before_any_work(monkeypatch)
         raise AssertionError("the plant was built before the excitation was checked")
 
     monkeypatch.setattr(control_tasks, "GymPendulumPlant", no_plant)
-    with pytest.raises(ValueError, match=r"excitation must be one of \('square', 'random'\), got 'sine'"):
+    with pytest.raises(ValueError, match=r"excitation must be one of \('square', 'random', 'near-top'\), got 'sine'"):
         control_tasks.gym_swing_up(excitation="sine", verbose=0)
 
 

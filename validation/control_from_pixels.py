@@ -16,7 +16,8 @@ Named so as not to be ``control.py``: a script runs with its folder first on
    oracle NMPC's, and the final model's FIT_1..8 on its held-out record against
    N4SID and naive.
 
-Usage: ``python validation/control_from_pixels.py [--quick] [--pairs 20] [--gym-seeds 5] [--servo-rounds 2]
+Usage: ``python validation/control_from_pixels.py [--quick] [--pairs 20 (0: no servo)] [--gym-seeds 5]
+[--gym-first-seed 0] [--gym-excitation square|random|near-top] [--servo-rounds 2]
 [--dither 1.0 (0: none)] [--servo-targets spread|random|error] [--learning-seed S] [--pairs-seed S] [--no-n4sid] [--terminal 1.0 [lqr]] [--method ipopt [rti]] [--handover 0 [1 ...]] [--max-iter N] [--out results]``
 (the servo takes about 5 minutes of one core; each swing-up seed about 10-20 minutes).
 """
@@ -120,10 +121,10 @@ def report_servo(args, res, train, first, terminal, method, handover):
 
 def gym(args):
     runs = []
-    for s in range(args.gym_seeds):
+    for s in range(args.gym_first_seed, args.gym_first_seed + args.gym_seeds):
         settings = (dict(horizon=15, n_episodes=2, episode_steps=40, excitation_steps=150, validation_steps=60,
                          identify_options={"max_iter": 60}) if args.quick else {})
-        r = tasks.gym_swing_up(s, verbose=1, **settings)
+        r = tasks.gym_swing_up(s, verbose=1, excitation=args.gym_excitation, **settings)
         runs.append(r)
         print(f"seed {s}: {r['frames_total']} frames, last episode {100 * r['episodes'][-1]['goal_fraction']:.0f}% "
               f"in goal, oracle {100 * r['oracle_goal_fraction']:.0f}% (ratio {r['last_ratio']:.2f}); FIT on the "
@@ -137,8 +138,11 @@ def gym(args):
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true", help="a small smoke run")
-    p.add_argument("--pairs", type=int, default=20)
+    p.add_argument("--pairs", type=int, default=20, help="servo pairs (0 skips the servo)")
     p.add_argument("--gym-seeds", type=int, default=5, help="swing-up seeds (0 skips the swing-up)")
+    p.add_argument("--gym-first-seed", type=int, default=0, help="the first swing-up seed")
+    p.add_argument("--gym-excitation", default="square", choices=["square", "random", "near-top"],
+                   help="the swing-up's excitation (gym_swing_up's excitation=)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--servo-rounds", type=int, default=2, help="rounds of re-identification on servo records")
     p.add_argument("--dither", type=float, default=1.0,
@@ -161,7 +165,7 @@ def main(argv=None):
     p.add_argument("--max-iter", type=int, default=None, help="Gauss-Newton steps per sample of --method rti (default 1)")
     p.add_argument("--out", default="results")
     args = p.parse_args(argv)
-    out = {"args": vars(args), "servo": servo(args)}  # the settings beside what they gave
+    out = {"args": vars(args), "servo": servo(args) if args.pairs else None}  # the settings beside what they gave
     if args.gym_seeds:
         out["gym"] = gym(args)
     os.makedirs(args.out, exist_ok=True)
