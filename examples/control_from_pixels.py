@@ -5,7 +5,7 @@ torques (``PendulumPlant``, the Gymnasium ``Env`` API), identify the deep model 
 N4SID from the frames, servo the arm to a target *image* with an MPC on each model
 (and an LQR on the linearised deep model), and compare with the oracle: the same MPC
 on the true (theta, omega) model. The closed-loop record is an ``IdData``, so it can
-be appended to the training data and identified again.
+be merged with the training data (``sd.merge``) and identified again.
 
 Run::
 
@@ -78,8 +78,8 @@ def main(argv=None):
     # [/figure]
 
     # [append]
-    # the closed-loop record is identification data: append it and identify again
-    # each a record of its own: identification keeps its windows within them
+    # the closed-loop record is identification data: add it and identify again, as a
+    # record of its own (no training window spans the join of the two records)
     more = sd.merge(train, rec)
     print(f"closed-loop record {rec.frames.shape} appended: {more}")
     # [/append]

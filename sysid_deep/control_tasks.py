@@ -536,6 +536,11 @@ class NearTopExcitation:
         The start's largest angle off upright and speed, and the torques' bound.
     hold : int, default 2
         Samples each torque is held.
+
+    Raises
+    ------
+    TypeError, ValueError
+        ``pieces`` or ``hold`` not an int >= 1.
     """
 
     def __init__(self, pieces=100, angle=0.4, speed=0.5, torque=1.0, hold=2):
@@ -544,17 +549,53 @@ class NearTopExcitation:
         self.hold = check_int(hold, "hold", 1)
 
     def near_top(self, seed):
-        """Whether the piece seeded ``seed`` starts near upright."""
+        """Whether the piece seeded ``seed`` starts near upright.
+
+        Parameters
+        ----------
+        seed : int
+            The piece's seed.
+
+        Returns
+        -------
+        bool
+        """
         return (seed // self.pieces) % 2 == 1
 
     def reset_options(self, seed):
-        """The piece's start near upright, or None (the plant's random start)."""
+        """The piece's start near upright, or None (the plant's random start).
+
+        Parameters
+        ----------
+        seed : int
+            The piece's seed.
+
+        Returns
+        -------
+        dict or None
+            ``{"state": [theta, omega]}`` for ``plant.reset``.
+        """
         if not self.near_top(seed):
             return None
         r = np.random.default_rng([seed, 7])
         return {"state": [r.uniform(-self.angle, self.angle), r.uniform(-self.speed, self.speed)]}
 
     def __call__(self, plant, n_steps, seed):
+        """The piece's inputs.
+
+        Parameters
+        ----------
+        plant : Plant
+            The plant (its bound, for the square wave).
+        n_steps : int
+            Samples of the piece.
+        seed : int
+            The piece's seed.
+
+        Returns
+        -------
+        ndarray, shape (n_steps, 1)
+        """
         if self.near_top(seed):
             r = np.random.default_rng([seed, 8])
             return np.repeat(r.uniform(-self.torque, self.torque, -(-n_steps // self.hold)), self.hold)[:n_steps, None]

@@ -127,7 +127,8 @@ def test_control_from_pixels(tmp_path):
     # the oracle (a convex QP on the true model) reaches the target: from theory, exactly
     assert float(rows["oracle"].split("final error")[1].split()[0]) < 0.5
     assert "40/40 solves succeeded" in rows["oracle"] and "40/40 solves succeeded" in rows["deep MPC"]
-    assert "IdData(N=340, frames (51, 51), nu=1, Ts=0.1)" in stdout  # the record appended to the data
+    # the record added to the data as a record of its own
+    assert "MultiExperiment(Ne=2, N=[300, 40], frames (51, 51), nu=1, Ts=0.1)" in stdout
 
 
 def test_tutorial_shows_the_scripts_code():

@@ -238,7 +238,7 @@ CASES = [
     # -- compare and costs ------------------------------------------------------------------
     ("compare no models", lambda c: sd.compare(c.sig), TypeError, r"compare needs at least one model"),
     ("compare not a model", lambda c: sd.compare(c.sig, c.n4, "naive"), TypeError, r"models\[1\] must be a fitted sysid_deep model"),
-    ("compare array data", lambda c: sd.compare(c.sig.y, c.n4), TypeError, r"data must be a sysid_deep.IdData \(one record\), got ndarray"),
+    ("compare array data", lambda c: sd.compare(c.sig.y, c.n4), TypeError, r"data must be a sysid_deep.IdData \(or several, merged with sysid_deep.merge or given as a list\), got ndarray"),
     ("compare horizons int", lambda c: sd.compare(c.sig, c.n4, horizons=3), TypeError,
      r"horizons must be an iterable of non-negative ints such as range\(9\), got 3"),
     ("compare horizons str", lambda c: sd.compare(c.sig, c.n4, horizons="0-8"), TypeError, r"horizons must be an iterable"),
