@@ -186,8 +186,10 @@ def servo_learning(deep, train, *, rounds=2, pairs=10, horizon=15, n_steps=60, b
         on its own, so no frame is scored from the lags of another record), so the
         episodes rest where the model predicts worst. The start angles are uniform in every case. Measured
         (docs/control.md, first model of seed 0, 2 rounds, 20 pairs of seed 0,
-        learning seeds 0 and 1): the deep MPC succeeded in 16 and 11 of 20 with
-        ``"spread"``, 6 and 6 with ``"random"``, 6 and 4 with ``"error"``.
+        learning seeds 0 and 1, the records then laid end to end): the deep MPC
+        succeeded in 16 and 11 of 20 with ``"spread"``, 6 and 6 with ``"random"``, 6
+        and 4 with ``"error"``; on merged records (session 9) 9 and 11 with
+        ``"spread"``.
     seed : int, default 0
         Seeds the pairs, the dither (a stream of its own, so ``dither=0`` leaves
         the pairs as they are), the validation record and the identification.
