@@ -561,6 +561,7 @@ class NearTopExcitation:
         Returns
         -------
         bool
+            True for every other piece: ``(seed // pieces) % 2 == 1``.
         """
         return (seed // self.pieces) % 2 == 1
 
@@ -597,6 +598,7 @@ class NearTopExcitation:
         Returns
         -------
         ndarray, shape (n_steps, 1)
+            Held random torques near the top, else the square wave.
         """
         if self.near_top(seed):
             r = np.random.default_rng([seed, 8])
@@ -623,12 +625,14 @@ def swing_up_controller(model, data, target, *, horizon=30, R=1e-3, disturbance_
     target : ndarray
         The upright frame.
     horizon : int, default 30
+        MPC horizon in samples.
     R, disturbance_gain : float
         As in :class:`~sysid_deep.mpc.MPC`.
 
     Returns
     -------
     MPC
+        The controller, IPOPT with the defaults of :class:`~sysid_deep.mpc.MPC` otherwise.
     """
     return MPC(model, target, horizon, bounds=(-2.0, 2.0), data=data, R=R, disturbance_gain=disturbance_gain)
 
