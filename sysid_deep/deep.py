@@ -23,7 +23,7 @@ from .networks import AutoencoderNARX
 from .objectives import CostGraph
 from .optimizers import HESSIANS, SOLVERS, PlateauRule, TrainingResult, minimize
 from .predictor import regressor, rollout
-from .pretraining import init_narx, narx_output_layer, pretrain_autoencoder
+from .pretraining import MANIFOLDS, fit_to_embedding, init_narx, manifold_embedding, narx_output_layer, pretrain_autoencoder
 from .stages import training_stages
 
 __all__ = ["DeepDynamicalModel"]
@@ -32,7 +32,7 @@ TRAININGS = ("joint", "separate")
 #: the stopping rule at the plateau: window, and the tolerance of plateau_tol="auto"
 #: on the validation cost and on the training cost (measured: docs/performance.md)
 PLATEAU_WINDOW, PLATEAU_TOL_VALIDATION, PLATEAU_TOL_TRAINING = 200, 2e-3, 2e-2
-PRETRAININGS = ("pca", "slow")
+PRETRAININGS = ("pca", "slow") + MANIFOLDS
 NARX_INITS = ("joint", "linear-first")
 
 
@@ -390,6 +390,9 @@ class DeepDynamicalModel(DynamicModel):
             self.u_mean_, self.u_scale_ = np.zeros(0), np.ones(0)
         Us, Us_val = self._scale_u(U), self._scale_u(U_val)
         ae_blocks = pretrain_autoencoder(net, X, slow=self.pretraining == "slow", lengths=lengths)
+        if self.pretraining in MANIFOLDS:
+            # one embedding of every frame of every record: no window is involved
+            ae_blocks = fit_to_embedding(net, ae_blocks, X, manifold_embedding(X, self.pretraining, net.latent_dim))
         Z0 = net.encoder(net.layout.unpack(net.layout.pack(ae_blocks)), X.T)
 
         seeds = np.random.default_rng(self.random_state).integers(0, 2**32 - 1, size=int(self.n_restarts))

@@ -13,16 +13,32 @@ next. With linear activations one pair *is* PCA (Bourlard and Kamp, 1988); with
   pre-activation of the level above for a hidden layer (whose ``tanh`` then gives
   back that level's activation). For linear activations this is PCA's own inverse.
 
+``pretraining="isomap"`` and ``"spectral"`` start from that solution and then regress
+the encoder onto a two-dimensional (``latent_dim``) manifold embedding of the training
+encoder inputs (:func:`manifold_embedding`), and the decoder from the embedding back
+to them (:func:`fit_to_embedding`): an embedding that keeps only local distances can
+unfold a manifold that the principal (or slowest) directions fold.
+
 The NARX network starts with random hidden weights (from ``random_state``) and an
 output layer fitted by least squares to the pre-trained features, a one-step
 predictor that is already sensible before the prediction-error training.
 """
 
+import casadi as ca
 import numpy as np
 
+from .optimizers import Problem, minimize
 from .predictor import regressor
 
-__all__ = ["pretrain_autoencoder", "init_narx", "narx_hidden_layers", "narx_output_layer", "pca_directions"]
+__all__ = ["pretrain_autoencoder", "init_narx", "narx_hidden_layers", "narx_output_layer", "pca_directions",
+           "manifold_embedding", "fit_to_embedding", "MANIFOLDS"]
+
+#: Manifold learners of ``pretraining`` (scikit-learn's :class:`~sklearn.manifold.Isomap`
+#: and :class:`~sklearn.manifold.SpectralEmbedding`, Laplacian eigenmaps).
+MANIFOLDS = ("isomap", "spectral")
+#: The largest coordinate of a manifold embedding after scaling: the feature layer is
+#: ``tanh``, and at 0.8 the targets sit in its range without saturating it.
+EMBEDDING_SCALE = 0.8
 
 
 def pca_directions(H, k):
@@ -288,3 +304,88 @@ def _lstsq_blocks(terms, target, bias=None):
     if bias is not None:
         blocks[bias] = b
     return blocks
+
+
+def manifold_embedding(X, method, n_components, n_neighbors=8):
+    """Embed the rows of ``X`` in ``n_components`` dimensions by a manifold learner.
+
+    Parameters
+    ----------
+    X : ndarray, shape (N, d)
+        Samples in rows (the encoder inputs of every training record; their order does
+        not matter).
+    method : {"isomap", "spectral"}
+        :class:`~sklearn.manifold.Isomap` (geodesic distances over the
+        ``n_neighbors`` graph kept as Euclidean ones: a translated object's image
+        manifold is isometric to its domain, Donoho and Grimes 2005) or
+        :class:`~sklearn.manifold.SpectralEmbedding` (Laplacian eigenmaps: the
+        smoothest functions on the graph, a ring as its cosine and sine).
+    n_components : int
+        Embedding dimension (the feature dimension).
+    n_neighbors : int, default 8
+        Neighbours of the graph.
+
+    Returns
+    -------
+    ndarray, shape (N, n_components)
+        The embedding, centred, each coordinate signed so that its largest entry is
+        positive, and scaled so that its largest entry is :data:`EMBEDDING_SCALE`:
+        Isomap's coordinates by one factor (its distances are the data's),
+        Laplacian eigenmaps' each to unit variance first (their scale is arbitrary).
+    """
+    from sklearn.manifold import Isomap, SpectralEmbedding
+
+    X = np.asarray(X, dtype=float)
+    if method == "isomap":
+        # the dense eigensolver: ARPACK's random start would make the features depend on it
+        E = Isomap(n_neighbors=n_neighbors, n_components=n_components, eigen_solver="dense").fit_transform(X)
+    elif method == "spectral":
+        E = SpectralEmbedding(n_components=n_components, n_neighbors=n_neighbors, eigen_solver="arpack",
+                              random_state=0).fit_transform(X)
+        E = E / E.std(axis=0)
+    else:
+        raise ValueError(f"method must be one of {MANIFOLDS}, got {method!r}")
+    E = E - E.mean(axis=0)
+    signs = np.sign(E[np.argmax(np.abs(E), axis=0), np.arange(E.shape[1])])
+    E = E * np.where(signs == 0, 1.0, signs)
+    return EMBEDDING_SCALE * E / max(np.max(np.abs(E)), 1e-12)
+
+
+def fit_to_embedding(net, blocks, X, E, max_iter=1000):
+    """Regress the encoder onto an embedding and the decoder from it back to the inputs.
+
+    Both least-squares fits run by L-BFGS (:func:`~sysid_deep.optimizers.minimize`)
+    from the blocks given, each network alone: ``enc(X) ~ E`` and ``dec(E) ~ X``.
+
+    Parameters
+    ----------
+    net : AutoencoderNARX
+        The architecture.
+    blocks : dict
+        Starting encoder and decoder blocks (:func:`pretrain_autoencoder`'s); not
+        modified.
+    X : ndarray, shape (N, d)
+        Encoder inputs, one sample a row.
+    E : ndarray, shape (N, latent_dim)
+        Target features (:func:`manifold_embedding`).
+    max_iter : int, default 1000
+        Iterations of each fit.
+
+    Returns
+    -------
+    dict
+        The fitted ``enc.*`` and ``dec.*`` blocks.
+    """
+    X, E = np.asarray(X, dtype=float), np.asarray(E, dtype=float)
+    out = dict(blocks)
+    for mlp, H, T in ((net.encoder, X, E), (net.decoder, E, X)):
+        lay = mlp.layout
+        w = ca.MX.sym("w", lay.size)
+        residual = mlp(lay.unpack(w), ca.DM(H.T)) - ca.DM(T.T)
+        # the mean squared error over the target's variance: one scale for either fit
+        J = ca.sumsqr(residual) / float(np.sum((T - T.mean(axis=0)) ** 2))
+        cost = ca.Function("cost", [w], [J])
+        problem = Problem(cost, ca.Function("cost_grad", [w], [J, ca.gradient(J, w)]))
+        result = minimize(problem, lay.pack(blocks), "bfgs", max_iter=max_iter, verbose=0, warn=False)
+        out.update(lay.unpack(result.x))
+    return out
