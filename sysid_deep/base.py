@@ -12,7 +12,10 @@ implement three methods on those *features* (PCA scores or raw outputs):
     are in pixel space; a model with ``_supports_records = True`` also takes
     ``lengths=`` and ``lengths_val=``, given for several records (a
     :class:`~sysid_deep.data.MultiExperiment`): the records are end to end in the
-    rows, and no window of the model may span two of them;
+    rows, and no window of the model may span two of them; a model whose
+    ``_wants_outputs()`` is True also takes ``outputs=``, the training outputs as
+    given (flattened frames in rows, records end to end), for an initialisation that
+    needs the frames themselves rather than their PCA scores;
 ``_predict_features(X, U, horizon)``
     return ``(N, nx)`` predictions of ``X[t]`` from ``X[:t - horizon + 1]`` and
     ``U[:t]``, NaN in rows where the prediction is not defined;
@@ -147,6 +150,10 @@ class DynamicModel(BaseEstimator):
     def _fit_features(self, X, U, X_val, U_val, residual, residual_val):  # pragma: no cover - abstract
         raise NotImplementedError
 
+    def _wants_outputs(self):
+        """Whether ``_fit_features`` takes the training outputs themselves (``outputs=``)."""
+        return False
+
     def _predict_features(self, X, U, horizon):  # pragma: no cover - abstract
         raise NotImplementedError
 
@@ -259,13 +266,14 @@ class DynamicModel(BaseEstimator):
         Xv = Uv = rv = None
         if val_whole is not None:
             Xv, Uv, rv = self._to_features(val_whole), val_whole.u, self._residual(val_whole)
+        extra = {"outputs": whole.Y} if self._wants_outputs() else {}
         if multi or lengths_val is not None:
             # records end to end in the rows, with their lengths: the model keeps its
             # windows within them
             self._fit_features(X, whole.u, Xv, Uv, r, rv, lengths=data.lengths if multi else None,
-                               lengths_val=lengths_val)
+                               lengths_val=lengths_val, **extra)
         else:
-            self._fit_features(X, data.u, Xv, Uv, r, rv)
+            self._fit_features(X, data.u, Xv, Uv, r, rv, **extra)
         # after the model, on its uncorrected predictions of each training record
         self.disturbance_coef_ = (self._disturbance_coefficients(data) if self.output_disturbance == "persistent"
                                   else None)

@@ -23,7 +23,8 @@ from .networks import AutoencoderNARX
 from .objectives import CostGraph
 from .optimizers import HESSIANS, SOLVERS, PlateauRule, TrainingResult, minimize
 from .predictor import regressor, rollout
-from .pretraining import MANIFOLDS, fit_to_embedding, init_narx, manifold_embedding, narx_output_layer, pretrain_autoencoder
+from .pretraining import (MANIFOLDS, fit_to_embedding, init_narx, manifold_embedding, narx_output_layer,
+                          pretrain_autoencoder)
 from .stages import training_stages
 
 __all__ = ["DeepDynamicalModel"]
@@ -132,13 +133,23 @@ class DeepDynamicalModel(DynamicModel):
         in docs/performance.md.
     hessian : {"limited-memory", "exact"}, default "limited-memory"
         IPOPT's Hessian (exact is for small networks only).
-    pretraining : {"slow", "pca"}, default "slow"
+    pretraining : {"slow", "pca", "isomap"}, default "slow"
         ``"pca"`` is the paper's layer-wise PCA initialisation. ``"slow"`` is the same
         except for the feature layer, whose directions are the slowest features (slow
         feature analysis) of its input rather than the principal ones: the paper's
         Discussion notes that PCA pre-training ignores the dynamics; for a rotating
         arm the top principal directions mix angular harmonics into a folded curve,
-        the slowest ones give a closed loop ordered by the angle.
+        the slowest ones give a closed loop ordered by the angle. ``"isomap"``
+        (manifold learning): from the ``"pca"`` start, the encoder is regressed onto
+        an Isomap embedding of the training frames over the graph of the frames that
+        overlap, and the decoder from it back to the PCA scores
+        (:func:`~sysid_deep.pretraining.manifold_embedding`,
+        :func:`~sysid_deep.pretraining.fit_to_embedding`); every frame of every
+        record is embedded together. Frames of a small object far apart are all
+        equally far in pixels, so neither PCA nor slowness can order them, and on
+        the tile both fold; the overlap graph orders them (measured in
+        docs/state.md, "Session 9"). Costs ``N x N`` memory and an ``O(N^3)``
+        eigendecomposition of the ``N`` training frames.
     narx_linear : bool, default False
         Add a linear term to the NARX network (``l(phi) = MLP(phi) + L phi``, the
         structure of MATLAB's nonlinear ARX models).
@@ -358,7 +369,11 @@ class DeepDynamicalModel(DynamicModel):
 
     _supports_records = True
 
-    def _fit_features(self, X, U, X_val, U_val, residual, residual_val, lengths=None, lengths_val=None):
+    def _wants_outputs(self):
+        return self.pretraining in MANIFOLDS
+
+    def _fit_features(self, X, U, X_val, U_val, residual, residual_val, lengths=None, lengths_val=None,
+                      outputs=None):
         self.net_, self.stages_ = self._build(X.shape[1])
         net, n, N = self.net_, int(self.order), X.shape[0]
         longest = max(self.stages_, key=lambda s: s.loss_horizon)
@@ -391,8 +406,9 @@ class DeepDynamicalModel(DynamicModel):
         Us, Us_val = self._scale_u(U), self._scale_u(U_val)
         ae_blocks = pretrain_autoencoder(net, X, slow=self.pretraining == "slow", lengths=lengths)
         if self.pretraining in MANIFOLDS:
-            # one embedding of every frame of every record: no window is involved
-            ae_blocks = fit_to_embedding(net, ae_blocks, X, manifold_embedding(X, self.pretraining, net.latent_dim))
+            # one embedding of every frame of every record, as given (the PCA's basis cannot
+            # draw every frame, and its ringing overlaps frames that do not): no window is involved
+            ae_blocks = fit_to_embedding(net, ae_blocks, X, manifold_embedding(outputs, net.latent_dim))
         Z0 = net.encoder(net.layout.unpack(net.layout.pack(ae_blocks)), X.T)
 
         seeds = np.random.default_rng(self.random_state).integers(0, 2**32 - 1, size=int(self.n_restarts))

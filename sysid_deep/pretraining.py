@@ -13,11 +13,11 @@ next. With linear activations one pair *is* PCA (Bourlard and Kamp, 1988); with
   pre-activation of the level above for a hidden layer (whose ``tanh`` then gives
   back that level's activation). For linear activations this is PCA's own inverse.
 
-``pretraining="isomap"`` and ``"spectral"`` start from that solution and then regress
-the encoder onto a two-dimensional (``latent_dim``) manifold embedding of the training
-encoder inputs (:func:`manifold_embedding`), and the decoder from the embedding back
-to them (:func:`fit_to_embedding`): an embedding that keeps only local distances can
-unfold a manifold that the principal (or slowest) directions fold.
+``pretraining="isomap"`` starts from that solution and then regresses the encoder
+onto a ``latent_dim``-dimensional manifold embedding of the training frames
+(:func:`manifold_embedding`), and the decoder from the embedding back to the PCA
+scores (:func:`fit_to_embedding`): an embedding built from the overlaps of near frames
+alone unfolds what the principal (or slowest) directions fold.
 
 The NARX network starts with random hidden weights (from ``random_state``) and an
 output layer fitted by least squares to the pre-trained features, a one-step
@@ -33,9 +33,11 @@ from .predictor import regressor
 __all__ = ["pretrain_autoencoder", "init_narx", "narx_hidden_layers", "narx_output_layer", "pca_directions",
            "manifold_embedding", "fit_to_embedding", "MANIFOLDS"]
 
-#: Manifold learners of ``pretraining`` (scikit-learn's :class:`~sklearn.manifold.Isomap`
-#: and :class:`~sklearn.manifold.SpectralEmbedding`, Laplacian eigenmaps).
-MANIFOLDS = ("isomap", "spectral")
+#: Manifold-learning values of ``pretraining`` (:func:`manifold_embedding`).
+MANIFOLDS = ("isomap",)
+#: Smallest normalised correlation of two frames that are neighbours in the graph of
+#: :func:`manifold_embedding` (the share of a moving object they have in common).
+OVERLAP = 0.1
 #: The largest coordinate of a manifold embedding after scaling: the feature layer is
 #: ``tanh``, and at 0.8 the targets sit in its range without saturating it.
 EMBEDDING_SCALE = 0.8
@@ -306,45 +308,56 @@ def _lstsq_blocks(terms, target, bias=None):
     return blocks
 
 
-def manifold_embedding(X, method, n_components, n_neighbors=8):
-    """Embed the rows of ``X`` in ``n_components`` dimensions by a manifold learner.
+def manifold_embedding(Y, n_components, overlap=OVERLAP):
+    """Embed frames by Isomap over the graph of the frames that overlap.
+
+    Two frames are neighbours when their normalised correlation (of the frames as
+    given, not centred) exceeds ``overlap``, and the length of their edge is one minus
+    it; the embedding is :class:`~sklearn.manifold.Isomap`'s (classical scaling of the
+    shortest paths of that graph). For an object moving on a dark background the
+    correlation is the share of the object the two frames have in common: frames of
+    the object far apart do not overlap and are *all* equally far in Euclidean
+    distance, so a graph of nearest Euclidean neighbours joins frames of distant
+    positions and folds the embedding, while the overlap graph joins only frames of
+    near positions. For a translating square ``1 - correlation`` grows as
+    ``(|dx| + |dy|) / side`` for small shifts, a length the paths add up (Donoho and
+    Grimes 2005: the image manifolds of translated objects are isometric to their
+    domain), and the embedding is the position up to a rigid motion and scale; for a
+    rotating arm it is a ring.
 
     Parameters
     ----------
-    X : ndarray, shape (N, d)
-        Samples in rows (the encoder inputs of every training record; their order does
-        not matter).
-    method : {"isomap", "spectral"}
-        :class:`~sklearn.manifold.Isomap` (geodesic distances over the
-        ``n_neighbors`` graph kept as Euclidean ones: a translated object's image
-        manifold is isometric to its domain, Donoho and Grimes 2005) or
-        :class:`~sklearn.manifold.SpectralEmbedding` (Laplacian eigenmaps: the
-        smoothest functions on the graph, a ring as its cosine and sine).
+    Y : ndarray, shape (N, M)
+        Frames (flattened) or outputs in rows, of every training record; their order
+        does not matter.
     n_components : int
         Embedding dimension (the feature dimension).
-    n_neighbors : int, default 8
-        Neighbours of the graph.
+    overlap : float, default OVERLAP (0.1)
+        Smallest normalised correlation of two neighbours.
 
     Returns
     -------
     ndarray, shape (N, n_components)
         The embedding, centred, each coordinate signed so that its largest entry is
-        positive, and scaled so that its largest entry is :data:`EMBEDDING_SCALE`:
-        Isomap's coordinates by one factor (its distances are the data's),
-        Laplacian eigenmaps' each to unit variance first (their scale is arbitrary).
-    """
-    from sklearn.manifold import Isomap, SpectralEmbedding
+        positive, and scaled by one factor (its distances are the graph's) so that its
+        largest entry is :data:`EMBEDDING_SCALE`.
 
-    X = np.asarray(X, dtype=float)
-    if method == "isomap":
-        # the dense eigensolver: ARPACK's random start would make the features depend on it
-        E = Isomap(n_neighbors=n_neighbors, n_components=n_components, eigen_solver="dense").fit_transform(X)
-    elif method == "spectral":
-        E = SpectralEmbedding(n_components=n_components, n_neighbors=n_neighbors, eigen_solver="arpack",
-                              random_state=0).fit_transform(X)
-        E = E / E.std(axis=0)
-    else:
-        raise ValueError(f"method must be one of {MANIFOLDS}, got {method!r}")
+    Notes
+    -----
+    Time and memory are those of dense classical scaling: ``N x N`` matrices and an
+    ``O(N^3)`` eigendecomposition (a few seconds for 601 frames, a minute for 4800).
+    The dense solver is used because ARPACK's random start would make the embedding
+    depend on it. A frame without any neighbour (or a graph in several pieces) is
+    joined to the rest by Isomap's own rule, with a warning from scikit-learn.
+    """
+    from sklearn.manifold import Isomap
+
+    Y = np.asarray(Y, dtype=float).reshape(len(Y), -1)
+    norm = np.maximum(np.linalg.norm(Y, axis=1), np.finfo(float).tiny)
+    distance = np.clip(1.0 - (Y @ Y.T) / np.outer(norm, norm), 0.0, None)
+    np.fill_diagonal(distance, 0.0)
+    E = Isomap(n_neighbors=None, radius=1.0 - overlap, metric="precomputed", n_components=n_components,
+               eigen_solver="dense").fit_transform(distance)
     E = E - E.mean(axis=0)
     signs = np.sign(E[np.argmax(np.abs(E), axis=0), np.arange(E.shape[1])])
     E = E * np.where(signs == 0, 1.0, signs)
@@ -367,7 +380,8 @@ def fit_to_embedding(net, blocks, X, E, max_iter=1000):
     X : ndarray, shape (N, d)
         Encoder inputs, one sample a row.
     E : ndarray, shape (N, latent_dim)
-        Target features (:func:`manifold_embedding`).
+        Target features (:func:`manifold_embedding`), in the range of the feature
+        layer's ``tanh``.
     max_iter : int, default 1000
         Iterations of each fit.
 

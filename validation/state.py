@@ -95,6 +95,10 @@ VARIANTS = {
     "linear_bilinear_order3": {"narx_linear": True, "narx_bilinear": True, "order": 3},
     # L and B started from their least-squares fit on the pre-trained features
     "linear_bilinear_lsinit": LBL,
+    # session 9: the manifold-learning pre-training (Isomap over the frames' overlap graph)
+    "isomap": {"pretraining": "isomap"},
+    "isomap_wide_refine": {"pretraining": "isomap", "hidden": (100, 25, 8), "pca_components": 100,
+                           "refine_decoder": True},
     # session 6: capacity, horizon and restarts on top of it ("lbl": linear + bilinear, linear-first)
     **{f"lbl{suffix}": {**LBL, **extra} for suffix, extra in {
         "_n8": {"narx_hidden": (8,)},

@@ -1,8 +1,9 @@
 """Does a manifold-learning pre-training unfold the features? (issue 16)
 
 The default's tile features fold from the layer-wise pre-training on (docs/state.md).
-``pretraining="isomap"`` and ``"spectral"`` regress the encoder onto a 2-D manifold
-embedding of the training frames' PCA scores and the decoder back from it
+``pretraining="isomap"`` regresses the encoder onto a 2-D Isomap embedding of the
+training frames over the graph of the frames that overlap
+(:func:`sysid_deep.pretraining.manifold_embedding`) and the decoder back from it
 (:func:`sysid_deep.pretraining.fit_to_embedding`). This script measures, per seed:
 
 - **after the pre-training** (``identify(..., max_iter=0)``): the test R^2 of the
@@ -41,7 +42,7 @@ from state import SYSTEMS, VARIANTS, one_seed  # validation/ is on the path
 from state_decompose import knn_map
 
 FAR = {"tile": 5.0, "pendulum": 10.0}
-METHODS = ("slow", "isomap", "spectral", "oracle")
+METHODS = ("slow", "isomap", "oracle")
 
 
 @contextlib.contextmanager
@@ -49,8 +50,8 @@ def oracle_embedding(target):
     """Every manifold embedding inside replaced by ``target`` scaled as an embedding is."""
     T = np.asarray(target, dtype=float)
 
-    def embed(X, method, n_components, n_neighbors=8):
-        if len(X) != len(T):
+    def embed(Y, n_components, overlap=pretraining.OVERLAP):
+        if len(Y) != len(T):
             raise ValueError("the oracle's target does not match the training frames")
         Tc = T - T.mean(axis=0)
         return pretraining.EMBEDDING_SCALE * Tc / np.max(np.abs(Tc))
@@ -67,14 +68,14 @@ def fold(experiment, reader, Z, target, Zq, state_q):
     return float(np.mean(reader.error(est, reader.from_state(state_q)) > FAR[experiment]))
 
 
-def pretrained(experiment, seed, extra=None):
+def pretrained(experiment, seed, methods=METHODS, extra=None):
     simulate, make = SYSTEMS[experiment]
     reader = make()
     train, st = simulate(seed=seed, return_state=True)
     test, stt = simulate(seed=seed + experiments.TEST_SEED_OFFSET, return_state=True)
     target, target_t = reader.structure_target(st), reader.structure_target(stt)
     rows = {}
-    for method in METHODS:
+    for method in methods:
         ctx = oracle_embedding(target) if method == "oracle" else contextlib.nullcontext()
         t0 = time.perf_counter()
         with ctx:
@@ -85,7 +86,7 @@ def pretrained(experiment, seed, extra=None):
         row = {"r2": feature_r2(Zt, target_t, train_features=Z, train_target=target),
                "fold_share": fold(experiment, reader, Z, target, Zt, stt), "wall_time_s": wall}
         if method in pretraining.MANIFOLDS:
-            E = pretraining.manifold_embedding(model._to_features(train), method, 2)
+            E = pretraining.manifold_embedding(train.Y, 2)
             # in sample, leave one out: each frame's 5 nearest other frames in the embedding
             d = ((E[:, None] - E[None]) ** 2).sum(axis=2)
             np.fill_diagonal(d, np.inf)
@@ -142,7 +143,7 @@ def main(argv=None):
         for exp in a.experiments:
             out[exp] = {}
             for seed in a.seeds:
-                out[exp][seed] = {"pretrained": pretrained(exp, seed, a.options)}
+                out[exp][seed] = {"pretrained": pretrained(exp, seed, a.methods, a.options)}
                 if a.train:
                     out[exp][seed]["trained"] = trained(exp, seed, a.methods, a.options)
                 os.makedirs(os.path.dirname(a.out) or ".", exist_ok=True)
