@@ -97,8 +97,12 @@ VARIANTS = {
     "linear_bilinear_lsinit": LBL,
     # session 9: the manifold-learning pre-training (Isomap over the frames' overlap graph)
     "isomap": {"pretraining": "isomap"},
+    "isomap_budget": {"pretraining": "isomap", "plateau_tol": None},
+    "isomap_linear": {"pretraining": "isomap", "narx_linear": True},
     "isomap_wide_refine": {"pretraining": "isomap", "hidden": (100, 25, 8), "pca_components": 100,
                            "refine_decoder": True},
+    "isomap_linear_wide_refine": {"pretraining": "isomap", "narx_linear": True, "hidden": (100, 25, 8),
+                                  "pca_components": 100, "refine_decoder": True},
     # session 6: capacity, horizon and restarts on top of it ("lbl": linear + bilinear, linear-first)
     **{f"lbl{suffix}": {**LBL, **extra} for suffix, extra in {
         "_n8": {"narx_hidden": (8,)},
