@@ -13,7 +13,7 @@ Usage::
     # the table's rows recomputed with the code of now, set beside the committed ones
     nice python validation/suite.py --seeds 1 --part check --systems pendulum ball
 
-    # add a part's records to the committed file (they replace those of the same part, system, seed)
+    # add the records a run computes to the committed file (they replace those of the same part, system, seed)
     nice python validation/suite.py --seeds 2 --part horizon --records docs/figures/suite_records.json
 
 Each (system, seed, method) result is stored under ``--cache`` as soon as it is
@@ -135,8 +135,9 @@ def _fit(label, spec, train, val, seed, models=None):
     return model, elapsed
 
 
-def _cached(path, compute):
-    if os.path.exists(path):
+def _cached(path, compute, reuse=True):
+    """The record at ``path`` if it exists and ``reuse``, else ``compute()`` stored there."""
+    if reuse and os.path.exists(path):
         with open(path) as fh:
             return json.load(fh)
     value = compute()
@@ -179,8 +180,10 @@ def _table_record(name, seed, quick):
 def run_check(systems, seeds, quick, cache):
     """Tasks recomputing the table's record with the code of now (``--part check``), to set beside the records.
 
-    The page compares each with the rows it shows for the same system and seed (the
-    current defaults' rows, :func:`table_rows`): bit-identical, or the largest difference.
+    A check is never read back from the cache (:data:`NEVER_CACHED`): each run trains
+    again, and its records carry the commit they ran at (the run's stamp). The page
+    compares each with the rows it shows for the same system and seed (the current
+    defaults' rows, :func:`table_rows`): bit-identical, or the largest difference.
     """
     return _tasks("check", systems, seeds, cache, lambda name, seed: _table_record(name, seed, quick))
 
@@ -421,7 +424,9 @@ def _mean_blend(model, train, test, t0):
     ``m`` is the mean training frame and ``a_p`` the least-squares weight of ``m - yhat``
     in the p-step error over the training record: how much of a model's loss at long
     horizons is the FIT criterion's charge on sharp frames (the mean frame is the best
-    constant guess of an unpredictable frame). A measurement, not a model of the package.
+    constant guess of an unpredictable frame). ``a_p`` is not clipped: outside [0, 1] the
+    prediction moves away from ``m`` or past it (the page reports the range). ``a_0 = 0``:
+    the reconstruction is left as it is. A measurement, not a model of the package.
     """
     mean, fits, weights = train.Y.mean(axis=0), [], []
     t_train = max(model.first_defined(p) for p in HORIZONS)
@@ -669,24 +674,39 @@ def _noise_line(r):
     return ", ".join(f"{k} FIT_1 {r['fit_clean'][k][1]:.1f}" for k in NOISE_METHODS)
 
 
-def _task(path, compute):
-    """The task's record, and whether this call computed it (False: read from the cache)."""
+#: kinds of records that are never read back from the cache: a check is the code of now, run again
+NEVER_CACHED = ("check",)
+
+
+def _task(path, compute, stamp):
+    """The task's record, and whether this call computed it (False: read from the cache).
+
+    A computed record carries ``stamp`` (:func:`_stamp`: its run, commit and scale);
+    one of :data:`NEVER_CACHED` is computed whether or not the cache has it.
+    """
+    reuse = os.path.basename(path).split("_", 1)[0] not in NEVER_CACHED
     with threadpool_limits(limits=1, user_api="blas"):
-        fresh = not os.path.exists(path)
-        return _cached(path, compute), fresh
+        fresh = not (reuse and os.path.exists(path))
+        return _cached(path, lambda: {**compute(), **stamp}, reuse), fresh
 
 
-def run(tasks, jobs, log):
+def _stamp(block, quick):
+    """What every record a run computes carries: its run (``started``), the commit, a dirty tree, the scale."""
+    return {"run": block["started"], "commit": block["commit"], "dirty": block["dirty"], "quick": quick}
+
+
+def run(tasks, jobs, log, stamp):
     """Run ``(path, compute, label, line)`` tasks (cached ones are read back), ``jobs`` at a time.
 
     Each task is one (system, seed[, level]) and writes its own cache file, so tasks are
     independent: joblib runs them in worker processes (or on a dask cluster, under
     ``joblib.parallel_config(backend="dask")``), and the log follows the tasks' order.
-    Returns how many records were computed (not read back).
+    The records computed carry ``stamp`` (:func:`_stamp`). Returns how many records
+    were computed (not read back).
     """
     from joblib import Parallel, delayed
 
-    results = Parallel(n_jobs=jobs, return_as="generator")(delayed(_task)(path, compute)
+    results = Parallel(n_jobs=jobs, return_as="generator")(delayed(_task)(path, compute, stamp)
                                                             for path, compute, _, _ in tasks)
     computed = 0
     for (_, _, label, line), (r, fresh) in zip(tasks, results):
@@ -787,19 +807,29 @@ def _before_agrees(before, disturbance):
 def check_against(checks, rows):
     """Each check record (:func:`run_check`) against the row of the same system and seed in ``rows``.
 
-    Returns ``[{"system", "seed", "from", "max_diff": {method: float}}]``: the largest
-    absolute FIT difference (p = 0..8) per method (0.0: bit-identical), of the checks that
-    have a row to compare with.
+    Returns ``(compared, unmatched)``: ``compared`` is ``[{"system", "seed", "from",
+    "commit", "max_diff": {method: float}}]``, the largest absolute FIT difference
+    (p = 0..8) per method (0.0: bit-identical) and the commit the check ran at
+    (:func:`_commit_text`); ``unmatched`` the ``(system, seed)`` of the checks without a
+    row to compare with. Raises ``ValueError`` naming the check if it has no method in
+    common with its row (nothing compared is not "bit for bit").
     """
     by_key = {(r["system"], r["seed"]): r for r in rows}
-    out = []
+    compared, unmatched = [], []
     for c in checks:
         row = by_key.get((c["system"], c["seed"]))
-        if row is not None:
-            out.append({"system": c["system"], "seed": c["seed"], "from": row.get("from", "table"),
-                        "max_diff": {k: float(np.max(np.abs(np.subtract(v, row["fit_percent"][k]))))
-                                     for k, v in c["fit_percent"].items() if k in row["fit_percent"]}})
-    return out
+        if row is None:
+            unmatched.append((c["system"], c["seed"]))
+            continue
+        common = [k for k in c["fit_percent"] if k in row["fit_percent"]]
+        if not common:
+            raise ValueError(f"check record of {c['system']!r} seed {c['seed']}: no method in common with the "
+                             f"table's row (check: {sorted(c['fit_percent'])}, row: {sorted(row['fit_percent'])})")
+        compared.append({"system": c["system"], "seed": c["seed"], "from": row.get("from", "table"),
+                         "commit": _commit_text(c.get("commit"), c.get("dirty")),
+                         "max_diff": {k: float(np.max(np.abs(np.subtract(c["fit_percent"][k], row["fit_percent"][k]))))
+                                      for k in common}})
+    return compared, unmatched
 
 
 def aggregate(records, summaries=None):
@@ -811,7 +841,7 @@ def aggregate(records, summaries=None):
     current, before = table_rows(records)
     result = {"table": _per_system(current), "table_before": _per_system(before), "noise": {},
               "defaults": _per_system(records.get("defaults", []))}
-    result["check"] = check_against(records.get("check", []), current)
+    result["check"], result["check_unmatched"] = check_against(records.get("check", []), current)
     times = {(r["system"], r["seed"]): r["wall_time_s"] for r in records.get("select", [])}
     for name, seed, label, fit in _selected_rows(records):
         t = result.setdefault("select", {}).setdefault(name, {"seeds": [], "chosen": [], "fit": [], "time": []})
@@ -907,7 +937,9 @@ SUMMARY_TITLES = {"defaults": "the candidate fixes of the defaults", "select": "
 #: the committed records, from which docs/suite.md and its figures are rebuilt
 RECORDS = os.path.join(ROOT, "docs", "figures", "suite_records.json")
 RECORDS_ABOUT = ("Per-seed records of validation/suite.py (one record per system, seed and part, as its cache "
-                 "holds them, less fields no section reads), the runs that computed them (command, commit, "
+                 "holds them, less fields no section reads; each says its scale, `quick`, and those computed "
+                 "since records were stamped also their run's start, `run`, its `commit` and whether its tree was "
+                 "`dirty`), the runs that computed them (command, commit, "
                  "machine), and summaries (medians over seeds) of the sections whose per-seed records were not "
                  "kept. `python validation/suite.py --from-records` rebuilds docs/suite.md and its figures from "
                  "this file and docs/figures/deepsi_*.json, without training.")
@@ -940,25 +972,47 @@ def _record_key(kind, r):
     return kind, r["system"], r["seed"], r.get("level")
 
 
-def merge_records(committed, cached):
-    """``(records, runs, summaries)``: the committed records with the cache's added, the cache's replacing.
+def _run_key(run):
+    """What names a run block: its command, commit and start (the committed blocks may carry a hand-added note)."""
+    return run["command"], run["commit"], run["started"]
+
+
+def _of_run(r, run):
+    """Whether record ``r`` was computed by ``run`` (its stamp, :func:`_stamp`, names the run's start and commit)."""
+    return "run" in r and (r["run"], _commit_text(r["commit"], r["dirty"])) == (run["started"], run["commit"])
+
+
+def merge_records(committed, cached, run):
+    """``(records, runs, summaries)``: the committed records with those ``run`` computed added, these replacing.
 
     ``committed`` is :func:`read_records`' triple, ``cached`` the cache's ``(records,
-    runs)``. A cached record replaces the committed one of the same kind, system, seed
-    (and noise level); the committed records the cache lacks stay, so a run of one part
-    from a fresh checkout (an empty cache) adds to the committed file instead of
-    replacing it. Runs: the committed ones, then the cache's that are not among them.
+    runs)`` and ``run`` the block of the run whose records are merged (None: it computed
+    none). Only the records stamped with ``run`` are taken (:func:`_of_run`): an older
+    record of the cache never replaces a committed one. Such a record replaces the
+    committed one of the same kind, system, seed (and noise level); the committed
+    records stay otherwise, so a run of one part adds to the committed file instead of
+    replacing it. Runs: the committed ones, then ``run`` unless one of the same command,
+    commit and start is among them. Raises ``ValueError`` if the merged records would mix
+    the quick scale with the full one (every record says its scale, ``quick``).
     """
-    (old, old_runs, summaries), (new, new_runs) = committed, cached
+    (old, old_runs, summaries), (new, _) = committed, cached
     merged = {}
-    for source in (old, new):
-        for kind, rows in source.items():
-            for r in rows:
+    for kind, rows in old.items():
+        for r in rows:
+            merged[_record_key(kind, r)] = r
+    for kind, rows in new.items():
+        for r in rows:
+            if run is not None and _of_run(r, run):
                 merged[_record_key(kind, r)] = r
+    scales = {r.get("quick") for r in merged.values()}
+    if len(scales) > 1:
+        raise ValueError(f"records: the merged records would mix scales (quick: {sorted(map(str, scales))}); "
+                         "a quick run's records go to a records file of quick runs only")
     records = {}
-    for (kind, *_), r in merged.items():  # the committed order, the cache's new records after it
+    for (kind, *_), r in merged.items():  # the committed order, the run's new records after it
         records.setdefault(kind, []).append(r)
-    return records, list(old_runs) + [r for r in new_runs if r not in old_runs], summaries
+    known = {_run_key(r) for r in old_runs}
+    return records, list(old_runs) + ([run] if run is not None and _run_key(run) not in known else []), summaries
 
 
 def read_records(path):
@@ -968,11 +1022,25 @@ def read_records(path):
     return d["records"], d["runs"], d.get("summaries")
 
 
+#: FIT differences (points) smaller than this count as equal in every verdict of the page (they
+#: print as 0.00: e.g. the last bits of a least-squares weight near zero, not a change)
+EQUAL_TOL = 0.005
+#: the page's statement of that rule
+EQUAL_TEXT = f"differences under {EQUAL_TOL} points of FIT count as equal"
+
+
+def _untied(d):
+    """``d`` (FIT differences) with those under :data:`EQUAL_TOL` in size set to 0: the one rule of equality."""
+    d = np.asarray(d, dtype=float)
+    return np.where(np.abs(d) < EQUAL_TOL, 0.0, d)
+
+
 def _beats(fit, method, rivals):
-    """Horizons p >= 1 where ``method``'s median is below a rival's median, and the largest shortfall."""
+    """Horizons p >= 1 where ``method``'s median is below the best rival's median (:func:`_untied`), and the
+    largest shortfall."""
     med = {k: np.asarray(v["median"]) for k, v in fit.items()}
     best_rival = np.max([med[r] for r in rivals if r in med], axis=0)
-    short = best_rival[1:] - med[method][1:]
+    short = _untied(best_rival[1:] - med[method][1:])
     return [p for p, d in zip(HORIZONS[1:], short) if d > 0], float(short.max())
 
 
@@ -1133,18 +1201,19 @@ def table_markdown(result):
             + (" These rows are the output disturbance study's corrected models (its `persistent` rows below: the "
                "same `identify` calls with the setting given explicitly, same seeds); their time is that study's "
                "training time (naive's was not timed)." if sources == {"disturbance"} else ""), ""]
-    checks = result.get("check", [])
-    if checks:
+    checks, unmatched = result.get("check", []), result.get("check_unmatched", [])
+    if checks or unmatched:
         same = [c for c in checks if not any(c["max_diff"].values())]
         differ = [c for c in checks if any(c["max_diff"].values())]
-        rows += ["Recomputed with the code of now (`--part check`; its run is among the runs above): "
-                 + (", ".join(f"`{c['system']}` seed {c['seed']}" for c in same) + " give these rows bit for bit"
-                    if same else "")
-                 + ("; " if same and differ else "")
-                 + "; ".join(f"`{c['system']}` seed {c['seed']} differs by up to "
-                             + ", ".join(f"{v:.2g} ({k})" for k, v in c["max_diff"].items() if v) for c in differ)
-                 + ".", ""]
-    rows += ["**Verdict** (medians over seeds, p = 1..8, against the best of N4SID and naive at each p):", ""]
+        parts = ([", ".join(f"`{c['system']}` seed {c['seed']} (commit {c['commit']})" for c in same)
+                  + " give these rows bit for bit"] if same else [])
+        parts += [f"`{c['system']}` seed {c['seed']} (commit {c['commit']}) differs by up to "
+                  + ", ".join(f"{v:.2g} ({k})" for k, v in c["max_diff"].items() if v) for c in differ]
+        parts += [f"`{n}` seed {seed} has no row of the table to compare with" for n, seed in unmatched]
+        rows += ["Recomputed (`--part check`: trained again by its run, never read back from a cache; the runs "
+                 "are among those above): " + "; ".join(parts) + ".", ""]
+    rows += ["**Verdict** (medians over seeds, p = 1..8, against the best of N4SID and naive at each p; here and in "
+             f"every verdict below, {EQUAL_TEXT}):", ""]
     for method in ("joint", "joint+val"):
         lost = failures(table, method)
         wins = [n for n in table if n not in lost]
@@ -1358,29 +1427,25 @@ def horizon_text(result):
     """What the loss-horizon study shows against the rule for a default change, read from its records."""
     study, default = result["horizon"], f"joint loss_horizon={HORIZON_GRID[0]}"
     labels = [f"joint loss_horizon={h}" for h in HORIZON_GRID[1:]] + list(HORIZON_CHOICES)
-    return "\n".join(["What it shows (against the default at each p = 1..8, medians):", ""]
-                     + _against_default(study, default, labels))
-
-
-#: FIT differences smaller than this count as equal in the verdicts against the default (they
-#: print as 0.00: the last bits of a least-squares weight near zero, not a change)
-EQUAL_TOL = 0.005
+    return "\n".join([f"What it shows (against the default at each p = 1..8, medians; {EQUAL_TEXT}):", ""]
+                     + _against_default(study, default, labels)[0])
 
 
 def _against_default(study, default, labels, rivals=("n4sid", "naive")):
-    """One line per candidate: where it beats ``rivals``, where it is worse than ``default``, and the rule's verdict.
+    """``(lines, meets)``: per candidate, where it beats ``rivals``, where it is worse than ``default``, and the
+    rule's verdict (``meets[label]``: whether it meets the rule on these medians).
 
     The rule (TEAM): a default changes only when it is better on the paper's two
     experiments (:data:`PAPER_SYSTEMS`, or equal and cheaper) and not worse on the others;
-    differences under :data:`EQUAL_TOL` count as equal.
+    differences under :data:`EQUAL_TOL` count as equal (:func:`_untied`).
     """
     own = [n for n in study if not _beats(study[n]["fit_percent"], default, rivals)[0]]
     rows = [f"- the default (`{default}`) beats N4SID and naive at every p on {_names(own) if own else 'no system'} "
             f"({'/'.join(map(str, sorted({len(s['seeds']) for s in study.values()})))} seeds a system)."]
+    meets_rule = {}
     for k in labels:
-        d = {n: np.subtract(s["fit_percent"][k]["median"][1:], s["fit_percent"][default]["median"][1:])
+        d = {n: _untied(np.subtract(s["fit_percent"][k]["median"][1:], s["fit_percent"][default]["median"][1:]))
              for n, s in study.items()}
-        d = {n: np.where(np.abs(v) < EQUAL_TOL, 0.0, v) for n, v in d.items()}
         worse = {n: v for n, v in d.items() if v.min() < 0}
         wins = [n for n in study if not _beats(study[n]["fit_percent"], k, rivals)[0]]
         paper = [n for n in PAPER_SYSTEMS if n in d]
@@ -1390,7 +1455,7 @@ def _against_default(study, default, labels, rivals=("n4sid", "naive")):
         others = [n for n in worse if n not in PAPER_SYSTEMS]
         times = [(study[n]["wall_time_s"].get(k), study[n]["wall_time_s"].get(default)) for n in study]
         cost = [t / t0 for t, t0 in times if t is not None and t0]
-        meets = on_paper.startswith("better") and not others
+        meets = meets_rule[k] = on_paper.startswith("better") and not others
         rows.append(
             f"- `{k}`: beats N4SID and naive at every p on {_names(wins) if wins else 'no system'}; "
             + ("not worse than the default anywhere" if not worse else "worse than the default on " + "; ".join(
@@ -1400,17 +1465,18 @@ def _against_default(study, default, labels, rivals=("n4sid", "naive")):
             + " and ".join(f"`{n}`" for n in paper) + " (the paper's experiments"
             + (", at a higher cost)" if on_paper.startswith("equal") else ")")
             + (f", worse on {_names(others)}" if others else ", not worse on the other systems") + ".")
-    return rows
+    return rows, meets_rule
 
 
 def shrink_markdown(result):
     """The shrink study: the default and N4SID with and without the shrink to the mean frame."""
     rows = ["## Shrinking to the mean frame at long horizons", "",
             "A second candidate remedy, with no training beyond the default's: each p-step prediction of the default "
-            "(with its correction) moved towards the mean training frame m, (1 - a_p) yhat_p + a_p m, with a_p fitted "
-            "by least squares on the training record's p-step errors (as the output disturbance coefficients are); "
-            "N4SID given the same. It is no option of the package: this measures what one would give. Median FIT_p on "
-            "the test records; *a_p*: the weights' medians.", ""]
+            "(with its correction) moved along the line to the mean training frame m, (1 - a_p) yhat_p + a_p m, with "
+            "a_p fitted by least squares on the training record's p-step errors (as the output disturbance "
+            "coefficients are; a_0 = 0, the reconstruction is left as it is); N4SID given the same. It is no option "
+            "of the package: this measures what one would give. Median FIT_p on the test records; *a_p*: the "
+            "weights' medians.", "", _weights_text(result), ""]
     order = ["joint", "joint" + SHRUNK, "n4sid", "n4sid" + SHRUNK, "naive"]
     for name, d in result["shrink"].items():
         fits = d["fit_percent"]
@@ -1421,17 +1487,51 @@ def shrink_markdown(result):
                                  "N4SID (shrunk or not) and naive")]
         rows += [f"- `{m}`: a_1 .. a_8 " + ", ".join(f"{a:.2f}" for a in d["weight_median"][m][1:]) for m in
                  d["weight_median"]] + [""]
-    rows += ["What it shows (against the default at each p = 1..8, medians):", ""]
-    rows += _against_default(result["shrink"], "joint", ["joint" + SHRUNK])
+    rows += [f"What it shows (against the default at each p = 1..8, medians; {EQUAL_TEXT}):", ""]
+    lines, meets = _against_default(result["shrink"], "joint", ["joint" + SHRUNK])
+    rows += lines + [_paired_text(result, "shrink", "joint" + SHRUNK, "joint")]
     lost = failures(result["shrink"], "joint" + SHRUNK, ("n4sid", "n4sid" + SHRUNK, "naive"))
     rows += ["- Like for like (N4SID shrunk as well, as it is given the output disturbance model): "
-                + ("it beats N4SID and naive at every p on every system" if not lost else "it trails on " + "; ".join(
-                    f"`{n}` at p = {_span(ps)} (by up to {w:.2f})" for n, (ps, w) in lost.items()))
-                + ".",
-                "- The defaults stay: the shrink is no option of the package yet. Making it one (for the deep models "
-                "and N4SID alike, fitted as the output disturbance coefficients are) and measuring it on the "
-                "reproduction's two experiments at full scale is the next step."]
+             + ("it beats N4SID and naive at every p on every system" if not lost else "it trails on " + "; ".join(
+                 f"`{n}` at p = {_span(ps)} (by up to {w:.2f})" for n, (ps, w) in lost.items()))
+             + ".",
+             "- The defaults stay" + (", although on the medians above it meets the rule for a default change, "
+                                      "for two reasons: " if meets["joint" + SHRUNK] else ": ")
+             + "the shrink is no option of the package yet"
+             + ("; and N4SID shrunk the same way (like for like) brings the trailing back on "
+                + _names(list(lost)) if lost else "")
+             + ". Making it one (for the deep models and N4SID alike, fitted as the output disturbance "
+             "coefficients are) and measuring it on the reproduction's two experiments at full scale is the next step."]
     return rows + [""]
+
+
+def _weights_text(result):
+    """The range of the shrink's weights a_p (p = 1..8) over every seed and system, per model, and what it means."""
+    records = result.get("_records", {}).get("shrink", [])
+    models = list(records[0]["mean_weight"]) if records else []
+    span = {m: (min(min(r["mean_weight"][m][1:]) for r in records), max(max(r["mean_weight"][m][1:]) for r in records))
+            for m in models}
+    med = {m: max((max(d["weight_median"][m][1:]), n) for n, d in result["shrink"].items()) for m in models}
+    outside = [m for m, (lo, hi) in span.items() if lo < 0 or hi > 1]
+    return ("The weights are not limited to [0, 1]; over every seed, system and p = 1..8 they range "
+            + ", ".join(f"from {lo:.2f} to {hi:.2f} for `{m}` (median at most {med[m][0]:.2f}, on {med[m][1]})"
+                        for m, (lo, hi) in span.items())
+            + (". A negative a_p moves the prediction away from the mean frame and one above 1 past it, so \"towards "
+               "the mean frame\" holds only where 0 <= a_p <= 1: not everywhere for " + _names(outside)
+               if outside else ": every prediction is moved towards the mean frame") + ".")
+
+
+def _paired_text(result, kind, label, default):
+    """One line: per system, on how many seeds ``label`` is better than ``default`` (at some p = 1..8 and worse at
+    none), worse (at some p) or equal, paired seed by seed in ``kind``'s records (:func:`_untied`)."""
+    counts = {}
+    for r in result.get("_records", {}).get(kind, []):
+        d = _untied(np.subtract(r["fit_percent"][label][1:], r["fit_percent"][default][1:]))
+        c = counts.setdefault(r["system"], [0, 0, 0])
+        c[0 if d.min() >= 0 and d.max() > 0 else 1 if d.min() < 0 else 2] += 1
+    return (f"- Seed by seed (`{label}` against `{default}` on the same seed, p = 1..8): better (at some p, worse at "
+            "none) / worse (at some p) / equal on " + ", ".join(f"{n} {b}/{w}/{e}" for n, (b, w, e) in counts.items())
+            + " seeds.")
 
 
 def _seed_values(result, kind, name, method, p):
@@ -1466,7 +1566,7 @@ def disturbance_text(result):
                 f"N4SID {med(n, 'n4sid persistent', 1):.1f})" for n in d) + ".",
             "- **Against N4SID given the same correction**, the corrected default beats it and naive at every "
             f"p = 1..8 on {', '.join(wins) or 'no system'}" + ("; not on " + "; ".join(
-                f"{n} (p = {', '.join(map(str, lost))}, by up to {worst:.2f})" for n, (lost, worst) in loses.items())
+                f"{n} (p = {_span(lost)}, by up to {worst:.2f})" for n, (lost, worst) in loses.items())
                 if loses else "") + ".",
             "- **It fades by the long horizons.** The coefficients of `joint` fall below 0.01 by p = " + ", ".join(
                 f"{first_zero[n] or '>10'} ({n})" for n in d) + ". The largest median loss it causes at any "
@@ -1482,8 +1582,8 @@ def disturbance_text(result):
 
 
 def _load_rows(result, name, method):
-    """(seed, FIT_p) of one method on one system, from the per-seed table records."""
-    return [(r["seed"], r["fit_percent"][method]) for r in result.get("_table_rows", [])
+    """(seed, FIT_p) of one method on one system, from the per-seed table records of the older default."""
+    return [(r["seed"], r["fit_percent"][method]) for r in result.get("_before_rows", [])
             if r["system"] == name and method in r["fit_percent"]]
 
 
@@ -2027,15 +2127,18 @@ python validation/suite.py --from-records
 ```
 
 Every part reads and extends the per-seed cache (`results/suite/cache`, not committed;
-one file per system, seed and part), so the same commands with more seeds complete
-the records, `--records` adds the cache's records to the committed file (a cached record
-replaces the committed one of the same part, system and seed; the others stay), and
+one file per system, seed and part; a check is never read back from it), so the same
+commands with more seeds complete the records, `--records` adds the records the run
+computed (each stamped with its run, commit and scale) to the committed file (they
+replace the committed ones of the same part, system and seed; the others stay; quick and
+full-scale records are never mixed), and
 `--jobs` runs the (system, seed) tasks in parallel through joblib (a dask cluster
 takes them under `joblib.parallel_config(backend="dask")`)."""
 
 
-def _commit():
-    """The checkout's commit (with ``+dirty`` when tracked files differ from it), or None outside git."""
+def _checkout():
+    """``(commit, dirty)``: the checkout's short commit and whether tracked files differ from it; ``(None, None)``
+    outside git."""
     import subprocess
 
     try:
@@ -2044,8 +2147,13 @@ def _commit():
         dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT,
                                capture_output=True, text=True, check=True).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
-        return None
-    return head + ("+dirty" if dirty else "")
+        return None, None
+    return head, bool(dirty)
+
+
+def _commit_text(commit, dirty):
+    """``"abc1234"``, ``"abc1234+dirty"`` (tracked files differed from it), or ``"unknown"``."""
+    return "unknown" if commit is None else commit + ("+dirty" if dirty else "")
 
 
 def _read_runs(cache):
@@ -2056,22 +2164,28 @@ def _read_runs(cache):
         return json.load(fh)
 
 
-def run_logged(tasks, jobs, log, cache, command):
+def run_logged(tasks, jobs, log, cache, command, quick):
     """:func:`run` the tasks, and add a run block to ``cache/runs.json`` if any record was computed.
 
     The block says what computed the new records: the command, the commit, the start
     and end (UTC), how many records were computed, and the machine at the start
-    (:func:`sysid_deep.machine.describe`, with its load) and its load at the end.
+    (:func:`sysid_deep.machine.describe`, with its load) and its load at the end. The
+    records it computed carry its stamp (:func:`_stamp`). Returns the block, None if
+    nothing was computed.
     """
-    block = {"command": command, "commit": _commit(), "started": time.strftime("%Y-%m-%d %H:%M", time.gmtime()),
-             "machine": describe()}
-    computed = run(tasks, jobs, log)  # by this run: other runs may add to the same cache meanwhile
+    head, dirty = _checkout()
+    block = {"command": command, "commit": _commit_text(head, dirty),
+             "started": time.strftime("%Y-%m-%d %H:%M", time.gmtime()), "machine": describe()}
+    # by this run: other runs may add to the same cache meanwhile
+    computed = run(tasks, jobs, log, _stamp({**block, "commit": head, "dirty": dirty}, quick))
     if computed:
         block.update(finished=time.strftime("%Y-%m-%d %H:%M", time.gmtime()), computed=computed,
                      load_at_end=round(os.getloadavg()[0], 2) if hasattr(os, "getloadavg") else None)
         runs = _read_runs(cache) + [block]
         with open(os.path.join(cache, "runs.json"), "w") as fh:
             json.dump(runs, fh, indent=1)
+        return block
+    return None
 
 
 def page(records, runs, summaries, deepsi, command, out, machine=None):
@@ -2085,7 +2199,7 @@ def page(records, runs, summaries, deepsi, command, out, machine=None):
     result = aggregate(records, (summaries or {}).get("sections"))
     current, before = table_rows(records)
     # the defaults study's plain rows are the table's of its time (before the correction)
-    result["_table_rows"], result["_current_rows"] = before, current
+    result["_before_rows"], result["_current_rows"] = before, current
     result["_before_agrees"] = _before_agrees(before, records.get("disturbance", []))
     result["_records"] = records
     result["_runs"] = runs
@@ -2096,7 +2210,7 @@ def page(records, runs, summaries, deepsi, command, out, machine=None):
             with open(path) as fh:
                 result["deepsi"].append({**json.load(fh), "_file": os.path.relpath(os.path.abspath(path), ROOT)})
     text = markdown(result, command)
-    for k in ("_table_rows", "_current_rows", "_before_agrees", "_records", "_runs", "_summaries_source",
+    for k in ("_before_rows", "_current_rows", "_before_agrees", "_records", "_runs", "_summaries_source",
               "_summaries"):
         result.pop(k, None)
     figs = os.path.join(out, "figures")
@@ -2137,8 +2251,9 @@ def main(argv=None):
                    "(-1: one per core)")
     p.add_argument("--cache", default=None, help="per-run results (default results/suite[_quick]/cache)")
     p.add_argument("--records", default=None, metavar="PATH",
-                   help="after the run, write the cache's per-seed records and runs to PATH (the committed ones: "
-                   "docs/figures/suite_records.json), keeping PATH's summaries of sections the cache lacks")
+                   help="after the run, add the per-seed records this run computed and its run to PATH (the "
+                   "committed ones: docs/figures/suite_records.json), replacing those of the same part, system "
+                   "and seed; the scales (--quick or not) are never mixed")
     p.add_argument("--from-records", nargs="?", const=RECORDS, default=None, metavar="PATH",
                    help="rebuild the page and its figures from committed records (default "
                    "docs/figures/suite_records.json), without training or the cache")
@@ -2175,11 +2290,11 @@ def main(argv=None):
         tasks += run_noise([s for s in a.noise_systems if s in a.systems] if a.part == "all" else a.noise_systems,
                            seeds, a.quick, cache)
     command = ("python validation/suite.py " + " ".join(argv if argv is not None else sys.argv[1:])).strip()
-    run_logged(tasks, a.jobs, log, cache, command)
+    block = run_logged(tasks, a.jobs, log, cache, command, a.quick)
     records, runs, summaries = load_cache(cache), _read_runs(cache), None
     if a.records:
-        if os.path.exists(a.records):
-            records, runs, summaries = merge_records(read_records(a.records), (records, runs))
+        committed = read_records(a.records) if os.path.exists(a.records) else ({}, [], None)
+        records, runs, summaries = merge_records(committed, (records, runs), block)
         write_records(a.records, records, runs, summaries)
         summaries = read_records(a.records)[2]
     return page(records, runs, summaries, deepsi, command, a.out, machine=describe() | {"quick": a.quick})
