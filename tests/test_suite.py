@@ -104,6 +104,11 @@ def test_bad_input(kwargs, exc, match):
 ROOT = __import__("os").path.dirname(__import__("os").path.dirname(__import__("os").path.abspath(__file__)))
 
 
+def s_commit(record):
+    """The commit text of a stamped record, as run blocks spell it."""
+    return record["commit"] + ("+dirty" if record["dirty"] else "")
+
+
 def _run_script(args, tmp_path):
     import os
     import subprocess
@@ -176,8 +181,12 @@ def test_suite_script_quick_writes_the_table_floors_and_noise_curves(tmp_path):
     assert {k: len(v) for k, v in merged["records"].items()} == {**{k: len(v) for k, v in records["records"].items()},
                                                                "check": 1}
     assert merged["runs"][:1] == records["runs"] and len(merged["runs"]) == 2
-    assert "Recomputed with the code of now" in (tmp_path / "c" / "suite.md").read_text()
-    assert "`ball` seed 0 give these rows bit for bit" in (tmp_path / "c" / "suite.md").read_text()
+    # every record says its scale and run; the check says the commit it ran at, and the page prints it
+    assert all(r["quick"] is True and r["run"] == run["started"] for v in records["records"].values() for r in v)
+    (check,) = merged["records"]["check"]
+    assert s_commit(check) == merged["runs"][1]["commit"]
+    assert (f"`ball` seed 0 (commit {merged['runs'][1]['commit']}) give these rows bit for bit"
+            in (tmp_path / "c" / "suite.md").read_text())
 
 
 def test_suite_script_quick_measures_the_p1_floor_over_pca_components(tmp_path):
@@ -227,12 +236,11 @@ def test_suite_script_quick_measures_the_p1_floor_over_pca_components(tmp_path):
         mean = {k: np.mean(v) for k, v in scores.items()}
         first = next(k for k, v in mean.items() if v >= max(mean.values()) - 0.1)
         assert record["chosen"][choice] == first and record["fit_percent"][choice] == record["fit_percent"][first]
-    # the shrink reuses the horizon study's default model (the same fit, read back bit for bit), and its
-    # weight at p = 0 is 0: the reconstruction is left as it is
+    # the shrink reuses the horizon study's default model (the same fit, read back bit for bit), and
+    # leaves the reconstruction (p = 0) as it is
     shrink = json.loads((tmp_path / "cache" / "shrink_ball_0.json").read_text())
     assert shrink["fit_percent"]["joint"] == record["fit_percent"]["joint loss_horizon=4"]
     for label in ("joint", "n4sid"):
-        assert shrink["mean_weight"][label][0] == 0.0
         assert shrink["fit_percent"][f"{label} shrunk to the mean frame"][0] == shrink["fit_percent"][label][0]
     page = (tmp_path / "suite.md").read_text()
     assert "## The p = 1 floor" in page and "chosen on validation" in page and "## An output disturbance" in page
@@ -285,20 +293,79 @@ def _fits(offset):
     return {k: [90.0 + offset + p / 10 for p in range(9)] for k in ("joint", "joint+val", "n4sid", "naive")}
 
 
-def test_merged_records_keep_the_committed_ones_the_cache_lacks():
+def _run(command, started, commit="abc1234", **extra):
+    return {"command": command, "commit": commit, "started": started, **extra}
+
+
+def _stamped(run, quick=False, **record):
+    """A record as the run ``run`` computes it (the stamp of validation/suite.py's ``_stamp``)."""
+    commit, dirty = run["commit"].split("+")[0], run["commit"].endswith("+dirty")
+    return {**record, "run": run["started"], "commit": commit, "dirty": dirty, "quick": quick}
+
+
+def test_merged_records_keep_the_committed_ones_and_take_only_the_runs():
     s = _script()
-    old = {"table": [{"system": "ball", "seed": 0, "v": 1}, {"system": "ball", "seed": 1, "v": 1}],
-           "noise": [{"system": "ball", "seed": 0, "level": 0.05, "v": 1}, {"system": "ball", "seed": 0, "level": 1.0, "v": 1}]}
-    new = {"table": [{"system": "ball", "seed": 1, "v": 2}, {"system": "tile", "seed": 0, "v": 2}],
-           "noise": [{"system": "ball", "seed": 0, "level": 1.0, "v": 2}], "check": [{"system": "ball", "seed": 0}]}
-    runs_old, runs_new = [{"command": "a"}], [{"command": "a"}, {"command": "b"}]
-    records, runs, summaries = s.merge_records((old, runs_old, {"x": 1}), (new, runs_new))
-    # the cache's record replaces the committed one of the same kind, system, seed and level, in place;
-    # the committed ones it lacks stay (a run from an empty cache adds, it does not wipe)
+    old_run, this = _run("a", "10:00", note="added by hand"), _run("b", "11:00", commit="def5678+dirty")
+    old = {"table": [_stamped(old_run, system="ball", seed=0, v=1), _stamped(old_run, system="ball", seed=1, v=1)],
+           "noise": [_stamped(old_run, system="ball", seed=0, level=0.05, v=1),
+                     _stamped(old_run, system="ball", seed=0, level=1.0, v=1)]}
+    stale = _run("c", "09:00")  # a run of the cache older than the committed records, never committed
+    new = {"table": [_stamped(this, system="ball", seed=1, v=2), _stamped(this, system="tile", seed=0, v=2),
+                     _stamped(stale, system="ball", seed=0, v=0)],
+           "noise": [_stamped(this, system="ball", seed=0, level=1.0, v=2),
+                     {"system": "ball", "seed": 0, "level": 0.05, "v": 0}],  # unstamped: of no known run
+           "check": [_stamped(this, system="ball", seed=0)]}
+    # the cache's runs.json has the committed run without its hand-added note
+    cache_runs = [_run("a", "10:00"), stale, this]
+    records, runs, summaries = s.merge_records((old, [old_run], {"x": 1}), (new, cache_runs), this)
+    # the run's record replaces the committed one of the same kind, system, seed and level, in place;
+    # the committed ones it lacks stay (a run from an empty cache adds, it does not wipe), and no other
+    # record of the cache (older, or of no run) replaces a committed one
     assert [(r["system"], r["seed"], r["v"]) for r in records["table"]] == [("ball", 0, 1), ("ball", 1, 2), ("tile", 0, 2)]
     assert [(r["level"], r["v"]) for r in records["noise"]] == [(0.05, 1), (1.0, 2)]
-    assert records["check"] == new["check"] and runs == [{"command": "a"}, {"command": "b"}] and summaries == {"x": 1}
+    assert records["check"] == new["check"] and summaries == {"x": 1}
+    assert runs == [old_run, this]
     assert old["table"][1]["v"] == 1  # nothing given is mutated
+    # merged again (the same run, its block in the committed file without or with a note): no run twice
+    again = s.merge_records((records, runs, None), (new, cache_runs), {**this, "note": "x"})
+    assert again[1] == runs and again[0] == records
+    # a run that computed nothing adds nothing
+    assert s.merge_records((old, [old_run], None), (new, cache_runs), None)[:2] == (old, [old_run])
+
+
+def test_merged_records_never_mix_the_quick_scale_with_the_full_one():
+    s = _script()
+    full, quick = _run("a", "10:00"), _run("a --quick", "11:00")
+    committed = ({"table": [_stamped(full, system="ball", seed=0)]}, [full], None)
+    cached = {"table": [_stamped(quick, quick=True, system="ball", seed=1)]}
+    with pytest.raises(ValueError, match="records: the merged records would mix scales"):
+        s.merge_records(committed, (cached, [quick]), quick)
+    # a quick run replacing the file's only (full-scale) record leaves one scale: allowed
+    same = {"table": [_stamped(quick, quick=True, system="ball", seed=0)]}
+    assert s.merge_records(committed, (same, [quick]), quick)[0] == same
+
+
+def test_committed_records_each_say_their_scale_and_the_checks_their_commit():
+    s = _script()
+    records, runs, _ = s.read_records(s.RECORDS)
+    assert all(r["quick"] is False for rows in records.values() for r in rows)
+    blocks = {(r["started"], r["commit"]) for r in runs}
+    for c in records["check"]:
+        # the check's run is among the committed runs, at the commit the check names
+        assert (c["run"], s_commit(c)) in blocks and not c["dirty"]
+
+
+def test_a_check_is_computed_again_even_when_the_cache_has_it(tmp_path):
+    import json
+
+    s = _script()
+    stamp = {"run": "now", "commit": "abc1234", "dirty": False, "quick": True}
+    for kind, expected in (("check", {"v": "new", **stamp}), ("table", {"v": "old"})):
+        path = tmp_path / f"{kind}_ball_0.json"
+        path.write_text(json.dumps({"v": "old"}))  # a stale record of an earlier run
+        record, fresh = s._task(str(path), lambda: {"v": "new"}, stamp)
+        assert record == expected and fresh == (kind == "check")
+        assert json.loads(path.read_text()) == expected
 
 
 def test_table_rows_are_the_current_defaults_and_the_older_ones_kept_apart():
@@ -318,8 +385,18 @@ def test_table_rows_are_the_current_defaults_and_the_older_ones_kept_apart():
     assert by["ball"]["fit_percent"]["naive"] == _fits(0)["naive"] and "naive" not in by["ball"]["wall_time_s"]
     checks = [{"system": "ball", "seed": 0, "fit_percent": {**by["ball"]["fit_percent"],
                                                             "n4sid": [x + 0.5 for x in corrected["n4sid persistent"]]}}]
-    (c,) = s.check_against(checks, current)
+    (c,), unmatched = s.check_against(checks, current)
     assert c["max_diff"]["joint"] == 0.0 and c["max_diff"]["n4sid"] == pytest.approx(0.5) and c["from"] == "disturbance"
+    assert c["commit"] == "unknown" and unmatched == []
+    # a check without a row is listed, not dropped; one with no method in common is an error, not "bit for bit"
+    lone = {"system": "acrobot", "seed": 3, "fit_percent": _fits(0), "commit": "abc1234", "dirty": True}
+    (c,), unmatched = s.check_against([{**checks[0], "commit": "abc1234", "dirty": True}, lone], current)
+    assert c["commit"] == "abc1234+dirty" and unmatched == [("acrobot", 3)]
+    renamed = [{"system": "ball", "seed": 0, "fit_percent": {f"{k} v2": v for k, v in _fits(0).items()}}]
+    with pytest.raises(ValueError, match="check record of 'ball' seed 0: no method in common"):
+        s.check_against(renamed, current)
+    result = {"table": {}, "check": [], "check_unmatched": [("acrobot", 3)]}
+    assert "`acrobot` seed 3 has no row of the table to compare with" in "\n".join(s.table_markdown(result))
 
 
 def test_the_residual_cap_is_the_orthogonal_decomposition_of_the_reconstruction_error():
@@ -353,3 +430,69 @@ def test_committed_page_shows_the_current_defaults_and_its_prose_follows_the_rec
     result = s.aggregate(records, summaries["sections"])
     ball = result["table"]["ball"]["fit_percent"]["joint"]["median"][1]
     assert f"ball {result['table_before']['ball']['fit_percent']['joint']['median'][1]:.1f} -> {ball:.1f}" in page
+
+
+class _Blended:
+    """A model whose p-step prediction P satisfies Y = (1 - a_p) P + a_p m exactly: shrunk by a_p, it is the frame."""
+
+    def __init__(self, weights, mean):
+        self.weights, self.mean = weights, mean
+
+    def first_defined(self, p):
+        return 0
+
+    def _predictions(self, data, horizons):
+        for p in horizons:
+            a = self.weights[p]
+            yield (data.Y - a * self.mean) / (1 - a)
+
+
+def test_the_shrink_weight_is_the_least_squares_one_and_may_leave_0_1():
+    import sysid_deep as sd
+
+    s = _script()
+    rng = np.random.default_rng(0)
+    train, test = (sd.IdData(rng.random((30, 4, 4)), np.zeros((30, 1)), 0.1) for _ in range(2))
+    # weights inside and outside [0, 1] (N4SID's reach 3.4): the least squares recover each exactly
+    weights = [0.0, 0.1, 0.5, -0.2, 2.3, 0.9, 0.0, -0.05, 3.4]
+    fits, found = s._mean_blend(_Blended(weights, train.Y.mean(axis=0)), train, test, 2)
+    np.testing.assert_allclose(found[1:], weights[1:], atol=1e-12)
+    # the test record's frames built the same way: the shrunk prediction is the frame itself
+    assert found[0] == 0.0 and np.allclose(fits[1:], 100.0)
+
+
+def test_the_shrink_study_default_is_the_package_default():
+    import sysid_deep as sd
+
+    s = _script()
+    assert s.HORIZON_GRID[0] == sd.DeepDynamicalModel().loss_horizon
+
+
+def test_one_equality_rule_for_every_verdict():
+    s = _script()
+    base = {k: {"median": [90.0] * 9} for k in ("joint", "n4sid", "naive")}
+    near = {**base, "n4sid": {"median": [90.0] + [90.0 + 0.9 * s.EQUAL_TOL] * 8}}
+    far = {**base, "n4sid": {"median": [90.0] + [90.0 + 1.1 * s.EQUAL_TOL] * 8}}
+    # under the tolerance the default does not trail (the rule of _against_default), over it it does
+    assert s._beats(near, "joint", ("n4sid", "naive"))[0] == []
+    assert s._beats(far, "joint", ("n4sid", "naive"))[0] == list(range(1, 9))
+    study = {n: {"fit_percent": {**near, "cand": {"median": [90.0 + 0.9 * s.EQUAL_TOL] * 9}}, "seeds": [0],
+                 "wall_time_s": {}} for n in ("pendulum", "tile")}
+    lines, meets = s._against_default(study, "joint", ["cand"])
+    assert "equal to the default on" in lines[1] and meets == {"cand": False}
+    page = open(__import__("os").path.join(ROOT, "docs", "suite.md")).read()
+    assert f"differences under {s.EQUAL_TOL} points of FIT count as equal" in page
+
+
+def test_the_shrink_verdict_counts_seeds_and_gives_its_reasons():
+    s = _script()
+    def rec(seed, d):
+        return {"system": "ball", "seed": seed, "fit_percent": {"joint": [90.0] * 9, "j s": [90.0] + [90.0 + d] * 8}}
+    result = {"_records": {"shrink": [rec(0, 0.5), rec(1, -0.5), rec(2, 0.001), rec(3, 0.2)]}}
+    assert "ball 2/1/1 seeds" in s._paired_text(result, "shrink", "j s", "joint")
+    page = open(__import__("os").path.join(ROOT, "docs", "suite.md")).read()
+    shrink = page.split("## Shrinking to the mean frame", 1)[1]
+    # the page does not say both "meets the rule" and "the defaults stay" without the reasons
+    if "meets the rule" in shrink:
+        assert "The defaults stay, although" in shrink and "no option of the package yet" in shrink
+    assert "Seed by seed" in shrink and "The weights are not limited to [0, 1]" in shrink
