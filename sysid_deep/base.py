@@ -266,6 +266,9 @@ class DynamicModel(BaseEstimator):
         Xv = Uv = rv = None
         if val_whole is not None:
             Xv, Uv, rv = self._to_features(val_whole), val_whole.u, self._residual(val_whole)
+        if self._wants_outputs() and whole.frame_shape is None:
+            raise DataError(f"pretraining={self.pretraining!r} embeds frames by their overlaps, and data are "
+                            f"signals (ny={whole.ny}): use pretraining='slow' or 'pca'")
         extra = {"outputs": whole.Y} if self._wants_outputs() else {}
         if multi or lengths_val is not None:
             # records end to end in the rows, with their lengths: the model keeps its

@@ -24,9 +24,12 @@ output layer fitted by least squares to the pre-trained features, a one-step
 predictor that is already sensible before the prediction-error training.
 """
 
+import warnings
+
 import casadi as ca
 import numpy as np
 
+from .exceptions import DataWarning, warn_external
 from .optimizers import Problem, minimize
 from .predictor import regressor
 
@@ -344,20 +347,41 @@ def manifold_embedding(Y, n_components, overlap=OVERLAP):
 
     Notes
     -----
-    Time and memory are those of dense classical scaling: ``N x N`` matrices and an
-    ``O(N^3)`` eigendecomposition (a few seconds for 601 frames, a minute for 4800).
-    The dense solver is used because ARPACK's random start would make the embedding
-    depend on it. A frame without any neighbour (or a graph in several pieces) is
-    joined to the rest by Isomap's own rule, with a warning from scikit-learn.
+    Time and memory are those of dense classical scaling: ``N x N`` matrices (about
+    50 N^2 bytes at the peak: 200 MB for 2000 frames) and an ``O(N^3)``
+    eigendecomposition (a few seconds for 601 frames, half a minute for 2000 on a
+    loaded 2-core machine, minutes for 4800). The dense solver is used because
+    ARPACK's random start would make the embedding depend on it. A blank frame
+    overlaps nothing. A graph in several pieces (frames without any neighbour, or
+    tracks that never overlap) is joined by Isomap's own rule, which links the pieces
+    at their nearest frames: pieces whose frames never overlap are then placed
+    arbitrarily against each other, so a :class:`~sysid_deep.exceptions.DataWarning`
+    names how many pieces there are and how large.
     """
+    from scipy.sparse.csgraph import connected_components
     from sklearn.manifold import Isomap
 
     Y = np.asarray(Y, dtype=float).reshape(len(Y), -1)
-    norm = np.maximum(np.linalg.norm(Y, axis=1), np.finfo(float).tiny)
-    distance = np.clip(1.0 - (Y @ Y.T) / np.outer(norm, norm), 0.0, None)
+    norm = np.linalg.norm(Y, axis=1)
+    scale = np.outer(norm, norm)
+    # a blank frame has no direction: it correlates with nothing (not 0 / 0)
+    corr = np.divide(Y @ Y.T, scale, out=np.zeros_like(scale), where=scale > 0)
+    distance = np.clip(1.0 - corr, 0.0, None)
     np.fill_diagonal(distance, 0.0)
-    E = Isomap(n_neighbors=None, radius=1.0 - overlap, metric="precomputed", n_components=n_components,
-               eigen_solver="dense").fit_transform(distance)
+    n_pieces, label = connected_components(corr > overlap, directed=False)
+    if n_pieces > 1:
+        sizes = np.sort(np.bincount(label))[::-1]
+        warn_external(f"the frames' overlap graph (correlation > {overlap:g}) has {n_pieces} pieces, of "
+                      f"{', '.join(map(str, sizes[:5]))}{', ...' if n_pieces > 5 else ''} frames: frames of "
+                      "different pieces share no part of the picture, and Isomap places the pieces against "
+                      "each other by their nearest frames only", DataWarning)
+    with warnings.catch_warnings():
+        # the pieces were named above, in the data's terms
+        warnings.filterwarnings("ignore", message=".*connected components.*", category=UserWarning)
+        # scikit-learn's graph completion writes into a CSR matrix: its cost, not ours to report
+        warnings.filterwarnings("ignore", message=".*sparsity structure.*")
+        E = Isomap(n_neighbors=None, radius=1.0 - overlap, metric="precomputed", n_components=n_components,
+                   eigen_solver="dense").fit_transform(distance)
     E = E - E.mean(axis=0)
     signs = np.sign(E[np.argmax(np.abs(E), axis=0), np.arange(E.shape[1])])
     E = E * np.where(signs == 0, 1.0, signs)

@@ -105,3 +105,46 @@ def test_unknown_pretraining_is_refused(small_square):
     data, _ = small_square
     with pytest.raises(ValueError, match="pretraining must be one of.*isomap"):
         sd.identify(data, order=2, max_iter=0, verbose=0, pretraining="spectral")
+
+
+def test_tracks_that_never_overlap_are_named_as_pieces():
+    """Two tracks of a small square far apart share no pixel: the overlap graph has two
+    pieces, which Isomap can only place against each other arbitrarily, so it is said."""
+    track = np.linspace(4, 8, 60)
+    positions = np.vstack([np.column_stack([track, np.full(60, 10.0)]),
+                           np.column_stack([track + 18, np.full(60, 20.0)])])
+    frames = experiments.render_tile(positions, size=31, side=3.0).reshape(120, -1)
+    with pytest.warns(sd.DataWarning, match=r"overlap graph \(correlation > 0.1\) has 2 pieces, of 60, 60 frames"):
+        manifold_embedding(frames, 2)
+
+
+def test_a_blank_frame_overlaps_nothing():
+    """A blank frame has no direction (0 / 0 before): it is its own piece, the others
+    embed as without it, and nothing is NaN."""
+    positions = np.column_stack([np.linspace(5, 15, 80), np.full(80, 10.0)])
+    frames = experiments.render_tile(positions, size=21, side=4.0).reshape(80, -1)
+    with_blank = np.vstack([frames, np.zeros((1, frames.shape[1]))])
+    with np.errstate(all="raise"), pytest.warns(sd.DataWarning, match="2 pieces, of 80, 1 frames"):
+        E = manifold_embedding(with_blank, 1)
+    assert np.all(np.isfinite(E))
+    # along the track the embedding keeps the order of the positions
+    assert abs(np.corrcoef(E[:80, 0], positions[:, 0])[0, 1]) > 0.99
+
+
+def test_isomap_on_signals_is_refused():
+    y = np.random.default_rng(0).random((100, 2))
+    data = sd.IdData(y, np.random.default_rng(1).standard_normal(100), Ts=0.1)
+    with pytest.raises(sd.DataError, match=r"pretraining='isomap' embeds frames by their overlaps, and data are "
+                                           r"signals \(ny=2\)"):
+        sd.identify(data, order=2, max_iter=0, verbose=0, pretraining="isomap")
+
+
+@pytest.mark.filterwarnings("ignore::sysid_deep.ConvergenceWarning")
+def test_isomap_model_saves_and_loads_bit_for_bit(small_square, tmp_path):
+    data, _ = small_square
+    model = sd.identify(data, order=2, max_iter=3, verbose=0, pretraining="isomap", pca_components=20,
+                        random_state=0)
+    back = sd.io.load(model.save(tmp_path / "iso.npz"))
+    assert back.get_params() == model.get_params()
+    assert np.array_equal(back.params_, model.params_)
+    assert np.array_equal(back.predict(data, 2), model.predict(data, 2), equal_nan=True)  # NaN before t = 2 + order

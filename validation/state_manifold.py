@@ -139,7 +139,6 @@ def main(argv=None):
     out = {"settings": vars(a)}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", sd.ConvergenceWarning)
-        warnings.simplefilter("ignore", UserWarning)  # scikit-learn's disconnected-graph notes
         for exp in a.experiments:
             out[exp] = {}
             for seed in a.seeds:
