@@ -147,6 +147,19 @@ class DynamicModel(BaseEstimator):
             return
         check_int(n, "pca_components", 1, allow_none=True)
 
+    def _min_record_length(self):
+        """The fewest samples a record of the training data may have, and why.
+
+        Returns
+        -------
+        need : int
+            A record of fewer samples is refused by :meth:`fit` (the base class
+            needs two: one step of dynamics).
+        why : str
+            The settings that ask for it, for messages.
+        """
+        return 2, "one step of dynamics"
+
     def _fit_features(self, X, U, X_val, U_val, residual, residual_val):  # pragma: no cover - abstract
         raise NotImplementedError
 

@@ -33,6 +33,16 @@ def _check_steps(n_steps, name="n_steps"):
     return check_int(n_steps, name, 1)
 
 
+def _min_record_length(method, options):
+    """``(need, why)``: the fewest samples ``identify(method=method, **options)`` takes in a
+    record, and the settings that ask for them (the settings checked first)."""
+    from .registry import make_estimator
+
+    estimator = make_estimator(method, **options)
+    estimator._check_settings()
+    return estimator._min_record_length()
+
+
 def _check_plant(plant):
     for attr in ("reset", "step"):
         if not callable(getattr(plant, attr, None)):
@@ -76,7 +86,8 @@ def closed_loop(plant, controller, n_steps, *, seed=None, options=None, return_i
         Only with ``return_info=True``: ``"state"``, the true states at the
         recorded frames ``(N, nx)`` (``info["state"]`` of the plant; ``(N, 0)``
         when it has none); ``"reward"``, the reward of each step ``(N,)``;
-        ``"stopped"``, why the loop stopped early, or None.
+        ``"stopped"``, why the loop stopped early, or None; ``"interrupted"``,
+        whether Ctrl-C stopped it.
 
     Raises
     ------
@@ -85,6 +96,8 @@ def closed_loop(plant, controller, n_steps, *, seed=None, options=None, return_i
         the first frame is not finite.
     ValueError
         For ``n_steps < 1``.
+    KeyboardInterrupt
+        Ctrl-C before the first sample was recorded (there is no record to return).
 
     Warns
     -----
@@ -109,7 +122,7 @@ def closed_loop(plant, controller, n_steps, *, seed=None, options=None, return_i
     if not np.all(np.isfinite(obs)):
         raise DataError("plant's first frame contains NaN or inf values")
     frames, inputs, states, rewards = [], [], [], []
-    stop = None
+    stop, interrupted = None, False
     try:
         for t in range(n_steps):
             u = np.zeros(nu) if controller is None else np.asarray(controller(obs, info), dtype=float).reshape(-1)
@@ -133,7 +146,9 @@ def closed_loop(plant, controller, n_steps, *, seed=None, options=None, return_i
         # the sample being taken when Ctrl-C came is dropped whole: frames and inputs stay paired
         k = min(len(frames), len(inputs), len(states), len(rewards))
         del frames[k:], inputs[k:], states[k:], rewards[k:]
-        stop = f"interrupted (Ctrl-C) after {k} steps"
+        stop, interrupted = f"interrupted (Ctrl-C) after {k} steps", True
+        if not k:
+            raise
     if stop is not None:
         warn_external(f"closed loop stopped: {stop}; the record holds the {len(frames)} samples before",
                       RuntimeWarning)
@@ -142,7 +157,8 @@ def closed_loop(plant, controller, n_steps, *, seed=None, options=None, return_i
     data = IdData(np.array(frames), np.array(inputs), getattr(plant, "Ts", 1.0), name=name)
     if not return_info:
         return data
-    return data, {"state": np.array(states).reshape(len(states), -1), "reward": np.array(rewards), "stopped": stop}
+    return data, {"state": np.array(states).reshape(len(states), -1), "reward": np.array(rewards), "stopped": stop,
+                  "interrupted": interrupted}
 
 
 def random_excitation(plant, n_steps, seed=0, hold=1):
@@ -330,7 +346,8 @@ class Episode:
     goal_fraction : float
         Fraction of the episode's steps whose true state is in the goal.
     data : IdData
-        The episode's record; ``states`` its true states.
+        The episode's record; ``states`` its true states. A record shorter than the
+        model needs (an episode stopped early) is kept here but not trained on.
     solve_time_median, solve_time_max : float
         Seconds per MPC solve.
     identify_time : float
@@ -357,18 +374,22 @@ class LearningResult:
     model : DynamicModel
         The last model identified.
     data : MultiExperiment
-        The records it was identified on: the excitation's pieces and every episode
-        but the last, each a record of its own (``data.n_samples`` frames;
-        ``data.joined()`` lays them end to end).
+        The records ``model`` was identified on: the excitation's pieces and the
+        episodes before the last one, each a record of its own (``data.n_samples``
+        frames; ``data.joined()`` lays them end to end); an episode shorter than the
+        model needs is left out (it stays in its :class:`Episode`).
     validation : MultiExperiment
         The held-out excitation pieces the FIT is scored on.
     interrupted : bool
         Whether Ctrl-C ended the loop.
+    n_interaction : int
+        Frames recorded on the plant in all: the excitation and validation records
+        and every episode, trained on or not.
     """
 
-    def __init__(self, episodes, model, data, validation, interrupted):
+    def __init__(self, episodes, model, data, validation, interrupted, n_interaction):
         self.episodes, self.model, self.data = episodes, model, data
-        self.validation, self.interrupted = validation, interrupted
+        self.validation, self.interrupted, self.n_interaction = validation, interrupted, n_interaction
 
     def table(self):
         """The per-episode table as text.
@@ -424,7 +445,9 @@ def learn_to_control(plant, make_controller, *, goal, n_episodes=5, episode_step
     excitation_restarts : int, optional
         Restart the plant from its random initial state every this many samples of
         the excitation and validation records; each piece is a record of its own
-        (no window across the restarts). Default: one record each.
+        (no window across the restarts). Default: one record each. Every piece, the
+        last (``excitation_steps % excitation_restarts`` samples) included, must be
+        as long as the model needs (``order + loss_horizon + 1`` for the deep models).
     excitation : callable, optional
         ``excitation(plant, n_steps, seed) -> inputs (n_steps, nu)`` for each piece;
         default :func:`random_excitation` with ``excitation_hold``
@@ -442,14 +465,25 @@ def learn_to_control(plant, make_controller, *, goal, n_episodes=5, episode_step
     Returns
     -------
     LearningResult
-        Ctrl-C stops the loop and returns what was learnt so far
-        (``interrupted=True``).
+        Ctrl-C (during an episode or an identification) stops the loop and returns
+        what was learnt so far, with every episode recorded (``interrupted=True``).
+        An episode that stopped early and is shorter than the model needs is kept
+        in its :class:`Episode` but not added to the training data (with a warning).
 
     Raises
     ------
     TypeError
         ``goal``, ``make_controller``, ``excitation`` or ``excitation_reset`` is not
         callable.
+    ValueError
+        ``excitation_steps``, ``validation_steps``, ``excitation_restarts`` or
+        ``episode_steps`` (with ``n_episodes > 1``) leaves a record shorter than the
+        model needs (the message names the setting).
+
+    Warns
+    -----
+    RuntimeWarning
+        Ctrl-C stopped the loop, or an episode too short to train on was left out.
     """
     from .api import compare, identify
 
@@ -462,6 +496,21 @@ def learn_to_control(plant, make_controller, *, goal, n_episodes=5, episode_step
     validation_steps = _check_steps(validation_steps, "validation_steps")
     chunk = excitation_steps if excitation_restarts is None else _check_steps(excitation_restarts,
                                                                               "excitation_restarts")
+    # identify refuses a record shorter than this: check the pieces before any interaction
+    need, why = _min_record_length(method, options)
+    if n_episodes > 1 and episode_steps < need:
+        raise ValueError(f"episode_steps={episode_steps} is too short to train on: the model ({why}) needs "
+                         f"records of at least {need} samples")
+    for n, name in ((excitation_steps, "excitation_steps"), (validation_steps, "validation_steps")):
+        shortest = min(n, chunk) if n % chunk == 0 else n % chunk
+        if shortest < need:
+            if excitation_restarts is None or n < need:
+                raise ValueError(f"{name}={n} is too short: the model ({why}) needs records of at least "
+                                 f"{need} samples")
+            raise ValueError(f"excitation_restarts={excitation_restarts} cuts {name}={n} into pieces the last "
+                             f"of which has {shortest} samples; the model ({why}) needs records of at least "
+                             f"{need}: choose excitation_restarts >= {need} with {name} % excitation_restarts "
+                             f"0 or >= {need}")
 
     if excitation is None:
         def excite_inputs(plant, n, s):
@@ -484,13 +533,16 @@ def learn_to_control(plant, make_controller, *, goal, n_episodes=5, episode_step
         return MultiExperiment(recs, "records")
 
     data, valid = excite(excitation_steps, seed), excite(validation_steps, seed + 10_000)
-    episodes, model, interrupted = [], None, False
+    n_interaction = data.n_samples + valid.n_samples
+    # `data` stays the records of the last model; `train` gains the episodes as they come
+    train, episodes, model, interrupted = data, [], None, False
     try:
         for ep in range(n_episodes):
             t0 = time.perf_counter()
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                model = identify(data, method=method, validation_data=valid, **options)
+                model = identify(train, method=method, validation_data=valid, **options)
+            data = train
             t_id = time.perf_counter() - t0
             fit = compare(valid, model, horizons=range(1, 9)).fit[getattr(model, "method_name", method)]
             ctrl = make_controller(model, data)
@@ -498,6 +550,7 @@ def learn_to_control(plant, make_controller, *, goal, n_episodes=5, episode_step
                 warnings.simplefilter("always")
                 rec, info = closed_loop(plant, ctrl, episode_steps, seed=seed + 100 + ep, options=reset_options,
                                         return_info=True, name="episode")
+            n_interaction += rec.N
             states = info["state"]
             times = getattr(ctrl, "solve_times_", np.zeros(1))
             e = Episode(n_frames=data.n_samples + valid.n_samples, fit=np.asarray(fit), cost=-float(info["reward"].sum()),
@@ -507,11 +560,19 @@ def learn_to_control(plant, make_controller, *, goal, n_episodes=5, episode_step
             episodes.append(e)
             if verbose:
                 print(f"episode {ep + 1}: {e!r}", flush=True)
-            if ep < n_episodes - 1:
-                data = MultiExperiment([data, rec], "records")
+            if info["interrupted"]:
+                raise KeyboardInterrupt
+            if ep == n_episodes - 1:
+                break
+            if rec.N < need:
+                warn_external(f"episode {ep + 1} stopped after {rec.N} samples ({info['stopped']}), fewer than "
+                              f"the {need} the model needs ({why}): kept in its Episode, not trained on",
+                              RuntimeWarning)
+            else:
+                train = MultiExperiment([train, rec], "records")
     except KeyboardInterrupt:
         interrupted = True
         warn_external(f"learning interrupted (Ctrl-C) after {len(episodes)} episodes; returning what was learnt",
                       RuntimeWarning)
-    return LearningResult(episodes, model, data, valid, interrupted)
+    return LearningResult(episodes, model, data, valid, interrupted, n_interaction)
 

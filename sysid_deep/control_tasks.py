@@ -11,9 +11,9 @@ import warnings
 import numpy as np
 
 from .checks import check_bounds, check_choice, check_flag, check_int, check_positive, check_unit_interval
-from .closedloop import Replay, closed_loop, learn_to_control, random_excitation, square_wave_excitation
+from .closedloop import Replay, _min_record_length, closed_loop, learn_to_control, random_excitation, square_wave_excitation
 from .data import IdData, MultiExperiment
-from .exceptions import DataError
+from .exceptions import DataError, warn_external
 from .experiments import render_pendulum
 from .machine import describe
 from .mpc import LQR, MPC, PixelModel, gym_pendulum_oracle, pendulum_oracle
@@ -217,14 +217,26 @@ def servo_learning(deep, train, *, rounds=2, pairs=10, horizon=15, n_steps=60, b
     ValueError
         Counts below 1, a negative ``seed``, ``bounds`` not ``lo < hi`` with 0 in ``[lo, hi]``,
         ``R < 0`` or ``dither < 0``, ``disturbance_gain`` outside ``[0, 1]``, an
-        unknown ``targets``.
+        unknown ``targets``, ``n_steps`` shorter than the model needs
+        (``order + loss_horizon + 1``).
     DataError
         A model with other than one input.
+
+    Warns
+    -----
+    RuntimeWarning
+        An episode stopped early (a non-finite frame) with fewer samples than the
+        model needs: it is not trained on.
     """
     from .api import identify
 
     lo, hi = _check_servo_learning(deep, train, rounds, pairs, horizon, n_steps, bounds, R, disturbance_gain,
                                    dither, targets, seed)
+    options = {**SERVO_MODEL, **options}
+    need, why = _min_record_length("joint", options)
+    if n_steps < need:
+        raise ValueError(f"n_steps={n_steps} is too short to train on: the model ({why}) needs records of at "
+                         f"least {need} samples")
     plant = PendulumPlant(max_torque=max(abs(lo[0]), abs(hi[0])))
     train = MultiExperiment(train, "train")
     val = servo_data(max(train.n_samples // 3, 60), seed + 1)
@@ -241,13 +253,16 @@ def servo_learning(deep, train, *, rounds=2, pairs=10, horizon=15, n_steps=60, b
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 rec, info = closed_loop(plant, ctrl, n_steps, options={"state": [th0, 0.0]}, return_info=True)
-            records.append(rec)
+            if rec.N < need:
+                warn_external(f"a servo episode stopped after {rec.N} samples ({info['stopped']}), fewer than "
+                              f"the {need} the model needs ({why}): not trained on", RuntimeWarning)
+            else:
+                records.append(rec)
             errs.append(float(np.rad2deg(abs(wrap_angle(info["state"][-1, 0] - tgt)))))
         train = MultiExperiment([train, *records], "train")
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            deep = identify(train, method="joint", validation_data=val, random_state=seed, verbose=0,
-                            **{**SERVO_MODEL, **options})
+            deep = identify(train, method="joint", validation_data=val, random_state=seed, verbose=0, **options)
         step = torque_step_test(deep)["median_abs_error_deg"]
         history.append({"round": k + 1, "frames": train.n_samples, "episode_final_err_deg": errs,
                         "torque_step_err_deg": step})

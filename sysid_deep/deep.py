@@ -363,24 +363,29 @@ class DeepDynamicalModel(DynamicModel):
         net = AutoencoderNARX(n_features, self.latent_dim, _widths(self.hidden),
                               _widths(self.narx_hidden), int(self.order), self.n_inputs_,
                               bool(self.narx_linear), bool(self.narx_bilinear))
-        stages = training_stages(self.training, int(self.loss_horizon), bool(self.refine_decoder),
-                                 int(self.refine_narx))
-        return net, stages
+        return net, self._stages()
+
+    def _stages(self):
+        return training_stages(self.training, int(self.loss_horizon), bool(self.refine_decoder),
+                               int(self.refine_narx))
 
     _supports_records = True
 
     def _wants_outputs(self):
         return self.pretraining in MANIFOLDS
 
+    def _min_record_length(self):
+        longest = max(self._stages(), key=lambda s: s.loss_horizon)
+        # the setting that asks for the longest horizon, as the user gave it
+        setting = "refine_narx" if longest.name == "refine_narx" else "loss_horizon"
+        n = int(self.order)
+        return n + longest.loss_horizon + 1, f"order={n} and {setting}={getattr(self, setting)}"
+
     def _fit_features(self, X, U, X_val, U_val, residual, residual_val, lengths=None, lengths_val=None,
                       outputs=None):
         self.net_, self.stages_ = self._build(X.shape[1])
         net, n, N = self.net_, int(self.order), X.shape[0]
-        longest = max(self.stages_, key=lambda s: s.loss_horizon)
-        need = n + longest.loss_horizon + 1
-        # the setting that asks for the longest horizon, as the user gave it
-        setting = "refine_narx" if longest.name == "refine_narx" else "loss_horizon"
-        why = f"order={n} and {setting}={getattr(self, setting)}"
+        need, why = self._min_record_length()
         for k, T in enumerate(lengths or (N,)):
             if T < need:
                 where = "data" if lengths is None else f"data[{k}]"
