@@ -12,7 +12,7 @@ import numpy as np
 from .base import DynamicModel
 from .checks import check_horizon, check_labels, numbered_labels
 from .data import MultiExperiment, as_float_array, as_records
-from .exceptions import DataError
+from .exceptions import DataError, DataWarning, warn_external
 from .metrics import fit_percent, log_mse, nrmse_fit
 from .registry import DEFAULT, METHODS, make_estimator
 
@@ -220,13 +220,19 @@ class CompareResult:
     horizons : ndarray of int
         The prediction horizons.
     fit : dict of str -> ndarray
-        The paper's FIT_p in percent, one value per horizon, for every model.
+        The paper's FIT_p in percent, one value per horizon, for every model; over
+        several records, pooled over the scored steps of all of them (an absolute
+        RMS error, so the same as scoring them end to end).
     nrmse : dict of str -> ndarray or None
-        MATLAB's per-output NRMSE fit, shape ``(len(horizons), ny)``; None for frames.
+        MATLAB's per-output NRMSE fit, shape ``(len(horizons), ny)``; over several
+        records one fit per record, shape ``(Ne, len(horizons), ny)``, as MATLAB's
+        ``compare`` (each normalised by its own record's spread; NaN for a record
+        too short to score). None for frames.
     t0 : int
-        First scored time index (the latest at which every model is defined).
+        First scored time index of each record (the latest at which every model is
+        defined).
     n_scored : int
-        Number of scored time steps.
+        Number of scored time steps (of all records together).
     state_error : dict of str -> dict, or None
         With a ``readout`` and the true ``state`` given to :func:`compare`: for every
         model ``{"rms": ndarray, "median": ndarray}``, one value per horizon, of the
@@ -238,9 +244,13 @@ class CompareResult:
         prediction drawn at half brightness scores 0.5).
     state_unit : str or None
         Unit of ``state_error`` (the readout's: ``"deg"``, ``"px"``).
+    lengths : tuple of int or None
+        With several records, the samples of each (None for one record).
     """
 
-    def __init__(self, horizons, fit, nrmse, t0, n_scored, state_error=None, peak_ratio=None, state_unit=None):
+    def __init__(self, horizons, fit, nrmse, t0, n_scored, state_error=None, peak_ratio=None, state_unit=None,
+                 lengths=None):
+        self.lengths = None if lengths is None else tuple(int(n) for n in lengths)
         self.horizons = np.asarray(horizons, dtype=int)
         self.fit = fit
         self.nrmse = nrmse
@@ -274,6 +284,7 @@ class CompareResult:
                 k: {s: np.asarray(a).tolist() for s, a in v.items()} for k, v in self.state_error.items()},
             "peak_ratio": None if self.peak_ratio is None else {k: np.asarray(v).tolist() for k, v in self.peak_ratio.items()},
             "state_unit": self.state_unit,
+            "lengths": None if self.lengths is None else list(self.lengths),
         }
 
     def __str__(self):
@@ -283,7 +294,12 @@ class CompareResult:
                 rows += [""] + fit_table_rows({k: v[stat] for k, v in self.state_error.items()}, self.horizons,
                                               f"state error {stat} ({self.state_unit})")
             rows += [""] + fit_table_rows(self.peak_ratio, self.horizons, "peak / true peak")
-        rows.append(f"scored on t = {self.t0}..{self.t0 + self.n_scored - 1} ({self.n_scored} steps)")
+        if self.lengths is None:
+            rows.append(f"scored on t = {self.t0}..{self.t0 + self.n_scored - 1} ({self.n_scored} steps)")
+        else:
+            spans = [f"data[{k}] t = {self.t0}..{n - 1}" if n > self.t0 else f"data[{k}] too short, not scored"
+                     for k, n in enumerate(self.lengths)]
+            rows.append(f"scored on {', '.join(spans)} ({self.n_scored} steps)")
         return "\n".join(rows)
 
     def __repr__(self):
@@ -297,9 +313,12 @@ def compare(data, *models, horizons=range(9), names=None, state=None, readout=No
     ----------
     data : IdData, MultiExperiment or sequence of IdData
         Validation data, compatible with every model. Several records are each
-        predicted on their own (no prediction window spans two records) and scored
-        together: FIT_p over the scored steps of every record, as if their errors
-        were one record's.
+        predicted on their own (no prediction window spans two records): FIT_p is
+        pooled over the scored steps of every record (an absolute RMS error: the
+        same as scoring them end to end), the NRMSE fit is one per record (as
+        MATLAB's ``compare``: a pooled mean would count a level difference between
+        records as explained spread). A record too short for the horizons is left
+        out with a warning.
     *models : DynamicModel
         Fitted models.
     horizons : iterable of int, default ``range(9)``
@@ -329,6 +348,11 @@ def compare(data, *models, horizons=range(9), names=None, state=None, readout=No
         have one row per sample.
     TypeError
         If ``state`` and ``readout`` are not given together, or the data are not frames.
+
+    Warns
+    -----
+    DataWarning
+        A record of several too short for the horizons (named ``data[k]``): not scored.
     """
     data = as_records(data)
     records = data.experiments if isinstance(data, MultiExperiment) else (data,)
@@ -347,14 +371,18 @@ def compare(data, *models, horizons=range(9), names=None, state=None, readout=No
         names = check_labels(names, len(models))
     t0 = max(m.first_defined(p) for m in models for p in hz)
     # a record too short for the horizons adds nothing to score (all of them: an error)
+    multi = len(records) > 1
     scored = [rec for rec in records if rec.N > t0]
     if not scored:
-        what = f"data has N={data.N} samples," if len(records) == 1 else \
+        what = f"data has N={data.N} samples," if not multi else \
             f"every record of data (N={list(data.lengths)}) is"
         raise DataError(f"{what} too short to score horizons up to {max(hz)} "
                         f"(the models are first defined at t={t0})")
-    whole = data.joined() if len(records) > 1 else data
-    true_state = _check_state(whole, state, readout)
+    short = [f"data[{k}] (N={rec.N})" for k, rec in enumerate(records) if rec.N <= t0]
+    if short:
+        warn_external(f"{', '.join(short)} too short to score horizons up to {max(hz)} (the models are first "
+                      f"defined at t={t0}): not scored", DataWarning)
+    true_state = _check_state(data.n_samples if multi else data.N, data.is_image, state, readout)
     if true_state is not None:  # the scored steps of every record, as Y below
         starts = np.cumsum([0] + [rec.N for rec in records[:-1]])
         true_state = np.concatenate([true_state[a + t0:a + rec.N] for a, rec in zip(starts, records) if rec.N > t0])
@@ -367,28 +395,34 @@ def compare(data, *models, horizons=range(9), names=None, state=None, readout=No
         per_record = [[P.reshape(rec.N, -1)[t0:] for P in m._predict_horizons(rec, hz)] for rec in scored]
         preds = [np.concatenate(ps) for ps in zip(*per_record)]
         fit[name] = np.array([fit_percent(Y, P) for P in preds])
-        if nrmse is not None:
+        if nrmse is not None and not multi:
             nrmse[name] = np.array([nrmse_fit(Y, P) for P in preds])
+        elif nrmse is not None:
+            # per record, normalised by its own spread; NaN rows keep data[k] at index k
+            per = iter(per_record)
+            nrmse[name] = np.array([[nrmse_fit(rec.Y[t0:], P) for P in next(per)] if rec.N > t0
+                                    else np.full((len(hz), data.ny), np.nan) for rec in records])
         if readout is not None:
             e = [readout.error(readout(P.reshape((-1,) + data.frame_shape)), true_state) for P in preds]
             errors[name] = {"rms": np.array([np.sqrt(np.mean(v**2)) for v in e]),
                             "median": np.array([np.median(v) for v in e])}
             peaks[name] = np.array([np.mean(P.max(axis=1)) for P in preds]) / np.mean(Y.max(axis=1))
     return CompareResult(hz, fit, nrmse, t0, len(Y), errors, peaks,
-                         None if readout is None else readout.unit)
+                         None if readout is None else readout.unit, data.lengths if multi else None)
 
 
-def _check_state(data, state, readout):
-    """The readout's quantity of the true ``state``, checked against ``data`` (None without)."""
+def _check_state(n_samples, is_image, state, readout):
+    """The readout's quantity of the true ``state``, checked against the ``n_samples`` of the
+    data (None without)."""
     if (state is None) != (readout is None):
         raise TypeError("state and readout must be given together (the true state and its reader)")
     if readout is None:
         return None
     if not callable(getattr(readout, "error", None)) or not callable(readout):
         raise TypeError(f"readout must be a sysid_deep.readout.StateReadout, got {type(readout).__name__}")
-    if not data.is_image:
+    if not is_image:
         raise TypeError("a state readout reads frames, but data holds signals")
     true_state = readout.from_state(as_float_array(state, "state"))
-    if true_state.shape[0] != data.N:
-        raise DataError(f"state must have one row per sample (N={data.N}), got {np.shape(state)[0]} rows")
+    if true_state.shape[0] != n_samples:
+        raise DataError(f"state must have one row per sample (N={n_samples}), got {np.shape(state)[0]} rows")
     return true_state

@@ -479,12 +479,19 @@ class DynamicModel(BaseEstimator):
         NotFittedError
             The model is not fitted.
         TypeError
-            ``u`` is not a number of steps for a model without inputs.
+            ``u`` is not a number of steps for a model without inputs, or is data
+            (an IdData or several: the message says to pass one record's inputs and
+            history, ``data.getexp(k)``).
         DataError
             ``initial`` is missing or too short for a model that needs history, does not
             match the training data, or ``u`` has the wrong number of columns or no rows.
         """
         check_is_fitted(self)
+        if isinstance(u, (IdData, MultiExperiment)):
+            # MATLAB's sim(model, data): here the inputs and the history are given apart
+            several = "" if isinstance(u, IdData) else "pass one record (data.getexp(k)): "
+            raise TypeError(f"u must be the inputs (M, nu) or a number of steps, got {type(u).__name__}; "
+                            f"{several}simulate(rec.u[n:], rec[:n]) simulates a record rec after its first n samples")
         if initial is None:
             if self.n_initial_ > 0:
                 raise DataError(

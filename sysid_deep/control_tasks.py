@@ -753,7 +753,6 @@ def gym_swing_up(seed=0, *, horizon=30, n_episodes=7, episode_steps=200, excitat
                "oracle_solve_ms_median": 1e3 * float(np.median(oracle.solve_times_)),
                "best_ratio": best / oracle_goal if oracle_goal else float("nan"),
                "last_ratio": (eps[-1]["goal_fraction"] / oracle_goal) if eps and oracle_goal else float("nan"),
-               "frames_total": (res.data.n_samples + res.validation.n_samples
-                                + (res.episodes[-1].data.N if res.episodes else 0)),
+               "frames_total": res.n_interaction,
                "seconds": time.perf_counter() - t0, "machine": describe()}
     return (summary, res, target) if return_learning else summary
