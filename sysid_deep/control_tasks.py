@@ -557,12 +557,15 @@ class NearTopExcitation:
     Raises
     ------
     TypeError, ValueError
-        ``pieces`` or ``hold`` not an int >= 1.
+        ``pieces`` or ``hold`` not an int >= 1; ``angle`` or ``speed`` not a finite
+        number >= 0, ``torque`` not a finite number > 0.
     """
 
     def __init__(self, pieces=100, angle=0.4, speed=0.5, torque=1.0, hold=2):
         self.pieces = check_int(pieces, "pieces", 1)
-        self.angle, self.speed, self.torque = angle, speed, torque
+        self.angle = check_positive(angle, "angle", allow_zero=True)
+        self.speed = check_positive(speed, "speed", allow_zero=True)
+        self.torque = check_positive(torque, "torque")
         self.hold = check_int(hold, "hold", 1)
 
     def near_top(self, seed):
@@ -661,7 +664,8 @@ def gym_swing_up(seed=0, *, horizon=30, n_episodes=7, episode_steps=200, excitat
     deep-model MPC towards the upright frame (:func:`swing_up_controller`), every
     episode from hanging at rest. The frames of interaction are ``excitation_steps
     + validation_steps + (n_episodes - 1) * episode_steps`` for identification, plus
-    the last episode (defaults: 2000 in total).
+    the last episode (defaults: 2000 in total; ``"frames_total"`` counts the frames
+    actually recorded, fewer when an episode stopped early or Ctrl-C stopped the loop).
 
     Parameters
     ----------

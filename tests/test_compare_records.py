@@ -1,10 +1,10 @@
-"""compare on several records: each predicted on its own, the scored steps pooled."""
+"""compare on several records: each predicted on its own, FIT pooled, NRMSE per record."""
 
 import numpy as np
 import pytest
 
 import sysid_deep as sd
-from sysid_deep.metrics import fit_percent
+from sysid_deep.metrics import fit_percent, nrmse_fit
 
 
 def _records():
@@ -40,8 +40,61 @@ def test_compare_skips_a_record_too_short_and_refuses_when_all_are():
     a, b = _records()
     naive = sd.identify(a, method="naive")
     short = b[:3]
-    res = sd.compare(sd.merge(a, short), naive, horizons=[3])
+    with pytest.warns(sd.DataWarning, match=r"data\[1\] \(N=3\) too short to score horizons up to 3.*not scored"):
+        res = sd.compare(sd.merge(a, short), naive, horizons=[3])
     assert res.n_scored == 22
+    assert str(res).splitlines()[-1] == "scored on data[0] t = 3..24, data[1] too short, not scored (22 steps)"
+    assert res.nrmse["naive"].shape == (2, 1, 2) and np.all(np.isnan(res.nrmse["naive"][1]))
     assert res.fit["naive"][0] == pytest.approx(fit_percent(a.Y[3:], a.Y[:-3]), abs=1e-12)
     with pytest.raises(sd.DataError, match=r"every record of data \(N=\[3, 3\]\) is too short to score horizons up to 3"):
         sd.compare(sd.merge(short, short), naive, horizons=[3])
+
+
+def test_compare_gives_one_nrmse_per_record_each_normalised_by_its_own_spread():
+    # b sits 5 above a: around the pooled mean that level difference would count as
+    # explained spread and inflate a pooled NRMSE fit (83.6 against about -50 and -46)
+    a, b = _records()
+    naive = sd.identify(a, method="naive")
+    res = sd.compare(sd.merge(a, b), naive, horizons=[1, 3])
+    nrmse = res.nrmse["naive"]
+    assert nrmse.shape == (2, 2, 2)  # (Ne, len(horizons), ny)
+    for i, r in enumerate((a, b)):
+        for k, p in enumerate([1, 3]):
+            y, yhat = r.Y[3:], r.Y[3 - p:r.N - p]
+            hand = 100 * (1 - np.linalg.norm(y - yhat, axis=0) / np.linalg.norm(y - y.mean(axis=0), axis=0))
+            np.testing.assert_allclose(nrmse[i, k], hand, rtol=0, atol=1e-10)
+        # each record's row is compare on that record alone, from the same t0
+        np.testing.assert_allclose(nrmse[i], sd.compare(r, naive, horizons=[1, 3]).nrmse["naive"], atol=1e-12)
+    assert np.all(nrmse < 0)  # the naive predictor of white noise explains nothing in either record
+    pooled = nrmse_fit(np.concatenate([r.Y[2:] for r in (a, b)]), np.concatenate([r.Y[1:-1] for r in (a, b)]))
+    assert np.all(pooled > 50)  # what a pooled normalisation would have reported at p = 1
+    assert res.to_dict()["nrmse_fit"]["naive"] == nrmse.tolist() and res.to_dict()["lengths"] == [25, 15]
+
+
+def test_compare_prints_the_scored_range_of_every_record():
+    a, b = _records()
+    naive = sd.identify(a, method="naive")
+    res = sd.compare(sd.merge(a, b), naive, horizons=[1, 3])
+    assert str(res).splitlines()[-1] == "scored on data[0] t = 3..24, data[1] t = 3..14 (34 steps)"
+    assert str(sd.compare(a, naive, horizons=[1, 3])).splitlines()[-1] == "scored on t = 3..24 (22 steps)"
+
+
+def test_compare_joins_the_records_only_to_score_a_state(monkeypatch):
+    a, b = _records()
+    naive = sd.identify(a, method="naive")
+
+    def no_join(self):
+        raise AssertionError("compare joined the records without a state to score")
+
+    monkeypatch.setattr(sd.MultiExperiment, "joined", no_join)
+    assert sd.compare(sd.merge(a, b), naive, horizons=[1]).n_scored == 24 + 14
+
+
+def test_simulate_of_several_records_says_to_pass_one():
+    a, b = _records()
+    naive = sd.identify(a, method="naive")
+    with pytest.raises(TypeError, match=r"u must be the inputs \(M, nu\) or a number of steps, got "
+                                        r"MultiExperiment; pass one record \(data.getexp\(k\)\)"):
+        sd.simulate(naive, sd.merge(a, b))
+    with pytest.raises(TypeError, match=r"got IdData; simulate\(rec.u\[n:\], rec\[:n\]\)"):
+        naive.simulate(a)
