@@ -733,6 +733,98 @@ def test_learning_loop_keeps_what_it_learnt_on_ctrl_c(bar_plant):
     assert 0.0 <= res.episodes[0].goal_fraction <= 1.0
 
 
+class _StopsAt:
+    """A zero-torque controller that, ``at`` steps into each episode, raises ``KeyboardInterrupt``
+    (the user's Ctrl-C) or returns NaN (a fault: ``closed_loop`` stops the episode)."""
+
+    def __init__(self, at, how):
+        self.at, self.how, self.t = at, how, 0
+
+    def reset(self):
+        self.t = 0
+
+    def __call__(self, obs, info):
+        self.t += 1
+        if self.t > self.at and self.how == "ctrl-c":
+            raise KeyboardInterrupt
+        return np.full(1, np.nan) if self.t > self.at else np.zeros(1)
+
+
+_TINY = dict(pca_components=6, hidden=(6, 4), max_iter=5)
+
+
+def test_learning_loop_ctrl_c_during_an_episode_returns_every_record(bar_plant):
+    # closed_loop swallows the Ctrl-C and returns the 3 samples before it; the loop must
+    # stop there, not train on a record shorter than the model needs (order 2 + loss_horizon 4 + 1)
+    with pytest.warns(RuntimeWarning, match=r"learning interrupted \(Ctrl-C\) after 1 episodes"):
+        res = learn_to_control(bar_plant, lambda m, d: _StopsAt(3, "ctrl-c"), goal=lambda s: True, n_episodes=3,
+                               episode_steps=20, excitation_steps=60, validation_steps=30, verbose=0,
+                               identify_options=_TINY)
+    assert res.interrupted and res.model is not None and len(res.episodes) == 1
+    assert res.episodes[0].data.N == 3 and res.episodes[0].states.shape == (3, 2)
+    assert res.data.lengths == (60,)  # the records the model was identified on
+    assert res.n_interaction == 60 + 30 + 3
+
+
+def test_closed_loop_ctrl_c_before_the_first_sample_propagates(bar_plant):
+    with pytest.raises(KeyboardInterrupt):
+        closed_loop(bar_plant, _StopsAt(0, "ctrl-c"), 10, seed=0)
+    with pytest.warns(RuntimeWarning, match="interrupted"):
+        rec, info = closed_loop(bar_plant, _StopsAt(2, "ctrl-c"), 10, seed=0, return_info=True)
+    assert rec.N == 2 and info["interrupted"] and info["stopped"] == "interrupted (Ctrl-C) after 2 steps"
+    assert not closed_loop(bar_plant, None, 3, seed=0, return_info=True)[1]["interrupted"]
+
+
+def test_learning_loop_keeps_a_short_episode_out_of_the_training_data(bar_plant, monkeypatch):
+    import sysid_deep.api
+
+    seen, real = [], sysid_deep.api.identify
+
+    def spy(data, **kw):
+        seen.append(data.lengths if isinstance(data, sd.MultiExperiment) else (data.N,))
+        return real(data, **kw)
+
+    monkeypatch.setattr(sysid_deep.api, "identify", spy)
+    with pytest.warns(RuntimeWarning, match=r"episode 1 stopped after 3 samples .*fewer than the 7 the model "
+                                            r"needs \(order=2 and loss_horizon=4\): kept in its Episode, not trained on"):
+        res = learn_to_control(bar_plant, lambda m, d: _StopsAt(3, "nan"), goal=lambda s: True, n_episodes=2,
+                               episode_steps=20, excitation_steps=60, validation_steps=30, verbose=0,
+                               identify_options=_TINY)
+    assert not res.interrupted and [e.data.N for e in res.episodes] == [3, 3]
+    assert seen == [(60,), (60,)] and res.data.lengths == (60,)
+    assert res.n_interaction == 60 + 30 + 3 + 3
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"excitation_steps": 205, "excitation_restarts": 100},
+     r"excitation_restarts=100 cuts excitation_steps=205 into pieces the last of which has 5 samples; the model "
+     r"\(order=2 and loss_horizon=4\) needs records of at least 7"),
+    ({"validation_steps": 103, "excitation_restarts": 50}, r"excitation_restarts=50 cuts validation_steps=103"),
+    ({"excitation_restarts": 5}, r"excitation_restarts=5 cuts excitation_steps=60 into pieces the last of which has 5"),
+    ({"excitation_steps": 6}, r"excitation_steps=6 is too short: the model \(order=2 and loss_horizon=4\) needs "
+                              r"records of at least 7 samples"),
+    ({"validation_steps": 3, "identify_options": {**_TINY, "order": 1, "loss_horizon": 2}},
+     r"validation_steps=3 is too short: the model \(order=1 and loss_horizon=2\) needs records of at least 4"),
+    ({"episode_steps": 6}, r"episode_steps=6 is too short to train on"),
+    ({"identify_options": {"loss_horizon": 0}}, r"loss_horizon"),
+])
+def test_learning_loop_checks_the_record_lengths_before_any_interaction(kwargs, match, bar_plant, monkeypatch):
+    import sysid_deep.closedloop
+
+    def no_work(*args, **kw):
+        raise AssertionError("learn_to_control ran the plant before checking its arguments")
+
+    monkeypatch.setattr(sysid_deep.closedloop, "closed_loop", no_work)
+    args = {"n_episodes": 2, "episode_steps": 20, "excitation_steps": 60, "validation_steps": 30,
+            "identify_options": _TINY, **kwargs}
+    with pytest.raises(ValueError, match=match):
+        learn_to_control(bar_plant, lambda m, d: None, goal=lambda s: True, verbose=0, **args)
+    # one episode is never trained on: it may be as short as the user likes
+    if kwargs == {"episode_steps": 6}:
+        with pytest.raises(AssertionError, match="ran the plant"):
+            learn_to_control(bar_plant, lambda m, d: None, goal=lambda s: True, verbose=0, **{**args, "n_episodes": 1})
+
+
 def test_learning_loop_identifies_on_its_records_merged_never_joined(bar_plant, monkeypatch):
     """Every model of the loop trains on the excitation's pieces and the episodes as records of their own.
 
@@ -975,6 +1067,8 @@ def test_square_wave_excitation_refuses_bad_arguments(args, kwargs, exc, match):
     ({"pairs": 2.5}, TypeError, r"pairs must be an int >= 1, got 2.5"),
     ({"horizon": 0}, ValueError, r"horizon must be an int >= 1"),
     ({"n_steps": -3}, ValueError, r"n_steps must be an int >= 1"),
+    ({"n_steps": 5}, ValueError, r"n_steps=5 is too short to train on: the model \(order=2 and loss_horizon=4\) "
+                                 r"needs records of at least 7 samples"),
     ({"seed": -1}, ValueError, r"seed must be an int >= 0"),
     ({"bounds": 2.0}, TypeError, r"bounds must be a pair \(lo, hi\) of numbers or of 1 numbers each, got 2.0"),
     ({"bounds": (-1.0, 1.0, 2.0)}, TypeError, r"bounds must be a pair \(lo, hi\)"),
