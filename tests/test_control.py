@@ -910,6 +910,72 @@ def test_near_top_excitation_rests_every_other_piece_near_upright():
     np.testing.assert_array_equal(ex(plant, 40, 100), square_wave_excitation(plant, 40, 100))
 
 
+@pytest.mark.parametrize("kwargs, exc, match", [
+    ({"angle": -0.1}, ValueError, r"angle must be >= 0 and finite, got -0.1"),
+    ({"angle": np.nan}, ValueError, r"angle must be >= 0 and finite, got nan"),
+    ({"speed": -1.0}, ValueError, r"speed must be >= 0 and finite"),
+    ({"speed": np.inf}, ValueError, r"speed must be >= 0 and finite, got inf"),
+    ({"torque": 0.0}, ValueError, r"torque must be > 0 and finite, got 0.0"),
+    ({"torque": np.nan}, ValueError, r"torque must be > 0 and finite, got nan"),
+    ({"torque": "1"}, TypeError, r"torque must be a real number, got str"),
+    ({"pieces": 0}, ValueError, r"pieces must be an int >= 1"),
+])
+def test_near_top_excitation_refuses_bad_arguments(kwargs, exc, match):
+    from sysid_deep.control_tasks import NearTopExcitation
+
+    with pytest.raises(exc, match=match):
+        NearTopExcitation(**kwargs)
+
+
+def _tiny_swing_up(plant, **kw):
+    from sysid_deep import control_tasks
+
+    return control_tasks.gym_swing_up(0, horizon=3, n_episodes=1, episode_steps=4, excitation_steps=80,
+                                      validation_steps=20, excitation_restarts=20, plant=plant, return_learning=True,
+                                      identify_options=dict(_TINY, max_iter=3), verbose=0, **kw)
+
+
+def test_gym_swing_up_on_a_given_plant_returns_its_learning():
+    pytest.importorskip("gymnasium")
+    pytest.importorskip("pygame")
+    from sysid_deep.control_tasks import swing_up_controller
+    from sysid_deep.plants import GymPendulumPlant
+
+    plant = GymPendulumPlant(max_episode_steps=None)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        summary, res, target = _tiny_swing_up(plant)
+    # the target is the frame of the arm upright at rest; the plant given is left open
+    np.testing.assert_array_equal(target, plant.reset(options={"state": [0.0, 0.0]})[0])
+    assert res.data.lengths == (20, 20, 20, 20) and res.validation.lengths == (20,)
+    assert len(res.episodes) == 1 and res.episodes[0].data.N == 4
+    assert summary["frames_total"] == res.n_interaction == 80 + 20 + 4
+    # 4 steps from hanging at rest cannot bring the arm up: no ratio to the oracle's 0
+    assert summary["oracle_goal_fraction"] == 0.0 and np.isnan(summary["last_ratio"])
+    assert set(summary["fit_held_out"]) == {"joint", "n4sid", "naive"}
+    ctrl = swing_up_controller(res.model, res.data, target, horizon=3, R=0.5, disturbance_gain=0.25)
+    assert ctrl.horizon == 3 and ctrl.model is res.model and ctrl.disturbance_gain == 0.25
+    np.testing.assert_array_equal(np.ravel(ctrl.bounds_), [-2.0, 2.0])
+    np.testing.assert_array_equal(np.ravel(ctrl.R_), [0.5])
+    u = ctrl(plant.reset(options={"state": [np.pi, 0.0]})[0], {})
+    assert u.shape == (1,) and abs(u[0]) <= 2.0
+
+
+def test_gym_swing_up_counts_each_frame_once_after_ctrl_c(monkeypatch):
+    # Ctrl-C 2 steps into the first of two episodes: the 2 samples count once in frames_total
+    pytest.importorskip("gymnasium")
+    pytest.importorskip("pygame")
+    from sysid_deep import control_tasks
+    from sysid_deep.plants import GymPendulumPlant
+
+    monkeypatch.setattr(control_tasks, "swing_up_controller", lambda *a, **k: _StopsAt(2, "ctrl-c"))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        summary, res, _ = _tiny_swing_up(GymPendulumPlant(max_episode_steps=None), excitation="near-top")
+    assert res.interrupted and [e.data.N for e in res.episodes] == [2]
+    assert res.data.lengths == (20, 20, 20, 20) and summary["frames_total"] == 80 + 20 + 2
+
+
 def test_servo_learning_identifies_on_its_episodes_as_records_of_their_own(small_deep, bar_data, monkeypatch):
     """Each round's data is the MultiExperiment of the first record and every episode, built by hand."""
     import sysid_deep.api
