@@ -371,8 +371,8 @@ class LearningResult:
     ----------
     episodes : list of Episode
         Every round, in order.
-    model : DynamicModel
-        The last model identified.
+    model : DynamicModel or None
+        The last model identified (None when Ctrl-C came before the first).
     data : MultiExperiment
         The records ``model`` was identified on: the excitation's pieces and the
         episodes before the last one, each a record of its own (``data.n_samples``
