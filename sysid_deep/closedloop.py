@@ -25,22 +25,13 @@ import numpy as np
 from .checks import check_int
 from .data import IdData, MultiExperiment
 from .exceptions import DataError, warn_external
+from .registry import min_record_length
 
 __all__ = ["closed_loop", "learn_to_control", "LearningResult", "Episode", "random_excitation", "square_wave_excitation", "Replay", "concatenate"]
 
 
 def _check_steps(n_steps, name="n_steps"):
     return check_int(n_steps, name, 1)
-
-
-def _min_record_length(method, options):
-    """``(need, why)``: the fewest samples ``identify(method=method, **options)`` takes in a
-    record, and the settings that ask for them (the settings checked first)."""
-    from .registry import make_estimator
-
-    estimator = make_estimator(method, **options)
-    estimator._check_settings()
-    return estimator._min_record_length()
 
 
 def _check_plant(plant):
@@ -497,7 +488,7 @@ def learn_to_control(plant, make_controller, *, goal, n_episodes=5, episode_step
     chunk = excitation_steps if excitation_restarts is None else _check_steps(excitation_restarts,
                                                                               "excitation_restarts")
     # identify refuses a record shorter than this: check the pieces before any interaction
-    need, why = _min_record_length(method, options)
+    need, why = min_record_length(method, **options)
     if n_episodes > 1 and episode_steps < need:
         raise ValueError(f"episode_steps={episode_steps} is too short to train on: the model ({why}) needs "
                          f"records of at least {need} samples")

@@ -11,7 +11,7 @@ import warnings
 import numpy as np
 
 from .checks import check_bounds, check_choice, check_flag, check_int, check_positive, check_unit_interval
-from .closedloop import Replay, _min_record_length, closed_loop, learn_to_control, random_excitation, square_wave_excitation
+from .closedloop import Replay, closed_loop, learn_to_control, random_excitation, square_wave_excitation
 from .data import IdData, MultiExperiment
 from .exceptions import DataError, warn_external
 from .experiments import render_pendulum
@@ -19,6 +19,7 @@ from .machine import describe
 from .mpc import LQR, MPC, PixelModel, gym_pendulum_oracle, pendulum_oracle
 from .plants import GymPendulumPlant, PendulumPlant
 from .readout import wrap_angle
+from .registry import min_record_length
 
 __all__ = ["servo_data", "identify_servo_model", "servo_learning", "pendulum_servo", "torque_step_test", "torque_gain", "gym_swing_up",
            "swing_up_controller", "NearTopExcitation", "settling_steps", "SERVO_MODEL"]
@@ -233,7 +234,7 @@ def servo_learning(deep, train, *, rounds=2, pairs=10, horizon=15, n_steps=60, b
     lo, hi = _check_servo_learning(deep, train, rounds, pairs, horizon, n_steps, bounds, R, disturbance_gain,
                                    dither, targets, seed)
     options = {**SERVO_MODEL, **options}
-    need, why = _min_record_length("joint", options)
+    need, why = min_record_length("joint", **options)
     if n_steps < need:
         raise ValueError(f"n_steps={n_steps} is too short to train on: the model ({why}) needs records of at "
                          f"least {need} samples")

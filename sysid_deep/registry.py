@@ -12,7 +12,7 @@ import inspect
 import sys
 
 __all__ = ["METHODS", "DEEP_METHODS", "estimator_class", "accepts", "make_estimator", "class_key",
-           "class_from_key", "is_deep"]
+           "class_from_key", "is_deep", "min_record_length"]
 
 #: Method name -> ``"module:Class"`` of its estimator.
 METHODS = {
@@ -149,6 +149,39 @@ def make_estimator(method="joint", order=DEFAULT, *, _also=(), **options):
             + f"; valid options are: {', '.join(sorted(accepted)) or 'none'}"
         )
     return cls(**options)
+
+
+def min_record_length(method="joint", **options):
+    """The fewest samples a record of the training data may have for a method and settings.
+
+    What :func:`sysid_deep.identify` refuses a record for, known before any data:
+    a loop that records its own data (``learn_to_control``, ``servo_learning``)
+    checks its record lengths with it up front.
+
+    Parameters
+    ----------
+    method : str, default "joint"
+        A key of :data:`METHODS`.
+    **options
+        Settings of the estimator (``order``, ``loss_horizon``, ...), as
+        :func:`sysid_deep.identify` takes them.
+
+    Returns
+    -------
+    need : int
+        A record of fewer samples is refused (``order + loss_horizon + 1`` for the
+        deep models; 2 for the others, whose own limits depend on the data).
+    why : str
+        The settings that ask for it, for messages (``"order=2 and loss_horizon=4"``).
+
+    Raises
+    ------
+    TypeError, ValueError
+        As :func:`make_estimator`, or a setting out of range.
+    """
+    estimator = make_estimator(method, **options)
+    estimator._check_settings()
+    return estimator._min_record_length()
 
 
 def class_key(model):

@@ -795,6 +795,23 @@ def test_learning_loop_keeps_a_short_episode_out_of_the_training_data(bar_plant,
     assert res.n_interaction == 60 + 30 + 3 + 3
 
 
+def test_min_record_length_is_what_identify_refuses(bar_data):
+    from sysid_deep.registry import min_record_length
+
+    opts = dict(order=3, loss_horizon=5, pca_components=4, hidden=(4, 3), max_iter=2, verbose=0)
+    need, why = min_record_length("joint", **opts)
+    assert (need, why) == (3 + 5 + 1, "order=3 and loss_horizon=5")
+    rec = bar_data[0]
+    with pytest.raises(sd.DataError, match=r"data\[1\] has N=8 samples, too short for order=3 and loss_horizon=5"):
+        sd.identify(sd.merge(rec[:40], rec[40:48]), **opts)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        sd.identify(sd.merge(rec[:40], rec[40:49]), **opts)  # need samples are enough
+    assert min_record_length("naive")[0] == 2
+    with pytest.raises(TypeError, match="unknown option"):
+        min_record_length("joint", loss_horizn=3)
+
+
 @pytest.mark.parametrize("kwargs, match", [
     ({"excitation_steps": 205, "excitation_restarts": 100},
      r"excitation_restarts=100 cuts excitation_steps=205 into pieces the last of which has 5 samples; the model "
