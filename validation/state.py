@@ -103,6 +103,9 @@ VARIANTS = {
                            "refine_decoder": True},
     "isomap_linear_wide_refine": {"pretraining": "isomap", "narx_linear": True, "hidden": (100, 25, 8),
                                   "pca_components": 100, "refine_decoder": True},
+    # the recipe with the reproduction's tile restarts (4, chosen on the validation record)
+    "isomap_linear_wide_refine_restarts4": {"pretraining": "isomap", "narx_linear": True, "hidden": (100, 25, 8),
+                                            "pca_components": 100, "refine_decoder": True, "n_restarts": 4},
     "isomap_linear_wide200_refine": {"pretraining": "isomap", "narx_linear": True, "hidden": (200, 25, 8),
                                      "pca_components": 200, "refine_decoder": True},
     # session 6: capacity, horizon and restarts on top of it ("lbl": linear + bilinear, linear-first)
