@@ -25,7 +25,7 @@ import numpy as np
 from .checks import check_int
 from .data import IdData, MultiExperiment
 from .exceptions import DataError, warn_external
-from .registry import min_record_length
+from .registry import make_estimator, min_record_length
 
 __all__ = ["closed_loop", "learn_to_control", "LearningResult", "Episode", "random_excitation", "square_wave_excitation", "Replay", "concatenate"]
 
@@ -400,6 +400,17 @@ class LearningResult:
         return f"LearningResult({len(self.episodes)} episodes, {self.data.n_samples} frames)"
 
 
+_HORIZONS = range(1, 9)  # the FIT_p that learn_to_control scores on the validation record
+
+
+def training_interrupted(model):
+    """Whether Ctrl-C stopped the training of a fitted model (``optimizers.minimize``
+    catches it and returns the parameters so far): True if any kept training stage
+    says ``interrupted``; False for models trained without an optimizer."""
+    results = getattr(model, "stage_results_", None) or [getattr(model, "training_result_", None)]
+    return any(getattr(r, "interrupted", False) for r in results)
+
+
 def learn_to_control(plant, make_controller, *, goal, n_episodes=5, episode_steps=200, excitation_steps=400,
                      validation_steps=200, reset_options=None, method="joint", identify_options=None,
                      excitation_hold=1, excitation_restarts=None, excitation=None, excitation_reset=None, seed=0,
@@ -458,8 +469,11 @@ def learn_to_control(plant, make_controller, *, goal, n_episodes=5, episode_step
     LearningResult
         Ctrl-C (during an episode or an identification) stops the loop and returns
         what was learnt so far, with every episode recorded (``interrupted=True``).
-        An episode that stopped early and is shorter than the model needs is kept
-        in its :class:`Episode` but not added to the training data (with a warning).
+        Ctrl-C during the excitation returns ``model=None``, no episode, and the
+        records so far as ``data`` and ``validation`` (None when there are none).
+        An episode or excitation piece that stopped early and is shorter than the
+        model needs is kept out of the training data (with a warning); an episode
+        stays in its :class:`Episode`.
 
     Raises
     ------
@@ -469,7 +483,11 @@ def learn_to_control(plant, make_controller, *, goal, n_episodes=5, episode_step
     ValueError
         ``excitation_steps``, ``validation_steps``, ``excitation_restarts`` or
         ``episode_steps`` (with ``n_episodes > 1``) leaves a record shorter than the
-        model needs (the message names the setting).
+        model needs (the message names the setting); a validation piece must also
+        be long enough to score the 8-step predictions (``order + 8`` samples).
+    DataError
+        Every piece of the excitation or validation record stopped early (a
+        non-finite frame) shorter than the model needs.
 
     Warns
     -----
@@ -492,16 +510,21 @@ def learn_to_control(plant, make_controller, *, goal, n_episodes=5, episode_step
     if n_episodes > 1 and episode_steps < need:
         raise ValueError(f"episode_steps={episode_steps} is too short to train on: the model ({why}) needs "
                          f"records of at least {need} samples")
+    # compare scores horizons 1..8 on each validation piece: from t = first_defined(8) on
+    need_valid = max(need, int(getattr(make_estimator(method, **options), "order", 1)) + _HORIZONS[-1])
+    why_valid = f"{why}, and {need_valid} to score {_HORIZONS[-1]}-step predictions"
+    pieces = {"excitation_steps": (need, why), "validation_steps": (need_valid, why_valid)}
     for n, name in ((excitation_steps, "excitation_steps"), (validation_steps, "validation_steps")):
         shortest = min(n, chunk) if n % chunk == 0 else n % chunk
-        if shortest < need:
-            if excitation_restarts is None or n < need:
-                raise ValueError(f"{name}={n} is too short: the model ({why}) needs records of at least "
-                                 f"{need} samples")
+        least, because = pieces[name]
+        if shortest < least:
+            if excitation_restarts is None or n < least:
+                raise ValueError(f"{name}={n} is too short: the model ({because}) needs records of at least "
+                                 f"{least} samples")
             raise ValueError(f"excitation_restarts={excitation_restarts} cuts {name}={n} into pieces the last "
-                             f"of which has {shortest} samples; the model ({why}) needs records of at least "
-                             f"{need}: choose excitation_restarts >= {need} with {name} % excitation_restarts "
-                             f"0 or >= {need}")
+                             f"of which has {shortest} samples; the model ({because}) needs records of at least "
+                             f"{least}: choose excitation_restarts >= {least} with {name} % excitation_restarts "
+                             f"0 or >= {least}")
 
     if excitation is None:
         def excite_inputs(plant, n, s):
@@ -515,16 +538,46 @@ def learn_to_control(plant, make_controller, *, goal, n_episodes=5, episode_step
         raise TypeError(f"excitation_reset must be None or a callable seed -> reset options, got "
                         f"{type(excitation_reset).__name__}")
 
-    def excite(n, s):
+    def excite(n, s, name):
+        need_piece = pieces[name][0]
         # pieces of `chunk` samples, each from the plant's own random start: a plant that
-        # settles (a hanging pendulum) is seen away from its rest too
-        recs = [closed_loop(plant, Replay(excite_inputs(plant, min(chunk, n - k), s + k)), min(chunk, n - k),
-                            seed=s + k, options=excitation_reset(s + k) if excitation_reset else None,
-                            name="interaction") for k in range(0, n, chunk)]
-        return MultiExperiment(recs, "records")
+        # settles (a hanging pendulum) is seen away from its rest too. Returns the records
+        # kept, the samples recorded and whether Ctrl-C stopped the excitation.
+        recs, recorded = [], 0
+        for k in range(0, n, chunk):
+            steps = min(chunk, n - k)
+            try:
+                rec, info = closed_loop(plant, Replay(excite_inputs(plant, steps, s + k)), steps, seed=s + k,
+                                        options=excitation_reset(s + k) if excitation_reset else None,
+                                        name="interaction", return_info=True)
+            except KeyboardInterrupt:  # on the piece's first step: nothing of it recorded
+                return recs, recorded, True
+            recorded += rec.N
+            if rec.N < need_piece:
+                warn_external(f"a piece of {name} stopped after {rec.N} samples ({info['stopped']}), fewer than "
+                              f"the {need_piece} the model needs: left out", RuntimeWarning)
+            else:
+                recs.append(rec)
+            if info["interrupted"]:
+                return recs, recorded, True
+        if not recs:
+            raise DataError(f"every piece of {name} stopped early: no record of at least {need_piece} samples")
+        return recs, recorded, False
 
-    data, valid = excite(excitation_steps, seed), excite(validation_steps, seed + 10_000)
-    n_interaction = data.n_samples + valid.n_samples
+    def stopped_in_excitation(recs, valid_recs, recorded):
+        warn_external("learning interrupted (Ctrl-C) during the excitation; returning the records so far, no "
+                      "model", RuntimeWarning)
+        as_data = (lambda r: MultiExperiment(r, "records") if r else None)
+        return LearningResult([], None, as_data(recs), as_data(valid_recs), True, recorded)
+
+    recs, n_interaction, stop = excite(excitation_steps, seed, "excitation_steps")
+    if stop:
+        return stopped_in_excitation(recs, [], n_interaction)
+    valid_recs, n_valid, stop = excite(validation_steps, seed + 10_000, "validation_steps")
+    n_interaction += n_valid
+    if stop:
+        return stopped_in_excitation(recs, valid_recs, n_interaction)
+    data, valid = MultiExperiment(recs, "records"), MultiExperiment(valid_recs, "records")
     # `data` stays the records of the last model; `train` gains the episodes as they come
     train, episodes, model, interrupted = data, [], None, False
     try:
@@ -534,8 +587,11 @@ def learn_to_control(plant, make_controller, *, goal, n_episodes=5, episode_step
                 warnings.simplefilter("ignore")
                 model = identify(train, method=method, validation_data=valid, **options)
             data = train
+            if training_interrupted(model):
+                # optimizers.minimize caught the Ctrl-C: keep the half-trained model, stop the loop
+                raise KeyboardInterrupt
             t_id = time.perf_counter() - t0
-            fit = compare(valid, model, horizons=range(1, 9)).fit[getattr(model, "method_name", method)]
+            fit = compare(valid, model, horizons=_HORIZONS).fit[getattr(model, "method_name", method)]
             ctrl = make_controller(model, data)
             with warnings.catch_warnings(record=True):
                 warnings.simplefilter("always")

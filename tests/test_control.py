@@ -821,7 +821,12 @@ def test_min_record_length_is_what_identify_refuses(bar_data):
     ({"excitation_steps": 6}, r"excitation_steps=6 is too short: the model \(order=2 and loss_horizon=4\) needs "
                               r"records of at least 7 samples"),
     ({"validation_steps": 3, "identify_options": {**_TINY, "order": 1, "loss_horizon": 2}},
-     r"validation_steps=3 is too short: the model \(order=1 and loss_horizon=2\) needs records of at least 4"),
+     r"validation_steps=3 is too short: the model \(order=1 and loss_horizon=2, and 9 to score 8-step "
+     r"predictions\) needs records of at least 9"),
+    # long enough to train on (7) but not for compare's horizons 1..8 (order 2 + 8)
+    ({"validation_steps": 28, "excitation_restarts": 20},
+     r"excitation_restarts=20 cuts validation_steps=28 into pieces the last of which has 8 samples; the model "
+     r"\(order=2 and loss_horizon=4, and 10 to score 8-step predictions\) needs records of at least 10"),
     ({"episode_steps": 6}, r"episode_steps=6 is too short to train on"),
     ({"identify_options": {"loss_horizon": 0}}, r"loss_horizon"),
 ])
@@ -1422,3 +1427,93 @@ def test_servo_learning_error_targets_are_the_frames_the_model_predicts_wrong():
     picked = [int(np.flatnonzero([np.array_equal(im, f) for f in train.frames])[0]) for im in images]
     assert sorted(picked) == wrong
     np.testing.assert_allclose(wrap_angle(angles - info["state"][picked, 0]), 0, atol=np.deg2rad(0.25))
+
+
+class _CtrlCAtStep(PendulumPlant):
+    """The bar plant whose ``at``-th step of all (counted across resets) raises ``KeyboardInterrupt``."""
+
+    def __init__(self, at):
+        super().__init__(size=15, length=6.0, width=1.4, max_torque=2.0)
+        self.at, self.n = at, 0
+
+    def step(self, action):
+        self.n += 1
+        if self.n == self.at:
+            raise KeyboardInterrupt
+        return super().step(action)
+
+
+@pytest.mark.parametrize("at, kept, valid_kept, n_interaction", [
+    (3, (), None, 2),              # a piece stopped 2 samples in: too short, left out
+    (41, (20, 20), None, 40),      # Ctrl-C on the third piece's first step: it raises in closed_loop
+    (85, (20, 20, 20), (20,), 84),  # in the validation record's second piece: 4 samples, left out
+])
+def test_learning_loop_ctrl_c_during_the_excitation_returns_every_record(at, kept, valid_kept, n_interaction):
+    # the old loop ran on after closed_loop swallowed the Ctrl-C (a DataError for the 2-sample
+    # piece after all the interaction) or lost every record to a bare KeyboardInterrupt
+    with pytest.warns(RuntimeWarning, match=r"interrupted \(Ctrl-C\) during the excitation"):
+        res = learn_to_control(_CtrlCAtStep(at), lambda m, d: _StopsAt(20, "nan"), goal=lambda s: True,
+                               n_episodes=2, episode_steps=20, excitation_steps=60, validation_steps=30,
+                               excitation_restarts=20, verbose=0, identify_options=_TINY)
+    assert res.interrupted and res.model is None and res.episodes == []
+    assert (res.data.lengths if res.data is not None else ()) == kept
+    assert (res.validation.lengths if res.validation is not None else None) == (valid_kept or None)
+    assert res.n_interaction == n_interaction
+
+
+class _NaNAtStep(_CtrlCAtStep):
+    """The bar plant whose frame after its ``at``-th step of all is NaN."""
+
+    def step(self, action):
+        self.n += 1
+        obs, *rest = PendulumPlant.step(self, action)
+        return (obs * np.nan if self.n == self.at else obs), *rest
+
+
+def test_learning_loop_leaves_a_nan_shortened_excitation_piece_out(monkeypatch):
+    import sysid_deep.api
+
+    seen, real = [], sysid_deep.api.identify
+
+    def spy(data, **kw):
+        seen.append(data.lengths)
+        return real(data, **kw)
+
+    monkeypatch.setattr(sysid_deep.api, "identify", spy)
+    # the second piece's frame after its 3rd step is NaN: 3 samples, fewer than the 7 needed
+    with pytest.warns(RuntimeWarning, match=r"a piece of excitation_steps stopped after 3 samples .*: left out"):
+        res = learn_to_control(_NaNAtStep(23), lambda m, d: None, goal=lambda s: True, n_episodes=1,
+                               episode_steps=5, excitation_steps=60, validation_steps=20, excitation_restarts=20,
+                               verbose=0, identify_options=_TINY)
+    assert not res.interrupted and seen == [(20, 20)] and res.data.lengths == (20, 20)
+    assert res.n_interaction == 20 + 3 + 20 + 20 + 5
+
+
+def _interrupt_the_third_training_run(monkeypatch):
+    """Ctrl-C on the third optimizer run: ``minimize`` catches it and returns the model so far."""
+    import sysid_deep.optimizers as opt
+
+    calls = []
+    for name in ("_run_bfgs", "_run_ipopt"):
+        real = getattr(opt, name)
+
+        def run(*a, _real=real, **kw):
+            calls.append(1)
+            if len(calls) == 3:
+                raise KeyboardInterrupt
+            return _real(*a, **kw)
+
+        monkeypatch.setattr(opt, name, run)
+    return calls
+
+
+def test_learning_loop_stops_on_ctrl_c_in_an_identification(bar_plant, monkeypatch):
+    from sysid_deep.closedloop import training_interrupted
+
+    _interrupt_the_third_training_run(monkeypatch)
+    with pytest.warns(RuntimeWarning, match=r"learning interrupted \(Ctrl-C\)"):
+        res = learn_to_control(bar_plant, lambda m, d: None, goal=lambda s: True, n_episodes=4, episode_steps=10,
+                               excitation_steps=60, validation_steps=30, verbose=0, identify_options=_TINY)
+    assert res.interrupted and len(res.episodes) < 4 and res.model is not None
+    assert training_interrupted(res.model)
+    assert res.n_interaction == 60 + 30 + sum(e.data.N for e in res.episodes)
