@@ -403,7 +403,7 @@ class LearningResult:
 _HORIZONS = range(1, 9)  # the FIT_p that learn_to_control scores on the validation record
 
 
-def training_interrupted(model):
+def _training_interrupted(model):
     """Whether Ctrl-C stopped the training of a fitted model (``optimizers.minimize``
     catches it and returns the parameters so far): True if any kept training stage
     says ``interrupted``; False for models trained without an optimizer."""
@@ -587,7 +587,7 @@ def learn_to_control(plant, make_controller, *, goal, n_episodes=5, episode_step
                 warnings.simplefilter("ignore")
                 model = identify(train, method=method, validation_data=valid, **options)
             data = train
-            if training_interrupted(model):
+            if _training_interrupted(model):
                 # optimizers.minimize caught the Ctrl-C: keep the half-trained model, stop the loop
                 raise KeyboardInterrupt
             t_id = time.perf_counter() - t0

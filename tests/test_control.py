@@ -1014,7 +1014,7 @@ def test_servo_learning_identifies_on_its_episodes_as_records_of_their_own(small
         k = len(episodes)
         rec = train[k:k + n]  # a different stretch for every episode
         episodes.append(rec)
-        return rec, {"state": np.zeros((n, 2))}
+        return rec, {"state": np.zeros((n, 2)), "interrupted": False}
 
     def fake_identify(data, **kw):
         seen.append(data)
@@ -1278,7 +1278,7 @@ def test_servo_learning_dither_has_its_own_random_stream(small_deep, bar_data, m
     def fake_loop(plant, ctrl, n, options, return_info):
         levels = getattr(ctrl, "levels", None)
         seen[-1].append((options["state"][0], None if levels is None else levels[:, 0].copy()))
-        return train[:n], {"state": np.zeros((n, 2))}
+        return train[:n], {"state": np.zeros((n, 2)), "interrupted": False}
 
     monkeypatch.setattr(control_tasks, "servo_data", lambda n, seed: train)
     monkeypatch.setattr(control_tasks, "MPC", lambda *a, **k: Stub())
@@ -1508,12 +1508,59 @@ def _interrupt_the_third_training_run(monkeypatch):
 
 
 def test_learning_loop_stops_on_ctrl_c_in_an_identification(bar_plant, monkeypatch):
-    from sysid_deep.closedloop import training_interrupted
+    from sysid_deep.closedloop import _training_interrupted
 
     _interrupt_the_third_training_run(monkeypatch)
     with pytest.warns(RuntimeWarning, match=r"learning interrupted \(Ctrl-C\)"):
         res = learn_to_control(bar_plant, lambda m, d: None, goal=lambda s: True, n_episodes=4, episode_steps=10,
                                excitation_steps=60, validation_steps=30, verbose=0, identify_options=_TINY)
     assert res.interrupted and len(res.episodes) < 4 and res.model is not None
-    assert training_interrupted(res.model)
+    assert _training_interrupted(res.model)
     assert res.n_interaction == 60 + 30 + sum(e.data.N for e in res.episodes)
+
+
+@pytest.mark.parametrize("where", ["episode", "first step", "identify"])
+def test_servo_learning_stops_on_ctrl_c_with_every_record(where, small_deep, bar_data, monkeypatch):
+    """Ctrl-C in an episode (closed_loop returns the samples so far, or raises on the first
+    step) or in an identification (minimize returns the model so far) ends the rounds."""
+    import types
+
+    import sysid_deep.api
+    from sysid_deep import control_tasks
+
+    train = bar_data[0]
+    episodes, seen = [], []
+    half_trained = types.SimpleNamespace(stage_results_=[types.SimpleNamespace(interrupted=True)])
+
+    class Stub:
+        def reset(self):
+            pass
+
+    def fake_loop(plant, ctrl, n, options, return_info):
+        k = len(episodes)
+        if where == "first step" and k == 1:
+            raise KeyboardInterrupt
+        rec = train[k:k + n]
+        episodes.append(rec)
+        return rec, {"state": np.zeros((n, 2)), "interrupted": where == "episode" and k == 1}
+
+    def fake_identify(data, **kw):
+        seen.append(data)
+        return half_trained if where == "identify" else small_deep
+
+    monkeypatch.setattr(control_tasks, "servo_data", lambda n, seed: train)
+    monkeypatch.setattr(control_tasks, "MPC", lambda *a, **k: Stub())
+    monkeypatch.setattr(control_tasks, "closed_loop", fake_loop)
+    monkeypatch.setattr(control_tasks, "torque_step_test", lambda deep: {"median_abs_error_deg": 0.0})
+    monkeypatch.setattr(sysid_deep.api, "identify", fake_identify)
+    with pytest.warns(RuntimeWarning, match=r"servo learning interrupted \(Ctrl-C\)"):
+        deep, out, history = control_tasks.servo_learning(small_deep, train, rounds=3, pairs=3, n_steps=12,
+                                                          verbose=0)
+    assert len(history) == 1 and history[0]["interrupted"]
+    assert out.lengths == (120,) + tuple(e.N for e in episodes)
+    if where == "identify":
+        assert deep is half_trained and len(seen) == 1 and len(episodes) == 3
+        assert history[0]["torque_step_err_deg"] == 0.0
+    else:  # never trained on the round cut short: the first model stays
+        assert deep is small_deep and seen == [] and history[0]["torque_step_err_deg"] is None
+        assert len(episodes) == (2 if where == "episode" else 1)
