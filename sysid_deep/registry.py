@@ -170,7 +170,9 @@ def min_record_length(method="joint", **options):
     -------
     need : int
         A record of fewer samples is refused (``order + loss_horizon + 1`` for the
-        deep models; 2 for the others, whose own limits depend on the data).
+        deep models; ``2 * block_rows`` for N4SID, with ``block_rows=None`` the
+        smallest its automatic choice can be; 2 for the naive predictor). Data may
+        ask for more where the limit depends on them (N4SID's Hankel columns).
     why : str
         The settings that ask for it, for messages (``"order=2 and loss_horizon=4"``).
 

@@ -795,19 +795,37 @@ def test_learning_loop_keeps_a_short_episode_out_of_the_training_data(bar_plant,
     assert res.n_interaction == 60 + 30 + 3 + 3
 
 
-def test_min_record_length_is_what_identify_refuses(bar_data):
+@pytest.mark.parametrize("method, opts, want", [
+    ("joint", dict(order=3, loss_horizon=5, pca_components=4, hidden=(4, 3), max_iter=2), (9, "order=3 and loss_horizon=5")),
+    ("naive", {}, (2, "one step of dynamics")),
+    ("n4sid", {}, (4, "the automatic block_rows >= 2")),
+    ("n4sid", dict(block_rows=10, pca_components=2), (20, "block_rows=10")),
+    ("n4sid", dict(order=6, pca_components=3),
+     (6, "the automatic block_rows >= 3 for order=6 with pca_components=3")),
+    ("n4sid", dict(order=4, pca_components=None), (4, "the automatic block_rows >= 2")),
+])
+def test_min_record_length_is_what_identify_refuses(method, opts, want, bar_data):
+    """A record of ``need - 1`` samples beside long ones is refused by identify, one of ``need`` is not."""
     from sysid_deep.registry import min_record_length
 
-    opts = dict(order=3, loss_horizon=5, pca_components=4, hidden=(4, 3), max_iter=2, verbose=0)
-    need, why = min_record_length("joint", **opts)
-    assert (need, why) == (3 + 5 + 1, "order=3 and loss_horizon=5")
-    rec = bar_data[0]
-    with pytest.raises(sd.DataError, match=r"data\[1\] has N=8 samples, too short for order=3 and loss_horizon=5"):
-        sd.identify(sd.merge(rec[:40], rec[40:48]), **opts)
+    need, why = min_record_length(method, **opts)
+    assert (need, why) == want
+    from conftest import rotating_bar
+
+    long, short = bar_data
+    if opts.get("pca_components", 10) is None:  # 16 outputs, none reduced
+        long, short = rotating_bar(200, size=4, seed=0), rotating_bar(20, size=4, seed=1)
+    opts = {**opts, "verbose": 0} if method == "joint" else opts
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        sd.identify(sd.merge(rec[:40], rec[40:49]), **opts)  # need samples are enough
-    assert min_record_length("naive")[0] == 2
+        with pytest.raises(sd.DataError, match=rf"data\[1\] has N={need - 1} samples?"):
+            sd.identify(sd.merge(long, short[:need - 1]), method=method, **opts)
+        sd.identify(sd.merge(long, short[:need]), method=method, **opts)  # need samples are enough
+
+
+def test_min_record_length_refuses_unknown_options():
+    from sysid_deep.registry import min_record_length
+
     with pytest.raises(TypeError, match="unknown option"):
         min_record_length("joint", loss_horizn=3)
 

@@ -236,6 +236,32 @@ class N4SID(DynamicModel):
         check_flags(self, "stable", "feedthrough")
         self._check_output_disturbance()
 
+    def _min_record_length(self):
+        """The fewest samples a record may have: ``2 * block_rows``, one Hankel column.
+
+        With ``block_rows=None`` the automatic choice depends on the data; the
+        smallest it can be is ``s_min = max(2, ceil(order / ny) + 1)`` (2 without
+        an ``order``) with ``ny`` at most ``pca_components`` (unbounded when None),
+        so ``2 * s_min`` is the shortest record any data could pass. Data may ask
+        for more (the Hankel columns of all records together must outnumber the
+        regressors twice over: one record alone needs far more than this).
+
+        Returns
+        -------
+        need : int
+            A record of fewer samples is refused by :meth:`fit`.
+        why : str
+            The settings that ask for it, for messages.
+        """
+        if self.block_rows is not None:
+            return 2 * int(self.block_rows), f"block_rows={self.block_rows}"
+        if self.order is None or self.pca_components is None:
+            s_min = 2
+        else:
+            s_min = max(2, math.ceil(int(self.order) / int(self.pca_components)) + 1)
+        setting = "" if s_min == 2 else f" for order={self.order} with pca_components={self.pca_components}"
+        return 2 * s_min, f"the automatic block_rows >= {s_min}{setting}"
+
     def fit(self, data, validation_data=None):
         """Identify the model from training data.
 
