@@ -203,8 +203,9 @@ class DeepDynamicalModel(DynamicModel):
         Train on random subsequences of the training record instead of the whole of it
         (truncated rollouts, as SUBNET's encoder method trains; for long records, where
         an iteration on the full batch costs too much time or memory). Each round draws
-        ``n_subsequences`` windows of this many samples, uniformly from the record,
-        and runs ``resample_every`` solver iterations on them (L-BFGS needs one fixed
+        ``n_subsequences`` windows of this many samples (at least ``order`` plus the
+        longest loss horizon plus 1, else a ValueError before any data), uniformly
+        from the record, and runs ``resample_every`` solver iterations on them (L-BFGS needs one fixed
         objective for its line search and memory; each round starts a fresh memory from
         the previous round's parameters). The plateau rule and ``max_iter`` count the
         iterations of all rounds; the rule is checked at the end of each round, on the
@@ -332,6 +333,11 @@ class DeepDynamicalModel(DynamicModel):
         check_int(self.subsequence_length, "subsequence_length", 1, allow_none=True)
         self._check_pca_components()
         check_choice(self.training, "training", TRAININGS)
+        need, why = self._min_record_length()
+        if self.subsequence_length is not None and self.subsequence_length < need:
+            # a setting: refused before any data (a learning loop checks it before its excitation)
+            raise ValueError(f"subsequence_length={self.subsequence_length} is too short for {why}: "
+                             f"need at least {need}")
         check_choice(self.solver, "solver", SOLVERS)
         check_choice(self.pretraining, "pretraining", PRETRAININGS)
         check_choice(self.hessian, "hessian", HESSIANS)
@@ -390,9 +396,6 @@ class DeepDynamicalModel(DynamicModel):
             if T < need:
                 where = "data" if lengths is None else f"data[{k}]"
                 raise DataError(f"{where} has N={T} samples, too short for {why}: need at least {need}")
-        if self.subsequence_length is not None and self.subsequence_length < need:
-            raise DataError(f"subsequence_length={self.subsequence_length} is too short for {why}: "
-                            f"need at least {need}")
         if X_val is not None:
             for k, T in enumerate(lengths_val or (X_val.shape[0],)):
                 if T < need:

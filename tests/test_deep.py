@@ -627,8 +627,15 @@ def test_subsequence_settings_are_checked(bar_data, name, bad, exc):
 
 
 def test_subsequence_shorter_than_the_loss_is_refused(bar_data):
-    with pytest.raises(sd.DataError, match="subsequence_length=4 is too short"):
+    from sysid_deep.registry import min_record_length
+
+    msg = r"subsequence_length=4 is too short for order=2 and loss_horizon=4: need at least 7"
+    with pytest.raises(ValueError, match=msg):
         sd.DeepDynamicalModel(pca_components=6, hidden=(4,), verbose=0, subsequence_length=4).fit(bar_data[0])
+    # a setting, refused before any data (a learning loop asks before its excitation)
+    with pytest.raises(ValueError, match=msg):
+        min_record_length("joint", subsequence_length=4)
+    assert min_record_length("joint", subsequence_length=7)[0] == 7
 
 
 def test_cost_graph_feeds_its_own_copy_of_the_record(tiny):
@@ -656,7 +663,7 @@ def test_cost_graph_feeds_its_own_copy_of_the_record(tiny):
 def test_a_record_too_short_for_refine_narx_names_it(bar_data, kw, match):
     # the longest horizon of the stages sets the length needed: the error names that setting
     train = bar_data[0][:10] if not kw else bar_data[0]
-    with pytest.raises(sd.DataError, match=match):
+    with pytest.raises(ValueError if kw else sd.DataError, match=match):
         sd.DeepDynamicalModel(pca_components=6, hidden=(4,), verbose=0, refine_narx=8, **kw).fit(train)
 
 
