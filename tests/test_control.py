@@ -846,6 +846,8 @@ def test_min_record_length_refuses_unknown_options():
      r"excitation_restarts=20 cuts validation_steps=28 into pieces the last of which has 8 samples; the model "
      r"\(order=2 and loss_horizon=4, and 10 to score 8-step predictions\) needs records of at least 10"),
     ({"episode_steps": 6}, r"episode_steps=6 is too short to train on"),
+    ({"identify_options": {**_TINY, "subsequence_length": 5}},
+     r"subsequence_length=5 is too short for order=2 and loss_horizon=4: need at least 7"),
     ({"identify_options": {"loss_horizon": 0}}, r"loss_horizon"),
 ])
 def test_learning_loop_checks_the_record_lengths_before_any_interaction(kwargs, match, bar_plant, monkeypatch):
