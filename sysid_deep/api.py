@@ -271,18 +271,21 @@ class CompareResult:
         Returns
         -------
         dict
-            ``horizons``, ``fit_percent``, ``nrmse_fit`` (None for frames), ``t0`` and
-            ``n_scored``, as lists, floats and ints that ``json.dump`` writes.
+            ``horizons``, ``fit_percent``, ``nrmse_fit`` (None for frames), ``t0``,
+            ``n_scored``, ``state_error``, ``peak_ratio``, ``state_unit`` and
+            ``lengths`` (None for one record), as lists, floats and ints that
+            ``json.dump`` writes as valid JSON: a NaN (the ``nrmse_fit`` row of a
+            record too short to score) becomes None (``null``).
         """
         return {
             "horizons": self.horizons.tolist(),
-            "fit_percent": {k: np.asarray(v).tolist() for k, v in self.fit.items()},
-            "nrmse_fit": None if self.nrmse is None else {k: np.asarray(v).tolist() for k, v in self.nrmse.items()},
+            "fit_percent": {k: _plain(v) for k, v in self.fit.items()},
+            "nrmse_fit": None if self.nrmse is None else {k: _plain(v) for k, v in self.nrmse.items()},
             "t0": self.t0,
             "n_scored": self.n_scored,
             "state_error": None if self.state_error is None else {
-                k: {s: np.asarray(a).tolist() for s, a in v.items()} for k, v in self.state_error.items()},
-            "peak_ratio": None if self.peak_ratio is None else {k: np.asarray(v).tolist() for k, v in self.peak_ratio.items()},
+                k: {s: _plain(a) for s, a in v.items()} for k, v in self.state_error.items()},
+            "peak_ratio": None if self.peak_ratio is None else {k: _plain(v) for k, v in self.peak_ratio.items()},
             "state_unit": self.state_unit,
             "lengths": None if self.lengths is None else list(self.lengths),
         }
@@ -304,6 +307,12 @@ class CompareResult:
 
     def __repr__(self):
         return f"CompareResult(models={self.names}, horizons={self.horizons.tolist()})"
+
+
+def _plain(values):
+    """An array as nested lists of floats, NaN as None (JSON has no NaN)."""
+    a = np.asarray(values, dtype=float)
+    return np.where(np.isnan(a), None, a.astype(object)).tolist()
 
 
 def compare(data, *models, horizons=range(9), names=None, state=None, readout=None):

@@ -48,6 +48,12 @@ def test_compare_skips_a_record_too_short_and_refuses_when_all_are():
     assert res.fit["naive"][0] == pytest.approx(fit_percent(a.Y[3:], a.Y[:-3]), abs=1e-12)
     with pytest.raises(sd.DataError, match=r"every record of data \(N=\[3, 3\]\) is too short to score horizons up to 3"):
         sd.compare(sd.merge(short, short), naive, horizons=[3])
+    # the NaN row is null in JSON (json.dump would write NaN, which is not JSON)
+    import json
+
+    out = json.loads(json.dumps(res.to_dict(), allow_nan=False))
+    assert out["nrmse_fit"]["naive"][1] == [[None, None]] and out["lengths"] == [25, 3]
+    assert out["nrmse_fit"]["naive"][0] == res.nrmse["naive"][0].tolist()
 
 
 def test_compare_gives_one_nrmse_per_record_each_normalised_by_its_own_spread():
