@@ -274,18 +274,19 @@ class CompareResult:
             ``horizons``, ``fit_percent``, ``nrmse_fit`` (None for frames), ``t0``,
             ``n_scored``, ``state_error``, ``peak_ratio``, ``state_unit`` and
             ``lengths`` (None for one record), as lists, floats and ints that
-            ``json.dump`` writes as valid JSON: a NaN (the ``nrmse_fit`` row of a
-            record too short to score) becomes None (``null``).
+            ``json.dump`` writes. The ``nrmse_fit`` row of a record too short to
+            score is None (``null``), not NaN, which is not JSON; the other numbers
+            stay floats (NaN only where a model predicted NaN).
         """
         return {
             "horizons": self.horizons.tolist(),
-            "fit_percent": {k: _plain(v) for k, v in self.fit.items()},
+            "fit_percent": {k: np.asarray(v).tolist() for k, v in self.fit.items()},
             "nrmse_fit": None if self.nrmse is None else {k: _plain(v) for k, v in self.nrmse.items()},
             "t0": self.t0,
             "n_scored": self.n_scored,
             "state_error": None if self.state_error is None else {
-                k: {s: _plain(a) for s, a in v.items()} for k, v in self.state_error.items()},
-            "peak_ratio": None if self.peak_ratio is None else {k: _plain(v) for k, v in self.peak_ratio.items()},
+                k: {s: np.asarray(a).tolist() for s, a in v.items()} for k, v in self.state_error.items()},
+            "peak_ratio": None if self.peak_ratio is None else {k: np.asarray(v).tolist() for k, v in self.peak_ratio.items()},
             "state_unit": self.state_unit,
             "lengths": None if self.lengths is None else list(self.lengths),
         }
