@@ -27,7 +27,7 @@ from .data import IdData, MultiExperiment
 from .exceptions import DataError, warn_external
 from .registry import DEEP_METHODS, make_estimator, min_record_length
 
-__all__ = ["closed_loop", "learn_to_control", "LearningResult", "Episode", "random_excitation", "square_wave_excitation", "Replay", "concatenate"]
+__all__ = ["closed_loop", "learn_to_control", "LearningResult", "Episode", "random_excitation", "square_wave_excitation", "Replay", "concatenate", "training_interrupted"]
 
 
 def _check_steps(n_steps, name="n_steps"):
@@ -403,10 +403,25 @@ class LearningResult:
 _HORIZONS = range(1, 9)  # the FIT_p that learn_to_control scores on the validation record
 
 
-def _training_interrupted(model):
-    """Whether Ctrl-C stopped the training of a fitted model (``optimizers.minimize``
-    catches it and returns the parameters so far): True if any kept training stage
-    says ``interrupted``; False for models trained without an optimizer."""
+def training_interrupted(model):
+    """Whether Ctrl-C stopped the training of a fitted model.
+
+    :func:`sysid_deep.optimizers.minimize` catches the Ctrl-C and returns the
+    parameters so far, so ``identify`` returns a usable, half-trained model; a loop
+    that identifies again and again (:func:`learn_to_control`) asks this to stop.
+
+    Parameters
+    ----------
+    model : object
+        A fitted model.
+
+    Returns
+    -------
+    bool
+        True if any kept training stage (``stage_results_``, else
+        ``training_result_``) says ``interrupted``; False for models fitted without
+        an optimizer (N4SID, naive).
+    """
     results = getattr(model, "stage_results_", None) or [getattr(model, "training_result_", None)]
     return any(getattr(r, "interrupted", False) for r in results)
 
@@ -589,7 +604,7 @@ def learn_to_control(plant, make_controller, *, goal, n_episodes=5, episode_step
                 warnings.simplefilter("ignore")
                 model = identify(train, method=method, validation_data=valid, **options)
             data = train
-            if _training_interrupted(model):
+            if training_interrupted(model):
                 # optimizers.minimize caught the Ctrl-C: keep the half-trained model, stop the loop
                 raise KeyboardInterrupt
             t_id = time.perf_counter() - t0

@@ -11,7 +11,7 @@ import warnings
 import numpy as np
 
 from .checks import check_bounds, check_choice, check_flag, check_int, check_positive, check_unit_interval
-from .closedloop import Replay, _training_interrupted, closed_loop, learn_to_control, random_excitation, square_wave_excitation
+from .closedloop import Replay, training_interrupted, closed_loop, learn_to_control, random_excitation, square_wave_excitation
 from .data import IdData, MultiExperiment
 from .exceptions import DataError, warn_external
 from .experiments import render_pendulum
@@ -286,7 +286,7 @@ def servo_learning(deep, train, *, rounds=2, pairs=10, horizon=15, n_steps=60, b
         step = torque_step_test(deep)["median_abs_error_deg"]
         history.append({"round": k + 1, "frames": train.n_samples, "episode_final_err_deg": errs,
                         "torque_step_err_deg": step})
-        if _training_interrupted(deep):  # minimize caught the Ctrl-C: keep the half-trained model
+        if training_interrupted(deep):  # minimize caught the Ctrl-C: keep the half-trained model
             history[-1]["interrupted"] = True
             warn_external(f"servo learning interrupted (Ctrl-C) in the identification of round {k + 1}; returning "
                           "the model trained so far", RuntimeWarning)

@@ -1528,14 +1528,14 @@ def _interrupt_the_third_training_run(monkeypatch):
 
 
 def test_learning_loop_stops_on_ctrl_c_in_an_identification(bar_plant, monkeypatch):
-    from sysid_deep.closedloop import _training_interrupted
+    from sysid_deep.closedloop import training_interrupted
 
     _interrupt_the_third_training_run(monkeypatch)
     with pytest.warns(RuntimeWarning, match=r"learning interrupted \(Ctrl-C\)"):
         res = learn_to_control(bar_plant, lambda m, d: None, goal=lambda s: True, n_episodes=4, episode_steps=10,
                                excitation_steps=60, validation_steps=30, verbose=0, identify_options=_TINY)
     assert res.interrupted and len(res.episodes) < 4 and res.model is not None
-    assert _training_interrupted(res.model)
+    assert training_interrupted(res.model)
     assert res.n_interaction == 60 + 30 + sum(e.data.N for e in res.episodes)
 
 
