@@ -418,10 +418,14 @@ def training_interrupted(model):
     Returns
     -------
     bool
-        True if any kept training stage (``stage_results_``, else
+        True if the fit says Ctrl-C ended it (``interrupted_``: in any restart, the
+        kept one or not) or, for a model loaded from a file written before that
+        attribute, if any kept training stage (``stage_results_``, else
         ``training_result_``) says ``interrupted``; False for models fitted without
         an optimizer (N4SID, naive).
     """
+    if getattr(model, "interrupted_", False):
+        return True
     results = getattr(model, "stage_results_", None) or [getattr(model, "training_result_", None)]
     return any(getattr(r, "interrupted", False) for r in results)
 

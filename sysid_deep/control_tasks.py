@@ -249,51 +249,64 @@ def servo_learning(deep, train, *, rounds=2, pairs=10, horizon=15, n_steps=60, b
     val = servo_data(max(train.n_samples // 3, 60), seed + 1)
     history = []
     for k in range(rounds):
-        # the dither has a stream of its own: switching it off leaves the pairs as they are
-        rng, rng_dither = np.random.default_rng(seed + 1000 + k), np.random.default_rng([seed, 1000 + k, 1])
-        records, errs, stop = [], [], False
-        for th0, tgt, img in zip(*_round_targets(targets, deep, train, pairs, rng, plant)):
-            ctrl = MPC(deep, img, horizon, bounds=bounds, data=train, R=R, disturbance_gain=disturbance_gain)
-            if dither:
-                levels = np.repeat(rng_dither.uniform(-dither, dither, -(-n_steps // 5)), 5)[:n_steps, None]
-                ctrl = _Dithered(ctrl, levels, bounds)
-            try:
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore")
-                    rec, info = closed_loop(plant, ctrl, n_steps, options={"state": [th0, 0.0]}, return_info=True)
-            except KeyboardInterrupt:  # on the episode's first step: nothing recorded
-                stop = True
+        records, merged = [], False
+        try:
+            # the dither has a stream of its own: switching it off leaves the pairs as they are
+            rng, rng_dither = np.random.default_rng(seed + 1000 + k), np.random.default_rng([seed, 1000 + k, 1])
+            errs, stop = [], False
+            for th0, tgt, img in zip(*_round_targets(targets, deep, train, pairs, rng, plant)):
+                ctrl = MPC(deep, img, horizon, bounds=bounds, data=train, R=R, disturbance_gain=disturbance_gain)
+                if dither:
+                    levels = np.repeat(rng_dither.uniform(-dither, dither, -(-n_steps // 5)), 5)[:n_steps, None]
+                    ctrl = _Dithered(ctrl, levels, bounds)
+                try:
+                    with warnings.catch_warnings():
+                        warnings.simplefilter("ignore")
+                        rec, info = closed_loop(plant, ctrl, n_steps, options={"state": [th0, 0.0]}, return_info=True)
+                except KeyboardInterrupt:  # on the episode's first step: nothing recorded
+                    stop = True
+                    break
+                if rec.N < need:
+                    warn_external(f"a servo episode stopped after {rec.N} samples ({info['stopped']}), fewer than "
+                                  f"the {need} the model needs ({why}): not trained on", RuntimeWarning)
+                else:
+                    records.append(rec)
+                errs.append(float(np.rad2deg(abs(wrap_angle(info["state"][-1, 0] - tgt)))))
+                if info["interrupted"]:
+                    stop = True
+                    break
+            train, merged = MultiExperiment([train, *records], "train"), True
+            if stop:  # Ctrl-C in an episode: the records so far kept, not trained on
+                history.append({"round": k + 1, "frames": train.n_samples, "episode_final_err_deg": errs,
+                                "torque_step_err_deg": None, "interrupted": True})
+                warn_external(f"servo learning interrupted (Ctrl-C) in round {k + 1}; returning the last model and "
+                              f"every record ({len(records)} of this round's not trained on)", RuntimeWarning)
                 break
-            if rec.N < need:
-                warn_external(f"a servo episode stopped after {rec.N} samples ({info['stopped']}), fewer than "
-                              f"the {need} the model needs ({why}): not trained on", RuntimeWarning)
-            else:
-                records.append(rec)
-            errs.append(float(np.rad2deg(abs(wrap_angle(info["state"][-1, 0] - tgt)))))
-            if info["interrupted"]:
-                stop = True
-                break
-        train = MultiExperiment([train, *records], "train")
-        if stop:  # Ctrl-C in an episode: the records so far kept, not trained on
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                deep = identify(train, method="joint", validation_data=val, random_state=seed, verbose=0, **options)
+            step = torque_step_test(deep)["median_abs_error_deg"]
             history.append({"round": k + 1, "frames": train.n_samples, "episode_final_err_deg": errs,
-                            "torque_step_err_deg": None, "interrupted": True})
+                            "torque_step_err_deg": step})
+            if training_interrupted(deep):  # minimize caught the Ctrl-C: keep the half-trained model
+                history[-1]["interrupted"] = True
+                warn_external(f"servo learning interrupted (Ctrl-C) in the identification of round {k + 1}; returning "
+                              "the model trained so far", RuntimeWarning)
+                break
+            if verbose:
+                print(f"servo learning round {k + 1}: {train.n_samples} frames, episodes ended within 5 deg in "
+                      f"{sum(e < TOLERANCE_DEG for e in errs)} of {pairs}; torque-step error {step:.1f} deg",
+                      flush=True)
+        except KeyboardInterrupt:
+            # Ctrl-C outside an episode and the optimizer (an MPC's set-up, the targets, the
+            # identification's set-up, the step test): the last model and every record kept
+            if not merged:
+                train = MultiExperiment([train, *records], "train")
+            history.append({"round": k + 1, "frames": train.n_samples, "torque_step_err_deg": None,
+                            "interrupted": True})
             warn_external(f"servo learning interrupted (Ctrl-C) in round {k + 1}; returning the last model and "
-                          f"every record ({len(records)} of this round's not trained on)", RuntimeWarning)
+                          "every record", RuntimeWarning)
             break
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            deep = identify(train, method="joint", validation_data=val, random_state=seed, verbose=0, **options)
-        step = torque_step_test(deep)["median_abs_error_deg"]
-        history.append({"round": k + 1, "frames": train.n_samples, "episode_final_err_deg": errs,
-                        "torque_step_err_deg": step})
-        if training_interrupted(deep):  # minimize caught the Ctrl-C: keep the half-trained model
-            history[-1]["interrupted"] = True
-            warn_external(f"servo learning interrupted (Ctrl-C) in the identification of round {k + 1}; returning "
-                          "the model trained so far", RuntimeWarning)
-            break
-        if verbose:
-            print(f"servo learning round {k + 1}: {train.n_samples} frames, episodes ended within 5 deg in "
-                  f"{sum(e < TOLERANCE_DEG for e in errs)} of {pairs}; torque-step error {step:.1f} deg", flush=True)
     return deep, train, history
 
 

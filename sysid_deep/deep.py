@@ -261,6 +261,8 @@ class DeepDynamicalModel(DynamicModel):
         Of the kept restart (its last stage); ``stage_results_`` holds every stage.
     restart_scores_ : ndarray
         The score of every restart (validation or training cost).
+    interrupted_ : bool
+        Whether Ctrl-C ended the fit (in any restart; the kept one may have finished).
     V_P_, V_R_ : float
         The paper's costs on the training data, as trained (``V_P_`` without the
         ``output_disturbance`` correction, which :func:`~sysid_deep.costs` includes).
@@ -437,6 +439,8 @@ class DeepDynamicalModel(DynamicModel):
         _, self.params_, self.stage_results_ = best
         self.training_result_ = self.stage_results_[-1]
         self.restart_scores_ = np.array(scores)
+        # Ctrl-C in any restart ends the fit, though the kept restart may be an earlier, finished one
+        self.interrupted_ = any(r.interrupted for r in all_results)
         _warn_once(all_results, self.max_iter, validated=X_val is not None)
         terms = CostGraph(net, X, Us, residual, self.n_outputs_, "joint", lengths=lengths).evaluator("terms")
         vp, vr = terms(self.params_)

@@ -425,5 +425,7 @@ def fit_to_embedding(net, blocks, X, E, max_iter=1000):
         cost = ca.Function("cost", [w], [J])
         problem = Problem(cost, ca.Function("cost_grad", [w], [J, ca.gradient(J, w)]))
         result = minimize(problem, lay.pack(blocks), "bfgs", max_iter=max_iter, verbose=0, warn=False)
+        if result.interrupted:  # minimize caught the Ctrl-C: the user's, not this stage's to swallow
+            raise KeyboardInterrupt
         out.update(lay.unpack(result.x))
     return out

@@ -1,5 +1,6 @@
 """Control from pixels: plants, MPC, LQR and closed loops (issue 11)."""
 
+import re
 import warnings
 
 import casadi as ca
@@ -1471,10 +1472,15 @@ class _CtrlCAtStep(PendulumPlant):
 def test_learning_loop_ctrl_c_during_the_excitation_returns_every_record(at, kept, valid_kept, n_interaction):
     # the old loop ran on after closed_loop swallowed the Ctrl-C (a DataError for the 2-sample
     # piece after all the interaction) or lost every record to a bare KeyboardInterrupt
-    with pytest.warns(RuntimeWarning, match=r"interrupted \(Ctrl-C\) during the excitation"):
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
         res = learn_to_control(_CtrlCAtStep(at), lambda m, d: _StopsAt(20, "nan"), goal=lambda s: True,
                                n_episodes=2, episode_steps=20, excitation_steps=60, validation_steps=30,
                                excitation_restarts=20, verbose=0, identify_options=_TINY)
+    said = [str(w.message) for w in caught if issubclass(w.category, RuntimeWarning)]
+    assert any("interrupted (Ctrl-C) during the excitation" in m for m in said)
+    # a piece cut short by the Ctrl-C is named as left out; one raised on its first step has no samples
+    assert any(re.search(r"a piece of \w+ stopped after \d+ samples .*: left out", m) for m in said) == (at != 41)
     assert res.interrupted and res.model is None and res.episodes == []
     assert (res.data.lengths if res.data is not None else ()) == kept
     assert (res.validation.lengths if res.validation is not None else None) == (valid_kept or None)
@@ -1490,6 +1496,7 @@ class _NaNAtStep(_CtrlCAtStep):
         return (obs * np.nan if self.n == self.at else obs), *rest
 
 
+@pytest.mark.filterwarnings("ignore:closed loop stopped:RuntimeWarning")  # closed_loop's own note of the NaN
 def test_learning_loop_leaves_a_nan_shortened_excitation_piece_out(monkeypatch):
     import sysid_deep.api
 
@@ -1527,6 +1534,29 @@ def _interrupt_the_third_training_run(monkeypatch):
     return calls
 
 
+def test_learning_loop_stops_on_ctrl_c_in_a_restart_that_is_not_kept(bar_plant, monkeypatch):
+    """Ctrl-C in the second restart of the first identification: the fit keeps the first,
+    finished restart, and the loop must still stop."""
+    import sysid_deep.optimizers as opt
+    from sysid_deep.closedloop import training_interrupted
+
+    calls, real = [], opt._run_bfgs
+
+    def run(*a, **kw):
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real(*a, **kw)
+
+    monkeypatch.setattr(opt, "_run_bfgs", run)
+    with pytest.warns(RuntimeWarning, match=r"learning interrupted \(Ctrl-C\)"):
+        res = learn_to_control(bar_plant, lambda m, d: None, goal=lambda s: True, n_episodes=3, episode_steps=10,
+                               excitation_steps=60, validation_steps=30, verbose=0,
+                               identify_options={**_TINY, "n_restarts": 2})
+    assert res.interrupted and res.episodes == [] and training_interrupted(res.model)
+    assert res.model.interrupted_ and len(res.model.restart_scores_) == 2
+
+
 def test_learning_loop_stops_on_ctrl_c_in_an_identification(bar_plant, monkeypatch):
     from sysid_deep.closedloop import training_interrupted
 
@@ -1539,10 +1569,11 @@ def test_learning_loop_stops_on_ctrl_c_in_an_identification(bar_plant, monkeypat
     assert res.n_interaction == 60 + 30 + sum(e.data.N for e in res.episodes)
 
 
-@pytest.mark.parametrize("where", ["episode", "first step", "identify"])
+@pytest.mark.parametrize("where", ["episode", "first step", "identify", "mpc"])
 def test_servo_learning_stops_on_ctrl_c_with_every_record(where, small_deep, bar_data, monkeypatch):
     """Ctrl-C in an episode (closed_loop returns the samples so far, or raises on the first
-    step) or in an identification (minimize returns the model so far) ends the rounds."""
+    step), in an identification (minimize returns the model so far) or anywhere else in a
+    round (here: building the second episode's MPC) ends the rounds."""
     import types
 
     import sysid_deep.api
@@ -1569,7 +1600,15 @@ def test_servo_learning_stops_on_ctrl_c_with_every_record(where, small_deep, bar
         return half_trained if where == "identify" else small_deep
 
     monkeypatch.setattr(control_tasks, "servo_data", lambda n, seed: train)
-    monkeypatch.setattr(control_tasks, "MPC", lambda *a, **k: Stub())
+    built = []
+
+    def fake_mpc(*a, **k):
+        built.append(1)
+        if where == "mpc" and len(built) == 2:
+            raise KeyboardInterrupt
+        return Stub()
+
+    monkeypatch.setattr(control_tasks, "MPC", fake_mpc)
     monkeypatch.setattr(control_tasks, "closed_loop", fake_loop)
     monkeypatch.setattr(control_tasks, "torque_step_test", lambda deep: {"median_abs_error_deg": 0.0})
     monkeypatch.setattr(sysid_deep.api, "identify", fake_identify)
