@@ -413,6 +413,12 @@ def fit_to_embedding(net, blocks, X, E, max_iter=1000):
     -------
     dict
         The fitted ``enc.*`` and ``dec.*`` blocks.
+
+    Raises
+    ------
+    KeyboardInterrupt
+        Ctrl-C during either fit: :func:`~sysid_deep.optimizers.minimize` catches it,
+        and a half-done pre-training is not worth keeping, so it is passed on.
     """
     X, E = np.asarray(X, dtype=float), np.asarray(E, dtype=float)
     out = dict(blocks)
