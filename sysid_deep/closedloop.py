@@ -25,7 +25,7 @@ import numpy as np
 from .checks import check_int
 from .data import IdData, MultiExperiment
 from .exceptions import DataError, warn_external
-from .registry import DEEP_METHODS, make_estimator, min_record_length
+from .registry import DEEP_METHODS, accepts, make_estimator, min_record_length
 
 __all__ = ["closed_loop", "learn_to_control", "LearningResult", "Episode", "random_excitation", "square_wave_excitation", "Replay", "concatenate", "training_interrupted"]
 
@@ -460,7 +460,8 @@ def learn_to_control(plant, make_controller, *, goal, n_episodes=5, episode_step
     method : str, default "joint"
         The method of :func:`~sysid_deep.identify`.
     identify_options : dict, optional
-        Settings of :func:`~sysid_deep.identify` (``random_state`` defaults to ``seed``).
+        Settings of :func:`~sysid_deep.identify` (``random_state`` defaults to ``seed``
+        and ``verbose`` to 0, for the methods that have them).
     excitation_hold : int, default 1
         Samples each random input level is held (the default excitation).
     excitation_restarts : int, optional
@@ -519,7 +520,9 @@ def learn_to_control(plant, make_controller, *, goal, n_episodes=5, episode_step
     episode_steps = _check_steps(episode_steps, "episode_steps")
     if not callable(goal) or not callable(make_controller):
         raise TypeError("goal and make_controller must be callables")
-    options = {"verbose": 0, "random_state": seed, **(identify_options or {})}
+    # quiet and seeded where the method has those settings (N4SID and naive have neither)
+    defaults = {k: v for k, v in (("verbose", 0), ("random_state", seed)) if accepts(method, k)}
+    options = {**defaults, **(identify_options or {})}
     excitation_steps = _check_steps(excitation_steps, "excitation_steps")
     validation_steps = _check_steps(validation_steps, "validation_steps")
     chunk = excitation_steps if excitation_restarts is None else _check_steps(excitation_restarts,

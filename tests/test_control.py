@@ -1623,3 +1623,14 @@ def test_servo_learning_stops_on_ctrl_c_with_every_record(where, small_deep, bar
     else:  # never trained on the round cut short: the first model stays
         assert deep is small_deep and seen == [] and history[0]["torque_step_err_deg"] is None
         assert len(episodes) == (2 if where == "episode" else 1)
+
+
+@pytest.mark.parametrize("method, cls", [("n4sid", "N4SID"), ("naive", "NaivePredictor")])
+def test_learning_loop_runs_with_the_linear_and_naive_baselines(bar_plant, method, cls):
+    # the loop passed verbose and random_state to every method, and these have neither (a TypeError)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        res = learn_to_control(bar_plant, lambda m, d: None, goal=lambda s: True, n_episodes=2, episode_steps=20,
+                               excitation_steps=200, validation_steps=60, verbose=0, method=method)
+    assert type(res.model).__name__ == cls and len(res.episodes) == 2
+    assert res.n_interaction == 200 + 60 + 2 * 20
