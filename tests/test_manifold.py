@@ -115,7 +115,13 @@ def test_tracks_that_never_overlap_are_named_as_pieces():
                            np.column_stack([track + 18, np.full(60, 20.0)])])
     frames = experiments.render_tile(positions, size=31, side=3.0).reshape(120, -1)
     with pytest.warns(sd.DataWarning, match=r"overlap graph \(correlation > 0.1\) has 2 pieces, of 60, 60 frames"):
-        manifold_embedding(frames, 2)
+        E = manifold_embedding(frames, 2)
+    assert np.all(np.isfinite(E))
+    # within each track, its own overlaps still order the frames along it
+    for piece in (slice(0, 60), slice(60, 120)):
+        e = E[piece] - E[piece].mean(axis=0)
+        along = e @ np.linalg.svd(e, full_matrices=False)[2][0]  # the piece's own direction in the plane
+        assert abs(np.corrcoef(along, track)[0, 1]) > 0.99
 
 
 def test_a_blank_frame_overlaps_nothing():
