@@ -177,10 +177,11 @@ def transposed_hint(name, shape, rows=None, cols=None):
 
 def _check_no_channels(y):
     """Refuse frames with a channel axis, ``(N, H, W, C)``, saying how to make them gray."""
-    try:
-        shape = np.shape(y)  # a list of frames as imageio reads them, too
-    except ValueError:
-        return  # ragged: as_float_array says so
+    if isinstance(y, (list, tuple)) and len(y):
+        # a list of frames as imageio reads them: its first frame's shape, without copying them all
+        shape = (len(y),) + np.shape(y[0])
+    else:
+        shape = np.shape(y) if isinstance(y, np.ndarray) else ()
     if len(shape) != 4 or shape[-1] not in (1, 2, 3, 4):
         return  # as_float_array names the shape
     if shape[-1] == 1:
