@@ -182,6 +182,38 @@ def model_label(model):
     return getattr(model, "method_name", type(model).__name__)
 
 
+#: the qualifier of a model's label that tells its uncorrected predictions from those of
+#: the same method with ``output_disturbance="persistent"``
+PLAIN = " (plain)"
+
+
+def model_labels(models):
+    """Distinct default labels of several models, for tables and legends.
+
+    Each model is labelled by its method (:func:`model_label`). Where two models of
+    one method would share a label and differ in ``output_disturbance`` (a model and
+    its :meth:`~sysid_deep.base.DynamicModel.without_disturbance`), the ones without
+    the correction are labelled ``"<method> (plain)"``; labels still repeated are
+    numbered (``"joint#1"``, ``"joint#2"``). Labels that do not repeat stay the
+    method's.
+
+    Parameters
+    ----------
+    models : iterable of DynamicModel
+        The models, in order.
+
+    Returns
+    -------
+    list of str
+        One distinct label per model, in order.
+    """
+    models = list(models)
+    labels = [model_label(m) for m in models]
+    corrected = [getattr(m, "output_disturbance", None) is not None for m in models]
+    mixed = {lab for lab, c in zip(labels, corrected) if c} & {lab for lab, c in zip(labels, corrected) if not c}
+    return numbered_labels(lab + PLAIN if lab in mixed and not c else lab for lab, c in zip(labels, corrected))
+
+
 def fit_table_rows(fits, horizons, title, min_width=8):
     """Format a FIT table: a header, a rule and one row per model.
 
@@ -334,7 +366,9 @@ def compare(data, *models, horizons=range(9), names=None, state=None, readout=No
     horizons : iterable of int, default ``range(9)``
         Prediction horizons ``p``.
     names : sequence of str, optional
-        Labels (default: each model's method, numbered when repeated).
+        Labels (default: each model's method; of two models of
+        one method, the one without the output disturbance correction is
+        ``"<method> (plain)"``; labels still repeated are numbered ``#1``, ``#2``).
     state : array_like, shape (N, ...), optional
         The true state of every sample (e.g. the simulators' ``return_state=True``;
         several records: their states end to end, ``N`` their samples together).
@@ -376,7 +410,7 @@ def compare(data, *models, horizons=range(9), names=None, state=None, readout=No
     if not hz:
         raise DataError("horizons must hold at least one horizon")
     if names is None:
-        names = numbered_labels(model_label(m) for m in models)
+        names = model_labels(models)
     else:
         names = check_labels(names, len(models))
     t0 = max(m.first_defined(p) for m in models for p in hz)

@@ -25,7 +25,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from .checks import check_labels, numbered_labels
+from .checks import check_labels
 from .paper import PAPER_TO_METHOD, published_fit
 
 __all__ = ["fit_vs_horizon", "frames", "latent", "singular_values", "history", "compare", "closed_loop",
@@ -215,13 +215,13 @@ def _on_dark(colour):
 
 
 def _as_named_models(models):
-    from .api import model_label
+    from .api import model_labels
 
     if isinstance(models, Mapping):
         named = {str(k): m for k, m in models.items()}
     else:
         seq = [models] if hasattr(models, "predict") else list(models)
-        named = dict(zip(numbered_labels(model_label(m) for m in seq), seq))
+        named = dict(zip(model_labels(seq), seq))
     for name, m in named.items():
         if not hasattr(m, "predict"):
             raise TypeError(f"models[{name!r}] must be a fitted sysid_deep model, got {type(m).__name__}")

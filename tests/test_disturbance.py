@@ -277,3 +277,26 @@ def test_without_disturbance_leaves_models_without_the_correction_as_they_are(pa
 def test_without_disturbance_before_fit():
     with pytest.raises(sd.NotFittedError):
         sd.N4SID().without_disturbance()
+
+
+def test_compare_labels_a_model_and_its_plain_copy_apart(pair, bar_data):
+    # they were "n4sid#1" and "n4sid#2" (or "joint#..."): which was corrected was not said
+    _, model = pair
+    train, val = bar_data
+    method = sd.api.model_label(model)
+    plain = model.without_disturbance()
+    res = sd.compare(val, model, plain, horizons=[0, 1])
+    assert res.names == [method, f"{method} (plain)"]
+    assert np.array_equal(res.fit[f"{method} (plain)"], sd.compare(val, plain, horizons=[0, 1]).fit[method])
+    # in either order, beside another method; the labels of models that do not clash are the method's
+    naive = sd.identify(train, "naive")
+    assert sd.compare(val, plain, naive, model, horizons=[1]).names == [f"{method} (plain)", "naive", method]
+    assert sd.compare(val, plain, naive, horizons=[1]).names == [method, "naive"]
+    # still repeated: numbered as before; names= overrides
+    assert sd.api.model_labels([model, model, plain]) == [f"{method}#1", f"{method}#2", f"{method} (plain)"]
+    assert sd.api.model_labels([naive, naive]) == ["naive#1", "naive#2"]
+    assert sd.compare(val, model, plain, horizons=[1], names=["a", "b"]).names == ["a", "b"]
+    # the figures label them alike
+    from sysid_deep.plot import _as_named_models
+
+    assert list(_as_named_models([model, plain])) == [method, f"{method} (plain)"]
