@@ -9,10 +9,10 @@ them alike.
 
 import numpy as np
 
-from .base import DynamicModel
+from .base import DynamicModel, scored_records
 from .checks import check_horizon, check_labels, numbered_labels
 from .data import MultiExperiment, as_float_array, as_records
-from .exceptions import DataError, DataWarning, warn_external
+from .exceptions import DataError
 from .metrics import fit_percent, log_mse, nrmse_fit
 from .registry import DEFAULT, METHODS, make_estimator
 
@@ -298,27 +298,34 @@ class CompareResult:
         return list(self.fit)
 
     def to_dict(self):
-        """Every number as plain Python values.
+        """Every number as plain Python values, valid JSON.
 
         Returns
         -------
         dict
             ``horizons``, ``fit_percent``, ``nrmse_fit`` (None for frames), ``t0``,
             ``n_scored``, ``state_error``, ``peak_ratio``, ``state_unit`` and
-            ``lengths`` (None for one record), as lists, floats and ints that
-            ``json.dump`` writes. The ``nrmse_fit`` row of a record too short to
-            score is None (``null``), not NaN, which is not JSON; the other numbers
-            stay floats (NaN only where a model predicted NaN).
+            ``lengths`` (None for one record), as lists, floats and ints.
+
+        Notes
+        -----
+        JSON has no NaN or infinity, so every number that is not finite is None
+        (``null``), in every field: ``json.dumps(result.to_dict(), allow_nan=False)``
+        always works. The attributes keep the values themselves: a record too short
+        to score has a NaN ``nrmse`` row, and the NRMSE fit of an output channel that
+        is constant over the scored steps is ``-inf`` when it is not predicted
+        exactly (its normalisation is zero; :func:`~sysid_deep.nrmse_fit`), and both
+        become None here. ``numpy.asarray(row, dtype=float)`` reads None back as NaN.
         """
         return {
             "horizons": self.horizons.tolist(),
-            "fit_percent": {k: np.asarray(v).tolist() for k, v in self.fit.items()},
+            "fit_percent": {k: _plain(v) for k, v in self.fit.items()},
             "nrmse_fit": None if self.nrmse is None else {k: _plain(v) for k, v in self.nrmse.items()},
             "t0": self.t0,
             "n_scored": self.n_scored,
             "state_error": None if self.state_error is None else {
-                k: {s: np.asarray(a).tolist() for s, a in v.items()} for k, v in self.state_error.items()},
-            "peak_ratio": None if self.peak_ratio is None else {k: np.asarray(v).tolist() for k, v in self.peak_ratio.items()},
+                k: {s: _plain(a) for s, a in v.items()} for k, v in self.state_error.items()},
+            "peak_ratio": None if self.peak_ratio is None else {k: _plain(v) for k, v in self.peak_ratio.items()},
             "state_unit": self.state_unit,
             "lengths": None if self.lengths is None else list(self.lengths),
         }
@@ -343,9 +350,10 @@ class CompareResult:
 
 
 def _plain(values):
-    """An array as nested lists of floats, NaN as None (JSON has no NaN)."""
+    """An array as nested lists of floats, every number that is not finite as None (JSON has
+    neither NaN nor infinity)."""
     a = np.asarray(values, dtype=float)
-    return np.where(np.isnan(a), None, a.astype(object)).tolist()
+    return np.where(np.isfinite(a), a.astype(object), None).tolist()
 
 
 def compare(data, *models, horizons=range(9), names=None, state=None, readout=None):
@@ -416,16 +424,7 @@ def compare(data, *models, horizons=range(9), names=None, state=None, readout=No
     t0 = max(m.first_defined(p) for m in models for p in hz)
     # a record too short for the horizons adds nothing to score (all of them: an error)
     multi = len(records) > 1
-    scored = [rec for rec in records if rec.N > t0]
-    if not scored:
-        what = f"data has N={data.N} samples," if not multi else \
-            f"every record of data (N={list(data.lengths)}) is"
-        raise DataError(f"{what} too short to score horizons up to {max(hz)} "
-                        f"(the models are first defined at t={t0})")
-    short = [f"data[{k}] (N={rec.N})" for k, rec in enumerate(records) if rec.N <= t0]
-    if short:
-        warn_external(f"{', '.join(short)} too short to score horizons up to {max(hz)} (the models are first "
-                      f"defined at t={t0}): not scored", DataWarning)
+    scored = scored_records(data, t0, hz)
     true_state = _check_state(data.n_samples if multi else data.N, data.is_image, state, readout)
     if true_state is not None:  # the scored steps of every record, as Y below
         starts = np.cumsum([0] + [rec.N for rec in records[:-1]])

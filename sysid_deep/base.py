@@ -44,6 +44,7 @@ from .checks import check_choice, check_horizon, check_int, numbered_labels
 from .data import (IdData, MultiExperiment, as_float_array, as_record, as_records, check_same_system,
                    transposed_hint)
 from .exceptions import DataError, DataWarning, warn_external
+from .metrics import fit_percent
 from .preprocessing import PixelPCA, auto_pca
 
 __all__ = ["DynamicModel"]
@@ -367,6 +368,64 @@ class DynamicModel(BaseEstimator):
         data = self._check_prediction_data(data, [horizon])
         return next(self._predictions(data, [horizon]))
 
+    def score(self, data, horizon=1):
+        """FIT_p in percent of the ``horizon``-step predictions of ``data`` (higher is better).
+
+        scikit-learn's ``score`` for this package's models: one number, higher is
+        better, 100 for a perfect prediction. It is the paper's
+        ``FIT_p = 1 - sqrt(1 / (N M) sum_t ||y_t - yhat(t | t - p)||^2)`` (an RMS error
+        in the outputs' own units, so for frames with gray values in [0, 1] it is 0
+        for an error of one full gray scale; :func:`~sysid_deep.fit_percent`), over
+        the time steps from :meth:`first_defined` ``(horizon)`` on: the value
+        :func:`~sysid_deep.compare` prints, ``compare(data, model,
+        horizons=[horizon]).fit[name][0]``. For signals MATLAB's per-output NRMSE fit
+        is ``compare(...).nrmse``.
+
+        Parameters
+        ----------
+        data : IdData, MultiExperiment or sequence of IdData
+            Measured outputs and inputs, compatible with the training data. Several
+            records are each predicted on their own and the FIT pooled over their
+            scored steps, as :func:`~sysid_deep.compare` does.
+        horizon : int, default 1
+            ``p``: the prediction horizon (``0`` scores the reconstruction).
+
+        Returns
+        -------
+        float
+            The fit in percent.
+
+        Raises
+        ------
+        NotFittedError
+            The model is not fitted.
+        TypeError, DataError
+            ``horizon`` is not an int >= 0, ``data`` is not data of the model's system,
+            or it is too short for ``horizon`` (every record of it).
+
+        Warns
+        -----
+        DataWarning
+            A record of several too short for ``horizon``: not scored.
+
+        Examples
+        --------
+        >>> import sysid_deep as sd
+        >>> from sysid_deep.experiments import pendulum
+        >>> train, test = pendulum(n_frames=200, seed=0), pendulum(n_frames=100, seed=1)
+        >>> naive = sd.identify(train, "naive")
+        >>> naive.score(test, horizon=1) > naive.score(test, horizon=8)  # the frame moves on
+        True
+        """
+        check_is_fitted(self)
+        horizon = check_horizon(horizon)
+        data = as_records(data)
+        t0 = self.first_defined(horizon)
+        scored = scored_records(data, t0, [horizon])
+        Y = np.concatenate([rec.Y[t0:] for rec in scored])
+        P = np.concatenate([next(self._predict_horizons(rec, [horizon])).reshape(rec.N, -1)[t0:] for rec in scored])
+        return fit_percent(Y, P)
+
     def without_disturbance(self):
         """The model without its output disturbance correction: the same fit, ``output_disturbance=None``.
 
@@ -668,6 +727,48 @@ class DynamicModel(BaseEstimator):
         check_same_system(data, name, "the model's training data", self.n_outputs_, self.frame_shape_,
                           self.n_inputs_, self.Ts_)
         return data
+
+
+def scored_records(data, t0, horizons):
+    """The records of ``data`` long enough to score from ``t0``; a warning names the others.
+
+    Parameters
+    ----------
+    data : IdData or MultiExperiment
+        The data scored (:func:`~sysid_deep.data.as_records` of what was given).
+    t0 : int
+        The first scored time index of every record.
+    horizons : sequence of int
+        The horizons scored, for the messages.
+
+    Returns
+    -------
+    list of IdData
+        The records with more than ``t0`` samples, in order.
+
+    Raises
+    ------
+    DataError
+        No record (or the one record) has more than ``t0`` samples.
+
+    Warns
+    -----
+    DataWarning
+        Some records of several are too short (named ``data[k]``): not scored.
+    """
+    records = data.experiments if isinstance(data, MultiExperiment) else (data,)
+    multi = len(records) > 1
+    scored = [rec for rec in records if rec.N > t0]
+    if not scored:
+        what = f"data has N={data.N} samples," if not multi else \
+            f"every record of data (N={list(data.lengths)}) is"
+        raise DataError(f"{what} too short to score horizons up to {max(horizons)} "
+                        f"(the models are first defined at t={t0})")
+    short = [f"data[{k}] (N={rec.N})" for k, rec in enumerate(records) if rec.N <= t0]
+    if short:
+        warn_external(f"{', '.join(short)} too short to score horizons up to {max(horizons)} (the models are first "
+                      f"defined at t={t0}): not scored", DataWarning)
+    return scored
 
 
 def _same_record(a, b):

@@ -104,3 +104,83 @@ def test_simulate_of_several_records_says_to_pass_one():
         sd.simulate(naive, sd.merge(a, b))
     with pytest.raises(TypeError, match=r"got IdData; simulate\(rec.u\[n:\], rec\[:n\]\)"):
         naive.simulate(a)
+
+
+# -- score: scikit-learn's convention, the FIT compare prints --------------------------
+
+@pytest.mark.filterwarnings("ignore:the estimated A was unstable:RuntimeWarning")
+def test_every_model_scores_the_fit_compare_prints(small_deep, bar_data):
+    train, val = bar_data
+    for model in (small_deep, sd.identify(train, "n4sid", order=3), sd.identify(train, "naive")):
+        name = sd.api.model_label(model)
+        for p in (0, 1, 4):
+            assert model.score(val, p) == sd.compare(val, model, horizons=[p]).fit[name][0]
+        assert model.score(val) == model.score(val, horizon=1)  # the default: one step
+    naive = sd.identify(train, "naive")
+    p = 3
+    by_hand = 100 * (1 - np.sqrt(np.mean((val.Y[p:] - val.Y[:-p]) ** 2)))
+    assert naive.score(val, p) == pytest.approx(by_hand, abs=1e-12)
+    assert naive.score(val, 0) == 100.0  # higher is better: the frame itself is perfect
+
+
+def test_score_pools_several_records_as_compare_does():
+    a, b = _records()
+    naive = sd.identify(a, method="naive")
+    both = sd.merge(a, b)
+    assert naive.score(both, 2) == sd.compare(both, naive, horizons=[2]).fit["naive"][0]
+    with pytest.warns(sd.DataWarning, match=r"data\[1\] \(N=2\) too short to score horizons up to 2"):
+        assert naive.score(sd.merge(a, b[:2]), 2) == naive.score(a, 2)
+
+
+@pytest.mark.parametrize("horizon, error, match", [
+    (-1, sd.DataError, "horizon must be"), (1.5, TypeError, "horizon must be"), (None, TypeError, "horizon must be"),
+])
+def test_score_refuses_a_bad_horizon_by_name(horizon, error, match):
+    a, _ = _records()
+    with pytest.raises(error, match=match):
+        sd.identify(a, "naive").score(a, horizon)
+
+
+def test_score_before_fit_and_on_too_short_data():
+    a, _ = _records()
+    with pytest.raises(sd.NotFittedError):
+        sd.N4SID().score(a)
+    with pytest.raises(sd.DataError, match=r"data has N=3 samples, too short to score horizons up to 3"):
+        sd.identify(a, "naive").score(a[:3], 3)
+
+
+# -- to_dict: valid JSON ---------------------------------------------------------------
+
+@pytest.mark.filterwarnings("ignore:the estimated A was unstable:RuntimeWarning")
+def test_to_dict_is_json_when_a_constant_output_makes_the_nrmse_fit_infinite():
+    import json
+
+    a, b = _records()
+    lin = sd.identify(a, "n4sid", order=1, output_disturbance=None)
+    # the second output does not move on the validation record: its NRMSE normalisation is zero
+    y = b.y.copy()
+    y[:, 1] = 5.0
+    flat = sd.IdData(y, b.u, Ts=0.1)
+    with pytest.warns(sd.DataWarning, match=r"data\[1\] \(N=2\)"):
+        res = sd.compare(sd.merge(flat, b[:2]), lin, sd.identify(a, "naive"), horizons=[0, 1])
+    assert np.all(res.nrmse["n4sid"][0, :, 1] == -np.inf) and np.all(np.isnan(res.nrmse["n4sid"][1]))
+    out = json.loads(json.dumps(res.to_dict(), allow_nan=False))
+    # not finite -> null, everywhere; the finite numbers as they are
+    assert out["nrmse_fit"]["n4sid"][0] == [[res.nrmse["n4sid"][0, k, 0], None] for k in range(2)]
+    assert out["nrmse_fit"]["n4sid"][1] == [[None, None]] * 2
+    assert out["nrmse_fit"]["naive"][0][1] == [res.nrmse["naive"][0, 1, 0], 100.0]  # constant, and predicted so
+    assert out["fit_percent"] == {k: v.tolist() for k, v in res.fit.items()}
+    np.testing.assert_array_equal(np.asarray(out["nrmse_fit"]["n4sid"], dtype=float)[0, :, 1], [np.nan, np.nan])
+
+
+def test_to_dict_is_json_for_every_field_that_can_be_nan():
+    # made by hand: the convention holds in every field (a state read back as NaN, a peak
+    # ratio of black frames)
+    import json
+
+    res = sd.CompareResult([1, 2], {"m": np.array([50.0, np.nan])}, None, 2, 10,
+                           state_error={"m": {"rms": np.array([np.inf, 1.0]), "median": np.array([np.nan, 0.5])}},
+                           peak_ratio={"m": np.array([np.nan, 0.9])}, state_unit="deg")
+    out = json.loads(json.dumps(res.to_dict(), allow_nan=False))
+    assert out["fit_percent"] == {"m": [50.0, None]} and out["peak_ratio"] == {"m": [None, 0.9]}
+    assert out["state_error"] == {"m": {"rms": [None, 1.0], "median": [None, 0.5]}}
