@@ -79,9 +79,14 @@ def main(argv=None):
 
     # [append]
     # the closed-loop record is identification data: add it and identify again, as a
-    # record of its own (no training window spans the join of the two records)
+    # record of its own (no training window spans the join of the two records);
+    # control_tasks.servo_learning does this in rounds for the deep model
     more = sd.merge(train, rec)
     print(f"closed-loop record {rec.frames.shape} appended: {more}")
+    lin_again = sd.identify(more, method="n4sid")
+    held_out = records["N4SID MPC"][0]                         # a closed-loop record neither was fitted on
+    print(f"N4SID FIT_1 on the N4SID MPC's record: {lin.score(held_out):.2f}% fitted on the training record, "
+          f"{lin_again.score(held_out):.2f}% with the deep MPC's record added")
     # [/append]
     print(f"wrote {sorted(os.listdir(args.out))} to {args.out}")
     return records

@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 import subprocess
 import sys
 
@@ -129,12 +130,15 @@ def test_control_from_pixels(tmp_path):
     assert "40/40 solves succeeded" in rows["oracle"] and "40/40 solves succeeded" in rows["deep MPC"]
     # the record added to the data as a record of its own
     assert "MultiExperiment(Ne=2, N=[300, 40], frames (51, 51), nu=1, Ts=0.1)" in stdout
+    # and identified again, both N4SID models scored on a closed-loop record neither was fitted on
+    line = next(line for line in stdout.splitlines() if line.startswith("N4SID FIT_1 on the N4SID MPC's record"))
+    before, after = (float(v) for v in re.findall(r"(-?\d+\.\d+)%", line))
+    assert 50 < before <= 100 and 50 < after <= 100
 
 
 def test_tutorial_shows_the_scripts_code():
     """docs/tutorial.rst shows its code inline (readable as a plain file): every block is
     one of the script's marked parts, word for word, and every part is shown."""
-    import re
     import textwrap
 
     with open(os.path.join(ROOT, "docs", "tutorial.rst"), encoding="utf-8") as f:
