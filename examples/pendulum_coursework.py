@@ -102,9 +102,9 @@ def main(argv=None):
     # [save]
     path = deep.save(os.path.join(args.out, "pendulum_joint.npz"))
     same = sd.load(path)
-    assert np.allclose(same.predict(test, 1), deep.predict(test, 1), equal_nan=True)
+    assert np.array_equal(same.predict(test, 1), deep.predict(test, 1), equal_nan=True)  # bit for bit
     with open(os.path.join(args.out, "metrics.json"), "w") as f:
-        json.dump({"quick": args.quick, **result.to_dict()}, f, indent=1)
+        json.dump({"quick": args.quick, **result.to_dict()}, f, indent=1, allow_nan=False)  # valid JSON
     # [/save]
     print(f"wrote {sorted(os.listdir(args.out))} to {args.out}")
     return result

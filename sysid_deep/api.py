@@ -187,20 +187,24 @@ def model_label(model):
 PLAIN = " (plain)"
 
 
-def model_labels(models):
+def model_labels(models, sources=None):
     """Distinct default labels of several models, for tables and legends.
 
     Each model is labelled by its method (:func:`model_label`). Where two models of
     one method would share a label and differ in ``output_disturbance`` (a model and
     its :meth:`~sysid_deep.base.DynamicModel.without_disturbance`), the ones without
     the correction are labelled ``"<method> (plain)"``; labels still repeated are
-    numbered (``"joint#1"``, ``"joint#2"``). Labels that do not repeat stay the
-    method's.
+    told apart by ``sources`` when given, else numbered (``"joint#1"``,
+    ``"joint#2"``). Labels that do not repeat stay the method's.
 
     Parameters
     ----------
     models : iterable of DynamicModel
         The models, in order.
+    sources : sequence of str, optional
+        Where each model came from (the command line gives its files' names), one per
+        model: a repeated label ``lab`` becomes ``"lab (source)"`` when these are
+        distinct among its models, and is numbered otherwise.
 
     Returns
     -------
@@ -211,7 +215,14 @@ def model_labels(models):
     labels = [model_label(m) for m in models]
     corrected = [getattr(m, "output_disturbance", None) is not None for m in models]
     mixed = {lab for lab, c in zip(labels, corrected) if c} & {lab for lab, c in zip(labels, corrected) if not c}
-    return numbered_labels(lab + PLAIN if lab in mixed and not c else lab for lab, c in zip(labels, corrected))
+    labels = [lab + PLAIN if lab in mixed and not c else lab for lab, c in zip(labels, corrected)]
+    if sources is not None:
+        for lab in {lab for lab in labels if labels.count(lab) > 1}:
+            where = [i for i, other in enumerate(labels) if other == lab]
+            if len({sources[i] for i in where}) == len(where):
+                for i in where:
+                    labels[i] = f"{lab} ({sources[i]})"
+    return numbered_labels(labels)
 
 
 def fit_table_rows(fits, horizons, title, min_width=8):

@@ -485,19 +485,24 @@ def _data_and_models(command, paths, n_models):
 
 
 def _cmd_compare(args):
-    from .api import compare
+    from .api import compare, model_labels
 
-    data, models, data_path, _ = _data_and_models("compare", [args.data, *args.models], None)
-    names = None
+    data, models, data_path, model_paths = _data_and_models("compare", [args.data, *args.models], None)
     if args.names is not None:
         names = [s.strip() for s in args.names.split(",")]
+        if len(names) != len(models):
+            raise ValueError(f"--names must give one label per model file ({len(models)}), got {len(names)}: "
+                             f"{args.names!r}")
+    else:
+        # two models of one method are told apart by their files' names
+        names = model_labels(models, [os.path.splitext(os.path.basename(p))[0] for p in model_paths])
     res = compare(data, *models, horizons=args.horizons, names=names)
     print(res)
     if args.json:
         import json
 
         with open(args.json, "w") as fh:
-            json.dump(res.to_dict(), fh, indent=1)
+            json.dump(res.to_dict(), fh, indent=1, allow_nan=False)
         print(f"wrote {args.json}")
     if args.plot:
         from . import plot
@@ -669,7 +674,8 @@ def _build_parser():
     p.add_argument("models", nargs="*", metavar="MODEL.npz", help="model files from identify")
     p.add_argument("--horizons", type=parse_horizons, default=list(range(9)),
                    help="e.g. 0-8 (default), MATLAB's 0:8, or 1,2,5")
-    p.add_argument("--names", help="comma-separated labels of the models (default: their methods)")
+    p.add_argument("--names", help="comma-separated labels of the models, one per model file (default: their methods; "
+                   "two of one method are told apart by their file names)")
     p.add_argument("--plot", metavar="FIT.png", help="write the FIT-against-horizon figure")
     p.add_argument("--published", choices=["pendulum", "tile"], help="add the paper's curves to the plot")
     p.add_argument("--json", metavar="FIT.json", help="write the numbers as JSON")
@@ -796,6 +802,11 @@ def _control_pendulum(tasks, args, verbose):
                                   seed=args.seed, verbose=verbose)
     for k, v in result["success"].items():
         print(f"{k}: {v} of {pairs} pairs within 5 deg and 1.5x the oracle's settling time")
+    if args.quick:
+        # a student reading "0 of 3" should not take it for the servo's measurement
+        print("--quick: models trained for seconds (300 frames, 100 iterations), so the counts say nothing of the "
+              "method; docs/control.md has the measured ones (without --quick: 2000 frames, 2 rounds of "
+              "re-identification, 20 pairs)")
     t = result["solve_ms"]
     print(f"MPC solve per step: median {t['deep_median']:.1f} ms, worst {t['deep_max']:.1f} ms "
           f"(oracle {t['oracle_median']:.1f} ms; ratio {t['ratio_median']:.2f}); sample time {t['sample_ms']:.0f} ms")

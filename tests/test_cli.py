@@ -346,6 +346,7 @@ def test_control_pendulum_quick(tmp_path, capsys):
     case = res["cases"][0]
     assert case["oracle_final_err_deg"] < 0.5  # the oracle's convex QP reaches the target
     assert "of 1 pairs within 5 deg" in out and "MPC solve per step" in out
+    assert "--quick: models trained for seconds" in out  # not to be read as the servo's measurement
     assert (tmp_path / "control_pendulum.png").read_bytes()[:8] == PNG
 
 
@@ -592,3 +593,43 @@ def test_compare_and_show_take_the_files_in_either_order(work, identified, capsy
         np.savez(work / "nots.npz", y=f["y"], u=f["u"])
     err = main_err(capsys, "compare", work / "later.npz", joint, work / "nots.npz")
     assert "nots.npz" in err and "sample time" in err, err
+
+
+@pytest.mark.filterwarnings("ignore:the estimated A was unstable:RuntimeWarning")
+def test_compare_tells_two_models_of_one_method_apart_by_their_files(work, identified, capsys):
+    # they were "n4sid#1" and "n4sid#2" (which file was which went unsaid)
+    for name, order in (("lin2", 2), ("lin3", 3)):
+        assert cli.main(["identify", str(work / "train.npz"), "--method", "n4sid", "--order", str(order),
+                         "-o", str(work / f"{name}.npz")]) == 0
+    assert cli.main(["identify", str(work / "train.npz"), "--method", "n4sid", "--order", "2",
+                     "--output-disturbance", "none", "-o", str(work / "plain.npz")]) == 0
+    capsys.readouterr()
+    rows = lambda out: [line.split()[0] if "(" not in line else line[:line.index(")") + 1]
+                        for line in out.splitlines()[2:-1]]
+    assert cli.main(["compare", str(work / "val.npz"), str(work / "lin2.npz"), str(work / "lin3.npz"),
+                     str(work / "naive.npz"), "--horizons", "1"]) == 0
+    assert rows(capsys.readouterr().out) == ["n4sid (lin2)", "n4sid (lin3)", "naive"]
+    # a model and the same without the output disturbance model: by what differs; the same file twice: numbered
+    assert cli.main(["compare", str(work / "val.npz"), str(work / "lin2.npz"), str(work / "plain.npz"),
+                     str(work / "naive.npz"), str(work / "naive.npz"), "--horizons", "1"]) == 0
+    assert rows(capsys.readouterr().out) == ["n4sid", "n4sid (plain)", "naive#1", "naive#2"]
+
+
+def test_compare_names_must_match_the_model_files(work, identified, capsys):
+    err = main_err(capsys, "compare", work / "val.npz", work / "naive.npz", "--names", "a,b")
+    assert "--names must give one label per model file (1), got 2: 'a,b'" in err
+
+
+def test_compare_json_is_valid_json_when_an_output_is_constant(tmp_path, capsys):
+    # the NRMSE fit of a constant output channel is -inf, which json.dump wrote as -Infinity
+    rng = np.random.default_rng(0)
+    sd.IdData(rng.random((40, 2)), rng.random((40, 1)), Ts=0.1).save(tmp_path / "train.npz")
+    y = rng.random((30, 2))
+    y[:, 1] = 0.5
+    sd.IdData(y, rng.random((30, 1)), Ts=0.1).save(tmp_path / "flat.npz")
+    assert cli.main(["identify", str(tmp_path / "train.npz"), "--method", "n4sid", "--order", "1",
+                     "--output-disturbance", "none", "-o", str(tmp_path / "lin.npz")]) == 0
+    assert cli.main(["compare", str(tmp_path / "flat.npz"), str(tmp_path / "lin.npz"), "--horizons", "1",
+                     "--json", str(tmp_path / "fit.json")]) == 0
+    text = (tmp_path / "fit.json").read_text()
+    assert "Infinity" not in text and json.loads(text)["nrmse_fit"]["n4sid"][0][1] is None
