@@ -1016,7 +1016,7 @@ def check_same_system(data, name, ref_name, ny, frame_shape, nu, Ts):
         ``data`` differs from the reference in one of them.
     """
     if data.ny != ny or data.frame_shape != frame_shape:
-        outputs = lambda n, shape: f"frames {shape}" if shape else f"{n} outputs"  # noqa: E731
+        outputs = lambda n, shape: f"frames {shape}" if shape else f"{n} output{'s' if n != 1 else ''}"  # noqa: E731
         raise DataError(f"{name} has {outputs(data.ny, data.frame_shape)}, {ref_name} has "
                         f"{outputs(ny, frame_shape)}: data of one system have the same outputs")
     if data.nu != nu:
@@ -1024,8 +1024,17 @@ def check_same_system(data, name, ref_name, ny, frame_shape, nu, Ts):
         raise DataError(f"{name} has {inputs(data.nu)}, {ref_name} has {inputs(nu)}: data of one system "
                         "have the same inputs")
     if not np.isclose(data.Ts, Ts, rtol=1e-9, atol=0.0):
-        raise DataError(f"{name} has sample time Ts={data.Ts:g} s, {ref_name} has Ts={Ts:g} s: a "
-                        f"data of one system share one sample time; resample {name} to Ts={Ts:g} s")
+        k = round(Ts / data.Ts)
+        # faster by a whole factor: every k-th sample is the record a slower camera takes
+        every = (f" ({name}[::{k}] keeps every {k}{_ordinal(k)} sample, at Ts={Ts:g} s)"
+                 if k > 1 and np.isclose(k * data.Ts, Ts, rtol=1e-9, atol=0.0) else "")
+        raise DataError(f"{name} has sample time Ts={data.Ts:g} s, {ref_name} has Ts={Ts:g} s: "
+                        f"data of one system share one sample time; resample {name} to Ts={Ts:g} s{every}")
+
+
+def _ordinal(k):
+    """The English suffix of the ordinal of ``k``: ``"nd"`` for 2 (2nd), ``"th"`` for 11."""
+    return "th" if 10 <= k % 100 <= 20 else {1: "st", 2: "nd", 3: "rd"}.get(k % 10, "th")
 
 
 def _check_same_system(rec, first, name, first_name):

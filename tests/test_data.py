@@ -216,9 +216,21 @@ def naive():
     ids=["predict", "compare", "simulate", "identify validation_data"],
 )
 def test_other_sample_time_refused(naive, call):
-    with pytest.raises(DataError, match=r"has sample time Ts=0.05 s, the model's training data has Ts=0.1 s: a "
-                       r"data of one system share one sample time; resample (data|initial|validation_data) to Ts=0.1 s"):
+    with pytest.raises(DataError, match=r"has sample time Ts=0.05 s, the model's training data has Ts=0.1 s: "
+                       r"data of one system share one sample time; resample (data|initial|validation_data) to "
+                       r"Ts=0.1 s \((data|initial|validation_data)\[::2\] keeps every 2nd sample, at Ts=0.1 s\)"):
         call(naive, _signals(Ts=0.05, seed=1))
+
+
+def test_other_sample_time_suggests_decimation_only_by_a_whole_factor(naive):
+    # data at 0.05 s: [::2] is the model's 0.1 s (above); at 0.03 s or 0.2 s no slice gives 0.1 s
+    for Ts in (0.03, 0.2):
+        with pytest.raises(DataError, match=r"resample data to Ts=0.1 s$"):
+            sd.predict(naive, _signals(Ts=Ts, seed=1), 1)
+    with pytest.raises(DataError, match=r"data\[::3\] keeps every 3rd sample"):
+        sd.predict(naive, _signals(Ts=0.1 / 3, seed=1), 1)
+    got = _signals(Ts=0.05, seed=1)[::2]
+    assert got.Ts == 0.1 and sd.predict(naive, got, 1).shape == got.y.shape  # the suggestion works
 
 
 def test_one_sample_is_too_short():
@@ -276,3 +288,9 @@ def test_frames_off_range_on_purpose(tmp_path):
         np.testing.assert_array_equal(d.frames, noisy)
         back = IdData.load(d.save(tmp_path / "noisy.npz"))
     np.testing.assert_array_equal(back.frames, noisy)
+
+
+def test_other_outputs_refused_in_plain_words():
+    two = sd.identify(IdData(np.random.default_rng(0).random((30, 2)), None, Ts=0.1), "naive")
+    with pytest.raises(DataError, match=r"^data has 1 output, the model's training data has 2 outputs: "):
+        two.predict(IdData(np.random.default_rng(1).random((30, 1)), None, Ts=0.1))
