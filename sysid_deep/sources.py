@@ -371,9 +371,14 @@ class _Frames:
             raise DataError(f"{self.name} holds no frames")
         Y = np.concatenate(self.blocks) if len(self.blocks) > 1 else self.blocks[0]
         lo, hi = self._range()
-        if (lo, hi) != (0.0, 1.0):
+        scaled = (lo, hi) != (0.0, 1.0)
+        if scaled:
             Y = (Y - lo) / (hi - lo) if hi > lo else np.zeros_like(Y)
-        return np.clip(Y, 0.0, 1.0, out=Y)
+        if scaled or len(self.blocks) > 1:  # an array made here: clipped in place
+            return np.clip(Y, 0.0, 1.0, out=Y)
+        # one block as given, which may be the caller's frames (or a view of them, read-only
+        # ones too): never written to, copied only if there is something to clip
+        return Y if self.lo >= 0.0 and self.hi <= 1.0 else np.clip(Y, 0.0, 1.0)
 
     def _range(self):
         if self.value_range is not None:

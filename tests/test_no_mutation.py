@@ -177,3 +177,29 @@ def test_saving_leaves_arrays_alone(fitted, tmp_path):
     g = Guard(data.y, data.u)
     sd.IdData.load(data.save(tmp_path / "d.npz"))
     g.check()
+
+
+@pytest.mark.parametrize("kwargs", [{}, {"value_range": (0, 1)}, {"value_range": (0, 1), "crop": (0, 0, 3, 3)}])
+def test_from_frames_leaves_the_frames_alone(kwargs):
+    # value_range=(0, 1) on frames above 1 clipped the caller's own array in place (a crop: its corner)
+    from sysid_deep import sources
+
+    frames, u = _user_arrays()
+    frames = frames * 1.5
+    guard = Guard(frames, u)
+    d = sources.from_frames(frames, u, 0.1, **kwargs)
+    guard.check()
+    top = frames[:, :3, :3] if "crop" in kwargs else frames
+    # float frames off [0, 1] are mapped from their own range by default
+    np.testing.assert_array_equal(d.y, np.clip(top, 0, 1) if kwargs else (top - top.min()) / np.ptp(top))
+    assert sources.prepare_frames(frames, **kwargs).max() <= 1.0
+    guard.check()
+
+
+def test_from_frames_takes_read_only_frames():
+    # an IdData's own frames (read-only) failed with "output array is read-only"
+    from sysid_deep import sources
+
+    data = experiments.pendulum(20, seed=0)
+    again = sources.from_frames(data.frames, data.u, data.Ts)
+    assert not data.frames.flags.writeable and np.array_equal(again.y, data.y)
