@@ -538,7 +538,8 @@ class DynamicModel(BaseEstimator):
         NotFittedError
             The model is not fitted.
         TypeError
-            ``u`` is not a number of steps for a model without inputs, or is data
+            ``u`` is not a number of steps for a model without inputs, is a number (or
+            None) for a model with inputs, or is data
             (an IdData or several: the message says to pass one record's inputs and
             history, ``data.getexp(k)``).
         DataError
@@ -566,6 +567,10 @@ class DynamicModel(BaseEstimator):
                 )
             X0, U0 = self._to_features(initial), initial.u
         if self.n_inputs_:
+            if u is None or isinstance(u, numbers.Number):
+                raise TypeError(f"u must be the inputs of the simulated steps, shape (M, {self.n_inputs_}): this model "
+                                f"has nu={self.n_inputs_} inputs (a number of steps is for a model without inputs), "
+                                f"got {u!r}")
             U = as_float_array(u, "u", ndim=(1, 2))
             if U.ndim == 1:
                 U = U[:, None]

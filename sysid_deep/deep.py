@@ -394,15 +394,12 @@ class DeepDynamicalModel(DynamicModel):
         self.net_, self.stages_ = self._build(X.shape[1])
         net, n, N = self.net_, int(self.order), X.shape[0]
         need, why = self._min_record_length()
-        for k, T in enumerate(lengths or (N,)):
-            if T < need:
-                where = "data" if lengths is None else f"data[{k}]"
-                raise DataError(f"{where} has N={T} samples, too short for {why}: need at least {need}")
-        if X_val is not None:
-            for k, T in enumerate(lengths_val or (X_val.shape[0],)):
+        given = [("data", lengths, N)] + ([("validation_data", lengths_val, X_val.shape[0])] if X_val is not None else [])
+        for name, lens, total in given:
+            for k, T in enumerate(lens or (total,)):
                 if T < need:
-                    where = "validation_data" if lengths_val is None else f"validation_data[{k}]"
-                    raise DataError(f"{where} has N={T} samples, need at least {need}")
+                    where = name if lens is None else f"{name}[{k}]"
+                    raise DataError(f"{where} has N={T} samples, too short for {why}: need at least {need}")
         if U is not None:
             scale = U.std(axis=0)
             if np.any(scale == 0):

@@ -218,7 +218,11 @@ CASES = [
     ("simulate u 1-D of nu values", lambda c: sd.simulate(c.n4_two, np.array([0.5, -0.2])), DataError,
      r"got shape \(2,\); one step of the inputs is u\[None, :\]$"),
     ("simulate u NaN", lambda c: sd.simulate(c.n4, _nan_at((5, 1), (2, 0))), DataError, r"u contains 1 NaN or inf"),
-    ("simulate u None", lambda c: sd.simulate(c.n4, None), TypeError, r"u must be an array, got None"),
+    ("simulate u None", lambda c: sd.simulate(c.n4, None), TypeError,
+     r"u must be the inputs of the simulated steps, shape \(M, 1\): this model has nu=1 inputs .*got None$"),
+    ("simulate steps with inputs", lambda c: sd.simulate(c.n4, 10, initial=c.sig[:20]), TypeError,
+     r"u must be the inputs of the simulated steps, shape \(M, 1\): this model has nu=1 inputs \(a number of "
+     r"steps is for a model without inputs\), got 10$"),
     ("simulate u empty", lambda c: sd.simulate(c.n4, np.zeros((0, 1))), DataError, r"u must hold at least one time step, got 0"),
     ("simulate u 3-D", lambda c: sd.simulate(c.n4, np.zeros((3, 1, 1))), DataError, r"u must have 1 or 2 dimensions"),
     ("simulate initial array", lambda c: sd.simulate(c.n4, np.zeros((3, 1)), initial=c.sig.y), TypeError,
