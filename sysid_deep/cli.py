@@ -420,9 +420,7 @@ def _cmd_identify(args):
     if hasattr(model, "order_") and not selecting:
         facts.append(f"order {model.order_}")
     if val is not None:
-        from .api import compare
-
-        facts.append(f"validation FIT_1 {compare(val, model, horizons=[1]).fit[_label(model)][0]:.2f}%")
+        facts.append(f"validation FIT_1 {model.score(val, 1):.2f}%")
     print(f"{args.method} model saved to {path}" + (f" ({'; '.join(facts)})" if facts else ""))
     return 0
 
