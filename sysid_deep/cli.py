@@ -183,6 +183,20 @@ def _load_data(path):
     return IdData.load(path)
 
 
+def _load_records(paths):
+    """One data file, or several merged as records of one system (their files named in a refusal)."""
+    from .data import merge
+
+    records = [_load_data(p) for p in paths]
+    if len(records) == 1:
+        return records[0]
+    try:
+        return merge(*records)
+    except ValueError as exc:  # records[k] in the message is the k-th file
+        raise ValueError(f"{exc} (records[k] is the k-th data file: "
+                         f"{', '.join(f'[{k}] {p}' for k, p in enumerate(paths))})") from None
+
+
 def _load_model(path):
     from .io import load
 
@@ -396,7 +410,7 @@ def _cmd_identify(args):
     for flag, name in (("order", "order"), *_SETTINGS):
         if flag in given and not accepts(args.method, name):
             raise ValueError(f"--{flag.replace('_', '-')} does not apply to --method {args.method}")
-    data = _load_data(args.data)
+    data = _load_records(args.data)
     val = _load_data(args.validation) if args.validation else None
     options = {name: given[flag] for flag, name in _SETTINGS if flag in given}
     if accepts(args.method, "verbose"):
@@ -562,7 +576,10 @@ def _epilog():
             + "\n\n--order 1:10 chooses the order by validation FIT (select_order); compare and show take "
               "DATA.npz first, then the models (either order works)"
             + "\n\nyour own video or images: read them with sysid_deep.sources (from_video, "
-              "from_image_folder) and save the IdData")
+              "from_image_folder) and save the IdData"
+            + "\n\ncontrol from pixels, and the closed-loop record identified again beside the training record:\n  "
+              "sysid-deep control pendulum --quick --record loop.npz\n  "
+              "sysid-deep identify train.npz loop.npz --validation val.npz -o again.npz")
 
 
 def _default_frames():
@@ -621,7 +638,10 @@ def _build_parser():
 
     p = sub.add_parser("identify", help="identify a model from data and save it",
                        description="Identify a model (sysid_deep.identify) and save it as .npz.")
-    p.add_argument("data", metavar="DATA.npz", help="training data (from simulate or IdData.save)")
+    p.add_argument("data", metavar="DATA.npz", nargs="+",
+                   help="training data (from simulate or IdData.save); several files are records of one "
+                        "system, trained on without joining them (sysid_deep.merge), e.g. a record and a "
+                        "closed-loop record (control pendulum --record)")
     p.add_argument("--method", default="joint", choices=sorted(METHODS),
                    help="joint or separate: the paper's deep model, trained jointly or in two stages; "
                         "n4sid: linear subspace identification; naive: the previous frame (default: joint)")
@@ -746,6 +766,9 @@ def _add_control_parser(sub):
                         "circle (spread, the default), uniform at random, or where the model predicts worst (error)")
     p.add_argument("--seed", type=_nonnegative_int, default=0, metavar="S", help="random seed (default 0)")
     p.add_argument("--out", default="results", metavar="DIR", help="output folder (default: results)")
+    p.add_argument("--record", metavar="REC.npz",
+                   help="pendulum: also write the figure's closed-loop record (frames and torques, an IdData), "
+                        "to identify on beside other records: identify train.npz REC.npz")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress output")
     p.set_defaults(func=_cmd_control)
 
@@ -755,6 +778,13 @@ def _cmd_control(args):
 
     import numpy as np
 
+    if args.record:
+        if args.task != "pendulum":
+            raise ValueError("--record writes the closed-loop record of control pendulum (the servo), "
+                             f"not of control {args.task}")
+        from .checks import check_save_path
+
+        check_save_path(args.record, "the closed-loop record ")  # before minutes of training
     tasks = importlib.import_module("sysid_deep.control_tasks")
     os.makedirs(args.out, exist_ok=True)
     verbose = 0 if args.quiet else 1
@@ -818,6 +848,14 @@ def _control_pendulum(tasks, args, verbose):
                                 40 if args.quick else 60, options={"state": [th0, 0.0]}, return_info=True)
     fig = importlib.import_module("sysid_deep.plot").closed_loop(rec, target, angles=info["state"][:, 0],
                                                                  target_angle=tgt)
+    if args.record:
+        # named as `simulate pendulum` names its input, so that identify takes both files as records of
+        # one system (closed_loop's records carry the default name u1)
+        from .data import IdData
+
+        u_names = importlib.import_module("sysid_deep.experiments").pendulum(2, seed=0).u_names
+        rec = IdData(rec.y, rec.u, rec.Ts, u_names=u_names, name=rec.name)
+        print(f"wrote the closed-loop record {rec!r} to {rec.save(args.record)}")
     return result, fig
 
 

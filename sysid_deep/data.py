@@ -1041,9 +1041,24 @@ def _check_same_system(rec, first, name, first_name):
     """Refuse a record that is not of the same system as the first (:func:`check_same_system`, and names)."""
     check_same_system(rec, name, first_name, first.ny, first.frame_shape, first.nu, first.Ts)
     if rec.y_names != first.y_names or tuple(rec.u_names) != tuple(first.u_names):
+        # a record built without names has the defaults (y1.., u1..): say how to give it the others'
+        unnamed = [(r, n, other) for r, n, other in ((rec, name, first), (first, first_name, rec))
+                   if _default_names(r) and not _default_names(other)]
+        fix = ""
+        if unnamed:
+            r, n, other = unnamed[0]
+            given = ", ".join(f"{k}={v!r}" for k, v in (("y_names", other.y_names), ("u_names", tuple(other.u_names)))
+                              if v)
+            fix = f"; {n} has the default names: if its signals are the same, build it with IdData(y, u, Ts, {given})"
         raise DataError(f"{name} names its signals {rec.y_names or ()} / {tuple(rec.u_names)}, {first_name} "
                         f"{first.y_names or ()} / {tuple(first.u_names)}: every record must name its signals "
-                        "alike (signals in another order would be mixed up)")
+                        f"alike (signals in another order would be mixed up){fix}")
+
+
+def _default_names(rec):
+    """Whether a record's signal names are the defaults of IdData built without them."""
+    return (rec.y_names in (None, _check_names(None, rec.ny, "y", "y_names"))
+            and tuple(rec.u_names) == _check_names(None, rec.nu, "u", "u_names"))
 
 
 def merge(*records):

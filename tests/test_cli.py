@@ -338,8 +338,9 @@ def test_help_and_version(capsys):
 
 
 def test_control_pendulum_quick(tmp_path, capsys):
-    """``control pendulum --quick``: identify, servo one pair, write the JSON and the figure."""
-    assert cli.main(["control", "pendulum", "--quick", "--pairs", "1", "--out", str(tmp_path), "-q"]) == 0
+    """``control pendulum --quick``: identify, servo one pair, write the JSON and the figure (and the record)."""
+    assert cli.main(["control", "pendulum", "--quick", "--pairs", "1", "--out", str(tmp_path), "-q",
+                     "--record", str(tmp_path / "loop.npz")]) == 0
     out = capsys.readouterr().out
     res = json.loads((tmp_path / "control_pendulum.json").read_text())
     assert set(res["success"]) == {"deep", "n4sid", "lqr"} and res["n_pairs"] == 1
@@ -347,6 +348,17 @@ def test_control_pendulum_quick(tmp_path, capsys):
     assert case["oracle_final_err_deg"] < 0.5  # the oracle's convex QP reaches the target
     assert "of 1 pairs within 5 deg" in out and "MPC solve per step" in out
     assert "--quick: models trained for seconds" in out  # not to be read as the servo's measurement
+    # the figure's closed-loop record, identified again beside a simulated record of the same system
+    loop = sd.IdData.load(tmp_path / "loop.npz")
+    assert loop.N == 40 and loop.frame_shape == (51, 51) and loop.nu == 1 and f"{loop!r} to " in out
+    assert np.all(np.abs(loop.u) <= 2.0)  # the plant's torque bound
+    assert cli.main(["simulate", "pendulum", "--frames", "60", "--seed", "0", "-o", str(tmp_path / "train.npz")]) == 0
+    assert cli.main(["identify", str(tmp_path / "train.npz"), str(tmp_path / "loop.npz"), "--method", "n4sid",
+                     "--order", "2", "-o", str(tmp_path / "again.npz")]) == 0
+    again = sd.load(tmp_path / "again.npz")
+    train = sd.IdData.load(tmp_path / "train.npz")
+    same = sd.identify(sd.merge(train, loop), "n4sid", order=2)
+    assert np.array_equal(again.predict(loop, 1), same.predict(loop, 1), equal_nan=True)
     assert (tmp_path / "control_pendulum.png").read_bytes()[:8] == PNG
 
 
@@ -633,3 +645,15 @@ def test_compare_json_is_valid_json_when_an_output_is_constant(tmp_path, capsys)
                      "--json", str(tmp_path / "fit.json")]) == 0
     text = (tmp_path / "fit.json").read_text()
     assert "Infinity" not in text and json.loads(text)["nrmse_fit"]["n4sid"][0][1] is None
+
+
+def test_identify_names_the_file_of_a_record_that_does_not_fit(work, capsys, tmp_path):
+    sd.IdData(np.random.default_rng(0).random((40, 3)), np.zeros(40), Ts=0.1).save(tmp_path / "other.npz")
+    err = main_err(capsys, "identify", work / "train.npz", tmp_path / "other.npz", "--method", "naive",
+                   "-o", tmp_path / "m.npz")
+    assert "records[1] has 3 outputs, records[0] has frames (15, 15)" in err
+    assert f"(records[k] is the k-th data file: [0] {work / 'train.npz'}, [1] {tmp_path / 'other.npz'})" in err
+    err = main_err(capsys, "control", "gym", "--record", tmp_path / "loop.npz")
+    assert "--record writes the closed-loop record of control pendulum" in err
+    err = main_err(capsys, "control", "pendulum", "--record", tmp_path / "missing" / "loop.npz")
+    assert "cannot save the closed-loop record to" in err

@@ -411,3 +411,21 @@ def test_auto_pca_measures_the_motion_within_records():
     want = int(np.flatnonzero(residual <= 0.1 * step)[0]) + 1
     assert auto_pca(Y, lengths=[50, 50]).n_components == want
     assert auto_pca(Y).n_components < want  # the jump counted as motion asks for fewer
+
+
+def test_merge_of_a_record_without_names_says_how_to_name_it():
+    # a closed-loop record built without names beside the simulator's named record
+    from sysid_deep.experiments import pendulum
+
+    named = pendulum(12, seed=0)
+    plain = sd.IdData(named.frames, named.u, Ts=named.Ts)
+    fix = r"records\[{}\] has the default names: if its signals are the same, build it with " \
+          r"IdData\(y, u, Ts, u_names=\('torque',\)\)$"
+    for pair, k in (((named, plain), 1), ((plain, named), 0)):
+        with pytest.raises(sd.DataError, match=fix.format(k)):
+            sd.merge(*pair)
+    again = sd.IdData(plain.y, plain.u, plain.Ts, u_names=("torque",))
+    assert sd.merge(named, again).Ne == 2  # the suggestion works
+    # both named, differently: no suggestion
+    with pytest.raises(sd.DataError, match=r"mixed up\)$"):
+        sd.merge(_sig(u_names=["force"]), _sig(u_names=["torque"]))
