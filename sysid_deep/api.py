@@ -442,11 +442,12 @@ def compare(data, *models, horizons=range(9), names=None, state=None, readout=No
         true_state = np.concatenate([true_state[a + t0:a + rec.N] for a, rec in zip(starts, records) if rec.N > t0])
     fit, nrmse = {}, (None if data.is_image else {})
     errors, peaks = ({}, {}) if readout is not None else (None, None)
-    Y = np.concatenate([rec.Y[t0:] for rec in scored])
+    Y = np.concatenate([rec.Y[t0:] for _, rec in scored])
     for name, m in zip(names, models):
         # one pass over the horizons per record: its features and residual computed once;
         # each record predicted on its own, the scored steps of all of them end to end
-        per_record = [[P.reshape(rec.N, -1)[t0:] for P in m._predict_horizons(rec, hz)] for rec in scored]
+        per_record = [[P.reshape(rec.N, -1)[t0:] for P in m._predict_horizons(rec, hz, what)]
+                      for what, rec in scored]
         preds = [np.concatenate(ps) for ps in zip(*per_record)]
         fit[name] = np.array([fit_percent(Y, P) for P in preds])
         if nrmse is not None and not multi:

@@ -377,8 +377,9 @@ class DynamicModel(BaseEstimator):
         in the outputs' own units, so for frames with gray values in [0, 1] it is 0
         for an error of one full gray scale; :func:`~sysid_deep.fit_percent`), over
         the time steps from :meth:`first_defined` ``(horizon)`` on: the value
-        :func:`~sysid_deep.compare` prints, ``compare(data, model,
-        horizons=[horizon]).fit[name][0]``. For signals MATLAB's per-output NRMSE fit
+        :func:`~sysid_deep.compare` prints for this model and horizon alone,
+        ``compare(data, model, horizons=[horizon]).fit[name][0]`` (a comparison of
+        several horizons or models scores them all from their common first step). For signals MATLAB's per-output NRMSE fit
         is ``compare(...).nrmse``.
 
         Parameters
@@ -422,8 +423,9 @@ class DynamicModel(BaseEstimator):
         data = as_records(data)
         t0 = self.first_defined(horizon)
         scored = scored_records(data, t0, [horizon])
-        Y = np.concatenate([rec.Y[t0:] for rec in scored])
-        P = np.concatenate([next(self._predict_horizons(rec, [horizon])).reshape(rec.N, -1)[t0:] for rec in scored])
+        Y = np.concatenate([rec.Y[t0:] for _, rec in scored])
+        P = np.concatenate([next(self._predict_horizons(rec, [horizon], name)).reshape(rec.N, -1)[t0:]
+                            for name, rec in scored])
         return fit_percent(Y, P)
 
     def without_disturbance(self):
@@ -748,8 +750,9 @@ def scored_records(data, t0, horizons):
 
     Returns
     -------
-    list of IdData
-        The records with more than ``t0`` samples, in order.
+    list of (str, IdData)
+        The records with more than ``t0`` samples, in order, each with the name messages
+        give it (``"data"`` for one record, ``"data[k]"`` for record ``k`` of several).
 
     Raises
     ------
@@ -763,7 +766,7 @@ def scored_records(data, t0, horizons):
     """
     records = data.experiments if isinstance(data, MultiExperiment) else (data,)
     multi = len(records) > 1
-    scored = [rec for rec in records if rec.N > t0]
+    scored = [(f"data[{k}]" if multi else "data", rec) for k, rec in enumerate(records) if rec.N > t0]
     if not scored:
         what = f"data has N={data.N} samples," if not multi else \
             f"every record of data (N={list(data.lengths)}) is"

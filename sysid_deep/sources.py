@@ -377,8 +377,9 @@ class _Frames:
         if scaled or len(self.blocks) > 1:  # an array made here: clipped in place
             return np.clip(Y, 0.0, 1.0, out=Y)
         # one block as given, which may be the caller's frames (or a view of them, read-only
-        # ones too): never written to, copied only if there is something to clip
-        return Y if self.lo >= 0.0 and self.hi <= 1.0 else np.clip(Y, 0.0, 1.0)
+        # ones too): never written to, copied only if there is something to clip. Y's own
+        # range, not the frames' before resizing: a resize overshoots [0, 1] by rounding
+        return Y if Y.min() >= 0.0 and Y.max() <= 1.0 else np.clip(Y, 0.0, 1.0)
 
     def _range(self):
         if self.value_range is not None:

@@ -233,6 +233,16 @@ def test_other_sample_time_suggests_decimation_only_by_a_whole_factor(naive):
     assert got.Ts == 0.1 and sd.predict(naive, got, 1).shape == got.y.shape  # the suggestion works
 
 
+@pytest.mark.parametrize("call", [lambda m, d: sd.compare(d, m), lambda m, d: m.score(d)], ids=["compare", "score"])
+def test_other_sample_time_of_several_records_names_the_record(naive, call):
+    # data[::2] of a MultiExperiment keeps every other record, not every other sample: the
+    # hint names the record whose samples to take, which is what works
+    data = sd.merge(_signals(Ts=0.05, seed=1), _signals(Ts=0.05, seed=2))
+    with pytest.raises(DataError, match=r"resample data\[0\] to Ts=0.1 s \(data\[0\]\[::2\] keeps every 2nd"):
+        call(naive, data)
+    assert data[0][::2].Ts == 0.1 and data[::2].Ne == 1  # the record's slice is the fix; the records' is not
+
+
 def test_one_sample_is_too_short():
     frame = IdData(FRAMES[:1], np.ones(1), Ts=0.1)
     for method in ("naive", "n4sid", "joint"):

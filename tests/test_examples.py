@@ -134,6 +134,7 @@ def test_control_from_pixels(tmp_path):
     line = next(line for line in stdout.splitlines() if line.startswith("N4SID FIT_1 on the N4SID MPC's record"))
     before, after = (float(v) for v in re.findall(r"(-?\d+\.\d+)%", line))
     assert 50 < before <= 100 and 50 < after <= 100
+    assert before != after  # a model fitted again, not the first one scored twice
 
 
 def test_tutorial_shows_the_scripts_code():

@@ -104,6 +104,18 @@ def test_resize_non_integer_factor_keeps_constants_and_range():
     assert np.allclose(shrunk.mean(axis=(1, 2)), f.mean(axis=(1, 2)))
 
 
+def test_resized_frames_in_range_stay_in_range():
+    # a resize's rounding can overshoot 1 by an ulp; the frames' range before resizing said
+    # "nothing to clip", so values above 1 (and a DataWarning) reached the data
+    for frames in (np.ones((4, 11, 11)), np.ones((4, 11, 11), dtype=bool)):
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            got = sources.from_frames(frames, np.arange(4.0), 0.1, size=(3, 3)).frames
+            again = sources.prepare_frames(frames, (3, 3))
+        assert got.max() == 1.0 and got.min() == 1.0 and again.max() == 1.0
+    assert np.all(frames)  # the caller's frames as given
+
+
 def test_crop_then_resize():
     f = np.zeros((2, 10, 12), dtype=np.uint8)
     f[:, 2:6, 3:7] = 255
