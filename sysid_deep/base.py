@@ -29,8 +29,9 @@ which :meth:`DynamicModel.fit` calls before any work. The base class does
 validation, the output map, shapes and the conversion back to pixels, once for all
 models, and the output disturbance model (``output_disturbance``): a correction of
 the ``p``-step predictions by the residual of the frame measured at ``t - p``, fitted
-after ``_fit_features`` and applied in :meth:`DynamicModel.predict`, the same for
-every model that has the setting.
+after ``_fit_features`` and applied in :meth:`DynamicModel.predict`, and the shrinkage
+(``shrinkage``) of those predictions towards the mean training frame, fitted after
+it: the same for every model that has the settings.
 """
 
 import copy
@@ -58,6 +59,8 @@ OUTPUT_DISTURBANCES = (None, "persistent")
 #: coefficients fall to about 0 by p = 3-5 on the systems of docs/suite.md, to 0.2 by p = 6
 #: on gym-pendulum)
 DISTURBANCE_HORIZONS = 10
+#: the values of ``shrinkage``
+SHRINKAGES = (None, "mean")
 
 
 class DynamicModel(BaseEstimator):
@@ -89,6 +92,11 @@ class DynamicModel(BaseEstimator):
     disturbance_coef_ : ndarray of shape (10,) or None
         ``c_1 .. c_10`` of ``output_disturbance="persistent"`` (models with the
         setting); None without it.
+    shrinkage_coef_ : ndarray of shape (10,) or None
+        ``a_1 .. a_10`` of ``shrinkage="mean"``, each in [0, 1]; None without it.
+    shrinkage_target_ : ndarray of shape (n_outputs_,) or None
+        The mean training output (frame) that ``shrinkage="mean"`` shrinks
+        towards; None without it.
 
     Notes
     -----
@@ -107,11 +115,29 @@ class DynamicModel(BaseEstimator):
     model's noise model enters ``predict`` but not ``sim``. The naive predictor has
     no such setting: its reconstruction is the frame itself, so the residual, and
     the correction, are zero.
+
+    **Shrinkage towards the mean frame** (``shrinkage="mean"``, a setting of the deep
+    models, N4SID and the naive predictor). The ``p``-step prediction (with its
+    output disturbance correction, if any) becomes ``(1 - a_p) yhat_p + a_p m``,
+    where ``m`` is the mean training frame and ``a_p`` the least-squares weight of
+    ``m - yhat_p`` in the ``p``-step error over the training record, constrained to
+    [0, 1] (for a one-parameter quadratic that is the unconstrained weight clipped):
+    ``a_p = clip(sum_t e_t . (m - yhat_t) / sum_t (m - yhat_t) . (m - yhat_t), 0, 1)``,
+    ``p = 1..10``, and ``a_10`` beyond. Under a squared error the best guess of a frame
+    the model cannot predict is the mean frame, so a model's sharp but uncertain
+    long-horizon predictions gain from moving part of the way to it; the weights
+    measure how far (0: not at all, 1: the mean frame itself). A weight outside
+    [0, 1] would move the prediction away from the mean or past it, which is a
+    correction of the model's sign, not a shrinkage. Fitted on the training records
+    only (pooled over several), after the correction and after training, which
+    neither sees it; nothing is applied to the reconstruction (``p = 0``) or to
+    :meth:`simulate`. It uses nothing measured after ``t - p``.
     """
 
     # class attributes; None means "never reduce the outputs" and "no disturbance model"
     pca_components = None
     output_disturbance = None
+    shrinkage = None
     #: settings whose default changed, with the value a model file saved without them was
     #: fitted with (``io.load`` gives it to such files: backward compatibility)
     _defaults_before = {}
@@ -127,17 +153,18 @@ class DynamicModel(BaseEstimator):
         """Validate the settings; :meth:`fit` calls it before any work (the PCA included).
 
         Raises TypeError or ValueError naming the setting and what it accepts. The
-        base class checks the settings it reads itself, ``pca_components`` and
-        ``output_disturbance``; a subclass that overrides this method calls
-        :meth:`_check_pca_components` and :meth:`_check_output_disturbance` (or
+        base class checks the settings it reads itself, ``pca_components``,
+        ``output_disturbance`` and ``shrinkage``; a subclass that overrides this method
+        calls :meth:`_check_pca_components` and :meth:`_check_output_disturbance` (or
         ``super()._check_settings()``) too.
         """
         self._check_pca_components()
         self._check_output_disturbance()
 
     def _check_output_disturbance(self):
-        """Check ``output_disturbance``: None or ``"persistent"``."""
+        """Check ``output_disturbance`` (None or ``"persistent"``) and ``shrinkage`` (None or ``"mean"``)."""
         check_choice(self.output_disturbance, "output_disturbance", OUTPUT_DISTURBANCES)
+        check_choice(self.shrinkage, "shrinkage", SHRINKAGES)
 
     def _check_pca_components(self, allow_auto=True):
         """Check ``pca_components``: an int >= 1 or None, and ``"auto"`` where the model allows it."""
@@ -291,10 +318,21 @@ class DynamicModel(BaseEstimator):
                                lengths_val=lengths_val, **extra)
         else:
             self._fit_features(X, data.u, Xv, Uv, r, rv, **extra)
-        # after the model, on its uncorrected predictions of each training record
-        self.disturbance_coef_ = (self._disturbance_coefficients(data) if self.output_disturbance == "persistent"
-                                  else None)
+        self._fit_corrections(data)
         return self
+
+    def _fit_corrections(self, data):
+        """Fit what ``predict`` adds after the model: the disturbance coefficients, then the shrinkage weights.
+
+        ``data``: the training data (an IdData or a MultiExperiment). Each is fitted
+        on the predictions of the stages before it (the coefficients on the model's
+        own, the weights on the corrected ones), so a refit starts from neither.
+        """
+        self.disturbance_coef_ = self.shrinkage_coef_ = self.shrinkage_target_ = None
+        if self.output_disturbance == "persistent":
+            self.disturbance_coef_ = self._disturbance_coefficients(data)
+        if self.shrinkage == "mean":
+            self.shrinkage_coef_, self.shrinkage_target_ = self._shrinkage_weights(data)
 
     def _check_records(self, data, name):
         """One IdData or a MultiExperiment of several, refused for a model that trains on one."""
@@ -333,6 +371,29 @@ class DynamicModel(BaseEstimator):
             coef[p] = c
         return coef
 
+    def _shrinkage_weights(self, data):
+        """``(a, m)``: the weights a_1..a_10 of the shrinkage to the mean training frame ``m`` (class Notes).
+
+        ``data``: an IdData, or a MultiExperiment whose records' sums are pooled and
+        whose frames are averaged together; fitted on the predictions with the
+        correction (``disturbance_coef_`` set before).
+        """
+        records = data.experiments if isinstance(data, MultiExperiment) else [data]
+        target = sum(rec.Y.sum(axis=0) for rec in records) / sum(rec.N for rec in records)
+        num, den = np.zeros(DISTURBANCE_HORIZONS), np.zeros(DISTURBANCE_HORIZONS)
+        for rec in records:
+            Y = rec.Y
+            for p, P in enumerate(self._predictions(rec, range(1, DISTURBANCE_HORIZONS + 1), shrunk=False), start=1):
+                t0 = self.first_defined(p)
+                if t0 >= rec.N:  # a record too short for this horizon: nothing to fit on
+                    break
+                P = P.reshape(rec.N, -1)[t0:]
+                d = target - P
+                num[p - 1] += float(np.sum((Y[t0:] - P) * d))
+                den[p - 1] += float(np.sum(d * d))
+        weights = np.clip(np.divide(num, den, out=np.zeros_like(num), where=den > 0), 0.0, 1.0)
+        return weights, target
+
     def predict(self, data, horizon=1):
         """Predictions ``horizon`` steps ahead, with the future inputs known.
 
@@ -351,7 +412,8 @@ class DynamicModel(BaseEstimator):
             The predicted outputs (frames for image data); rows
             ``t < first_defined(horizon)`` are NaN. For a model with
             ``output_disturbance="persistent"`` the correction is included at horizons
-            1 to 10; :meth:`without_disturbance` gives the model without it.
+            1 to 10, and with ``shrinkage="mean"`` the shrinkage at every horizon
+            from 1; :meth:`without_disturbance` gives the model without either.
 
         Raises
         ------
@@ -433,7 +495,9 @@ class DynamicModel(BaseEstimator):
 
         The correction is fitted after training and training does not see it, so the
         copy is the model that ``fit`` with ``output_disturbance=None`` would have
-        given (bit for bit), without training again. Its :meth:`predict` gives the
+        given (bit for bit), without training again. The shrinkage towards the mean
+        frame (``shrinkage="mean"``), fitted on the corrected predictions, goes with
+        it (``shrinkage=None``): the copy gives the model's own predictions. Its :meth:`predict` gives the
         model's own predictions, and everything built on it follows: ``compare``,
         ``costs`` and ``plot.compare`` score them (pass both models to set the
         corrected and uncorrected predictions side by side), and it saves and loads as
@@ -443,8 +507,8 @@ class DynamicModel(BaseEstimator):
         Returns
         -------
         DynamicModel
-            A shallow copy with ``output_disturbance=None`` and ``disturbance_coef_``
-            None; it shares the fitted arrays with this model (read them, do not change
+            A shallow copy with ``output_disturbance=None``, ``shrinkage=None`` and
+            their coefficients None; it shares the fitted arrays with this model (read them, do not change
             them in place), which is left as it was.
 
         Raises
@@ -471,7 +535,9 @@ class DynamicModel(BaseEstimator):
         plain = copy.copy(self)
         if self.output_disturbance is not None:  # the naive predictor has no such setting
             plain.output_disturbance = None
-        plain.disturbance_coef_ = None
+        if self.shrinkage is not None:
+            plain.shrinkage = None
+        plain.disturbance_coef_ = plain.shrinkage_coef_ = plain.shrinkage_target_ = None
         return plain
 
     def _check_prediction_data(self, data, horizons, name="data"):
@@ -497,14 +563,16 @@ class DynamicModel(BaseEstimator):
         check_is_fitted(self)
         return self._predictions(self._check_prediction_data(data, horizons, name), horizons)
 
-    def _predictions(self, data, horizons, corrected=True):
+    def _predictions(self, data, horizons, corrected=True, shrunk=True):
         """Yield :meth:`predict` ``(data, p)`` for each ``p`` of ``horizons``, ``data`` checked by the caller.
 
         The features, and the residual the disturbance correction reads, are computed
         once for all the horizons (``compare`` asks for nine); ``corrected=False``
-        gives the model's own predictions (what the coefficients are fitted on).
+        gives the model's own predictions (what the coefficients are fitted on), and
+        ``shrunk=False`` leaves out the shrinkage (what its weights are fitted on).
         """
         X, coef = self._to_features(data), self.disturbance_coef_ if corrected else None
+        weights = self.shrinkage_coef_ if corrected and shrunk else None
         residual = None
         for p in horizons:
             Yhat = self._from_features(self._predict_features(X, data.u, p))
@@ -514,6 +582,9 @@ class DynamicModel(BaseEstimator):
                 if residual is None:
                     residual = data.Y - self._from_features(self._predict_features(X, data.u, 0))
                 Yhat[p:] += coef[p - 1] * residual[:-p]
+            if weights is not None and p >= 1:
+                a = weights[min(p, weights.size) - 1]
+                Yhat += a * (self.shrinkage_target_ - Yhat)
             yield Yhat.reshape(data.y_stored.shape)
 
     def simulate(self, u, initial=None):
@@ -656,7 +727,8 @@ class DynamicModel(BaseEstimator):
         """Inverse of :meth:`_get_state`."""
         import control
 
-        self.disturbance_coef_ = None  # files written before output_disturbance existed
+        # files written before output_disturbance, or shrinkage, existed
+        self.disturbance_coef_ = self.shrinkage_coef_ = self.shrinkage_target_ = None
         kinds = attrs.pop("__kinds__")
         for name, kind in kinds.items():
             if kind == "array":
@@ -683,11 +755,15 @@ class DynamicModel(BaseEstimator):
         Checked when a model is loaded, so a file edited by hand or assembled from two
         models fails there, naming the array, rather than later in ``predict``.
         """
+        shapes = []
+        if self.shrinkage_coef_ is not None:
+            shapes += [("shrinkage_coef_", self.shrinkage_coef_, (DISTURBANCE_HORIZONS,)),
+                       ("shrinkage_target_", self.shrinkage_target_, (self.n_outputs_,))]
         if self.pca_ is None:
-            return []
+            return shapes
         k = self.pca_.components_.shape[0]
-        return [("pca_ components", self.pca_.components_, (k, self.n_outputs_)),
-                ("pca_ mean", self.pca_.mean_, (self.n_outputs_,))]
+        return shapes + [("pca_ components", self.pca_.components_, (k, self.n_outputs_)),
+                         ("pca_ mean", self.pca_.mean_, (self.n_outputs_,))]
 
     def _feature_dim(self):
         """Dimension of what the models work on: PCA scores, or the outputs themselves."""

@@ -235,6 +235,16 @@ class DeepDynamicalModel(DynamicModel):
         Measured in docs/suite.md ("An output disturbance model"): the default since
         it was measured better on the paper's two experiments and on every system of
         the suite (files saved before without the setting load with None).
+    shrinkage : {None, "mean"}, default None
+        ``"mean"``: each ``p``-step prediction (``p >= 1``, with the output
+        disturbance correction if any) is moved part of the way to the mean training
+        frame, ``(1 - a_p) yhat_p + a_p m``, ``a_p`` in [0, 1] fitted by least
+        squares on the training record after the model (``shrinkage_coef_``; the
+        mechanism, the same for every model, is in the Notes of
+        :class:`~sysid_deep.base.DynamicModel`). Under a squared error the mean frame
+        is the best guess of a frame the model cannot predict, so uncertain
+        long-horizon predictions gain from it. Measured in docs/suite.md
+        ("Shrinkage towards the mean frame").
     n_jobs : int or None, default None
         Number of joblib workers for the restarts (None: joblib's default, one unless a
         ``joblib.parallel_config`` says otherwise, e.g. a dask cluster; -1: one per
@@ -268,6 +278,9 @@ class DeepDynamicalModel(DynamicModel):
         ``output_disturbance`` correction, which :func:`~sysid_deep.costs` includes).
     disturbance_coef_ : ndarray of shape (10,) or None
         ``c_1 .. c_10`` of ``output_disturbance="persistent"``; None without it.
+    shrinkage_coef_, shrinkage_target_ : ndarray or None
+        ``a_1 .. a_10`` and the mean training frame of ``shrinkage="mean"``; None
+        without it.
     n_initial_ : int
         Samples of history needed before a prediction: the fitted order, read from
         ``net_.order`` (the one place it is stored).
@@ -288,7 +301,7 @@ class DeepDynamicalModel(DynamicModel):
                  n_restarts=1, early_stopping=True, patience=500, plateau_window=PLATEAU_WINDOW,
                  plateau_tol="auto", hessian="limited-memory", pretraining="slow", narx_linear=False,
                  narx_bilinear=False, narx_init="joint", refine_decoder=False, refine_narx=0, denoising=0.0, subsequence_length=None, n_subsequences=16,
-                 resample_every=100, output_disturbance="persistent", n_jobs=None, random_state=None, verbose=1):
+                 resample_every=100, output_disturbance="persistent", shrinkage=None, n_jobs=None, random_state=None, verbose=1):
         self.order = order
         self.latent_dim = latent_dim
         self.hidden = hidden
@@ -316,6 +329,7 @@ class DeepDynamicalModel(DynamicModel):
         self.n_subsequences = n_subsequences
         self.resample_every = resample_every
         self.output_disturbance = output_disturbance
+        self.shrinkage = shrinkage
         self.n_jobs = n_jobs
         self.random_state = random_state
         self.verbose = verbose

@@ -38,6 +38,7 @@ added noise's standard deviation (a user who knows the camera's noise).
 """
 
 import argparse
+import copy
 import functools
 import glob
 import hashlib
@@ -572,6 +573,58 @@ def run_shrink(systems, seeds, quick, cache):
     return _tasks("shrink", systems, seeds, cache, compute)
 
 
+#: --part shrinkage: the package's option ``shrinkage="mean"`` on every model of the table: the
+#: label of each shrunk row is the model's label and this
+SHRUNK_OPTION = " shrinkage=mean"
+
+
+def with_shrinkage(model, train):
+    """``model`` with ``shrinkage="mean"``, its weights fitted on ``train``: the model ``fit`` gives with the setting.
+
+    The weights are fitted after training, which does not see them (tests/test_shrinkage.py
+    checks the copy against a fit with the setting bit for bit), so the trained model is
+    not trained again.
+    """
+    shrunk = copy.copy(model)
+    shrunk.shrinkage = "mean"
+    shrunk._fit_corrections(train)
+    return shrunk
+
+
+def run_shrinkage(systems, seeds, quick, cache):
+    """Tasks of the shrinkage study: every model of the table with and without ``shrinkage="mean"``.
+
+    The table's models (the defaults of now: the deep models and N4SID with
+    ``output_disturbance="persistent"``, naive), the deep ones read from the cache's
+    ``models`` folder under the output disturbance study's keys (``--part disturbance``
+    trains them), and each again with the package's option ``shrinkage="mean"`` (weights
+    fitted on the training record; :func:`with_shrinkage`), so every family is scored
+    with and without it on the same steps: like for like.
+    """
+    methods = _methods(quick)
+
+    def compute(name, seed):
+        train, val, test = load_system(name, seed=seed, n_frames=_frames(name, quick))
+        models, times, weights = {}, {}, {}
+        for label in DISTURBANCE_MODELS:
+            method, opts, with_val = methods[label]
+            models[label], times[label] = _fit(
+                f"{label} persistent", (method, {**opts, "output_disturbance": "persistent"}, with_val), train, val,
+                seed, models=(os.path.join(cache, "models"), f"{name}_{seed}") if method == "joint" else None)
+        models["naive"], times["naive"] = _fit("naive", methods["naive"], train, val, seed)
+        for label in list(models):
+            t = time.perf_counter()
+            shrunk = models[label + SHRUNK_OPTION] = with_shrinkage(models[label], train)
+            times[f"{label} weights"] = time.perf_counter() - t
+            times[label + SHRUNK_OPTION] = times[label] + times[f"{label} weights"]
+            weights[label] = shrunk.shrinkage_coef_.tolist()
+        fit, _ = score(models, test)
+        return {"system": name, "seed": seed, "fit_percent": fit, "wall_time_s": times, "weights": weights,
+                "output_disturbance": models["joint"].output_disturbance}
+
+    return _tasks("shrinkage", systems, seeds, cache, compute)
+
+
 #: numbers of PCA components measured by --part components (the plain default, no
 #: validation data, with only ``pca_components`` changed; 50 is the default itself)
 COMPONENT_GRID = (50, 100)
@@ -721,7 +774,7 @@ def _frames(name, quick):
 
 #: the kinds of per-seed records: the prefix of their cache files (``table_pendulum_0.json``)
 KINDS = ("table", "floors", "defaults", "select", "components", "noisecomp", "noise", "noisefloors", "disturbance",
-         "fixes", "horizon", "check", "shrink")
+         "fixes", "horizon", "check", "shrink", "shrinkage")
 #: fields of a cache record that no section of the page reads: kept in the cache (tests read
 #: them there), left out of the committed records
 UNREAD = ("train_residual_over_previous_curve",)
@@ -875,6 +928,10 @@ def aggregate(records, summaries=None):
     result["shrink"] = _per_system(records.get("shrink", []))
     for name, d in result["shrink"].items():
         rows = [r["mean_weight"] for r in records["shrink"] if r["system"] == name]
+        d["weight_median"] = {k: np.median([w[k] for w in rows], axis=0).tolist() for k in rows[0]}
+    result["shrinkage"] = _per_system(records.get("shrinkage", []))
+    for name, d in result["shrinkage"].items():
+        rows = [r["weights"] for r in records["shrinkage"] if r["system"] == name]
         d["weight_median"] = {k: np.median([w[k] for w in rows], axis=0).tolist() for k in rows[0]}
     for name, d in result["horizon"].items():
         rows = sorted((r for r in records["horizon"] if r["system"] == name), key=lambda r: r["seed"])
@@ -1123,6 +1180,8 @@ def markdown(result, command):
         rows += horizon_markdown(result)
     if result.get("shrink"):
         rows += shrink_markdown(result)
+    if result.get("shrinkage"):
+        rows += shrinkage_markdown(result)
     if result.get("deepsi"):
         rows += ["## deepSI side by side", "",
                  "`benchmarks/bench_deepsi.py` (commands in `benchmarks/README.md`), test record, FIT_p on "
@@ -1474,8 +1533,8 @@ def shrink_markdown(result):
             "A second candidate remedy, with no training beyond the default's: each p-step prediction of the default "
             "(with its correction) moved along the line to the mean training frame m, (1 - a_p) yhat_p + a_p m, with "
             "a_p fitted by least squares on the training record's p-step errors (as the output disturbance "
-            "coefficients are; a_0 = 0, the reconstruction is left as it is); N4SID given the same. It is no option "
-            "of the package: this measures what one would give. Median FIT_p on the test records; *a_p*: the "
+            "coefficients are; a_0 = 0, the reconstruction is left as it is); N4SID given the same. The study "
+            "before the option (the next section), with weights not limited to [0, 1]. Median FIT_p on the test records; *a_p*: the "
             "weights' medians.", "", _weights_text(result), ""]
     order = ["joint", "joint" + SHRUNK, "n4sid", "n4sid" + SHRUNK, "naive"]
     for name, d in result["shrink"].items():
@@ -1495,13 +1554,56 @@ def shrink_markdown(result):
              + ("it beats N4SID and naive at every p on every system" if not lost else "it trails on " + "; ".join(
                  f"`{n}` at p = {_span(ps)} (by up to {w:.2f})" for n, (ps, w) in lost.items()))
              + ".",
-             "- The defaults stay" + (", although on the medians above it meets the rule for a default change, "
-                                      "for two reasons: " if meets["joint" + SHRUNK] else ": ")
-             + "the shrink is no option of the package yet"
-             + ("; and N4SID shrunk the same way (like for like) brings the trailing back on "
-                + _names(list(lost)) if lost else "")
-             + ". Making it one (for the deep models and N4SID alike, fitted as the output disturbance "
-             "coefficients are) and measuring it on the reproduction's two experiments at full scale is the next step."]
+             "- This study's weights are not limited to [0, 1]; the package's option `shrinkage=\"mean\"` (the next "
+             "section) limits them, and measures it on every model of the table."]
+    return rows + [""]
+
+
+def shrinkage_markdown(result):
+    """The shrinkage study: every model of the table with and without the option ``shrinkage="mean"``."""
+    study = result["shrinkage"]
+    S = SHRUNK_OPTION
+    rows = ["## Shrinkage towards the mean frame (the option)", "",
+            "The package's option `shrinkage=\"mean\"` (a setting of the deep models, N4SID and naive; the mechanism "
+            "is `DynamicModel`'s, the same for all): each p-step prediction, with its output disturbance correction, "
+            "becomes (1 - a_p) yhat_p + a_p m, m the mean training frame, a_p the least-squares weight on the "
+            "training record constrained to [0, 1] (p = 1..10, a_10 beyond; not the reconstruction, not `simulate`). "
+            "Unlike the study above, whose weights were not limited, a weight is never negative nor above 1, so "
+            "every prediction moves towards the mean frame. Every model of the table is scored with and without it "
+            "(the same fitted model: training does not see the weights), so each family gets it: like for like. "
+            f"Median FIT_p on the test records; *a_p*: the weights' medians; time: training and weights ({EQUAL_TEXT}).",
+            ""]
+    order = [k for m in TABLE_METHODS for k in (m, m + S)]
+    plain, shrunk_rivals = ("n4sid", "naive"), ("n4sid" + S, "naive")
+    every = ("n4sid", "n4sid" + S, "naive", "naive" + S)
+    for name, d in study.items():
+        fits = d["fit_percent"]
+        rows += _study_head(name, d["seeds"], time_column=True)
+        rows += [f"| {k} | " + " | ".join(f"{m:.2f}" for m in fits[k]["median"][1:])
+                 + f" | {d['wall_time_s'][k]:.1f} |" for k in order]
+        rows.append("")
+        for m in ("joint", "joint+val"):
+            rows += ["- " + _verdict(fits, m + S, plain, "N4SID and naive"),
+                     "- " + _verdict(fits, m + S, shrunk_rivals, "N4SID shrunk and naive"),
+                     "- " + _verdict(fits, m + S, every, "N4SID and naive, shrunk or not")]
+        rows += [f"- `{m}`: a_1 .. a_8 " + ", ".join(f"{a:.2f}" for a in d["weight_median"][m][:8])
+                 for m in d["weight_median"]] + [""]
+    rows += [f"What it shows (medians, p = 1..8; {EQUAL_TEXT}):", ""]
+    for m in ("joint", "joint+val"):
+        lines, _ = _against_default(study, m, [m + S])
+        rows += lines[1:] + [_paired_text(result, "shrinkage", m + S, m)]
+    for rivals, what in ((plain, "N4SID and naive as they are"), (shrunk_rivals, "N4SID shrunk as well, naive as it is"),
+                         (every, "N4SID and naive each shrunk or not, the best at each p")):
+        for m in ("joint", "joint+val"):
+            lost = failures(study, m + S, rivals)
+            rows.append(f"- `{m}{S}` against {what}: " + (
+                "beats them at every p on every system" if not lost else "trails on " + "; ".join(
+                    f"`{n}` at p = {_span(ps)} (by up to {w:.2f})" for n, (ps, w) in lost.items())) + ".")
+    for m in ("joint", "joint+val"):
+        lost = failures(study, m, ("n4sid", "naive"))
+        rows.append(f"- For comparison, neither shrunk: `{m}` against N4SID and naive " + (
+            "beats them at every p on every system" if not lost else "trails on " + "; ".join(
+                f"`{n}` at p = {_span(ps)} (by up to {w:.2f})" for n, (ps, w) in lost.items())) + ".")
     return rows + [""]
 
 
@@ -2228,7 +2330,7 @@ def page(records, runs, summaries, deepsi, command, out, machine=None):
 #: the parts run on ``--systems``, one task per (system, seed): --part name -> its tasks
 SYSTEM_PARTS = {"defaults": run_defaults, "select": run_select, "components": run_components,
                 "disturbance": run_disturbance, "fixes": run_fixes, "horizon": run_horizon, "check": run_check,
-                "shrink": run_shrink}
+                "shrink": run_shrink, "shrinkage": run_shrinkage}
 
 
 def main(argv=None):
@@ -2238,7 +2340,8 @@ def main(argv=None):
     p.add_argument("--first-seed", type=int, default=0)
     p.add_argument("--systems", nargs="+", default=list(SYSTEMS), choices=list(SYSTEMS))
     p.add_argument("--part", choices=("table", "noise", "all", "defaults", "select", "components", "noise-components", "floors",
-                                       "disturbance", "fixes", "horizon", "check", "shrink", "page"),
+                                       "disturbance", "fixes", "horizon", "check", "shrink", "shrinkage",
+                                       "page"),
                    default="all",
                    help="what to compute before writing the page (page: only rebuild it from the cache)")
     p.add_argument("--noise-systems", nargs="+", default=["ball", "pendulum"], choices=list(SYSTEMS))

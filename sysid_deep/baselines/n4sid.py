@@ -119,6 +119,16 @@ class N4SID(DynamicModel):
         mostly the same in consecutive frames; this correction gives them to the
         predictor as it does for the deep models (the mechanism is in the Notes of
         :class:`~sysid_deep.base.DynamicModel`).
+    shrinkage : {None, "mean"}, default None
+        ``"mean"``: each ``p``-step prediction (``p >= 1``, with the output
+        disturbance correction if any) is moved part of the way to the mean training
+        frame, ``(1 - a_p) yhat_p + a_p m``, ``a_p`` in [0, 1] fitted by least
+        squares on the training record after the model (``shrinkage_coef_``; the
+        mechanism, the same for every model, is in the Notes of
+        :class:`~sysid_deep.base.DynamicModel`). Under a squared error the mean frame
+        is the best guess of a frame the model cannot predict, so uncertain
+        long-horizon predictions gain from it. Measured in docs/suite.md
+        ("Shrinkage towards the mean frame").
 
     Attributes
     ----------
@@ -157,6 +167,9 @@ class N4SID(DynamicModel):
         0: no history is required (without any, the state starts at zero).
     disturbance_coef_ : ndarray of shape (10,) or None
         ``c_1 .. c_10`` of ``output_disturbance="persistent"``; None without it.
+    shrinkage_coef_, shrinkage_target_ : ndarray or None
+        ``a_1 .. a_10`` and the mean training frame of ``shrinkage="mean"``; None
+        without it.
 
     Notes
     -----
@@ -215,7 +228,8 @@ class N4SID(DynamicModel):
     method_name = "n4sid"
 
     def __init__(self, order=None, block_rows=None, weighting="N4SID", pca_components=10,
-                 stable=True, feedthrough=False, factorization="auto", output_disturbance="persistent"):
+                 stable=True, feedthrough=False, factorization="auto", output_disturbance="persistent",
+                 shrinkage=None):
         self.order = order
         self.block_rows = block_rows
         self.weighting = weighting
@@ -224,6 +238,7 @@ class N4SID(DynamicModel):
         self.feedthrough = feedthrough
         self.factorization = factorization
         self.output_disturbance = output_disturbance
+        self.shrinkage = shrinkage
 
     # -- settings ---------------------------------------------------------------------
     def _check_settings(self):

@@ -18,19 +18,35 @@ class NaivePredictor(DynamicModel):
     residual that correction reads, and the correction, are zero (its
     ``disturbance_coef_`` is None).
 
+    Parameters
+    ----------
+    shrinkage : {None, "mean"}, default None
+        ``"mean"``: each ``p``-step prediction (``p >= 1``: the frame ``p`` steps
+        back) is moved part of the way to the mean training
+        frame, ``(1 - a_p) yhat_p + a_p m``, ``a_p`` in [0, 1] fitted by least
+        squares on the training record after the model (``shrinkage_coef_``; the
+        mechanism, the same for every model, is in the Notes of
+        :class:`~sysid_deep.base.DynamicModel`). Under a squared error the mean frame
+        is the best guess of a frame the model cannot predict, so uncertain
+        long-horizon predictions gain from it. Measured in docs/suite.md
+        ("Shrinkage towards the mean frame").
+
     Attributes
     ----------
     n_initial_ : int
         1: a prediction needs the frame it repeats. The other fitted attributes are
         those of :class:`~sysid_deep.base.DynamicModel`.
+    shrinkage_coef_, shrinkage_target_ : ndarray or None
+        ``a_1 .. a_10`` and the mean training frame of ``shrinkage="mean"``; None
+        without it.
     """
 
     method_name = "naive"
     # constant frames are predicted exactly; there is nothing to refuse
     _requires_varying_outputs = False
 
-    def __init__(self):
-        pass
+    def __init__(self, shrinkage=None):
+        self.shrinkage = shrinkage
 
     _supports_records = True
 
