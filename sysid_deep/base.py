@@ -540,6 +540,59 @@ class DynamicModel(BaseEstimator):
         plain.disturbance_coef_ = plain.shrinkage_coef_ = plain.shrinkage_target_ = None
         return plain
 
+    def with_shrinkage(self, data):
+        """The model with ``shrinkage="mean"``, its weights fitted on ``data``, without training again.
+
+        Training does not see the weights (they are fitted after it, on the corrected
+        predictions), so given the training data the copy is the model that ``fit``
+        with ``shrinkage="mean"`` would have given, bit for bit. Given another record
+        of the system (a validation record), the weights and the mean frame are that
+        record's: a choice the setting itself does not offer (``fit`` fits them on the
+        training data, as it fits the output disturbance coefficients).
+
+        Parameters
+        ----------
+        data : IdData, MultiExperiment or sequence of IdData
+            The record(s) the weights and the mean frame are fitted on; compatible with
+            the training data.
+
+        Returns
+        -------
+        DynamicModel
+            A shallow copy with ``shrinkage="mean"``, ``shrinkage_coef_`` and
+            ``shrinkage_target_``; it shares the fitted arrays with this model, which
+            is left as it was.
+
+        Raises
+        ------
+        NotFittedError
+            The model is not fitted.
+        TypeError, DataError
+            ``data`` is not a record of the system the model was identified on.
+
+        See Also
+        --------
+        without_disturbance : The model's own predictions, without either correction.
+
+        Examples
+        --------
+        >>> import sysid_deep as sd
+        >>> from sysid_deep.experiments import pendulum
+        >>> data = pendulum(n_frames=200, seed=0)
+        >>> model = sd.identify(data, "n4sid", order=2)
+        >>> shrunk = model.with_shrinkage(data)
+        >>> bool(((shrunk.shrinkage_coef_ >= 0) & (shrunk.shrinkage_coef_ <= 1)).all())
+        True
+        """
+        check_is_fitted(self)
+        data = as_records(data, "data")
+        for k, rec in enumerate(data.experiments if isinstance(data, MultiExperiment) else [data]):
+            self._check_compatible(rec, f"data[{k}]" if isinstance(data, MultiExperiment) else "data")
+        shrunk = copy.copy(self)
+        shrunk.shrinkage = "mean"
+        shrunk.shrinkage_coef_, shrunk.shrinkage_target_ = shrunk._shrinkage_weights(data)
+        return shrunk
+
     def _check_prediction_data(self, data, horizons, name="data"):
         """``data`` checked against the training data and long enough for every horizon (ints >= 0)."""
         data = self._check_compatible(data, name)

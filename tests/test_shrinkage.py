@@ -94,17 +94,30 @@ def test_no_information_after_t_minus_p(pair, bar_data, p):
                                rtol=0, atol=1e-12)
 
 
-def test_fitting_the_weights_after_training_is_the_fit_with_the_setting(pair, bar_data):
-    # what validation/suite.py's with_shrinkage does to a trained model: bit for bit the fit with the setting
+def test_with_shrinkage_on_the_training_data_is_the_fit_with_the_setting(pair, bar_data):
+    # what validation/suite.py does to a trained model: bit for bit the fit with the setting
     plain, model = pair
     train, val = bar_data
-    late = copy.copy(plain)
-    late.shrinkage = "mean"
-    late._fit_corrections(train)
+    late = plain.with_shrinkage(train)
+    assert late.shrinkage == "mean" and plain.shrinkage is None and plain.shrinkage_coef_ is None
     for name in ("shrinkage_coef_", "shrinkage_target_"):
         assert np.array_equal(getattr(late, name), getattr(model, name))
     for p in (1, 5):
         assert np.array_equal(late.predict(val, p), model.predict(val, p), equal_nan=True)
+    # on another record: that record's mean frame and weights
+    other = plain.with_shrinkage(val)
+    np.testing.assert_allclose(other.shrinkage_target_, val.Y.mean(axis=0), rtol=0, atol=1e-15)
+    assert not np.array_equal(other.shrinkage_coef_, model.shrinkage_coef_)
+
+
+def test_with_shrinkage_checks_its_data(pair, bar_data):
+    plain, _ = pair
+    with pytest.raises(TypeError, match="data"):
+        plain.with_shrinkage(np.zeros((10, 3)))
+    with pytest.raises(sd.DataError, match="data"):
+        plain.with_shrinkage(IdData(np.zeros((30, 5)), np.zeros((30, 1)), Ts=1.0))
+    with pytest.raises(sd.NotFittedError):
+        sd.N4SID().with_shrinkage(bar_data[0])
 
 
 def test_saved_and_loaded_bit_for_bit(pair, bar_data, tmp_path):

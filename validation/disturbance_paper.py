@@ -1,4 +1,4 @@
-"""The paper's two experiments with and without ``output_disturbance="persistent"`` (issue 12).
+"""The paper's two experiments with and without ``output_disturbance="persistent"``, or ``shrinkage="mean"`` (issue 12).
 
 Would the output disturbance model be a better default? The rule (docs/design.md):
 a default changes only when measured better, or equal and cheaper, on the paper's two
@@ -12,10 +12,17 @@ the state read back from the predicted frames (RMS and median error), and the pa
 costs V_P and V_R on the training record. N4SID gets the same correction, so that the
 comparison is like for like. It does not touch the committed reproduction.
 
+``--setting shrinkage``: the same for ``shrinkage="mean"`` (the shrinkage towards the mean
+training frame): each variant fitted as the reproduction fits it (the defaults with their
+correction), and scored as it is and with ``model.with_shrinkage(train)`` (the fit with
+the setting, bit for bit, without training again); N4SID and naive get it too.
+
 Usage::
 
     # reduced scale: the reproduction's budget, seeds 0 and 1
     nice python validation/disturbance_paper.py --experiments pendulum tile --seeds 2 --out results/disturbance_paper.json
+    # the shrinkage, on the defaults, N4SID and naive
+    nice python validation/disturbance_paper.py --setting shrinkage --variants joint separate n4sid naive --seeds 2 --out results/shrinkage_paper.json
     # smoke run
     python validation/disturbance_paper.py --quick --out /tmp/dp.json
 """
@@ -36,35 +43,46 @@ from sysid_deep.machine import describe  # noqa: E402
 from sysid_deep.paper import DEEP_VARIANTS, EXPERIMENTS, HORIZONS, VARIANTS  # noqa: E402
 from sysid_deep.reproduction import READOUTS, _fit, _record, _settings  # noqa: E402
 
-#: the variants measured: every model of the reproduction with the setting (naive has none)
+#: the variants measured: every model of the reproduction with the setting (naive has no
+#: output_disturbance)
 MEASURED = DEEP_VARIANTS + ("n4sid",)
+#: --setting: the suffix of the labels of the models with it
+SUFFIX = {"output_disturbance": " persistent", "shrinkage": " shrinkage=mean"}
 
 
-def measure(experiment, seed, quick, max_iter=None, n_restarts=None):
-    """One seed of one experiment: each variant scored with (``"<label> persistent"``) and without the correction."""
+def measure(experiment, seed, quick, max_iter=None, n_restarts=None, setting="output_disturbance",
+            variants=MEASURED):
+    """One seed of one experiment: each variant scored with (``"<label> persistent"``, or ``"<label>
+    shrinkage=mean"``) and without ``setting``."""
     _, n_frames, training = _settings(experiment, quick, n_restarts, max_iter)
     train = _record(experiment, n_frames, seed, "train")
     test, state = _record(experiment, n_frames, seed, "test", return_state=True)
+    persistent = {"output_disturbance": "persistent"} if setting == "output_disturbance" else {}
     models, times, coef = {}, {}, {}
-    for label in MEASURED:
+    for label in variants:
         t = time.perf_counter()
         if label in DEEP_VARIANTS:
-            model = _fit(experiment, n_frames, {**training, "output_disturbance": "persistent"}, seed, label, 0)[0]
+            model = _fit(experiment, n_frames, {**training, **persistent}, seed, label, 0)[0]
         else:
             method, extra = VARIANTS[label]
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", RuntimeWarning)  # N4SID's stability re-estimation
-                model = sd.identify(train, method, **extra, output_disturbance="persistent")
+                model = sd.identify(train, method, **{**extra, **persistent})
         times[label] = time.perf_counter() - t
-        plain = model.without_disturbance()
-        models[label], models[f"{label} persistent"] = plain, model
-        coef[label] = model.disturbance_coef_.tolist()
-    models["naive"] = sd.identify(train, "naive")
+        if setting == "output_disturbance":
+            plain = model.without_disturbance()
+            coef[label] = model.disturbance_coef_.tolist()
+        else:
+            plain, model = model, model.with_shrinkage(train)
+            coef[label] = model.shrinkage_coef_.tolist()
+        models[label], models[label + SUFFIX[setting]] = plain, model
+    if "naive" not in models:
+        models["naive"] = sd.identify(train, "naive")
     cmp = sd.compare(test, *models.values(), horizons=HORIZONS, names=list(models), state=state,
                      readout=getattr(readout, READOUTS[experiment])()).to_dict()
     return {"experiment": experiment, "seed": seed, "fit_percent": cmp["fit_percent"],
             "state_error": cmp["state_error"], "state_unit": cmp["state_unit"], "coef": coef,
-            "costs_train": {k: sd.costs(m, train) for k, m in models.items() if k != "naive"},
+            "costs_train": {k: sd.costs(m, train) for k, m in models.items() if not k.startswith("naive")},
             "wall_time_s": times}
 
 
@@ -90,6 +108,9 @@ def main(argv=None):
     p.add_argument("--quick", action="store_true")
     p.add_argument("--max-iter", type=int, default=None)
     p.add_argument("--restarts", type=int, default=None)
+    p.add_argument("--setting", choices=list(SUFFIX), default="output_disturbance")
+    p.add_argument("--variants", nargs="+", default=list(MEASURED), choices=list(VARIANTS),
+                   help="the reproduction's variants to measure (naive is always scored)")
     p.add_argument("--out", default=os.path.join("results", "disturbance_paper.json"))
     a = p.parse_args(argv)
     records = []
@@ -102,7 +123,7 @@ def main(argv=None):
         for seed in range(a.first_seed, a.first_seed + a.seeds):
             if (exp, seed) in done:
                 continue
-            records.append(measure(exp, seed, a.quick, a.max_iter, a.restarts))
+            records.append(measure(exp, seed, a.quick, a.max_iter, a.restarts, a.setting, a.variants))
             r = records[-1]
             print(time.strftime("%H:%M:%S"), exp, seed, ", ".join(
                 f"{k} FIT_1 {v[1]:.2f} FIT_8 {v[8]:.2f}" for k, v in r["fit_percent"].items()), flush=True)

@@ -38,7 +38,6 @@ added noise's standard deviation (a user who knows the camera's noise).
 """
 
 import argparse
-import copy
 import functools
 import glob
 import hashlib
@@ -578,19 +577,6 @@ def run_shrink(systems, seeds, quick, cache):
 SHRUNK_OPTION = " shrinkage=mean"
 
 
-def with_shrinkage(model, train):
-    """``model`` with ``shrinkage="mean"``, its weights fitted on ``train``: the model ``fit`` gives with the setting.
-
-    The weights are fitted after training, which does not see them (tests/test_shrinkage.py
-    checks the copy against a fit with the setting bit for bit), so the trained model is
-    not trained again.
-    """
-    shrunk = copy.copy(model)
-    shrunk.shrinkage = "mean"
-    shrunk._fit_corrections(train)
-    return shrunk
-
-
 def run_shrinkage(systems, seeds, quick, cache):
     """Tasks of the shrinkage study: every model of the table with and without ``shrinkage="mean"``.
 
@@ -598,7 +584,8 @@ def run_shrinkage(systems, seeds, quick, cache):
     ``output_disturbance="persistent"``, naive), the deep ones read from the cache's
     ``models`` folder under the output disturbance study's keys (``--part disturbance``
     trains them), and each again with the package's option ``shrinkage="mean"`` (weights
-    fitted on the training record; :func:`with_shrinkage`), so every family is scored
+    fitted on the training record by ``model.with_shrinkage(train)``, which is the fit with
+    the setting bit for bit), so every family is scored
     with and without it on the same steps: like for like.
     """
     methods = _methods(quick)
@@ -614,7 +601,7 @@ def run_shrinkage(systems, seeds, quick, cache):
         models["naive"], times["naive"] = _fit("naive", methods["naive"], train, val, seed)
         for label in list(models):
             t = time.perf_counter()
-            shrunk = models[label + SHRUNK_OPTION] = with_shrinkage(models[label], train)
+            shrunk = models[label + SHRUNK_OPTION] = models[label].with_shrinkage(train)
             times[f"{label} weights"] = time.perf_counter() - t
             times[label + SHRUNK_OPTION] = times[label] + times[f"{label} weights"]
             weights[label] = shrunk.shrinkage_coef_.tolist()
