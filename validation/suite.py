@@ -682,6 +682,58 @@ def run_noise_components(systems, seeds, quick, cache):
     return tasks
 
 
+#: --part noise-remedies: what limits the relative degradation under pixel noise, measured on
+#: the same noisy records at the two ends of the curve: label -> (options beside joint+val's,
+#: the corruption of ``denoising`` in multiples of the frames' noise std)
+NOISE_REMEDY_FITS = {
+    "joint+val": ({}, 0),
+    "denoising": ({}, 1),
+    "denoising at twice the noise": ({}, 2),
+    "joint+val pca_components=10": ({"pca_components": 10}, 0),
+}
+#: the post-hoc variants of each fitted model scored beside it
+NOISE_REMEDY_VARIANTS = {" without the correction": lambda m, train: m.without_disturbance(),
+                         SHRUNK_OPTION: lambda m, train: m.with_shrinkage(train)}
+
+
+def run_noise_remedies(systems, seeds, quick, cache):
+    """Tasks of the noise remedies: each of :data:`NOISE_REMEDY_FITS` and N4SID at the ends of the noise curve.
+
+    Every model is fitted on the noisy training record (the deep ones with the noisy
+    validation record), and scored against the clean and the noisy test frames as it is,
+    without its output disturbance correction (which reads the residual of a noisy
+    frame) and with ``shrinkage="mean"`` fitted on the noisy training record: the three
+    suspects are the PCA (fewer components), the correction, and the denoiser's
+    corruption level.
+    """
+    method, deep, _ = _methods(quick)["joint+val"]
+    tasks = []
+    for seed in seeds:
+        for name in systems:
+            for level in NOISE_COMPONENT_LEVELS:
+                def compute(name=name, seed=seed, level=level):
+                    (train, val, test), (ntrain, nval, ntest), s = _noisy_records(name, seed, level, quick)
+                    models, times = {}, {}
+                    for label, (extra, corrupt) in NOISE_REMEDY_FITS.items():
+                        opts = {**deep, **extra, **({"denoising": corrupt * s} if corrupt else {})}
+                        models[label], times[label] = _fit(label, (method, opts, True), ntrain, nval, seed)
+                    models["n4sid"], times["n4sid"] = _fit("n4sid", _methods(quick)["n4sid"], ntrain, nval, seed)
+                    for label in list(models):
+                        for suffix, variant in NOISE_REMEDY_VARIANTS.items():
+                            models[label + suffix] = variant(models[label], ntrain)
+                    noisy, clean = score(models, ntest, test)
+                    return {"system": name, "seed": seed, "level": level, "noise_std": s, "fit_noisy": noisy,
+                            "fit_clean": clean, "wall_time_s": times,
+                            "coef": {k: m.disturbance_coef_.tolist() for k, m in models.items()
+                                     if m.disturbance_coef_ is not None and m.shrinkage is None}}
+
+                tasks.append((os.path.join(cache, f"noiseremedy_{name}_{seed}_{level:g}.json"), compute,
+                              f"noise remedies {name} seed {seed} level {level:g}",
+                              lambda r: ", ".join(f"{k} FIT_8 {v[8]:.1f}" for k, v in r["fit_clean"].items()
+                                                  if k in NOISE_REMEDY_FITS or k == "n4sid")))
+    return tasks
+
+
 #: the selection measured by --part select, and the rows of the table and defaults
 #: study that hold its candidates' test FIT
 SELECT_GRID = {"refine_decoder": [False, True]}
@@ -760,7 +812,8 @@ def _frames(name, quick):
 
 
 #: the kinds of per-seed records: the prefix of their cache files (``table_pendulum_0.json``)
-KINDS = ("table", "floors", "defaults", "select", "components", "noisecomp", "noise", "noisefloors", "disturbance",
+KINDS = ("table", "floors", "defaults", "select", "components", "noisecomp", "noiseremedy", "noise", "noisefloors",
+         "disturbance",
          "fixes", "horizon", "check", "shrink", "shrinkage")
 #: fields of a cache record that no section of the page reads: kept in the cache (tests read
 #: them there), left out of the committed records
@@ -2328,7 +2381,7 @@ def main(argv=None):
     p.add_argument("--systems", nargs="+", default=list(SYSTEMS), choices=list(SYSTEMS))
     p.add_argument("--part", choices=("table", "noise", "all", "defaults", "select", "components", "noise-components", "floors",
                                        "disturbance", "fixes", "horizon", "check", "shrink", "shrinkage",
-                                       "page"),
+                                       "noise-remedies", "page"),
                    default="all",
                    help="what to compute before writing the page (page: only rebuild it from the cache)")
     p.add_argument("--noise-systems", nargs="+", default=["ball", "pendulum"], choices=list(SYSTEMS))
@@ -2373,6 +2426,8 @@ def main(argv=None):
         tasks += SYSTEM_PARTS[a.part](a.systems, seeds, a.quick, cache)
     if a.part == "noise-components":
         tasks += run_noise_components(a.noise_systems, seeds, a.quick, cache)
+    if a.part == "noise-remedies":
+        tasks += run_noise_remedies(a.noise_systems, seeds, a.quick, cache)
     if a.part == "floors":  # the references alone (no training): seconds per task
         tasks += run_table(a.systems, seeds, a.quick, cache, fits=False)
         tasks += run_noise(a.noise_systems, seeds, a.quick, cache, fits=False)
