@@ -186,7 +186,8 @@ def main(argv=None):
 
     header = machine(torch)
     print(header, flush=True)
-    result = {"settings": vars(a), "machine": header, "systems": {}}
+    # the version of "ours" (the package's joint+val as of this run), read by validation/suite.py
+    result = {"settings": vars(a), "machine": header, "sysid_deep_version": sd.__version__, "systems": {}}
     with threadpool_limits(limits=1, user_api="blas"):
         for name in a.systems:
             train, val, test = load_system(name, seed=a.seed, n_frames=a.n_frames)

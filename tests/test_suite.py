@@ -491,8 +491,65 @@ def test_the_shrink_verdict_counts_seeds_and_gives_its_reasons():
     result = {"_records": {"shrink": [rec(0, 0.5), rec(1, -0.5), rec(2, 0.001), rec(3, 0.2)]}}
     assert "ball 2/1/1 seeds" in s._paired_text(result, "shrink", "j s", "joint")
     page = open(__import__("os").path.join(ROOT, "docs", "suite.md")).read()
-    shrink = page.split("## Shrinking to the mean frame", 1)[1]
-    # the page does not say both "meets the rule" and "the defaults stay" without the reasons
-    if "meets the rule" in shrink:
-        assert "The defaults stay, although" in shrink and "no option of the package yet" in shrink
+    shrink = page.split("## Shrinking to the mean frame", 1)[1].split("\n## ", 1)[0]
+    # the unlimited study points to the option, whose section measures it on every model
+    assert "the package's option `shrinkage=\"mean\"` (the next section) limits them" in shrink
     assert "Seed by seed" in shrink and "The weights are not limited to [0, 1]" in shrink
+    option = page.split("## Shrinkage towards the mean frame (the option)", 1)[1].split("\n## ", 1)[0]
+    for model in ("joint", "joint+val", "n4sid", "naive"):
+        assert f"| {model} shrinkage=mean |" in option
+
+
+def _bench_as(name, shift=0.0, version=None):
+    """The committed ball CNN_SUBNET result as if it were a run on ``name``, deepSI's FIT moved by ``shift``."""
+    import json
+    import os
+
+    bench = json.loads(open(os.path.join(ROOT, "docs", "figures", "deepsi_cnn_ball_seed0.json")).read())
+    run = bench["systems"].pop("ball")
+    run["fit_percent"]["deepSI CNN_SUBNET"] = [v + shift for v in run["fit_percent"]["deepSI CNN_SUBNET"]]
+    bench["systems"], bench["settings"]["systems"] = {name: run}, [name]
+    if version:
+        bench["sysid_deep_version"] = version
+    return bench
+
+
+def test_a_new_deepsi_result_file_is_on_the_page_without_an_edit(tmp_path):
+    import json
+    import os
+    import shutil
+
+    s = _script()
+    # the lead's run on gym-pendulum lands beside the committed files under the benchmark's name
+    figs = tmp_path / "figures"
+    shutil.copytree(os.path.join(ROOT, "docs", "figures"), figs, ignore=shutil.ignore_patterns("*.png", "suite*"))
+    new = figs / "deepsi_cnn_gym-pendulum_seed0.json"
+    new.write_text(json.dumps(_bench_as("gym-pendulum")))
+    files = s.deepsi_files(str(figs))
+    assert str(new) in files and len(files) == len(s.deepsi_files(os.path.join(ROOT, "docs", "figures"))) + 1
+    benches = [{**json.loads(open(f).read()), "_file": "docs/figures/" + os.path.basename(f)} for f in files]
+    result = {"deepsi": benches, "_records": {}, "_current_rows": []}
+    text = s.deepsi_text(result)
+    md = sum((s.deepsi_markdown(b) for b in benches), [])
+    assert "### `gym-pendulum`, seed 0: deepSI cnn" in "\n".join(md)
+    # its version comes from the table of files written before the benchmark recorded it (0.4.0: corrected)
+    assert ("`gym-pendulum`, seed 0, deepSI CNN_SUBNET (`docs/figures/deepsi_cnn_gym-pendulum_seed0.json`)" in text
+            and "version 0.4.0, with the output disturbance default" in text)
+    assert "**on the gym-pendulum, CNN_SUBNET given a fair budget beats ours" in text
+    missing = text.split("**Missing for the peer goal:**", 1)[1]
+    assert "`gym-pendulum`" not in missing and "`tile`" in missing
+    # its command is generated from the settings the file holds
+    commands = [s._deepsi_command(b) for b in benches]
+    assert ("python benchmarks/bench_deepsi.py --systems gym-pendulum --models cnn --budget-minutes 110 --val-freq 50 "
+            "--patience 20 --out docs/figures/deepsi_cnn_gym-pendulum_seed0.json") in commands
+
+
+@pytest.mark.parametrize("shift, says", [(-5.0, "is at least as good as CNN_SUBNET given a fair budget at every"),
+                                         (-1.0, "is ahead of ours (version 0.5.0, with the output disturbance "
+                                                "default) at some horizons")])
+def test_the_peer_verdict_follows_the_numbers(shift, says):
+    s = _script()
+    bench = {**_bench_as("gym-pendulum", shift, version="0.5.0"), "_file": "x.json"}
+    text = s.deepsi_text({"deepsi": [bench], "_records": {}, "_current_rows": []})
+    assert says in text
+    assert ("Why it wins" in text) == (shift > -5)

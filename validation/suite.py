@@ -1145,7 +1145,8 @@ def markdown(result, command):
     counts = {part: sorted({len(t["seeds"]) for t in result[part].values()}) for part in ("table", "defaults")}
     noise_seeds = sorted({v["n_seeds"] for n in result["noise"].values() for per in n["fit_clean"].values()
                           for v in per.values()})
-    rows = [PAGE_HEAD, "", f"Regenerate: `{command}`", "",
+    rows = [PAGE_HEAD.replace("DEEPSI_COMMANDS\n", "".join(_deepsi_command(b) + "\n" for b in result.get("deepsi", []))),
+            "", f"Regenerate: `{command}`", "",
             f"Seeds behind this page: the table {'/'.join(map(str, counts['table'])) or 'none'} per system "
             f"(the issue asks for 5), the noise curves {'/'.join(map(str, noise_seeds)) or 'none'}, the candidate "
             f"fixes of the defaults {'/'.join(map(str, counts['defaults'])) or 'none'}; each section names its seeds.", ""]
@@ -1729,6 +1730,23 @@ def _load_rows(result, name, method):
             if r["system"] == name and method in r["fit_percent"]]
 
 
+def deepsi_files(folder):
+    """The deepSI result files of ``folder`` the page shows, in name order: every ``deepsi_*.json``, so a new run's
+    file is on the page when it is committed, with no edit here."""
+    return sorted(glob.glob(os.path.join(folder, "deepsi_*.json")))
+
+
+def _deepsi_command(bench):
+    """The command that recomputes a deepSI result file, from the settings the file holds (its niceness is not kept)."""
+    st = bench["settings"]
+    opts = [("--systems", " ".join(st["systems"])), ("--models", " ".join(st["models"]))]
+    opts += [("--pca", st["pca"])] if "subnet" in st["models"] else []
+    opts += [("--seed", st["seed"])] if st["seed"] else []
+    opts += [("--budget-minutes", f"{st['budget_minutes']:g}"), ("--val-freq", st["val_freq"]),
+             ("--patience", st["patience"]), ("--out", bench.get("_file", st["out"]))]
+    return "python benchmarks/bench_deepsi.py " + " ".join(f"{k} {v}" for k, v in opts)
+
+
 def deepsi_markdown(bench):
     st = bench["settings"]
     rows = []
@@ -2050,6 +2068,32 @@ def _ahead(d, horizons):
     return "; ".join(parts) or "equal at every p"
 
 
+#: the version of the package whose ``joint+val`` a deepSI result file holds as "ours", for
+#: the files written before benchmarks/bench_deepsi.py recorded it (``sysid_deep_version``):
+#: the committed runs of sessions 6-7 (before 0.3.0, so without the output disturbance
+#: default), and the lead's CNN_SUBNET run on gym-pendulum, started at 17:58 on 2026-12-15
+#: from a copy of main at 0.4.0
+DEEPSI_VERSIONS = {"deepsi_cnn_ball_seed0.json": "0.1.0", "deepsi_cnn_pendulum_seed0.json": "0.1.0",
+                   "deepsi_subnet_ball_pca10_seed0.json": "0.1.0", "deepsi_subnet_ball_pca50_seed0.json": "0.1.0",
+                   "deepsi_subnet_six_pca10_part1_seed0.json": "0.1.0",
+                   "deepsi_subnet_six_pca10_part2_seed0.json": "0.1.0", "deepsi_cnn_gym-pendulum_seed0.json": "0.4.0"}
+#: a deepSI run has left the mean frame (learned the dynamics: a fair run, given its budget) when
+#: its best validation NRMS is below this fraction of its first
+DEEPSI_LEARNED = 0.8
+
+
+def _ours_version(bench):
+    """The package version whose ``joint+val`` is the file's "ours", or None when unknown."""
+    return bench.get("sysid_deep_version") or DEEPSI_VERSIONS.get(os.path.basename(bench.get("_file", "")))
+
+
+def _ours_text(version):
+    if version is None:
+        return "its file does not name the version"
+    corrected = tuple(map(int, version.split("."))) >= (0, 3, 0)
+    return f"version {version}, " + ("with" if corrected else "before") + " the output disturbance default"
+
+
 def deepsi_text(result):
     """What the peer comparison shows: every run's numbers read from its result file, the reasons as prose."""
     runs = []
@@ -2057,10 +2101,11 @@ def deepsi_text(result):
         seed = bench["settings"]["seed"]
         for name, r in bench["systems"].items():
             for label, d in r["deepsi"].items():
-                runs.append((name, seed, label, d, r, bench.get("_file", "")))
-    rows = ["Each run, read from its result file (`ours` is `joint+val` as it was at the run, before the output "
-            "disturbance default; *mean frame*: the mean training frame's FIT on the table's steps, the same seed):", ""]
-    for name, seed, label, d, r, path in runs:
+                runs.append((name, seed, label, d, r, bench.get("_file", ""), _ours_version(bench)))
+    rows = ["Each run, read from its result file (`ours` is `joint+val` as the benchmark trained it at the run, "
+            "its version in brackets; *mean frame*: the mean training frame's FIT on the table's steps, the same "
+            "seed):", ""]
+    for name, seed, label, d, r, path, version in runs:
         v, vf, its, t = d["val_nrms"], d["val_freq"], d["iterations"], d["train_time_s"]
         best = int(np.argmin(v))
         diff = np.subtract(r["fit_percent"][label], r["fit_percent"]["ours joint+val"])
@@ -2071,27 +2116,37 @@ def deepsi_text(result):
             f"NRMS {v[0]:.2f} at the start, "
             + (f"its best, {v[-1]:.2f} at the end" if best == 0 else f"best {v[best]:.3f} after {best * vf} iterations"
                + (" (its last check)" if best == len(v) - 1 else f", {v[-1]:.2f} at the end")) + ". Against ours "
-            f"({r['train_time_s']['ours joint+val']:.0f} s of training): {_ahead(diff, r['horizons'])}"
+            f"({_ours_text(version)}; {r['train_time_s']['ours joint+val']:.0f} s of training): "
+            f"{_ahead(diff, r['horizons'])}"
             + (f"; its FIT_p {min(r['fit_percent'][label]):.1f}-{max(r['fit_percent'][label]):.1f}, the mean frame "
                f"{mean:.1f}" if mean is not None else "") + ".")
     rows.append("")
-    fair = [(n, s, lb, d, r) for n, s, lb, d, r, _ in runs if "CNN" in lb
-            and np.all(np.subtract(r["fit_percent"][lb], r["fit_percent"]["ours joint+val"]) > 0)]
+    # a CNN_SUBNET run that left the mean frame: its budget let it learn the dynamics
+    fair = [(n, s, lb, d, r, ver) for n, s, lb, d, r, _, ver in runs if "CNN" in lb
+            and min(d["val_nrms"]) < DEEPSI_LEARNED * d["val_nrms"][0]]
     current = {(c["system"], c["seed"]): c for c in result.get("_current_rows", [])}
-    for name, seed, label, d, r in fair:
+    for name, seed, label, d, r, version in fair:
         theirs, ours = np.asarray(r["fit_percent"][label]), np.asarray(r["fit_percent"]["ours joint+val"])
-        t_ours = r["train_time_s"]["ours joint+val"]
-        text = (f"Where the goal is not met: **on the {name}, {label.split()[-1]} given a fair budget beats ours (as it "
-                f"was at the run) at every horizon**, by {theirs[0] - ours[0]:.1f} points at p = {r['horizons'][0]} "
-                f"to {theirs[-1] - ours[-1]:.1f} at p = {r['horizons'][-1]}, after {d['train_time_s'] / 60:.0f} "
-                f"minutes of training against our {t_ours:.0f} seconds (about {d['train_time_s'] / t_ours:.0f} times "
-                "as long), with its documented settings (state dimension "
-                f"{d['nx']}, encoder window {d['na']}); the cap, not its patience, ended it"
-                + (", at its best validation NRMS so far: more time would widen its lead." if
-                   int(np.argmin(d["val_nrms"])) == len(d["val_nrms"]) - 1 else "."))
+        ps, t_ours, model = r["horizons"], r["train_time_s"]["ours joint+val"], label.split()[-1]
+        ended = ("the cap, not its patience, ended it" if d["stopped"].startswith("wall-time") else
+                 "its patience ended it") + (", at its best validation NRMS so far: more time would widen its lead"
+                                             if int(np.argmin(d["val_nrms"])) == len(d["val_nrms"]) - 1 else "")
+        cost = (f"after {d['train_time_s'] / 60:.0f} minutes of training against our {t_ours:.0f} seconds (about "
+                f"{d['train_time_s'] / t_ours:.0f} times as long), with its documented settings (state dimension "
+                f"{d['nx']}, encoder window {d['na']}); {ended}")
+        ahead = theirs - ours > 0
+        if ahead.all():
+            text = (f"Where the goal is not met: **on the {name}, {model} given a fair budget beats ours "
+                    f"({_ours_text(version)}) at every horizon**, by {theirs[0] - ours[0]:.1f} points at p = {ps[0]} "
+                    f"to {theirs[-1] - ours[-1]:.1f} at p = {ps[-1]}, " + cost + ".")
+        elif ahead.any():
+            text = (f"Where the goal is not met: **on the {name}, {model} given a fair budget is ahead of ours "
+                    f"({_ours_text(version)}) at some horizons**: {_ahead(theirs - ours, ps)}; " + cost + ".")
+        else:
+            text = (f"**On the {name}, ours ({_ours_text(version)}) is at least as good as {model} given a fair "
+                    f"budget at every horizon** ({_ahead(theirs - ours, ps)}), " + cost + ".")
         now = current.get((name, seed))
-        if now is not None:
-            ps = r["horizons"]
+        if now is not None and (version is None or tuple(map(int, version.split("."))) < (0, 3, 0)):
             mine = np.asarray(now["fit_percent"]["joint+val"])[ps]
             text += (" The default of now (`joint+val` with the correction, the table's seed-" f"{seed} record, scored "
                      "from the table's first step, not the same steps) reaches " + ", ".join(f"{x:.1f}" for x in mine)
@@ -2099,16 +2154,17 @@ def deepsi_text(result):
                      + ".")
         fl = result.get("floors", {}).get(name)
         tb = result.get("table", {}).get(name)
-        text += (" Why it wins: our one-step FIT is capped by the auto-encoder's reconstruction through 50 PCA "
-                 "components and a 2-feature bottleneck"
-                 + (f" (FIT_0 {tb['fit_percent']['joint']['median'][0]:.1f} against the PCA projection's "
-                    f"{fl['pca']:.1f}, the floors above)" if fl and tb else "")
-                 + ", and the correction lifts only the first horizons; CNN_SUBNET decodes pixels from a "
-                 f"{d['nx']}-dimensional state with a convolutional decoder and no PCA, trained on {d['T']}-step "
-                 "simulation errors (its encoder reads a window of past frames, so its one-step prediction is its "
-                 "least accurate and its FIT rises with p).")
+        if ahead.any():
+            text += (" Why it wins: our one-step FIT is capped by the auto-encoder's reconstruction through 50 PCA "
+                     "components and a 2-feature bottleneck"
+                     + (f" (FIT_0 {tb['fit_percent']['joint']['median'][0]:.1f} against the PCA projection's "
+                        f"{fl['pca']:.1f}, the floors above)" if fl and tb else "")
+                     + ", and the correction lifts only the first horizons; CNN_SUBNET decodes pixels from a "
+                     f"{d['nx']}-dimensional state with a convolutional decoder and no PCA, trained on {d['T']}-step "
+                     "simulation errors (its encoder reads a window of past frames, so its one-step prediction is its "
+                     "least accurate and its FIT rises with p).")
         rows += [text, ""]
-    subnet = [(n, d) for n, _, lb, d, _, _ in runs if "SUBNET/PCA" in lb]
+    subnet = [(n, d) for n, _, lb, d, _, _, _ in runs if "SUBNET/PCA" in lb]
     first = [n for n, d in subnet if int(np.argmin(d["val_nrms"])) == 0]
     if subnet:
         learned = [(n, d) for n, d in subnet if int(np.argmin(d["val_nrms"])) == len(d["val_nrms"]) - 1 or
@@ -2120,14 +2176,15 @@ def deepsi_text(result):
                  + ("; it learned the dynamics only on " + _names(sorted({n for n, _ in learned})) + " ("
                     + ", ".join(f"{d['iterations']} iterations to {min(d['val_nrms']):.2f}" for _, d in learned) + ")"
                     if learned else "") + ". Like the runs above, these show deepSI's first minutes, not its best.", ""]
-    cnn = {n for n, _, lb, _, _, _ in runs if "CNN" in lb}
+    cnn = {n for n, _, lb, _, _, _, _ in runs if "CNN" in lb}
+    done = {f[0] for f in fair}
     rows.append("**Missing for the peer goal:** CNN_SUBNET with a fair budget on "
-                + _names([n for n in SYSTEMS if n not in {f[0] for f in fair}])
-                + (f" (the {_names(sorted(cnn - {f[0] for f in fair}))} run stopped on its patience before it left the "
-                   "mean frame, not a fair run)" if cnn - {f[0] for f in fair} else "")
+                + _names([n for n in SYSTEMS if n not in done])
+                + (f" (the {_names(sorted(cnn - done))} run stopped before it left the mean frame, its best "
+                   f"validation NRMS not below {DEEPSI_LEARNED:g} of its first: not a fair run)" if cnn - done else "")
                 + ", on 5 seeds, scored on the defaults of now. Each run is hours of an idle machine (the issue "
                 "measured about 1.3 s an iteration at batch 64 and T = 20 on 51 x 51 frames, and the ball's fair run "
-                "was still improving at its cap), so none was started while four helpers shared the two cores.")
+                "was still improving at its cap).")
     return "\n".join(rows)
 
 
@@ -2255,16 +2312,9 @@ nice -n 10 python validation/suite.py --seeds 3 --part floors --noise-systems ba
 nice -n 10 python validation/suite.py --seeds 3 --part components --systems ball mountain-car pendulum --jobs 2 --records $R
 nice -n 10 python validation/suite.py --seeds 1 --part components --systems tile --records $R
 nice -n 10 python validation/suite.py --seeds 3 --part noise-components --noise-systems ball --jobs 2 --records $R
-nice -n 5 python benchmarks/bench_deepsi.py --systems ball --models cnn --budget-minutes 110 --val-freq 50 \
-    --patience 20 --out docs/figures/deepsi_cnn_ball_seed0.json
-nice -n 15 python benchmarks/bench_deepsi.py --systems ball --models subnet --pca 50 --budget-minutes 30 \
-    --val-freq 100 --patience 40 --out docs/figures/deepsi_subnet_ball_pca50_seed0.json
-nice -n 15 python benchmarks/bench_deepsi.py --systems ball --models subnet --pca 10 --budget-minutes 25 \
-    --val-freq 100 --patience 40 --out docs/figures/deepsi_subnet_ball_pca10_seed0.json
-nice -n 10 python benchmarks/bench_deepsi.py --systems pendulum tile gym-pendulum --models subnet --pca 10 \
-    --budget-minutes 10 --val-freq 100 --patience 40 --out docs/figures/deepsi_subnet_six_pca10_part1_seed0.json
-nice -n 10 python benchmarks/bench_deepsi.py --systems mountain-car acrobot ball --models subnet --pca 10 \
-    --budget-minutes 10 --val-freq 100 --patience 40 --out docs/figures/deepsi_subnet_six_pca10_part2_seed0.json
+nice -n 10 python validation/suite.py --seeds 5 --part shrinkage --records $R
+nice -n 10 python validation/suite.py --seeds 3 --part noise-remedies --noise-systems ball --records $R
+DEEPSI_COMMANDS
 python validation/suite.py --from-records
 ```
 
@@ -2405,8 +2455,7 @@ def main(argv=None):
         a.seeds = 1
     run_dir = os.path.join(ROOT, "results", "suite" + ("_quick" if a.quick else ""))
     a.out = a.out or (run_dir if a.quick else os.path.join(ROOT, "docs"))
-    deepsi = a.deepsi if a.deepsi is not None else sorted(glob.glob(os.path.join(ROOT, "docs", "figures",
-                                                                                  "deepsi_*.json")))
+    deepsi = a.deepsi if a.deepsi is not None else deepsi_files(os.path.join(ROOT, "docs", "figures"))
     if a.from_records:
         records, runs, summaries = read_records(a.from_records)
         # the command that rebuilds the committed page, whatever folder this one is written to
