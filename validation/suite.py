@@ -925,6 +925,67 @@ def check_against(checks, rows):
     return compared, unmatched
 
 
+def _per_level(records):
+    """``{system: {"seeds", "levels": {level: {kind: {label: summary}}}}}`` of per-seed noise records."""
+    acc = {}
+    for r in records:
+        n = acc.setdefault(r["system"], {"seeds": set(), "levels": {}})
+        n["seeds"].add(r["seed"])
+        for kind in ("fit_clean", "fit_noisy"):
+            for k, v in r[kind].items():
+                n["levels"].setdefault(r["level"], {}).setdefault(kind, {}).setdefault(k, []).append(v)
+    return {name: {"seeds": sorted(acc[name]["seeds"]),
+                   "levels": {lv: {kind: {k: _summary(v) for k, v in per.items()} for kind, per in by.items()}
+                              for lv, by in sorted(acc[name]["levels"].items())}}
+            for name in SYSTEMS if name in acc}
+
+
+def noise_remedies_markdown(result):
+    """The noise remedies: each suspect's relative degradation (RMS error ratio) between the two noise levels."""
+    rows = ["## What limits the relative degradation under noise", "",
+            "Each suspect measured on the same noisy records at the two ends of the curve (`--part noise-remedies`): "
+            "`joint+val` as it is; the denoising option corrupting the (already noisy) inputs by the frames' noise "
+            "std and by twice it; 10 PCA components instead of 50 (fewer components filter more of the noise); "
+            "N4SID; each also without the output disturbance correction (which adds the residual of a noisy frame) "
+            "and with `shrinkage=\"mean\"` fitted on the noisy training record. Median FIT_p against the clean "
+            "test frames; the ratio is the RMS error's between the two levels (FIT = 100 (1 - RMS error), the "
+            "relative degradation the goal is stated in), at p = 8 and p = 1, and at p = 8 against the noisy "
+            "frames.", ""]
+    subnet = _anchor_ratio("SUBNET")
+    for name, n in result["noise_remedies"].items():
+        levels = list(n["levels"])
+        lo, hi = n["levels"][levels[0]], n["levels"][levels[-1]]
+        rows += [f"### `{name}` (seeds {', '.join(map(str, n['seeds']))})", "",
+                 "| method | " + " | ".join(f"FIT_{p} @ {lv:g}" for p in (1, 8) for lv in levels)
+                 + " | ratio p=8 | ratio p=1 | ratio p=8, noisy frames |", "| --- " * (2 * len(levels) + 4) + "|"]
+        ratios = {}
+        bases = [k for k in lo["fit_clean"] if not any(k.endswith(suf) for suf in NOISE_REMEDY_VARIANTS)]
+        for k in [b + suf for b in bases for suf in ("", *NOISE_REMEDY_VARIANTS) if b + suf in lo["fit_clean"]]:
+            ratios[k] = _error_ratio(lo["fit_clean"][k], hi["fit_clean"][k])
+            cells = [f"{n['levels'][lv]['fit_clean'][k]['median'][p]:.2f}" for p in (1, 8) for lv in levels]
+            rows.append(f"| {k} | " + " | ".join(cells) + f" | {ratios[k]:.2f} | "
+                        f"{_error_ratio(lo['fit_clean'][k], hi['fit_clean'][k], 1):.2f} | "
+                        f"{_error_ratio(lo['fit_noisy'][k], hi['fit_noisy'][k]):.2f} |")
+        best = min(ratios, key=ratios.get)
+        base = ratios["joint+val"]
+        rows += ["", f"- `joint+val`: ratio {base:.2f} against SUBNET's {subnet:.2f}. The best here: `{best}`, "
+                 f"{ratios[best]:.2f} (" + ("at or below" if ratios[best] <= subnet else "still above")
+                 + " SUBNET's), FIT_8 at the highest level "
+                 f"{hi['fit_clean'][best]['median'][8]:.2f} against `joint+val`'s "
+                 f"{hi['fit_clean']['joint+val']['median'][8]:.2f}."]
+        for suffix, what in ((" without the correction", "Without the output disturbance correction"),
+                             (SHRUNK_OPTION, "With the shrinkage")):
+            pairs = [(k, ratios[k + suffix], ratios[k]) for k in bases if k + suffix in ratios]
+            rows.append(f"- {what}: " + "; ".join(f"`{k}` {r:.2f} (as it is {r0:.2f})" for k, r, r0 in pairs) + ".")
+        rows.append("- The denoiser's corruption: " + "; ".join(
+            f"`{k}` {ratios[k]:.2f}" for k in ("joint+val", "denoising", "denoising at twice the noise") if k in ratios)
+            + "; fewer components: `joint+val pca_components=10` "
+            + (f"{ratios['joint+val pca_components=10']:.2f}" if "joint+val pca_components=10" in ratios else "-")
+            + ".")
+        rows.append("")
+    return rows
+
+
 def aggregate(records, summaries=None):
     """The page's sections (medians and ranges over seeds) from per-seed ``records`` (:func:`load_cache`).
 
@@ -969,6 +1030,7 @@ def aggregate(records, summaries=None):
     for name, d in result["shrink"].items():
         rows = [r["mean_weight"] for r in records["shrink"] if r["system"] == name]
         d["weight_median"] = {k: np.median([w[k] for w in rows], axis=0).tolist() for k in rows[0]}
+    result["noise_remedies"] = _per_level(records.get("noiseremedy", []))
     result["shrinkage"] = _per_system(records.get("shrinkage", []))
     for name, d in result["shrinkage"].items():
         rows = [r["weights"] for r in records["shrinkage"] if r["system"] == name]
@@ -1257,6 +1319,8 @@ def markdown(result, command):
                      + ", ".join(f"{k} {lo:.2f} % -> {hi:.2f} % (ratio {hi / lo:.2f})"
                                  for k, (lo, hi) in ANCHORS.items()) + ".", ""]
         rows += [noise_text(result), ""]
+    if result.get("noise_remedies"):
+        rows += noise_remedies_markdown(result)
     return "\n".join(rows) + "\n"
 
 
