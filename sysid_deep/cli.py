@@ -134,12 +134,20 @@ def _pca_components(text):
         raise argparse.ArgumentTypeError(f"expected a positive integer, 'auto' or 'none', got {text!r}") from None
 
 
-def _output_disturbance(text):
-    """``--output-disturbance``: ``persistent`` or ``none`` (the setting's two values)."""
-    word = text.strip().lower()
-    if word not in ("persistent", "none"):
-        raise argparse.ArgumentTypeError(f"expected 'persistent' or 'none', got {text!r}")
-    return None if word == "none" else word
+def _word_or_none(value, flag):
+    """A parser of ``--flag``: ``value`` or ``none`` (a setting's two values), None for ``none``."""
+    def parse(text):
+        word = text.strip().lower()
+        if word not in (value, "none"):
+            raise argparse.ArgumentTypeError(f"expected {value!r} or 'none', got {text!r}")
+        return None if word == "none" else word
+
+    parse.__name__ = flag  # argparse names the type in its messages
+    return parse
+
+
+_output_disturbance = _word_or_none("persistent", "output_disturbance")
+_shrinkage = _word_or_none("mean", "shrinkage")
 
 
 def _int_at_least(low, what):
@@ -388,7 +396,7 @@ def _cmd_simulate(args):
 #: identify's flags that are settings of the estimator: (flag, setting)
 _SETTINGS = (("max_iter", "max_iter"), ("seed", "random_state"), ("latent_dim", "latent_dim"),
              ("restarts", "n_restarts"), ("pca_components", "pca_components"),
-             ("output_disturbance", "output_disturbance"))
+             ("output_disturbance", "output_disturbance"), ("shrinkage", "shrinkage"))
 
 
 def _cmd_identify(args):
@@ -673,6 +681,9 @@ def _build_parser():
                    help="the output disturbance model (deep models and n4sid, default persistent): the "
                         "p-step prediction adds c_p times the residual of the frame measured at t - p; none "
                         "gives the model's own predictions, as the paper's")
+    p.add_argument("--shrinkage", type=_shrinkage, default=argparse.SUPPRESS, metavar="mean|none",
+                   help="mean: each p-step prediction moved part of the way to the mean training frame, by "
+                        "least-squares weights in [0, 1] (every method; default none)")
     p.add_argument("--select-horizon", type=_positive_int, metavar="P",
                    help="with several --order values: the horizon p of the validation FIT_p that chooses (default 1)")
     p.add_argument("--jobs", type=_positive_int, metavar="N",

@@ -517,6 +517,7 @@ def test_an_order_range_trains_deep_candidates_with_the_validation_record(work, 
     (["--method", "n4sid", "--pca-components", "auto"], ["pca_components must be an int >= 1 or None"]),
     (["--method", "naive", "--output-disturbance", "none"], ["--output-disturbance does not apply to --method naive"]),
     (["--output-disturbance", "ar"], ["argument --output-disturbance", "expected 'persistent' or 'none', got 'ar'"]),
+    (["--shrinkage", "median"], ["argument --shrinkage", "expected 'mean' or 'none', got 'median'"]),
 ])
 def test_identify_selection_and_pca_errors(work, capsys, argv, words):
     argv = [str(work / a) if a.endswith(".npz") else a for a in argv]
@@ -549,6 +550,19 @@ def test_identify_output_disturbance(work, text, value):
     assert model.output_disturbance == value and (model.disturbance_coef_ is None) == (value is None)
     same = sd.identify(sd.IdData.load(work / "train.npz"), "n4sid", order=2, output_disturbance=value)
     assert np.array_equal(model.predict(val, 1), same.predict(val, 1), equal_nan=True)
+
+
+@pytest.mark.parametrize("method", ["n4sid", "naive"])
+def test_identify_shrinkage(work, method):
+    path = str(work / "sh.npz")
+    extra = ["--order", "2"] if method == "n4sid" else []
+    assert cli.main(["identify", str(work / "train.npz"), "--method", method, *extra, "--shrinkage", "mean",
+                     "-o", path]) == 0
+    model, val = sd.load(path), sd.IdData.load(work / "val.npz")
+    assert model.shrinkage == "mean"
+    same = sd.identify(sd.IdData.load(work / "train.npz"), method, **({"order": 2} if extra else {}),
+                       shrinkage="mean")
+    assert np.array_equal(model.predict(val, 3), same.predict(val, 3), equal_nan=True)
 
 
 @pytest.mark.parametrize("text, expected", [("0:8", list(range(9))), ("0:2:8", [0, 2, 4, 6, 8]),
