@@ -134,20 +134,19 @@ def _pca_components(text):
         raise argparse.ArgumentTypeError(f"expected a positive integer, 'auto' or 'none', got {text!r}") from None
 
 
-def _word_or_none(value, flag):
-    """A parser of ``--flag``: ``value`` or ``none`` (a setting's two values), None for ``none``."""
+def _word_or_none(value):
+    """A parser of a flag whose setting has two values: ``value``, or ``none`` (None)."""
     def parse(text):
         word = text.strip().lower()
         if word not in (value, "none"):
             raise argparse.ArgumentTypeError(f"expected {value!r} or 'none', got {text!r}")
         return None if word == "none" else word
 
-    parse.__name__ = flag  # argparse names the type in its messages
     return parse
 
 
-_output_disturbance = _word_or_none("persistent", "output_disturbance")
-_shrinkage = _word_or_none("mean", "shrinkage")
+_output_disturbance = _word_or_none("persistent")
+_shrinkage = _word_or_none("mean")
 
 
 def _int_at_least(low, what):
