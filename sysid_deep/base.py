@@ -94,7 +94,7 @@ class DynamicModel(BaseEstimator):
         setting); None without it.
     shrinkage_coef_ : ndarray of shape (10,) or None
         ``a_1 .. a_10`` of ``shrinkage="mean"``, each in [0, 1]; None without it.
-    shrinkage_target_ : ndarray of shape (n_outputs_,) or None
+    shrinkage_target_ : ndarray of shape ``(n_outputs_,)`` or None
         The mean training output (frame) that ``shrinkage="mean"`` shrinks
         towards; None without it.
 
