@@ -194,7 +194,8 @@ def test_suite_script_quick_measures_the_p1_floor_over_pca_components(tmp_path):
 
     common = ["--quick", "--systems", "ball", "--noise-systems", "ball", "--out", str(tmp_path),
               "--cache", str(tmp_path / "cache"), "--deepsi", str(tmp_path / "none")]
-    for part in ("floors", "components", "noise-components", "disturbance", "horizon", "shrink"):
+    for part in ("floors", "components", "noise-components", "disturbance", "horizon", "shrink", "shrinkage",
+                 "noise-remedies"):
         _run_script(["validation/suite.py", "--part", part, *common], tmp_path)
     result = json.loads((tmp_path / "suite.json").read_text())
     floors = result["floors"]["ball"]
@@ -242,7 +243,26 @@ def test_suite_script_quick_measures_the_p1_floor_over_pca_components(tmp_path):
     assert shrink["fit_percent"]["joint"] == record["fit_percent"]["joint loss_horizon=4"]
     for label in ("joint", "n4sid"):
         assert shrink["fit_percent"][f"{label} shrunk to the mean frame"][0] == shrink["fit_percent"][label][0]
+    # the option's study reads the disturbance study's trained models back (bit for bit the same
+    # predictions) and scores every family with and without the shrinkage; it leaves p = 0 as it is
+    option = json.loads((tmp_path / "cache" / "shrinkage_ball_0.json").read_text())
+    dist = json.loads((tmp_path / "cache" / "disturbance_ball_0.json").read_text())
+    for label in ("joint", "joint+val", "n4sid"):
+        assert option["fit_percent"][label] == dist["fit_percent"][f"{label} persistent"]
+    for label in ("joint", "joint+val", "n4sid", "naive"):
+        assert option["fit_percent"][label + " shrinkage=mean"][0] == option["fit_percent"][label][0]
+        assert all(0 <= a <= 1 for a in option["weights"][label])
+    # the noise remedies' joint+val is the components study's 50-component model on the same noisy records
+    for level in ("0.05", "1"):
+        remedy = json.loads((tmp_path / "cache" / f"noiseremedy_ball_0_{level}.json").read_text())
+        comp = json.loads((tmp_path / "cache" / f"noisecomp_ball_0_{level}.json").read_text())
+        assert remedy["fit_clean"]["joint+val"] == comp["fit_clean"]["joint+val pca_components=50"]
+        for label, coef in remedy["coef"].items():
+            own = remedy["fit_clean"][f"{label} without the correction"]
+            assert all(own[p] == remedy["fit_clean"][label][p] for p in [0] + [p for p in range(1, 9) if not coef[p - 1]])
     page = (tmp_path / "suite.md").read_text()
+    assert "## Shrinkage towards the mean frame (the option)" in page
+    assert "## What limits the relative degradation under noise" in page
     assert "## The p = 1 floor" in page and "chosen on validation" in page and "## An output disturbance" in page
     assert "## A loss horizon chosen from the data" in page and "## Shrinking to the mean frame" in page
 
