@@ -342,6 +342,14 @@ def _tasks(kind, systems, seeds, cache, compute, line=None):
              f"{kind} {name} seed {seed}", line or _fit_line) for seed in seeds for name in systems]
 
 
+def _level_tasks(kind, what, systems, seeds, cache, compute, line):
+    """One task per (seed, system, noise level of :data:`NOISE_COMPONENT_LEVELS`), seed-major:
+    ``compute(name, seed, level)``, cached as ``{kind}_{name}_{seed}_{level}.json`` and logged as ``what``."""
+    return [(os.path.join(cache, f"{kind}_{name}_{seed}_{level:g}.json"), functools.partial(compute, name, seed, level),
+             f"{what} {name} seed {seed} level {level:g}", line)
+            for seed in seeds for name in systems for level in NOISE_COMPONENT_LEVELS]
+
+
 def run_select(systems, seeds, quick, cache):
     """Tasks choosing ``refine_decoder`` by validation FIT at p = 1..8 (``sd.select``), per (system, seed).
 
@@ -657,29 +665,24 @@ def run_noise_components(systems, seeds, quick, cache):
     from sysid_deep.selection import choose
 
     method, deep, _ = _methods(quick)["joint+val"]
-    tasks = []
-    for seed in seeds:
-        for name in systems:
-            for level in NOISE_COMPONENT_LEVELS:
-                def compute(name=name, seed=seed, level=level):
-                    (train, val, test), (ntrain, nval, ntest), s = _noisy_records(name, seed, level, quick)
-                    models, times = {}, {}
-                    for k in NOISE_COMPONENT_GRID:
-                        label = f"joint+val pca_components={k}"
-                        models[label], times[label] = _fit(label, (method, {**deep, "pca_components": k}, True),
-                                                           ntrain, nval, seed)
-                    noisy, clean = score(models, ntest, test)
-                    on_val, _ = score(models, nval)
-                    val_score = [float(np.mean(on_val[k][1:])) for k in models]
-                    return {"system": name, "seed": seed, "level": level, "noise_std": s, "fit_noisy": noisy,
-                            "fit_clean": clean, "fit_val": on_val, "chosen": list(models)[choose(val_score)],
-                            "wall_time_s": times}
 
-                tasks.append((os.path.join(cache, f"noisecomp_{name}_{seed}_{level:g}.json"), compute,
-                              f"noise components {name} seed {seed} level {level:g}",
-                              lambda r: ", ".join(f"{k} FIT_8 {v[8]:.1f}" for k, v in r["fit_clean"].items())
-                              + f"; chose {r['chosen']}"))
-    return tasks
+    def compute(name, seed, level):
+        (train, val, test), (ntrain, nval, ntest), s = _noisy_records(name, seed, level, quick)
+        models, times = {}, {}
+        for k in NOISE_COMPONENT_GRID:
+            label = f"joint+val pca_components={k}"
+            models[label], times[label] = _fit(label, (method, {**deep, "pca_components": k}, True),
+                                               ntrain, nval, seed)
+        noisy, clean = score(models, ntest, test)
+        on_val, _ = score(models, nval)
+        val_score = [float(np.mean(on_val[k][1:])) for k in models]
+        return {"system": name, "seed": seed, "level": level, "noise_std": s, "fit_noisy": noisy,
+                "fit_clean": clean, "fit_val": on_val, "chosen": list(models)[choose(val_score)],
+                "wall_time_s": times}
+
+    return _level_tasks("noisecomp", "noise components", systems, seeds, cache, compute,
+                        lambda r: ", ".join(f"{k} FIT_8 {v[8]:.1f}" for k, v in r["fit_clean"].items())
+                        + f"; chose {r['chosen']}")
 
 
 #: --part noise-remedies: what limits the relative degradation under pixel noise, measured on
@@ -707,31 +710,26 @@ def run_noise_remedies(systems, seeds, quick, cache):
     corruption level.
     """
     method, deep, _ = _methods(quick)["joint+val"]
-    tasks = []
-    for seed in seeds:
-        for name in systems:
-            for level in NOISE_COMPONENT_LEVELS:
-                def compute(name=name, seed=seed, level=level):
-                    (train, val, test), (ntrain, nval, ntest), s = _noisy_records(name, seed, level, quick)
-                    models, times = {}, {}
-                    for label, (extra, corrupt) in NOISE_REMEDY_FITS.items():
-                        opts = {**deep, **extra, **({"denoising": corrupt * s} if corrupt else {})}
-                        models[label], times[label] = _fit(label, (method, opts, True), ntrain, nval, seed)
-                    models["n4sid"], times["n4sid"] = _fit("n4sid", _methods(quick)["n4sid"], ntrain, nval, seed)
-                    for label in list(models):
-                        for suffix, variant in NOISE_REMEDY_VARIANTS.items():
-                            models[label + suffix] = variant(models[label], ntrain)
-                    noisy, clean = score(models, ntest, test)
-                    return {"system": name, "seed": seed, "level": level, "noise_std": s, "fit_noisy": noisy,
-                            "fit_clean": clean, "wall_time_s": times,
-                            "coef": {k: m.disturbance_coef_.tolist() for k, m in models.items()
-                                     if m.disturbance_coef_ is not None and m.shrinkage is None}}
 
-                tasks.append((os.path.join(cache, f"noiseremedy_{name}_{seed}_{level:g}.json"), compute,
-                              f"noise remedies {name} seed {seed} level {level:g}",
-                              lambda r: ", ".join(f"{k} FIT_8 {v[8]:.1f}" for k, v in r["fit_clean"].items()
-                                                  if k in NOISE_REMEDY_FITS or k == "n4sid")))
-    return tasks
+    def compute(name, seed, level):
+        (train, val, test), (ntrain, nval, ntest), s = _noisy_records(name, seed, level, quick)
+        models, times = {}, {}
+        for label, (extra, corrupt) in NOISE_REMEDY_FITS.items():
+            opts = {**deep, **extra, **({"denoising": corrupt * s} if corrupt else {})}
+            models[label], times[label] = _fit(label, (method, opts, True), ntrain, nval, seed)
+        models["n4sid"], times["n4sid"] = _fit("n4sid", _methods(quick)["n4sid"], ntrain, nval, seed)
+        for label in list(models):
+            for suffix, variant in NOISE_REMEDY_VARIANTS.items():
+                models[label + suffix] = variant(models[label], ntrain)
+        noisy, clean = score(models, ntest, test)
+        return {"system": name, "seed": seed, "level": level, "noise_std": s, "fit_noisy": noisy,
+                "fit_clean": clean, "wall_time_s": times,
+                "coef": {k: m.disturbance_coef_.tolist() for k, m in models.items()
+                         if m.disturbance_coef_ is not None and m.shrinkage is None}}
+
+    return _level_tasks("noiseremedy", "noise remedies", systems, seeds, cache, compute,
+                        lambda r: ", ".join(f"{k} FIT_8 {v[8]:.1f}" for k, v in r["fit_clean"].items()
+                                            if k in NOISE_REMEDY_FITS or k == "n4sid"))
 
 
 #: the selection measured by --part select, and the rows of the table and defaults

@@ -21,15 +21,10 @@ class NaivePredictor(DynamicModel):
     Parameters
     ----------
     shrinkage : {None, "mean"}, default None
-        ``"mean"``: each ``p``-step prediction (``p >= 1``: the frame ``p`` steps
-        back) is moved part of the way to the mean training
-        frame, ``(1 - a_p) yhat_p + a_p m``, ``a_p`` in [0, 1] fitted by least
-        squares on the training record after the model (``shrinkage_coef_``; the
-        mechanism, the same for every model, is in the Notes of
-        :class:`~sysid_deep.base.DynamicModel`). Under a squared error the mean frame
-        is the best guess of a frame the model cannot predict, so uncertain
-        long-horizon predictions gain from it. Measured in docs/suite.md
-        ("Shrinkage towards the mean frame").
+        ``"mean"``: each ``p``-step prediction moved part of the way to the mean
+        training frame by a least-squares weight in [0, 1] fitted on the training
+        record (``shrinkage_coef_``; the mechanism, the same for every model, is in
+        the Notes of :class:`~sysid_deep.base.DynamicModel`).
 
     Attributes
     ----------
