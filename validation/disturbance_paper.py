@@ -30,6 +30,7 @@ Usage::
 import argparse
 import json
 import os
+import sys
 import time
 import warnings
 
@@ -128,7 +129,8 @@ def main(argv=None):
             print(time.strftime("%H:%M:%S"), exp, seed, ", ".join(
                 f"{k} FIT_1 {v[1]:.2f} FIT_8 {v[8]:.2f}" for k, v in r["fit_percent"].items()), flush=True)
             with open(a.out, "w") as fh:
-                json.dump({"command": "python validation/disturbance_paper.py " + " ".join(argv or []),
+                command = " ".join(["python validation/disturbance_paper.py", *(sys.argv[1:] if argv is None else argv)])
+                json.dump({"command": command,
                            "machine": machine, "records": records, "summary": summary(records)}, fh, indent=1)
     print(json.dumps(summary(records), indent=1))
     return 0
