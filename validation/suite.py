@@ -964,13 +964,28 @@ def noise_remedies_markdown(result):
             rows.append(f"| {k} | " + " | ".join(cells) + f" | {ratios[k]:.2f} | "
                         f"{_error_ratio(lo['fit_clean'][k], hi['fit_clean'][k], 1):.2f} | "
                         f"{_error_ratio(lo['fit_noisy'][k], hi['fit_noisy'][k]):.2f} |")
-        best = min(ratios, key=ratios.get)
+        # N4SID's small ratio is a model that is poor at every level (its FIT_8 stays near the mean frame's)
+        best = min((k for k in ratios if not k.startswith("n4sid")), key=ratios.get)
         base = ratios["joint+val"]
-        rows += ["", f"- `joint+val`: ratio {base:.2f} against SUBNET's {subnet:.2f}. The best here: `{best}`, "
-                 f"{ratios[best]:.2f} (" + ("at or below" if ratios[best] <= subnet else "still above")
+        c1 = {lv: float(np.median([r["coef"]["joint+val"][0] for r in result["_records"].get("noiseremedy", [])
+                                   if r["system"] == name and r["level"] == lv])) for lv in (levels[0], levels[-1])}
+        rows += ["", f"- `joint+val`: ratio {base:.2f} against SUBNET's {subnet:.2f}. The best of the deep models "
+                 f"here: `{best}`, {ratios[best]:.2f} (" + ("at or below" if ratios[best] <= subnet else "still above")
                  + " SUBNET's), FIT_8 at the highest level "
                  f"{hi['fit_clean'][best]['median'][8]:.2f} against `joint+val`'s "
-                 f"{hi['fit_clean']['joint+val']['median'][8]:.2f}."]
+                 f"{hi['fit_clean']['joint+val']['median'][8]:.2f}.",
+                 f"- The correction does not amplify the noise; its gain vanishes with it: `joint+val`'s c_1 (median) "
+                 f"is {c1[levels[0]]:.2f} at {levels[0]:g} and {c1[levels[-1]]:.2f} at {levels[-1]:g} (the residual of "
+                 "a noisy frame is mostly noise, so least squares gives it little weight), so FIT_1 goes "
+                 f"{lo['fit_clean']['joint+val without the correction']['median'][1]:.2f} -> "
+                 f"{lo['fit_clean']['joint+val']['median'][1]:.2f} with it at {levels[0]:g} and "
+                 f"{hi['fit_clean']['joint+val without the correction']['median'][1]:.2f} -> "
+                 f"{hi['fit_clean']['joint+val']['median'][1]:.2f} at {levels[-1]:g}: the p = 1 ratio is "
+                 f"{_error_ratio(lo['fit_clean']['joint+val'], hi['fit_clean']['joint+val'], 1):.2f} with it and "
+                 f"{_error_ratio(lo['fit_clean']['joint+val without the correction'], hi['fit_clean']['joint+val without the correction'], 1):.2f}"
+                 " without." + (" At p = 8 its coefficients are 0 on every record and the ratio is the model's own."
+                                if all(r["coef"]["joint+val"][7] == 0 for r in result["_records"]["noiseremedy"]
+                                       if r["system"] == name) else "")]
         for suffix, what in ((" without the correction", "Without the output disturbance correction"),
                              (SHRUNK_OPTION, "With the shrinkage")):
             pairs = [(k, ratios[k + suffix], ratios[k]) for k in bases if k + suffix in ratios]
