@@ -23,7 +23,8 @@ from .networks import AutoencoderNARX
 from .objectives import CostGraph
 from .optimizers import HESSIANS, SOLVERS, PlateauRule, TrainingResult, minimize
 from .predictor import regressor, rollout
-from .pretraining import (MANIFOLDS, fit_to_embedding, init_narx, manifold_embedding, narx_output_layer,
+from .manifold import manifold_embedding
+from .pretraining import (MANIFOLDS, fit_to_embedding, init_narx, narx_output_layer,
                           pretrain_autoencoder)
 from .stages import training_stages
 
@@ -143,7 +144,7 @@ class DeepDynamicalModel(DynamicModel):
         (manifold learning): from the ``"pca"`` start, the encoder is regressed onto
         an Isomap embedding of the training frames over the graph of the frames that
         overlap, and the decoder from it back to the PCA scores
-        (:func:`~sysid_deep.pretraining.manifold_embedding`,
+        (:func:`~sysid_deep.manifold.manifold_embedding`,
         :func:`~sysid_deep.pretraining.fit_to_embedding`); every frame of every
         record is embedded together. Frames of a small object far apart are all
         equally far in pixels, so neither PCA nor slowness can order them, and on
@@ -429,7 +430,8 @@ class DeepDynamicalModel(DynamicModel):
         if self.pretraining in MANIFOLDS:
             # one embedding of every frame of every record, as given (the PCA's basis cannot
             # draw every frame, and its ringing overlaps frames that do not): no window is involved
-            ae_blocks = fit_to_embedding(net, ae_blocks, X, manifold_embedding(outputs, net.latent_dim))
+            ae_blocks = fit_to_embedding(net, ae_blocks, X, manifold_embedding(outputs, net.latent_dim,
+                                                                               verbose=int(self.verbose)))
         Z0 = net.encoder(net.layout.unpack(net.layout.pack(ae_blocks)), X.T)
 
         seeds = np.random.default_rng(self.random_state).integers(0, 2**32 - 1, size=int(self.n_restarts))

@@ -15,8 +15,8 @@ next. With linear activations one pair *is* PCA (Bourlard and Kamp, 1988); with
 
 ``pretraining="isomap"`` starts from that solution and then regresses the encoder
 onto a ``latent_dim``-dimensional manifold embedding of the training frames
-(:func:`manifold_embedding`), and the decoder from the embedding back to the PCA
-scores (:func:`fit_to_embedding`): an embedding built from the overlaps of near frames
+(:func:`~sysid_deep.manifold.manifold_embedding`), and the decoder from the
+embedding back to the PCA scores (:func:`fit_to_embedding`): an embedding built from the overlaps of near frames
 alone unfolds what the principal (or slowest) directions fold.
 
 The NARX network starts with random hidden weights (from ``random_state``) and an
@@ -24,26 +24,17 @@ output layer fitted by least squares to the pre-trained features, a one-step
 predictor that is already sensible before the prediction-error training.
 """
 
-import warnings
-
 import casadi as ca
 import numpy as np
 
-from .exceptions import DataWarning, warn_external
 from .optimizers import Problem, minimize
 from .predictor import regressor
 
 __all__ = ["pretrain_autoencoder", "init_narx", "narx_hidden_layers", "narx_output_layer", "pca_directions",
-           "manifold_embedding", "fit_to_embedding", "MANIFOLDS"]
+           "fit_to_embedding", "MANIFOLDS"]
 
-#: Manifold-learning values of ``pretraining`` (:func:`manifold_embedding`).
+#: Manifold-learning values of ``pretraining`` (:func:`~sysid_deep.manifold.manifold_embedding`).
 MANIFOLDS = ("isomap",)
-#: Smallest normalised correlation of two frames that are neighbours in the graph of
-#: :func:`manifold_embedding` (the share of a moving object they have in common).
-OVERLAP = 0.1
-#: The largest coordinate of a manifold embedding after scaling: the feature layer is
-#: ``tanh``, and at 0.8 the targets sit in its range without saturating it.
-EMBEDDING_SCALE = 0.8
 
 
 def pca_directions(H, k):
@@ -311,83 +302,6 @@ def _lstsq_blocks(terms, target, bias=None):
     return blocks
 
 
-def manifold_embedding(Y, n_components, overlap=OVERLAP):
-    """Embed frames by Isomap over the graph of the frames that overlap.
-
-    Two frames are neighbours when their normalised correlation (of the frames as
-    given, not centred) exceeds ``overlap``, and the length of their edge is one minus
-    it; the embedding is :class:`~sklearn.manifold.Isomap`'s (classical scaling of the
-    shortest paths of that graph). For an object moving on a dark background the
-    correlation is the share of the object the two frames have in common: frames of
-    the object far apart do not overlap and are *all* equally far in Euclidean
-    distance, so a graph of nearest Euclidean neighbours joins frames of distant
-    positions and folds the embedding, while the overlap graph joins only frames of
-    near positions. For a translating square ``1 - correlation`` grows as
-    ``(|dx| + |dy|) / side`` for small shifts, a length the paths add up (Donoho and
-    Grimes 2005: the image manifolds of translated objects are isometric to their
-    domain), and the embedding is the position up to a rigid motion and scale; for a
-    rotating arm it is a ring.
-
-    Parameters
-    ----------
-    Y : ndarray, shape (N, M)
-        Frames (flattened) or outputs in rows, of every training record; their order
-        does not matter.
-    n_components : int
-        Embedding dimension (the feature dimension).
-    overlap : float, default OVERLAP (0.1)
-        Smallest normalised correlation of two neighbours.
-
-    Returns
-    -------
-    ndarray, shape (N, n_components)
-        The embedding, centred, each coordinate signed so that its largest entry is
-        positive, and scaled by one factor (its distances are the graph's) so that its
-        largest entry is :data:`EMBEDDING_SCALE`.
-
-    Notes
-    -----
-    Time and memory are those of dense classical scaling: ``N x N`` matrices (about
-    50 N^2 bytes at the peak: 200 MB for 2000 frames) and an ``O(N^3)``
-    eigendecomposition (a few seconds for 601 frames, half a minute for 2000 on a
-    loaded 2-core machine, minutes for 4800). The dense solver is used because
-    ARPACK's random start would make the embedding depend on it. A blank frame
-    overlaps nothing. A graph in several pieces (frames without any neighbour, or
-    tracks that never overlap) is joined by Isomap's own rule, which links the pieces
-    at their nearest frames: pieces whose frames never overlap are then placed
-    arbitrarily against each other, so a :class:`~sysid_deep.exceptions.DataWarning`
-    names how many pieces there are and how large.
-    """
-    from scipy.sparse.csgraph import connected_components
-    from sklearn.manifold import Isomap
-
-    Y = np.asarray(Y, dtype=float).reshape(len(Y), -1)
-    norm = np.linalg.norm(Y, axis=1)
-    scale = np.outer(norm, norm)
-    # a blank frame has no direction: it correlates with nothing (not 0 / 0)
-    corr = np.divide(Y @ Y.T, scale, out=np.zeros_like(scale), where=scale > 0)
-    distance = np.clip(1.0 - corr, 0.0, None)
-    np.fill_diagonal(distance, 0.0)
-    n_pieces, label = connected_components(corr > overlap, directed=False)
-    if n_pieces > 1:
-        sizes = np.sort(np.bincount(label))[::-1]
-        warn_external(f"the frames' overlap graph (correlation > {overlap:g}) has {n_pieces} pieces, of "
-                      f"{', '.join(map(str, sizes[:5]))}{', ...' if n_pieces > 5 else ''} frames: frames of "
-                      "different pieces share no part of the picture, and Isomap places the pieces against "
-                      "each other by their nearest frames only", DataWarning)
-    with warnings.catch_warnings():
-        # the pieces were named above, in the data's terms
-        warnings.filterwarnings("ignore", message=".*connected components.*", category=UserWarning)
-        # scikit-learn's graph completion writes into a CSR matrix: its cost, not ours to report
-        warnings.filterwarnings("ignore", message=".*sparsity structure.*")
-        E = Isomap(n_neighbors=None, radius=1.0 - overlap, metric="precomputed", n_components=n_components,
-                   eigen_solver="dense").fit_transform(distance)
-    E = E - E.mean(axis=0)
-    signs = np.sign(E[np.argmax(np.abs(E), axis=0), np.arange(E.shape[1])])
-    E = E * np.where(signs == 0, 1.0, signs)
-    return EMBEDDING_SCALE * E / max(np.max(np.abs(E)), 1e-12)
-
-
 def fit_to_embedding(net, blocks, X, E, max_iter=1000):
     """Regress the encoder onto an embedding and the decoder from it back to the inputs.
 
@@ -404,7 +318,7 @@ def fit_to_embedding(net, blocks, X, E, max_iter=1000):
     X : ndarray, shape (N, d)
         Encoder inputs, one sample a row.
     E : ndarray, shape (N, latent_dim)
-        Target features (:func:`manifold_embedding`), in the range of the feature
+        Target features (:func:`~sysid_deep.manifold.manifold_embedding`), in the range of the feature
         layer's ``tanh``.
     max_iter : int, default 1000
         Iterations of each fit.

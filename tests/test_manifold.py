@@ -6,7 +6,8 @@ import pytest
 import sysid_deep as sd
 from sysid_deep import experiments
 from sysid_deep.networks import AutoencoderNARX
-from sysid_deep.pretraining import EMBEDDING_SCALE, fit_to_embedding, manifold_embedding, pretrain_autoencoder
+from sysid_deep.manifold import EMBEDDING_SCALE, manifold_embedding
+from sysid_deep.pretraining import fit_to_embedding, pretrain_autoencoder
 from sysid_deep.readout import feature_r2
 
 

@@ -51,7 +51,9 @@ from threadpoolctl import threadpool_limits
 
 import sysid_deep as sd
 from sysid_deep import experiments
+from sysid_deep.paper import EXPERIMENTS
 from sysid_deep.preprocessing import PixelPCA
+from sysid_deep.reproduction import _settings as reproduction_settings
 from sysid_deep.readout import feature_r2, pendulum_readout, tile_readout, wrap_angle
 from tradeoff import fit_narx  # validation/ is on the path of a script run from anywhere
 
@@ -145,13 +147,46 @@ def pca_floor(experiment, components=(12, 25, 50, 100, 200), seed=0):
     return out
 
 
-def one_seed(experiment, seed, variants, max_iter=None, train_frames=None, symmetry=False):
+def settings(experiment, scale):
+    """The options every variant starts from: the issue's protocol or the reproduction's.
+
+    ``"issue"``: the library's defaults with ``order=2``, one restart (the issue's
+    measurement). ``"reproduction"``: the reproduction's networks of the experiment
+    (``sysid_deep.paper.EXPERIMENTS``) and its training (3000 iterations, patience 500,
+    no plateau rule, 2 restarts on the pendulum and 4 on the tile), so that the
+    ``joint`` variant is the reproduction's ``joint`` model bit for bit.
+    """
+    if scale == "issue":
+        return {"order": 2}
+    return {**EXPERIMENTS[experiment]["model"], **reproduction_settings(experiment, False, None, None)[2]}
+
+
+def to_naive(test, model, reader, t0, horizons=range(1, 9)):
+    """Median and RMS distance (readout units) between a model's read-back state and naive's, per horizon.
+
+    Naive's ``p``-step prediction is the frame ``t - p`` itself: a small distance says the
+    model's prediction shows, wherever it is, what the frame ``p`` steps back shows.
+    """
+    out = {"median": [], "rms": []}
+    for p in horizons:
+        P = np.asarray(model.predict(test, p))[t0:]
+        d = reader.error(reader(P), reader(test.frames[t0 - p:test.N - p]))
+        out["median"].append(float(np.median(d)))
+        out["rms"].append(float(np.sqrt(np.mean(d**2))))
+    return out
+
+
+def one_seed(experiment, seed, variants, max_iter=None, train_frames=None, symmetry=False, scale="issue",
+             plain=False):
     """Fit every variant, N4SID and naive on one seed; their scores on its test record.
 
     ``train_frames``: the length of the training record (None: the experiment's own);
     the validation and test records keep theirs. ``symmetry``: train on the record's 8
     copies under the symmetries of the square (``experiments.symmetric_copies``), as 8
-    records (no window spans two).
+    records (no window spans two). ``scale``: the options of :func:`settings`.
+    ``plain``: each variant is also scored without its output disturbance correction
+    (``model.without_disturbance()``, as ``<variant>_plain``), and every variant's
+    read-back state is compared with naive's (:func:`to_naive`).
     """
     simulate, make = SYSTEMS[experiment]
     reader = make()
@@ -168,16 +203,22 @@ def one_seed(experiment, seed, variants, max_iter=None, train_frames=None, symme
         t0 = time.perf_counter()
         budget = {} if max_iter is None else {"max_iter": max_iter}
         models[name] = sd.identify(train, validation_data=val, random_state=seed, verbose=0,
-                                   **({"order": 2} | VARIANTS[name] | budget))
+                                   **(settings(experiment, scale) | VARIANTS[name] | budget))
         times[name] = time.perf_counter() - t0
+        if plain:
+            models[f"{name}_plain"] = models[name].without_disturbance()
     models["n4sid"], models["naive"] = sd.identify(train, "n4sid"), sd.identify(train, "naive")
-    res = sd.compare(test, *models.values(), horizons=HORIZONS, names=list(models), state=state,
-                     readout=reader).to_dict()
+    cmp = sd.compare(test, *models.values(), horizons=HORIZONS, names=list(models), state=state, readout=reader)
+    res = cmp.to_dict()
     row = {"seed": seed, "wall_time_s": times}
     target = reader.structure_target(state)
     for name, m in models.items():
         row[name] = {"fit_percent": res["fit_percent"][name], "rms": res["state_error"][name]["rms"],
                      "median": res["state_error"][name]["median"], "peak_ratio": res["peak_ratio"][name]}
+        if plain and name not in ("n4sid", "naive"):
+            row[name]["to_naive"] = to_naive(test, m, reader, cmp.t0)
+            if name in variants and m.disturbance_coef_ is not None:
+                row[name]["disturbance_coef"] = m.disturbance_coef_.tolist()
         if name in variants:  # the quadratic map fitted on the training record, scored on the test record
             frames = train.joined() if isinstance(train, sd.MultiExperiment) else train  # encoded frame by frame
             row[name]["feature_r2"] = feature_r2(m.encode(test), target, train_features=m.encode(frames),
@@ -258,6 +299,16 @@ def report(experiment, rows, unit):
         print(f"{name:14s}" + "".join(f"{rms[p]:6.1f} /{med[p]:5.1f}" for p in shown)
               + f"{peak[8]:10.2f}{fit[1]:7.2f}{fit[8]:7.2f}" + (f"{r2:7.3f}" if r2 is not None else "")
               + ("" if len(have) == len(rows) else f"  (seeds {summary[name]['seeds']})"))
+    near = [n for n in names if "to_naive" in rows[0].get(n, {})]
+    if near:
+        print(f"distance of the read-back state to naive's, median over seeds of the median / RMS over frames ({unit})")
+        print(f"{'model':14s}" + "".join(f"{f'p={p}':>13s}" for p in shown[1:]))
+        for name in near:
+            have = [r for r in rows if name in r]
+            med = np.median([r[name]["to_naive"]["median"] for r in have], axis=0)
+            rms = np.median([r[name]["to_naive"]["rms"] for r in have], axis=0)
+            summary[name]["to_naive"] = {"median": med.tolist(), "rms": rms.tolist()}
+            print(f"{name:14s}" + "".join(f"{rms[p - 1]:6.1f} /{med[p - 1]:5.1f}" for p in shown[1:]))
     return summary
 
 
@@ -311,6 +362,12 @@ def main(argv=None):
                    help="length of the training records (default: the experiment's, 400 / 601)")
     p.add_argument("--symmetry", action="store_true",
                    help="train on the record's 8 turned and mirrored copies (8 records, no joins)")
+    p.add_argument("--scale", choices=("issue", "reproduction"), default="issue",
+                   help="issue: the library's defaults, order 2, one restart; reproduction: the reproduction's "
+                        "networks and training (3000 iterations, 2 or 4 restarts)")
+    p.add_argument("--plain", action="store_true",
+                   help="also score each variant without its output disturbance correction (<variant>_plain), "
+                        "and every variant's read-back state against naive's")
     p.add_argument("--merge", nargs="+", metavar="JSON",
                    help="no training: merge the per-seed rows of earlier runs' files and report them")
     p.add_argument("--out", default="results/state.json", help="JSON file of every number printed")
@@ -333,7 +390,8 @@ def main(argv=None):
                           f"error RMS {v['rms']:.2f} / median {v['median']:.2f} {unit}")
             res["per_seed"] = []
             for seed in seeds:
-                row, models = one_seed(exp, seed, a.variants, a.max_iter, a.train_frames, a.symmetry)
+                row, models = one_seed(exp, seed, a.variants, a.max_iter, a.train_frames, a.symmetry, a.scale,
+                                       a.plain)
                 res["per_seed"].append(row)
                 _write(out, a.out, quiet=True)  # what is done survives an interrupted run
                 if a.figures and seed == seeds[0]:

@@ -3,7 +3,7 @@
 The default's tile features fold from the layer-wise pre-training on (docs/state.md).
 ``pretraining="isomap"`` regresses the encoder onto a 2-D Isomap embedding of the
 training frames over the graph of the frames that overlap
-(:func:`sysid_deep.pretraining.manifold_embedding`) and the decoder back from it
+(:func:`sysid_deep.manifold.manifold_embedding`) and the decoder back from it
 (:func:`sysid_deep.pretraining.fit_to_embedding`). This script measures, per seed:
 
 - **after the pre-training** (``identify(..., max_iter=0)``): the test R^2 of the
@@ -36,7 +36,7 @@ from unittest import mock
 import numpy as np
 
 import sysid_deep as sd
-from sysid_deep import experiments, pretraining
+from sysid_deep import experiments, manifold, pretraining
 from sysid_deep.readout import feature_r2
 from state import SYSTEMS, VARIANTS, one_seed  # validation/ is on the path
 from state_decompose import knn_map
@@ -50,11 +50,11 @@ def oracle_embedding(target):
     """Every manifold embedding inside replaced by ``target`` scaled as an embedding is."""
     T = np.asarray(target, dtype=float)
 
-    def embed(Y, n_components, overlap=pretraining.OVERLAP):
+    def embed(Y, n_components, overlap=manifold.OVERLAP, **_):  # the rest: progress settings
         if len(Y) != len(T):
             raise ValueError("the oracle's target does not match the training frames")
         Tc = T - T.mean(axis=0)
-        return pretraining.EMBEDDING_SCALE * Tc / np.max(np.abs(Tc))
+        return manifold.EMBEDDING_SCALE * Tc / np.max(np.abs(Tc))
 
     with mock.patch("sysid_deep.deep.manifold_embedding", embed):
         yield
@@ -86,7 +86,7 @@ def pretrained(experiment, seed, methods=METHODS, extra=None):
         row = {"r2": feature_r2(Zt, target_t, train_features=Z, train_target=target),
                "fold_share": fold(experiment, reader, Z, target, Zt, stt), "wall_time_s": wall}
         if method in pretraining.MANIFOLDS:
-            E = pretraining.manifold_embedding(train.Y, 2)
+            E = manifold.manifold_embedding(train.Y, 2)
             # in sample, leave one out: each frame's 5 nearest other frames in the embedding
             d = ((E[:, None] - E[None]) ** 2).sum(axis=2)
             np.fill_diagonal(d, np.inf)
