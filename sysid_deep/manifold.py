@@ -211,8 +211,9 @@ def landmark_mds(paths, landmarks, n_components):
     Raises
     ------
     ValueError
-        Fewer than ``n_components`` positive eigenvalues among the landmarks: they do
-        not span ``n_components`` dimensions (too few, or all in one place).
+        The landmarks' scaled squared distances have no positive eigenvalue (they are
+        all in one place). A direction they do not span (eigenvalue below ``1e-12``
+        of the largest) is a zero coordinate, as classical scaling gives it.
     """
     D2 = np.asarray(paths, dtype=float) ** 2
     DL = D2[:, landmarks]
@@ -221,11 +222,13 @@ def landmark_mds(paths, landmarks, n_components):
     H = np.eye(L) - 1.0 / L
     lam, V = np.linalg.eigh(-0.5 * H @ DL @ H)
     lam, V = lam[::-1][:n_components], V[:, ::-1][:, :n_components]
-    if lam.size < n_components or lam[-1] <= 1e-12 * max(lam[0], 0.0) or lam[0] <= 0:
-        raise ValueError(f"n_landmarks: the {L} landmarks span fewer than n_components={n_components} "
-                         "dimensions (positive eigenvalues of their scaled squared distances: "
-                         f"{int(np.sum(lam > 0))}); use more landmarks")
-    pinv = V / np.sqrt(lam)  # (L, k): the transposed pseudo-inverse of the landmarks' coordinates
+    if lam.size == 0 or lam[0] <= 0:
+        raise ValueError(f"n_landmarks: the {L} landmarks' scaled squared distances have no positive "
+                         "eigenvalue (the landmarks are all in one place); use more landmarks")
+    # a direction the landmarks do not span (a path graph is a line) is a zero coordinate,
+    # as classical scaling gives it, not a division by a round-off eigenvalue
+    live = lam > 1e-12 * lam[0]
+    pinv = np.where(live, V / np.sqrt(np.where(live, lam, 1.0)), 0.0)  # (L, k): the transposed pseudo-inverse
     return -0.5 * (D2 - DL.mean(axis=1, keepdims=True)).T @ pinv
 
 
@@ -344,7 +347,7 @@ def manifold_embedding(Y, n_components, overlap=OVERLAP, *, method="auto", n_lan
     ValueError
         ``method`` is not one of :data:`METHODS`, ``overlap`` is outside [0, 1),
         ``n_landmarks`` is below ``n_components + 1``, ``max_neighbors`` below 1, or
-        the landmarks span fewer than ``n_components`` dimensions.
+        the landmarks are all in one place.
     TypeError
         ``n_components``, ``n_landmarks``, ``max_neighbors`` or ``verbose`` is not an
         int.

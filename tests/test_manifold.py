@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import sysid_deep as sd
-from sysid_deep import experiments
+from sysid_deep import experiments, manifold
 from sysid_deep.networks import AutoencoderNARX
 from sysid_deep.manifold import EMBEDDING_SCALE, manifold_embedding
 from sysid_deep.pretraining import fit_to_embedding, pretrain_autoencoder
@@ -108,15 +108,16 @@ def test_unknown_pretraining_is_refused(small_square):
         sd.identify(data, order=2, max_iter=0, verbose=0, pretraining="spectral")
 
 
-def test_tracks_that_never_overlap_are_named_as_pieces():
+@pytest.mark.parametrize("method", ["exact", "landmark"])
+def test_tracks_that_never_overlap_are_named_as_pieces(method):
     """Two tracks of a small square far apart share no pixel: the overlap graph has two
     pieces, which Isomap can only place against each other arbitrarily, so it is said."""
     track = np.linspace(4, 8, 60)
     positions = np.vstack([np.column_stack([track, np.full(60, 10.0)]),
                            np.column_stack([track + 18, np.full(60, 20.0)])])
     frames = experiments.render_tile(positions, size=31, side=3.0).reshape(120, -1)
-    with pytest.warns(sd.DataWarning, match=r"overlap graph \(correlation > 0.1\) has 2 pieces, of 60, 60 frames"):
-        E = manifold_embedding(frames, 2)
+    with pytest.warns(sd.DataWarning, match=r"overlap graph \(correlation > 0.1(, each frame.s 64 most correlated)?\) has 2 pieces, of 60, 60 frames"):
+        E = manifold_embedding(frames, 2, method=method, n_landmarks=20)
     assert np.all(np.isfinite(E))
     # within each track, its own overlaps still order the frames along it
     for piece in (slice(0, 60), slice(60, 120)):
@@ -125,14 +126,15 @@ def test_tracks_that_never_overlap_are_named_as_pieces():
         assert abs(np.corrcoef(along, track)[0, 1]) > 0.99
 
 
-def test_a_blank_frame_overlaps_nothing():
+@pytest.mark.parametrize("method", ["exact", "landmark"])
+def test_a_blank_frame_overlaps_nothing(method):
     """A blank frame has no direction (0 / 0 before): it is its own piece, the others
     embed as without it, and nothing is NaN."""
     positions = np.column_stack([np.linspace(5, 15, 80), np.full(80, 10.0)])
     frames = experiments.render_tile(positions, size=21, side=4.0).reshape(80, -1)
     with_blank = np.vstack([frames, np.zeros((1, frames.shape[1]))])
     with np.errstate(all="raise"), pytest.warns(sd.DataWarning, match="2 pieces, of 80, 1 frames"):
-        E = manifold_embedding(with_blank, 1)
+        E = manifold_embedding(with_blank, 1, method=method, n_landmarks=20)
     assert np.all(np.isfinite(E))
     # along the track the embedding keeps the order of the positions
     assert abs(np.corrcoef(E[:80, 0], positions[:, 0])[0, 1]) > 0.99
@@ -155,3 +157,143 @@ def test_isomap_model_saves_and_loads_bit_for_bit(small_square, tmp_path):
     assert back.get_params() == model.get_params()
     assert np.array_equal(back.params_, model.params_)
     assert np.array_equal(back.predict(data, 2), model.predict(data, 2), equal_nan=True)  # NaN before t = 2 + order
+
+
+# --- the landmark embedding (long videos) -------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def square_frames():
+    """400 frames of a 5-pixel square at uniform random positions in a 31 x 31 frame."""
+    P = np.random.default_rng(0).uniform(4.0, 26.0, size=(400, 2))
+    return experiments.render_tile(P, size=31, side=5.0).reshape(len(P), -1)
+
+
+def _aligned_error(A, X):
+    """``||c A Q - X|| / ||X||`` for the best orthogonal ``Q`` and scale ``c > 0`` (both centred)."""
+    A, X = A - A.mean(axis=0), X - X.mean(axis=0)
+    U, s, Vt = np.linalg.svd(A.T @ X)
+    c = s.sum() / np.sum(A**2)
+    return np.linalg.norm(c * A @ (U @ Vt) - X) / np.linalg.norm(X)
+
+
+def _classical_scaling(D2, k):
+    """The top-``k`` classical scaling of squared distances (the reference)."""
+    H = np.eye(len(D2)) - 1.0 / len(D2)
+    lam, V = np.linalg.eigh(-0.5 * H @ D2 @ H)
+    return V[:, ::-1][:, :k] * np.sqrt(lam[::-1][:k]), lam[::-1]
+
+
+def test_landmark_mds_is_exact_on_euclidean_distances():
+    """de Silva and Tenenbaum (2003): for squared distances of points in k dimensions, the
+    landmarks' scaling and the triangulation give the points up to a rigid motion, so the
+    only error is round-off (1e-10 of the spread allows for the eigendecomposition's)."""
+    X = np.random.default_rng(1).normal(size=(300, 2)) * [3.0, 1.0]
+    paths = np.linalg.norm(X[:15, None, :] - X[None, :, :], axis=2)
+    Y = manifold.landmark_mds(paths, np.arange(15), 2)
+    assert _aligned_error(Y, X) < 1e-10
+    assert np.linalg.norm(Y - Y.mean(axis=0)) == pytest.approx(np.linalg.norm(X - X.mean(axis=0)), rel=1e-10)
+
+
+def test_landmark_embedding_with_every_frame_a_landmark_is_the_exact_one(square_frames):
+    """A landmark's triangulation is its own classical-scaling coordinate, so with every
+    frame a landmark (and every overlap kept) the two methods differ by round-off only; the
+    signs and the scale are fixed the same way, so they agree entry by entry."""
+    exact = manifold_embedding(square_frames, 2, method="exact")
+    landmark = manifold_embedding(square_frames, 2, method="landmark", n_landmarks=400, max_neighbors=None)
+    assert np.max(np.abs(landmark - exact)) < 1e-9
+
+
+def test_landmark_embedding_agrees_with_the_exact_one_within_the_first_order_bound(square_frames):
+    """With L < N landmarks. The squared paths are D = D_X + R, D_X those of the exact
+    classical scaling X, R what no 2-D picture draws; on R = 0 the landmark method is exact
+    (above). To first order a point's triangulation moves by -1/2 L# times its row of R at
+    the landmarks, and ``||L#|| = 1 / sqrt(lambda_2)`` (the landmarks' second eigenvalue),
+    so over every point the error is at most ``||R[landmarks]||_F / (2 sqrt(lambda_2))``
+    (0.118 of ||X|| here; 0.011 measured, an orthogonal map and a scale allowed, as the
+    embedding is scaled by design)."""
+    from scipy.sparse.csgraph import shortest_path
+
+
+    D2 = shortest_path(manifold.overlap_graph(square_frames, max_neighbors=None), directed=False) ** 2
+    X, _ = _classical_scaling(D2, 2)
+    assert _aligned_error(manifold_embedding(square_frames, 2, method="exact"), X) < 1e-10  # the reference
+    L = 50
+    landmarks, _ = manifold._landmarks(manifold.overlap_graph(square_frames, max_neighbors=None), L)
+    R = D2 - np.sum((X[:, None, :] - X[None, :, :]) ** 2, axis=2)
+    _, lam_L = _classical_scaling(D2[np.ix_(landmarks, landmarks)], 2)
+    bound = np.linalg.norm(R[landmarks]) / (2 * np.sqrt(lam_L[1])) / np.linalg.norm(X)
+    E = manifold_embedding(square_frames, 2, method="landmark", n_landmarks=L, max_neighbors=None)
+    assert _aligned_error(E, X) < bound
+    assert bound < 0.2  # the bound says something: the paths are nearly a 2-D picture
+
+
+def test_landmark_memory_does_not_grow_as_n_squared(monkeypatch):
+    """The landmark path holds a block of correlations, the graph (at most 2 N k edges) and
+    the L x N paths: doubling N at most doubles its largest arrays (peak traced by
+    tracemalloc, which sees numpy's buffers), and at 3000 frames the peak is below one
+    dense N x N float matrix (the exact path holds several)."""
+    import tracemalloc
+
+
+    monkeypatch.setattr(manifold, "_BLOCK_ENTRIES", 100_000)
+    rng = np.random.default_rng(2)
+    peaks = {}
+    for N in (1500, 3000):
+        frames = experiments.render_tile(rng.uniform(3.0, 12.0, size=(N, 2)), size=15, side=3.0).reshape(N, -1)
+        k = 16
+        G = manifold.overlap_graph(frames, max_neighbors=k)
+        assert G.nnz <= 2 * N * k
+        tracemalloc.start()
+        E = manifold_embedding(frames, 2, method="landmark", n_landmarks=40, max_neighbors=k)
+        peaks[N] = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+        assert E.shape == (N, 2) and np.all(np.isfinite(E))
+    assert peaks[3000] < 8 * 3000**2
+    assert peaks[3000] / peaks[1500] < 2.5  # quadratic would be 4
+
+
+@pytest.mark.parametrize("kw, error, match", [
+    ({"method": "fast"}, ValueError, r"method must be one of \('auto', 'exact', 'landmark'\), got 'fast'"),
+    ({"n_landmarks": 2}, ValueError, "n_landmarks must be at least n_components \\+ 1 = 3"),
+    ({"n_landmarks": 10.5}, TypeError, "n_landmarks"),
+    ({"max_neighbors": 0}, ValueError, "max_neighbors"),
+    ({"max_neighbors": "all"}, TypeError, "max_neighbors"),
+    ({"overlap": 1.0}, ValueError, r"overlap must be in \[0, 1\)"),
+    ({"overlap": -0.1}, ValueError, "overlap"),
+    ({"verbose": -1}, ValueError, "verbose"),
+])
+def test_bad_embedding_settings_are_refused(square_frames, kw, error, match):
+    with pytest.raises(error, match=match):
+        manifold_embedding(square_frames[:50], 2, **kw)
+
+
+def test_landmarks_in_one_place_are_refused_and_a_line_is_a_zero_coordinate():
+    """Paths all zero: no direction to embed in, refused. Points on a line: the second
+    coordinate is zero (classical scaling's), not a division by a round-off eigenvalue."""
+    with pytest.raises(ValueError, match="n_landmarks: the 5 landmarks' scaled squared distances have no positive"):
+        manifold.landmark_mds(np.zeros((5, 20)), np.arange(5), 2)
+    x = np.linspace(0.0, 3.0, 20)
+    Y = manifold.landmark_mds(np.abs(x[:5, None] - x[None, :]), np.arange(5), 2)
+    assert np.allclose(np.abs(Y[:, 0] - Y[:, 0].mean()), np.abs(x - x.mean()), atol=1e-12)
+    assert np.all(Y[:, 1] == 0)
+
+
+@pytest.mark.parametrize("method, steps", [("exact", ("overlap graph", "all shortest paths")),
+                                           ("landmark", ("overlap graph", "shortest paths from 30 landmarks",
+                                                         "landmark scaling"))])
+def test_embedding_reports_its_steps_unless_quiet(square_frames, capsys, method, steps):
+    manifold_embedding(square_frames[:100], 2, method=method, n_landmarks=30, verbose=1)
+    lines = capsys.readouterr().out.splitlines()
+    assert len(lines) == len(steps) and all(line.startswith("[isomap] " + s) for line, s in zip(lines, steps))
+    manifold_embedding(square_frames[:100], 2, method=method, n_landmarks=30, verbose=0)
+    assert capsys.readouterr().out == ""
+
+
+def test_auto_is_exact_up_to_the_threshold(square_frames, monkeypatch):
+
+    exact = manifold_embedding(square_frames, 2, method="exact")
+    assert np.array_equal(manifold_embedding(square_frames, 2), exact)  # 400 frames: exact
+    monkeypatch.setattr(manifold, "EXACT_MAX_FRAMES", 399)
+    landmark = manifold_embedding(square_frames, 2, method="landmark")
+    assert np.array_equal(manifold_embedding(square_frames, 2), landmark)
