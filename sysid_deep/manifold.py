@@ -58,7 +58,7 @@ MAX_NEIGHBORS = 64
 #: The values of ``method``.
 METHODS = ("auto", "exact", "landmark")
 #: Correlations held at once while the sparse graph is built (a block of rows).
-_BLOCK_ENTRIES = 2_000_000
+_BLOCK_ENTRIES = 1_000_000
 #: The length of an edge between two identical frames: positive, because a sparse
 #: graph cannot hold an edge of length zero apart from a missing one.
 _SHORTEST_EDGE = 1e-12
@@ -89,13 +89,24 @@ def _warn_pieces(label, overlap, extra=""):
     return n_pieces
 
 
-def _unit_rows(Y):
-    """The rows of ``Y`` divided by their norms; a blank row stays zero (it correlates with nothing)."""
-    norm = np.linalg.norm(Y, axis=1)
-    return np.divide(Y, norm[:, None], out=np.zeros_like(Y), where=norm[:, None] > 0)
+def _correlations(Y, norm, rows, columns=slice(None)):
+    """The normalised correlations of the frames ``rows`` with the frames ``columns``.
+
+    Divided by the norms after the product, so that no normalised copy of every frame is
+    held; a blank frame correlates with nothing (0, not 0 / 0).
+    """
+    C = Y[rows] @ Y[columns].T
+    scale = np.outer(norm[rows], norm[columns])
+    return np.divide(C, scale, out=np.zeros_like(C), where=scale > 0)
 
 
-def overlap_graph(Y, overlap=OVERLAP, max_neighbors=MAX_NEIGHBORS, *, block_rows=None):
+def _blocks(N):
+    """Slices of rows of about :data:`_BLOCK_ENTRIES` correlations with ``N`` frames each."""
+    step = max(1, _BLOCK_ENTRIES // max(N, 1))
+    return [slice(start, min(start + step, N)) for start in range(0, N, step)]
+
+
+def overlap_graph(Y, overlap=OVERLAP, max_neighbors=MAX_NEIGHBORS):
     """The frames' overlap graph as a sparse matrix, built a block of rows at a time.
 
     Parameters
@@ -108,9 +119,6 @@ def overlap_graph(Y, overlap=OVERLAP, max_neighbors=MAX_NEIGHBORS, *, block_rows
         Each frame keeps its edges to at most this many of its most correlated
         neighbours (the graph is then made symmetric, so a frame may have more);
         None keeps every overlap.
-    block_rows : int, optional
-        Rows of the correlation block held at once (default: about two million
-        correlations).
 
     Returns
     -------
@@ -122,21 +130,20 @@ def overlap_graph(Y, overlap=OVERLAP, max_neighbors=MAX_NEIGHBORS, *, block_rows
 
     Y = np.asarray(Y, dtype=float).reshape(len(Y), -1)
     N = Y.shape[0]
-    U = _unit_rows(Y)
-    block = max(1, _BLOCK_ENTRIES // max(N, 1)) if block_rows is None else block_rows
+    norm = np.linalg.norm(Y, axis=1)
     rows, cols, lengths = [], [], []
-    for start in range(0, N, block):
-        C = U[start:start + block] @ U.T
+    for block in _blocks(N):  # about a million correlations at a time
+        C = _correlations(Y, norm, block)
         r = np.arange(C.shape[0])
-        C[r, start + r] = -np.inf  # a frame is not its own neighbour
+        C[r, block.start + r] = -np.inf  # a frame is not its own neighbour
         if max_neighbors is not None and max_neighbors < N - 1:
-            top = np.argpartition(-C, max_neighbors - 1, axis=1)[:, :max_neighbors]
+            top = np.argpartition(C, N - max_neighbors, axis=1)[:, N - max_neighbors:]
             keep = np.take_along_axis(C, top, axis=1) > overlap
             i, j = np.nonzero(keep)
             j = top[i, j]
         else:
             i, j = np.nonzero(C > overlap)
-        rows.append(start + i)
+        rows.append(block.start + i)
         cols.append(j)
         lengths.append(np.maximum(1.0 - C[i, j], _SHORTEST_EDGE))
     G = sparse.csr_matrix((np.concatenate(lengths), (np.concatenate(rows), np.concatenate(cols))), shape=(N, N))
@@ -144,7 +151,7 @@ def overlap_graph(Y, overlap=OVERLAP, max_neighbors=MAX_NEIGHBORS, *, block_rows
     return G.maximum(G.T).tocsr()
 
 
-def _join_pieces(G, U, label):
+def _join_pieces(G, Y, label):
     """Add, for every pair of pieces, the edge between their most correlated frames (Isomap's rule).
 
     The correlations are computed a block of rows at a time: for each row the best
@@ -153,31 +160,29 @@ def _join_pieces(G, U, label):
     from scipy import sparse
 
     n_pieces = int(label.max()) + 1
+    norm = np.linalg.norm(Y, axis=1)
     order = np.argsort(label, kind="stable")
     starts = np.searchsorted(label[order], np.arange(n_pieces))
     best = np.full((n_pieces, n_pieces), -np.inf)
     best_row = np.zeros((n_pieces, n_pieces), dtype=int)
-    N = U.shape[0]
-    block = max(1, _BLOCK_ENTRIES // max(N, 1))
-    for start in range(0, N, block):
-        C = (U[start:start + block] @ U[order].T)
-        per_piece = np.maximum.reduceat(C, starts, axis=1)  # (rows, pieces): each row's best in each piece
-        own = label[start:start + block]
+    for block in _blocks(len(Y)):
+        # each row's best frame in each piece: the columns sorted by piece, reduced by piece
+        per_piece = np.maximum.reduceat(_correlations(Y, norm, block)[:, order], starts, axis=1)
+        own = label[block]
         for a in np.unique(own):
             in_a = np.flatnonzero(own == a)
             k = np.argmax(per_piece[in_a], axis=0)
-            better = per_piece[in_a[k], np.arange(n_pieces)] > best[a]
-            best[a, better] = per_piece[in_a[k], np.arange(n_pieces)][better]
-            best_row[a, better] = start + in_a[k][better]
+            value = per_piece[in_a[k], np.arange(n_pieces)]
+            better = value > best[a]
+            best[a, better] = value[better]
+            best_row[a, better] = block.start + in_a[k][better]
     rows, cols, lengths = [], [], []
     for a in range(n_pieces):
         for b in range(a):
-            i = best_row[a, b]
-            members = np.flatnonzero(label == b)
-            c = U[members] @ U[i]
-            j = members[np.argmax(c)]
+            i, members = best_row[a, b], np.flatnonzero(label == b)
+            c = _correlations(Y, norm, [i], members)[0]
             rows.append(i)
-            cols.append(j)
+            cols.append(members[np.argmax(c)])
             lengths.append(max(1.0 - float(c.max()), _SHORTEST_EDGE))
     links = sparse.csr_matrix((lengths, (rows, cols)), shape=G.shape)
     return G.maximum(links).maximum(links.T).tocsr()
@@ -288,7 +293,7 @@ def _landmark(Y, n_components, overlap, n_landmarks, max_neighbors, verbose):
     extra = "" if max_neighbors is None else f", each frame's {max_neighbors} most correlated"
     n_pieces = _warn_pieces(label, overlap, extra)
     if n_pieces > 1:
-        G = _join_pieces(G, _unit_rows(Y), label)
+        G = _join_pieces(G, Y, label)
     _say(verbose, f"overlap graph of {len(Y)} frames (sparse), {G.nnz} edges, {n_pieces} piece(s): "
                   f"{time.perf_counter() - t0:.1f} s")
     t0 = time.perf_counter()
@@ -366,7 +371,7 @@ def manifold_embedding(Y, n_components, overlap=OVERLAP, *, method="auto", n_lan
     Time and memory. Exact: ``N x N`` matrices (about 50 N^2 bytes at the peak: 50 MB
     for 1000 frames, 200 MB for 2000) and an ``O(N^3)`` eigendecomposition; the dense
     solver is used because ARPACK's random start would make the embedding depend on
-    it. Landmark: the correlations are computed a block of rows at a time (about two
+    it. Landmark: the correlations are computed a block of rows at a time (about a
     million at once), and what is kept is the graph (at most ``2 N max_neighbors``
     edges), the ``L x N`` paths and an ``L x L`` eigendecomposition; the time is
     ``O(N^2 M)`` for the correlations and ``L`` shortest-path searches on the graph.

@@ -236,7 +236,7 @@ def test_landmark_memory_does_not_grow_as_n_squared(monkeypatch):
     import tracemalloc
 
 
-    monkeypatch.setattr(manifold, "_BLOCK_ENTRIES", 100_000)
+    monkeypatch.setattr(manifold, "_BLOCK_ENTRIES", 50_000)
     rng = np.random.default_rng(2)
     peaks = {}
     for N in (1500, 3000):
