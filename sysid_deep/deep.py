@@ -149,8 +149,11 @@ class DeepDynamicalModel(DynamicModel):
         record is embedded together. Frames of a small object far apart are all
         equally far in pixels, so neither PCA nor slowness can order them, and on
         the tile both fold; the overlap graph orders them (measured in
-        docs/state.md, "Session 9"). Costs ``N x N`` memory and an ``O(N^3)``
-        eigendecomposition of the ``N`` training frames.
+        docs/state.md, "Session 9"). Up to 1000 training frames the embedding is
+        the exact one (``N x N`` memory, an ``O(N^3)`` eigendecomposition); above,
+        landmark Isomap over a sparse graph, whose memory grows as ``N``
+        (:data:`~sysid_deep.manifold.EXACT_MAX_FRAMES`); ``verbose`` above 0
+        prints its steps.
     narx_linear : bool, default False
         Add a linear term to the NARX network (``l(phi) = MLP(phi) + L phi``, the
         structure of MATLAB's nonlinear ARX models).
