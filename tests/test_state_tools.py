@@ -1,4 +1,4 @@
-"""The measurement tools of issue 16 (validation/state_decompose.py, state_unfold.py).
+"""The measurement tools of issue 16 (validation/state_decompose.py, state_unfold.py, state.py).
 
 Each check has its answer from geometry or from the simulator's own equations.
 """
@@ -11,9 +11,12 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "validation"))
 
+import state  # noqa: E402
 import state_decompose  # noqa: E402
 import state_unfold  # noqa: E402
-from sysid_deep import experiments  # noqa: E402
+import sysid_deep as sd  # noqa: E402
+from sysid_deep import experiments, reproduction  # noqa: E402
+from sysid_deep.readout import pendulum_readout  # noqa: E402
 from sysid_deep.readout import wrap_angle  # noqa: E402
 
 
@@ -72,3 +75,32 @@ def test_unfold_criterion_is_zero_for_features_of_the_structure_it_fits():
     assert state_unfold.one_step_error(Z, U, Zv, Uv, order) < 1e-20
     noise = rng.standard_normal((m, N))
     assert 0.9 < state_unfold.one_step_error(noise, U, rng.standard_normal((m, N)), Uv, order) < 1.2
+
+
+def test_to_naive_is_zero_for_naive_and_the_step_for_the_true_frames():
+    """Naive's p-step prediction is the frame t - p, so its read-back distance to naive's is
+    0 at every p; a "model" predicting the true frame t is as far as the state moved in p
+    steps (the readout of two rendered frames: their angles' difference within 0.1 deg)."""
+    data, st = experiments.pendulum(n_frames=40, seed=5, return_state=True)
+    reader = pendulum_readout()
+    naive = sd.identify(data, "naive")
+    assert state.to_naive(data, naive, reader, 8)["median"] == [0.0] * 8
+
+    class Oracle:
+        def predict(self, d, p):
+            return d.frames
+
+    step = state.to_naive(data, Oracle(), reader, 8, horizons=[1, 3])
+    for k, p in enumerate([1, 3]):
+        moved = np.degrees(np.abs(wrap_angle(st[8:, 0] - st[8 - p:40 - p, 0])))
+        assert abs(step["median"][k] - np.median(moved)) < 0.1
+
+
+def test_reproduction_scale_is_the_reproductions_settings():
+    """--scale reproduction trains what sysid-deep reproduce trains (its networks and budget)."""
+    for experiment in ("pendulum", "tile"):
+        _, _, training = reproduction._settings(experiment, False, None, None)
+        assert state.settings(experiment, "reproduction") == {**sd.paper.EXPERIMENTS[experiment]["model"], **training}
+        assert training["max_iter"] == 3000 and training["plateau_tol"] is None
+    assert state.settings("tile", "reproduction")["n_restarts"] == 4
+    assert state.settings("pendulum", "issue") == {"order": 2}
