@@ -19,6 +19,9 @@ training frames over the graph of the frames that overlap
 - with ``--train``, the trained models' scores (``state.py``'s ``one_seed``: state
   error per horizon, peak, FIT_p, R^2), the oracle's included.
 
+``--embedding-iter N`` sets the iterations of the two regressions onto the embedding
+(session 10: 1000 against 4000, the tile fold).
+
 Usage::
 
     python validation/state_manifold.py --experiments tile --seeds 0 1 2 [--train] \\
@@ -27,6 +30,7 @@ Usage::
 
 import argparse
 import contextlib
+import functools
 import json
 import os
 import time
@@ -134,10 +138,14 @@ def main(argv=None):
     p.add_argument("--train", action="store_true", help="also train (the defaults but pretraining) and score")
     p.add_argument("--options", type=json.loads, default={},
                    help='identify options on top of the defaults, as JSON (e.g. \'{"pca_components": 200}\')')
+    p.add_argument("--embedding-iter", type=int, default=None,
+                   help="L-BFGS iterations of each regression onto the embedding (default: fit_to_embedding's 1000)")
     p.add_argument("--out", default="results/state_manifold.json")
     a = p.parse_args(argv)
     out = {"settings": vars(a)}
-    with warnings.catch_warnings():
+    budget = contextlib.nullcontext() if a.embedding_iter is None else mock.patch(
+        "sysid_deep.deep.fit_to_embedding", functools.partial(pretraining.fit_to_embedding, max_iter=a.embedding_iter))
+    with warnings.catch_warnings(), budget:
         warnings.simplefilter("ignore", sd.ConvergenceWarning)
         for exp in a.experiments:
             out[exp] = {}
