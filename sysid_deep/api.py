@@ -134,8 +134,9 @@ def costs(model, data):
     Computed from the model's predictions in data (pixel) space, so they are
     comparable across models; for the deep models on their training data they equal
     the training costs (``V_P_``, ``V_R_``), except that V_P here includes the
-    ``output_disturbance="persistent"`` correction, which training does not see
-    (``costs(model.without_disturbance(), data)`` leaves it out). V_R of the naive
+    ``output_disturbance="persistent"`` correction and the ``shrinkage="mean"`` weight,
+    which training does not see (``costs(model.without_disturbance(), data)`` leaves
+    both out). V_R of the naive
     predictor is ``-inf`` (it reconstructs exactly).
 
     Parameters

@@ -380,12 +380,20 @@ class DynamicModel(BaseEstimator):
         """
         records = data.experiments if isinstance(data, MultiExperiment) else [data]
         target = sum(rec.Y.sum(axis=0) for rec in records) / sum(rec.N for rec in records)
+        last = self.first_defined(DISTURBANCE_HORIZONS)
+        if all(rec.N <= last for rec in records):
+            # a weight of 0 (or one held from a shorter horizon) would be a guess, not a fit
+            raise DataError(
+                f"shrinkage='mean' fits a weight for each horizon 1..{DISTURBANCE_HORIZONS} on data, which needs "
+                f"a record of more than {last} samples (the model's {DISTURBANCE_HORIZONS}-step prediction is "
+                f"first defined at t={last}); data has N={list(data.lengths) if len(records) > 1 else data.N}"
+            )
         num, den = np.zeros(DISTURBANCE_HORIZONS), np.zeros(DISTURBANCE_HORIZONS)
         for rec in records:
             Y = rec.Y
             for p, P in enumerate(self._predictions(rec, range(1, DISTURBANCE_HORIZONS + 1), shrunk=False), start=1):
                 t0 = self.first_defined(p)
-                if t0 >= rec.N:  # a record too short for this horizon: nothing to fit on
+                if t0 >= rec.N:  # this record is too short for this horizon; another one fits it
                     break
                 P = P.reshape(rec.N, -1)[t0:]
                 d = target - P
@@ -568,7 +576,8 @@ class DynamicModel(BaseEstimator):
         NotFittedError
             The model is not fitted.
         TypeError, DataError
-            ``data`` is not a record of the system the model was identified on.
+            ``data`` is not a record of the system the model was identified on, or
+            no record of it is long enough to fit the weight of every horizon 1..10.
 
         See Also
         --------

@@ -170,6 +170,21 @@ def test_pooled_over_records_by_hand():
     assert model.shrinkage_coef_[0] == pytest.approx(min(max(num / den, 0), 1), rel=1e-12)
 
 
+def test_too_short_for_the_longest_horizon_is_refused(pair, bar_data):
+    # a horizon with no step to fit on got weight 0 and held it for every longer one (the
+    # 10-step shrinkage silently off); one record long enough among short ones still fits all
+    plain, _ = pair
+    last = plain.first_defined(DISTURBANCE_HORIZONS)
+    with pytest.raises(sd.DataError, match=rf"shrinkage='mean' fits a weight for each horizon 1..10 on data, "
+                       rf"which needs a record of more than {last} samples.*N={last}$"):
+        plain.with_shrinkage(bar_data[0][:last])
+    y = (-1.0) ** np.arange(40)
+    with pytest.raises(sd.DataError, match=r"more than 10 samples.*N=\[8, 9\]"):
+        sd.NaivePredictor(shrinkage="mean").fit([IdData(y[:8, None], Ts=1.0), IdData(y[:9, None], Ts=1.0)])
+    got = sd.NaivePredictor(shrinkage="mean").fit([IdData(y[:8, None], Ts=1.0), IdData(y[:, None], Ts=1.0)])
+    np.testing.assert_array_equal(got.shrinkage_coef_, [1.0, 0.0] * (DISTURBANCE_HORIZONS // 2))
+
+
 @pytest.mark.parametrize("cls", [sd.DeepDynamicalModel, sd.N4SID, sd.NaivePredictor])
 def test_bad_value_is_named(cls, bar_data):
     train, _ = bar_data

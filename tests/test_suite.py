@@ -518,6 +518,10 @@ def test_the_shrink_verdict_counts_seeds_and_gives_its_reasons():
     option = page.split("## Shrinkage towards the mean frame (the option)", 1)[1].split("\n## ", 1)[0]
     for model in ("joint", "joint+val", "n4sid", "naive"):
         assert f"| {model} shrinkage=mean |" in option
+    # where the page says the option meets the rule for a default change, it says why it stays off
+    for section in (shrink, option):
+        if "meets the rule" in section:
+            assert s.SHRINKAGE_STAYS_OFF in section
 
 
 def _bench_as(name, shift=0.0, version=None):
@@ -532,6 +536,21 @@ def _bench_as(name, shift=0.0, version=None):
     if version:
         bench["sysid_deep_version"] = version
     return bench
+
+
+def test_the_deepsi_command_keeps_every_setting_off_its_default():
+    # the command was written from a fixed list of settings: a run with another state size,
+    # window, record length or --quick got a command that does not recompute it
+    s = _script()
+    bench = _bench_as("ball")
+    bench["settings"].update(nx=8, quick=True, n_frames=300, T=40, budget_minutes=12.5)
+    cmd = s._deepsi_command(bench).split()
+    for flag, value in (("--nx", "8"), ("--n-frames", "300"), ("--T", "40"), ("--budget-minutes", "12.5"),
+                        ("--systems", "ball"), ("--models", "cnn")):
+        assert cmd[cmd.index(flag) + 1] == value
+    assert "--quick" in cmd
+    bench["settings"].update(quick=False, n_frames=None)
+    assert "--quick" not in s._deepsi_command(bench) and "--n-frames" not in s._deepsi_command(bench)
 
 
 def test_a_new_deepsi_result_file_is_on_the_page_without_an_edit(tmp_path):
@@ -560,8 +579,9 @@ def test_a_new_deepsi_result_file_is_on_the_page_without_an_edit(tmp_path):
     assert "`gym-pendulum`" not in missing and "`tile`" in missing
     # its command is generated from the settings the file holds
     commands = [s._deepsi_command(b) for b in benches]
-    assert ("python benchmarks/bench_deepsi.py --systems gym-pendulum --models cnn --budget-minutes 110 --val-freq 50 "
-            "--patience 20 --out docs/figures/deepsi_cnn_gym-pendulum_seed0.json") in commands
+    assert ("python benchmarks/bench_deepsi.py --systems gym-pendulum --seed 0 --models cnn --nx 4 --cnn-window 5 "
+            "--cnn-batch 64 --subnet-batch 256 --pca 50 --T 20 --val-freq 50 --patience 20 --max-its 100000 "
+            "--budget-minutes 110 --out docs/figures/deepsi_cnn_gym-pendulum_seed0.json") in commands
 
 
 @pytest.mark.parametrize("shift, says", [(-5.0, "is at least as good as CNN_SUBNET given a fair budget at every"),

@@ -1645,6 +1645,15 @@ def _against_default(study, default, labels, rivals=("n4sid", "naive")):
     return rows, meets_rule
 
 
+#: why the shrinkage stays off by default where the page says it meets the rule (design.md, Decisions)
+SHRINKAGE_STAYS_OFF = (
+    "- The option stays off by default although it meets the rule on these medians, for the reasons "
+    "docs/design.md gives (Decisions): it moves the frames towards the mean frame rather than making the "
+    "dynamics better (the decoded state of the paper's experiments does not improve with it), given to N4SID "
+    "and naive as well it lifts them too (the like-for-like lines here), and as a default it would move every "
+    "number of the reproduction.")
+
+
 def shrink_markdown(result):
     """The shrink study: the default and N4SID with and without the shrink to the mean frame."""
     rows = ["## Shrinking to the mean frame at long horizons", "",
@@ -1667,6 +1676,8 @@ def shrink_markdown(result):
     rows += [f"What it shows (against the default at each p = 1..8, medians; {EQUAL_TEXT}):", ""]
     lines, meets = _against_default(result["shrink"], "joint", ["joint" + SHRUNK])
     rows += lines + [_paired_text(result, "shrink", "joint" + SHRUNK, "joint")]
+    if any(meets.values()):
+        rows.append(SHRINKAGE_STAYS_OFF)
     lost = failures(result["shrink"], "joint" + SHRUNK, ("n4sid", "n4sid" + SHRUNK, "naive"))
     rows += ["- Like for like (N4SID shrunk as well, as it is given the output disturbance model): "
              + ("it beats N4SID and naive at every p on every system" if not lost else "it trails on " + "; ".join(
@@ -1707,9 +1718,13 @@ def shrinkage_markdown(result):
         rows += [f"- `{m}`: a_1 .. a_8 " + ", ".join(f"{a:.2f}" for a in d["weight_median"][m][:8])
                  for m in d["weight_median"]] + [""]
     rows += [f"What it shows (medians, p = 1..8; {EQUAL_TEXT}):", ""]
+    meets_any = False
     for m in ("joint", "joint+val"):
-        lines, _ = _against_default(study, m, [m + S])
+        lines, meets = _against_default(study, m, [m + S])
+        meets_any |= any(meets.values())
         rows += lines[1:] + [_paired_text(result, "shrinkage", m + S, m)]
+    if meets_any:
+        rows.append(SHRINKAGE_STAYS_OFF)
     for rivals, what in ((plain, "N4SID and naive as they are"), (shrunk_rivals, "N4SID shrunk as well, naive as it is"),
                          (every, "N4SID and naive each shrunk or not, the best at each p")):
         for m in ("joint", "joint+val"):
@@ -1814,14 +1829,21 @@ def deepsi_files(folder):
 
 
 def _deepsi_command(bench):
-    """The command that recomputes a deepSI result file, from the settings the file holds (its niceness is not kept)."""
-    st = bench["settings"]
-    opts = [("--systems", " ".join(st["systems"])), ("--models", " ".join(st["models"]))]
-    opts += [("--pca", st["pca"])] if "subnet" in st["models"] else []
-    opts += [("--seed", st["seed"])] if st["seed"] else []
-    opts += [("--budget-minutes", f"{st['budget_minutes']:g}"), ("--val-freq", st["val_freq"]),
-             ("--patience", st["patience"]), ("--out", bench.get("_file", st["out"]))]
-    return "python benchmarks/bench_deepsi.py " + " ".join(f"{k} {v}" for k, v in opts)
+    """The command that recomputes a deepSI result file, from the settings the file holds (its niceness is not kept).
+
+    Every setting the file holds is written out (the file holds them all, ``vars`` of the
+    benchmark's arguments), so a run with any setting off its default is recomputed as
+    it ran; ``None`` and an unset flag are the benchmark's defaults, left out.
+    """
+    st = dict(bench["settings"], out=bench.get("_file", bench["settings"]["out"]))
+    opts = []
+    for key, value in st.items():
+        flag = "--" + key.replace("_", "-")
+        if value is None or value is False:
+            continue
+        opts.append(flag if value is True else f"{flag} {' '.join(map(str, value))}" if isinstance(value, list)
+                    else f"{flag} {value:g}" if isinstance(value, float) else f"{flag} {value}")
+    return "python benchmarks/bench_deepsi.py " + " ".join(opts)
 
 
 def deepsi_markdown(bench):
