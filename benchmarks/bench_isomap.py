@@ -13,12 +13,14 @@ are of this one run, the methods interleaved per record. The frames' own memory
 
 Usage::
 
-    python benchmarks/bench_isomap.py --frames 2000 8000
+    python benchmarks/bench_isomap.py --frames 2000 8000 --out docs/figures/bench_isomap.json
 """
 
 import _machine  # noqa: F401  (first: one BLAS thread, the repository importable)
 
 import argparse  # noqa: E402
+import json  # noqa: E402
+import sys  # noqa: E402
 import time  # noqa: E402
 import tracemalloc  # noqa: E402
 
@@ -42,7 +44,7 @@ def aligned_error(A, X):
 
 
 def measure(Y, method):
-    """(embedding, wall s, CPU s, peak MB) of one embedding, timed and then traced."""
+    """(embedding, wall s, CPU s, peak MiB) of one embedding, timed and then traced."""
     w, c = time.perf_counter(), time.process_time()
     E = manifold_embedding(Y, 2, method=method)
     wall, cpu = time.perf_counter() - w, time.process_time() - c
@@ -59,11 +61,12 @@ def main(argv=None):
     ap.add_argument("--systems", nargs="+", default=["tile", "pendulum"], choices=sorted(SYSTEMS))
     ap.add_argument("--exact-max", type=int, default=2000,
                     help="run the exact method up to this many frames (50 N^2 bytes: 3.2 GB at 8000)")
+    ap.add_argument("--out", default=None, help="also write every figure to this JSON file")
     args = ap.parse_args(argv)
     print(machine())
-    print("\n| system | frames | method | wall s | CPU s | peak MB | R^2 of the state | off the exact one |")
+    print("\n| system | frames | method | wall s | CPU s | peak MiB | R^2 of the state | off the exact one |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- |")
-    rows = {}
+    rows, records = {}, []
     for system in args.systems:
         simulate, target = SYSTEMS[system]
         for N in args.frames:
@@ -72,9 +75,12 @@ def main(argv=None):
             out = {m: measure(data.Y, m) for m in methods}
             for m, (E, wall, cpu, peak) in out.items():
                 rows[system, N, m] = (wall, cpu, peak)
-                off = f"{aligned_error(E, out['exact'][0]):.4f}" if "exact" in out and m != "exact" else ""
-                print(f"| {system} | {N} | {m} | {wall:.1f} | {cpu:.1f} | {peak:.0f} | "
-                      f"{feature_r2(E, target(state)):.4f} | {off} |", flush=True)
+                r2 = float(feature_r2(E, target(state)))
+                off = float(aligned_error(E, out["exact"][0])) if "exact" in out and m != "exact" else None
+                records.append({"system": system, "frames": N, "method": m, "wall_s": wall, "cpu_s": cpu,
+                                "peak_mib": peak, "state_r2": r2, "off_exact": off})
+                print(f"| {system} | {N} | {m} | {wall:.1f} | {cpu:.1f} | {peak:.0f} | {r2:.4f} | "
+                      f"{'' if off is None else f'{off:.4f}'} |", flush=True)
     print("\nratios (this run):")
     for system in args.systems:
         for N in args.frames:
@@ -87,6 +93,10 @@ def main(argv=None):
             a, b = rows[system, lo, "landmark"], rows[system, hi, "landmark"]
             print(f"  {system} landmark {hi} / {lo} frames ({hi / lo:.0f}x the frames, {(hi / lo) ** 2:.0f}x the "
                   f"pairs): wall {b[0] / a[0]:.1f}, CPU {b[1] / a[1]:.1f}, peak memory {b[2] / a[2]:.1f}")
+    if args.out:
+        with open(args.out, "w", encoding="utf-8") as f:
+            json.dump({"command": "python " + " ".join(sys.argv), "machine": machine(), "records": records}, f,
+                      indent=1)
     return 0
 
 

@@ -22,13 +22,16 @@ Two ways to the embedding, one front door (:func:`manifold_embedding`):
   ``L`` landmarks only (chosen one by one, each the frame farthest along the graph
   from those before it), the landmarks are embedded by classical scaling of their
   ``L x L`` squared paths, and every frame is placed by distance-based triangulation
-  from its squared paths to the landmarks. Memory is that of the block, the graph's
-  edges and the ``L x N`` paths, none of it ``N^2``.
+  from its squared paths to the landmarks. Identical frames are one point, embedded
+  once, and a graph in pieces is joined by a spanning tree of the pieces' most
+  correlated frames. Memory is that of the block, the graph's edges and the ``L x N``
+  paths, none of it ``N^2``.
 
 ``"auto"`` is exact up to :data:`EXACT_MAX_FRAMES` frames and landmark above, so the
 pre-training of the paper-sized records (400 and 601 frames) is the exact one.
 """
 
+import hashlib
 import time
 import warnings
 
@@ -87,6 +90,23 @@ def _warn_pieces(label, overlap, extra=""):
                       "different pieces share no part of the picture, and Isomap places the pieces against "
                       "each other by their nearest frames only", DataWarning)
     return n_pieces
+
+
+def _distinct(Y):
+    """``(first, of_frame)``: the first frame of each distinct one, in order, and each frame's index among them.
+
+    By a digest of each frame's bytes, so that no sorted copy of the frames is held
+    (``np.unique(Y, axis=0)`` sorts one).
+    """
+    index, first = {}, []
+    of_frame = np.empty(len(Y), dtype=int)
+    for n, row in enumerate(Y):
+        k = index.setdefault(hashlib.blake2b(np.ascontiguousarray(row).tobytes(), digest_size=16).digest(),
+                             len(first))
+        if k == len(first):
+            first.append(n)
+        of_frame[n] = k
+    return np.asarray(first, dtype=int), of_frame
 
 
 def _correlations(Y, norm, rows, columns=slice(None)):
@@ -152,40 +172,43 @@ def overlap_graph(Y, overlap=OVERLAP, max_neighbors=MAX_NEIGHBORS):
 
 
 def _join_pieces(G, Y, label):
-    """Add, for every pair of pieces, the edge between their most correlated frames (Isomap's rule).
+    """Join the pieces of ``G`` by their most correlated frames, a spanning tree of them (Boruvka).
 
-    The correlations are computed a block of rows at a time: for each row the best
-    frame of every other piece, then for each pair of pieces the best row.
+    Each round links every piece to the most correlated frame outside it, by one edge
+    from its best frame (a block of rows of correlations at a time), and the pieces so
+    joined become one; the rounds end with one piece, after at most log2 of their
+    number. So at most 2 (P - 1) edges are added for P pieces and nothing of size P x P
+    is held, where linking every pair of pieces (scikit-learn's rule, the exact path's)
+    adds P^2 edges, most of them shortcuts between frames that share nothing.
     """
     from scipy import sparse
+    from scipy.sparse.csgraph import connected_components
 
-    n_pieces = int(label.max()) + 1
+    N = len(Y)
     norm = np.linalg.norm(Y, axis=1)
-    order = np.argsort(label, kind="stable")
-    starts = np.searchsorted(label[order], np.arange(n_pieces))
-    best = np.full((n_pieces, n_pieces), -np.inf)
-    best_row = np.zeros((n_pieces, n_pieces), dtype=int)
-    for block in _blocks(len(Y)):
-        # each row's best frame in each piece: the columns sorted by piece, reduced by piece
-        per_piece = np.maximum.reduceat(_correlations(Y, norm, block)[:, order], starts, axis=1)
-        own = label[block]
-        for a in np.unique(own):
-            in_a = np.flatnonzero(own == a)
-            k = np.argmax(per_piece[in_a], axis=0)
-            value = per_piece[in_a[k], np.arange(n_pieces)]
-            better = value > best[a]
-            best[a, better] = value[better]
-            best_row[a, better] = block.start + in_a[k][better]
-    rows, cols, lengths = [], [], []
-    for a in range(n_pieces):
-        for b in range(a):
-            i, members = best_row[a, b], np.flatnonzero(label == b)
-            c = _correlations(Y, norm, [i], members)[0]
-            rows.append(i)
-            cols.append(members[np.argmax(c)])
-            lengths.append(max(1.0 - float(c.max()), _SHORTEST_EDGE))
-    links = sparse.csr_matrix((lengths, (rows, cols)), shape=G.shape)
-    return G.maximum(links).maximum(links.T).tocsr()
+    while True:
+        n_pieces = int(label.max()) + 1
+        if n_pieces == 1:
+            return G
+        best = np.full(n_pieces, -np.inf)
+        best_i, best_j = np.zeros(n_pieces, dtype=int), np.zeros(n_pieces, dtype=int)
+        for block in _blocks(N):
+            C = _correlations(Y, norm, block)
+            own = label[block]
+            C[own[:, None] == label[None, :]] = -np.inf  # links leave the piece
+            j = np.argmax(C, axis=1)
+            value = C[np.arange(len(j)), j]
+            # each piece's best row of this block (the first of equals: deterministic)
+            by_value = np.argsort(-value, kind="stable")
+            pieces, first = np.unique(own[by_value], return_index=True)
+            rows = by_value[first]
+            better = value[rows] > best[pieces]
+            best[pieces[better]] = value[rows[better]]
+            best_i[pieces[better]] = block.start + rows[better]
+            best_j[pieces[better]] = j[rows[better]]
+        links = sparse.csr_matrix((np.maximum(1.0 - best, _SHORTEST_EDGE), (best_i, best_j)), shape=G.shape)
+        G = G.maximum(links).maximum(links.T).tocsr()
+        _, label = connected_components(G, directed=False)
 
 
 def landmark_mds(paths, landmarks, n_components):
@@ -288,21 +311,28 @@ def _landmark(Y, n_components, overlap, n_landmarks, max_neighbors, verbose):
     from scipy.sparse.csgraph import connected_components
 
     t0 = time.perf_counter()
+    # identical frames (a scene at rest, blank frames) are one point of the manifold,
+    # embedded once: more copies of a frame than max_neighbors would fill each copy's
+    # neighbours with its twins and cut the graph. Kept in the order they first occur,
+    # so frames without copies are embedded as they are
+    first, of_frame = _distinct(Y)
+    if len(first) < len(Y):
+        Y = Y[first]
     G = overlap_graph(Y, overlap, max_neighbors)
     _, label = connected_components(G, directed=False)
     extra = "" if max_neighbors is None else f", each frame's {max_neighbors} most correlated"
-    n_pieces = _warn_pieces(label, overlap, extra)
+    n_pieces = _warn_pieces(label[of_frame], overlap, extra)
     if n_pieces > 1:
         G = _join_pieces(G, Y, label)
-    _say(verbose, f"overlap graph of {len(Y)} frames (sparse), {G.nnz} edges, {n_pieces} piece(s): "
-                  f"{time.perf_counter() - t0:.1f} s")
+    _say(verbose, f"overlap graph of {len(of_frame)} frames ({len(Y)} distinct, sparse), {G.nnz} edges, "
+                  f"{n_pieces} piece(s): {time.perf_counter() - t0:.1f} s")
     t0 = time.perf_counter()
     landmarks, paths = _landmarks(G, min(n_landmarks, len(Y)))
     _say(verbose, f"shortest paths from {len(landmarks)} landmarks: {time.perf_counter() - t0:.1f} s")
     t0 = time.perf_counter()
     E = landmark_mds(paths, landmarks, n_components)
     _say(verbose, f"landmark scaling and triangulation: {time.perf_counter() - t0:.1f} s")
-    return E
+    return E[of_frame]
 
 
 def manifold_embedding(Y, n_components, overlap=OVERLAP, *, method="auto", n_landmarks=N_LANDMARKS,

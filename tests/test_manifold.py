@@ -140,6 +140,38 @@ def test_a_blank_frame_overlaps_nothing(method):
     assert abs(np.corrcoef(E[:80, 0], positions[:, 0])[0, 1]) > 0.99
 
 
+def test_more_copies_of_a_frame_than_neighbours_do_not_cut_the_graph():
+    """A bar at 30 positions over 600 frames: 20 copies of each, more than the 16 kept
+    neighbours. Each copy kept only its twins, the capped graph fell into pieces, and the
+    pieces were joined by arbitrary shortcuts (R^2 0.84 where the exact embedding gives
+    1.0). Copies are now one point: one piece, the embedding along the positions."""
+    x = np.repeat(np.arange(30) * 0.5 + 5.0, 20)
+    positions = np.column_stack([x, np.full_like(x, 10.0)])
+    frames = experiments.render_tile(positions, size=31, side=4.0).reshape(len(x), -1)
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", sd.DataWarning)  # one piece: no warning
+        E = manifold_embedding(frames, 1, method="landmark", n_landmarks=20, max_neighbors=16)
+    assert abs(np.corrcoef(E[:, 0], x)[0, 1]) > 0.99
+    assert np.array_equal(E[::20], E[19::20])  # the copies of a frame, one point
+
+
+def test_pieces_are_joined_by_a_spanning_tree_not_every_pair():
+    """Zero-mean noise frames overlap almost nothing: about one piece a frame. Joining
+    every pair of P pieces added P^2 edges (and held P x P arrays); a spanning tree of
+    the pieces' best links adds at most 2 (P - 1) and leaves one piece."""
+    from scipy.sparse.csgraph import connected_components
+
+    Y = np.random.default_rng(0).standard_normal((200, 4000))  # correlations ~ 0.016 apart: none above 0.1
+    G = manifold.overlap_graph(Y)
+    P, label = connected_components(G, directed=False)
+    assert P == 200
+    joined = manifold._join_pieces(G, Y, label)
+    assert connected_components(joined, directed=False)[0] == 1
+    assert (joined.nnz - G.nnz) // 2 <= 2 * (P - 1)
+    assert (joined != joined.T).nnz == 0
+
+
 def test_isomap_on_signals_is_refused():
     y = np.random.default_rng(0).random((100, 2))
     data = sd.IdData(y, np.random.default_rng(1).standard_normal(100), Ts=0.1)
