@@ -188,6 +188,30 @@ class DynamicModel(BaseEstimator):
         """
         return 2, "one step of dynamics"
 
+    def _min_scored_length(self, horizon, n_channels=None):
+        """The fewest samples a record needs for a ``horizon``-step prediction to be scored.
+
+        ``first_defined(horizon) + 1`` of the model :meth:`fit` would make, known from
+        the settings before any data (a learning loop checks its validation records
+        with it up front).
+
+        Parameters
+        ----------
+        horizon : int
+            The prediction horizon ``p >= 1``.
+        n_channels : int, optional
+            Channels of the outputs (pixels of a frame), where the limit depends on
+            them; None: the largest any outputs could ask for.
+
+        Returns
+        -------
+        need : int
+            ``p + 1`` in the base class (one frame of history).
+        why : str
+            The settings that ask for it beside the horizon, for messages.
+        """
+        return horizon + 1, "one frame of history"
+
     def _fit_features(self, X, U, X_val, U_val, residual, residual_val):  # pragma: no cover - abstract
         raise NotImplementedError
 

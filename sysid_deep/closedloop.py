@@ -25,7 +25,7 @@ import numpy as np
 from .checks import check_int
 from .data import IdData, MultiExperiment
 from .exceptions import DataError, warn_external
-from .registry import DEEP_METHODS, accepts, make_estimator, min_record_length
+from .registry import accepts, make_estimator, min_record_length
 
 __all__ = ["closed_loop", "learn_to_control", "LearningResult", "Episode", "random_excitation", "square_wave_excitation", "Replay", "concatenate", "training_interrupted"]
 
@@ -533,10 +533,12 @@ def learn_to_control(plant, make_controller, *, goal, n_episodes=5, episode_step
         raise ValueError(f"episode_steps={episode_steps} is too short to train on: the model ({why}) needs "
                          f"records of at least {need} samples")
     # compare scores horizons 1..8 on each validation piece from t = first_defined(8) on:
-    # order - 1 + 8 for the deep models, at least 8 for the others (N4SID's depends on the data)
-    lags = int(make_estimator(method, **options).order) if method in DEEP_METHODS else 1
-    need_valid = max(need, lags + _HORIZONS[-1])
-    why_valid = f"{why}, and {need_valid} to score {_HORIZONS[-1]}-step predictions"
+    # order - 1 + 8 for the deep models, block_rows - 1 + 8 for N4SID (its initial state)
+    space = getattr(plant, "observation_space", None)
+    channels = None if getattr(space, "shape", None) is None else int(np.prod(space.shape))
+    scored, why_scored = make_estimator(method, **options)._min_scored_length(_HORIZONS[-1], channels)
+    need_valid = max(need, scored)
+    why_valid = f"{why}, and {scored} for {_HORIZONS[-1]}-step predictions with {why_scored}"
     pieces = {"excitation_steps": (need, why), "validation_steps": (need_valid, why_valid)}
     for n, name in ((excitation_steps, "excitation_steps"), (validation_steps, "validation_steps")):
         shortest = min(n, chunk) if n % chunk == 0 else n % chunk

@@ -407,6 +407,11 @@ class DeepDynamicalModel(DynamicModel):
         n = int(self.order)
         return n + longest.loss_horizon + 1, f"order={n} and {setting}={getattr(self, setting)}"
 
+    def _min_scored_length(self, horizon, n_channels=None):
+        # first_defined(p) = order - 1 + p: the NARX's lags come first
+        n = int(self.order)
+        return n + horizon, f"order={n}"
+
     def _fit_features(self, X, U, X_val, U_val, residual, residual_val, lengths=None, lengths_val=None,
                       outputs=None):
         self.net_, self.stages_ = self._build(X.shape[1])

@@ -840,12 +840,12 @@ def test_min_record_length_refuses_unknown_options():
     ({"excitation_steps": 6}, r"excitation_steps=6 is too short: the model \(order=2 and loss_horizon=4\) needs "
                               r"records of at least 7 samples"),
     ({"validation_steps": 3, "identify_options": {**_TINY, "order": 1, "loss_horizon": 2}},
-     r"validation_steps=3 is too short: the model \(order=1 and loss_horizon=2, and 9 to score 8-step "
-     r"predictions\) needs records of at least 9"),
+     r"validation_steps=3 is too short: the model \(order=1 and loss_horizon=2, and 9 for 8-step "
+     r"predictions with order=1\) needs records of at least 9"),
     # long enough to train on (7) but not for compare's horizons 1..8 (order 2 + 8)
     ({"validation_steps": 28, "excitation_restarts": 20},
      r"excitation_restarts=20 cuts validation_steps=28 into pieces the last of which has 8 samples; the model "
-     r"\(order=2 and loss_horizon=4, and 10 to score 8-step predictions\) needs records of at least 10"),
+     r"\(order=2 and loss_horizon=4, and 10 for 8-step predictions with order=2\) needs records of at least 10"),
     ({"episode_steps": 6}, r"episode_steps=6 is too short to train on"),
     ({"identify_options": {**_TINY, "subsequence_length": 5}},
      r"subsequence_length=5 is too short for order=2 and loss_horizon=4: need at least 7"),
@@ -1634,3 +1634,23 @@ def test_learning_loop_runs_with_the_linear_and_naive_baselines(bar_plant, metho
                                excitation_steps=200, validation_steps=60, verbose=0, method=method)
     assert type(res.model).__name__ == cls and len(res.episodes) == 2
     assert res.n_interaction == 200 + 60 + 2 * 20
+
+
+@pytest.mark.parametrize("opts, need", [({}, 10), ({"block_rows": 5}, 13)])
+def test_learning_loop_checks_n4sids_validation_pieces_for_its_initial_state(bar_plant, opts, need):
+    """N4SID's 8-step prediction starts at ``t = block_rows - 1 + 8``: a piece must hold block_rows + 8.
+
+    The check counted 9 (one sample of history, as the naive predictor has), so a piece
+    of 9 samples passed and scored nothing. ``need`` by hand: 10 outputs (PCA) of
+    the bar's 225 pixels give the automatic block_rows max(2, ceil(20 / 10)) = 2.
+    """
+    args = dict(n_episodes=1, episode_steps=20, excitation_steps=200, verbose=0, method="n4sid",
+                identify_options=opts)
+    with pytest.raises(ValueError, match=rf"validation_steps={need - 1} is too short: the model .* and {need} for "
+                                         r"8-step predictions with .*block_rows"):
+        learn_to_control(bar_plant, lambda m, d: None, goal=lambda s: True, validation_steps=need - 1, **args)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        res = learn_to_control(bar_plant, lambda m, d: None, goal=lambda s: True, validation_steps=need, **args)
+    assert res.model.first_defined(8) == need - 1  # the bound is the fitted model's own
+    assert np.all(np.isfinite(res.episodes[0].fit))  # every horizon scored on the one piece
