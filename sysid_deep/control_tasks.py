@@ -19,9 +19,9 @@ from .machine import describe
 from .mpc import LQR, MPC, PixelModel, gym_pendulum_oracle, pendulum_oracle
 from .plants import GymPendulumPlant, PendulumPlant
 from .readout import wrap_angle
-from .registry import min_record_length
+from .registry import make_estimator, min_record_length
 
-__all__ = ["servo_data", "identify_servo_model", "servo_learning", "pendulum_servo", "torque_step_test", "torque_gain", "gym_swing_up",
+__all__ = ["servo_data", "identify_servo_model", "servo_learning", "servo_move_records", "pendulum_servo", "torque_step_test", "torque_gain", "gym_swing_up",
            "swing_up_controller", "NearTopExcitation", "settling_steps", "SERVO_MODEL"]
 
 #: a servo succeeds when the arm is and stays within this angle of the target
@@ -143,7 +143,7 @@ class _Dithered:
 
 
 def servo_learning(deep, train, *, rounds=2, pairs=10, horizon=15, n_steps=60, bounds=(-2.0, 2.0), R=1e-3,
-                   disturbance_gain=0.5, dither=1.0, targets="spread", seed=0, verbose=1, **options):
+                   disturbance_gain=0.5, dither=1.0, targets="spread", candidates=1, seed=0, verbose=1, **options):
     """Re-identify the servo's model on its own closed-loop records (the learning loop of the servo).
 
     Each round runs the deep-model MPC on ``pairs`` (start, target) pairs (drawn
@@ -191,6 +191,13 @@ def servo_learning(deep, train, *, rounds=2, pairs=10, horizon=15, n_steps=60, b
         succeeded in 16 and 11 of 20 with ``"spread"``, 6 and 6 with ``"random"``, 6
         and 4 with ``"error"``; on merged records (session 9) 9 and 11 with
         ``"spread"``.
+    candidates : int, default 1
+        Models identified per round, from the initialisations ``random_state=seed,
+        seed + 1, ...``; the one with the best mean FIT over horizons ``1..horizon``
+        on the held-out move records (:func:`servo_move_records`, recorded once on
+        the plant, never trained on) is kept. The retraining ends in one of many
+        local optima, and the servo count follows it (docs/control.md); 1 keeps the
+        first, as before.
     seed : int, default 0
         Seeds the pairs, the dither (a stream of its own, so ``dither=0`` leaves
         the pairs as they are), the validation record and the identification.
@@ -208,7 +215,10 @@ def servo_learning(deep, train, *, rounds=2, pairs=10, horizon=15, n_steps=60, b
         each a record of its own.
     history : list of dict
         Per round: frames, the torque-step test's median error, the episodes'
-        final errors (degrees); ``"interrupted": True`` in the round Ctrl-C stopped.
+        final errors (degrees), ``"move_fit"`` (the kept model's mean FIT on the
+        move records) and ``"candidate_move_fit"`` (every candidate's, in the order
+        of their ``random_state``); ``"interrupted": True`` in the round Ctrl-C
+        stopped.
 
     Raises
     ------
@@ -239,6 +249,7 @@ def servo_learning(deep, train, *, rounds=2, pairs=10, horizon=15, n_steps=60, b
 
     lo, hi = _check_servo_learning(deep, train, rounds, pairs, horizon, n_steps, bounds, R, disturbance_gain,
                                    dither, targets, seed)
+    candidates = check_int(candidates, "candidates", 1)
     options = {**SERVO_MODEL, **options}
     need, why = min_record_length("joint", **options)
     if n_steps < need:
@@ -247,6 +258,9 @@ def servo_learning(deep, train, *, rounds=2, pairs=10, horizon=15, n_steps=60, b
     plant = PendulumPlant(max_torque=max(abs(lo[0]), abs(hi[0])))
     train = MultiExperiment(train, "train")
     val = servo_data(max(train.n_samples // 3, 60), seed + 1)
+    # the models' lags are the options' (a retraining may set another order than the first model's)
+    order = int(make_estimator("joint", **options).order)
+    moves = servo_move_records(plant, order, horizon, torque=float(plant.action_space.high[0])) if candidates > 1 else None
     history = []
     for k in range(rounds):
         records, merged = [], False
@@ -282,12 +296,12 @@ def servo_learning(deep, train, *, rounds=2, pairs=10, horizon=15, n_steps=60, b
                 warn_external(f"servo learning interrupted (Ctrl-C) in round {k + 1}; returning the last model and "
                               f"every record ({len(records)} of this round's not trained on)", RuntimeWarning)
                 break
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                deep = identify(train, method="joint", validation_data=val, random_state=seed, verbose=0, **options)
+            deep, scores = _identify_candidates(train, val, moves, candidates, seed, horizon, options)
             step = torque_step_test(deep)["median_abs_error_deg"]
             history.append({"round": k + 1, "frames": train.n_samples, "episode_final_err_deg": errs,
                             "torque_step_err_deg": step})
+            if scores:
+                history[-1].update(move_fit=max(scores), candidate_move_fit=scores)
             if training_interrupted(deep):  # minimize caught the Ctrl-C: keep the half-trained model
                 history[-1]["interrupted"] = True
                 warn_external(f"servo learning interrupted (Ctrl-C) in the identification of round {k + 1}; returning "
@@ -308,6 +322,64 @@ def servo_learning(deep, train, *, rounds=2, pairs=10, horizon=15, n_steps=60, b
                           "every record", RuntimeWarning)
             break
     return deep, train, history
+
+
+def servo_move_records(plant, order, horizon, torque=2.0, n_angles=12):
+    """Records of servo-like moves from rest, for choosing among models (never trained on).
+
+    From rest at ``n_angles`` angles evenly round the circle, with both signs: zero
+    torque for ``order`` samples (the model's lags at rest), then ``+torque`` for
+    half the ``horizon`` and ``-torque`` for the rest of it: a move and its braking,
+    what the servo's MPC plans over its horizon.
+
+    Parameters
+    ----------
+    plant : PendulumPlant
+        The plant to record (its frames, from pixels).
+    order : int
+        The model's lags.
+    horizon : int
+        Samples of the move (the MPC's horizon).
+    torque : float, default 2.0
+        The torque of the move, N m.
+    n_angles : int, default 12
+        Start angles.
+
+    Returns
+    -------
+    MultiExperiment
+        ``2 * n_angles`` records of ``order + horizon`` samples.
+    """
+    u = np.r_[np.zeros(order), np.full(-(-horizon // 2), 1.0), np.full(horizon // 2, -1.0)][:, None]
+    recs = [closed_loop(plant, Replay(s * torque * u), len(u), options={"state": [th0, 0.0]}, name="move")
+            for s in (1, -1) for th0 in np.linspace(-np.pi, np.pi, n_angles + 1)[:-1]]
+    return MultiExperiment(recs, "moves")
+
+
+def _identify_candidates(train, val, moves, candidates, seed, horizon, options):
+    """``servo_learning``'s identification of a round: the best of ``candidates`` models on ``moves``.
+
+    Returns the model kept and every candidate's mean FIT_1..horizon on ``moves``
+    (None for one candidate, which is kept unscored). A Ctrl-C caught in a
+    candidate's training returns that candidate, so the caller stops.
+    """
+    from .api import compare, identify
+
+    kept, scores = None, []
+    for j in range(candidates):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            model = identify(train, method="joint", validation_data=val, random_state=seed + j, verbose=0,
+                             **options)
+        if candidates == 1 or training_interrupted(model):
+            return model, None if candidates == 1 else scores
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            fit = compare(moves, model, horizons=range(1, horizon + 1)).fit
+        scores.append(float(np.mean(next(iter(fit.values())))))
+        if kept is None or scores[-1] > max(scores[:-1]):  # a tie keeps the first
+            kept = model
+    return kept, scores
 
 
 def _round_targets(targets, deep, train, pairs, rng, plant):

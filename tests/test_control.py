@@ -1189,6 +1189,8 @@ def test_square_wave_excitation_refuses_bad_arguments(args, kwargs, exc, match):
     ({"disturbance_gain": 1.5}, ValueError, r"disturbance_gain must be in \[0, 1\], got 1.5"),
     ({"disturbance_gain": "0.5"}, TypeError, r"disturbance_gain must be a real number"),
     ({"targets": "worst"}, ValueError, r"targets must be one of .*'random'.*got 'worst'"),
+    ({"candidates": 0}, ValueError, r"candidates must be an int >= 1, got 0"),
+    ({"candidates": 1.5}, TypeError, r"candidates must be an int >= 1, got 1.5"),
 ])
 def test_servo_learning_refuses_bad_arguments_before_any_work(kwargs, exc, match, small_deep, bar_data, monkeypatch):
     from sysid_deep import control_tasks
@@ -1654,3 +1656,39 @@ def test_learning_loop_checks_n4sids_validation_pieces_for_its_initial_state(bar
         res = learn_to_control(bar_plant, lambda m, d: None, goal=lambda s: True, validation_steps=need, **args)
     assert res.model.first_defined(8) == need - 1  # the bound is the fitted model's own
     assert np.all(np.isfinite(res.episodes[0].fit))  # every horizon scored on the one piece
+
+
+def test_servo_move_records_are_a_move_and_its_braking_from_rest(bar_plant):
+    from sysid_deep.control_tasks import servo_move_records
+
+    moves = servo_move_records(bar_plant, 2, 5, torque=1.5, n_angles=3)
+    assert moves.lengths == (7,) * 6
+    want = np.r_[0, 0, 1.5, 1.5, 1.5, -1.5, -1.5]
+    for k, rec in enumerate(moves):
+        np.testing.assert_array_equal(rec.u.ravel(), want * (1 if k < 3 else -1))
+        # at rest at the start angle for the lags: the first two frames are the same
+        np.testing.assert_array_equal(rec.frames[0], rec.frames[1])
+    starts = [bar_plant.reset(options={"state": [th, 0.0]})[0] for th in np.linspace(-np.pi, np.pi, 4)[:-1]]
+    for rec, frame in zip(moves, starts + starts):
+        np.testing.assert_array_equal(rec.frames[0], frame)
+
+
+def test_servo_learning_keeps_the_candidate_best_on_the_move_records(bar_data, bar_plant):
+    """Each candidate is the model ``random_state=seed + j`` gives; the one of highest mean FIT_1..horizon is kept."""
+    from sysid_deep.control_tasks import _identify_candidates, servo_move_records
+
+    train, val = bar_data
+    opts = dict(pca_components=8, hidden=(6, 4), narx_hidden=(4,), max_iter=15)
+    moves = servo_move_records(bar_plant, 2, 4, n_angles=4)
+    kept, scores = _identify_candidates(train, val, moves, 3, 7, 4, opts)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        alone = [sd.identify(train, method="joint", validation_data=val, random_state=7 + j, verbose=0, **opts)
+                 for j in range(3)]
+        by_hand = [float(np.mean(sd.compare(moves, m, horizons=range(1, 5)).fit["joint"])) for m in alone]
+    assert scores == by_hand and len(set(scores)) == 3  # three different optima, scored as compare scores
+    np.testing.assert_array_equal(kept.params_, alone[int(np.argmax(by_hand))].params_)
+    # one candidate: the model of random_state=seed, unscored (the loop as before)
+    one, none = _identify_candidates(train, val, None, 1, 7, 4, opts)
+    assert none is None
+    np.testing.assert_array_equal(one.params_, alone[0].params_)

@@ -18,7 +18,7 @@ Named so as not to be ``control.py``: a script runs with its folder first on
 
 Usage: ``python validation/control_from_pixels.py [--quick] [--pairs 20 (0: no servo)] [--gym-seeds 5]
 [--gym-first-seed 0] [--gym-excitation square|random|near-top] [--servo-rounds 2]
-[--dither 1.0 (0: none)] [--servo-targets spread|random|error] [--learning-seed S] [--pairs-seed S] [--no-n4sid] [--terminal 1.0 [lqr]] [--method ipopt [rti]] [--handover 0 [1 ...]] [--max-iter N] [--out results]``
+[--dither 1.0 (0: none)] [--servo-targets spread|random|error] [--servo-candidates 1] [--learning-seed S] [--pairs-seed S] [--no-n4sid] [--terminal 1.0 [lqr]] [--method ipopt [rti]] [--handover 0 [1 ...]] [--max-iter N] [--out results]``
 (the servo takes about 5 minutes of one core; each swing-up seed about 10-20 minutes).
 """
 
@@ -43,7 +43,7 @@ def servo(args):
         deep, train, first["servo_learning"] = tasks.servo_learning(
             deep, train, rounds=args.servo_rounds, pairs=3 if args.quick else 10,
             seed=args.seed if args.learning_seed is None else args.learning_seed,
-            dither=args.dither, targets=args.servo_targets, **({"max_iter": 100, "narx_hidden": (8,)} if args.quick else {}))
+            dither=args.dither, targets=args.servo_targets, candidates=args.servo_candidates, **({"max_iter": 100, "narx_hidden": (8,)} if args.quick else {}))
         lin = None if args.no_n4sid else sd.identify(train, method="n4sid")
     step, gain = tasks.torque_step_test(deep), tasks.torque_gain(deep)
     # every terminal weight asked for is measured on the same model and pairs
@@ -155,6 +155,9 @@ def main(argv=None):
                    help="skip N4SID's MPC on the servo (the other controllers' cases do not change)")
     p.add_argument("--servo-targets", default="spread", choices=["spread", "random", "error"],
                    help="where servo_learning's episodes end (its targets=)")
+    p.add_argument("--servo-candidates", type=int, default=1,
+                   help="models identified per servo_learning round, the best on held-out move records kept "
+                        "(its candidates=)")
     p.add_argument("--terminal", default=[1.0], nargs="+", type=lambda v: v if v == "lqr" else float(v),
                    help="the deep MPC's terminal weight: 'lqr' or a number; several are measured on one model")
     p.add_argument("--method", default=["ipopt"], nargs="+", choices=["ipopt", "rti"],
