@@ -197,7 +197,9 @@ def servo_learning(deep, train, *, rounds=2, pairs=10, horizon=15, n_steps=60, b
         on the held-out move records (:func:`servo_move_records`, recorded once on
         the plant, never trained on) is kept. The retraining ends in one of many
         local optima, and the servo count follows it (docs/control.md); 1 keeps the
-        first, as before.
+        first, as before. Measured (docs/control.md, session 10, 2 rounds, learning
+        seeds 0 and 1): 3 candidates gave 6 and 11 of 20 against 9 and 11 with one,
+        at three times the training.
     seed : int, default 0
         Seeds the pairs, the dither (a stream of its own, so ``dither=0`` leaves
         the pairs as they are), the validation record and the identification.
