@@ -859,12 +859,6 @@ def _control_pendulum(tasks, args, verbose):
     fig = importlib.import_module("sysid_deep.plot").closed_loop(rec, target, angles=info["state"][:, 0],
                                                                  target_angle=tgt)
     if args.record:
-        # named as `simulate pendulum` names its input, so that identify takes both files as records of
-        # one system (closed_loop's records carry the default name u1)
-        from .data import IdData
-
-        u_names = importlib.import_module("sysid_deep.experiments").pendulum(2, seed=0).u_names
-        rec = IdData(rec.y, rec.u, rec.Ts, u_names=u_names, name=rec.name)
         print(f"wrote the closed-loop record {rec!r} to {rec.save(args.record)}")
     return result, fig
 

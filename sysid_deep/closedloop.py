@@ -145,7 +145,8 @@ def closed_loop(plant, controller, n_steps, *, seed=None, options=None, return_i
                       RuntimeWarning)
     if not frames:
         raise DataError(f"the closed loop recorded no samples ({stop})")
-    data = IdData(np.array(frames), np.array(inputs), getattr(plant, "Ts", 1.0), name=name)
+    data = IdData(np.array(frames), np.array(inputs), getattr(plant, "Ts", 1.0),
+                  u_names=getattr(plant, "u_names", None), name=name)
     if not return_info:
         return data
     return data, {"state": np.array(states).reshape(len(states), -1), "reward": np.array(rewards), "stopped": stop,

@@ -124,10 +124,15 @@ class Plant:
         Sample time, seconds.
     frame_shape : tuple of int
         ``observation_space.shape``.
+    u_names : tuple of str or None
+        The inputs' names, which the closed-loop records carry (None: IdData's
+        defaults ``u1, ...``); those of the recorded data of the same system, so a
+        closed-loop record merges with them.
     """
 
     metadata = {"render_modes": ["rgb_array"]}
     render_mode = "rgb_array"
+    u_names = None
 
     def __init__(self, max_episode_steps=None):
         self.max_episode_steps = check_int(max_episode_steps, "max_episode_steps", 1, allow_none=True)
@@ -269,6 +274,8 @@ class PendulumPlant(Plant):
     0).
     """
 
+    u_names = ("torque",)  # as the recorded data name it (experiments, suite)
+
     def __init__(self, size=51, *, Ts=0.1, inertia=1.0, damping=1.0, length=19.0, width=1.4, max_torque=3.0,
                  max_episode_steps=None):
         super().__init__(max_episode_steps)
@@ -334,6 +341,8 @@ class TilePlant(Plant):
     over the admissible square. ``options={"target": (x, y)}`` sets the reward's
     target, ``reward = -|p - target|^2`` (default the frame centre).
     """
+
+    u_names = ("dx", "dy")  # as the recorded data name it (experiments, suite)
 
     def __init__(self, size=51, *, side=5.75, max_step=8.0, Ts=0.1, max_episode_steps=None):
         super().__init__(max_episode_steps)
@@ -410,6 +419,8 @@ class GymPendulumPlant(Plant):
     down at rest); without it Gymnasium's random start is used. Needs the ``gym``
     extra (``pip install "sysid_deep[gym]"``).
     """
+
+    u_names = ("torque",)  # as the recorded data name it (experiments, suite)
 
     def __init__(self, size=(51, 51), *, crop=None, max_episode_steps=200, g=10.0):
         from .sources import check_frame_settings

@@ -679,6 +679,19 @@ def test_plant_whose_frames_do_not_match_the_model(small_deep):
 
 
 # -- the loop keeps its record --------------------------------------------------------------------
+def test_closed_loop_records_name_the_inputs_as_the_recorded_data_do():
+    # closed_loop's records carried the default name u1, so merge(recorded data, closed-loop
+    # record) was refused: the plant names its inputs as the data of the same system do
+    from sysid_deep.suite import SYSTEMS
+
+    for plant, data in ((PendulumPlant(), pendulum(20, seed=0)), (TilePlant(), moving_tile(20, seed=0))):
+        rec = closed_loop(plant, sd.closedloop.Replay(np.zeros((5, plant.action_space.shape[0]))), 5, seed=0)
+        assert rec.u_names == data.u_names
+        assert sd.merge(data, rec).Ne == 2
+    from sysid_deep.plants import GymPendulumPlant
+    assert GymPendulumPlant.u_names == SYSTEMS["gym-pendulum"].u_names
+
+
 def test_closed_loop_keeps_its_record_on_ctrl_c():
     data = pendulum(20, seed=1)
     full = closed_loop(PendulumPlant(max_torque=100.0), replay(data.u), 20, seed=0)
