@@ -505,7 +505,8 @@ def learn_to_control(plant, make_controller, *, goal, n_episodes=5, episode_step
         ``excitation_steps``, ``validation_steps``, ``excitation_restarts`` or
         ``episode_steps`` (with ``n_episodes > 1``) leaves a record shorter than the
         model needs (the message names the setting); a validation piece must also
-        be long enough to score the 8-step predictions (``order + 8`` samples).
+        be long enough to score the 8-step predictions (``order + 8`` samples for
+        the deep models, ``block_rows + 8`` for N4SID).
     DataError
         Every piece of the excitation or validation record stopped early (a
         non-finite frame) shorter than the model needs.

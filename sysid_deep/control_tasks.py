@@ -298,16 +298,17 @@ def servo_learning(deep, train, *, rounds=2, pairs=10, horizon=15, n_steps=60, b
                 warn_external(f"servo learning interrupted (Ctrl-C) in round {k + 1}; returning the last model and "
                               f"every record ({len(records)} of this round's not trained on)", RuntimeWarning)
                 break
-            deep, scores = _identify_candidates(train, val, moves, candidates, seed, horizon, options)
+            deep, scores, interrupted = _identify_candidates(train, val, moves, candidates, seed, horizon, options)
             step = torque_step_test(deep)["median_abs_error_deg"]
             history.append({"round": k + 1, "frames": train.n_samples, "episode_final_err_deg": errs,
                             "torque_step_err_deg": step})
             if scores:
-                history[-1].update(move_fit=max(scores), candidate_move_fit=scores)
-            if training_interrupted(deep):  # minimize caught the Ctrl-C: keep the half-trained model
+                finite = [v for v in scores if np.isfinite(v)]
+                history[-1].update(move_fit=max(finite) if finite else None, candidate_move_fit=scores)
+            if interrupted:  # minimize caught the Ctrl-C: keep the best finished (or the half-trained) model
                 history[-1]["interrupted"] = True
                 warn_external(f"servo learning interrupted (Ctrl-C) in the identification of round {k + 1}; returning "
-                              "the model trained so far", RuntimeWarning)
+                              "the best finished candidate (or the model trained so far)", RuntimeWarning)
                 break
             if verbose:
                 print(f"servo learning round {k + 1}: {train.n_samples} frames, episodes ended within 5 deg in "
@@ -351,37 +352,57 @@ def servo_move_records(plant, order, horizon, torque=2.0, n_angles=12):
     -------
     MultiExperiment
         ``2 * n_angles`` records of ``order + horizon`` samples.
+
+    Raises
+    ------
+    TypeError, ValueError
+        ``order``, ``horizon`` or ``n_angles`` is not an int >= 1.
+    KeyboardInterrupt
+        Ctrl-C while a move is recorded: the moves so far are no criterion.
     """
+    order, horizon, n_angles = (check_int(v, name, 1) for v, name in
+                                ((order, "order"), (horizon, "horizon"), (n_angles, "n_angles")))
     u = np.r_[np.zeros(order), np.full(-(-horizon // 2), 1.0), np.full(horizon // 2, -1.0)][:, None]
-    recs = [closed_loop(plant, Replay(s * torque * u), len(u), options={"state": [th0, 0.0]}, name="move")
-            for s in (1, -1) for th0 in np.linspace(-np.pi, np.pi, n_angles + 1)[:-1]]
+    recs = []
+    for s in (1, -1):
+        for th0 in np.linspace(-np.pi, np.pi, n_angles + 1)[:-1]:
+            rec, info = closed_loop(plant, Replay(s * torque * u), len(u), options={"state": [th0, 0.0]},
+                                    name="move", return_info=True)
+            if info["interrupted"]:  # closed_loop kept the steps so far; a criterion of some moves is no criterion
+                raise KeyboardInterrupt
+            recs.append(rec)
     return MultiExperiment(recs, "moves")
 
 
 def _identify_candidates(train, val, moves, candidates, seed, horizon, options):
     """``servo_learning``'s identification of a round: the best of ``candidates`` models on ``moves``.
 
-    Returns the model kept and every candidate's mean FIT_1..horizon on ``moves``
-    (None for one candidate, which is kept unscored). A Ctrl-C caught in a
-    candidate's training returns that candidate, so the caller stops.
+    Returns ``(model, scores, interrupted)``: the model kept, every finished
+    candidate's mean FIT_1..horizon on ``moves`` (None for one candidate, which is
+    kept unscored), and whether a Ctrl-C stopped a candidate's training. Each horizon is
+    scored from its own first step (``score``), so the whole move and its braking count,
+    not only the steps every horizon defines (the last frame of a move record). A Ctrl-C
+    keeps the best finished candidate (the interrupted one when none finished), so the
+    caller stops; a NaN score is never the best.
     """
-    from .api import compare, identify
+    from .api import identify
 
-    kept, scores = None, []
+    kept, best, scores = None, -np.inf, []
     for j in range(candidates):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             model = identify(train, method="joint", validation_data=val, random_state=seed + j, verbose=0,
                              **options)
-        if candidates == 1 or training_interrupted(model):
-            return model, None if candidates == 1 else scores
+        if candidates == 1:
+            return model, None, training_interrupted(model)
+        if training_interrupted(model):
+            return (kept if kept is not None else model), scores, True
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            fit = compare(moves, model, horizons=range(1, horizon + 1)).fit
-        scores.append(float(np.mean(next(iter(fit.values())))))
-        if kept is None or scores[-1] > max(scores[:-1]):  # a tie keeps the first
-            kept = model
-    return kept, scores
+            scores.append(float(np.mean([model.score(moves, p) for p in range(1, horizon + 1)])))
+        if kept is None or scores[-1] > best:  # a tie keeps the first; NaN is never better
+            kept, best = model, (scores[-1] if np.isfinite(scores[-1]) else best)
+    return kept, scores, False
 
 
 def _round_targets(targets, deep, train, pairs, rng, plant):

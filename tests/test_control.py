@@ -1693,15 +1693,73 @@ def test_servo_learning_keeps_the_candidate_best_on_the_move_records(bar_data, b
     train, val = bar_data
     opts = dict(pca_components=8, hidden=(6, 4), narx_hidden=(4,), max_iter=15)
     moves = servo_move_records(bar_plant, 2, 4, n_angles=4)
-    kept, scores = _identify_candidates(train, val, moves, 3, 7, 4, opts)
+    kept, scores, interrupted = _identify_candidates(train, val, moves, 3, 7, 4, opts)
+    assert not interrupted
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         alone = [sd.identify(train, method="joint", validation_data=val, random_state=7 + j, verbose=0, **opts)
                  for j in range(3)]
-        by_hand = [float(np.mean(sd.compare(moves, m, horizons=range(1, 5)).fit["joint"])) for m in alone]
-    assert scores == by_hand and len(set(scores)) == 3  # three different optima, scored as compare scores
+        # each horizon from its own first step: a compare of horizons 1..4 together starts all of
+        # them at the 4-step prediction's first step, the last frame of each 6-frame move
+        by_hand = [float(np.mean([m.score(moves, p) for p in range(1, 5)])) for m in alone]
+        last_frame_only = sd.compare(moves, alone[0], horizons=range(1, 5))
+    assert last_frame_only.n_scored == moves.Ne
+    assert scores == by_hand and len(set(scores)) == 3  # three different optima
     np.testing.assert_array_equal(kept.params_, alone[int(np.argmax(by_hand))].params_)
     # one candidate: the model of random_state=seed, unscored (the loop as before)
-    one, none = _identify_candidates(train, val, None, 1, 7, 4, opts)
+    one, none, _ = _identify_candidates(train, val, None, 1, 7, 4, opts)
     assert none is None
     np.testing.assert_array_equal(one.params_, alone[0].params_)
+
+
+def test_a_ctrl_c_in_a_candidate_keeps_the_best_finished_one(bar_data, bar_plant, monkeypatch):
+    # the half-trained candidate was returned while history gave a finished one's score;
+    # a NaN score could never be beaten
+    import copy
+
+    from sysid_deep import api
+    from sysid_deep.control_tasks import _identify_candidates, servo_move_records
+
+    train, val = bar_data
+    opts = dict(pca_components=8, hidden=(6, 4), narx_hidden=(4,), max_iter=10)
+    moves = servo_move_records(bar_plant, 2, 4, n_angles=2)
+    real, calls = api.identify, []
+
+    def identify(*args, random_state, **kw):
+        calls.append(random_state)
+        model = real(*args, random_state=random_state, **kw)
+        if len(calls) == 3:
+            model = copy.copy(model)
+            model.interrupted_ = True
+        return model
+
+    monkeypatch.setattr(api, "identify", identify)
+    kept, scores, interrupted = _identify_candidates(train, val, moves, 4, 0, 4, opts)
+    assert interrupted and calls == [0, 1, 2] and len(scores) == 2
+    assert kept.random_state == int(np.argmax(scores)) and not getattr(kept, "interrupted_", False)
+    scores_nan = [float("nan"), 1.0]
+    monkeypatch.setattr(sd.DeepDynamicalModel, "score", lambda self, data, p=1: scores_nan[self.random_state])
+    kept, scores, _ = _identify_candidates(train, val, moves, 2, 0, 4, opts)
+    assert np.isnan(scores[0]) and kept.random_state == 1
+
+
+def test_a_ctrl_c_while_the_move_records_are_recorded_stops(bar_plant, monkeypatch):
+    # closed_loop keeps the steps before a Ctrl-C; the moves went on without it, and the
+    # learning loop after them ran for hours on a criterion of truncated moves
+    from sysid_deep.control_tasks import servo_move_records
+
+    real, n = bar_plant.step, []
+
+    def step(u):
+        n.append(1)
+        if len(n) == 10:
+            raise KeyboardInterrupt
+        return real(u)
+
+    monkeypatch.setattr(bar_plant, "step", step)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        with pytest.raises(KeyboardInterrupt):
+            servo_move_records(bar_plant, 2, 5, n_angles=3)
+    with pytest.raises(ValueError, match="horizon"):
+        servo_move_records(bar_plant, 2, -3)

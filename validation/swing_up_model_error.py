@@ -5,8 +5,9 @@ episode: the same 400 + 200 frames and settings as the loop), then separates the
 causes of the learnt-model MPC failing to hold the top:
 
 1. **The MPC on its own model.** The plant is the learnt model itself (its NARX
-   stepped on the lags, the frame its decoded features), so model and plant agree
-   exactly: the MPC (``control_tasks.swing_up_controller``, horizon 30, |u| <= 2) from
+   stepped on the lags, the frame its decoded features), so model and plant agree up to
+   the decode-encode gap (the MPC encodes the decoded frame again, which is not the
+   plant's features exactly, and its disturbance estimate sees that gap): the MPC (``control_tasks.swing_up_controller``, horizon 30, |u| <= 2) from
    upright at rest and from hanging at rest. If it holds its own model's arm up, the
    optimisation is not what fails on the real plant.
 2. **The model's open-loop error on the states the loops visit.** The p-step
