@@ -20,6 +20,7 @@ causes of the learnt-model MPC failing to hold the top:
 ``loss_horizon=8`` the best on gym-pendulum frames).
 
 Usage: ``python validation/swing_up_model_error.py [--seed 0] [--loss-horizon 4] [--restarts 1]
+[--mpc-horizon 30] [--disturbance-gain 0.5] [--own-steps 200]
 [--excitation square|near-top]``
 (a few minutes of one core per seed).
 """
@@ -101,7 +102,11 @@ def main(argv=None):
     p.add_argument("--loss-horizon", type=int, default=None, help="the model's loss_horizon (default SERVO_MODEL's)")
     p.add_argument("--restarts", type=int, default=1, help="the model's n_restarts")
     p.add_argument("--excitation", choices=["square", "near-top"], default="square", help="gym_swing_up's excitation")
+    p.add_argument("--mpc-horizon", type=int, default=30, help="the swing-up MPC's horizon on the model and the plant")
+    p.add_argument("--disturbance-gain", type=float, default=0.5, help="the swing-up MPC's disturbance_gain")
+    p.add_argument("--own-steps", type=int, default=200, help="steps of the MPC on its own model")
     args = p.parse_args(argv)
+    mpc = dict(horizon=args.mpc_horizon, disturbance_gain=args.disturbance_gain)
     opts = {**tasks.SERVO_MODEL, "max_iter": 1000, "n_restarts": args.restarts}
     if args.loss_horizon is not None:
         opts["loss_horizon"] = args.loss_horizon
@@ -119,13 +124,15 @@ def main(argv=None):
         frame = plant.reset(options={"state": start})[0]
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            rec = closed_loop(own, tasks.swing_up_controller(model, res.data, target), 200, options={"frame": frame})
+            rec = closed_loop(own, tasks.swing_up_controller(model, res.data, target, **mpc), args.own_steps,
+                              options={"frame": frame})
         th = read(rec.frames)
-        print(f"  MPC on its own model, from {name}: {100 * np.mean(np.abs(th) < UPRIGHT):.0f}% of 200 steps within "
+        print(f"  MPC {mpc} on its own model, from {name}: {100 * np.mean(np.abs(th) < UPRIGHT):.0f}% of "
+              f"{args.own_steps} steps within "
               f"30 deg of upright (the decoded frames' angle), |u| median {np.median(np.abs(rec.u)):.2f}", flush=True)
     # 2. the model's predictions along the oracle's swing-up and its own MPC's run from upright
     runs = {"oracle from hanging": gym_pendulum_oracle(plant, 30),
-            "learnt-model MPC from upright": tasks.swing_up_controller(model, res.data, target)}
+            "learnt-model MPC from upright": tasks.swing_up_controller(model, res.data, target, **mpc)}
     for name, ctrl in runs.items():
         start = starts["hanging" if "hanging" in name else "upright"]
         with warnings.catch_warnings():
