@@ -342,7 +342,14 @@ class DynamicModel(BaseEstimator):
                                lengths_val=lengths_val, **extra)
         else:
             self._fit_features(X, data.u, Xv, Uv, r, rv, **extra)
-        self._fit_corrections(data)
+        try:
+            self._fit_corrections(data)
+        except BaseException:
+            # a model whose corrections could not be fitted is not fitted (NotFittedError
+            # after), rather than one that predicts with a setting silently off
+            for name in [k for k in vars(self) if k.endswith("_") and not k.startswith("_")]:
+                delattr(self, name)
+            raise
         return self
 
     def _fit_corrections(self, data):

@@ -420,7 +420,9 @@ class GymPendulumPlant(Plant):
     extra (``pip install "sysid_deep[gym]"``).
     """
 
-    u_names = ("torque",)  # as the recorded data name it (experiments, suite)
+    # None, as from_gymnasium names its records (u1): the suite's gym-pendulum records are
+    # named "torque" but invert the frames, another camera whose records must not merge with these
+    u_names = None
 
     def __init__(self, size=(51, 51), *, crop=None, max_episode_steps=200, g=10.0):
         from .sources import check_frame_settings

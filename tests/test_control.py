@@ -688,8 +688,11 @@ def test_closed_loop_records_name_the_inputs_as_the_recorded_data_do():
         rec = closed_loop(plant, sd.closedloop.Replay(np.zeros((5, plant.action_space.shape[0]))), 5, seed=0)
         assert rec.u_names == data.u_names
         assert sd.merge(data, rec).Ne == 2
+    # Gymnasium's plant frames are from_gymnasium's (test above), whose records carry the default
+    # names; the suite's gym-pendulum records invert the frames (another camera) and are named
+    # "torque": the plant's records merge with the first and not with the second
     from sysid_deep.plants import GymPendulumPlant
-    assert GymPendulumPlant.u_names == SYSTEMS["gym-pendulum"].u_names
+    assert GymPendulumPlant.u_names is None and SYSTEMS["gym-pendulum"].u_names == ("torque",)
 
 
 def test_closed_loop_keeps_its_record_on_ctrl_c():

@@ -181,6 +181,12 @@ def test_too_short_for_the_longest_horizon_is_refused(pair, bar_data):
     y = (-1.0) ** np.arange(40)
     with pytest.raises(sd.DataError, match=r"more than 10 samples.*N=\[8, 9\]"):
         sd.NaivePredictor(shrinkage="mean").fit([IdData(y[:8, None], Ts=1.0), IdData(y[:9, None], Ts=1.0)])
+    # the refused fit leaves no model that predicts with the setting silently off
+    model = sd.NaivePredictor(shrinkage="mean")
+    with pytest.raises(sd.DataError, match="more than 10 samples"):
+        model.fit(IdData(y[:8, None], Ts=1.0))
+    with pytest.raises(sd.NotFittedError):
+        model.predict(IdData(y[:, None], Ts=1.0), 10)
     got = sd.NaivePredictor(shrinkage="mean").fit([IdData(y[:8, None], Ts=1.0), IdData(y[:, None], Ts=1.0)])
     np.testing.assert_array_equal(got.shrinkage_coef_, [1.0, 0.0] * (DISTURBANCE_HORIZONS // 2))
 
