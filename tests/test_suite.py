@@ -559,29 +559,29 @@ def test_a_new_deepsi_result_file_is_on_the_page_without_an_edit(tmp_path):
     import shutil
 
     s = _script()
-    # the lead's run on gym-pendulum lands beside the committed files under the benchmark's name
+    # a run on a system with no result file yet lands beside the committed files under the benchmark's name
     figs = tmp_path / "figures"
     shutil.copytree(os.path.join(ROOT, "docs", "figures"), figs, ignore=shutil.ignore_patterns("*.png", "suite*"))
-    new = figs / "deepsi_cnn_gym-pendulum_seed0.json"
-    new.write_text(json.dumps(_bench_as("gym-pendulum")))
+    new = figs / "deepsi_cnn_mountain-car_seed0.json"
+    new.write_text(json.dumps(_bench_as("mountain-car")))
     files = s.deepsi_files(str(figs))
     assert str(new) in files and len(files) == len(s.deepsi_files(os.path.join(ROOT, "docs", "figures"))) + 1
     benches = [{**json.loads(open(f).read()), "_file": "docs/figures/" + os.path.basename(f)} for f in files]
     result = {"deepsi": benches, "_records": {}, "_current_rows": []}
     text = s.deepsi_text(result)
     md = sum((s.deepsi_markdown(b) for b in benches), [])
-    assert "### `gym-pendulum`, seed 0: deepSI cnn" in "\n".join(md)
+    assert "### `mountain-car`, seed 0: deepSI cnn" in "\n".join(md)
     # its version comes from the table of files written before the benchmark recorded it (0.4.0: corrected)
-    assert ("`gym-pendulum`, seed 0, deepSI CNN_SUBNET (`docs/figures/deepsi_cnn_gym-pendulum_seed0.json`)" in text
+    assert ("`mountain-car`, seed 0, deepSI CNN_SUBNET (`docs/figures/deepsi_cnn_mountain-car_seed0.json`)" in text
             and "version 0.4.0, with the output disturbance default" in text)
-    assert "**on the gym-pendulum, CNN_SUBNET given a fair budget beats ours" in text
+    assert "**on the mountain-car, CNN_SUBNET given a fair budget beats ours" in text
     missing = text.split("**Missing for the peer goal:**", 1)[1]
-    assert "`gym-pendulum`" not in missing and "`tile`" in missing
+    assert "`mountain-car`" not in missing and "`tile`" in missing
     # its command is generated from the settings the file holds
     commands = [s._deepsi_command(b) for b in benches]
-    assert ("python benchmarks/bench_deepsi.py --systems gym-pendulum --seed 0 --models cnn --nx 4 --cnn-window 5 "
+    assert ("python benchmarks/bench_deepsi.py --systems mountain-car --seed 0 --models cnn --nx 4 --cnn-window 5 "
             "--cnn-batch 64 --subnet-batch 256 --pca 50 --T 20 --val-freq 50 --patience 20 --max-its 100000 "
-            "--budget-minutes 110 --out docs/figures/deepsi_cnn_gym-pendulum_seed0.json") in commands
+            "--budget-minutes 110 --out docs/figures/deepsi_cnn_mountain-car_seed0.json") in commands
 
 
 @pytest.mark.parametrize("shift, says", [(-5.0, "is at least as good as CNN_SUBNET given a fair budget at every"),

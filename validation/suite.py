@@ -2279,8 +2279,10 @@ def deepsi_text(result):
     done = {f[0] for f in fair}
     rows.append("**Missing for the peer goal:** CNN_SUBNET with a fair budget on "
                 + _names([n for n in SYSTEMS if n not in done])
-                + (f" (the {_names(sorted(cnn - done))} run stopped before it left the mean frame, its best "
-                   f"validation NRMS not below {DEEPSI_LEARNED:g} of its first: not a fair run)" if cnn - done else "")
+                + ((f" (the {_names(sorted(cnn - done))} run stopped before it left the mean frame, its best "
+                    f"validation NRMS not below {DEEPSI_LEARNED:g} of its first: not a fair run)" if len(cnn - done) == 1
+                    else f" (the {_names(sorted(cnn - done))} runs stopped before they left the mean frame, their best "
+                    f"validation NRMS not below {DEEPSI_LEARNED:g} of their first: not fair runs)") if cnn - done else "")
                 + ", on 5 seeds, scored on the defaults of now. Each run is hours of an idle machine (the issue "
                 "measured about 1.3 s an iteration at batch 64 and T = 20 on 51 x 51 frames, and the ball's fair run "
                 "was still improving at its cap).")
