@@ -316,6 +316,8 @@ def _landmark(Y, n_components, overlap, n_landmarks, max_neighbors, verbose):
     # neighbours with its twins and cut the graph. Kept in the order they first occur,
     # so frames without copies are embedded as they are
     first, of_frame = _distinct(Y)
+    if len(first) < 2:
+        raise ValueError(f"the frames are {len(Y)} copies of one frame: there is nothing to embed")
     if len(first) < len(Y):
         Y = Y[first]
     G = overlap_graph(Y, overlap, max_neighbors)

@@ -156,6 +156,13 @@ def test_more_copies_of_a_frame_than_neighbours_do_not_cut_the_graph():
     assert np.array_equal(E[::20], E[19::20])  # the copies of a frame, one point
 
 
+def test_copies_of_one_frame_are_named_not_blamed_on_the_landmarks():
+    # they were refused as "the 1 landmarks' ... use more landmarks"
+    frame = experiments.render_tile(np.array([[10.0, 10.0]]), size=21, side=4.0).reshape(1, -1)
+    with pytest.raises(ValueError, match="the frames are 30 copies of one frame: there is nothing to embed"):
+        manifold_embedding(np.repeat(frame, 30, axis=0), 1, method="landmark", n_landmarks=10)
+
+
 def test_pieces_are_joined_by_a_spanning_tree_not_every_pair():
     """Zero-mean noise frames overlap almost nothing: about one piece a frame. Joining
     every pair of P pieces added P^2 edges (and held P x P arrays); a spanning tree of
