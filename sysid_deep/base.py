@@ -285,9 +285,8 @@ class DynamicModel(BaseEstimator):
         data = self._check_records(data, "data")
         multi = isinstance(data, MultiExperiment)
         records = data.experiments if multi else [data]
-        for k, rec in enumerate(records):
+        for where, rec in _named_records(data, "data"):
             if rec.N < 2:
-                where = f"data[{k}]" if multi else "data"
                 raise DataError(f"{where} has N={rec.N} sample, too short to identify dynamics from")
         whole = data.joined() if multi else data
         # within each record: constant records at different levels vary only across the joins
@@ -308,8 +307,8 @@ class DynamicModel(BaseEstimator):
             validation_data = self._check_records(validation_data, "validation_data")
             val_multi = isinstance(validation_data, MultiExperiment)
             val_records = validation_data.experiments if val_multi else [validation_data]
-            for k, rec in enumerate(val_records):
-                self._check_compatible(rec, f"validation_data[{k}]" if val_multi else "validation_data")
+            for where, rec in _named_records(validation_data, "validation_data"):
+                self._check_compatible(rec, where)
             if any(_same_record(a, b) for a in records for b in val_records):
                 warn_external(
                     "validation_data is the training data: early stopping and the choice among restarts "
@@ -626,8 +625,8 @@ class DynamicModel(BaseEstimator):
         """
         check_is_fitted(self)
         data = as_records(data, "data")
-        for k, rec in enumerate(data.experiments if isinstance(data, MultiExperiment) else [data]):
-            self._check_compatible(rec, f"data[{k}]" if isinstance(data, MultiExperiment) else "data")
+        for where, rec in _named_records(data, "data"):
+            self._check_compatible(rec, where)
         shrunk = copy.copy(self)
         shrunk.shrinkage = "mean"
         shrunk.shrinkage_coef_, shrunk.shrinkage_target_ = shrunk._shrinkage_weights(data)
@@ -903,6 +902,13 @@ class DynamicModel(BaseEstimator):
         check_same_system(data, name, "the model's training data", self.n_outputs_, self.frame_shape_,
                           self.n_inputs_, self.Ts_)
         return data
+
+
+def _named_records(data, name):
+    """``[(label, record)]``: ``name`` for one record, ``name[k]`` for record ``k`` of a MultiExperiment (as messages name them)."""
+    if isinstance(data, MultiExperiment):
+        return [(f"{name}[{k}]", rec) for k, rec in enumerate(data.experiments)]
+    return [(name, data)]
 
 
 def scored_records(data, t0, horizons):

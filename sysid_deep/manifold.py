@@ -285,10 +285,7 @@ def _exact(Y, n_components, overlap, verbose):
     from sklearn.manifold import Isomap
 
     t0 = time.perf_counter()
-    norm = np.linalg.norm(Y, axis=1)
-    scale = np.outer(norm, norm)
-    # a blank frame has no direction: it correlates with nothing (not 0 / 0)
-    corr = np.divide(Y @ Y.T, scale, out=np.zeros_like(scale), where=scale > 0)
+    corr = _correlations(Y, np.linalg.norm(Y, axis=1), slice(None))  # every pair at once: the dense graph
     distance = np.clip(1.0 - corr, 0.0, None)
     np.fill_diagonal(distance, 0.0)
     _, label = connected_components(corr > overlap, directed=False)
