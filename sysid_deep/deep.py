@@ -15,14 +15,14 @@ import numpy as np
 from sklearn.base import clone
 from sklearn.utils.validation import check_is_fitted
 
-from .base import DynamicModel
+from .base import DISTURBANCE_HORIZONS, DynamicModel
 from .checks import check_choice, check_flags, check_int, check_positive, check_random_state
 from .data import as_float_array
 from .exceptions import ConvergenceWarning, DataError, warn_external
 from .networks import AutoencoderNARX
 from .objectives import CostGraph
 from .optimizers import HESSIANS, SOLVERS, PlateauRule, TrainingResult, minimize
-from .predictor import regressor, rollout
+from .predictor import filtered, fit_gain, regressor, rollout
 from .manifold import manifold_embedding
 from .pretraining import (MANIFOLDS, fit_to_embedding, init_narx, narx_output_layer,
                           pretrain_autoencoder)
@@ -36,6 +36,8 @@ TRAININGS = ("joint", "separate")
 PLATEAU_WINDOW, PLATEAU_TOL_VALIDATION, PLATEAU_TOL_TRAINING = 200, 2e-3, 2e-2
 PRETRAININGS = ("pca", "slow") + MANIFOLDS
 NARX_INITS = ("joint", "linear-first")
+#: the values of ``observer``
+OBSERVERS = (None, "scalar")
 
 
 def _window_starts(rng, N, L, B, lengths=None):
@@ -249,6 +251,25 @@ class DeepDynamicalModel(DynamicModel):
         is the best guess of a frame the model cannot predict, so uncertain
         long-horizon predictions gain from it. Measured in docs/suite.md
         ("Shrinkage towards the mean frame").
+    observer : {None, "scalar"}, default None
+        Where the ``p``-step predictions start (and the reconstruction, ``p = 0``, and
+        the history :meth:`simulate` starts from). None: the encoded frames
+        ``z_t = g^-1(y_t)``, the paper's method. ``"scalar"``: the features filtered
+        along the record by a predictor-corrector with the NARX as predictor,
+        ``zf_t = (1 - k) l(zf_{t-1}, u_{t-1}, ..., zf_{t-n}, u_{t-n}) + k g^-1(y_t)``
+        (:func:`~sysid_deep.predictor.filtered`), so that a prediction starts from a
+        state that uses the whole past rather than the last ``order`` frames alone,
+        as N4SID's Kalman filter does. The gain ``k`` in [0, 1] is fitted after the
+        networks (training does not see it; ``observer_gain_``) by minimising the
+        squared 1..10-step prediction error on the training records
+        (:func:`~sysid_deep.predictor.fit_gain`); the output disturbance
+        coefficients and the shrinkage weights are then fitted on the filtered
+        predictions. ``k = 1`` gives the model without it. With noisy frames the
+        encoded last frames carry the camera's noise into every prediction, and the
+        fitted gain falls (about 0.8 at 5 % pixel noise on the ball, 0.4 at 100 %);
+        measured in docs/suite.md ("A latent state observer"). :meth:`encode`,
+        :meth:`casadi_functions` and the MPC built on them read the frames
+        without it.
     n_jobs : int or None, default None
         Number of joblib workers for the restarts (None: joblib's default, one unless a
         ``joblib.parallel_config`` says otherwise, e.g. a dask cluster; -1: one per
@@ -285,6 +306,8 @@ class DeepDynamicalModel(DynamicModel):
     shrinkage_coef_, shrinkage_target_ : ndarray or None
         ``a_1 .. a_10`` and the mean training frame of ``shrinkage="mean"``; None
         without it.
+    observer_gain_ : float or None
+        The gain ``k`` of ``observer="scalar"``; None without it.
     n_initial_ : int
         Samples of history needed before a prediction: the fitted order, read from
         ``net_.order`` (the one place it is stored).
@@ -305,7 +328,8 @@ class DeepDynamicalModel(DynamicModel):
                  n_restarts=1, early_stopping=True, patience=500, plateau_window=PLATEAU_WINDOW,
                  plateau_tol="auto", hessian="limited-memory", pretraining="slow", narx_linear=False,
                  narx_bilinear=False, narx_init="joint", refine_decoder=False, refine_narx=0, denoising=0.0, subsequence_length=None, n_subsequences=16,
-                 resample_every=100, output_disturbance="persistent", shrinkage=None, n_jobs=None, random_state=None, verbose=1):
+                 resample_every=100, output_disturbance="persistent", shrinkage=None, observer=None, n_jobs=None,
+                 random_state=None, verbose=1):
         self.order = order
         self.latent_dim = latent_dim
         self.hidden = hidden
@@ -334,6 +358,7 @@ class DeepDynamicalModel(DynamicModel):
         self.resample_every = resample_every
         self.output_disturbance = output_disturbance
         self.shrinkage = shrinkage
+        self.observer = observer
         self.n_jobs = n_jobs
         self.random_state = random_state
         self.verbose = verbose
@@ -363,6 +388,7 @@ class DeepDynamicalModel(DynamicModel):
         check_choice(self.hessian, "hessian", HESSIANS)
         check_choice(self.narx_init, "narx_init", NARX_INITS)
         self._check_output_disturbance()
+        check_choice(self.observer, "observer", OBSERVERS)
         check_random_state(self.random_state)
         check_int(self.verbose, "verbose", 0)
         if check_int(self.n_jobs, "n_jobs", allow_none=True) == 0:
@@ -607,6 +633,35 @@ class DeepDynamicalModel(DynamicModel):
         vcost = best[0] if validation is not None else np.nan
         return w, _join_rounds(rounds, g.free, w, fun, vcost, stopped, done >= max_iter, max_iter, plateau)
 
+    def _fit_corrections(self, data):
+        """The observer's gain first (the corrections are fitted on the predictions it starts), then the base class's."""
+        self.observer_gain_ = None
+        if self.observer == "scalar":
+            self.observer_gain_ = self._observer_gain(data)
+        super()._fit_corrections(data)
+
+    def _observer_gain(self, data):
+        """``k`` of ``observer="scalar"``: :func:`~sysid_deep.predictor.fit_gain` on the records of ``data``.
+
+        The error is the squared 1..10-step prediction error of the PCA scores (the
+        pixel error less the truncation residual, which no gain changes), each record
+        rolled out on its own and the sums pooled; a record too short for the longest
+        horizon is left out, and the horizons end at what the longest record allows.
+        """
+        from .data import MultiExperiment
+
+        net, P, n = self.net_, self._blocks(), self.net_.order
+        records = data.experiments if isinstance(data, MultiExperiment) else [data]
+        longest = min(DISTURBANCE_HORIZONS, max(rec.N for rec in records) - n)
+        fits = []
+        for rec in records:
+            if rec.N - n - longest + 1 < 1:
+                continue
+            X, Us = self._to_features(rec), self._scale_u(rec.u)
+            fits.append((net.encoder(P, X.T), None if Us is None else Us.T, X.T))
+        return fit_gain(lambda Phi: net.step(P, Phi), lambda Z: net.decoder(P, Z), fits, n,
+                        range(1, longest + 1))
+
     def _refit_narx_output(self, w, X, U, lengths=None):
         """``w`` with the NARX output layer refitted to the features of its encoder.
 
@@ -635,20 +690,34 @@ class DeepDynamicalModel(DynamicModel):
     def _blocks(self):
         return self.net_.layout.unpack(self.params_)
 
+    def _features(self, P, X, Us):
+        """The features predictions start from: the encoded ``X``, filtered with ``observer_gain_`` if set.
+
+        ``Us``: the scaled inputs ``(nu, N)`` or None (time along columns, as ``Z``).
+        """
+        net = self.net_
+        Z = net.encoder(P, X.T)
+        if self.observer_gain_ is None:
+            return Z
+        return filtered(lambda Phi: net.step(P, Phi), Z, Us, net.order, self.observer_gain_)
+
     def _predict_features(self, X, U, horizon):
         P, net = self._blocks(), self.net_
-        Z = net.encoder(P, X.T)
+        Us = self._scale_u(U)
+        Us = None if Us is None else Us.T
+        Z = self._features(P, X, Us)
         if horizon == 0:
             return net.decoder(P, Z).T
-        Us = self._scale_u(U)
-        zp = rollout(lambda Phi: net.step(P, Phi), Z, None if Us is None else Us.T, net.order, horizon)[-1]
+        zp = rollout(lambda Phi: net.step(P, Phi), Z, Us, net.order, horizon)[-1]
         out = np.full_like(X, np.nan)
         out[net.order - 1 + horizon:] = net.decoder(P, zp).T
         return out
 
     def _simulate_features(self, X0, U0, U, M):
         P, net, n = self._blocks(), self.net_, self.net_.order
-        Z = list(net.encoder(P, X0[-n:].T).T)
+        # the observer filters the whole history given; without it the last n frames are all it reads
+        Z = list(self._features(P, X0 if self.observer_gain_ is not None else X0[-n:],
+                                None if U0 is None else self._scale_u(U0).T).T[-n:])
         Uall = None if U is None else self._scale_u(np.vstack([U0[-n:], U]))
         out = []
         for s in range(M):
@@ -868,6 +937,7 @@ class DeepDynamicalModel(DynamicModel):
         # files written before n_initial_ became a property of net_ stored it
         attrs.pop("n_initial_", None)
         attrs["__kinds__"].pop("n_initial_", None)
+        self.observer_gain_ = None  # files written before the observer existed
         super()._set_state(arrays, attrs)
         self._check_settings()
         self.net_, self.stages_ = self._build(self._feature_dim())

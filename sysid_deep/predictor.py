@@ -1,4 +1,8 @@
-"""NARX regressors and p-step rollouts in feature space (the paper's eq. multi_step_prediction).
+"""NARX regressors, p-step rollouts and the latent observer in feature space.
+
+``rollout`` is the paper's eq. multi_step_prediction; ``filtered`` and ``fit_gain``
+are the predictor-corrector filter of ``observer="scalar"``, whose filtered features
+the rollout can start from instead of the encoded frames.
 
 The same code builds CasADi graphs (training objectives) and runs on numpy arrays
 (prediction), so what is trained is exactly what predicts.
@@ -7,7 +11,7 @@ The same code builds CasADi graphs (training objectives) and runs on numpy array
 import casadi as ca
 import numpy as np
 
-__all__ = ["rollout", "regressor", "bilinear_regressors"]
+__all__ = ["rollout", "regressor", "bilinear_regressors", "filtered", "fit_gain"]
 
 
 def _vcat(blocks):
@@ -113,3 +117,95 @@ def rollout(step, Z, U, order, horizon, stride=1):
         out.append(zhat)
         z_lags = [zhat] + z_lags[:-1]
     return out
+
+
+def filtered(step, Z, U, order, gain):
+    """Filter the encoded features along a record with the NARX as predictor (numpy).
+
+    ``zf_t = (1 - k) l(zf_{t-1}, u_{t-1}, ..., zf_{t-n}, u_{t-n}) + k z_t`` for
+    ``t >= n``, ``zf_t = z_t`` for the first ``n`` samples (no prediction of them
+    exists): the steady-state Kalman filter's measurement update with the encoded
+    frame ``z_t = g^-1(y_t)`` as the measurement of the feature and a scalar gain
+    ``k``. ``k = 1`` trusts the encoder and returns ``Z`` (bit for bit: ``0 * prior
+    + z``); ``k = 0`` ignores every frame after the first ``n``.
+
+    Parameters
+    ----------
+    step : callable
+        ``step(Phi) -> Zhat`` on numpy regressor columns, as for :func:`rollout`.
+    Z : ndarray, shape (m, N)
+        Encoded features, time along columns.
+    U : ndarray, shape (nu, N), or None
+        Inputs (as the NARX sees them).
+    order : int
+        NARX order ``n``.
+    gain : float
+        ``k`` in [0, 1].
+
+    Returns
+    -------
+    ndarray, shape (m, N)
+        The filtered features; rollouts (:func:`rollout`) start from them as from ``Z``.
+    """
+    n, k = int(order), float(gain)
+    out = np.array(Z, dtype=float)
+    for t in range(n, out.shape[1]):
+        z_lags = [out[:, t - 1 - j : t - j] for j in range(n)]
+        u_lags = None if U is None else [U[:, t - 1 - j : t - j] for j in range(n)]
+        prior = step(regressor(z_lags, u_lags))[:, 0]
+        out[:, t] = (1.0 - k) * prior + k * out[:, t]
+    return out
+
+
+#: the grid on which :func:`fit_gain` brackets the gain before refining it
+GAIN_GRID = np.linspace(0.0, 1.0, 11)
+
+
+def fit_gain(step, decode, records, order, horizons):
+    """The gain of :func:`filtered` that minimises the multi-step prediction error of records.
+
+    The cost is the sum, over the records and the horizons, of the squared error
+    between the targets and the decoded ``p``-step predictions rolled out from the
+    filtered features (:func:`rollout` on :func:`filtered`), each over the steps
+    where every horizon is defined. It is not convex in the gain in general, so a
+    grid of :data:`GAIN_GRID` brackets the best value and a bounded scalar
+    minimisation (Brent) refines it within the neighbouring grid points.
+
+    Parameters
+    ----------
+    step : callable
+        The NARX step, as for :func:`filtered`.
+    decode : callable
+        ``decode(Zhat) -> Xhat``: features (columns) to the space the error is measured in.
+    records : sequence of (Z, U, X)
+        Each record's encoded features ``(m, N)``, inputs ``(nu, N)`` or None, and
+        targets ``(d, N)`` in the decoded space.
+    order : int
+        NARX order ``n``.
+    horizons : sequence of int
+        The horizons ``p >= 1`` whose errors are summed.
+
+    Returns
+    -------
+    float
+        The gain, in [0, 1].
+    """
+    from scipy.optimize import minimize_scalar
+
+    n, P = int(order), max(horizons)
+
+    def cost(k):
+        total = 0.0
+        for Z, U, X in records:
+            preds = rollout(step, filtered(step, Z, U, n, k), U, n, P)
+            K = X.shape[1] - n - P + 1  # origins of the longest horizon: every horizon on the same ones
+            for p in horizons:
+                d = decode(preds[p - 1][:, :K]) - X[:, n - 1 + p : n - 1 + p + K]
+                total += float(np.sum(d * d))
+        return total
+
+    values = [cost(k) for k in GAIN_GRID]
+    i = int(np.argmin(values))
+    lo, hi = GAIN_GRID[max(i - 1, 0)], GAIN_GRID[min(i + 1, GAIN_GRID.size - 1)]
+    res = minimize_scalar(cost, bounds=(lo, hi), method="bounded", options={"xatol": 1e-4})
+    return float(res.x) if res.fun < values[i] else float(GAIN_GRID[i])
