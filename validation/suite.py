@@ -38,6 +38,7 @@ added noise's standard deviation (a user who knows the camera's noise).
 """
 
 import argparse
+import copy
 import functools
 import glob
 import hashlib
@@ -694,9 +695,28 @@ NOISE_REMEDY_FITS = {
     "denoising at twice the noise": ({}, 2),
     "joint+val pca_components=10": ({"pca_components": 10}, 0),
 }
-#: the post-hoc variants of each fitted model scored beside it
+OBSERVER_OPTION = " observer=scalar"
+
+
+def _with_observer(model, train):
+    """The deep ``model`` with ``observer="scalar"`` (None for another): what ``fit`` with the setting gives.
+
+    Training does not see the observer's gain (it is fitted after the networks, and the
+    corrections after it), so fitting the corrections again on the training record is
+    the fit with the setting, bit for bit (tests/test_observer.py checks it).
+    """
+    if not isinstance(model, sd.DeepDynamicalModel):
+        return None
+    observed = copy.copy(model)
+    observed.observer = "scalar"
+    observed._fit_corrections(train)
+    return observed
+
+
+#: the post-hoc variants of each fitted model scored beside it (a variant that returns None does not apply)
 NOISE_REMEDY_VARIANTS = {" without the correction": lambda m, train: m.without_disturbance(),
-                         SHRUNK_OPTION: lambda m, train: m.with_shrinkage(train)}
+                         SHRUNK_OPTION: lambda m, train: m.with_shrinkage(train),
+                         OBSERVER_OPTION: _with_observer}
 
 
 def run_noise_remedies(systems, seeds, quick, cache):
@@ -707,7 +727,9 @@ def run_noise_remedies(systems, seeds, quick, cache):
     without its output disturbance correction (which reads the residual of a noisy
     frame) and with ``shrinkage="mean"`` fitted on the noisy training record: the three
     suspects are the PCA (fewer components), the correction, and the denoiser's
-    corruption level.
+    corruption level; and with the latent state observer (``observer="scalar"``, the
+    deep models), whose predictions start from filtered features instead of the encoded
+    last frames. Fitted models are stored under ``cache/models``.
     """
     method, deep, _ = _methods(quick)["joint+val"]
 
@@ -716,16 +738,22 @@ def run_noise_remedies(systems, seeds, quick, cache):
         models, times = {}, {}
         for label, (extra, corrupt) in NOISE_REMEDY_FITS.items():
             opts = {**deep, **extra, **({"denoising": corrupt * s} if corrupt else {})}
-            models[label], times[label] = _fit(label, (method, opts, True), ntrain, nval, seed)
+            models[label], times[label] = _fit(label, (method, opts, True), ntrain, nval, seed,
+                                               models=(os.path.join(cache, "models"), f"{name}_{seed}_{level:g}"))
         models["n4sid"], times["n4sid"] = _fit("n4sid", _methods(quick)["n4sid"], ntrain, nval, seed)
         for label in list(models):
             for suffix, variant in NOISE_REMEDY_VARIANTS.items():
-                models[label + suffix] = variant(models[label], ntrain)
+                t = time.perf_counter()
+                model = variant(models[label], ntrain)
+                if model is not None:
+                    models[label + suffix], times[label + suffix] = model, time.perf_counter() - t
         noisy, clean = score(models, ntest, test)
         return {"system": name, "seed": seed, "level": level, "noise_std": s, "fit_noisy": noisy,
                 "fit_clean": clean, "wall_time_s": times,
                 "coef": {k: m.disturbance_coef_.tolist() for k, m in models.items()
-                         if m.disturbance_coef_ is not None and m.shrinkage is None}}
+                         if m.disturbance_coef_ is not None and m.shrinkage is None},
+                "observer_gain": {k: m.observer_gain_ for k, m in models.items()
+                                  if getattr(m, "observer_gain_", None) is not None}}
 
     return _level_tasks("noiseremedy", "noise remedies", systems, seeds, cache, compute,
                         lambda r: ", ".join(f"{k} FIT_8 {v[8]:.1f}" for k, v in r["fit_clean"].items()
@@ -945,7 +973,9 @@ def noise_remedies_markdown(result):
             "`joint+val` as it is; the denoising option corrupting the (already noisy) inputs by the frames' noise "
             "std and by twice it; 10 PCA components instead of 50 (fewer components filter more of the noise); "
             "N4SID; each also without the output disturbance correction (which adds the residual of a noisy frame) "
-            "and with `shrinkage=\"mean\"` fitted on the noisy training record. Median FIT_p against the clean "
+            "and with `shrinkage=\"mean\"` fitted on the noisy training record; the deep models also with the latent "
+            "state observer (`observer=\"scalar\"`: predictions start from features filtered along the record, not "
+            "from the encoded last frames; its gain fitted on the noisy training record). Median FIT_p against the clean "
             "test frames; the ratio is the RMS error's between the two levels (FIT = 100 (1 - RMS error), the "
             "relative degradation the goal is stated in), at p = 8 and p = 1, and at p = 8 against the noisy "
             "frames.", ""]
@@ -987,7 +1017,7 @@ def noise_remedies_markdown(result):
                                 if all(r["coef"]["joint+val"][7] == 0 for r in result["_records"]["noiseremedy"]
                                        if r["system"] == name) else "")]
         for suffix, what in ((" without the correction", "Without the output disturbance correction"),
-                             (SHRUNK_OPTION, "With the shrinkage")):
+                             (SHRUNK_OPTION, "With the shrinkage"), (OBSERVER_OPTION, "With the observer")):
             pairs = [(k, ratios[k + suffix], ratios[k]) for k in bases if k + suffix in ratios]
             rows.append(f"- {what}: " + "; ".join(f"`{k}` {r:.2f} (as it is {r0:.2f})" for k, r, r0 in pairs) + ".")
         rows.append("- The denoiser's corruption: " + "; ".join(
@@ -995,6 +1025,13 @@ def noise_remedies_markdown(result):
             + "; fewer components: `joint+val pca_components=10` "
             + (f"{ratios['joint+val pca_components=10']:.2f}" if "joint+val pca_components=10" in ratios else "-")
             + ".")
+        gains = {lv: [r["observer_gain"][k] for r in result["_records"].get("noiseremedy", [])
+                      if r["system"] == name and r["level"] == lv for k in r.get("observer_gain", {})
+                      if k == "joint+val" + OBSERVER_OPTION] for lv in (levels[0], levels[-1])}
+        if all(gains.values()):
+            rows.append(f"- The observer's gain (`joint+val`, median): {np.median(gains[levels[0]]):.2f} at "
+                        f"{levels[0]:g} and {np.median(gains[levels[-1]]):.2f} at {levels[-1]:g} (1 trusts the "
+                        "encoded frame, 0 the NARX's prediction of it).")
         rows.append("")
     return rows
 
