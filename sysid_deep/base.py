@@ -624,9 +624,7 @@ class DynamicModel(BaseEstimator):
         True
         """
         check_is_fitted(self)
-        data = as_records(data, "data")
-        for where, rec in _named_records(data, "data"):
-            self._check_compatible(rec, where)
+        data = self._compatible_records(data)
         shrunk = copy.copy(self)
         shrunk.shrinkage = "mean"
         shrunk.shrinkage_coef_, shrunk.shrinkage_target_ = shrunk._shrinkage_weights(data)
@@ -895,6 +893,13 @@ class DynamicModel(BaseEstimator):
 
     def _from_features(self, X):
         return self.pca_.inverse_transform(X) if self.pca_ is not None else np.asarray(X, dtype=float)
+
+    def _compatible_records(self, data, name="data"):
+        """``data`` as one record or a MultiExperiment, each record checked against the training data (named ``name[k]``)."""
+        data = as_records(data, name)
+        for where, rec in _named_records(data, name):
+            self._check_compatible(rec, where)
+        return data
 
     def _check_compatible(self, data, name):
         """``data`` as one record of the system the model was identified on (``data.check_same_system``)."""

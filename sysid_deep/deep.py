@@ -8,6 +8,7 @@ all parameters; ``training="separate"`` minimises ``V_R`` over the auto-encoder 
 then ``V_P`` over the NARX with the auto-encoder fixed.
 """
 
+import copy
 import numbers
 
 import casadi as ca
@@ -264,7 +265,8 @@ class DeepDynamicalModel(DynamicModel):
         squared 1..10-step prediction error on the training records
         (:func:`~sysid_deep.predictor.fit_gain`); the output disturbance
         coefficients and the shrinkage weights are then fitted on the filtered
-        predictions. ``k = 1`` gives the model without it. With noisy frames the
+        predictions. ``k = 1`` gives the model without it; :meth:`with_observer`
+        adds it to a trained model. With noisy frames the
         encoded last frames carry the camera's noise into every prediction, and the
         fitted gain falls (about 0.8 at 5 % pixel noise on the ball, 0.4 at 100 %);
         measured in docs/suite.md ("A latent state observer"). :meth:`encode`,
@@ -728,6 +730,46 @@ class DeepDynamicalModel(DynamicModel):
             Z.append(z)
             out.append(z)
         return net.decoder(P, np.array(out).T).T
+
+    def with_observer(self, data):
+        """The model with ``observer="scalar"``, its gain fitted on ``data``, without training again.
+
+        Training does not see the gain (it is fitted after the networks), so given the
+        training data the copy is the model that ``fit`` with ``observer="scalar"``
+        would have given, bit for bit. What is fitted after the gain, on the
+        predictions it starts (the output disturbance coefficients and the shrinkage
+        weights, for the settings that ask for them), is fitted again on ``data`` too.
+
+        Parameters
+        ----------
+        data : IdData, MultiExperiment or sequence of IdData
+            The record(s) the gain is fitted on; compatible with the training data.
+
+        Returns
+        -------
+        DeepDynamicalModel
+            A shallow copy with ``observer="scalar"`` and ``observer_gain_``; it shares
+            the networks' parameters with this model, which is left as it was.
+
+        Raises
+        ------
+        NotFittedError
+            The model is not fitted.
+        TypeError, DataError
+            ``data`` is not a record of the system the model was identified on.
+
+        Examples
+        --------
+        >>> import sysid_deep as sd                                     # doctest: +SKIP
+        >>> model = sd.identify(train, validation_data=val)             # doctest: +SKIP
+        >>> sd.compare(test, model, model.with_observer(train))         # doctest: +SKIP
+        """
+        check_is_fitted(self)
+        data = self._compatible_records(data)
+        observed = copy.copy(self)
+        observed.observer = "scalar"
+        observed._fit_corrections(data)
+        return observed
 
     def encode(self, data):
         """Encode every sample to its features ``z_t = g^-1(y_t)``.

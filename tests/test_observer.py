@@ -69,14 +69,13 @@ def test_a_gain_of_zero_is_the_free_run_from_the_first_frames(pair, noisy_bar):
     np.testing.assert_allclose(blind.predict(test, 0)[n:], free, rtol=0, atol=1e-12)
 
 
-def test_the_fit_with_the_setting_is_the_plain_fit_with_its_corrections_refitted(pair, noisy_bar):
-    """Training does not see the gain: validation/suite.py adds the observer to a trained model this way."""
+def test_with_observer_is_the_fit_with_the_setting(pair, noisy_bar):
+    """Training does not see the gain: ``with_observer(train)`` is the fit with the setting, bit for bit."""
     plain, model = pair
     train, test = noisy_bar
     np.testing.assert_array_equal(model.params_, plain.params_)
-    refit = copy.copy(plain)
-    refit.observer = "scalar"
-    refit._fit_corrections(train)
+    refit = plain.with_observer(train)
+    assert plain.observer is None and plain.observer_gain_ is None  # left as it was
     assert refit.observer_gain_ == model.observer_gain_
     np.testing.assert_array_equal(refit.disturbance_coef_, model.disturbance_coef_)
     for p in (0, 1, 8):
@@ -185,10 +184,8 @@ def test_several_records_are_filtered_each_on_its_own(pair, noisy_bar):
     """A MultiExperiment's gain pools the records; a record too short for the longest horizon is left out."""
     train, _ = noisy_bar
     _, one = pair
-    both = copy.copy(one)
-    both._fit_corrections(sd.merge(train, train[:8]))  # 8 frames: shorter than order + 10
+    both = one.with_observer(sd.merge(train, train[:8]))  # 8 frames: shorter than order + 10
     assert both.observer_gain_ == one.observer_gain_
-    twice = copy.copy(one)
-    twice._fit_corrections(sd.merge(train[:60], train[60:]))
+    twice = one.with_observer(sd.merge(train[:60], train[60:]))
     # the join is no step of the filter: one transition fewer, a slightly different gain
     assert 0.0 < twice.observer_gain_ < 1.0 and twice.observer_gain_ != one.observer_gain_

@@ -177,7 +177,7 @@ def to_naive(test, model, reader, t0, horizons=range(1, 9)):
 
 
 def one_seed(experiment, seed, variants, max_iter=None, train_frames=None, symmetry=False, scale="issue",
-             plain=False):
+             plain=False, observer=False):
     """Fit every variant, N4SID and naive on one seed; their scores on its test record.
 
     ``train_frames``: the length of the training record (None: the experiment's own);
@@ -186,7 +186,9 @@ def one_seed(experiment, seed, variants, max_iter=None, train_frames=None, symme
     records (no window spans two). ``scale``: the options of :func:`settings`.
     ``plain``: each variant is also scored without its output disturbance correction
     (``model.without_disturbance()``, as ``<variant>_plain``), and every variant's
-    read-back state is compared with naive's (:func:`to_naive`).
+    read-back state is compared with naive's (:func:`to_naive`). ``observer``: each
+    variant is also scored with the latent state observer (``model.with_observer(train)``,
+    as ``<variant>_observer``: the fit with ``observer="scalar"``, bit for bit).
     """
     simulate, make = SYSTEMS[experiment]
     reader = make()
@@ -207,6 +209,10 @@ def one_seed(experiment, seed, variants, max_iter=None, train_frames=None, symme
         times[name] = time.perf_counter() - t0
         if plain:
             models[f"{name}_plain"] = models[name].without_disturbance()
+        if observer:
+            t0 = time.perf_counter()
+            models[f"{name}_observer"] = models[name].with_observer(train)
+            times[f"{name}_observer"] = time.perf_counter() - t0
     models["n4sid"], models["naive"] = sd.identify(train, "n4sid"), sd.identify(train, "naive")
     cmp = sd.compare(test, *models.values(), horizons=HORIZONS, names=list(models), state=state, readout=reader)
     res = cmp.to_dict()
@@ -219,6 +225,8 @@ def one_seed(experiment, seed, variants, max_iter=None, train_frames=None, symme
             row[name]["to_naive"] = to_naive(test, m, reader, cmp.t0)
             if name in variants and m.disturbance_coef_ is not None:
                 row[name]["disturbance_coef"] = m.disturbance_coef_.tolist()
+        if getattr(m, "observer_gain_", None) is not None:
+            row[name]["observer_gain"] = m.observer_gain_
         if name in variants:  # the quadratic map fitted on the training record, scored on the test record
             frames = train.joined() if isinstance(train, sd.MultiExperiment) else train  # encoded frame by frame
             row[name]["feature_r2"] = feature_r2(m.encode(test), target, train_features=m.encode(frames),
@@ -368,6 +376,9 @@ def main(argv=None):
     p.add_argument("--plain", action="store_true",
                    help="also score each variant without its output disturbance correction (<variant>_plain), "
                         "and every variant's read-back state against naive's")
+    p.add_argument("--observer", action="store_true",
+                   help="also score each variant with the latent state observer (<variant>_observer, its gain "
+                        "fitted on the training record: the fit with observer='scalar')")
     p.add_argument("--merge", nargs="+", metavar="JSON",
                    help="no training: merge the per-seed rows of earlier runs' files and report them")
     p.add_argument("--out", default="results/state.json", help="JSON file of every number printed")
@@ -391,7 +402,7 @@ def main(argv=None):
             res["per_seed"] = []
             for seed in seeds:
                 row, models = one_seed(exp, seed, a.variants, a.max_iter, a.train_frames, a.symmetry, a.scale,
-                                       a.plain)
+                                       a.plain, a.observer)
                 res["per_seed"].append(row)
                 _write(out, a.out, quiet=True)  # what is done survives an interrupted run
                 if a.figures and seed == seeds[0]:

@@ -38,7 +38,6 @@ added noise's standard deviation (a user who knows the camera's noise).
 """
 
 import argparse
-import copy
 import functools
 import glob
 import hashlib
@@ -698,25 +697,11 @@ NOISE_REMEDY_FITS = {
 OBSERVER_OPTION = " observer=scalar"
 
 
-def _with_observer(model, train):
-    """The deep ``model`` with ``observer="scalar"`` (None for another): what ``fit`` with the setting gives.
-
-    Training does not see the observer's gain (it is fitted after the networks, and the
-    corrections after it), so fitting the corrections again on the training record is
-    the fit with the setting, bit for bit (tests/test_observer.py checks it).
-    """
-    if not isinstance(model, sd.DeepDynamicalModel):
-        return None
-    observed = copy.copy(model)
-    observed.observer = "scalar"
-    observed._fit_corrections(train)
-    return observed
-
-
 #: the post-hoc variants of each fitted model scored beside it (a variant that returns None does not apply)
 NOISE_REMEDY_VARIANTS = {" without the correction": lambda m, train: m.without_disturbance(),
                          SHRUNK_OPTION: lambda m, train: m.with_shrinkage(train),
-                         OBSERVER_OPTION: _with_observer}
+                         OBSERVER_OPTION: lambda m, train: m.with_observer(train)
+                         if isinstance(m, sd.DeepDynamicalModel) else None}
 
 
 def run_noise_remedies(systems, seeds, quick, cache):
