@@ -147,6 +147,7 @@ def _word_or_none(value):
 
 _output_disturbance = _word_or_none("persistent")
 _shrinkage = _word_or_none("mean")
+_observer = _word_or_none("scalar")
 
 
 def _int_at_least(low, what):
@@ -395,7 +396,7 @@ def _cmd_simulate(args):
 #: identify's flags that are settings of the estimator: (flag, setting)
 _SETTINGS = (("max_iter", "max_iter"), ("seed", "random_state"), ("latent_dim", "latent_dim"),
              ("restarts", "n_restarts"), ("pca_components", "pca_components"),
-             ("output_disturbance", "output_disturbance"), ("shrinkage", "shrinkage"))
+             ("output_disturbance", "output_disturbance"), ("shrinkage", "shrinkage"), ("observer", "observer"))
 
 
 def _cmd_identify(args):
@@ -683,6 +684,10 @@ def _build_parser():
     p.add_argument("--shrinkage", type=_shrinkage, default=argparse.SUPPRESS, metavar="mean|none",
                    help="mean: each p-step prediction moved part of the way to the mean training frame, by "
                         "least-squares weights in [0, 1] (every method; default none)")
+    p.add_argument("--observer", type=_observer, default=argparse.SUPPRESS, metavar="scalar|none",
+                   help="deep models: start the p-step predictions from features filtered along the record "
+                        "(a predictor-corrector with the NARX, a scalar gain fitted on the training record) "
+                        "instead of the encoded last frames; for noisy frames (default none)")
     p.add_argument("--select-horizon", type=_positive_int, metavar="P",
                    help="with several --order values: the horizon p of the validation FIT_p that chooses (default 1)")
     p.add_argument("--jobs", type=_positive_int, metavar="N",

@@ -12,6 +12,7 @@ import os
 import subprocess
 import sys
 import types
+import warnings
 from pathlib import Path
 
 import matplotlib
@@ -437,6 +438,20 @@ def test_identify_warns_when_validation_is_training(work, capsys):
     assert "sysid-deep: warning: validation_data is the training data" in err
 
 
+def test_identify_observer(work):
+    """--observer scalar is the setting: the file is the model identify gives in Python with it."""
+    path = str(work / "obs.npz")
+    assert cli.main(["identify", str(work / "train.npz"), "--max-iter", "3", "--seed", "0", "-q",
+                     "--observer", "scalar", "-o", path]) == 0
+    model, val = sd.load(path), sd.IdData.load(work / "val.npz")
+    assert model.observer == "scalar" and 0 <= model.observer_gain_ <= 1
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", sd.ConvergenceWarning)
+        same = sd.identify(sd.IdData.load(work / "train.npz"), max_iter=3, random_state=0, verbose=0,
+                           observer="scalar")
+    assert np.array_equal(model.predict(val, 3), same.predict(val, 3), equal_nan=True)
+
+
 def test_identify_restarts(work, capsys):
     assert cli.main(["identify", str(work / "train.npz"), "--validation", str(work / "val.npz"), "--restarts", "2",
                      "--max-iter", "3", "--seed", "0", "-q", "-o", str(work / "r.npz")]) == 0
@@ -518,6 +533,8 @@ def test_an_order_range_trains_deep_candidates_with_the_validation_record(work, 
     (["--method", "naive", "--output-disturbance", "none"], ["--output-disturbance does not apply to --method naive"]),
     (["--output-disturbance", "ar"], ["argument --output-disturbance", "expected 'persistent' or 'none', got 'ar'"]),
     (["--shrinkage", "median"], ["argument --shrinkage", "expected 'mean' or 'none', got 'median'"]),
+    (["--method", "n4sid", "--observer", "scalar"], ["--observer does not apply to --method n4sid"]),
+    (["--observer", "kalman"], ["argument --observer", "expected 'scalar' or 'none', got 'kalman'"]),
 ])
 def test_identify_selection_and_pca_errors(work, capsys, argv, words):
     argv = [str(work / a) if a.endswith(".npz") else a for a in argv]
