@@ -260,6 +260,11 @@ def test_suite_script_quick_measures_the_p1_floor_over_pca_components(tmp_path):
         for label, coef in remedy["coef"].items():
             own = remedy["fit_clean"][f"{label} without the correction"]
             assert all(own[p] == remedy["fit_clean"][label][p] for p in [0] + [p for p in range(1, 9) if not coef[p - 1]])
+        # every deep model is also scored with the observer, its gain in [0, 1]; N4SID has its own Kalman filter
+        gains = remedy["observer_gain"]
+        assert set(gains) == {f"{k} observer=scalar" for k in remedy["wall_time_s"] if k in
+                              ("joint+val", "denoising", "denoising at twice the noise", "joint+val pca_components=10")}
+        assert all(0 <= k <= 1 for k in gains.values()) and "n4sid observer=scalar" not in remedy["fit_clean"]
     page = (tmp_path / "suite.md").read_text()
     assert "## Shrinkage towards the mean frame (the option)" in page
     assert "## What limits the relative degradation under noise" in page

@@ -736,7 +736,8 @@ def run_noise_remedies(systems, seeds, quick, cache):
         return {"system": name, "seed": seed, "level": level, "noise_std": s, "fit_noisy": noisy,
                 "fit_clean": clean, "wall_time_s": times,
                 "coef": {k: m.disturbance_coef_.tolist() for k, m in models.items()
-                         if m.disturbance_coef_ is not None and m.shrinkage is None},
+                         if m.disturbance_coef_ is not None and m.shrinkage is None
+                         and not k.endswith(OBSERVER_OPTION)},
                 "observer_gain": {k: m.observer_gain_ for k, m in models.items()
                                   if getattr(m, "observer_gain_", None) is not None}}
 
@@ -2360,6 +2361,22 @@ def noise_text(result):
                      f"instead of {ratio('joint+val'):.2f}, "
                      + ("below" if chosen < ae else "not below") + f" the Wahlström-style auto-encoder's {ae:.2f} "
                      "and " + ("at or below" if chosen <= subnet else "still above") + f" SUBNET's {subnet:.2f}.")
+        nr = result.get("noise_remedies", {}).get(name)
+        if nr and "joint+val" + OBSERVER_OPTION in nr["levels"][list(nr["levels"])[0]]["fit_clean"]:
+            rlv = list(nr["levels"])
+            lo_r, hi_r = nr["levels"][rlv[0]]["fit_clean"], nr["levels"][rlv[-1]]["fit_clean"]
+            obs = {k: _error_ratio(lo_r[k + OBSERVER_OPTION], hi_r[k + OBSERVER_OPTION]) for k in
+                   ("joint+val", "joint+val pca_components=10") if k + OBSERVER_OPTION in lo_r}
+            text += (" The latent state observer (`observer=\"scalar\"`: predictions start from features filtered "
+                     "along the record by the NARX, not from the encoded last frames) is the other lever, measured "
+                     "below (\"What limits the relative degradation under noise\"): the ratio is "
+                     f"{obs['joint+val']:.2f} ({_seeds(len(nr['seeds']))}) instead of "
+                     f"{_error_ratio(lo_r['joint+val'], hi_r['joint+val']):.2f}"
+                     + (f", {obs['joint+val pca_components=10']:.2f} with 10 components (instead of "
+                        f"{_error_ratio(lo_r['joint+val pca_components=10'], hi_r['joint+val pca_components=10']):.2f})"
+                        if "joint+val pca_components=10" in obs else "")
+                     + ", " + ("at or below" if min(obs.values()) <= subnet else "still above") + f" SUBNET's "
+                     f"{subnet:.2f}.")
         text += (" The measures differ (their simulation NRMS over long records, our FIT_8 on 600-frame records), "
                  "so the ratio is the comparison, not the levels.")
         rows.append(text)
