@@ -655,6 +655,9 @@ class DeepDynamicalModel(DynamicModel):
         net, P, n = self.net_, self._blocks(), self.net_.order
         records = data.experiments if isinstance(data, MultiExperiment) else [data]
         longest = min(DISTURBANCE_HORIZONS, max(rec.N for rec in records) - n)
+        if longest < 1:
+            raise DataError(f"observer='scalar' fits its gain on the prediction errors of data, which needs a record of "
+                            f"more than order={n} samples; data has N={max(rec.N for rec in records)}")
         fits = []
         for rec in records:
             if rec.N - n - longest + 1 < 1:

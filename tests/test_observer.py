@@ -189,3 +189,12 @@ def test_several_records_are_filtered_each_on_its_own(pair, noisy_bar):
     twice = one.with_observer(sd.merge(train[:60], train[60:]))
     # the join is no step of the filter: one transition fewer, a slightly different gain
     assert 0.0 < twice.observer_gain_ < 1.0 and twice.observer_gain_ != one.observer_gain_
+
+
+def test_a_record_too_short_for_any_prediction_is_refused(pair, noisy_bar):
+    plain, _ = pair
+    train, _ = noisy_bar
+    with pytest.raises(sd.DataError, match="needs a record of more than order=2 samples; data has N=2"):
+        plain.with_observer(train[:2])
+    with pytest.raises(TypeError, match="data"):
+        plain.with_observer(np.zeros((10, 3)))
