@@ -268,10 +268,11 @@ class DeepDynamicalModel(DynamicModel):
         predictions. ``k = 1`` gives the model without it; :meth:`with_observer`
         adds it to a trained model. With noisy frames the
         encoded last frames carry the camera's noise into every prediction, and the
-        fitted gain falls (about 0.8 at 5 % pixel noise on the ball, 0.4 at 100 %);
-        measured in docs/suite.md ("A latent state observer"). :meth:`encode`,
-        :meth:`casadi_functions` and the MPC built on them read the frames
-        without it.
+        fitted gain falls (about 0.8 at 5 % pixel noise on the ball, 0.4 at 100 %,
+        where FIT_8 rises by 1.5 points); measured in docs/suite.md ("What limits the
+        relative degradation under noise"). On clean frames the gain is about 1 (the
+        paper's pendulum 1.0, its tile 0.98). :meth:`encode`, :meth:`casadi_functions`
+        and the MPC built on them read the frames without it.
     n_jobs : int or None, default None
         Number of joblib workers for the restarts (None: joblib's default, one unless a
         ``joblib.parallel_config`` says otherwise, e.g. a dask cluster; -1: one per
