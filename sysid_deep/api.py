@@ -136,7 +136,9 @@ def costs(model, data):
     the training costs (``V_P_``, ``V_R_``), except that V_P here includes the
     ``output_disturbance="persistent"`` correction and the ``shrinkage="mean"`` weight,
     which training does not see (``costs(model.without_disturbance(), data)`` leaves
-    both out). V_R of the naive
+    both out); with ``observer="scalar"`` both start from the filtered features, which
+    training does not see either, and ``without_disturbance()`` keeps the observer.
+    V_R of the naive
     predictor is ``-inf`` (it reconstructs exactly).
 
     Parameters

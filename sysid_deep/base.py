@@ -16,9 +16,13 @@ implement three methods on those *features* (PCA scores or raw outputs):
     ``_wants_outputs()`` is True also takes ``outputs=``, the training outputs as
     given (flattened frames in rows, records end to end), for an initialisation that
     needs the frames themselves rather than their PCA scores;
-``_predict_features(X, U, horizon)``
+``_predict_features(X, U, horizon, start=None)``
     return ``(N, nx)`` predictions of ``X[t]`` from ``X[:t - horizon + 1]`` and
-    ``U[:t]``, NaN in rows where the prediction is not defined;
+    ``U[:t]``, NaN in rows where the prediction is not defined; ``start`` is what
+    ``_prediction_start(X, U)`` returned for the same record (None: compute it);
+``_prediction_start(X, U)`` (optional)
+    what every horizon's predictions of one record start from (a filtered state), so
+    that it is computed once for the nine horizons of a ``compare``; None by default;
 ``_simulate_features(X0, U0, U, M)``
     free run of ``M`` steps over the future inputs ``U`` (None without inputs) from
     the initial samples ``X0``, ``U0`` (None when no history is given).
@@ -219,8 +223,12 @@ class DynamicModel(BaseEstimator):
         """Whether ``_fit_features`` takes the training outputs themselves (``outputs=``)."""
         return False
 
-    def _predict_features(self, X, U, horizon):  # pragma: no cover - abstract
+    def _predict_features(self, X, U, horizon, start=None):  # pragma: no cover - abstract
         raise NotImplementedError
+
+    def _prediction_start(self, X, U):
+        """What every horizon's predictions of the record ``X``, ``U`` start from; None: nothing shared."""
+        return None
 
     def _simulate_features(self, X0, U0, U, M):  # pragma: no cover - abstract
         raise NotImplementedError
@@ -656,21 +664,22 @@ class DynamicModel(BaseEstimator):
     def _predictions(self, data, horizons, corrected=True, shrunk=True):
         """Yield :meth:`predict` ``(data, p)`` for each ``p`` of ``horizons``, ``data`` checked by the caller.
 
-        The features, and the residual the disturbance correction reads, are computed
-        once for all the horizons (``compare`` asks for nine); ``corrected=False``
+        The features, where the predictions start (``_prediction_start``) and the
+        residual the disturbance correction reads are computed once for all the
+        horizons (``compare`` asks for nine); ``corrected=False``
         gives the model's own predictions (what the coefficients are fitted on), and
         ``shrunk=False`` leaves out the shrinkage (what its weights are fitted on).
         """
         X, coef = self._to_features(data), self.disturbance_coef_ if corrected else None
         weights = self.shrinkage_coef_ if corrected and shrunk else None
-        residual = None
+        start, residual = self._prediction_start(X, data.u), None
         for p in horizons:
-            Yhat = self._from_features(self._predict_features(X, data.u, p))
+            Yhat = self._from_features(self._predict_features(X, data.u, p, start))
             if p == 0 and residual is None and coef is not None:
                 residual = data.Y - Yhat
             elif coef is not None and 1 <= p <= coef.size and coef[p - 1]:
                 if residual is None:
-                    residual = data.Y - self._from_features(self._predict_features(X, data.u, 0))
+                    residual = data.Y - self._from_features(self._predict_features(X, data.u, 0, start))
                 Yhat[p:] += coef[p - 1] * residual[:-p]
             if weights is not None and p >= 1:
                 a = weights[min(p, weights.size) - 1]
@@ -883,6 +892,9 @@ class DynamicModel(BaseEstimator):
             got = np.shape(value)
             if got != tuple(shape):
                 raise ValueError(f"{name} has shape {got}, expected {tuple(shape)} for this model")
+        # a setting without what it fitted would predict as if it were off, silently
+        if getattr(self, "shrinkage", None) is not None and self.shrinkage_coef_ is None:
+            raise ValueError(f"shrinkage={self.shrinkage!r} but no shrinkage_coef_")
 
     # -- helpers ------------------------------------------------------------------------
     def _to_features(self, data):

@@ -648,20 +648,23 @@ class DeepDynamicalModel(DynamicModel):
 
         The error is the squared 1..10-step prediction error of the PCA scores (the
         pixel error less the truncation residual, which no gain changes), each record
-        rolled out on its own and the sums pooled; a record too short for the longest
-        horizon is left out, and the horizons end at what the longest record allows.
+        rolled out on its own and the sums pooled; a record with fewer than two origins of
+        the longest horizon is left out (the first origin's lags are the encoded frames
+        whatever the gain), and the horizons end at what the longest record allows.
         """
         from .data import MultiExperiment
 
         net, P, n = self.net_, self._blocks(), self.net_.order
         records = data.experiments if isinstance(data, MultiExperiment) else [data]
-        longest = min(DISTURBANCE_HORIZONS, max(rec.N for rec in records) - n)
+        # the filter leaves the first n features as encoded, so the first origin, t = n - 1, is
+        # the same for every gain: a record needs a second origin, t = n, for the gain to show
+        longest = min(DISTURBANCE_HORIZONS, max(rec.N for rec in records) - n - 1)
         if longest < 1:
             raise DataError(f"observer='scalar' fits its gain on the prediction errors of data, which needs a record of "
-                            f"more than order={n} samples; data has N={max(rec.N for rec in records)}")
+                            f"more than order + 1 = {n + 1} samples; data has N={max(rec.N for rec in records)}")
         fits = []
         for rec in records:
-            if rec.N - n - longest + 1 < 1:
+            if rec.N - n - longest + 1 < 2:
                 continue
             X, Us = self._to_features(rec), self._scale_u(rec.u)
             fits.append((net.encoder(P, X.T), None if Us is None else Us.T, X.T))
@@ -707,11 +710,16 @@ class DeepDynamicalModel(DynamicModel):
             return Z
         return filtered(lambda Phi: net.step(P, Phi), Z, Us, net.order, self.observer_gain_)
 
-    def _predict_features(self, X, U, horizon):
+    def _prediction_start(self, X, U):
+        """The features every horizon's predictions of the record start from (filtered once, not once a horizon)."""
+        Us = self._scale_u(U)
+        return self._features(self._blocks(), X, None if Us is None else Us.T)
+
+    def _predict_features(self, X, U, horizon, start=None):
         P, net = self._blocks(), self.net_
         Us = self._scale_u(U)
         Us = None if Us is None else Us.T
-        Z = self._features(P, X, Us)
+        Z = self._prediction_start(X, U) if start is None else start
         if horizon == 0:
             return net.decoder(P, Z).T
         zp = rollout(lambda Phi: net.step(P, Phi), Z, Us, net.order, horizon)[-1]
@@ -977,6 +985,14 @@ class DeepDynamicalModel(DynamicModel):
             ("params_", self.params_, (self.net_.n_params,)),
             ("u_mean_", self.u_mean_, (nu,)), ("u_scale_", self.u_scale_, (nu,)),
         ]
+
+    def _check_state(self):
+        super()._check_state()
+        k = self.observer_gain_
+        if (self.observer is None) != (k is None):
+            raise ValueError(f"observer={self.observer!r} but observer_gain_={k!r}")
+        if k is not None and not (isinstance(k, float) and 0.0 <= k <= 1.0):
+            raise ValueError(f"observer_gain_ must be a float in [0, 1], got {k!r}")
 
     def _set_state(self, arrays, attrs):
         stages = attrs.pop("stage_results_")

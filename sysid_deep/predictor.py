@@ -205,7 +205,8 @@ def fit_gain(step, decode, records, order, horizons):
         return total
 
     values = [cost(k) for k in GAIN_GRID]
-    i = int(np.argmin(values))
+    # a tie (a cost the gain does not change) goes to k = 1, the model without the observer
+    i = GAIN_GRID.size - 1 - int(np.argmin(values[::-1]))
     lo, hi = GAIN_GRID[max(i - 1, 0)], GAIN_GRID[min(i + 1, GAIN_GRID.size - 1)]
     res = minimize_scalar(cost, bounds=(lo, hi), method="bounded", options={"xatol": 1e-4})
     return float(res.x) if res.fun < values[i] else float(GAIN_GRID[i])

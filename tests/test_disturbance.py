@@ -117,7 +117,7 @@ class _Zero(DynamicModel):
     def _fit_features(self, X, U, X_val, U_val, residual, residual_val):
         self.n_initial_ = 1
 
-    def _predict_features(self, X, U, horizon):
+    def _predict_features(self, X, U, horizon, start=None):
         out = np.zeros_like(X)
         out[:horizon] = np.nan
         return out
@@ -205,16 +205,22 @@ def test_compare_computes_the_residual_once_and_agrees_with_predict(pair, bar_da
     _, model = pair
     _, val = bar_data
     expected = {p: model.predict(val, p) for p in range(9)}
-    calls = []
-    original = type(model)._predict_features
+    calls, starts = [], []
+    original, original_start = type(model)._predict_features, type(model)._prediction_start
 
-    def spy(self, X, U, horizon):
-        calls.append(horizon)
-        return original(self, X, U, horizon)
+    def spy(self, X, U, horizon, start=None):
+        calls.append((horizon, start is not None))
+        return original(self, X, U, horizon, start)
+
+    def spy_start(self, X, U):
+        starts.append(X.shape)
+        return original_start(self, X, U)
 
     monkeypatch.setattr(type(model), "_predict_features", spy)
+    monkeypatch.setattr(type(model), "_prediction_start", spy_start)
     res = sd.compare(val, model, horizons=range(9))
-    assert sorted(calls) == list(range(9))  # the reconstruction (horizon 0) once, not once per horizon
+    assert sorted(calls) == [(p, True) for p in range(9)]  # the reconstruction (horizon 0) once, not once per horizon
+    assert len(starts) == 1  # the Kalman filter (N4SID) or the encoding (deep) once for the nine horizons
     t0 = res.t0
     for p in range(9):
         assert res.fit["n4sid" if isinstance(model, sd.N4SID) else "joint"][p] == pytest.approx(

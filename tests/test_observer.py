@@ -194,7 +194,79 @@ def test_several_records_are_filtered_each_on_its_own(pair, noisy_bar):
 def test_a_record_too_short_for_any_prediction_is_refused(pair, noisy_bar):
     plain, _ = pair
     train, _ = noisy_bar
-    with pytest.raises(sd.DataError, match="needs a record of more than order=2 samples; data has N=2"):
-        plain.with_observer(train[:2])
+    for N in (2, 3):  # the first origin's lags are the encoded frames whatever the gain: it needs a second
+        with pytest.raises(sd.DataError, match=rf"needs a record of more than order \+ 1 = 3 samples; data has N={N}"):
+            plain.with_observer(train[:N])
     with pytest.raises(TypeError, match="data"):
         plain.with_observer(np.zeros((10, 3)))
+
+
+def test_a_tie_goes_to_the_gain_that_trusts_the_encoder():
+    """A cost the gain does not change (here a decoder that draws nothing) keeps the model as it is: k = 1."""
+    rng = np.random.default_rng(0)
+    Z, X = rng.standard_normal((2, 40)), rng.standard_normal((3, 40))
+    step = lambda Phi: 0.5 * Phi[:2]  # noqa: E731 - a NARX of order 2 without inputs
+    assert fit_gain(step, lambda Zh: np.zeros((3, Zh.shape[1])), [(Z, None, X)], 2, range(1, 5)) == 1.0
+
+
+@pytest.mark.parametrize("extra", [2, 6, 10])
+def test_a_short_record_fits_a_gain_its_error_depends_on(pair, noisy_bar, extra):
+    """N = order + extra samples: horizons 1..extra - 1 from two origins, the second's lag filtered.
+
+    (With only the first origin, whose lags are the encoded frames, every gain had the
+    same error and the tie went to k = 0, a free run from the first two frames.)
+    """
+    plain, _ = pair
+    train, _ = noisy_bar
+    n = plain.n_initial_
+    rec = train[: n + extra]
+    P = extra - 1
+    k = plain.with_observer(rec).observer_gain_
+    base = plain.without_disturbance()
+
+    def error(gain):
+        m = _with_gain(base, gain)
+        return sum(float(np.sum((m.predict(rec, p).reshape(rec.N, -1) - rec.Y)[n - 1 + p:rec.N - P + p] ** 2))
+                   for p in range(1, P + 1))
+
+    grid = [error(g) for g in GAIN_GRID]
+    assert max(grid) > min(grid) * (1 + 1e-6)  # the gain shows in the error
+    assert all(error(k) <= e * (1 + 1e-9) for e in grid)
+
+
+def test_predictions_use_no_frame_after_their_origin():
+    """Order 3, two inputs, k = 0.5: a p-step prediction from t is unchanged by frames after t and inputs from t + p."""
+    from sysid_deep.experiments import moving_tile
+
+    train = moving_tile(n_frames=60, seed=0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", sd.ConvergenceWarning)
+        model = _with_gain(sd.DeepDynamicalModel(**{**SMALL, "order": 3}).fit(train), 0.5)
+    rng = np.random.default_rng(1)
+    for p in (0, 1, 4):
+        for t in (5, 30):
+            frames, u = train.frames.copy(), train.u.copy()
+            frames[t + 1:] = rng.random(frames[t + 1:].shape)
+            u[t + p:] = rng.standard_normal(u[t + p:].shape)
+            changed = sd.IdData(frames, u, train.Ts)
+            assert np.array_equal(model.predict(changed, p)[t + p], model.predict(train, p)[t + p])
+
+
+@pytest.mark.parametrize("gain, match", [
+    (None, r"observer='scalar' but observer_gain_=None"),
+    (1.5, r"observer_gain_ must be a float in \[0, 1\], got 1.5"),
+])
+def test_a_file_whose_gain_does_not_fit_its_setting_is_refused(pair, tmp_path, gain, match):
+    import json
+    _, model = pair
+    path = model.save(tmp_path / "m.npz")
+    with np.load(path) as f:
+        arrays = {k: f[k] for k in f.files}
+    meta = json.loads(str(arrays["__meta__"]))
+    items = meta["attrs"]["__dict__"]  # the file's JSON keeps a dict as its [key, value] pairs
+    assert [key for key, _ in items].count("observer_gain_") == 1
+    meta["attrs"]["__dict__"] = [[key, gain if key == "observer_gain_" else value] for key, value in items]
+    arrays["__meta__"] = np.array(json.dumps(meta))
+    np.savez(tmp_path / "bad.npz", **arrays)
+    with pytest.raises(sd.ModelFormatError, match="holds an inconsistent DeepDynamicalModel: " + match):
+        sd.load(tmp_path / "bad.npz")

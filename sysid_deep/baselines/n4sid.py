@@ -527,11 +527,15 @@ class N4SID(DynamicModel):
         x0 = np.linalg.lstsq(obs, E0.ravel(), rcond=None)[0]
         return _lti_recursion(F, V, x0)
 
-    def _predict_features(self, X, U, horizon):
+    def _prediction_start(self, X, U):
+        """The Kalman filter's one-step predicted states of the record, shared by every horizon."""
+        return self._predicted_states(np.asarray(X, dtype=float), U)
+
+    def _predict_features(self, X, U, horizon, start=None):
         Y = np.asarray(X, dtype=float)
         N = Y.shape[0]
         A, B, C, D = self.A_, self.B_, self.C_, self.D_
-        Xp = self._predicted_states(Y, U)
+        Xp = self._prediction_start(Y, U) if start is None else start
         out = np.full_like(Y, np.nan)
         t0 = self.first_defined(horizon)
         if t0 >= N:

@@ -71,7 +71,7 @@ class NaivePredictor(DynamicModel):
         check_is_fitted(self)
         return check_horizon(horizon)
 
-    def _predict_features(self, X, U, horizon):
+    def _predict_features(self, X, U, horizon, start=None):
         out = np.full_like(X, np.nan)
         out[horizon:] = X[: X.shape[0] - horizon]
         return out
