@@ -768,7 +768,8 @@ class DeepDynamicalModel(DynamicModel):
         NotFittedError
             The model is not fitted.
         TypeError, DataError
-            ``data`` is not a record of the system the model was identified on.
+            ``data`` is not a record of the system the model was identified on, or no
+            record of it has more than ``order + 1`` samples.
 
         Examples
         --------
