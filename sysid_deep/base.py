@@ -188,12 +188,12 @@ class DynamicModel(BaseEstimator):
         """
         return 2, "one step of dynamics"
 
-    def _min_scored_length(self, horizon, n_channels=None):
+    def _min_scored_length(self, horizon, n_channels=None, least=False):
         """The fewest samples a record needs for a ``horizon``-step prediction to be scored.
 
         ``first_defined(horizon) + 1`` of the model :meth:`fit` would make, known from
         the settings before any data (a learning loop checks its validation records
-        with it up front).
+        with it up front, :func:`~sysid_deep.select` its validation record).
 
         Parameters
         ----------
@@ -202,6 +202,9 @@ class DynamicModel(BaseEstimator):
         n_channels : int, optional
             Channels of the outputs (pixels of a frame), where the limit depends on
             them; None: the largest any outputs could ask for.
+        least : bool, default False
+            Where the training data can lower the limit, the least it can be instead
+            of the most (what a record may be refused by before any training).
 
         Returns
         -------

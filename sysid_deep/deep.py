@@ -436,7 +436,7 @@ class DeepDynamicalModel(DynamicModel):
         n = int(self.order)
         return n + longest.loss_horizon + 1, f"order={n} and {setting}={getattr(self, setting)}"
 
-    def _min_scored_length(self, horizon, n_channels=None):
+    def _min_scored_length(self, horizon, n_channels=None, least=False):
         # first_defined(p) = order - 1 + p: the NARX's lags come first
         n = int(self.order)
         return n + horizon, f"order={n}"

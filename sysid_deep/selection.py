@@ -73,9 +73,6 @@ class Selection:
         self.t0 = int(t0)
         self.model = model
 
-    def _label(self, c):
-        return ", ".join(f"{k}={v!r}" for k, v in c.items()) or "(defaults)"
-
     def to_dict(self):
         """Every number of the table as plain Python values.
 
@@ -91,12 +88,16 @@ class Selection:
                 "best_index": self.best_index, "t0": self.t0}
 
     def __str__(self):
-        fits = {self._label(c) + ("  <- chosen" if i == self.best_index else ""): f
+        fits = {_label(c) + ("  <- chosen" if i == self.best_index else ""): f
                 for i, (c, f) in enumerate(zip(self.candidates, self.fit))}
         rows = fit_table_rows(fits, self.horizons, "candidate (validation FIT_p, %)")
         rows.append(f"scored on validation t >= {self.t0}; compared on the mean over p = "
                     f"{', '.join(map(str, self.horizons))}")
         return "\n".join(rows)
+
+
+def _label(candidate):
+    return ", ".join(f"{k}={v!r}" for k, v in candidate.items()) or "(defaults)"
 
 
 def _check_grid(grid):
@@ -212,8 +213,17 @@ def select(data, validation_data, method="joint", grid=None, *, horizons=(1,), n
     if shared:
         raise TypeError(f"{', '.join(sorted(shared))} given both in grid and as an option")
     candidates = [dict(zip(grid, values)) for values in itertools.product(*grid.values())]
-    for c in candidates:  # unknown or invalid settings fail here, not in a worker
-        make_estimator(method, **c, **options)
+    # unknown or invalid settings, and a validation record too short for a candidate's
+    # horizons, fail here, before any candidate trains
+    longest, channels = max(horizons), validation_data.Y.reshape(validation_data.N, -1).shape[1]
+    for c in candidates:
+        estimator = make_estimator(method, **c, **options)
+        estimator._check_settings()
+        need, why = estimator._min_scored_length(longest, channels, least=True)
+        if validation_data.N < need:
+            raise DataError(f"validation_data has N={validation_data.N} samples, too short to score the "
+                            f"candidate {_label(c)} at horizons up to {longest}: {longest}-step predictions with "
+                            f"{why} need at least {need}; use a longer validation record or shorter horizons")
     results = Parallel(n_jobs=n_jobs)(
         delayed(_squared_errors)(method, c, options, data, fit_validation_data, validation_data, horizons)
         for c in candidates

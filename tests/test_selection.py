@@ -145,3 +145,37 @@ def test_choose_passes_over_candidates_without_a_score_and_checks_its_arguments(
                                    ([1.0], True, TypeError, "tol must be a real number, got bool")):
         with pytest.raises(exc, match=match):
             choose(score, tol)
+
+
+@pytest.mark.parametrize("method, grid, options, n_val, match", [
+    # the deep candidates' NARX lags come first: order 3 scores p = 8 from t = 10 on
+    ("joint", {"order": [1, 3]}, {"max_iter": 1}, 10,
+     r"validation_data has N=10 samples, too short to score the candidate order=3 at horizons up to 8: "
+     r"8-step predictions with order=3 need at least 11"),
+    ("n4sid", {"order": [1, 2]}, {"block_rows": 6}, 12,
+     r"N=12 .* candidate order=1 .* with block_rows=6 need at least 14"),
+    # the automatic block rows are at least ceil(order / ny) + 1 = 4 for one output
+    ("n4sid", {"order": [3]}, {}, 10, r"automatic block_rows >= 4 with 1 output need at least 12"),
+    ("naive", {"shrinkage": [None]}, {}, 8, r"candidate shrinkage=None .* one frame of history need at least 9"),
+])
+def test_select_refuses_a_too_short_validation_record_before_training(records, monkeypatch, method, grid,
+                                                                      options, n_val, match):
+    # it trained every candidate first and only then found the record too short
+    import sysid_deep.selection as selection
+
+    def no_training(*args, **kwargs):
+        raise AssertionError("a candidate was trained")
+
+    monkeypatch.setattr(selection, "_squared_errors", no_training)
+    train, val = records
+    if method == "joint":
+        options = {**options, "verbose": 0}
+    with pytest.raises(sd.DataError, match=match):
+        sd.select(train, val[:n_val], method, grid, horizons=(1, 8), n_jobs=1, **options)
+
+
+def test_select_still_scores_a_record_the_automatic_block_rows_fit(records):
+    # the least automatic block rows decide: 120 training samples lower them from 20 to 14
+    train, val = records
+    sel = sd.select(train[:120], val[:18], "n4sid", {"order": [2]}, horizons=(1,), n_jobs=1, refit=False)
+    assert np.isfinite(sel.fit).all() and sel.t0 < 18

@@ -344,13 +344,14 @@ class N4SID(DynamicModel):
         check_is_fitted(self)
         return self.init_samples_ - 1 + check_horizon(horizon)
 
-    def _min_scored_length(self, horizon, n_channels=None):
+    def _min_scored_length(self, horizon, n_channels=None, least=False):
         """``block_rows + horizon``: the initial state is estimated from ``block_rows_`` samples.
 
         With ``block_rows=None`` the largest the automatic choice can be for outputs
         of ``n_channels`` channels (reduced to ``pca_components``); unknown channels
         count as one, the most block rows the choice can make. Data may make it
-        less (short training records lower the choice), never more.
+        less (short training records lower the choice), never more; with ``least``
+        the least it can be, ``s_min = max(2, ceil(order / ny) + 1)``.
         """
         if self.block_rows is not None:
             s, why = int(self.block_rows), f"block_rows={self.block_rows}"
@@ -359,8 +360,11 @@ class N4SID(DynamicModel):
             if self.pca_components is not None:
                 ny = min(ny, int(self.pca_components)) if n_channels is not None else 1
             s_min = 2 if self.order is None else max(2, math.ceil(int(self.order) / ny) + 1)
-            s = max(s_min, math.ceil(_DEFAULT_ROW_BUDGET / ny))
-            why = f"the automatic block_rows <= {s} with {ny} output{'s' if ny > 1 else ''}"
+            if least:
+                s, bound = s_min, ">="
+            else:
+                s, bound = max(s_min, math.ceil(_DEFAULT_ROW_BUDGET / ny)), "<="
+            why = f"the automatic block_rows {bound} {s} with {ny} output{'s' if ny > 1 else ''}"
         return s + horizon, why
 
     # -- identification ----------------------------------------------------------------
