@@ -183,11 +183,6 @@ def model_label(model):
     return getattr(model, "method_name", type(model).__name__)
 
 
-#: the qualifier of a model's label that tells its uncorrected predictions from those of
-#: the same method with ``output_disturbance="persistent"``
-PLAIN = " (plain)"
-
-
 def model_labels(models, sources=None):
     """Distinct default labels of several models, for tables and legends.
 
@@ -204,8 +199,9 @@ def model_labels(models, sources=None):
         The models, in order.
     sources : sequence of str, optional
         Where each model came from (the command line gives its files' names), one per
-        model: a repeated label ``lab`` becomes ``"lab (source)"`` when these are
-        distinct among its models, and is numbered otherwise.
+        model: a repeated label ``"joint"`` becomes ``"joint (source)"`` (and
+        ``"joint (plain)"`` becomes ``"joint (plain, source)"``) when these are
+        distinct among its models and no other model's label, and is numbered otherwise.
 
     Returns
     -------
@@ -213,16 +209,28 @@ def model_labels(models, sources=None):
         One distinct label per model, in order.
     """
     models = list(models)
-    labels = [model_label(m) for m in models]
+    methods = [model_label(m) for m in models]
     corrected = [getattr(m, "output_disturbance", None) is not None for m in models]
-    mixed = {lab for lab, c in zip(labels, corrected) if c} & {lab for lab, c in zip(labels, corrected) if not c}
-    labels = [lab + PLAIN if lab in mixed and not c else lab for lab, c in zip(labels, corrected)]
+    mixed = {lab for lab, c in zip(methods, corrected) if c} & {lab for lab, c in zip(methods, corrected) if not c}
+    # qualifiers in one pair of brackets: "joint (plain)", "joint (a)", "joint (plain, b)"
+    quals = [["plain"] if lab in mixed and not c else [] for lab, c in zip(methods, corrected)]
+
+    def label(i, extra=()):
+        q = [*quals[i], *extra]
+        return f"{methods[i]} ({', '.join(q)})" if q else methods[i]
+
+    labels = [label(i) for i in range(len(models))]
     if sources is not None:
+        out = list(labels)
         for lab in {lab for lab in labels if labels.count(lab) > 1}:
             where = [i for i, other in enumerate(labels) if other == lab]
-            if len({sources[i] for i in where}) == len(where):
-                for i in where:
-                    labels[i] = f"{lab} ({sources[i]})"
+            sourced = [label(i, [sources[i]]) for i in where]
+            # a source may spell another model's label (a file named "plain" beside a
+            # plain model): then the repeats are numbered, not labelled alike
+            if len(set(sourced)) == len(where) and not set(sourced) & set(labels):
+                for i, new in zip(where, sourced):
+                    out[i] = new
+        labels = out
     return numbered_labels(labels)
 
 

@@ -9,6 +9,7 @@ import builtins
 import importlib.util
 import json
 import os
+import shutil
 import subprocess
 import sys
 import types
@@ -656,6 +657,13 @@ def test_compare_tells_two_models_of_one_method_apart_by_their_files(work, ident
     assert cli.main(["compare", str(work / "val.npz"), str(work / "lin2.npz"), str(work / "plain.npz"),
                      str(work / "naive.npz"), str(work / "naive.npz"), "--horizons", "1"]) == 0
     assert rows(capsys.readouterr().out) == ["n4sid", "n4sid (plain)", "naive#1", "naive#2"]
+    # a corrected model in a file named plain beside a plain model: numbered, not "n4sid (plain)#1/#2"
+    (work / "other").mkdir(exist_ok=True)
+    shutil.copy(work / "lin3.npz", work / "other" / "plain.npz")
+    assert cli.main(["compare", str(work / "val.npz"), str(work / "lin2.npz"), str(work / "other" / "plain.npz"),
+                     str(work / "plain.npz"), "--horizons", "1"]) == 0
+    out = capsys.readouterr().out
+    assert [line.split("  ")[0] for line in out.splitlines()[2:-1]] == ["n4sid#1", "n4sid#2", "n4sid (plain)"], out
 
 
 def test_compare_names_must_match_the_model_files(work, identified, capsys):

@@ -300,3 +300,25 @@ def test_compare_labels_a_model_and_its_plain_copy_apart(pair, bar_data):
     from sysid_deep.plot import _as_named_models
 
     assert list(_as_named_models([model, plain])) == [method, f"{method} (plain)"]
+
+
+class _Labelled:
+    def __init__(self, method, output_disturbance):
+        self.method_name, self.output_disturbance = method, output_disturbance
+
+
+_C, _P = _Labelled("n4sid", "persistent"), _Labelled("n4sid", None)
+
+
+@pytest.mark.parametrize("models, sources, expected", [
+    ([_C, _C, _P], ["a", "b", "c"], ["n4sid (a)", "n4sid (b)", "n4sid (plain)"]),
+    # a source spelling another model's label: numbered ("n4sid (plain)#1" and "#2" were a corrected
+    # model from plain.npz and the plain model)
+    ([_C, _C, _P], ["a", "plain", "c"], ["n4sid#1", "n4sid#2", "n4sid (plain)"]),
+    # the plain ones told apart inside the one pair of brackets ("n4sid (plain) (b)" was the label)
+    ([_C, _P, _P], ["a", "b", "c"], ["n4sid", "n4sid (plain, b)", "n4sid (plain, c)"]),
+    ([_P, _P], ["a", "a"], ["n4sid#1", "n4sid#2"]),
+])
+def test_model_labels_are_distinct_and_say_what_differs(models, sources, expected):
+    labels = sd.api.model_labels(models, sources)
+    assert labels == expected and len(set(labels)) == len(labels)
