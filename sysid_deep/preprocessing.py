@@ -16,7 +16,7 @@ from scipy.linalg import eigh, qr
 from scipy.linalg.blas import dsyrk
 from sklearn.decomposition import PCA
 
-from .checks import check_positive
+from .checks import check_positive, check_real_array
 from .data import IdData, as_float_array
 from .exceptions import DataError, DataWarning, NotFittedError, warn_external
 
@@ -280,8 +280,20 @@ class PixelPCA:
             raise NotFittedError("this PixelPCA is not fitted yet; call fit(Y) first")
 
     def _rows(self, Y):
-        N = Y.N if isinstance(Y, IdData) else np.shape(Y)[0]
-        return N, (Y if isinstance(Y, IdData) else np.asarray(Y, dtype=float))
+        M = self.components_.shape[1]
+        if isinstance(Y, IdData):
+            if Y.ny != M:
+                raise DataError(f"Y has frames of {Y.ny} values, expected {M} (the training outputs')")
+            return Y.N, Y
+        # no copy: the frames may be a long video, and only their rows are read
+        Y = check_real_array(Y, "Y")
+        if Y.ndim != 2 or Y.shape[1] != M:
+            raise DataError(f"Y must have shape (N, {M}), one flattened frame per row as in training, "
+                            f"got shape {Y.shape}")
+        if not np.isfinite(Y).all():
+            raise DataError(f"Y contains {np.count_nonzero(~np.isfinite(Y))} NaN or inf values; all values "
+                            "must be finite")
+        return Y.shape[0], Y
 
     def transform(self, Y):
         """Project outputs onto the principal directions.
@@ -300,6 +312,10 @@ class PixelPCA:
         ------
         NotFittedError
             The PCA is not fitted.
+        TypeError
+            ``Y`` is not numeric.
+        DataError
+            ``Y`` is not of shape ``(N, M)`` with the training outputs' ``M``, or not finite.
         """
         self._check_fitted()
         N, Y = self._rows(Y)
@@ -325,9 +341,17 @@ class PixelPCA:
         ------
         NotFittedError
             The PCA is not fitted.
+        TypeError
+            ``X`` is not numeric.
+        DataError
+            ``X`` is not of shape ``(N, n_components)``.
         """
         self._check_fitted()
-        return np.asarray(X, dtype=float) @ self.components_ + self.mean_
+        X = check_real_array(X, "X")
+        k = self.components_.shape[0]
+        if X.ndim != 2 or X.shape[1] != k:
+            raise DataError(f"X must have shape (N, {k}), one row of the {k} scores per frame, got shape {X.shape}")
+        return X @ self.components_ + self.mean_
 
     def residual(self, Y):
         """Compute the squared truncation residual ``r(y_t)`` of every row.
@@ -346,6 +370,10 @@ class PixelPCA:
         ------
         NotFittedError
             The PCA is not fitted.
+        TypeError
+            ``Y`` is not numeric.
+        DataError
+            ``Y`` is not of shape ``(N, M)`` with the training outputs' ``M``, or not finite.
         """
         self._check_fitted()
         N, Y = self._rows(Y)

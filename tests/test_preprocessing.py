@@ -198,3 +198,33 @@ def test_model_with_auto_components_uses_the_rule_on_frames_only():
     assert sd.DeepDynamicalModel(pca_components="auto", max_iter=2, verbose=0, random_state=0).fit(plain).pca_ is None
     with pytest.raises(ValueError, match="pca_components must be an int >= 1, 'auto' or None, got 'Auto'"):
         sd.DeepDynamicalModel(pca_components="Auto", verbose=0).fit(train)
+
+
+@pytest.fixture(scope="module")
+def fitted_pca():
+    return PixelPCA(3).fit(np.random.default_rng(0).random((20, 6)))
+
+
+_NAN_ROW = np.vstack([np.ones((1, 6)), np.full((1, 6), np.nan)])
+
+
+# they were numpy's broadcast errors, or NaN scores without a word
+@pytest.mark.parametrize("method, value, exc, match", [
+    ("transform", np.ones((3, 5)), sd.DataError, r"Y must have shape \(N, 6\), one flattened frame per row.*\(3, 5\)"),
+    ("transform", np.ones(6), sd.DataError, r"Y must have shape \(N, 6\).*got shape \(6,\)"),
+    ("transform", _NAN_ROW, sd.DataError, "Y contains 6 NaN or inf values"),
+    ("transform", [["a"] * 6], TypeError, "Y must be a numeric array"),
+    ("residual", np.ones((2, 7)), sd.DataError, r"Y must have shape \(N, 6\)"),
+    ("residual", sd.IdData(np.ones((4, 5)), Ts=1.0), sd.DataError, "Y has frames of 5 values, expected 6"),
+    ("inverse_transform", np.ones((2, 4)), sd.DataError, r"X must have shape \(N, 3\), one row of the 3 scores"),
+    ("inverse_transform", np.ones(3), sd.DataError, r"X must have shape \(N, 3\).*\(3,\)"),
+])
+def test_pca_refuses_outputs_of_another_shape(fitted_pca, method, value, exc, match):
+    with pytest.raises(exc, match=match):
+        getattr(fitted_pca, method)(value)
+
+
+def test_pca_inverse_transform_keeps_nan_rows(fitted_pca):
+    X = np.array([[0.1, 0.2, 0.3], [np.nan] * 3])
+    out = fitted_pca.inverse_transform(X)
+    assert np.isnan(out[1]).all() and np.allclose(out[0], fitted_pca.mean_ + X[0] @ fitted_pca.components_)
