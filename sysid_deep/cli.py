@@ -429,6 +429,10 @@ def _cmd_identify(args):
 
         # every candidate trains as the single identify below would, VAL for early
         # stopping and the choice among restarts; VAL also scores them
+        if not args.quiet:  # the table comes when every candidate is done, minutes later for a long record
+            print(f"fitting {len(orders)} {args.method} models (orders {_int_text(orders)}) on {', '.join(args.data)} "
+                  f"and scoring them on {args.validation} (FIT_{args.select_horizon or 1}); then the chosen "
+                  "order is fitted again", flush=True)
         sel = select_order(data, val, args.method, orders, horizon=args.select_horizon or 1, n_jobs=args.jobs,
                            fit_validation_data=val, **options)
         print(sel)

@@ -504,6 +504,19 @@ def test_identify_selects_the_order_on_validation_data(work, capsys):
     assert sd.load(work / "sel4.npz").order_ == expected.best_order
 
 
+def test_an_order_sweep_says_what_it_fits_before_the_minutes_of_work(work, capsys):
+    # the table came after every candidate was fitted, with nothing before it (4.6 min of
+    # silence for 10 N4SID orders on a 3000-frame record, at load 10)
+    args = ["identify", str(work / "train.npz"), "--method", "n4sid", "--order", "1:2", "--validation",
+            str(work / "val.npz"), "-o", str(work / "sel.npz")]
+    assert cli.main(args) == 0
+    first = capsys.readouterr().out.splitlines()[0]
+    assert first == (f"fitting 2 n4sid models (orders 1,2) on {work / 'train.npz'} and scoring them on "
+                     f"{work / 'val.npz'} (FIT_1); then the chosen order is fitted again")
+    assert cli.main(args + ["--quiet"]) == 0
+    assert not capsys.readouterr().out.startswith("fitting")
+
+
 @pytest.mark.filterwarnings("ignore::sysid_deep.ConvergenceWarning")
 def test_an_order_range_trains_deep_candidates_with_the_validation_record(work, capsys):
     assert cli.main(["identify", str(work / "train.npz"), "--order", "1:2", "--validation", str(work / "val.npz"),
