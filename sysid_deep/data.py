@@ -750,7 +750,8 @@ class IdData:
         ----------
         arrays : mapping of str -> ndarray
             What :func:`read_npz` returns for a file written by :meth:`save`: ``y``,
-            optionally ``u`` and ``meta`` (JSON: ``Ts``, names).
+            optionally ``u`` and ``meta`` (JSON: ``Ts``, names); or of a file of
+            one's own, ``np.savez(path, y=..., u=..., Ts=...)`` (``Ts`` a number).
         path : str, optional
             Names the file in error messages.
 
@@ -762,8 +763,8 @@ class IdData:
         Raises
         ------
         DataError
-            The arrays are a model's, have no ``y``, unreadable metadata, or frames
-            without a sample time.
+            The arrays are a model's, have no ``y``, unreadable metadata, a ``Ts``
+            that is not one number, or frames without a sample time.
         """
         kind = npz_kind(arrays)
         if kind == "model":
@@ -774,14 +775,20 @@ class IdData:
             meta = json.loads(str(arrays["meta"])) if "meta" in arrays else {}
         except ValueError as exc:
             raise DataError(f"cannot read data file {path}: {exc}") from None
-        y, u = arrays["y"], arrays.get("u")
-        if "Ts" not in meta and np.ndim(y) == 3:
+        y, u, Ts = arrays["y"], arrays.get("u"), meta.get("Ts")
+        if Ts is None and "Ts" in arrays:  # np.savez(path, y=..., u=..., Ts=0.1): it was ignored
+            if np.ndim(arrays["Ts"]) != 0:
+                raise DataError(f"{path} holds an array 'Ts' of shape {np.shape(arrays['Ts'])}: the sample "
+                                "time is one number")
+            Ts = arrays["Ts"].item()
+        if Ts is None and np.ndim(y) == 3:
             raise DataError(
-                f"{path} holds frames but no sample time (no sysid_deep metadata): build the data "
-                "yourself, IdData(np.load(path)['y'], u, Ts=...)"
+                f"{path} holds frames but no sample time (no sysid_deep metadata and no array 'Ts'): "
+                "build the data yourself, IdData(np.load(path)['y'], u, Ts=...), or save it with "
+                "np.savez(path, y=..., u=..., Ts=...)"
             )
         return cls(
-            y, u, meta.get("Ts"), y_names=meta.get("y_names"),
+            y, u, Ts, y_names=meta.get("y_names"),
             u_names=meta.get("u_names") or None, name=meta.get("name"),
             unit_range=meta.get("unit_range", True),
         )

@@ -183,6 +183,26 @@ def test_load_frames_without_sample_time(tmp_path):
     assert IdData.load(tmp_path / "sig.npz").Ts == 1.0
 
 
+def test_load_reads_the_sample_time_of_a_plain_npz(tmp_path):
+    # np.savez(path, y=..., u=..., Ts=...) is how one saves a record by hand: its Ts was
+    # ignored (signals got Ts = 1 silently, frames were refused as having no sample time)
+    np.savez(tmp_path / "sig.npz", y=np.arange(4.0), u=np.ones(4), Ts=0.05)
+    np.savez(tmp_path / "frames.npz", y=(FRAMES * 255).astype(np.uint8), Ts=np.float32(0.1))
+    assert IdData.load(tmp_path / "sig.npz").Ts == 0.05
+    d = IdData.load(tmp_path / "frames.npz")
+    assert d.Ts == np.float32(0.1) and d.frame_shape == FRAMES.shape[1:]
+
+
+@pytest.mark.parametrize("Ts, exc, match", [
+    ([0.1, 0.2], DataError, r"holds an array 'Ts' of shape \(2,\): the sample time is one number"),
+    (-1.0, DataError, "Ts must be a positive finite sample time, got -1.0"),
+])
+def test_load_refuses_a_bad_sample_time_of_a_plain_npz(tmp_path, Ts, exc, match):
+    np.savez(tmp_path / "bad.npz", y=np.arange(4.0), Ts=Ts)
+    with pytest.raises(exc, match=match):
+        IdData.load(tmp_path / "bad.npz")
+
+
 def test_saved_files_follow_the_umask(tmp_path):
     old = os.umask(0o027)
     try:
