@@ -54,3 +54,16 @@ __all__ = [
     "ConvergenceWarning",
     "DataWarning",
 ]
+
+
+def __getattr__(name):
+    # sd.sources, sd.plot, sd.experiments, ...: submodules of higher layers that importing
+    # the package does not import (docs/design.md, "Layers"); say how to reach them
+    import pkgutil
+
+    if name in {m.name for m in pkgutil.iter_modules(__path__)}:
+        raise AttributeError(f"module 'sysid_deep' has no attribute {name!r}: sysid_deep.{name} is a submodule "
+                             f"that 'import sysid_deep' does not import; import it first: "
+                             f"'from sysid_deep import {name}' (or 'import sysid_deep.{name}')")
+    raise AttributeError(f"module 'sysid_deep' has no attribute {name!r}")
+

@@ -292,3 +292,32 @@ def test_an_option_named_like_the_suggestion_list_is_refused_as_unknown():
     data = sd.IdData(np.random.default_rng(0).standard_normal((60, 2)), Ts=1.0)
     with pytest.raises(TypeError, match=r"unknown option\(s\) keywords for method='n4sid'"):
         sd.identify(data, "n4sid", keywords=("x",))
+
+
+# -- a long noisy video (session 11) -----------------------------------------------------
+
+@pytest.mark.parametrize("name, match", [
+    # was numpy's bare "module 'sysid_deep' has no attribute 'sources'"
+    ("sources", r"sysid_deep.sources is a submodule .* 'from sysid_deep import sources'"),
+    ("experiments", r"'from sysid_deep import experiments' \(or 'import sysid_deep.experiments'\)"),
+    ("plot", r"'from sysid_deep import plot'"),
+    ("no_such_thing", r"^module 'sysid_deep' has no attribute 'no_such_thing'$"),
+])
+def test_a_submodule_not_imported_says_how_to_import_it(name, match):
+    # called directly: the test session may have imported the submodule already
+    with pytest.raises(AttributeError, match=match):
+        sd.__getattr__(name)
+
+
+def test_a_submodule_import_still_works_through_the_hook():
+    import subprocess
+    import sys
+
+    code = ("import sysid_deep as sd\n"
+            "try:\n    sd.sources\nexcept AttributeError as e:\n    assert 'from sysid_deep import sources' in str(e)\n"
+            "from sysid_deep import sources\nassert sd.sources is sources and not hasattr(sd, '__wrapped__')\n")
+    import os
+
+    root = os.path.dirname(os.path.dirname(sd.__file__))  # this copy of the package, not another install
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([root, os.environ.get("PYTHONPATH", "")])}
+    subprocess.run([sys.executable, "-c", code], check=True, env=env)
