@@ -451,26 +451,40 @@ def compare(data, *models, horizons=range(9), names=None, state=None, readout=No
         true_state = np.concatenate([true_state[a + t0:a + rec.N] for a, rec in zip(starts, records) if rec.N > t0])
     fit, nrmse = {}, (None if data.is_image else {})
     errors, peaks = ({}, {}) if readout is not None else (None, None)
-    Y = np.concatenate([rec.Y[t0:] for _, rec in scored])
+    def joined(parts):  # the scored steps of every record end to end (one record: a view, no copy)
+        return parts[0] if len(parts) == 1 else np.concatenate(parts)
+
+    Y = joined([rec.Y[t0:] for _, rec in scored])
     for name, m in zip(names, models):
-        # one pass over the horizons per record: its features and residual computed once;
-        # each record predicted on its own, the scored steps of all of them end to end
-        per_record = [[P.reshape(rec.N, -1)[t0:] for P in m._predict_horizons(rec, hz, what)]
-                      for what, rec in scored]
-        preds = [np.concatenate(ps) for ps in zip(*per_record)]
-        fit[name] = np.array([fit_percent(Y, P) for P in preds])
-        if nrmse is not None and not multi:
-            nrmse[name] = np.array([nrmse_fit(Y, P) for P in preds])
-        elif nrmse is not None:
-            # per record, normalised by its own spread; NaN rows keep data[k] at index k
-            per = iter(per_record)
-            nrmse[name] = np.array([[nrmse_fit(rec.Y[t0:], P) for P in next(per)] if rec.N > t0
-                                    else np.full((len(hz), data.ny), np.nan) for rec in records])
+        # one pass over the horizons per record, its features and residual computed once;
+        # a horizon at a time (of every record together), so that a long record's
+        # predictions are never all held at once (nine horizons: nine copies of the record)
+        streams = [m._predict_horizons(rec, hz, what) for what, rec in scored]
+        fits, fits_nrmse, rms, median, peak = [], [], [], [], []
+        for _ in hz:
+            predicted = [next(s) for s in streams]  # not zip(), whose cached tuple keeps a horizon more
+            parts = [P.reshape(rec.N, -1)[t0:] for P, (_, rec) in zip(predicted, scored)]
+            P = joined(parts)
+            fits.append(fit_percent(Y, P))
+            if nrmse is not None and not multi:
+                fits_nrmse.append(nrmse_fit(Y, P))
+            elif nrmse is not None:
+                # per record, normalised by its own spread; NaN rows keep data[k] at index k
+                per = iter(parts)
+                fits_nrmse.append([nrmse_fit(rec.Y[t0:], next(per)) if rec.N > t0 else np.full(data.ny, np.nan)
+                                   for rec in records])
+            if readout is not None:
+                e = readout.error(readout(P.reshape((-1,) + data.frame_shape)), true_state)
+                rms.append(np.sqrt(np.mean(e**2)))
+                median.append(np.median(e))
+                peak.append(np.mean(P.max(axis=1)))
+        fit[name] = np.array(fits)
+        if nrmse is not None:
+            # (len(horizons), ny), or one per record (Ne, len(horizons), ny) as MATLAB's compare
+            nrmse[name] = np.array(fits_nrmse) if not multi else np.array(fits_nrmse).transpose(1, 0, 2)
         if readout is not None:
-            e = [readout.error(readout(P.reshape((-1,) + data.frame_shape)), true_state) for P in preds]
-            errors[name] = {"rms": np.array([np.sqrt(np.mean(v**2)) for v in e]),
-                            "median": np.array([np.median(v) for v in e])}
-            peaks[name] = np.array([np.mean(P.max(axis=1)) for P in preds]) / np.mean(Y.max(axis=1))
+            errors[name] = {"rms": np.array(rms), "median": np.array(median)}
+            peaks[name] = np.array(peak) / np.mean(Y.max(axis=1))
     return CompareResult(hz, fit, nrmse, t0, len(Y), errors, peaks,
                          None if readout is None else readout.unit, data.lengths if multi else None)
 

@@ -184,3 +184,31 @@ def test_to_dict_is_json_for_every_field_that_can_be_nan():
     out = json.loads(json.dumps(res.to_dict(), allow_nan=False))
     assert out["fit_percent"] == {"m": [50.0, None]} and out["peak_ratio"] == {"m": [None, 0.9]}
     assert out["state_error"] == {"m": {"rms": [None, 1.0], "median": [None, 0.5]}}
+
+
+@pytest.mark.parametrize("n_records", [1, 2])
+def test_compare_holds_one_horizon_of_predictions_at_a_time(n_records):
+    # it held every horizon's predicted record at once: nine copies of the record for
+    # horizons 0..8 (1.9 GB above a 62 MB record of 3000 frames, with three models)
+    import weakref
+
+    a, b = _records()
+    data = sd.merge(a, b) if n_records == 2 else a
+    model = sd.identify(a, "n4sid", 1)
+    alive, most = [], [0]
+    predict_horizons = model._predict_horizons
+
+    def watched(*args):
+        for P in predict_horizons(*args):
+            alive.append(weakref.ref(P if P.base is None else P.base))  # the memory, not a view of it
+            most[0] = max(most[0], sum(r() is not None for r in alive))
+            yield P
+
+    expected = sd.compare(data, model, horizons=range(6))
+    model._predict_horizons = watched
+    got = sd.compare(data, model, horizons=range(6))
+    # the horizon being scored and the one just made, of every record
+    assert most[0] <= 2 * n_records
+    assert np.array_equal(got.fit["n4sid"], expected.fit["n4sid"])
+    assert np.array_equal(got.nrmse["n4sid"], expected.nrmse["n4sid"])
+    assert got.nrmse["n4sid"].shape == ((2, 6, 2) if n_records == 2 else (6, 2))
