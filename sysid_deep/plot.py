@@ -299,8 +299,10 @@ def frames(data, models, t, horizons=range(9), titles=None, *, fig=None, readout
     rows = [[data.frames[t + p] for p in hz]]
     for name, m in named.items():
         row = []
-        for p in hz:
-            frame = np.asarray(m.predict(data, p))[t + p]
+        # one pass over the horizons (the features once); each frame copied out, since a view
+        # would keep the whole predicted record alive as long as the figure
+        for p, predicted in zip(hz, m._predict_horizons(data, hz)):
+            frame = np.array(predicted[t + p])
             if not np.all(np.isfinite(frame)):
                 raise ValueError(
                     f"model {name!r} has no {p}-step prediction of frame {t + p}: its "

@@ -175,6 +175,31 @@ def test_frames_rows_are_truth_and_predictions(bar_data, small_deep, baselines, 
     _save(fig, tmp_path, "frames")
 
 
+def test_frames_keeps_no_predicted_record_alive(bar_data, small_deep, n4sid):
+    # each shown frame was a view of its model's whole predicted record, so a figure of
+    # nine horizons held nine records per model (show on a 3000-frame record: 860 MB RSS)
+    import weakref
+
+    _, val = bar_data
+    made = []
+    for m in (small_deep, n4sid):
+        predict_horizons = m._predict_horizons
+
+        def watched(*args, _inner=predict_horizons):
+            for P in _inner(*args):
+                made.append(weakref.ref(P if P.base is None else P.base))
+                yield P
+
+        m._predict_horizons = watched
+    try:
+        fig = plot.frames(val, {"joint": small_deep, "n4sid": n4sid}, 8, horizons=[0, 1, 4])
+    finally:
+        del small_deep._predict_horizons, n4sid._predict_horizons
+    assert len(made) == 6 and all(r() is None for r in made)
+    np.testing.assert_array_equal(np.array(fig.axes).reshape(3, 3)[2, 2].get_images()[0].get_array(),
+                                  n4sid.predict(val, 4)[12])
+
+
 def test_frames_read_back_row(tmp_path):
     from sysid_deep.experiments import moving_tile
     from sysid_deep.readout import tile_readout
