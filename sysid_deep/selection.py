@@ -18,7 +18,7 @@ import numpy as np
 
 from .api import fit_table_rows
 from .checks import check_horizon, check_positive
-from .data import IdData, MultiExperiment, as_records
+from .data import IdData, MultiExperiment, as_records, check_same_system
 from .exceptions import DataError
 from .registry import accepts, make_estimator
 
@@ -183,7 +183,9 @@ def select(data, validation_data, method="joint", grid=None, *, horizons=(1,), n
     ValueError
         ``tol`` is negative or not finite.
     DataError
-        ``horizons`` is empty, or ``validation_data`` is too short to score them.
+        ``horizons`` is empty, ``validation_data`` is too short to score them, or
+        ``validation_data`` or ``fit_validation_data`` is not data of the training
+        data's system (outputs, inputs, sample time): all before any candidate trains.
 
     Examples
     --------
@@ -202,6 +204,10 @@ def select(data, validation_data, method="joint", grid=None, *, horizons=(1,), n
                 if isinstance(validation_data, (MultiExperiment, list, tuple)) else "")
         raise TypeError(f"validation_data must be a sysid_deep.IdData (the one record the "
                         f"candidates are scored on), got {type(validation_data).__name__}{hint}")
+    # data of another system fail here, not in every worker after its training
+    for name, other in (("validation_data", validation_data), ("fit_validation_data", fit_validation_data)):
+        if other is not None:
+            check_same_system(other, name, "the training data", data.ny, data.frame_shape, data.nu, data.Ts)
     grid = _check_grid(grid)
     if isinstance(horizons, (str, bytes)) or not hasattr(horizons, "__iter__"):
         raise TypeError(f"horizons must be an iterable of non-negative ints such as (1, 8), got {horizons!r}")

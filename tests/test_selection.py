@@ -179,3 +179,22 @@ def test_select_still_scores_a_record_the_automatic_block_rows_fit(records):
     train, val = records
     sel = sd.select(train[:120], val[:18], "n4sid", {"order": [2]}, horizons=(1,), n_jobs=1, refit=False)
     assert np.isfinite(sel.fit).all() and sel.t0 < 18
+
+
+@pytest.mark.parametrize("which, val, match", [
+    ("validation_data", sd.IdData(np.ones((50, 2)), np.ones(50)),
+     "validation_data has 2 outputs, the training data has 1 output: data of one system"),
+    ("validation_data", sd.IdData(np.ones((50, 1)), np.ones((50, 2))),
+     "validation_data has nu=2 inputs, the training data has nu=1 inputs"),
+    ("fit_validation_data", sd.IdData(np.ones((50, 1)), np.ones(50), Ts=2.0),
+     "fit_validation_data has sample time Ts=2 s, the training data has Ts=1 s"),
+])
+def test_select_refuses_data_of_another_system_before_training(records, monkeypatch, which, val, match):
+    # each candidate trained and then failed on it
+    import sysid_deep.selection as selection
+
+    monkeypatch.setattr(selection, "_squared_errors", lambda *a, **k: pytest.fail("a candidate was trained"))
+    train, good = records
+    kwargs = {"validation_data": good, which: val}
+    with pytest.raises(sd.DataError, match=match):
+        sd.select(train, method="n4sid", grid={"order": [1]}, n_jobs=1, **kwargs)
