@@ -300,7 +300,7 @@ def frames(data, models, t, horizons=range(9), titles=None, *, fig=None, readout
     for name, m in named.items():
         row = []
         # one pass over the horizons (the features once); each frame copied out, since a view
-        # would keep the whole predicted record alive as long as the figure
+        # keeps its whole predicted record alive (nine horizons: nine records held at once)
         for p, predicted in zip(hz, m._predict_horizons(data, hz)):
             frame = np.array(predicted[t + p])
             if not np.all(np.isfinite(frame)):

@@ -176,8 +176,8 @@ def test_frames_rows_are_truth_and_predictions(bar_data, small_deep, baselines, 
 
 
 def test_frames_keeps_no_predicted_record_alive(bar_data, small_deep, n4sid):
-    # each shown frame was a view of its model's whole predicted record, so a figure of
-    # nine horizons held nine records per model (show on a 3000-frame record: 860 MB RSS)
+    # each shown frame was a view of its model's whole predicted record, so drawing nine
+    # horizons held nine records per model (show on a 3000-frame record: 860 MB RSS)
     import weakref
 
     _, val = bar_data
