@@ -451,6 +451,7 @@ def compare(data, *models, horizons=range(9), names=None, state=None, readout=No
         true_state = np.concatenate([true_state[a + t0:a + rec.N] for a, rec in zip(starts, records) if rec.N > t0])
     fit, nrmse = {}, (None if data.is_image else {})
     errors, peaks = ({}, {}) if readout is not None else (None, None)
+
     def joined(parts):  # the scored steps of every record end to end (one record: a view, no copy)
         return parts[0] if len(parts) == 1 else np.concatenate(parts)
 

@@ -283,9 +283,9 @@ class PixelPCA:
         M = self.components_.shape[1]
         if isinstance(Y, IdData):
             if Y.ny != M:
-                raise DataError(f"Y has frames of {Y.ny} values, expected {M} (the training outputs')")
+                raise DataError(f"Y has {Y.ny} outputs per sample, expected {M} (the training outputs')")
             return Y.N, Y
-        # no copy: the frames may be a long video, and only their rows are read
+        # not as_float_array's copy: the frames may be a long video, and only their rows are read
         Y = check_real_array(Y, "Y")
         if Y.ndim != 2 or Y.shape[1] != M:
             raise DataError(f"Y must have shape (N, {M}), one flattened frame per row as in training, "

@@ -186,6 +186,7 @@ def test_to_dict_is_json_for_every_field_that_can_be_nan():
     assert out["state_error"] == {"m": {"rms": [None, 1.0], "median": [None, 0.5]}}
 
 
+@pytest.mark.filterwarnings("ignore:the estimated A was unstable:RuntimeWarning")
 @pytest.mark.parametrize("n_records", [1, 2])
 def test_compare_holds_one_horizon_of_predictions_at_a_time(n_records):
     # it held every horizon's predicted record at once: nine copies of the record for

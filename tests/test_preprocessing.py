@@ -215,7 +215,7 @@ _NAN_ROW = np.vstack([np.ones((1, 6)), np.full((1, 6), np.nan)])
     ("transform", _NAN_ROW, sd.DataError, "Y contains 6 NaN or inf values"),
     ("transform", [["a"] * 6], TypeError, "Y must be a numeric array"),
     ("residual", np.ones((2, 7)), sd.DataError, r"Y must have shape \(N, 6\)"),
-    ("residual", sd.IdData(np.ones((4, 5)), Ts=1.0), sd.DataError, "Y has frames of 5 values, expected 6"),
+    ("residual", sd.IdData(np.ones((4, 5)), Ts=1.0), sd.DataError, "Y has 5 outputs per sample, expected 6"),
     ("inverse_transform", np.ones((2, 4)), sd.DataError, r"X must have shape \(N, 3\), one row of the 3 scores"),
     ("inverse_transform", np.ones(3), sd.DataError, r"X must have shape \(N, 3\).*\(3,\)"),
 ])
