@@ -18,7 +18,7 @@ import numpy as np
 
 from .api import fit_table_rows
 from .checks import check_horizon, check_positive
-from .data import IdData, MultiExperiment, as_records
+from .data import IdData, MultiExperiment, as_records, check_same_system
 from .exceptions import DataError
 from .registry import accepts, make_estimator
 
@@ -73,9 +73,6 @@ class Selection:
         self.t0 = int(t0)
         self.model = model
 
-    def _label(self, c):
-        return ", ".join(f"{k}={v!r}" for k, v in c.items()) or "(defaults)"
-
     def to_dict(self):
         """Every number of the table as plain Python values.
 
@@ -91,12 +88,16 @@ class Selection:
                 "best_index": self.best_index, "t0": self.t0}
 
     def __str__(self):
-        fits = {self._label(c) + ("  <- chosen" if i == self.best_index else ""): f
+        fits = {_label(c) + ("  <- chosen" if i == self.best_index else ""): f
                 for i, (c, f) in enumerate(zip(self.candidates, self.fit))}
         rows = fit_table_rows(fits, self.horizons, "candidate (validation FIT_p, %)")
         rows.append(f"scored on validation t >= {self.t0}; compared on the mean over p = "
                     f"{', '.join(map(str, self.horizons))}")
         return "\n".join(rows)
+
+
+def _label(candidate):
+    return ", ".join(f"{k}={v!r}" for k, v in candidate.items()) or "(defaults)"
 
 
 def _check_grid(grid):
@@ -182,7 +183,9 @@ def select(data, validation_data, method="joint", grid=None, *, horizons=(1,), n
     ValueError
         ``tol`` is negative or not finite.
     DataError
-        ``horizons`` is empty, or ``validation_data`` is too short to score them.
+        ``horizons`` is empty, ``validation_data`` is too short to score them, or
+        ``validation_data`` or ``fit_validation_data`` is not data of the training
+        data's system (outputs, inputs, sample time): all before any candidate trains.
 
     Examples
     --------
@@ -201,6 +204,10 @@ def select(data, validation_data, method="joint", grid=None, *, horizons=(1,), n
                 if isinstance(validation_data, (MultiExperiment, list, tuple)) else "")
         raise TypeError(f"validation_data must be a sysid_deep.IdData (the one record the "
                         f"candidates are scored on), got {type(validation_data).__name__}{hint}")
+    # data of another system fail here, not in every worker after its training
+    for name, other in (("validation_data", validation_data), ("fit_validation_data", fit_validation_data)):
+        if other is not None:
+            check_same_system(other, name, "the training data", data.ny, data.frame_shape, data.nu, data.Ts)
     grid = _check_grid(grid)
     if isinstance(horizons, (str, bytes)) or not hasattr(horizons, "__iter__"):
         raise TypeError(f"horizons must be an iterable of non-negative ints such as (1, 8), got {horizons!r}")
@@ -212,8 +219,17 @@ def select(data, validation_data, method="joint", grid=None, *, horizons=(1,), n
     if shared:
         raise TypeError(f"{', '.join(sorted(shared))} given both in grid and as an option")
     candidates = [dict(zip(grid, values)) for values in itertools.product(*grid.values())]
-    for c in candidates:  # unknown or invalid settings fail here, not in a worker
-        make_estimator(method, **c, **options)
+    # unknown or invalid settings, and a validation record too short for a candidate's
+    # horizons, fail here, before any candidate trains
+    longest, channels = max(horizons), validation_data.Y.reshape(validation_data.N, -1).shape[1]
+    for c in candidates:
+        estimator = make_estimator(method, **c, **options)
+        estimator._check_settings()
+        need, why = estimator._min_scored_length(longest, channels, least=True)
+        if validation_data.N < need:
+            raise DataError(f"validation_data has N={validation_data.N} samples, too short to score the "
+                            f"candidate {_label(c)} at horizons up to {longest}: {longest}-step predictions with "
+                            f"{why} need at least {need}; use a longer validation record or shorter horizons")
     results = Parallel(n_jobs=n_jobs)(
         delayed(_squared_errors)(method, c, options, data, fit_validation_data, validation_data, horizons)
         for c in candidates
