@@ -895,9 +895,12 @@ class DynamicModel(BaseEstimator):
             got = np.shape(value)
             if got != tuple(shape):
                 raise ValueError(f"{name} has shape {got}, expected {tuple(shape)} for this model")
-        # a setting without what it fitted would predict as if it were off, silently
-        if getattr(self, "shrinkage", None) is not None and self.shrinkage_coef_ is None:
-            raise ValueError(f"shrinkage={self.shrinkage!r} but no shrinkage_coef_")
+        # a setting without what it fitted predicts as if it were off, and fitted values without
+        # their setting as if it were on (predictions read the values): both silently
+        for setting, fitted in (("shrinkage", "shrinkage_coef_"), ("output_disturbance", "disturbance_coef_")):
+            value, coef = getattr(self, setting, None), getattr(self, fitted)
+            if (value is None) != (coef is None):
+                raise ValueError(f"{setting}={value!r} but {fitted} is {'None' if coef is None else 'set'}")
 
     # -- helpers ------------------------------------------------------------------------
     def _to_features(self, data):

@@ -289,11 +289,24 @@ def read_npz(path, what="data", error=DataError, not_npz=None):
             raise error(not_npz.format(path=path) if not_npz
                         else f"{path} is not a sysid_deep {what} file (not an .npz archive, or truncated)")
         file.seek(0)
+        out, pickled = {}, None
         try:
             with np.load(file, allow_pickle=False) as f:
-                return {k: f[k] for k in f.files}
+                for k in f.files:
+                    try:
+                        out[k] = f[k]
+                    except ValueError as exc:
+                        if "allow_pickle" not in str(exc):
+                            raise
+                        pickled = k
+                        break
         except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
             raise error(f"{path} is not a readable sysid_deep {what} file: {exc}") from None
+        if pickled is not None:
+            # np.savez(path, Ts=None) stores an object array, which only a pickle reads
+            raise error(f"{path} holds an array {pickled!r} of Python objects (np.savez of None, or of a "
+                        "ragged list), which is not read without pickle: save numbers")
+        return out
 
 
 def integer_scale(dtype, lo=0, hi=0):
@@ -777,10 +790,11 @@ class IdData:
             raise DataError(f"cannot read data file {path}: {exc}") from None
         y, u, Ts = arrays["y"], arrays.get("u"), meta.get("Ts")
         if Ts is None and "Ts" in arrays:  # np.savez(path, y=..., u=..., Ts=0.1): it was ignored
-            if np.ndim(arrays["Ts"]) != 0:
-                raise DataError(f"{path} holds an array 'Ts' of shape {np.shape(arrays['Ts'])}: the sample "
-                                "time is one number")
-            Ts = arrays["Ts"].item()
+            # MATLAB's and scipy.io's scalars arrive as (1, 1) arrays: one number all the same
+            if np.size(arrays["Ts"]) != 1 or not np.issubdtype(np.asarray(arrays["Ts"]).dtype, np.number):
+                raise DataError(f"{path} holds an array 'Ts' of shape {np.shape(arrays['Ts'])} and dtype "
+                                f"{np.asarray(arrays['Ts']).dtype}: the sample time is one number")
+            Ts = np.asarray(arrays["Ts"]).item()
         if Ts is None and np.ndim(y) == 3:
             raise DataError(
                 f"{path} holds frames but no sample time (no sysid_deep metadata and no array 'Ts'): "

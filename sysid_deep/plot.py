@@ -301,7 +301,9 @@ def frames(data, models, t, horizons=range(9), titles=None, *, fig=None, readout
         row = []
         # one pass over the horizons (the features once); each frame copied out, since a view
         # keeps its whole predicted record alive (nine horizons: nine records held at once)
-        for p, predicted in zip(hz, m._predict_horizons(data, hz)):
+        # a model of one's own (anything with predict and first_defined) is asked a horizon at a time
+        stream = m._predict_horizons(data, hz) if hasattr(m, "_predict_horizons") else (m.predict(data, p) for p in hz)
+        for p, predicted in zip(hz, stream):
             frame = np.array(predicted[t + p])
             if not np.all(np.isfinite(frame)):
                 raise ValueError(

@@ -169,7 +169,10 @@ def fit_gain(step, decode, records, order, horizons):
     filtered features (:func:`rollout` on :func:`filtered`), each over the steps
     where every horizon is defined. It is not convex in the gain in general, so a
     grid of :data:`GAIN_GRID` brackets the best value and a bounded scalar
-    minimisation (Brent) refines it within the neighbouring grid points.
+    minimisation (Brent) refines it within the neighbouring grid points. A gain
+    whose predictions are not finite is never chosen, and of equal costs the
+    largest gain is (so a cost the gain does not change keeps ``k = 1``, the
+    predictions without the observer).
 
     Parameters
     ----------
@@ -189,11 +192,17 @@ def fit_gain(step, decode, records, order, horizons):
     -------
     float
         The gain, in [0, 1].
+
+    Raises
+    ------
+    ValueError
+        The predictions are not finite at any gain of the grid.
     """
     from scipy.optimize import minimize_scalar
 
     n, P = int(order), max(horizons)
 
+    @np.errstate(over="ignore", invalid="ignore")  # a diverging rollout costs inf, below
     def cost(k):
         total = 0.0
         for Z, U, X in records:
@@ -204,9 +213,13 @@ def fit_gain(step, decode, records, order, horizons):
                 total += float(np.sum(d * d))
         return total
 
-    values = [cost(k) for k in GAIN_GRID]
+    # a rollout that diverges (an unstable NARX run from filtered lags) is no candidate
+    values = np.array([cost(k) for k in GAIN_GRID])
+    values[~np.isfinite(values)] = np.inf
+    if not np.isfinite(values).any():
+        raise ValueError("no gain of the observer gives finite predictions: the NARX diverges from every start")
     # a tie (a cost the gain does not change) goes to k = 1, the model without the observer
     i = GAIN_GRID.size - 1 - int(np.argmin(values[::-1]))
     lo, hi = GAIN_GRID[max(i - 1, 0)], GAIN_GRID[min(i + 1, GAIN_GRID.size - 1)]
     res = minimize_scalar(cost, bounds=(lo, hi), method="bounded", options={"xatol": 1e-4})
-    return float(res.x) if res.fun < values[i] else float(GAIN_GRID[i])
+    return float(res.x) if np.isfinite(res.fun) and res.fun < values[i] else float(GAIN_GRID[i])

@@ -191,10 +191,17 @@ def test_load_reads_the_sample_time_of_a_plain_npz(tmp_path):
     assert IdData.load(tmp_path / "sig.npz").Ts == 0.05
     d = IdData.load(tmp_path / "frames.npz")
     assert d.Ts == np.float32(0.1) and d.frame_shape == FRAMES.shape[1:]
+    # MATLAB's and scipy.io's scalars are (1, 1) arrays
+    for shape in ((1,), (1, 1)):
+        np.savez(tmp_path / "m.npz", y=np.arange(4.0), Ts=np.full(shape, 0.25))
+        assert IdData.load(tmp_path / "m.npz").Ts == 0.25
 
 
 @pytest.mark.parametrize("Ts, exc, match", [
-    ([0.1, 0.2], DataError, r"holds an array 'Ts' of shape \(2,\): the sample time is one number"),
+    ([0.1, 0.2], DataError, r"bad.npz holds an array 'Ts' of shape \(2,\) and dtype float64: the sample time is one number"),
+    ("0.1", DataError, r"bad.npz holds an array 'Ts' of shape \(\) and dtype <U3: the sample time is one number"),
+    (None, DataError, r"bad.npz holds an array 'Ts' of Python objects \(np.savez of None, or of a ragged list\), "
+                      r"which is not read without pickle: save numbers"),
     (-1.0, DataError, "Ts must be a positive finite sample time, got -1.0"),
 ])
 def test_load_refuses_a_bad_sample_time_of_a_plain_npz(tmp_path, Ts, exc, match):

@@ -313,7 +313,7 @@ def test_load_never_unpickles(models, tmp_path, monkeypatch):
     arrays["a:A_"] = np.array([{"evil": 1}], dtype=object)
     np.savez(tmp_path / "pickled.npz", **arrays)
     monkeypatch.undo()
-    with pytest.raises(ModelFormatError, match="Object arrays cannot be loaded when allow_pickle=False"):
+    with pytest.raises(ModelFormatError, match="holds an array 'a:A_' of Python objects .*which is not read without pickle"):
         sd.load(tmp_path / "pickled.npz")
 
 
@@ -440,6 +440,28 @@ def test_arrays_that_do_not_fit_the_model_are_refused_on_load(models, tmp_path, 
     m = models[kind]
     path = m.save(tmp_path / "m.npz")
     bad = _swap_array(path, tmp_path / "bad.npz", name, value)
+    with pytest.raises(ModelFormatError, match=f"holds an inconsistent {type(m).__name__}: {pattern}"):
+        sd.load(bad)
+
+
+@pytest.mark.parametrize("kind, setting, value, pattern", [
+    # a setting and its fitted values out of step: predictions read the values, so the file
+    # would predict as the other setting, silently
+    ("joint", "output_disturbance", None, r"output_disturbance=None but disturbance_coef_ is set"),
+    ("n4sid", "output_disturbance", None, r"output_disturbance=None but disturbance_coef_ is set"),
+    ("joint", "shrinkage", "mean", r"shrinkage='mean' but shrinkage_coef_ is None"),
+    ("n4sid", "shrinkage", "mean", r"shrinkage='mean' but shrinkage_coef_ is None"),
+])
+def test_a_setting_out_of_step_with_its_fitted_values_is_refused_on_load(models, tmp_path, kind, setting, value,
+                                                                        pattern):
+    m = models[kind]
+    path = m.save(tmp_path / "m.npz")
+    with np.load(path) as f:
+        meta = json.loads(str(f["__meta__"]))
+    pairs = meta["params"]["__dict__"]
+    assert [k for k, _ in pairs].count(setting) == 1
+    meta["params"]["__dict__"] = [[k, value if k == setting else v] for k, v in pairs]
+    bad = _rewrite(path, tmp_path / "bad.npz", meta)
     with pytest.raises(ModelFormatError, match=f"holds an inconsistent {type(m).__name__}: {pattern}"):
         sd.load(bad)
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import sysid_deep as sd
-from sysid_deep.predictor import GAIN_GRID, filtered, fit_gain
+from sysid_deep.predictor import GAIN_GRID, filtered, fit_gain, rollout
 
 SMALL = dict(pca_components=8, hidden=(6, 4), narx_hidden=(4,), max_iter=40, random_state=0, verbose=0)
 
@@ -230,7 +230,10 @@ def test_a_short_record_fits_a_gain_its_error_depends_on(pair, noisy_bar, extra)
                    for p in range(1, P + 1))
 
     grid = [error(g) for g in GAIN_GRID]
-    assert max(grid) > min(grid) * (1 + 1e-6)  # the gain shows in the error
+    # sums of a few thousand squares, here in pixels and in the fit in PCA scores: they
+    # differ by rounding, about 1e3 eps = 2e-13 relative; 1e-9 is far above that and far below
+    # the grid's differences (a gain that does not show in the error ties to rounding too)
+    assert max(grid) > min(grid) * (1 + 1e-9)  # the gain shows in the error
     assert all(error(k) <= e * (1 + 1e-9) for e in grid)
 
 
@@ -270,3 +273,27 @@ def test_a_file_whose_gain_does_not_fit_its_setting_is_refused(pair, tmp_path, g
     np.savez(tmp_path / "bad.npz", **arrays)
     with pytest.raises(sd.ModelFormatError, match="holds an inconsistent DeepDynamicalModel: " + match):
         sd.load(tmp_path / "bad.npz")
+
+
+def test_a_gain_whose_rollout_diverges_is_never_chosen():
+    """An unstable NARX: the small gains' free runs overflow (cost NaN); the gain is a finite one's, near the best."""
+    rng = np.random.default_rng(0)
+    Z = rng.standard_normal((2, 3000))
+    A = np.array([[1.5, -0.6], [0.7, 1.4]])  # eigenvalues of modulus 1.6: runs grow 1.6 times a step
+    step = lambda Phi: A @ Phi[:2]  # noqa: E731 - order 1, no inputs
+    k = fit_gain(step, lambda z: z, [(Z, None, Z)], 1, range(1, 5))
+    costs = {}
+    for g in np.linspace(0, 1, 101):
+        with np.errstate(over="ignore", invalid="ignore"):
+            preds = rollout(step, filtered(step, Z, None, 1, g), None, 1, 4)
+            costs[g] = sum(float(np.sum((preds[p - 1][:, :2996] - Z[:, p:p + 2996]) ** 2)) for p in range(1, 5))
+    finite = {g: c for g, c in costs.items() if np.isfinite(c)}
+    assert len(finite) < len(costs)  # the case: some gains diverge
+    best = min(finite, key=finite.get)
+    assert abs(k - best) <= 0.01 + 1e-9  # the fine grid's spacing
+
+
+def test_no_finite_gain_is_refused():
+    Z = np.ones((1, 50))
+    with pytest.raises(ValueError, match="no gain of the observer gives finite predictions"):
+        fit_gain(lambda Phi: np.full((1, Phi.shape[1]), np.nan), lambda z: z, [(Z, None, Z)], 1, range(1, 3))

@@ -458,3 +458,20 @@ def test_learning_curve(tmp_path):
     _save(fig, tmp_path, "learning")
     with pytest.raises(ValueError, match="no episodes"):
         plot.learning_curve([])
+
+
+def test_frames_draws_a_model_of_ones_own(bar_data, n4sid):
+    """Anything with ``predict`` and ``first_defined`` is a model to ``plot.frames`` (as to ``compare``)."""
+    _, val = bar_data
+
+    class Delegate:
+        def predict(self, data, horizon):
+            return n4sid.predict(data, horizon)
+
+        def first_defined(self, horizon):
+            return n4sid.first_defined(horizon)
+
+    fig = plot.frames(val, {"own": Delegate(), "n4sid": n4sid}, 8, horizons=[0, 1])
+    images = np.array(fig.axes).reshape(3, 2)
+    for p in (0, 1):
+        np.testing.assert_array_equal(images[1, p].get_images()[0].get_array(), images[2, p].get_images()[0].get_array())
