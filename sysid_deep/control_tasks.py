@@ -344,7 +344,8 @@ def servo_move_records(plant, order, horizon, torque=2.0, n_angles=12):
     horizon : int
         Samples of the move (the MPC's horizon).
     torque : float, default 2.0
-        The torque of the move, N m.
+        The torque of the move, N m: ``> 0`` and within the plant's input limit
+        (its ``action_space``), which would clip it.
     n_angles : int, default 12
         Start angles.
 
@@ -356,12 +357,18 @@ def servo_move_records(plant, order, horizon, torque=2.0, n_angles=12):
     Raises
     ------
     TypeError, ValueError
-        ``order``, ``horizon`` or ``n_angles`` is not an int >= 1.
+        ``order``, ``horizon`` or ``n_angles`` is not an int >= 1; ``torque`` is not
+        a number > 0 or is above the plant's input limit.
     KeyboardInterrupt
         Ctrl-C while a move is recorded: the moves so far are no criterion.
     """
     order, horizon, n_angles = (check_int(v, name, 1) for v, name in
                                 ((order, "order"), (horizon, "horizon"), (n_angles, "n_angles")))
+    torque = check_positive(torque, "torque")
+    # closed_loop clips an input to the action space: the moves would be weaker than asked, silently
+    limit = float(np.min(np.abs(np.r_[np.ravel(plant.action_space.low), np.ravel(plant.action_space.high)])))
+    if torque > limit:
+        raise ValueError(f"torque must be at most the plant's input limit {limit:g} N m (its action_space), got {torque:g}")
     u = np.r_[np.zeros(order), np.full(-(-horizon // 2), 1.0), np.full(horizon // 2, -1.0)][:, None]
     recs = []
     for s in (1, -1):
@@ -764,7 +771,7 @@ def _upright(state):
     return abs(float(wrap_angle(state[0]))) < np.pi / 6
 
 
-def swing_up_controller(model, data, target, *, horizon=30, R=1e-3, disturbance_gain=0.5):
+def swing_up_controller(model, data, target, *, horizon=30, R=1e-3, disturbance_gain=0.5, **options):
     """The swing-up's MPC (as :func:`gym_swing_up` runs it): towards ``target`` with ``|u| <= 2``.
 
     Parameters
@@ -779,13 +786,17 @@ def swing_up_controller(model, data, target, *, horizon=30, R=1e-3, disturbance_
         MPC horizon in samples.
     R, disturbance_gain : float
         As in :class:`~sysid_deep.mpc.MPC`.
+    **options
+        Further settings of :class:`~sysid_deep.mpc.MPC` (e.g. ``method``,
+        ``solver_options``), for the real-time benchmark.
 
     Returns
     -------
     MPC
         The controller, IPOPT with the defaults of :class:`~sysid_deep.mpc.MPC` otherwise.
     """
-    return MPC(model, target, horizon, bounds=(-2.0, 2.0), data=data, R=R, disturbance_gain=disturbance_gain)
+    return MPC(model, target, horizon, bounds=(-2.0, 2.0), data=data, R=R, disturbance_gain=disturbance_gain,
+               **options)
 
 
 def gym_swing_up(seed=0, *, horizon=30, n_episodes=7, episode_steps=200, excitation_steps=400,

@@ -1689,6 +1689,21 @@ def test_servo_move_records_are_a_move_and_its_braking_from_rest(bar_plant):
         np.testing.assert_array_equal(rec.frames[0], frame)
 
 
+@pytest.mark.parametrize("torque, match", [
+    (2.5, r"torque must be at most the plant's input limit 2 N m"),  # bar_plant's max_torque is 2
+    (0.0, "torque must be > 0"),
+    (-1.0, "torque must be > 0"),
+])
+def test_servo_move_records_refuse_a_torque_the_plant_would_clip(bar_plant, torque, match):
+    # closed_loop clips an input to the action space: 2.5 N m moves were recorded as 2 N m ones
+    from sysid_deep.control_tasks import servo_move_records
+
+    with pytest.raises(ValueError, match=match):
+        servo_move_records(bar_plant, 2, 4, torque=torque, n_angles=2)
+    at_limit = servo_move_records(bar_plant, 2, 4, torque=2.0, n_angles=1)
+    assert np.abs(at_limit[0].u).max() == 2.0
+
+
 def test_servo_learning_keeps_the_candidate_best_on_the_move_records(bar_data, bar_plant):
     """Each candidate is the model ``random_state=seed + j`` gives; the one of highest mean FIT_1..horizon is kept."""
     from sysid_deep.control_tasks import _identify_candidates, servo_move_records
