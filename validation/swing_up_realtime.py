@@ -86,7 +86,7 @@ def first_model(args):
                                         identify_options=opts, return_learning=True, verbose=0)
     if files:
         os.makedirs(args.cache, exist_ok=True)
-        sd.save(res.model, files)
+        res.model.save(files)
         for i, rec in enumerate(res.data):
             rec.save(os.path.join(args.cache, f"record{i}.npz"))
         np.save(os.path.join(args.cache, "target.npy"), target)
