@@ -17,13 +17,17 @@ target's share, fallbacks and the time upright; the CPU, its SIMD features and t
 load beside. The target (issue 11): median <= 10 ms, worst <= 50 ms (the sample time).
 
 Variants (each an MPC setting; "ipopt" is the default MPC):
-``ipopt``, ``ipopt-tol6`` (``ipopt.tol`` 1e-6), ``ipopt-mu`` (``ipopt.mu_init`` 1e-3 with
-the warm start), ``ipopt-lbfgs`` (limited-memory Hessian), ``rti`` (one Gauss-Newton
+``ipopt``, ``ipopt-timed`` (the default with CasADi's ``record_time``, which fills the
+function-evaluation and steady-target columns), ``ipopt-tol6`` (``ipopt.tol`` 1e-6),
+``ipopt-adaptive`` (``ipopt.mu_strategy`` adaptive), ``ipopt-mu`` (``ipopt.mu_init`` 1e-3 with
+the warm start), ``ipopt-lbfgs`` (limited-memory Hessian), ``ipopt-it20`` and ``ipopt-it10`` (IPOPT
+capped at 20 or 10 iterations: a capped solve counts as failed and applies the shifted
+previous plan, a fallback), ``rti`` (one Gauss-Newton
 step per sample), ``rti3`` (three), ``no-steady`` (no steady-target solve per step).
 
 Usage: ``python validation/swing_up_realtime.py [--seed 0] [--excitation near-top]
 [--horizon 15] [--disturbance-gain 0] [--variants ipopt rti ...] [--rounds 2]
-[--steps 200] [--cache DIR] [--out FILE.json]`` (identification a few minutes; then
+[--steps 200] [--start hanging|upright] [--cache DIR] [--out FILE.json]`` (identification a few minutes; then
 about a second of one core per step per controller at the session's load).
 """
 
@@ -46,13 +50,20 @@ from sysid_deep.readout import wrap_angle
 
 VARIANTS = {
     "ipopt": {},
+    # the default with CasADi's timers on (record_time), so that stats() says where the time goes
+    "ipopt-timed": {"solver_options": {"record_time": True}},
     "ipopt-tol6": {"solver_options": {"ipopt.tol": 1e-6}},
+    "ipopt-adaptive": {"solver_options": {"ipopt.mu_strategy": "adaptive"}},
     "ipopt-mu": {"solver_options": {"ipopt.mu_init": 1e-3}},
     "ipopt-lbfgs": {"solver_options": {"ipopt.hessian_approximation": "limited-memory"}},
+    # IPOPT capped: a capped solve is a failed one, which applies the shifted previous plan
+    "ipopt-it20": {"max_iter": 20},
+    "ipopt-it10": {"max_iter": 10},
     "rti": {"method": "rti"},
     "rti3": {"method": "rti", "max_iter": 3},
     "no-steady": {"steady_target": False},
 }
+START = {"hanging": [np.pi, 0.0], "upright": [0.0, 0.0]}
 FUNCTIONS = ("nlp_f", "nlp_g", "nlp_grad_f", "nlp_jac_g", "nlp_hess_l")
 
 
@@ -126,12 +137,14 @@ def main(argv=None):
     p.add_argument("--variants", nargs="+", default=["ipopt", "rti"], choices=sorted(VARIANTS))
     p.add_argument("--rounds", type=int, default=2, help="episodes per controller, round-robin")
     p.add_argument("--steps", type=int, default=200)
+    p.add_argument("--start", choices=["hanging", "upright"], default="hanging",
+                   help="the episodes' start at rest (upright: how long each variant holds the top)")
     p.add_argument("--cache", default=None, help="a folder keeping the first model between runs")
     p.add_argument("--out", default=None, help="a JSON file for the figures")
     args = p.parse_args(argv)
     t0 = time.perf_counter()
     model, data, target = first_model(args)
-    print(f"first model (seed {args.seed}, {args.excitation}, {sd.merge(data).n_samples} frames) in "
+    print(f"first model (seed {args.seed}, {args.excitation}, {sd.merge(data).n_samples} training frames) in "
           f"{time.perf_counter() - t0:.0f} s", flush=True)
     plant = GymPendulumPlant(max_episode_steps=None)
     ctrls = {v: Timed(tasks.swing_up_controller(model, data, target, horizon=args.horizon,
@@ -144,7 +157,8 @@ def main(argv=None):
         for name, c in ctrls.items():
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                _, info = closed_loop(plant, c, args.steps, options={"state": [np.pi, 0.0]}, return_info=True)
+                _, info = closed_loop(plant, c, args.steps, options={"state": START[args.start]},
+                                      return_info=True)
             steps = c.ctrl._solves()
             run = runs[name]
             run["wall"] += [s.solve_time for s in steps]
@@ -161,7 +175,7 @@ def main(argv=None):
     sample_ms = 1e3 * plant.Ts
     res = summarise(runs, sample_ms)
     print(f"\nSwing-up MPC real time, horizon {args.horizon}, disturbance gain {args.disturbance_gain}, "
-          f"{args.rounds} x {args.steps} steps from hanging per controller, round-robin; sample time "
+          f"{args.rounds} x {args.steps} steps from {args.start} at rest per controller, round-robin; sample time "
           f"{sample_ms:.0f} ms\n{m['cpu']}, {m['features']}, {m['cores']} cores, load during the runs "
           f"{min(loads):.1f}-{max(loads):.1f}")
     print(f"{'controller':<12}{'wall med/worst ms':>19}{'CPU med/worst ms':>18}{'ratio wall/CPU':>16}"
