@@ -788,7 +788,9 @@ def swing_up_controller(model, data, target, *, horizon=30, R=1e-3, disturbance_
         As in :class:`~sysid_deep.mpc.MPC`.
     **options
         Further settings of :class:`~sysid_deep.mpc.MPC` (e.g. ``method``,
-        ``solver_options``), for the real-time benchmark.
+        ``solver_options``), for the real-time benchmark; ``bounds`` (the swing-up's
+        ``|u| <= 2``) and ``data`` are this function's, and giving them again is a
+        TypeError.
 
     Returns
     -------

@@ -1018,6 +1018,11 @@ def test_gym_swing_up_on_a_given_plant_returns_its_learning():
     np.testing.assert_array_equal(np.ravel(ctrl.R_), [0.5])
     u = ctrl(plant.reset(options={"state": [np.pi, 0.0]})[0], {})
     assert u.shape == (1,) and abs(u[0]) <= 2.0
+    # further MPC settings reach the MPC; the swing-up's own are not given twice
+    rti = swing_up_controller(res.model, res.data, target, horizon=3, method="rti", max_iter=2)
+    assert rti.method == "rti" and rti.max_iter == 2
+    with pytest.raises(TypeError, match="bounds"):
+        swing_up_controller(res.model, res.data, target, bounds=(-1.0, 1.0))
 
 
 def test_gym_swing_up_counts_each_frame_once_after_ctrl_c(monkeypatch):

@@ -124,9 +124,11 @@ def gym(args):
     for s in range(args.gym_first_seed, args.gym_first_seed + args.gym_seeds):
         settings = (dict(horizon=15, n_episodes=2, episode_steps=40, excitation_steps=150, validation_steps=60,
                          identify_options={"max_iter": 60}) if args.quick else {})
-        settings.setdefault("horizon", args.gym_horizon)
-        r = tasks.gym_swing_up(s, verbose=1, excitation=args.gym_excitation,
-                               disturbance_gain=args.gym_disturbance_gain, **settings)
+        # a flag given wins over --quick's settings; neither given: gym_swing_up's defaults
+        for key, value in (("horizon", args.gym_horizon), ("disturbance_gain", args.gym_disturbance_gain)):
+            if value is not None:
+                settings[key] = value
+        r = tasks.gym_swing_up(s, verbose=1, excitation=args.gym_excitation, **settings)
         runs.append(r)
         print(f"seed {s}: {r['frames_total']} frames, last episode {100 * r['episodes'][-1]['goal_fraction']:.0f}% "
               f"in goal, oracle {100 * r['oracle_goal_fraction']:.0f}% (ratio {r['last_ratio']:.2f}); FIT on the "
@@ -145,10 +147,12 @@ def main(argv=None):
     p.add_argument("--gym-first-seed", type=int, default=0, help="the first swing-up seed")
     p.add_argument("--gym-excitation", default="square", choices=["square", "random", "near-top"],
                    help="the swing-up's excitation (gym_swing_up's excitation=)")
-    p.add_argument("--gym-horizon", type=int, default=30,
-                   help="the swing-up MPC's horizon, the oracle's as well (gym_swing_up's horizon=; --quick: 15)")
-    p.add_argument("--gym-disturbance-gain", type=float, default=0.5,
-                   help="the swing-up MPC's disturbance-estimate gain (gym_swing_up's disturbance_gain=)")
+    p.add_argument("--gym-horizon", type=int, default=None,
+                   help="the swing-up MPC's horizon, the oracle's as well (gym_swing_up's horizon=, 30 unless "
+                        "given; --quick: 15)")
+    p.add_argument("--gym-disturbance-gain", type=float, default=None,
+                   help="the swing-up MPC's disturbance-estimate gain (gym_swing_up's disturbance_gain=, 0.5 "
+                        "unless given)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--servo-rounds", type=int, default=2, help="rounds of re-identification on servo records")
     p.add_argument("--dither", type=float, default=1.0,

@@ -23,7 +23,13 @@ function-evaluation and steady-target columns), ``ipopt-tol6`` (``ipopt.tol`` 1e
 the warm start), ``ipopt-lbfgs`` (limited-memory Hessian), ``ipopt-it20`` and ``ipopt-it10`` (IPOPT
 capped at 20 or 10 iterations: a capped solve counts as failed and applies the shifted
 previous plan, a fallback), ``rti`` (one Gauss-Newton
-step per sample), ``rti3`` (three), ``no-steady`` (no steady-target solve per step).
+step per sample), ``rti3`` (three), ``no-steady`` (no steady-target solve per step; the
+MPC solves one only with ``--disturbance-gain`` > 0).
+
+What is timed is each step's solves (the MPC's ``solve_time`` / ``cpu_time``): the
+frame's encoding, before the solve, is not in it (the oracle reads the state). The
+order within a round is fixed, the oracle last; with ``--rounds 1`` the controllers
+run one after the other.
 
 Usage: ``python validation/swing_up_realtime.py [--seed 0] [--excitation near-top]
 [--horizon 15] [--disturbance-gain 0] [--variants ipopt rti ...] [--rounds 2]
@@ -87,7 +93,14 @@ class Timed:
 def first_model(args):
     """The loop's first model, its training records and the upright frame (cached in ``--cache``)."""
     files = os.path.join(args.cache, "model.npz") if args.cache else None
+    # the first model depends on the seed and the excitation only (the MPC's settings come after it)
+    made_with = {"seed": args.seed, "excitation": args.excitation}
     if files and os.path.exists(files):
+        with open(os.path.join(args.cache, "made_with.json")) as fh:
+            cached = json.load(fh)
+        if cached != made_with:
+            raise SystemExit(f"--cache {args.cache} holds the first model of {cached}, not of {made_with}: "
+                             "use another folder")
         n = len([f for f in os.listdir(args.cache) if f.startswith("record")])
         data = sd.MultiExperiment([sd.IdData.load(os.path.join(args.cache, f"record{i}.npz")) for i in range(n)])
         return sd.load(files), data, np.load(os.path.join(args.cache, "target.npy"))
@@ -101,10 +114,13 @@ def first_model(args):
         for i, rec in enumerate(res.data):
             rec.save(os.path.join(args.cache, f"record{i}.npz"))
         np.save(os.path.join(args.cache, "target.npy"), target)
+        with open(os.path.join(args.cache, "made_with.json"), "w") as fh:
+            json.dump(made_with, fh)
     return res.model, res.data, target
 
 
-def summarise(runs, sample_ms):
+def summarise(runs, sample_ms, steady):
+    """The figures of each controller; ``steady``: whether the MPCs solve a steady target (disturbance gain > 0)."""
     out = {}
     for name, r in runs.items():
         wall, cpu = 1e3 * np.array(r["wall"]), 1e3 * np.array(r["cpu"])
@@ -118,7 +134,10 @@ def summarise(runs, sample_ms):
             funcs = sum(s.get(f"t_proc_{k}", 0.0) for s in st for k in FUNCTIONS)
             row["main_cpu_ms_median"] = float(np.median([1e3 * s["t_proc_total"] for s in st]))
             row["function_share"] = funcs / total if total else float("nan")
-            row["steady_share"] = 1 - total / (1e-3 * cpu.sum()) if name != "oracle" else float("nan")
+            # what the step spends beside its main solve: the steady target where there is one,
+            # else only CasADi's and Python's call overhead
+            row["outside_main_share"] = 1 - total / (1e-3 * cpu.sum()) if name != "oracle" else float("nan")
+            row["steady_share"] = row["outside_main_share"] if steady and name != "oracle" else float("nan")
         row["met"] = bool(row["wall_median"] <= 10 and row["wall_max"] <= sample_ms)
         row["met_cpu"] = bool(row["cpu_median"] <= 10 and row["cpu_max"] <= sample_ms)
         out[name] = row
@@ -142,6 +161,8 @@ def main(argv=None):
     p.add_argument("--cache", default=None, help="a folder keeping the first model between runs")
     p.add_argument("--out", default=None, help="a JSON file for the figures")
     args = p.parse_args(argv)
+    if "no-steady" in args.variants and args.disturbance_gain == 0:
+        p.error("--variants no-steady needs --disturbance-gain > 0: at gain 0 the MPC solves no steady target")
     t0 = time.perf_counter()
     model, data, target = first_model(args)
     print(f"first model (seed {args.seed}, {args.excitation}, {sd.merge(data).n_samples} training frames) in "
@@ -173,7 +194,7 @@ def main(argv=None):
     plant.close()
     m = describe()
     sample_ms = 1e3 * plant.Ts
-    res = summarise(runs, sample_ms)
+    res = summarise(runs, sample_ms, args.disturbance_gain > 0)
     print(f"\nSwing-up MPC real time, horizon {args.horizon}, disturbance gain {args.disturbance_gain}, "
           f"{args.rounds} x {args.steps} steps from {args.start} at rest per controller, round-robin; sample time "
           f"{sample_ms:.0f} ms\n{m['cpu']}, {m['features']}, {m['cores']} cores, load during the runs "
