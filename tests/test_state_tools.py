@@ -104,3 +104,29 @@ def test_reproduction_scale_is_the_reproductions_settings():
         assert training["max_iter"] == 3000 and training["plateau_tol"] is None
     assert state.settings("tile", "reproduction")["n_restarts"] == 4
     assert state.settings("pendulum", "issue") == {"order": 2}
+
+
+def test_training_set_of_the_copies_pairs_each_frame_with_its_state():
+    """--symmetry trains on the 8 copies; their states, end to end, are the copies' frames' states."""
+    from sysid_deep.readout import tile_readout
+
+    copies, st = state.training_set("tile", 3, train_frames=20, symmetry=True)
+    assert copies.Ne == 8 and st.shape == (160, 2)
+    # the readout's precision on rendered frames is 0.22 px (docs/state.md)
+    assert np.linalg.norm(tile_readout()(copies.joined().frames) - st, axis=1).max() < 0.22
+    record, st0 = state.training_set("tile", 3, train_frames=20)
+    np.testing.assert_array_equal(record.frames, copies.experiments[0].frames)
+    np.testing.assert_array_equal(st0, st[:20])
+
+
+def test_pca_floor_fits_its_basis_on_the_copies_the_models_train_on():
+    """Under --symmetry the floor's basis is the 8 copies', as the models' ``pca_`` is.
+
+    The first copy is the record itself, so the copies' affine hull contains the
+    record's: with every direction kept (k = N - 1) the copies' basis reconstructs the
+    test frames at least as well, and strictly better unless the test frames had no part
+    outside the record's hull.
+    """
+    plain = state.pca_floor("tile", 3, components=(19,), train_frames=20)["19"]
+    copies = state.pca_floor("tile", 3, components=(159,), train_frames=20, symmetry=True)["159"]
+    assert copies["fit_0"] > plain["fit_0"]

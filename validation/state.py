@@ -13,8 +13,10 @@ Protocol: for every seed ``s`` the training record is seed ``s``, validation
 ``identify(train, order=2, validation_data=val, random_state=s, **variant)``, the
 library's defaults unless the variant says otherwise.
 
-1. ``--floor``: the PCA reconstruction of the test frames with ``k`` components, no
-   training. A decoder's frames lie in the affine span of its last layer's ``w``
+1. ``--floor``: the PCA reconstruction of each seed's test frames with ``k``
+   components, no training, the basis fitted on the seed's training frames as the
+   models' is (the 8 copies' with ``--symmetry``; ``--variants`` with no name: the floor
+   alone). A decoder's frames lie in the affine span of its last layer's ``w``
    columns (the output layer is linear, and so is the PCA), so the PCA reconstruction
    with ``k = min(w, pca_components)`` bounds what any decoder of that width can
    draw in the squared-error sense: its peak intensity and state error are the floor
@@ -130,15 +132,36 @@ VARIANTS = {
 HORIZONS = list(range(9))
 
 
-def pca_floor(experiment, components=(12, 25, 50, 100, 200), seed=0):
-    """FIT_0, peak ratio and state error of the PCA reconstruction of the test record."""
+def training_set(experiment, seed, train_frames=None, symmetry=False):
+    """The training data of a seed and its true state, as the models of :func:`one_seed` see them.
+
+    ``train_frames``: the record's length (None: the experiment's own). ``symmetry``: the
+    record's 8 copies under the symmetries of the square (``experiments.symmetric_copies``),
+    8 records of one multi-experiment set, their states end to end.
+    """
+    simulate, _ = SYSTEMS[experiment]
+    length = {} if train_frames is None else {"n_frames": train_frames}
+    train, state = simulate(seed=seed, return_state=True, **length)
+    if symmetry:
+        train, states = experiments.symmetric_copies(train, experiment, state)
+        state = np.concatenate(states)
+    return train, state
+
+
+def pca_floor(experiment, seed=0, components=(12, 25, 50, 100, 200), train_frames=None, symmetry=False):
+    """FIT_0, peak ratio and state error of the PCA reconstruction of a seed's test record.
+
+    The basis is fitted on every frame of :func:`training_set` (the copies too under
+    ``symmetry``), as a model's ``pca_`` is: it is the floor of the models of that seed.
+    """
     simulate, make = SYSTEMS[experiment]
     reader = make()
-    train = simulate(seed=seed)
+    train, _ = training_set(experiment, seed, train_frames, symmetry)
+    frames = train.joined() if isinstance(train, sd.MultiExperiment) else train
     test, state = simulate(seed=seed + experiments.TEST_SEED_OFFSET, return_state=True)
     out = {}
     for k in components:
-        pca = PixelPCA(k).fit(train.Y)
+        pca = PixelPCA(k).fit(frames.Y)
         R = pca.inverse_transform(pca.transform(test.Y)).reshape(test.frames.shape)
         e = reader.error(reader(R), reader.from_state(state))
         out[str(k)] = {"fit_0": sd.fit_percent(test.frames, R),
@@ -177,7 +200,7 @@ def to_naive(test, model, reader, t0, horizons=range(1, 9)):
 
 
 def one_seed(experiment, seed, variants, max_iter=None, train_frames=None, symmetry=False, scale="issue",
-             plain=False, observer=False):
+             plain=False, observer=False, verbose=0):
     """Fit every variant, N4SID and naive on one seed; their scores on its test record.
 
     ``train_frames``: the length of the training record (None: the experiment's own);
@@ -189,22 +212,18 @@ def one_seed(experiment, seed, variants, max_iter=None, train_frames=None, symme
     read-back state is compared with naive's (:func:`to_naive`). ``observer``: each
     variant is also scored with the latent state observer (``model.with_observer(train)``,
     as ``<variant>_observer``: the fit with ``observer="scalar"``, bit for bit).
+    ``verbose``: the training's progress lines (``identify(..., verbose=verbose)``).
     """
     simulate, make = SYSTEMS[experiment]
     reader = make()
-    length = {} if train_frames is None else {"n_frames": train_frames}
-    train, train_state = simulate(seed=seed, return_state=True, **length)
-    if symmetry:
-        # the 8 symmetric copies of the record, 8 records of one multi-experiment set
-        train, states = experiments.symmetric_copies(train, experiment, train_state)
-        train_state = np.concatenate(states)
+    train, train_state = training_set(experiment, seed, train_frames, symmetry)
     val = simulate(seed=seed + experiments.VALIDATION_SEED_OFFSET)
     test, state = simulate(seed=seed + experiments.TEST_SEED_OFFSET, return_state=True)
     models, times = {}, {}
     for name in variants:
         t0 = time.perf_counter()
         budget = {} if max_iter is None else {"max_iter": max_iter}
-        models[name] = sd.identify(train, validation_data=val, random_state=seed, verbose=0,
+        models[name] = sd.identify(train, validation_data=val, random_state=seed, verbose=verbose,
                                    **(settings(experiment, scale) | VARIANTS[name] | budget))
         times[name] = time.perf_counter() - t0
         if plain:
@@ -345,13 +364,16 @@ def merge(paths, path):
                     merged = res["per_seed"].setdefault(row["seed"], {"seed": row["seed"], "wall_time_s": {}})
                     merged["wall_time_s"] |= row["wall_time_s"]
                     merged |= {k: v for k, v in row.items() if k not in ("seed", "wall_time_s")}
-                for key in ("pca_floor", "narx_on_features"):
+                for key in ("pca_floor", "narx_on_features"):  # pca_floor: seed 0's, in files before session 11
                     if key in run[exp]:
                         res[key] = run[exp][key]
+                if "pca_floor_by_seed" in run[exp]:
+                    res.setdefault("pca_floor_by_seed", {}).update(run[exp]["pca_floor_by_seed"])
     for exp in SYSTEMS:
         if exp in out:
             out[exp]["per_seed"] = [out[exp]["per_seed"][k] for k in sorted(out[exp]["per_seed"])]
-            out[exp]["median"] = report(exp, out[exp]["per_seed"], out[exp]["unit"])
+            if out[exp]["per_seed"]:
+                out[exp]["median"] = report(exp, out[exp]["per_seed"], out[exp]["unit"])
     return _write(out, path)
 
 
@@ -360,8 +382,11 @@ def main(argv=None):
     p.add_argument("--experiments", nargs="+", default=["pendulum", "tile"], choices=sorted(SYSTEMS))
     p.add_argument("--seeds", type=int, default=1, help="seeds 0..N-1 (default 1: seed 0)")
     p.add_argument("--seed-list", type=int, nargs="+", help="these seeds instead of --seeds")
-    p.add_argument("--variants", nargs="+", default=["joint", "refine", "wide"], choices=sorted(VARIANTS))
-    p.add_argument("--floor", action="store_true", help="also the PCA reconstruction floor (no training)")
+    p.add_argument("--variants", nargs="*", default=["joint", "refine", "wide"], choices=sorted(VARIANTS),
+                   help="the deep models (none: no training, with --floor the floor alone)")
+    p.add_argument("--floor", action="store_true",
+                   help="also the PCA reconstruction floor of each seed (no training), basis fitted on the training "
+                        "data as the models' (the copies too with --symmetry)")
     p.add_argument("--narx", action="store_true", help="pendulum: also NARXs refitted on exact and learned features")
     p.add_argument("--figures", metavar="DIR",
                    help="draw <experiment>_frames_state.png of the first seed's models into DIR")
@@ -379,6 +404,7 @@ def main(argv=None):
     p.add_argument("--observer", action="store_true",
                    help="also score each variant with the latent state observer (<variant>_observer, its gain "
                         "fitted on the training record: the fit with observer='scalar')")
+    p.add_argument("--verbose", type=int, default=0, help="the training's progress lines (identify's verbose)")
     p.add_argument("--merge", nargs="+", metavar="JSON",
                    help="no training: merge the per-seed rows of earlier runs' files and report them")
     p.add_argument("--out", default="results/state.json", help="JSON file of every number printed")
@@ -393,16 +419,21 @@ def main(argv=None):
         for exp in a.experiments:
             unit = SYSTEMS[exp][1]().unit
             res = out[exp] = {"unit": unit}
-            if a.floor:
-                res["pca_floor"] = pca_floor(exp)
-                print(f"\n{exp}: PCA reconstruction of the test record (the floor of a decoder of that width)")
-                for k, v in res["pca_floor"].items():
-                    print(f"  k = {k:>3s}: FIT_0 {v['fit_0']:.2f}, peak {v['peak_ratio']:.2f}, "
-                          f"error RMS {v['rms']:.2f} / median {v['median']:.2f} {unit}")
             res["per_seed"] = []
             for seed in seeds:
+                if a.floor:
+                    floor = res.setdefault("pca_floor_by_seed", {})[str(seed)] = pca_floor(
+                        exp, seed, train_frames=a.train_frames, symmetry=a.symmetry)
+                    _write(out, a.out, quiet=True)
+                    print(f"\n{exp} seed {seed}: PCA reconstruction of the test record, basis fitted on the "
+                          f"training {'copies' if a.symmetry else 'record'} (the floor of a decoder of that width)")
+                    for k, v in floor.items():
+                        print(f"  k = {k:>3s}: FIT_0 {v['fit_0']:.2f}, peak {v['peak_ratio']:.2f}, "
+                              f"error RMS {v['rms']:.2f} / median {v['median']:.2f} {unit}")
+                if not a.variants:
+                    continue  # the floor alone
                 row, models = one_seed(exp, seed, a.variants, a.max_iter, a.train_frames, a.symmetry, a.scale,
-                                       a.plain, a.observer)
+                                       a.plain, a.observer, a.verbose)
                 res["per_seed"].append(row)
                 _write(out, a.out, quiet=True)  # what is done survives an interrupted run
                 if a.figures and seed == seeds[0]:
@@ -412,7 +443,8 @@ def main(argv=None):
                     res["narx_on_features"] = narx_on_features(models, seed)
                 print(f"{exp} seed {seed} done ({', '.join(f'{k} {v:.0f} s' for k, v in res['per_seed'][-1]['wall_time_s'].items())})",
                       flush=True)
-            res["median"] = report(exp, res["per_seed"], unit)
+            if res["per_seed"]:
+                res["median"] = report(exp, res["per_seed"], unit)
     return _write(out, a.out)
 
 
