@@ -404,6 +404,8 @@ def main(argv=None):
     p.add_argument("--observer", action="store_true",
                    help="also score each variant with the latent state observer (<variant>_observer, its gain "
                         "fitted on the training record: the fit with observer='scalar')")
+    p.add_argument("--save-models", metavar="DIR",
+                   help="save each variant's model as DIR/<experiment>_<variant>_<seed>.npz (for state_decompose.py)")
     p.add_argument("--verbose", type=int, default=0, help="the training's progress lines (identify's verbose)")
     p.add_argument("--merge", nargs="+", metavar="JSON",
                    help="no training: merge the per-seed rows of earlier runs' files and report them")
@@ -436,6 +438,10 @@ def main(argv=None):
                                        a.plain, a.observer, a.verbose)
                 res["per_seed"].append(row)
                 _write(out, a.out, quiet=True)  # what is done survives an interrupted run
+                if a.save_models:
+                    os.makedirs(a.save_models, exist_ok=True)
+                    for name, m in models.items():
+                        m.save(os.path.join(a.save_models, f"{exp}_{name}_{seed}.npz"))
                 if a.figures and seed == seeds[0]:
                     frames_figure(exp, seed, models, a.figures)
                 if a.narx and exp == "pendulum" and seed == seeds[0]:
