@@ -117,6 +117,12 @@ def test_training_set_of_the_copies_pairs_each_frame_with_its_state():
     record, st0 = state.training_set("tile", 3, train_frames=20)
     np.testing.assert_array_equal(record.frames, copies.experiments[0].frames)
     np.testing.assert_array_equal(st0, st[:20])
+    # the 4 of the mirrors' group: the record, its half turn, its row and column mirrors
+    four, st4 = state.training_set("tile", 3, train_frames=20, symmetry=4)
+    np.testing.assert_array_equal(four.experiments[1].frames, record.frames[:, ::-1, ::-1])
+    np.testing.assert_array_equal(four.experiments[2].frames, record.frames[:, ::-1, :])
+    np.testing.assert_array_equal(four.experiments[3].frames, record.frames[:, :, ::-1])
+    np.testing.assert_array_equal(st4[20:40], st[40:60])
 
 
 def test_pca_floor_fits_its_basis_on_the_copies_the_models_train_on():

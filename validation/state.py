@@ -15,7 +15,7 @@ library's defaults unless the variant says otherwise.
 
 1. ``--floor``: the PCA reconstruction of each seed's test frames with ``k``
    components, no training, the basis fitted on the seed's training frames as the
-   models' is (the 8 copies' with ``--symmetry``; ``--variants`` with no name: the floor
+   models' is (the copies' with ``--symmetry``; ``--variants`` with no name: the floor
    alone). A decoder's frames lie in the affine span of its last layer's ``w``
    columns (the output layer is linear, and so is the PCA), so the PCA reconstruction
    with ``k = min(w, pca_components)`` bounds what any decoder of that width can
@@ -132,19 +132,27 @@ VARIANTS = {
 HORIZONS = list(range(9))
 
 
+#: number of symmetric copies -> their indices in ``experiments.SYMMETRIES``: all 8; the 4
+#: of the mirrors' group (the record, its two mirrors and its half turn); the record and its half turn
+COPIES = {8: tuple(range(8)), 4: (0, 2, 4, 6), 2: (0, 2)}
+
+
 def training_set(experiment, seed, train_frames=None, symmetry=False):
     """The training data of a seed and its true state, as the models of :func:`one_seed` see them.
 
-    ``train_frames``: the record's length (None: the experiment's own). ``symmetry``: the
-    record's 8 copies under the symmetries of the square (``experiments.symmetric_copies``),
-    8 records of one multi-experiment set, their states end to end.
+    ``train_frames``: the record's length (None: the experiment's own). ``symmetry``:
+    False, or the record's copies under the symmetries of the square
+    (``experiments.symmetric_copies``): True or 8 for all 8, 4 or 2 for those of
+    :data:`COPIES`, the records of one multi-experiment set, their states end to end.
     """
     simulate, _ = SYSTEMS[experiment]
     length = {} if train_frames is None else {"n_frames": train_frames}
     train, state = simulate(seed=seed, return_state=True, **length)
     if symmetry:
-        train, states = experiments.symmetric_copies(train, experiment, state)
-        state = np.concatenate(states)
+        keep = COPIES[8 if symmetry is True else symmetry]
+        copies, states = experiments.symmetric_copies(train, experiment, state)
+        train = sd.MultiExperiment([copies.experiments[i] for i in keep])
+        state = np.concatenate([states[i] for i in keep])
     return train, state
 
 
@@ -204,9 +212,9 @@ def one_seed(experiment, seed, variants, max_iter=None, train_frames=None, symme
     """Fit every variant, N4SID and naive on one seed; their scores on its test record.
 
     ``train_frames``: the length of the training record (None: the experiment's own);
-    the validation and test records keep theirs. ``symmetry``: train on the record's 8
-    copies under the symmetries of the square (``experiments.symmetric_copies``), as 8
-    records (no window spans two). ``scale``: the options of :func:`settings`.
+    the validation and test records keep theirs. ``symmetry``: train on the record's
+    copies under the symmetries of the square (:func:`training_set`: 8, 4 or 2 of them),
+    as records (no window spans two). ``scale``: the options of :func:`settings`.
     ``plain``: each variant is also scored without its output disturbance correction
     (``model.without_disturbance()``, as ``<variant>_plain``), and every variant's
     read-back state is compared with naive's (:func:`to_naive`). ``observer``: each
@@ -393,8 +401,9 @@ def main(argv=None):
     p.add_argument("--max-iter", type=int, default=None, help="training budget (default: the library's)")
     p.add_argument("--train-frames", type=int, default=None,
                    help="length of the training records (default: the experiment's, 400 / 601)")
-    p.add_argument("--symmetry", action="store_true",
-                   help="train on the record's 8 turned and mirrored copies (8 records, no joins)")
+    p.add_argument("--symmetry", type=int, nargs="?", const=8, default=0, choices=sorted(COPIES),
+                   help="train on the record's 8 turned and mirrored copies (8 records, no joins); 4: the "
+                        "record, its two mirrors and its half turn; 2: the record and its half turn")
     p.add_argument("--scale", choices=("issue", "reproduction"), default="issue",
                    help="issue: the library's defaults, order 2, one restart; reproduction: the reproduction's "
                         "networks and training (3000 iterations, 2 or 4 restarts)")
