@@ -3,6 +3,7 @@
 Each check has its answer from geometry or from the simulator's own equations.
 """
 
+import json
 import sys
 from pathlib import Path
 
@@ -123,6 +124,13 @@ def test_training_set_of_the_copies_pairs_each_frame_with_its_state():
     np.testing.assert_array_equal(four.experiments[2].frames, record.frames[:, ::-1, :])
     np.testing.assert_array_equal(four.experiments[3].frames, record.frames[:, :, ::-1])
     np.testing.assert_array_equal(st4[20:40], st[40:60])
+    np.testing.assert_array_equal(st4[40:60], st[80:100])  # copies 4 and 6 of the 8
+    np.testing.assert_array_equal(st4[60:80], st[120:140])
+    # the 2: the record and its half turn
+    two, st2 = state.training_set("tile", 3, train_frames=20, symmetry=2)
+    assert two.Ne == 2
+    np.testing.assert_array_equal(two.experiments[1].frames, record.frames[:, ::-1, ::-1])
+    np.testing.assert_array_equal(st2, np.concatenate([st[:20], st[40:60]]))  # copies 0 and 2 of the 8
 
 
 def test_pca_floor_fits_its_basis_on_the_copies_the_models_train_on():
@@ -136,3 +144,27 @@ def test_pca_floor_fits_its_basis_on_the_copies_the_models_train_on():
     plain = state.pca_floor("tile", 3, components=(19,), train_frames=20)["19"]
     copies = state.pca_floor("tile", 3, components=(159,), train_frames=20, symmetry=True)["159"]
     assert copies["fit_0"] > plain["fit_0"]
+
+
+FIGURES = Path(__file__).resolve().parent.parent / "docs" / "figures"
+
+
+def test_merge_keeps_one_recipe_and_each_runs_settings(tmp_path):
+    """Runs on other seeds of one recipe merge (their settings kept); runs of two recipes, or a seed twice, do not."""
+    s1, s3 = FIGURES / "state_symmetry4_tile_s1.json", FIGURES / "state_symmetry4_tile_s3.json"
+    out = tmp_path / "m.json"
+    state.merge([str(s1), str(s3)], str(out))
+    merged = json.loads(out.read_text())
+    assert [r["seed"] for r in merged["tile"]["per_seed"]] == [1, 3]
+    assert merged["settings"]["recipe"]["symmetry"] == 4
+    assert [r["seed_list"] for r in merged["settings"]["runs"]] == [[1], [3]]
+    # 8 copies against 4: a median over them would be of no one recipe
+    with pytest.raises(SystemExit, match=r"different recipes \(symmetry 8 against 4\)"):
+        state.merge([str(FIGURES / "state_symmetry_tile_s2.json"), str(s1)], str(out))
+    with pytest.raises(SystemExit, match=r"tile seed 1 has isomap_linear_wide_refine in two runs"):
+        state.merge([str(s1), str(s1)], str(out))
+
+
+def test_training_set_refuses_a_group_it_does_not_have():
+    with pytest.raises(ValueError, match=r"symmetry must be False, True or one of \[2, 4, 8\] copies, got 3"):
+        state.training_set("tile", 0, train_frames=10, symmetry=3)

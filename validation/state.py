@@ -146,6 +146,8 @@ def training_set(experiment, seed, train_frames=None, symmetry=False):
     :data:`COPIES`, the records of one multi-experiment set, their states end to end.
     """
     simulate, _ = SYSTEMS[experiment]
+    if symmetry and (8 if symmetry is True else symmetry) not in COPIES:
+        raise ValueError(f"symmetry must be False, True or one of {sorted(COPIES)} copies, got {symmetry!r}")
     length = {} if train_frames is None else {"n_frames": train_frames}
     train, state = simulate(seed=seed, return_state=True, **length)
     if symmetry:
@@ -154,6 +156,11 @@ def training_set(experiment, seed, train_frames=None, symmetry=False):
         train = sd.MultiExperiment([copies.experiments[i] for i in keep])
         state = np.concatenate([states[i] for i in keep])
     return train, state
+
+
+def _one_record(data):
+    """The frames of ``data`` as one record (the copies end to end), for what works frame by frame."""
+    return data.joined() if isinstance(data, sd.MultiExperiment) else data
 
 
 def pca_floor(experiment, seed=0, components=(12, 25, 50, 100, 200), train_frames=None, symmetry=False):
@@ -165,7 +172,7 @@ def pca_floor(experiment, seed=0, components=(12, 25, 50, 100, 200), train_frame
     simulate, make = SYSTEMS[experiment]
     reader = make()
     train, _ = training_set(experiment, seed, train_frames, symmetry)
-    frames = train.joined() if isinstance(train, sd.MultiExperiment) else train
+    frames = _one_record(train)
     test, state = simulate(seed=seed + experiments.TEST_SEED_OFFSET, return_state=True)
     out = {}
     for k in components:
@@ -255,7 +262,7 @@ def one_seed(experiment, seed, variants, max_iter=None, train_frames=None, symme
         if getattr(m, "observer_gain_", None) is not None:
             row[name]["observer_gain"] = m.observer_gain_
         if name in variants:  # the quadratic map fitted on the training record, scored on the test record
-            frames = train.joined() if isinstance(train, sd.MultiExperiment) else train  # encoded frame by frame
+            frames = _one_record(train)  # encoded frame by frame
             row[name]["feature_r2"] = feature_r2(m.encode(test), target, train_features=m.encode(frames),
                                                  train_target=reader.structure_target(train_state))
     return row, {k: models[k] for k in variants}
@@ -358,16 +365,45 @@ def _write(out, path, quiet=False):
     return 0
 
 
+#: the settings that make a run's numbers another recipe's: runs that differ in one are not merged
+RECIPE = ("symmetry", "train_frames", "scale", "max_iter")
+
+
+def _recipe(settings):
+    """The recipe of a run's settings (files before session 11 wrote ``symmetry`` as a bool, and no ``scale``)."""
+    out = {k: settings.get(k) for k in RECIPE}
+    out["symmetry"] = {True: 8, False: 0, None: 0}.get(out["symmetry"], out["symmetry"])
+    out["scale"] = out["scale"] or "issue"
+    return out
+
+
 def merge(paths, path):
-    """One file and report from runs on different seeds, or of other variants on the same seeds."""
+    """One file and report from runs on different seeds, or of other variants on the same seeds, of one recipe.
+
+    Runs whose :data:`RECIPE` settings differ (the copies, the record's length, the scale,
+    the budget) are refused, as is a seed's variant or floor in two runs: a median over
+    them would mix what the numbers are of. Each run's settings are kept.
+    """
     runs = [json.load(open(f)) for f in paths]
-    out = {"settings": {"merged": list(paths)}, "horizons": HORIZONS, "variants": {}}
-    for run in runs:
+    recipes = [_recipe(run.get("settings", {})) for run in runs]
+    for f, r in zip(paths[1:], recipes[1:]):
+        if r != recipes[0]:
+            diff = ", ".join(f"{k} {recipes[0][k]!r} against {r[k]!r}" for k in RECIPE if r[k] != recipes[0][k])
+            raise SystemExit(f"--merge: {paths[0]} and {f} are runs of different recipes ({diff}): merge runs of one")
+    out = {"settings": {"merged": list(paths), "recipe": recipes[0], "runs": [run.get("settings") for run in runs]},
+           "horizons": HORIZONS, "variants": {}}
+    seen = set()
+    for f, run in zip(paths, runs):
         out["variants"] |= run["variants"]
         for exp in SYSTEMS:
             if exp in run:
                 res = out.setdefault(exp, {"unit": run[exp]["unit"], "per_seed": {}})
                 for row in run[exp]["per_seed"]:
+                    for name in run["variants"]:
+                        if (exp, row["seed"], name) in seen:
+                            raise SystemExit(f"--merge: {exp} seed {row['seed']} has {name} in two runs ({f} "
+                                             "and an earlier one): merge each seed's variant once")
+                        seen.add((exp, row["seed"], name))
                     # runs of other variants on the same seed add their models to its row
                     merged = res["per_seed"].setdefault(row["seed"], {"seed": row["seed"], "wall_time_s": {}})
                     merged["wall_time_s"] |= row["wall_time_s"]
@@ -375,8 +411,11 @@ def merge(paths, path):
                 for key in ("pca_floor", "narx_on_features"):  # pca_floor: seed 0's, in files before session 11
                     if key in run[exp]:
                         res[key] = run[exp][key]
-                if "pca_floor_by_seed" in run[exp]:
-                    res.setdefault("pca_floor_by_seed", {}).update(run[exp]["pca_floor_by_seed"])
+                for seed, floor in run[exp].get("pca_floor_by_seed", {}).items():
+                    floors = res.setdefault("pca_floor_by_seed", {})
+                    if seed in floors:
+                        raise SystemExit(f"--merge: {exp} seed {seed}'s floor is in two runs ({f} and an earlier one)")
+                    floors[seed] = floor
     for exp in SYSTEMS:
         if exp in out:
             out[exp]["per_seed"] = [out[exp]["per_seed"][k] for k in sorted(out[exp]["per_seed"])]
