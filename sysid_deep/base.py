@@ -676,13 +676,15 @@ class DynamicModel(BaseEstimator):
         X, coef = self._to_features(data), self.disturbance_coef_ if corrected else None
         weights = self.shrinkage_coef_ if corrected and shrunk else None
         start, residual = self._prediction_start(X, data.u), None
+        # a model without a start keeps _predict_features(X, U, horizon), as written before 0.6.0
+        shared = () if start is None else (start,)
         for p in horizons:
-            Yhat = self._from_features(self._predict_features(X, data.u, p, start))
+            Yhat = self._from_features(self._predict_features(X, data.u, p, *shared))
             if p == 0 and residual is None and coef is not None:
                 residual = data.Y - Yhat
             elif coef is not None and 1 <= p <= coef.size and coef[p - 1]:
                 if residual is None:
-                    residual = data.Y - self._from_features(self._predict_features(X, data.u, 0, start))
+                    residual = data.Y - self._from_features(self._predict_features(X, data.u, 0, *shared))
                 Yhat[p:] += coef[p - 1] * residual[:-p]
             if weights is not None and p >= 1:
                 a = weights[min(p, weights.size) - 1]

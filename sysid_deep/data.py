@@ -791,7 +791,8 @@ class IdData:
         y, u, Ts = arrays["y"], arrays.get("u"), meta.get("Ts")
         if Ts is None and "Ts" in arrays:  # np.savez(path, y=..., u=..., Ts=0.1): it was ignored
             # MATLAB's and scipy.io's scalars arrive as (1, 1) arrays: one number all the same
-            if np.size(arrays["Ts"]) != 1 or not np.issubdtype(np.asarray(arrays["Ts"]).dtype, np.number):
+            kind = np.asarray(arrays["Ts"]).dtype
+            if np.size(arrays["Ts"]) != 1 or not (np.issubdtype(kind, np.integer) or np.issubdtype(kind, np.floating)):
                 raise DataError(f"{path} holds an array 'Ts' of shape {np.shape(arrays['Ts'])} and dtype "
                                 f"{np.asarray(arrays['Ts']).dtype}: the sample time is one number")
             Ts = np.asarray(arrays["Ts"]).item()

@@ -86,6 +86,9 @@ def save(model, path):
         ``model`` is not fitted.
     TypeError
         ``model`` is not one of the package's estimators, or ``path`` is not a path.
+    ValueError
+        A setting and what was fitted for it disagree (a setting changed by
+        ``set_params`` after fit), which :func:`load` would refuse.
     FileNotFoundError
         The folder of ``path`` does not exist.
 
@@ -96,6 +99,11 @@ def save(model, path):
     """
     check_is_fitted(model)
     path = check_save_path(path, "the model ")
+    try:
+        model._check_state()  # what load would refuse is not written
+    except ValueError as exc:
+        raise ValueError(f"cannot save this {type(model).__name__}: {exc} (set_params changed a setting after fit: "
+                         "fit again, or use without_disturbance() for a model without its corrections)") from None
     arrays, attrs = model._get_state()
     params = model.get_params(deep=False)
     if "random_state" in params and not isinstance(params["random_state"], (int, type(None))):

@@ -217,7 +217,8 @@ def fit_gain(step, decode, records, order, horizons):
     values = np.array([cost(k) for k in GAIN_GRID])
     values[~np.isfinite(values)] = np.inf
     if not np.isfinite(values).any():
-        raise ValueError("no gain of the observer gives finite predictions: the NARX diverges from every start")
+        raise ValueError("observer='scalar': no gain gives finite predictions, the NARX diverges from every "
+                         "start; use observer=None")
     # a tie (a cost the gain does not change) goes to k = 1, the model without the observer
     i = GAIN_GRID.size - 1 - int(np.argmin(values[::-1]))
     lo, hi = GAIN_GRID[max(i - 1, 0)], GAIN_GRID[min(i + 1, GAIN_GRID.size - 1)]

@@ -444,6 +444,31 @@ def test_arrays_that_do_not_fit_the_model_are_refused_on_load(models, tmp_path, 
         sd.load(bad)
 
 
+@pytest.mark.parametrize("fitted, setting, value, pattern", [
+    # the other direction: fitted values a setting does not have
+    ({"shrinkage": "mean"}, "shrinkage", None, r"shrinkage=None but shrinkage_coef_ is set"),
+    ({"output_disturbance": None}, "output_disturbance", "persistent",
+     r"output_disturbance='persistent' but disturbance_coef_ is None"),
+])
+def test_fitted_values_without_their_setting_are_refused_on_load_and_on_save(bar_small, tmp_path, fitted, setting,
+                                                                            value, pattern):
+    train, _ = bar_small
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        m = sd.identify(train, "n4sid", pca_components=4, order=3, **fitted)
+    path = m.save(tmp_path / "m.npz")
+    with np.load(path) as f:
+        meta = json.loads(str(f["__meta__"]))
+    meta["params"]["__dict__"] = [[k, value if k == setting else v] for k, v in meta["params"]["__dict__"]]
+    with pytest.raises(ModelFormatError, match=f"holds an inconsistent N4SID: {pattern}"):
+        sd.load(_rewrite(path, tmp_path / "bad.npz", meta))
+    # the same model made in memory (set_params after fit) is not written, where load would refuse it
+    m.set_params(**{setting: value})
+    with pytest.raises(ValueError, match=f"cannot save this N4SID: {pattern}"):
+        m.save(tmp_path / "never.npz")
+    assert not (tmp_path / "never.npz").exists()
+
+
 @pytest.mark.parametrize("kind, setting, value, pattern", [
     # a setting and its fitted values out of step: predictions read the values, so the file
     # would predict as the other setting, silently

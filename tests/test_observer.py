@@ -295,5 +295,5 @@ def test_a_gain_whose_rollout_diverges_is_never_chosen():
 
 def test_no_finite_gain_is_refused():
     Z = np.ones((1, 50))
-    with pytest.raises(ValueError, match="no gain of the observer gives finite predictions"):
+    with pytest.raises(ValueError, match="observer='scalar': no gain gives finite predictions"):
         fit_gain(lambda Phi: np.full((1, Phi.shape[1]), np.nan), lambda z: z, [(Z, None, Z)], 1, range(1, 3))

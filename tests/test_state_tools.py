@@ -163,6 +163,9 @@ def test_merge_keeps_one_recipe_and_each_runs_settings(tmp_path):
         state.merge([str(FIGURES / "state_symmetry_tile_s2.json"), str(s1)], str(out))
     with pytest.raises(SystemExit, match=r"tile seed 1 has isomap_linear_wide_refine in two runs"):
         state.merge([str(s1), str(s1)], str(out))
+    # a merged file carries its runs' recipe: 4 copies, not the plain record of session 9's run
+    with pytest.raises(SystemExit, match=r"different recipes \(symmetry 4 against 0\)"):
+        state.merge([str(out), str(FIGURES / "state_isomap_tile_restarts4_seed2.json")], str(tmp_path / "x.json"))
 
 
 def test_training_set_refuses_a_group_it_does_not_have():

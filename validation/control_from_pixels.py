@@ -23,6 +23,7 @@ Usage: ``python validation/control_from_pixels.py [--quick] [--pairs 20 (0: no s
 """
 
 import argparse
+import inspect
 import itertools
 import json
 import os
@@ -129,6 +130,9 @@ def gym(args):
             if value is not None:
                 settings[key] = value
         r = tasks.gym_swing_up(s, verbose=1, excitation=args.gym_excitation, **settings)
+        # the JSON keeps the MPC's horizon and gain actually used (the flags' None means gym_swing_up's default)
+        defaults = inspect.signature(tasks.gym_swing_up).parameters
+        r["mpc_settings"] = {k: settings.get(k, defaults[k].default) for k in ("horizon", "disturbance_gain")}
         runs.append(r)
         print(f"seed {s}: {r['frames_total']} frames, last episode {100 * r['episodes'][-1]['goal_fraction']:.0f}% "
               f"in goal, oracle {100 * r['oracle_goal_fraction']:.0f}% (ratio {r['last_ratio']:.2f}); FIT on the "

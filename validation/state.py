@@ -371,6 +371,8 @@ RECIPE = ("symmetry", "train_frames", "scale", "max_iter")
 
 def _recipe(settings):
     """The recipe of a run's settings (files before session 11 wrote ``symmetry`` as a bool, and no ``scale``)."""
+    if "recipe" in settings:  # a merged file: its runs' recipe
+        return dict(settings["recipe"])
     out = {k: settings.get(k) for k in RECIPE}
     out["symmetry"] = {True: 8, False: 0, None: 0}.get(out["symmetry"], out["symmetry"])
     out["scale"] = out["scale"] or "issue"
@@ -407,6 +409,10 @@ def merge(paths, path):
                     # runs of other variants on the same seed add their models to its row
                     merged = res["per_seed"].setdefault(row["seed"], {"seed": row["seed"], "wall_time_s": {}})
                     merged["wall_time_s"] |= row["wall_time_s"]
+                    for k, v in row.items():  # the baselines are in every run: the same, or not one recipe
+                        if k not in ("seed", "wall_time_s") and k in merged and merged[k] != v:
+                            raise SystemExit(f"--merge: {exp} seed {row['seed']}'s {k} differs between {f} and an "
+                                             "earlier run: not runs of one recipe")
                     merged |= {k: v for k, v in row.items() if k not in ("seed", "wall_time_s")}
                 for key in ("pca_floor", "narx_on_features"):  # pca_floor: seed 0's, in files before session 11
                     if key in run[exp]:

@@ -96,7 +96,11 @@ def first_model(args):
     # the first model depends on the seed and the excitation only (the MPC's settings come after it)
     made_with = {"seed": args.seed, "excitation": args.excitation}
     if files and os.path.exists(files):
-        with open(os.path.join(args.cache, "made_with.json")) as fh:
+        made = os.path.join(args.cache, "made_with.json")
+        if not os.path.exists(made):
+            raise SystemExit(f"--cache {args.cache} holds a model but not what it was made with (made_with.json, "
+                             "written since session 11): use another folder")
+        with open(made) as fh:
             cached = json.load(fh)
         if cached != made_with:
             raise SystemExit(f"--cache {args.cache} holds the first model of {cached}, not of {made_with}: "
