@@ -794,7 +794,7 @@ class IdData:
             kind = np.asarray(arrays["Ts"]).dtype
             if np.size(arrays["Ts"]) != 1 or not (np.issubdtype(kind, np.integer) or np.issubdtype(kind, np.floating)):
                 raise DataError(f"{path} holds an array 'Ts' of shape {np.shape(arrays['Ts'])} and dtype "
-                                f"{np.asarray(arrays['Ts']).dtype}: the sample time is one number")
+                                f"{np.asarray(arrays['Ts']).dtype}: the sample time is one real number")
             Ts = np.asarray(arrays["Ts"]).item()
         if Ts is None and np.ndim(y) == 3:
             raise DataError(

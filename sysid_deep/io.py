@@ -99,11 +99,12 @@ def save(model, path):
     """
     check_is_fitted(model)
     path = check_save_path(path, "the model ")
+    key = class_key(model)  # a model of one's own is refused as such, before its state is read
     try:
         model._check_state()  # what load would refuse is not written
     except ValueError as exc:
-        raise ValueError(f"cannot save this {type(model).__name__}: {exc} (set_params changed a setting after fit: "
-                         "fit again, or use without_disturbance() for a model without its corrections)") from None
+        raise ValueError(f"cannot save this {type(model).__name__}: {exc}; load would refuse the file "
+                         "(a setting changed by set_params after fit is fitted by fit only)") from None
     arrays, attrs = model._get_state()
     params = model.get_params(deep=False)
     if "random_state" in params and not isinstance(params["random_state"], (int, type(None))):
@@ -112,7 +113,7 @@ def save(model, path):
         "format": FORMAT,
         "version": FORMAT_VERSION,
         "written_by": _WRITTEN_BY,  # read only to name it when a file is refused
-        "class": class_key(model),
+        "class": key,
         "params": _to_json(params),
         "attrs": _to_json(attrs),
     }

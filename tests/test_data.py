@@ -198,8 +198,10 @@ def test_load_reads_the_sample_time_of_a_plain_npz(tmp_path):
 
 
 @pytest.mark.parametrize("Ts, exc, match", [
-    ([0.1, 0.2], DataError, r"bad.npz holds an array 'Ts' of shape \(2,\) and dtype float64: the sample time is one number"),
-    ("0.1", DataError, r"bad.npz holds an array 'Ts' of shape \(\) and dtype <U3: the sample time is one number"),
+    ([0.1, 0.2], DataError, r"bad.npz holds an array 'Ts' of shape \(2,\) and dtype float64: the sample time is one real number"),
+    ("0.1", DataError, r"bad.npz holds an array 'Ts' of shape \(\) and dtype <U3: the sample time is one real number"),
+    (np.array([0.1 + 0j]), DataError, r"bad.npz holds an array 'Ts' of shape \(1,\) and dtype complex128: the sample "
+                                      r"time is one real number"),
     (None, DataError, r"bad.npz holds an array 'Ts' of Python objects \(np.savez of None, or of a ragged list\), "
                       r"which is not read without pickle: save numbers"),
     (-1.0, DataError, "Ts must be a positive finite sample time, got -1.0"),

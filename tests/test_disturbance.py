@@ -143,6 +143,30 @@ def test_coefficients_of_a_geometric_sequence_by_hand():
     assert plain.disturbance_coef_ is None and np.all(plain.predict(y, 1)[1:] == 0)
 
 
+class _ZeroBefore060(_Zero):
+    """:class:`_Zero` written to the three-argument ``_predict_features`` of before 0.6.0."""
+
+    def _predict_features(self, X, U, horizon):
+        return super()._predict_features(X, U, horizon)
+
+
+def test_a_model_of_the_old_signature_still_predicts():
+    # _prediction_start is None for it, so no start is passed (it was passed as a 4th argument: a TypeError)
+    a, N = 0.8, 40
+    y = IdData(a ** np.arange(N), Ts=1.0)
+    old, new = _ZeroBefore060("persistent").fit(y), _Zero("persistent").fit(y)
+    np.testing.assert_array_equal(old.disturbance_coef_, new.disturbance_coef_)
+    for p in (0, 1, 4):
+        np.testing.assert_array_equal(old.predict(y, p), new.predict(y, p))
+
+
+def test_a_model_of_ones_own_is_refused_by_save_as_such(tmp_path):
+    # save read the model's state before its class: an AttributeError, not the documented TypeError
+    model = _Zero().fit(IdData(0.8 ** np.arange(10), Ts=1.0))
+    with pytest.raises(TypeError, match="one of the package's estimators"):
+        model.save(tmp_path / "m.npz")
+
+
 class _ZeroRecords(_Zero):
     """:class:`_Zero` trained on several records."""
 

@@ -171,3 +171,17 @@ def test_merge_keeps_one_recipe_and_each_runs_settings(tmp_path):
 def test_training_set_refuses_a_group_it_does_not_have():
     with pytest.raises(ValueError, match=r"symmetry must be False, True or one of \[2, 4, 8\] copies, got 3"):
         state.training_set("tile", 0, train_frames=10, symmetry=3)
+
+
+def test_merge_compares_the_baselines_to_rounding():
+    """Two machines' BLAS round differently (1e-15): the same baselines; a real difference is another recipe."""
+    assert state._same({"rms": [1.0, 2.0], "peak_ratio": 0.5}, {"rms": [1.0 + 4e-15, 2.0], "peak_ratio": 0.5 + 7e-17})
+    assert not state._same({"rms": [1.0, 2.0]}, {"rms": [1.0, 2.001]})
+    assert not state._same({"rms": [1.0]}, {"rms": [1.0, 2.0]}) and state._same([float("nan")], [float("nan")])
+
+
+def test_merge_refuses_a_file_merged_before_it_said_its_recipe(tmp_path):
+    old = {"settings": {"merged": ["a.json", "b.json"]}, "variants": {}, "horizons": state.HORIZONS}
+    (tmp_path / "old.json").write_text(json.dumps(old))
+    with pytest.raises(SystemExit, match=r"merged before session 11 .* does not say its runs' recipe"):
+        state.merge([str(tmp_path / "old.json"), str(FIGURES / "state_symmetry4_tile_s1.json")], str(tmp_path / "x"))

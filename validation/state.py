@@ -373,10 +373,24 @@ def _recipe(settings):
     """The recipe of a run's settings (files before session 11 wrote ``symmetry`` as a bool, and no ``scale``)."""
     if "recipe" in settings:  # a merged file: its runs' recipe
         return dict(settings["recipe"])
+    if "merged" in settings:
+        raise SystemExit(f"--merge: a file merged before session 11 ({settings['merged']}) does not say its runs' "
+                         "recipe: merge its input files instead")
     out = {k: settings.get(k) for k in RECIPE}
     out["symmetry"] = {True: 8, False: 0, None: 0}.get(out["symmetry"], out["symmetry"])
     out["scale"] = out["scale"] or "issue"
     return out
+
+
+def _same(a, b):
+    """Whether two rows' values agree: equal, numbers to 1e-9 relative (two machines' BLAS round differently)."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
+    if isinstance(a, list) and isinstance(b, list):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
+    if isinstance(a, (int, float)) and isinstance(b, (int, float)) and not isinstance(a, bool):
+        return bool(np.isclose(a, b, rtol=1e-9, atol=0.0, equal_nan=True))
+    return a == b
 
 
 def merge(paths, path):
@@ -410,7 +424,7 @@ def merge(paths, path):
                     merged = res["per_seed"].setdefault(row["seed"], {"seed": row["seed"], "wall_time_s": {}})
                     merged["wall_time_s"] |= row["wall_time_s"]
                     for k, v in row.items():  # the baselines are in every run: the same, or not one recipe
-                        if k not in ("seed", "wall_time_s") and k in merged and merged[k] != v:
+                        if k not in ("seed", "wall_time_s") and k in merged and not _same(merged[k], v):
                             raise SystemExit(f"--merge: {exp} seed {row['seed']}'s {k} differs between {f} and an "
                                              "earlier run: not runs of one recipe")
                     merged |= {k: v for k, v in row.items() if k not in ("seed", "wall_time_s")}
