@@ -2302,10 +2302,14 @@ def deepsi_text(result):
     done = {f[0] for f in fair}
     rows.append("**Missing for the peer goal:** CNN_SUBNET with a fair budget on "
                 + _names([n for n in SYSTEMS if n not in done])
-                + ((f" (the {_names(sorted(cnn - done))} run stopped before it left the mean frame, its best "
-                    f"validation NRMS not below {DEEPSI_LEARNED:g} of its first: not a fair run)" if len(cnn - done) == 1
-                    else f" (the {_names(sorted(cnn - done))} runs stopped before they left the mean frame, their best "
-                    f"validation NRMS not below {DEEPSI_LEARNED:g} of their first: not fair runs)") if cnn - done else "")
+                # the rule reads the validation NRMS only: a run it does not count may still predict
+                # well above the mean frame (the bullets give each run's FIT against the mean frame's)
+                + ((f" (the {_names(sorted(cnn - done))} run stopped with its best validation NRMS not below "
+                    f"{DEEPSI_LEARNED:g} of its first: not a fair run by this rule, whatever its FIT, in the "
+                    "bullets)" if len(cnn - done) == 1
+                    else f" (the {_names(sorted(cnn - done))} runs stopped with their best validation NRMS not below "
+                    f"{DEEPSI_LEARNED:g} of their first: not fair runs by this rule, whatever their FIT, in the "
+                    "bullets)") if cnn - done else "")
                 + ", on 5 seeds, scored on the defaults of now. Each run is hours of an idle machine (the issue "
                 "measured about 1.3 s an iteration at batch 64 and T = 20 on 51 x 51 frames, and the ball's fair run "
                 "was still improving at its cap).")
