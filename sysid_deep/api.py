@@ -11,7 +11,7 @@ import numpy as np
 
 from .base import DynamicModel, scored_records
 from .checks import check_horizon, check_labels, numbered_labels
-from .data import MultiExperiment, as_float_array, as_records
+from .data import as_float_array, as_records, record_list
 from .exceptions import DataError
 from .metrics import fit_percent, log_mse, nrmse_fit
 from .registry import DEFAULT, METHODS, make_estimator
@@ -429,7 +429,7 @@ def compare(data, *models, horizons=range(9), names=None, state=None, readout=No
         A record of several too short for the horizons (named ``data[k]``): not scored.
     """
     data = as_records(data)
-    records = data.experiments if isinstance(data, MultiExperiment) else (data,)
+    records = record_list(data)
     if not models:
         raise TypeError("compare needs at least one model")
     for i, m in enumerate(models):

@@ -47,7 +47,7 @@ from sklearn.utils.validation import check_is_fitted
 
 from .checks import check_choice, check_horizon, check_int, numbered_labels
 from .data import (IdData, MultiExperiment, as_float_array, as_record, as_records, check_same_system,
-                   transposed_hint)
+                   record_list, transposed_hint)
 from .exceptions import DataError, DataWarning, warn_external
 from .metrics import fit_percent
 from .preprocessing import PixelPCA, auto_pca
@@ -393,7 +393,7 @@ class DynamicModel(BaseEstimator):
         ``p`` whose coefficient is not positive on (see the class Notes).
         """
         num, den = np.zeros(DISTURBANCE_HORIZONS), np.zeros(DISTURBANCE_HORIZONS)
-        for data in (data.experiments if isinstance(data, MultiExperiment) else [data]):
+        for data in record_list(data):
             Y = data.Y
             predictions = self._predictions(data, range(DISTURBANCE_HORIZONS + 1), corrected=False)
             r = Y - next(predictions).reshape(data.N, -1)
@@ -419,7 +419,7 @@ class DynamicModel(BaseEstimator):
         whose frames are averaged together; fitted on the predictions with the
         correction (``disturbance_coef_`` set before).
         """
-        records = data.experiments if isinstance(data, MultiExperiment) else [data]
+        records = record_list(data)
         target = sum(rec.Y.sum(axis=0) for rec in records) / sum(rec.N for rec in records)
         last = self.first_defined(DISTURBANCE_HORIZONS)
         if all(rec.N <= last for rec in records):
@@ -964,7 +964,7 @@ def scored_records(data, t0, horizons):
     DataWarning
         Some records of several are too short (named ``data[k]``): not scored.
     """
-    records = data.experiments if isinstance(data, MultiExperiment) else (data,)
+    records = record_list(data)
     multi = len(records) > 1
     scored = [(f"data[{k}]" if multi else "data", rec) for k, rec in enumerate(records) if rec.N > t0]
     if not scored:

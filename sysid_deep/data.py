@@ -1152,6 +1152,22 @@ def as_record(data, name="data"):
     return data
 
 
+def record_list(data):
+    """The records of ``data`` as a list, for loops over records.
+
+    Parameters
+    ----------
+    data : IdData or MultiExperiment
+        One record, or several.
+
+    Returns
+    -------
+    list of IdData
+        A MultiExperiment's records, or ``[data]``.
+    """
+    return list(data.experiments) if isinstance(data, MultiExperiment) else [data]
+
+
 def as_records(data, name="data"):
     """The data a model trains on: one :class:`IdData`, or a :class:`MultiExperiment` of several.
 

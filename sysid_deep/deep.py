@@ -18,7 +18,7 @@ from sklearn.utils.validation import check_is_fitted
 
 from .base import DISTURBANCE_HORIZONS, DynamicModel
 from .checks import check_choice, check_flags, check_int, check_positive, check_random_state
-from .data import as_float_array
+from .data import as_float_array, record_list
 from .exceptions import ConvergenceWarning, DataError, warn_external
 from .networks import AutoencoderNARX
 from .objectives import CostGraph
@@ -652,10 +652,8 @@ class DeepDynamicalModel(DynamicModel):
         the longest horizon is left out (the first origin's lags are the encoded frames
         whatever the gain), and the horizons end at what the longest record allows.
         """
-        from .data import MultiExperiment
-
         net, P, n = self.net_, self._blocks(), self.net_.order
-        records = data.experiments if isinstance(data, MultiExperiment) else [data]
+        records = record_list(data)
         # the filter leaves the first n features as encoded, so the first origin, t = n - 1, is
         # the same for every gain: a record needs a second origin, t = n, for the gain to show
         longest = min(DISTURBANCE_HORIZONS, max(rec.N for rec in records) - n - 1)
@@ -719,7 +717,7 @@ class DeepDynamicalModel(DynamicModel):
         P, net = self._blocks(), self.net_
         Us = self._scale_u(U)
         Us = None if Us is None else Us.T
-        Z = self._prediction_start(X, U) if start is None else start
+        Z = self._features(P, X, Us) if start is None else start
         if horizon == 0:
             return net.decoder(P, Z).T
         zp = rollout(lambda Phi: net.step(P, Phi), Z, Us, net.order, horizon)[-1]
